@@ -1,0 +1,37 @@
+"""Checks applied where arrays enter a public function."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from fpte.errors import NonFiniteError, ShapeError
+
+
+def as_array(
+    x: npt.ArrayLike,
+    shape: Sequence[int | None],
+    name: str,
+    *,
+    dtype: type = np.float64,
+    finite: bool = True,
+) -> np.ndarray:
+    """Return ``x`` as an array of ``shape`` (``None`` = any size) or raise a clear error.
+
+    A leading ``...`` is not supported on purpose: callers state every dimension they accept.
+    """
+    try:
+        arr = np.asarray(x, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name}: cannot convert to a {dtype.__name__} array ({exc})") from exc
+    if arr.ndim != len(shape) or any(
+        want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
+    ):
+        want_s = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise ShapeError(f"{name}: expected shape {want_s}, got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
+        raise NonFiniteError(f"{name}: {bad} of {arr.size} values are NaN or infinite")
+    return arr

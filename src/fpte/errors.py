@@ -1,0 +1,63 @@
+"""One exception hierarchy for fpte.
+
+Every error fpte raises on bad input derives from :class:`FpteError`, so a caller can catch
+``FpteError`` once. Messages say what was wrong and what to do about it.
+"""
+
+from __future__ import annotations
+
+
+class FpteError(Exception):
+    """Base class of every error fpte raises deliberately."""
+
+
+class ConfigError(FpteError, ValueError):
+    """A configuration value is out of range or inconsistent."""
+
+
+class ShapeError(FpteError, ValueError):
+    """An array has the wrong shape or dtype."""
+
+
+class NonFiniteError(FpteError, ValueError):
+    """An array holds NaN or infinite values where finite numbers are required."""
+
+
+class RobotModelError(FpteError):
+    """A robot description is malformed (missing joints, sites, inconsistent limits)."""
+
+
+class JointLimitError(FpteError, ValueError):
+    """A configuration or trajectory leaves the robot's joint limits."""
+
+
+class SceneError(FpteError):
+    """A scene cannot be built as asked (object off the table, unknown object, ...)."""
+
+
+class MeshError(SceneError):
+    """A mesh file is missing, unreadable, empty or degenerate."""
+
+
+class PerceptionError(FpteError):
+    """A point cloud cannot be produced or used (empty, all NaN, object not visible)."""
+
+
+class TrajectoryError(FpteError, ValueError):
+    """A trajectory is malformed: wrong shape, non-finite, outside limits."""
+
+
+class PlanningError(FpteError):
+    """A planning problem is malformed (bad targets, start state in collision, ...)."""
+
+
+class DataError(FpteError):
+    """A dataset or shard is missing, corrupt, or of another schema version."""
+
+
+class SchemaVersionError(DataError):
+    """A shard was written with a schema version this fpte cannot read."""
+
+
+class ModelError(FpteError):
+    """A learned model's weights are missing, corrupt or do not match its config."""

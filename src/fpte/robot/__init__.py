@@ -1,0 +1,8 @@
+"""The arm + hand: description, batched kinematics, collision spheres."""
+
+from fpte.robot.kinematics import BatchKinematics as BatchKinematics
+from fpte.robot.kinematics import JacobianResult as JacobianResult
+from fpte.robot.kinematics import KinematicsResult as KinematicsResult
+from fpte.robot.lbr4_allegro import Lbr4AllegroConfig as Lbr4AllegroConfig
+from fpte.robot.robot_model import CollisionSpheres as CollisionSpheres
+from fpte.robot.robot_model import RobotModel as RobotModel
