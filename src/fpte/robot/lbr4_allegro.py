@@ -141,6 +141,8 @@ def _arm_xml(p: Lbr4Params, g: Gains) -> tuple[str, str]:
         lo = float(np.deg2rad(p.limits_deg[i]))
         r = p.link_radius[i]
         length = z_next[i]
+        if i == 6:  # keep the last capsule's cap below the flange
+            length = max(length - r, 0.0)
         geoms = []
         if length > 2e-3:
             geoms.append(
@@ -245,9 +247,16 @@ def _hand_xml(h: AllegroParams, roll_deg: float, flange: float) -> str:
     return xml + "</body>"
 
 
-def lbr4_allegro_mjcf(cfg: Lbr4AllegroConfig | None = None) -> str:
-    """The robot as a standalone MJCF document (a ``robot_base`` body at the world origin)."""
+def lbr4_allegro_mjcf(
+    cfg: Lbr4AllegroConfig | None = None,
+    excluded_pairs: tuple[tuple[str, str], ...] = (),
+) -> str:
+    """The robot as a standalone MJCF document (a ``robot_base`` body at the world origin).
+
+    ``excluded_pairs`` are body pairs whose contacts are switched off (structural overlaps).
+    """
     cfg = cfg or Lbr4AllegroConfig()
+    excludes = "".join(f'<exclude body1="{a}" body2="{b}"/>' for a, b in excluded_pairs)
     g = cfg.gains
     arm_open, arm_close = _arm_xml(cfg.arm, g)
     hand = _hand_xml(cfg.hand, cfg.hand_roll_deg, cfg.arm.d7)
@@ -266,14 +275,14 @@ def lbr4_allegro_mjcf(cfg: Lbr4AllegroConfig | None = None) -> str:
   <option timestep="0.002" cone="elliptic" impratio="10" integrator="implicitfast"/>
   <default>
     <default class="arm_col">
-      <geom contype="1" conaffinity="1" condim="3" group="3" rgba="0.85 0.45 0.1 1"/>
+      <geom contype="1" conaffinity="1" condim="3" group="0" rgba="0.85 0.45 0.1 1"/>
     </default>
     <default class="hand_col">
-      <geom contype="1" conaffinity="1" condim="4" friction="1.0 0.02 0.001" group="3"
+      <geom contype="1" conaffinity="1" condim="4" friction="1.0 0.02 0.001" group="0"
             rgba="0.15 0.15 0.15 1"/>
     </default>
     <default class="tip_col">
-      <geom contype="1" conaffinity="1" condim="6" friction="1.2 0.02 0.001" group="3"
+      <geom contype="1" conaffinity="1" condim="6" friction="1.2 0.02 0.001" group="0"
             solref="0.004 1" solimp="0.95 0.99 0.001" rgba="0.9 0.9 0.9 1"/>
     </default>
     <default class="hand_joint">
@@ -292,6 +301,7 @@ def lbr4_allegro_mjcf(cfg: Lbr4AllegroConfig | None = None) -> str:
       {arm_close}
     </body>
   </worldbody>
+  <contact>{excludes}</contact>
   <actuator>
     {"".join(acts)}
   </actuator>

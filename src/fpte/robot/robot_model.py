@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from fpte.errors import JointLimitError, RobotModelError, ShapeError
+from fpte.robot.self_collision import structural_contact_pairs
 from fpte.robot.lbr4_allegro import (
     ARM_JOINTS,
     FINGERTIP_SITES,
@@ -55,6 +56,7 @@ class RobotModel:
     velocity_limits: np.ndarray  # [J] rad/s
     q_home: np.ndarray  # [J]
     theta_open: np.ndarray  # [H] a wide-open hand
+    excluded_pairs: tuple[tuple[str, str], ...] = ()  # body pairs never checked for collision
     sphere_spacing: float = 1.0  # spacing of spheres along a capsule, in radii
     _extra_spheres: tuple[tuple[str, tuple[float, float, float], float], ...] = field(default=())
 
@@ -207,13 +209,21 @@ class RobotModel:
     def lbr4_allegro(cls, cfg: Lbr4AllegroConfig | None = None) -> RobotModel:
         """The paper's robot: a 7-DoF KUKA LBR4 with a 16-DoF Allegro right hand."""
         cfg = cfg or Lbr4AllegroConfig()
+        raw = mujoco.MjModel.from_xml_string(lbr4_allegro_mjcf(cfg))
+        # the thumb's proximal links move inside the palm's box: structural, like the sampled ones
+        excluded = tuple(
+            sorted(
+                set(structural_contact_pairs(raw))
+                | {("hand_root", "thumb_link0"), ("hand_root", "thumb_link2")}
+            )
+        )
         q_home = np.zeros(len(ARM_JOINTS) + len(HAND_JOINTS))
-        q_home[:7] = np.deg2rad([0.0, 30.0, 0.0, -80.0, 0.0, 70.0, 0.0])
+        q_home[:7] = np.deg2rad([0.0, -30.0, 0.0, 80.0, 0.0, -70.0, 0.0])
         theta_open = np.array([0.0, 0.1, 0.1, 0.1] * 3 + [0.4, 0.2, 0.1, 0.1])
         q_home[7:] = theta_open
         return cls(
             name="lbr4_allegro",
-            mjcf=lbr4_allegro_mjcf(cfg),
+            mjcf=lbr4_allegro_mjcf(cfg, excluded),
             base_body="robot_base",
             arm_joints=ARM_JOINTS,
             hand_joints=HAND_JOINTS,
@@ -225,4 +235,5 @@ class RobotModel:
             ),
             q_home=q_home,
             theta_open=theta_open,
+            excluded_pairs=excluded,
         )

@@ -1,0 +1,145 @@
+"""Differentiable forward kinematics of a `RobotModel` in PyTorch.
+
+Why this exists: the planners that optimise trajectories (trajopt, geometric fabrics) need
+poses and collision-sphere centres as torch tensors with gradients through ``q``, batched and
+on the GPU when there is one. `BatchKinematics` (mujoco.batch) is exact and fast but numpy-only,
+and pytorch-kinematics' MJCF loader breaks on mujoco 4 (``KeyError: np.int32(3)`` in its joint
+map). So this module rebuilds the kinematic tree from the *compiled* MuJoCo model
+(``body_parentid``, ``body_pos``, ``body_quat`` (wxyz), ``jnt_pos`` (anchor), ``jnt_axis``,
+``qpos0``) and replays MuJoCo's own recursion, hinge joints only:
+
+    T_world_body = T_world_parent @ [R(body_quat), body_pos]
+    for each hinge of the body:  T = T @ Trans(anchor) @ Rot(axis, q - qpos0) @ Trans(-anchor)
+
+The base body is placed at ``T_world_base`` (its own ``pos``/``quat`` replaced, as
+`BatchKinematics` does), so both agree to float64 round-off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import torch
+
+from fpte._validate import as_array
+from fpte.errors import NonFiniteError, RobotModelError, ShapeError
+from fpte.robot.robot_model import RobotModel
+
+
+@dataclass(frozen=True)
+class TorchFK:
+    """Frames for B configurations; every tensor is differentiable w.r.t. the input q."""
+
+    Ts_world_body: torch.Tensor  # [B, nbody, 4, 4], index = robot.mj_model body id (0 = world)
+    palm: torch.Tensor  # [B, 4, 4] T_world_palm (site robot.palm_site)
+    tips: torch.Tensor  # [B, F, 4, 4] T_world_tip (sites robot.fingertip_sites)
+    spheres: torch.Tensor  # [B, S, 3] centres of robot.collision_spheres
+
+
+def _local_T(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    m9 = np.empty(9)
+    mujoco.mju_quat2Mat(m9, np.asarray(quat_wxyz, dtype=np.float64))
+    T[:3, :3] = m9.reshape(3, 3)
+    T[:3, 3] = pos
+    return T
+
+
+class TorchKinematics:
+    """Batched, differentiable FK: ``forward(q [B, J]) -> TorchFK`` on ``device`` in ``dtype``."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        T_world_base: np.ndarray | None = None,
+        dtype: torch.dtype = torch.float32,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.robot = robot
+        self.dtype, self.device = dtype, torch.device(device)
+        self.T_world_base = (
+            np.eye(4) if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base")
+        )
+        m = robot.mj_model
+        base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.base_body)
+        col = {int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
+               for k, j in enumerate(robot.joint_names)}
+        local, parents, hinges = [np.eye(4)], [0], [[]]  # world body first
+        for b in range(1, m.nbody):
+            parent = int(m.body_parentid[b])
+            local.append(self.T_world_base if b == base else _local_T(m.body_pos[b], m.body_quat[b]))
+            parents.append(parent)
+            js = []
+            for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b] + m.body_jntnum[b])):
+                if int(m.jnt_type[j]) != int(mujoco.mjtJoint.mjJNT_HINGE):
+                    raise RobotModelError(
+                        f"robot {robot.name!r}: joint {j} is not a hinge; TorchKinematics "
+                        "supports hinge joints only"
+                    )
+                adr = int(m.jnt_qposadr[j])
+                if adr not in col:
+                    raise RobotModelError(f"robot {robot.name!r}: joint {j} is not in joint_names")
+                a = m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j])
+                K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+                js.append((col[adr], float(m.qpos0[adr]), K, K @ K, m.jnt_pos[j].copy()))
+            hinges.append(js)
+        self._parents, self._hinges = parents, hinges
+        t = self._t
+        self._local = t(np.stack(local))
+        self._hinge_t = [
+            [(c, q0, t(K), t(K2), None if not p.any() else t(p)) for c, q0, K, K2, p in js]
+            for js in hinges
+        ]
+        self._identity_rot = [bool(np.array_equal(T[:3, :3], np.eye(3))) for T in local]
+        sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
+                 for s in (robot.palm_site, *robot.fingertip_sites)]
+        self._site_body = torch.as_tensor(m.site_bodyid[sites], device=self.device)
+        self._site_T = t(np.stack([_local_T(m.site_pos[s], m.site_quat[s]) for s in sites]))
+        cs = robot.collision_spheres
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in cs.bodies]
+        self._sphere_body = torch.as_tensor(np.array(ids, dtype=np.int64), device=self.device)
+        self._sphere_local = t(cs.centers_body)
+        self.sphere_radii = t(cs.radii)
+        self.n_bodies = m.nbody
+
+    def _t(self, x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(x, dtype=np.float64), device=self.device).to(self.dtype)
+
+    def forward(self, q: torch.Tensor) -> TorchFK:
+        """q [B, J] (any float tensor; moved to this device/dtype) -> world frames."""
+        J = self.robot.n_joints
+        if not isinstance(q, torch.Tensor) or q.ndim != 2 or q.shape[1] != J:
+            shape = tuple(q.shape) if isinstance(q, torch.Tensor) else type(q).__name__
+            raise ShapeError(f"q: expected a torch tensor of shape (B, {J}), got {shape}")
+        q = q.to(device=self.device, dtype=self.dtype)
+        if not bool(torch.isfinite(q).all()):
+            raise NonFiniteError("q: holds NaN or infinite values")
+        B = q.shape[0]
+        eye3 = torch.eye(3, dtype=self.dtype, device=self.device)
+        Rs: list[torch.Tensor] = [eye3.expand(B, 3, 3)]
+        ps: list[torch.Tensor] = [torch.zeros(B, 3, dtype=self.dtype, device=self.device)]
+        for b in range(1, self.n_bodies):
+            Rp, pp = Rs[self._parents[b]], ps[self._parents[b]]
+            Rl, pl = self._local[b, :3, :3], self._local[b, :3, 3]
+            p = pp + Rp @ pl
+            R = Rp if self._identity_rot[b] else Rp @ Rl
+            for c, q0, K, K2, a in self._hinge_t[b]:
+                th = (q[:, c] - q0)[:, None, None]
+                Rj = eye3 + torch.sin(th) * K + (1.0 - torch.cos(th)) * K2  # Rodrigues, [B,3,3]
+                if a is not None:  # off-centre anchor: keep the anchor point fixed
+                    p = p + (R @ (a - (Rj @ a[:, None])[..., 0])[..., None])[..., 0]
+                R = R @ Rj
+            Rs.append(R)
+            ps.append(p)
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=self.dtype, device=self.device)
+        Tb = torch.cat(
+            [torch.cat([torch.stack(Rs, 1), torch.stack(ps, 1)[..., None]], 3),
+             bottom.expand(B, self.n_bodies, 1, 4)],
+            2,
+        )
+        sites = Tb[:, self._site_body] @ self._site_T
+        Tsph = Tb[:, self._sphere_body]
+        spheres = (Tsph[..., :3, :3] @ self._sphere_local[..., None])[..., 0] + Tsph[..., :3, 3]
+        return TorchFK(Ts_world_body=Tb, palm=sites[:, 0], tips=sites[:, 1:], spheres=spheres)

@@ -1,0 +1,9 @@
+"""The world: table, obstacles, objects, fixed depth camera, point clouds."""
+
+from fpte.scene.scene_config import BoxObstacle as BoxObstacle
+from fpte.scene.scene_config import CameraConfig as CameraConfig
+from fpte.scene.scene_config import ObjectPlacement as ObjectPlacement
+from fpte.scene.scene_config import PlacementConfig as PlacementConfig
+from fpte.scene.scene_config import SceneConfig as SceneConfig
+from fpte.scene.scene_config import TableConfig as TableConfig
+from fpte.scene.scene_config import shelf_obstacles as shelf_obstacles

@@ -1,0 +1,106 @@
+"""Pure functions on point clouds: validation, cleaning, resampling, noise, object frame.
+
+Clouds are ``[N, 3]`` float arrays in metres. Functions that draw randomness take an explicit
+``np.random.Generator``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from fpte._validate import as_array
+from fpte.errors import ConfigError, PerceptionError
+
+__all__ = [
+    "add_depth_noise",
+    "drop_invalid",
+    "object_frame_from_cloud",
+    "resample_cloud",
+    "validate_cloud",
+]
+
+
+def validate_cloud(points: npt.ArrayLike, name: str = "points") -> np.ndarray:
+    """Return ``points`` as a float64 ``[N, 3]`` array (NaN rows kept) or raise.
+
+    Raises :class:`ShapeError` for a wrong shape and :class:`PerceptionError` for an empty
+    cloud or one where no row is entirely finite.
+    """
+    arr = as_array(points, (None, 3), name, finite=False)
+    if arr.shape[0] == 0:
+        raise PerceptionError(f"{name}: the point cloud is empty; the object may not be visible")
+    if not np.any(np.all(np.isfinite(arr), axis=1)):
+        raise PerceptionError(
+            f"{name}: all {arr.shape[0]} points are NaN or infinite; the object may not be visible"
+        )
+    return arr
+
+
+def drop_invalid(points: npt.ArrayLike) -> np.ndarray:
+    """``[M', 3]``: the rows of ``points[M, 3]`` whose three coordinates are all finite.
+
+    May return an empty ``[0, 3]`` array; use :func:`validate_cloud` to reject that.
+    """
+    arr = as_array(points, (None, 3), "points", finite=False)
+    return arr[np.all(np.isfinite(arr), axis=1)]
+
+
+def resample_cloud(points: npt.ArrayLike, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``[n, 3]`` points drawn from ``points[M, 3]``.
+
+    Without replacement (a random subset, in random order) when ``M >= n``; otherwise with
+    replacement (every point may repeat). ``points`` must be finite (call
+    :func:`drop_invalid` first). Raises :class:`PerceptionError` when ``M == 0``.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ConfigError(f"n must be an int >= 1, got {n!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+    arr = as_array(points, (None, 3), "points")
+    m = arr.shape[0]
+    if m == 0:
+        raise PerceptionError("points: cannot resample an empty point cloud")
+    idx = rng.choice(m, size=int(n), replace=m < n)
+    return arr[idx]
+
+
+def add_depth_noise(
+    points_cam: npt.ArrayLike, sigma: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Perturb each point along its camera ray: range ``r -> max(r + e, 0)``, ``e ~ N(0, sigma)``.
+
+    ``points_cam[N, 3]`` are in the camera frame (camera at the origin), so the direction of
+    each point is kept and only its distance to the camera changes. A point at the origin is
+    left unchanged. ``sigma`` is the standard deviation in metres (``0`` = no noise).
+    """
+    if not isinstance(sigma, int | float | np.floating) or not (
+        math.isfinite(sigma) and sigma >= 0
+    ):
+        raise ConfigError(f"sigma must be a finite float >= 0, got {sigma!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ConfigError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+    arr = as_array(points_cam, (None, 3), "points_cam")
+    r = np.linalg.norm(arr, axis=1)
+    noise = rng.normal(0.0, float(sigma), size=arr.shape[0]) if sigma > 0 else np.zeros(len(r))
+    new_r = np.maximum(r + noise, 0.0)
+    scale = np.where(r > 0.0, new_r / np.where(r > 0.0, r, 1.0), 1.0)
+    return arr * scale[:, None]
+
+
+def object_frame_from_cloud(points_world: npt.ArrayLike) -> np.ndarray:
+    """``T_world_object[4, 4]``: origin at the cloud centroid, axes parallel to the world's.
+
+    This is the "centroid, z up" object frame: ``z`` = world ``z`` (up), ``x`` = world ``x``,
+    so the rotation is the identity. No yaw (or any orientation) is estimated from the cloud.
+    The centroid is the mean of the finite rows; for a single-view cloud it lies on the visible
+    side of the object, not at its true centre. Raises :class:`PerceptionError` for an empty
+    or all-NaN cloud.
+    """
+    arr = validate_cloud(points_world, "points_world")
+    finite = arr[np.all(np.isfinite(arr), axis=1)]
+    T = np.eye(4)
+    T[:3, 3] = finite.mean(axis=0)
+    return T

@@ -1,0 +1,100 @@
+"""Typed configuration of a grasping scene: table, obstacles, objects, camera."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """A static table; its top surface is at z = ``height`` in the world frame."""
+
+    height: float = 0.6
+    center_xy: tuple[float, float] = (0.65, 0.0)
+    size_xy: tuple[float, float] = (0.8, 1.0)
+    thickness: float = 0.04
+    friction: float = 0.8
+
+
+@dataclass(frozen=True)
+class BoxObstacle:
+    """A static box: center in the world frame, half extents, yaw about z (radians)."""
+
+    name: str
+    center: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+    yaw: float = 0.0
+
+
+@dataclass(frozen=True)
+class PlacementConfig:
+    """Where objects may be placed on the table (world x/y, metres), and how."""
+
+    x_range: tuple[float, float] = (0.50, 0.72)
+    y_range: tuple[float, float] = (-0.2, 0.2)
+    random_yaw: bool = True
+    min_separation: float = 0.02  # between object footprints when placing several
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A fixed pinhole depth camera looking from ``pos`` at ``lookat`` (world frame)."""
+
+    pos: tuple[float, float, float] = (1.25, 0.0, 1.15)
+    lookat: tuple[float, float, float] = (0.62, 0.0, 0.62)
+    fovy_deg: float = 50.0
+    width: int = 320
+    height: int = 240
+    depth_noise_std: float = 0.0  # metres, along each ray
+    max_range: float = 3.0
+
+
+@dataclass(frozen=True)
+class ObjectPlacement:
+    """Place object ``name`` (a library name or a key of a user mesh dict).
+
+    ``xy``/``yaw`` given -> that pose; None -> sampled from the seeded placement config.
+    """
+
+    name: str
+    xy: tuple[float, float] | None = None
+    yaw: float | None = None
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    table: TableConfig = field(default_factory=TableConfig)
+    obstacles: tuple[BoxObstacle, ...] = ()
+    objects: tuple[ObjectPlacement, ...] = (ObjectPlacement("box_01"),)
+    placement: PlacementConfig = field(default_factory=PlacementConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    robot_base_xyz: tuple[float, float, float] = (0.0, 0.0, 0.6)
+    seed: int = 0
+    settle_time: float = 0.3  # seconds of physics to let objects come to rest when built
+
+    def with_objects(self, *placements: ObjectPlacement) -> SceneConfig:
+        from dataclasses import replace
+
+        return replace(self, objects=tuple(placements))
+
+
+def shelf_obstacles(
+    table: TableConfig,
+    center_xy: tuple[float, float] = (0.66, 0.0),
+    inner_size: tuple[float, float, float] = (0.32, 0.5, 0.32),
+    board: float = 0.02,
+) -> tuple[BoxObstacle, ...]:
+    """A shelf preset: top board, back wall and two side walls around ``center_xy``.
+
+    The open side faces the robot (-x). ``inner_size`` = (depth x, width y, clear height z).
+    """
+    cx, cy = center_xy
+    dx, dy, dz = inner_size
+    z0 = table.height
+    return (
+        BoxObstacle("shelf_top", (cx, cy, z0 + dz + board / 2), (dx / 2 + board, dy / 2 + board, board / 2)),
+        BoxObstacle("shelf_back", (cx + dx / 2 + board / 2, cy, z0 + dz / 2), (board / 2, dy / 2 + board, dz / 2)),
+        BoxObstacle("shelf_left", (cx, cy + dy / 2 + board / 2, z0 + dz / 2), (dx / 2, board / 2, dz / 2)),
+        BoxObstacle("shelf_right", (cx, cy - dy / 2 - board / 2, z0 + dz / 2), (dx / 2, board / 2, dz / 2)),
+    )
