@@ -1,0 +1,209 @@
+"""The built-in object library: procedural objects with seeded parameter variation.
+
+Each family draws its parameters from its own seeded generator, train objects first, so the
+library is identical on every machine and every call. The test split holds unseen parameter
+ranges of train families (e.g. boxier/diamond superquadrics, slender bottles, a strongly tapered
+cup) and two families that never appear in train (``bowl``, ``hammer``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from fpte.errors import SceneError
+from fpte.scene.objects import procedural as P
+from fpte.scene.objects.object_spec import ObjectSpec
+
+SPLITS: tuple[str, ...] = ("train", "test", "all")
+
+LIBRARY_SEED = 20_24
+
+# (rng, name, split) -> object; split is "train" or "test"
+_Maker = Callable[[np.random.Generator, str, str], ObjectSpec]
+
+
+def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """Uniform draw rounded to 0.1 mm (or 1e-4 of a unit) for readable parameters."""
+    return round(float(rng.uniform(lo, hi)), 4)
+
+
+def _box(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        size = (_u(rng, 0.045, 0.075), _u(rng, 0.045, 0.075), _u(rng, 0.05, 0.16))
+    else:  # slim and tall
+        size = (_u(rng, 0.040, 0.045), _u(rng, 0.040, 0.045), _u(rng, 0.17, 0.19))
+    return P.box(name, size)
+
+
+def _cylinder(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        return P.cylinder(name, _u(rng, 0.022, 0.040), _u(rng, 0.06, 0.16))
+    return P.cylinder(name, _u(rng, 0.041, 0.044), _u(rng, 0.045, 0.055))  # squat puck
+
+
+def _sphere(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        return P.sphere(name, _u(rng, 0.025, 0.038))
+    return P.sphere(name, _u(rng, 0.039, 0.042))
+
+
+def _ellipsoid(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    radii = (_u(rng, 0.035, 0.045), _u(rng, 0.030, 0.035), _u(rng, 0.020, 0.028))
+    return P.ellipsoid(name, radii)
+
+
+def _capsule(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        return P.capsule(name, _u(rng, 0.018, 0.025), _u(rng, 0.10, 0.16))
+    return P.capsule(name, _u(rng, 0.026, 0.028), _u(rng, 0.17, 0.19))
+
+
+def _superquadric(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    radii = (_u(rng, 0.025, 0.04), _u(rng, 0.025, 0.04), _u(rng, 0.025, 0.06))
+    if split == "train":
+        e1, e2 = _u(rng, 0.3, 0.7), _u(rng, 0.3, 1.0)
+    else:  # boxier profile, diamond-like cross-section
+        e1, e2 = _u(rng, 0.2, 0.3), _u(rng, 1.2, 1.8)
+    return P.superquadric(name, radii, e1, e2)
+
+
+def _mug(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        r, h = _u(rng, 0.035, 0.042), _u(rng, 0.08, 0.105)
+    else:  # narrow and tall
+        r, h = _u(rng, 0.030, 0.032), _u(rng, 0.11, 0.12)
+    return P.mug(name, r, h, _u(rng, 0.004, 0.006), handle_reach=_u(rng, 0.02, 0.03))
+
+
+def _bottle(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        r, hb = _u(rng, 0.028, 0.036), _u(rng, 0.10, 0.14)
+    else:  # slender
+        r, hb = _u(rng, 0.024, 0.026), _u(rng, 0.145, 0.15)
+    return P.bottle(name, r, hb, _u(rng, 0.011, 0.014), _u(rng, 0.025, 0.04))
+
+
+def _can(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":
+        return P.can(name, _u(rng, 0.026, 0.034), _u(rng, 0.08, 0.13))
+    return P.can(name, _u(rng, 0.036, 0.038), _u(rng, 0.055, 0.065))
+
+
+def _cup(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    rb = _u(rng, 0.024, 0.030) if split == "train" else _u(rng, 0.021, 0.023)
+    flare = _u(rng, 0.006, 0.012) if split == "train" else _u(rng, 0.016, 0.019)
+    return P.cup(name, rb, rb + flare, _u(rng, 0.08, 0.11), _u(rng, 0.0035, 0.005))
+
+
+def _bowl(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    return P.bowl(name, _u(rng, 0.022, 0.028), _u(rng, 0.042, 0.05), _u(rng, 0.04, 0.055))
+
+
+def _dumbbell(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    return P.dumbbell(
+        name, _u(rng, 0.03, 0.038), _u(rng, 0.015, 0.02), _u(rng, 0.012, 0.016), _u(rng, 0.06, 0.1)
+    )
+
+
+def _t_handle(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    base = (_u(rng, 0.09, 0.12), _u(rng, 0.045, 0.06), _u(rng, 0.018, 0.025))
+    return P.t_handle(name, base, _u(rng, 0.012, 0.016), _u(rng, 0.07, 0.1))
+
+
+def _hammer(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    head = (_u(rng, 0.03, 0.04), _u(rng, 0.08, 0.11), _u(rng, 0.035, 0.045))
+    return P.hammer(name, _u(rng, 0.13, 0.17), _u(rng, 0.011, 0.0145), head)
+
+
+def _l_stack(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    by = _u(rng, 0.045, 0.06)
+    if split == "train":
+        base = (_u(rng, 0.09, 0.12), by, _u(rng, 0.03, 0.045))
+        top = (_u(rng, 0.035, 0.045), by, _u(rng, 0.04, 0.07))
+    else:  # a narrower tower on a thinner slab
+        base = (_u(rng, 0.12, 0.13), by, _u(rng, 0.02, 0.025))
+        top = (_u(rng, 0.03, 0.034), _u(rng, 0.03, 0.04), _u(rng, 0.08, 0.1))
+    return P.l_stack(name, base, top)
+
+
+@dataclass(frozen=True)
+class _Family:
+    name: str
+    n_train: int
+    n_test: int
+    make: _Maker
+
+
+_FAMILIES: tuple[_Family, ...] = (
+    _Family("box", 5, 1, _box),
+    _Family("cylinder", 4, 1, _cylinder),
+    _Family("sphere", 2, 1, _sphere),
+    _Family("ellipsoid", 2, 0, _ellipsoid),
+    _Family("capsule", 2, 1, _capsule),
+    _Family("superquadric", 4, 2, _superquadric),
+    _Family("mug", 3, 1, _mug),
+    _Family("bottle", 3, 1, _bottle),
+    _Family("can", 2, 1, _can),
+    _Family("cup", 2, 1, _cup),
+    _Family("bowl", 0, 2, _bowl),
+    _Family("dumbbell", 2, 0, _dumbbell),
+    _Family("t_handle", 2, 0, _t_handle),
+    _Family("hammer", 0, 2, _hammer),
+    _Family("l_stack", 2, 1, _l_stack),
+)
+
+
+@cache
+def _build() -> dict[str, dict[str, ObjectSpec]]:
+    out: dict[str, dict[str, ObjectSpec]] = {"train": {}, "test": {}}
+    for fam in _FAMILIES:
+        rng = np.random.default_rng([LIBRARY_SEED, zlib.crc32(fam.name.encode())])
+        index = 0
+        for split, count in (("train", fam.n_train), ("test", fam.n_test)):
+            for _ in range(count):
+                index += 1
+                name = f"{fam.name}_{index:02d}"
+                out[split][name] = fam.make(rng, name, split)
+    return out
+
+
+def _check_split(split: str) -> None:
+    if split not in SPLITS:
+        raise SceneError(f"unknown object split {split!r}; valid splits are {', '.join(SPLITS)}")
+
+
+def object_library(split: str = "all") -> dict[str, ObjectSpec]:
+    """The built-in objects of ``split`` ('train', 'test' or 'all'), keyed and sorted by name."""
+    _check_split(split)
+    built = _build()
+    chosen = {**built["train"], **built["test"]} if split == "all" else built[split]
+    return {name: chosen[name] for name in sorted(chosen)}
+
+
+def list_objects(split: str = "all") -> list[str]:
+    """Sorted names of the built-in objects of ``split``."""
+    return list(object_library(split))
+
+
+def get_object(name: str) -> ObjectSpec:
+    """The built-in object called ``name`` (e.g. ``'mug_01'``)."""
+    lib = object_library("all")
+    if name not in lib:
+        close = difflib.get_close_matches(str(name), list(lib), n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise SceneError(
+            f"no built-in object named {name!r}{hint} (list_objects() gives all {len(lib)})"
+        )
+    return lib[name]
+
+
+def object_split(name: str) -> str:
+    """'train' or 'test': the split the built-in object ``name`` belongs to."""
+    get_object(name)
+    return "train" if name in _build()["train"] else "test"

@@ -1,0 +1,231 @@
+"""Turn user mesh files (OBJ, STL, PLY) into :class:`ObjectSpec` objects.
+
+The mesh is centred at its bounding-box centre (the body origin), optionally rescaled, and split
+into convex pieces, because MuJoCo collides with the convex hull of every mesh geom. The mass
+is ``density`` times the volume of the watertight input mesh, not of the (overlapping, larger)
+pieces.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import warnings
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import trimesh
+
+from fpte.errors import ConfigError, MeshError
+from fpte.scene.objects.object_spec import ObjectPart, ObjectSpec
+
+MESH_EXTENSIONS: tuple[str, ...] = (".obj", ".stl", ".ply")
+
+Decomposition = Literal["auto", "coacd", "hull", "none"]
+_DECOMPOSITIONS: tuple[str, ...] = ("auto", "coacd", "hull", "none")
+
+# In 'auto' mode a mesh whose volume fills more than this share of its hull is taken as convex.
+CONVEX_VOLUME_RATIO = 0.95
+# Convex pieces smaller than this share of the mesh volume are dropped (slivers upset MuJoCo).
+_MIN_PIECE_FRACTION = 1e-4
+# Below this volume (m^3) a mesh is treated as degenerate (flat, a line, a point).
+_MIN_VOLUME = 1e-10
+
+
+def _name_from_path(path: Path) -> str:
+    stem = re.sub(r"[^A-Za-z0-9_\-]", "_", path.stem)
+    return stem if re.match(r"^[A-Za-z]", stem) else f"mesh_{stem}"
+
+
+def _read_mesh(path: Path) -> trimesh.Trimesh:
+    if not path.exists():
+        raise MeshError(f"mesh file {str(path)!r} does not exist; check the path")
+    if not path.is_file():
+        raise MeshError(
+            f"{str(path)!r} is not a file; pass a mesh file, or use load_mesh_directory"
+        )
+    ext = path.suffix.lower()
+    if ext not in MESH_EXTENSIONS:
+        raise MeshError(
+            f"mesh file {str(path)!r} has unsupported extension {path.suffix!r}; "
+            f"convert it to one of {', '.join(MESH_EXTENSIONS)}"
+        )
+    if path.stat().st_size == 0:
+        raise MeshError(f"mesh file {str(path)!r} is empty (0 bytes); re-export the mesh")
+    try:
+        mesh = trimesh.load(str(path), file_type=ext[1:], force="mesh", process=True)
+    except Exception as exc:  # parsers raise anything from ValueError to IndexError
+        raise MeshError(
+            f"cannot read mesh file {str(path)!r} ({type(exc).__name__}: {exc}); check that it "
+            f"is a valid {ext[1:].upper()} file"
+        ) from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+        raise MeshError(
+            f"mesh file {str(path)!r} contains no triangles (malformed or not a "
+            f"{ext[1:].upper()} surface mesh); re-export it as a triangle mesh"
+        )
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise MeshError(f"mesh file {str(path)!r} has NaN or infinite vertex coordinates")
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0:
+        raise MeshError(f"mesh file {str(path)!r} has only degenerate (zero-area) triangles")
+    return mesh
+
+
+def _hull(mesh: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
+    with np.errstate(invalid="ignore", divide="ignore"):  # flat input divides by 0 volume
+        try:
+            hull = mesh.convex_hull
+            hull_volume = float(hull.volume)
+        except Exception as exc:  # qhull fails on flat or collinear input
+            raise MeshError(
+                f"mesh {str(path)!r} is degenerate (flat or a line: {exc}); it encloses no volume"
+            ) from exc
+    if not isinstance(hull, trimesh.Trimesh) or not hull_volume > _MIN_VOLUME:
+        raise MeshError(
+            f"mesh {str(path)!r} is degenerate: it encloses (almost) no volume; "
+            "check its units and that it is a closed solid"
+        )
+    return hull
+
+
+def _coacd_parts(
+    mesh: trimesh.Trimesh, threshold: float, max_convex_hull: int, min_volume: float
+) -> list[ObjectPart]:
+    import coacd
+
+    if hasattr(coacd, "set_log_level"):
+        coacd.set_log_level("error")
+    pieces = coacd.run_coacd(
+        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+        threshold=threshold,
+        max_convex_hull=max_convex_hull,
+    )
+    parts = []
+    for vertices, _faces in pieces:
+        try:
+            part = ObjectPart.convex_mesh(np.asarray(vertices, dtype=np.float64))
+        except MeshError:
+            continue  # a flat sliver
+        if part.volume() >= min_volume:
+            parts.append(part)
+    return parts
+
+
+def load_mesh_object(
+    path: str | os.PathLike[str],
+    *,
+    name: str | None = None,
+    density: float = 500.0,
+    target_size: float | None = None,
+    convex_decomposition: Decomposition = "auto",
+    coacd_threshold: float = 0.08,
+    max_convex_hull: int = 16,
+    friction: tuple[float, float, float] = (1.0, 0.005, 0.0001),
+    rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0),
+) -> ObjectSpec:
+    """Load an OBJ/STL/PLY file as an object (metres; body origin at the bounding-box centre).
+
+    ``target_size`` rescales the mesh so its largest extent equals it. ``convex_decomposition``
+    picks the collision shape: 'hull' (one convex hull), 'coacd' (approximate convex
+    decomposition, ``coacd_threshold`` concavity, at most ``max_convex_hull`` pieces), 'none'
+    (the mesh as one geom; MuJoCo collides with its hull) or 'auto' (the hull when the mesh fills
+    more than 95% of it, else coacd). A mesh that is not watertight falls back to its convex hull
+    with a warning, and its mass is then taken from the hull.
+    """
+    if convex_decomposition not in _DECOMPOSITIONS:
+        raise ConfigError(
+            f"convex_decomposition {convex_decomposition!r} is not one of {_DECOMPOSITIONS}"
+        )
+    if not (math.isfinite(density) and density > 0.0):
+        raise ConfigError(f"density must be > 0 kg/m^3, got {density}")
+    if target_size is not None and not (math.isfinite(target_size) and target_size > 0.0):
+        raise ConfigError(f"target_size must be > 0 m or None, got {target_size}")
+    if not (math.isfinite(coacd_threshold) and 0.0 < coacd_threshold <= 1.0):
+        raise ConfigError(f"coacd_threshold must lie in (0, 1], got {coacd_threshold}")
+    if int(max_convex_hull) < 1 and int(max_convex_hull) != -1:
+        raise ConfigError(f"max_convex_hull must be >= 1 (or -1: no limit), got {max_convex_hull}")
+
+    file = Path(path)
+    mesh = _read_mesh(file)
+    lo, hi = mesh.bounds
+    mesh.apply_translation(-(lo + hi) / 2.0)
+    extent = float(np.max(hi - lo))
+    if not extent > 0.0:
+        raise MeshError(f"mesh {str(file)!r} is degenerate: all vertices coincide")
+    if target_size is not None:
+        mesh.apply_scale(float(target_size) / extent)
+
+    hull = _hull(mesh, file)
+    mode = convex_decomposition
+    if mesh.is_watertight:
+        if mesh.volume < 0.0:
+            mesh.invert()
+        volume = float(mesh.volume)
+        if not volume > _MIN_VOLUME:
+            raise MeshError(
+                f"mesh {str(file)!r} is degenerate: its closed surface encloses volume "
+                f"{volume:.3g} m^3; check its units and face orientation"
+            )
+    else:
+        warnings.warn(
+            f"mesh {str(file)!r} is not watertight; using its convex hull for collision and mass "
+            "(repair the mesh to keep concavities)",
+            UserWarning,
+            stacklevel=2,
+        )
+        volume = float(hull.volume)
+        mode = "hull"
+
+    if mode == "auto":
+        mode = "hull" if volume / float(hull.volume) > CONVEX_VOLUME_RATIO else "coacd"
+
+    parts: list[ObjectPart] = []
+    if mode == "coacd":
+        parts = _coacd_parts(
+            mesh, coacd_threshold, int(max_convex_hull), _MIN_PIECE_FRACTION * volume
+        )
+    elif mode == "none":
+        parts = [ObjectPart.mesh(mesh.vertices, mesh.faces)]
+    if not parts:  # 'hull', or coacd found nothing usable
+        parts = [ObjectPart.convex_mesh(hull.vertices)]
+
+    return ObjectSpec(
+        name=_name_from_path(file) if name is None else name,
+        parts=tuple(parts),
+        density=float(density),
+        explicit_mass=float(density) * volume,
+        friction=friction,
+        rgba=rgba,
+    )
+
+
+def load_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> dict[str, ObjectSpec]:
+    """Load every OBJ/STL/PLY file directly in ``directory``, keyed by object name.
+
+    Names come from file stems; files sharing a stem (``a.obj``, ``a.stl``) are named
+    ``a_obj``, ``a_stl``. Keyword arguments go to :func:`load_mesh_object` (except ``name``).
+    """
+    if "name" in kwargs:
+        raise ConfigError("load_mesh_directory names objects after their files; drop 'name'")
+    folder = Path(directory)
+    if not folder.is_dir():
+        raise MeshError(f"mesh directory {str(folder)!r} does not exist or is not a directory")
+    files = sorted(
+        p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS
+    )
+    if not files:
+        raise MeshError(
+            f"mesh directory {str(folder)!r} holds no {', '.join(MESH_EXTENSIONS)} files"
+        )
+    stems = [_name_from_path(p) for p in files]
+    out: dict[str, ObjectSpec] = {}
+    for file, stem in zip(files, stems, strict=True):
+        name = stem if stems.count(stem) == 1 else f"{stem}_{file.suffix.lower()[1:]}"
+        if name in out:
+            raise MeshError(f"two files in {str(folder)!r} map to the object name {name!r}")
+        out[name] = load_mesh_object(file, name=name, **kwargs)
+    return out

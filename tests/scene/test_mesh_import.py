@@ -1,0 +1,208 @@
+"""Mesh import: convex decomposition, mass from the true volume, rescaling, errors, physics."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from fpte.errors import ConfigError, MeshError
+from fpte.scene.objects import ObjectSpec, load_mesh_directory, load_mesh_object
+
+TABLE_TOP = 0.7
+DENSITY = 600.0
+
+
+def l_prism(a: float = 0.08, b: float = 0.08, t: float = 0.03, depth: float = 0.04):
+    """A watertight L-shaped prism: an L in the x-z plane (a long foot, b tall) extruded along y."""
+    poly = np.array([[0, 0], [a, 0], [a, t], [t, t], [t, b], [0, b]], dtype=float)
+    n = len(poly)
+    front = np.c_[poly[:, 0], np.zeros(n), poly[:, 1]]
+    vertices = np.concatenate([front, front + [0.0, depth, 0.0]])
+    faces = []
+    for i, j, k in ((0, 1, 2), (0, 2, 3), (0, 3, 4), (0, 4, 5)):
+        faces += [(i, j, k), (n + i, n + k, n + j)]
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [(i, n + i, j), (j, n + i, n + j)]
+    mesh = trimesh.Trimesh(vertices, np.array(faces))
+    if mesh.volume < 0:
+        mesh.invert()
+    assert mesh.is_watertight
+    return mesh
+
+
+@pytest.fixture(scope="module")
+def mesh_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("meshes")
+    ell = l_prism()
+    ell.export(d / "ell.obj")
+    ell.export(d / "ell.stl")
+    torus = trimesh.creation.torus(
+        major_radius=0.03, minor_radius=0.012, major_sections=24, minor_sections=12
+    )
+    torus.export(d / "torus.ply")
+    trimesh.creation.box((0.05, 0.06, 0.07)).export(d / "block.obj")
+    return d
+
+
+@pytest.fixture(scope="module")
+def ell_coacd(mesh_dir: Path) -> ObjectSpec:
+    return load_mesh_object(mesh_dir / "ell.obj", density=DENSITY, convex_decomposition="coacd")
+
+
+@pytest.fixture(scope="module")
+def torus_auto(mesh_dir: Path) -> ObjectSpec:
+    return load_mesh_object(mesh_dir / "torus.ply", density=DENSITY)
+
+
+def _compiled_mass(obj: ObjectSpec) -> float:
+    spec = mujoco.MjSpec()
+    obj.add_to_spec(spec, obj.name, (0.0, 0.0, 1.0))
+    model = spec.compile()
+    return float(model.body_mass[model.body(obj.name).id])
+
+
+def test_nonconvex_mesh_is_split_and_mass_uses_true_volume(
+    mesh_dir: Path, ell_coacd: ObjectSpec
+) -> None:
+    true_volume = l_prism().volume
+    assert len(ell_coacd.parts) > 1 and all(p.kind == "mesh" for p in ell_coacd.parts)
+    assert ell_coacd.name == "ell"
+    assert ell_coacd.mass() == pytest.approx(DENSITY * true_volume, rel=0.01)
+    assert _compiled_mass(ell_coacd) == pytest.approx(DENSITY * true_volume, rel=0.01)
+    # the pieces cover the L but not its concave corner: much less than the hull's volume
+    hull_volume = l_prism().convex_hull.volume
+    assert sum(p.volume() for p in ell_coacd.parts) < 0.8 * hull_volume
+    np.testing.assert_allclose(ell_coacd.extents(), (0.08, 0.04, 0.08), atol=1e-3)
+    lo, hi = ell_coacd.aabb_local()
+    np.testing.assert_allclose(lo + hi, 0.0, atol=1e-3)  # centred on its bounding box
+
+
+def test_auto_mode_picks_hull_for_convex_and_coacd_for_nonconvex(
+    mesh_dir: Path, torus_auto: ObjectSpec
+) -> None:
+    block = load_mesh_object(mesh_dir / "block.obj", density=DENSITY)
+    assert len(block.parts) == 1
+    assert block.mass() == pytest.approx(DENSITY * 0.05 * 0.06 * 0.07, rel=1e-6)
+    assert len(torus_auto.parts) > 1
+    torus = trimesh.load_mesh(mesh_dir / "torus.ply")
+    assert isinstance(torus, trimesh.Trimesh)
+    assert torus_auto.mass() == pytest.approx(DENSITY * torus.volume, rel=0.01)
+
+
+def test_hull_and_none_modes_keep_one_part_and_true_mass(mesh_dir: Path) -> None:
+    true_volume = l_prism().volume
+    for mode in ("hull", "none"):
+        obj = load_mesh_object(mesh_dir / "ell.stl", density=DENSITY, convex_decomposition=mode)
+        assert len(obj.parts) == 1, mode
+        assert _compiled_mass(obj) == pytest.approx(DENSITY * true_volume, rel=0.01), mode
+
+
+def test_rescale_sets_largest_extent(mesh_dir: Path) -> None:
+    for target in (0.05, 0.12):
+        obj = load_mesh_object(
+            mesh_dir / "ell.obj", target_size=target, convex_decomposition="hull"
+        )
+        assert float(np.max(obj.extents())) == pytest.approx(target, abs=1e-6)
+        scale = target / 0.08
+        assert obj.mass() == pytest.approx(500.0 * l_prism().volume * scale**3, rel=1e-6)
+
+
+def test_non_watertight_mesh_falls_back_to_hull_with_warning(tmp_path: Path) -> None:
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])  # one side missing
+    open_box.export(tmp_path / "open.stl")
+    with pytest.warns(UserWarning, match="not watertight"):
+        obj = load_mesh_object(tmp_path / "open.stl", convex_decomposition="coacd")
+    assert len(obj.parts) == 1
+    assert obj.mass() == pytest.approx(500.0 * 0.05**3, rel=1e-6)
+
+
+def test_load_mesh_directory_names_objects_after_files(mesh_dir: Path) -> None:
+    objs = load_mesh_directory(mesh_dir, convex_decomposition="hull", density=DENSITY)
+    assert sorted(objs) == ["block", "ell_obj", "ell_stl", "torus"]
+    assert all(obj.name == key for key, obj in objs.items())
+    with pytest.raises(ConfigError):
+        load_mesh_directory(mesh_dir, name="x")
+
+
+def test_imported_meshes_rest_on_the_table(ell_coacd: ObjectSpec, torus_auto: ObjectSpec) -> None:
+    spec = mujoco.MjSpec()
+    spec.option.timestep = 0.002
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.6, 0.3, 0.02],
+        pos=[0.0, 0.0, TABLE_TOP - 0.02],
+        friction=[1.0, 0.005, 0.0001],
+    )
+    starts = {}
+    for x, obj in ((-0.25, ell_coacd), (0.25, torus_auto)):
+        starts[obj.name] = np.array([x, 0.0, TABLE_TOP + obj.resting_height() + 0.001])
+        obj.add_to_spec(spec, obj.name, starts[obj.name])
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    for _ in range(1000):
+        mujoco.mj_step(model, data)
+    assert np.all(np.isfinite(data.qpos))
+    for name, start in starts.items():
+        pos = data.xpos[model.body(name).id]
+        assert np.linalg.norm(pos - start) < 0.01, name
+        assert abs(pos[2] - (start[2] - 0.001)) < 0.0015, name
+        tilt = 2.0 * math.acos(min(1.0, abs(float(data.xquat[model.body(name).id][0]))))
+        assert tilt < math.radians(3.0), name
+
+
+# ----------------------------------------------------------------------------- errors
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(MeshError, match=r"nope\.obj.*does not exist"):
+        load_mesh_object(tmp_path / "nope.obj")
+    with pytest.raises(MeshError, match="not a directory"):
+        load_mesh_directory(tmp_path / "nowhere")
+
+
+def test_unsupported_extension(tmp_path: Path) -> None:
+    path = tmp_path / "model.fbx"
+    path.write_text("v 0 0 0\n")
+    with pytest.raises(MeshError, match=r"model\.fbx.*\.obj, \.stl, \.ply"):
+        load_mesh_object(path)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply"])
+def test_garbage_content(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"junk{suffix}"
+    path.write_bytes(b"this is not a mesh\n\x00\x01\x02 garbage garbage garbage garbage\n" * 4)
+    with pytest.raises(MeshError, match=rf"junk\{suffix}"):
+        load_mesh_object(path)
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".stl"])
+def test_empty_file(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"empty{suffix}"
+    path.write_bytes(b"")
+    with pytest.raises(MeshError, match="empty"):
+        load_mesh_object(path)
+
+
+def test_degenerate_flat_mesh(tmp_path: Path) -> None:
+    path = tmp_path / "flat.obj"
+    path.write_text("v 0 0 0\nv 0.1 0 0\nv 0 0.1 0\nv 0.1 0.1 0\nf 1 2 3\nf 2 4 3\n")
+    with pytest.raises(MeshError, match=r"flat\.obj.*degenerate"):
+        load_mesh_object(path)
+
+
+def test_empty_directory_and_bad_options(tmp_path: Path, mesh_dir: Path) -> None:
+    with pytest.raises(MeshError, match="holds no"):
+        load_mesh_directory(tmp_path)
+    with pytest.raises(ConfigError):
+        load_mesh_object(mesh_dir / "block.obj", convex_decomposition="vhacd")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        load_mesh_object(mesh_dir / "block.obj", target_size=-1.0)
