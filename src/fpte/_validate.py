@@ -23,7 +23,7 @@ def as_array(
     A leading ``...`` is not supported on purpose: callers state every dimension they accept.
     """
     try:
-        arr = np.asarray(x, dtype=dtype)
+        arr: np.ndarray = np.asarray(x, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"{name}: cannot convert to a {dtype.__name__} array ({exc})") from exc
     if arr.ndim != len(shape) or any(

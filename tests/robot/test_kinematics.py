@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from fpte.errors import ShapeError, NonFiniteError
+from fpte.errors import NonFiniteError, ShapeError
 from fpte.robot import BatchKinematics, RobotModel
 
 

@@ -41,7 +41,11 @@ def _pose_error(T_cur: np.ndarray, T_goal: np.ndarray) -> tuple[np.ndarray, np.n
     cos = np.clip((np.trace(R_err, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
     angle = np.arccos(cos)
     axis = np.stack(
-        [R_err[:, 2, 1] - R_err[:, 1, 2], R_err[:, 0, 2] - R_err[:, 2, 0], R_err[:, 1, 0] - R_err[:, 0, 1]],
+        [
+            R_err[:, 2, 1] - R_err[:, 1, 2],
+            R_err[:, 0, 2] - R_err[:, 2, 0],
+            R_err[:, 1, 0] - R_err[:, 0, 1],
+        ],
         axis=1,
     )
     s = np.sin(angle)
@@ -83,7 +87,7 @@ def solve_palm_ik(
     if q_seed is not None:
         q[:, 0, :A] = np.broadcast_to(np.asarray(q_seed, dtype=float)[..., :A], (K, A))
     q[:, :, A:] = th[:, None, :]
-    q = q.reshape(K * S, J)
+    q = q.reshape(K * S, J)  # type: ignore[assignment]
     Tg_rep = np.repeat(Tg, S, axis=0)
     w = np.array([1, 1, 1, cfg.rotation_weight, cfg.rotation_weight, cfg.rotation_weight])
     lam2 = cfg.damping**2

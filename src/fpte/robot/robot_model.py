@@ -14,7 +14,6 @@ import mujoco
 import numpy as np
 
 from fpte.errors import JointLimitError, RobotModelError, ShapeError
-from fpte.robot.self_collision import structural_contact_pairs
 from fpte.robot.lbr4_allegro import (
     ARM_JOINTS,
     FINGERTIP_SITES,
@@ -23,6 +22,7 @@ from fpte.robot.lbr4_allegro import (
     Lbr4AllegroConfig,
     lbr4_allegro_mjcf,
 )
+from fpte.robot.self_collision import structural_contact_pairs
 
 
 @dataclass(frozen=True)
@@ -168,9 +168,9 @@ class RobotModel:
                 continue  # the fixed base never moves; the world model handles it
             bname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)
             pos = m.geom_pos[g]
-            rot = np.empty(9)
-            mujoco.mju_quat2Mat(rot, m.geom_quat[g])
-            rot = rot.reshape(3, 3)
+            rot9 = np.empty(9)
+            mujoco.mju_quat2Mat(rot9, m.geom_quat[g])
+            rot = rot9.reshape(3, 3)
             size = m.geom_size[g]
             t = int(m.geom_type[g])
             local: list[tuple[np.ndarray, float]] = []
@@ -184,7 +184,9 @@ class RobotModel:
             elif t == int(mujoco.mjtGeom.mjGEOM_BOX):
                 r = float(np.min(size))
                 counts = [max(1, int(np.ceil((s - r) / (self.sphere_spacing * r))) + 1) for s in size]
-                axes = [np.linspace(-(s - r), s - r, c) if c > 1 else np.zeros(1) for s, c in zip(size, counts)]
+                axes = [
+                    np.linspace(-(s - r), s - r, c) if c > 1 else np.zeros(1) for s, c in zip(size, counts, strict=True)
+                ]
                 for x in axes[0]:
                     for y in axes[1]:
                         for z in axes[2]:
@@ -198,10 +200,10 @@ class RobotModel:
                 bodies.append(bname)
                 centers.append(pos + rot @ c)
                 radii.append(r)
-        for bname, c, r in self._extra_spheres:
+        for bname, c_extra, r_extra in self._extra_spheres:
             bodies.append(bname)
-            centers.append(np.asarray(c, dtype=float))
-            radii.append(r)
+            centers.append(np.asarray(c_extra, dtype=float))
+            radii.append(r_extra)
         return CollisionSpheres(tuple(bodies), np.array(centers), np.array(radii))
 
     # ---------------------------------------------------------------- factories

@@ -69,7 +69,17 @@ class DepthCamera:
         geomid = np.full(n, -1, dtype=np.int32)
         dist = np.full(n, -1.0)
         mujoco.mj_multiRay(
-            m, d, T[:3, 3].copy(), vec.flatten(), None, True, -1, geomid, dist, None, n,
+            m,
+            d,
+            T[:3, 3].copy(),
+            vec.flatten(),
+            None,
+            True,
+            -1,
+            geomid,
+            dist,
+            None,
+            n,
             float(self.scene.config.camera.max_range),
         )
         hit = dist >= 0

@@ -103,9 +103,7 @@ def _look_at_quat(pos: np.ndarray, lookat: np.ndarray) -> np.ndarray:
     return q
 
 
-def _add_contact_sensor(
-    spec: mujoco.MjSpec, name: str, subtree: str, body: str, with_dist: bool
-) -> None:
+def _add_contact_sensor(spec: mujoco.MjSpec, name: str, subtree: str, body: str, with_dist: bool) -> None:
     # intprm = [data bits (1 = found, 8 = dist), reduce (1 = mindist), num]
     spec.add_sensor(
         name=name,
@@ -154,9 +152,7 @@ def build_scene(
     # lighting and floor
     spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
     wb.add_light(pos=[0.6, 0.0, 3.0], dir=[0, 0, -1], diffuse=[0.6, 0.6, 0.6], castshadow=False)
-    wb.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], rgba=[0.85, 0.85, 0.82, 1]
-    )
+    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], rgba=[0.85, 0.85, 0.82, 1])
     # pedestal under the robot base: static, touches nothing that moves
     if base_xyz[2] > 0.01:
         wb.add_geom(
@@ -184,7 +180,11 @@ def build_scene(
         table.add_geom(
             name=f"table_leg{k}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[sx * (t.size_xy[0] / 2 - 0.03), sy * (t.size_xy[1] / 2 - 0.03), -t.thickness - leg_h / 2],
+            pos=[
+                sx * (t.size_xy[0] / 2 - 0.03),
+                sy * (t.size_xy[1] / 2 - 0.03),
+                -t.thickness - leg_h / 2,
+            ],
             size=[0.025, 0.025, leg_h / 2],
             rgba=[0.45, 0.36, 0.27, 1],
         )
@@ -235,8 +235,10 @@ def build_scene(
                     "use fewer objects or a larger PlacementConfig"
                 )
         _check_on_table(cfg, pl.name, xy, radius)
-        yaw = pl.yaw if pl.yaw is not None else (
-            float(rng.uniform(-np.pi, np.pi)) if cfg.placement.random_yaw else 0.0
+        yaw = (
+            pl.yaw
+            if pl.yaw is not None
+            else (float(rng.uniform(-np.pi, np.pi)) if cfg.placement.random_yaw else 0.0)
         )
         z = t.height + float(ospec.resting_height()) + 1e-3
         ospec.add_to_spec(spec, object_body(i), np.array([xy[0], xy[1], z]), _yaw_quat(yaw))
@@ -292,9 +294,7 @@ def _finish(
     obstacle_geoms = np.flatnonzero(geom_body == bid(OBSTACLE_BODY))
     obj_ids = np.array([bid(object_body(i)) for i in range(len(specs))], dtype=int)
     obj_geoms = tuple(np.flatnonzero(geom_body == b) for b in obj_ids)
-    obj_qadr = np.array(
-        [model.jnt_qposadr[model.body_jntadr[b]] for b in obj_ids], dtype=int
-    )
+    obj_qadr = np.array([model.jnt_qposadr[model.body_jntadr[b]] for b in obj_ids], dtype=int)
     sensor_adr = {
         mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, s): int(model.sensor_adr[s])
         for s in range(model.nsensor)

@@ -94,7 +94,11 @@ def shelf_obstacles(
     z0 = table.height
     return (
         BoxObstacle("shelf_top", (cx, cy, z0 + dz + board / 2), (dx / 2 + board, dy / 2 + board, board / 2)),
-        BoxObstacle("shelf_back", (cx + dx / 2 + board / 2, cy, z0 + dz / 2), (board / 2, dy / 2 + board, dz / 2)),
+        BoxObstacle(
+            "shelf_back",
+            (cx + dx / 2 + board / 2, cy, z0 + dz / 2),
+            (board / 2, dy / 2 + board, dz / 2),
+        ),
         BoxObstacle("shelf_left", (cx, cy + dy / 2 + board / 2, z0 + dz / 2), (dx / 2, board / 2, dz / 2)),
         BoxObstacle("shelf_right", (cx, cy - dy / 2 - board / 2, z0 + dz / 2), (dx / 2, board / 2, dz / 2)),
     )

@@ -77,16 +77,20 @@ def _check_trajectories(scene: Scene, qs: np.ndarray, thetas_grasp: np.ndarray) 
     if qs.ndim != 3 or qs.shape[2] != J or qs.shape[1] < 1:
         raise TrajectoryError(f"trajectories must be [K, T, J={J}] with T >= 1, got {qs.shape}")
     if thetas_grasp.shape != (qs.shape[0], H):
-        raise TrajectoryError(
-            f"thetas_grasp must be [K={qs.shape[0]}, H={H}], got {thetas_grasp.shape}"
-        )
+        raise TrajectoryError(f"thetas_grasp must be [K={qs.shape[0]}, H={H}], got {thetas_grasp.shape}")
     if not np.all(np.isfinite(qs)) or not np.all(np.isfinite(thetas_grasp)):
         raise TrajectoryError("trajectories and thetas_grasp must be finite (found NaN or inf)")
     try:
         scene.robot.check_configuration(qs, "trajectory")
         lo, hi = scene.robot.joint_limits
         scene.robot.check_configuration(
-            np.concatenate([np.broadcast_to(lo[: scene.robot.n_arm], (len(qs), scene.robot.n_arm)), thetas_grasp], 1),
+            np.concatenate(
+                [
+                    np.broadcast_to(lo[: scene.robot.n_arm], (len(qs), scene.robot.n_arm)),
+                    thetas_grasp,
+                ],
+                1,
+            ),
             "thetas_grasp",
         )
     except (JointLimitError, ShapeError) as exc:
@@ -154,6 +158,10 @@ class GraspExecutor:
         gain[:] = sc.model.actuator_gainprm
         bias[:] = sc.model.actuator_biasprm
         q0 = sc.qpos_init if qpos_start is None else np.asarray(qpos_start, dtype=float)
+        if q0.shape != (sc.model.nq,) or not np.all(np.isfinite(q0)):
+            raise TrajectoryError(
+                f"qpos_start must be a finite [nq={sc.model.nq}] scene state, got shape {q0.shape}"
+            )
         qpos[:] = q0
         qpos[:, sc.robot_qadr] = qs[:, 0]
         qvel[:] = 0.0

@@ -1,0 +1,40 @@
+"""The `fpte` command: one thin sub-command per verb; the logic lives in the library."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from fpte.errors import FpteError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from fpte.cli import bench, demo, scene
+
+    p = argparse.ArgumentParser(prog="fpte", description="First Plan, Then Evaluate — grasping in MuJoCo")
+    sub = p.add_subparsers(dest="command", required=True)
+    demo.add_parser(sub)
+    scene.add_parser(sub)
+    bench.add_parser(sub)
+    try:
+        from fpte.cli import data  # noqa: F401
+
+        data.add_parser(sub)
+    except ImportError:
+        pass
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FpteError as exc:
+        print(f"fpte {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

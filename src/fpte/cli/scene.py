@@ -1,0 +1,58 @@
+"""`fpte scene --out DIR`: pictures of the scene and the observed cloud."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("scene", help="render the scene and the observed point cloud to PNGs")
+    p.add_argument("--out", default="fpte-scene")
+    p.add_argument("--objects", default="box_01", help="comma-separated object names")
+    p.add_argument("--mesh-dir", default=None, help="also load OBJ/STL/PLY meshes from here")
+    p.add_argument("--shelf", action="store_true", help="add the shelf obstacle preset")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--list", action="store_true", help="list the built-in objects and exit")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fpte.scene.camera import DepthCamera
+    from fpte.scene.objects import list_objects, load_mesh_directory
+    from fpte.scene.render import camera_view, depth_to_png, render_rgb, save_png
+    from fpte.scene.scene import build_scene
+    from fpte.scene.scene_config import ObjectPlacement, SceneConfig, TableConfig, shelf_obstacles
+
+    if args.list:
+        for split in ("train", "test"):
+            print(f"{split}: {' '.join(list_objects(split))}")
+        return 0
+    user = load_mesh_directory(args.mesh_dir) if args.mesh_dir else None
+    names = [n for n in args.objects.split(",") if n]
+    obstacles = shelf_obstacles(TableConfig(), inner_size=(0.4, 0.6, 0.4)) if args.shelf else ()
+    cfg = SceneConfig(objects=tuple(ObjectPlacement(n) for n in names), obstacles=obstacles, seed=args.seed)
+    scene = build_scene(cfg, user_objects=user)
+    d = scene.new_data()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    obs = DepthCamera(scene).observe(d, rng=np.random.default_rng(args.seed))
+    save_png(render_rgb(scene, d), out / "scene.png")
+    save_png(render_rgb(scene, d, points=obs.points_world), out / "scene_with_cloud.png")
+    save_png(camera_view(scene, d), out / "camera_rgb.png")
+    depth_to_png(obs.depth, out / "camera_depth.png")
+    # the cloud alone, seen from the side
+    save_png(
+        render_rgb(
+            scene,
+            d,
+            points=obs.points_world,
+            view=(0.5, 160.0, -20.0),
+            lookat=tuple(obs.points_world.mean(0)),
+        ),
+        out / "cloud_closeup.png",
+    )
+    print(f"wrote {out}/scene.png, scene_with_cloud.png, camera_rgb.png, camera_depth.png, cloud_closeup.png")
+    return 0

@@ -1,0 +1,109 @@
+"""Grasp execution in physics: outcomes a wrong implementation would get wrong."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fpte.errors import FpteError, TrajectoryError
+from fpte.grasp.scripted import scripted_top_down
+from fpte.robot import BatchKinematics
+from fpte.scene.scene import Scene, build_scene
+from fpte.scene.scene_config import ObjectPlacement, SceneConfig
+from fpte.sim.execution import GraspExecutor, smoothstep_cubic
+
+
+@pytest.fixture(scope="module")
+def scene() -> Scene:
+    return build_scene(SceneConfig(objects=(ObjectPlacement("box_01", xy=(0.62, 0.0), yaw=0.0),)))
+
+
+@pytest.fixture(scope="module")
+def kin(scene: Scene) -> BatchKinematics:
+    return BatchKinematics(scene.robot, scene.T_world_base)
+
+
+def _center(scene: Scene) -> np.ndarray:
+    return scene.new_data().xpos[scene.object_body_ids[0]].copy()
+
+
+def test_top_down_grasp_lifts_and_closing_above_fails(scene: Scene, kin: BatchKinematics) -> None:
+    c = _center(scene)
+    good = scripted_top_down(kin, scene.robot.q_home, c)
+    high = scripted_top_down(kin, scene.robot.q_home, c, height_offset=0.05)
+    res = GraspExecutor(scene).execute(
+        np.stack([good.trajectory, high.trajectory]),
+        good.traj_dt,
+        np.stack([good.theta_grasp, high.theta_grasp]),
+    )
+    assert not res.diverged.any()
+    assert res.success.tolist() == [True, False]
+    assert res.object_rise[0] >= 0.10  # lifted at least 10 cm and held
+    assert res.object_in_hand[0]
+    assert abs(res.object_rise[1]) < 0.01  # closing in the air leaves the box on the table
+    assert not res.object_in_hand[1]
+    assert not res.unintended_contact.any()
+    assert res.tracking_error.max() < 0.02
+
+
+def test_arm_driven_through_object_is_unintended_contact(scene: Scene, kin: BatchKinematics) -> None:
+    c = _center(scene)
+    # pre-grasp 7 cm too low: the hand comes down onto the box before the fingers close
+    low = scripted_top_down(kin, scene.robot.q_home, c, height_offset=-0.07)
+    res = GraspExecutor(scene).execute(low.trajectory[None], low.traj_dt, low.theta_grasp[None])
+    assert res.unintended_contact[0]
+    assert res.max_penetration[0] > 0.0
+    assert not res.diverged[0]
+
+
+def test_diverged_simulation_is_reported_not_success(scene: Scene, kin: BatchKinematics) -> None:
+    model = copy.copy(scene.model)
+    model.opt.gravity[:] = (1e6, 0.0, 0.0)  # an absurd force field: the object shoots away
+    bad = dataclasses.replace(scene, model=model)
+    c = _center(scene)
+    g = scripted_top_down(kin, scene.robot.q_home, c)
+    res = GraspExecutor(bad).execute(g.trajectory[None], g.traj_dt, g.theta_grasp[None])
+    assert res.diverged[0]
+    assert not res.success[0]
+    assert np.isnan(res.object_rise[0])
+    assert res.diverged_reason[0]
+    q0 = scene.qpos_init.copy()
+    q0[scene.object_qadr[0] + 3] = np.nan
+    with pytest.raises(TrajectoryError, match="qpos_start"):
+        GraspExecutor(scene).execute(g.trajectory[None], g.traj_dt, g.theta_grasp[None], qpos_start=q0)
+
+
+def test_cubic_close_spline() -> None:
+    s = np.linspace(0, 1, 11)
+    y = smoothstep_cubic(s)
+    assert y[0] == 0.0 and y[-1] == 1.0
+    assert np.all(np.diff(y) >= 0)
+    np.testing.assert_allclose(smoothstep_cubic(np.array([0.5])), [0.5])
+    # zero end slopes
+    h = 1e-6
+    assert abs(smoothstep_cubic(np.array([h]))[0] / h) < 1e-5
+
+
+def test_bad_trajectories(scene: Scene) -> None:
+    ex = GraspExecutor(scene)
+    J, H = scene.robot.n_joints, scene.robot.n_hand
+    q = np.tile(scene.robot.q_home, (1, 5, 1))
+    th = np.tile(scene.robot.theta_open, (1, 1))
+    with pytest.raises(TrajectoryError, match=r"\[K, T, J"):
+        ex.execute(q[:, :, :-1], 0.1, th)
+    with pytest.raises(TrajectoryError, match="thetas_grasp"):
+        ex.execute(q, 0.1, th[:, :-1])
+    q_nan = q.copy()
+    q_nan[0, 2, 3] = np.nan
+    with pytest.raises(TrajectoryError, match="finite"):
+        ex.execute(q_nan, 0.1, th)
+    q_lim = q.copy()
+    q_lim[0, 3, 1] = 3.0  # beyond +-120 degrees
+    with pytest.raises(TrajectoryError, match="outside"):
+        ex.execute(q_lim, 0.1, th)
+    with pytest.raises(FpteError):
+        ex.execute(q, -1.0, th)
+    assert J == q.shape[2] and H == th.shape[1]
