@@ -116,9 +116,7 @@ def test_load_errors(tmp_path: Path) -> None:
     # Points that do not match the stored config.
     bps = BasisPointSet.from_config(SMALL)
     tampered = tmp_path / "tampered.npz"
-    np.savez(
-        tampered, points=bps.points + 1e-3, n_points=256, radius=0.15, seed=3, format_version=1
-    )
+    np.savez(tampered, points=bps.points + 1e-3, n_points=256, radius=0.15, seed=3, format_version=1)
     with pytest.raises(DataError, match="do not match"):
         BasisPointSet.load(tampered)
     incomplete = tmp_path / "incomplete.npz"

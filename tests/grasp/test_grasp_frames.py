@@ -110,9 +110,7 @@ def test_transform_points_matches_homogeneous_product(batch: tuple[int, ...]) ->
     ref = np.einsum("...ij,...nj->...ni", T_a_b, homo)[..., :3]
     np.testing.assert_allclose(pts_a, ref, atol=1e-12)
     # Transforming back with the inverse recovers the points; distances are preserved.
-    np.testing.assert_allclose(
-        F.transform_points(F.invert_transform(T_a_b), pts_a), pts_b, atol=1e-12
-    )
+    np.testing.assert_allclose(F.transform_points(F.invert_transform(T_a_b), pts_a), pts_b, atol=1e-12)
     d_b = np.linalg.norm(pts_b[..., 0, :] - pts_b[..., 1, :], axis=-1)
     d_a = np.linalg.norm(pts_a[..., 0, :] - pts_a[..., 1, :], axis=-1)
     np.testing.assert_allclose(d_a, d_b, atol=1e-12)

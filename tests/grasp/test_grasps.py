@@ -18,9 +18,7 @@ def random_poses(rng: np.random.Generator, k: int) -> np.ndarray:
 
 
 def random_grasps(rng: np.random.Generator, k: int = 7, h: int = H) -> Grasps:
-    return Grasps.create(
-        random_poses(rng, k), rng.uniform(-0.5, 1.5, (k, h)), rng.uniform(-0.5, 1.5, (k, h))
-    )
+    return Grasps.create(random_poses(rng, k), rng.uniform(-0.5, 1.5, (k, h)), rng.uniform(-0.5, 1.5, (k, h)))
 
 
 def assert_grasps_equal(a: Grasps, b: Grasps, atol: float = 0.0) -> None:
@@ -72,9 +70,7 @@ def test_from_vector_orthonormalizes_raw_model_output() -> None:
     v = rng.standard_normal((5, 9 + 2 * H))
     g = Grasps.from_vector(v, H)
     R = g.Ts_object_hand[:, :3, :3]
-    np.testing.assert_allclose(
-        np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-12
-    )
+    np.testing.assert_allclose(np.swapaxes(R, 1, 2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
     with pytest.raises(ShapeError, match="expected shape"):
         Grasps.from_vector(v, H - 1)

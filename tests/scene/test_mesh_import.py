@@ -67,9 +67,7 @@ def _compiled_mass(obj: ObjectSpec) -> float:
     return float(model.body_mass[model.body(obj.name).id])
 
 
-def test_nonconvex_mesh_is_split_and_mass_uses_true_volume(
-    mesh_dir: Path, ell_coacd: ObjectSpec
-) -> None:
+def test_nonconvex_mesh_is_split_and_mass_uses_true_volume(mesh_dir: Path, ell_coacd: ObjectSpec) -> None:
     true_volume = l_prism().volume
     assert len(ell_coacd.parts) > 1 and all(p.kind == "mesh" for p in ell_coacd.parts)
     assert ell_coacd.name == "ell"
@@ -105,9 +103,7 @@ def test_hull_and_none_modes_keep_one_part_and_true_mass(mesh_dir: Path) -> None
 
 def test_rescale_sets_largest_extent(mesh_dir: Path) -> None:
     for target in (0.05, 0.12):
-        obj = load_mesh_object(
-            mesh_dir / "ell.obj", target_size=target, convex_decomposition="hull"
-        )
+        obj = load_mesh_object(mesh_dir / "ell.obj", target_size=target, convex_decomposition="hull")
         assert float(np.max(obj.extents())) == pytest.approx(target, abs=1e-6)
         scale = target / 0.08
         assert obj.mass() == pytest.approx(500.0 * l_prism().volume * scale**3, rel=1e-6)

@@ -38,9 +38,7 @@ def _sphere_grid(n_lat: int = 180, n_lon: int = 360) -> np.ndarray:
     lat = np.linspace(-math.pi / 2, math.pi / 2, n_lat)
     lon = np.linspace(0, 2 * math.pi, n_lon, endpoint=False)
     la, lo = np.meshgrid(lat, lon, indexing="ij")
-    return np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], -1).reshape(
-        -1, 3
-    )
+    return np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], -1).reshape(-1, 3)
 
 
 def _surface_samples(part: ObjectPart) -> np.ndarray:
@@ -73,12 +71,8 @@ def _random_parts(rng: np.random.Generator) -> list[ObjectPart]:
             ObjectPart.box(rng.uniform(0.005, 0.04, 3), p, q),
             ObjectPart.sphere(float(rng.uniform(0.005, 0.04)), p),
             ObjectPart.ellipsoid(rng.uniform(0.005, 0.04, 3), p, q),
-            ObjectPart.cylinder(
-                float(rng.uniform(0.005, 0.04)), float(rng.uniform(0.005, 0.04)), p, q
-            ),
-            ObjectPart.capsule(
-                float(rng.uniform(0.005, 0.04)), float(rng.uniform(0.005, 0.04)), p, q
-            ),
+            ObjectPart.cylinder(float(rng.uniform(0.005, 0.04)), float(rng.uniform(0.005, 0.04)), p, q),
+            ObjectPart.capsule(float(rng.uniform(0.005, 0.04)), float(rng.uniform(0.005, 0.04)), p, q),
             ObjectPart.convex_mesh(rng.normal(size=(40, 3)) * 0.02, p, q),
         ]
     return out

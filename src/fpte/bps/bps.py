@@ -138,18 +138,14 @@ class BasisPointSet:
             with np.load(p, allow_pickle=False) as data:
                 fields = {k: np.asarray(data[k]) for k in data.files}
         except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-            raise DataError(
-                f"BPS file {p} is corrupt or not an .npz written by fpte ({exc})"
-            ) from exc
+            raise DataError(f"BPS file {p} is corrupt or not an .npz written by fpte ({exc})") from exc
         needed = ("points", "n_points", "radius", "seed", "format_version")
         missing = [k for k in needed if k not in fields]
         if missing:
             raise DataError(f"BPS file {p} lacks fields {missing}; re-create it with save()")
         version = int(fields["format_version"])
         if version != _FORMAT_VERSION:
-            raise DataError(
-                f"BPS file {p} has format version {version}, this fpte reads {_FORMAT_VERSION}"
-            )
+            raise DataError(f"BPS file {p} has format version {version}, this fpte reads {_FORMAT_VERSION}")
         try:
             config = BpsConfig(
                 n_points=int(fields["n_points"]),
@@ -187,9 +183,7 @@ class BasisPointSet:
         ``workers`` threads (``None``: ``os.cpu_count()``; ``1``: serial, no pool). Same errors
         as :meth:`encode`, naming the offending cloud.
         """
-        if workers is not None and (
-            isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
-        ):
+        if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
             raise ConfigError(f"workers must be None or an int >= 1, got {workers!r}")
         if isinstance(clouds, np.ndarray) or not isinstance(clouds, Sequence):
             arr = np.asarray(clouds, dtype=np.float64)

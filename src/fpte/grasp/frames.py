@@ -307,9 +307,7 @@ def matrix_from_rotation_6d(r6: npt.ArrayLike) -> np.ndarray:
     u2 = a2 - np.sum(b1 * a2, axis=-1, keepdims=True) * b1
     n2 = np.linalg.norm(u2, axis=-1, keepdims=True)
     if np.any(n2 < _DEGENERATE_NORM):
-        raise ShapeError(
-            "r6: second column is (near) zero or parallel to the first; cannot build a rotation"
-        )
+        raise ShapeError("r6: second column is (near) zero or parallel to the first; cannot build a rotation")
     b2 = u2 / n2
     b3 = np.cross(b1, b2)
     return np.stack([b1, b2, b3], axis=-1)
@@ -333,9 +331,7 @@ def rotation_error_per_axis_deg(R_a: npt.ArrayLike, R_b: npt.ArrayLike) -> np.nd
     try:
         R_rel = np.swapaxes(A, -1, -2) @ B
     except ValueError as exc:
-        raise ShapeError(
-            f"R_a {A.shape} and R_b {B.shape} have leading dims that do not broadcast"
-        ) from exc
+        raise ShapeError(f"R_a {A.shape} and R_b {B.shape} have leading dims that do not broadcast") from exc
     q = _matrix_to_quat_unchecked(R_rel)
     # Using |w| picks the shorter of q, -q (angle <= 180); the final abs() makes the sign of
     # the vector part irrelevant.
@@ -357,7 +353,5 @@ def position_error(T_a: npt.ArrayLike, T_b: npt.ArrayLike) -> np.ndarray:
     try:
         diff = A[..., :3, 3] - B[..., :3, 3]
     except ValueError as exc:
-        raise ShapeError(
-            f"T_a {A.shape} and T_b {B.shape} have leading dims that do not broadcast"
-        ) from exc
+        raise ShapeError(f"T_a {A.shape} and T_b {B.shape} have leading dims that do not broadcast") from exc
     return np.asarray(np.linalg.norm(diff, axis=-1))

@@ -157,8 +157,7 @@ def _arm_xml(p: Lbr4Params, g: Gains) -> tuple[str, str]:
             f'diaginertia="{_f(0.02)} {_f(0.02)} {_f(0.005)}"/>'
             f'<joint name="{ARM_JOINTS[i]}" axis="{_v(p.axes[i])}" range="{_f(-lo)} {_f(lo)}" '
             f'armature="{_f(g.arm_armature)}" damping="{_f(0.5)}" '
-            f'actuatorfrcrange="{_f(-g.arm_force_limit[i])} {_f(g.arm_force_limit[i])}"/>'
-            + "".join(geoms)
+            f'actuatorfrcrange="{_f(-g.arm_force_limit[i])} {_f(g.arm_force_limit[i])}"/>' + "".join(geoms)
         )
         closes.append("</body>")
     return "".join(opens), "".join(closes)
@@ -264,10 +263,7 @@ def lbr4_allegro_mjcf(
     for i, j in enumerate(ARM_JOINTS):
         kp = g.arm_kp[i]
         kv = 2 * g.arm_damping_ratio * np.sqrt(kp * (g.arm_armature + 0.5))
-        acts.append(
-            f'<position name="{j}_act" joint="{j}" kp="{_f(kp)}" kv="{_f(kv)}" '
-            f'inheritrange="1"/>'
-        )
+        acts.append(f'<position name="{j}_act" joint="{j}" kp="{_f(kp)}" kv="{_f(kv)}" inheritrange="1"/>')
     for j in HAND_JOINTS:
         acts.append(f'<position name="{j}_act" joint="{j}" class="hand_act" inheritrange="1"/>')
     return f"""<mujoco model="lbr4_allegro">

@@ -64,8 +64,10 @@ class TorchKinematics:
         )
         m = robot.mj_model
         base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.base_body)
-        col = {int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
-               for k, j in enumerate(robot.joint_names)}
+        col = {
+            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
+            for k, j in enumerate(robot.joint_names)
+        }
         local, parents, hinges = [np.eye(4)], [0], [[]]  # world body first
         for b in range(1, m.nbody):
             parent = int(m.body_parentid[b])
@@ -89,12 +91,13 @@ class TorchKinematics:
         t = self._t
         self._local = t(np.stack(local))
         self._hinge_t = [
-            [(c, q0, t(K), t(K2), None if not p.any() else t(p)) for c, q0, K, K2, p in js]
-            for js in hinges
+            [(c, q0, t(K), t(K2), None if not p.any() else t(p)) for c, q0, K, K2, p in js] for js in hinges
         ]
         self._identity_rot = [bool(np.array_equal(T[:3, :3], np.eye(3))) for T in local]
-        sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
-                 for s in (robot.palm_site, *robot.fingertip_sites)]
+        sites = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
+            for s in (robot.palm_site, *robot.fingertip_sites)
+        ]
         self._site_body = torch.as_tensor(m.site_bodyid[sites], device=self.device)
         self._site_T = t(np.stack([_local_T(m.site_pos[s], m.site_quat[s]) for s in sites]))
         cs = robot.collision_spheres
@@ -105,7 +108,7 @@ class TorchKinematics:
         self.n_bodies = m.nbody
 
     def _t(self, x: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(np.asarray(x, dtype=np.float64), device=self.device).to(self.dtype)
+        return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
 
     def forward(self, q: torch.Tensor) -> TorchFK:
         """q [B, J] (any float tensor; moved to this device/dtype) -> world frames."""
@@ -135,11 +138,13 @@ class TorchKinematics:
             ps.append(p)
         bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=self.dtype, device=self.device)
         Tb = torch.cat(
-            [torch.cat([torch.stack(Rs, 1), torch.stack(ps, 1)[..., None]], 3),
-             bottom.expand(B, self.n_bodies, 1, 4)],
+            [
+                torch.cat([torch.stack(Rs, 1), torch.stack(ps, 1)[..., None]], 3),
+                bottom.expand(B, self.n_bodies, 1, 4),
+            ],
             2,
         )
-        sites = Tb[:, self._site_body] @ self._site_T
-        Tsph = Tb[:, self._sphere_body]
+        sites = Tb.index_select(1, self._site_body) @ self._site_T
+        Tsph = Tb.index_select(1, self._sphere_body)
         spheres = (Tsph[..., :3, :3] @ self._sphere_local[..., None])[..., 0] + Tsph[..., :3, 3]
         return TorchFK(Ts_world_body=Tb, palm=sites[:, 0], tips=sites[:, 1:], spheres=spheres)

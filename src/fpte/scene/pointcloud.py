@@ -67,18 +67,14 @@ def resample_cloud(points: npt.ArrayLike, n: int, rng: np.random.Generator) -> n
     return arr[idx]
 
 
-def add_depth_noise(
-    points_cam: npt.ArrayLike, sigma: float, rng: np.random.Generator
-) -> np.ndarray:
+def add_depth_noise(points_cam: npt.ArrayLike, sigma: float, rng: np.random.Generator) -> np.ndarray:
     """Perturb each point along its camera ray: range ``r -> max(r + e, 0)``, ``e ~ N(0, sigma)``.
 
     ``points_cam[N, 3]`` are in the camera frame (camera at the origin), so the direction of
     each point is kept and only its distance to the camera changes. A point at the origin is
     left unchanged. ``sigma`` is the standard deviation in metres (``0`` = no noise).
     """
-    if not isinstance(sigma, int | float | np.floating) or not (
-        math.isfinite(sigma) and sigma >= 0
-    ):
+    if not isinstance(sigma, int | float | np.floating) or not (math.isfinite(sigma) and sigma >= 0):
         raise ConfigError(f"sigma must be a finite float >= 0, got {sigma!r}")
     if not isinstance(rng, np.random.Generator):
         raise ConfigError(f"rng must be a numpy Generator, got {type(rng).__name__}")

@@ -43,9 +43,7 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
     if not path.exists():
         raise MeshError(f"mesh file {str(path)!r} does not exist; check the path")
     if not path.is_file():
-        raise MeshError(
-            f"{str(path)!r} is not a file; pass a mesh file, or use load_mesh_directory"
-        )
+        raise MeshError(f"{str(path)!r} is not a file; pass a mesh file, or use load_mesh_directory")
     ext = path.suffix.lower()
     if ext not in MESH_EXTENSIONS:
         raise MeshError(
@@ -137,9 +135,7 @@ def load_mesh_object(
     with a warning, and its mass is then taken from the hull.
     """
     if convex_decomposition not in _DECOMPOSITIONS:
-        raise ConfigError(
-            f"convex_decomposition {convex_decomposition!r} is not one of {_DECOMPOSITIONS}"
-        )
+        raise ConfigError(f"convex_decomposition {convex_decomposition!r} is not one of {_DECOMPOSITIONS}")
     if not (math.isfinite(density) and density > 0.0):
         raise ConfigError(f"density must be > 0 kg/m^3, got {density}")
     if target_size is not None and not (math.isfinite(target_size) and target_size > 0.0):
@@ -185,9 +181,7 @@ def load_mesh_object(
 
     parts: list[ObjectPart] = []
     if mode == "coacd":
-        parts = _coacd_parts(
-            mesh, coacd_threshold, int(max_convex_hull), _MIN_PIECE_FRACTION * volume
-        )
+        parts = _coacd_parts(mesh, coacd_threshold, int(max_convex_hull), _MIN_PIECE_FRACTION * volume)
     elif mode == "none":
         parts = [ObjectPart.mesh(mesh.vertices, mesh.faces)]
     if not parts:  # 'hull', or coacd found nothing usable
@@ -214,13 +208,9 @@ def load_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> dic
     folder = Path(directory)
     if not folder.is_dir():
         raise MeshError(f"mesh directory {str(folder)!r} does not exist or is not a directory")
-    files = sorted(
-        p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS
-    )
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
     if not files:
-        raise MeshError(
-            f"mesh directory {str(folder)!r} holds no {', '.join(MESH_EXTENSIONS)} files"
-        )
+        raise MeshError(f"mesh directory {str(folder)!r} holds no {', '.join(MESH_EXTENSIONS)} files")
     stems = [_name_from_path(p) for p in files]
     out: dict[str, ObjectSpec] = {}
     for file, stem in zip(files, stems, strict=True):

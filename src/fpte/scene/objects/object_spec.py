@@ -116,9 +116,7 @@ class ObjectPart:
         _check_vec(self.quat_wxyz, 4, "ObjectPart.quat_wxyz")
         qn = math.sqrt(sum(float(v) ** 2 for v in self.quat_wxyz))
         if abs(qn - 1.0) > 1e-4:
-            raise ConfigError(
-                f"ObjectPart.quat_wxyz must be a unit quaternion (wxyz), got norm {qn:.6f}"
-            )
+            raise ConfigError(f"ObjectPart.quat_wxyz must be a unit quaternion (wxyz), got norm {qn:.6f}")
         if self.kind == "mesh":
             v, f = self.vertices, self.faces
             if not isinstance(v, np.ndarray) or not isinstance(f, np.ndarray):
@@ -203,9 +201,7 @@ class ObjectPart:
             try:
                 hull = trimesh.Trimesh(vertices=pts, process=True).convex_hull
             except Exception as exc:  # qhull raises its own error types on flat input
-                raise MeshError(
-                    f"cannot take the convex hull of {pts.shape[0]} points: {exc}"
-                ) from exc
+                raise MeshError(f"cannot take the convex hull of {pts.shape[0]} points: {exc}") from exc
             if len(hull.faces) < 4 or not hull.volume > 1e-12:
                 raise MeshError("the points are flat or collinear and span no volume")
         verts = np.asarray(hull.vertices, dtype=np.float64)
@@ -344,8 +340,7 @@ class ObjectSpec:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
             raise ConfigError(
-                f"object name {self.name!r} must start with a letter and use only letters, "
-                "digits, '_' or '-'"
+                f"object name {self.name!r} must start with a letter and use only letters, digits, '_' or '-'"
             )
         if not isinstance(self.parts, tuple) or len(self.parts) == 0:
             raise ConfigError(f"object {self.name!r}: parts must be a non-empty tuple")
@@ -470,8 +465,7 @@ class ObjectSpec:
         """
         if not isinstance(body_name, str) or not _NAME_RE.match(body_name):
             raise SceneError(
-                f"body name {body_name!r} must start with a letter and use only letters, "
-                "digits, '_' or '-'"
+                f"body name {body_name!r} must start with a letter and use only letters, digits, '_' or '-'"
             )
         if spec.body(body_name) is not None:
             raise SceneError(f"the spec already has a body named {body_name!r}; pick another")

@@ -64,9 +64,7 @@ def _finish(
     rgba: Rgba,
     condim: int = 4,
 ) -> ObjectSpec:
-    return ObjectSpec(
-        name=name, parts=tuple(parts), density=density, rgba=rgba, condim=condim
-    ).recentered()
+    return ObjectSpec(name=name, parts=tuple(parts), density=density, rgba=rgba, condim=condim).recentered()
 
 
 def _wall_ring(
@@ -214,8 +212,7 @@ def superquadric(
     _positive(e1=e1, e2=e2)
     if not (0.1 <= e1 <= 2.0 and 0.1 <= e2 <= 2.0):
         raise ConfigError(
-            f"superquadric {name!r}: exponents must lie in [0.1, 2] to stay convex, got "
-            f"e1={e1}, e2={e2}"
+            f"superquadric {name!r}: exponents must lie in [0.1, 2] to stay convex, got e1={e1}, e2={e2}"
         )
     a, b, c = _three(radii, "radii")
     _positive(a=a, b=b, c=c)
@@ -300,13 +297,9 @@ def bowl(
     bottom = max(wall, 0.005)
     parts = [
         ObjectPart.cylinder(0.75 * bottom_radius, foot_height / 2, (0.0, 0.0, foot_height / 2)),
-        ObjectPart.cylinder(
-            bottom_radius - wall / 2, bottom / 2, (0.0, 0.0, foot_height + bottom / 2)
-        ),
+        ObjectPart.cylinder(bottom_radius - wall / 2, bottom / 2, (0.0, 0.0, foot_height + bottom / 2)),
     ]
-    parts += _wall_ring(
-        n_segments, bottom_radius, top_radius, height - foot_height, wall, foot_height
-    )
+    parts += _wall_ring(n_segments, bottom_radius, top_radius, height - foot_height, wall, foot_height)
     return _finish(name, parts, density, rgba)
 
 
