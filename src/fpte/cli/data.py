@@ -1,0 +1,87 @@
+"""`fpte datagen` (generate labelled grasp attempts) and `fpte data info DIR`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from fpte.cli._common import write_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    g = sub.add_parser("datagen", help="generate full-robot grasp attempts labelled in physics")
+    g.add_argument("--objects", default="train", help="object set: train, test or all")
+    g.add_argument("--scenes", type=int, default=10, help="number of scenes N")
+    g.add_argument("--grasps-per-scene", type=int, default=32, help="grasp attempts per scene K")
+    g.add_argument("--out", required=True, help="dataset directory (created; resumed if it exists)")
+    g.add_argument("--workers", type=int, default=1)
+    g.add_argument("--planner", default="fabrics")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--cloud-points", type=int, default=1024)
+    g.add_argument("--depth-noise", type=float, default=0.0)
+    g.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster ('local' starts one)")
+    g.add_argument("--no-progress", action="store_true")
+    g.add_argument("--json", default=None)
+    g.set_defaults(func=run_datagen)
+
+    d = sub.add_parser("data", help="inspect datasets")
+    dsub = d.add_subparsers(dest="data_command", required=True)
+    i = dsub.add_parser("info", help="counts, positive rate per object, integrity check")
+    i.add_argument("dir")
+    i.add_argument("--json", default=None)
+    i.set_defaults(func=run_info)
+
+
+def run_datagen(args: argparse.Namespace) -> int:
+    from fpte.data.generate import GenerationConfig, run_job
+
+    cfg = GenerationConfig(
+        objects=args.objects,
+        n_scenes=args.scenes,
+        grasps_per_scene=args.grasps_per_scene,
+        planner=args.planner,
+        seed=args.seed,
+        n_cloud_points=args.cloud_points,
+        depth_noise_std=args.depth_noise,
+    )
+    rep = run_job(cfg, args.out, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
+    print(
+        f"datagen: {rep.scenes_done} scenes ({rep.scenes_skipped} already done), {rep.attempts} attempts, "
+        f"{rep.positives} positives ({100 * rep.positive_rate:.2f}%), {rep.wall_s:.1f} s, "
+        f"{rep.attempts_per_s:.1f} attempts/s -> {rep.out}"
+    )
+    write_json(
+        args.json,
+        {
+            "config": vars(cfg) | {"scale_range": list(cfg.scale_range)},
+            "scenes_done": rep.scenes_done,
+            "scenes_skipped": rep.scenes_skipped,
+            "attempts": rep.attempts,
+            "positives": rep.positives,
+            "positive_rate": rep.positive_rate,
+            "wall_s": rep.wall_s,
+            "attempts_per_s": rep.attempts_per_s,
+            "timings": rep.timings,
+        },
+    )
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from fpte.data import open_dataset
+
+    ds = open_dataset(args.dir)
+    ds.verify()
+    info = ds.info()
+    payload = json.loads(info.to_json())
+    print(f"dataset {args.dir}: integrity OK")
+    for k in ("schema_version", "shards", "scenes", "attempts", "positives", "positive_rate"):
+        if k in payload:
+            print(f"  {k:15s} {payload[k]}")
+    per = payload.get("per_object") or {}
+    if per:
+        print("  per object (attempts, positive rate):")
+        for name, row in sorted(per.items()):
+            print(f"    {name:20s} {row}")
+    write_json(args.json, payload)
+    return 0

@@ -1,0 +1,380 @@
+"""Grasp data generation: heuristic proposals -> planned full-robot trajectories -> physics ->
+labelled records, on every local core or on a Ray cluster.
+
+A job is a list of scene ids. Scene ``i`` is generated from ``scene_seed(job.seed, i)`` alone, so
+the records do not depend on the number of workers or on where a scene ran: same seed, same
+records. Workers compute scenes; the driver writes each finished scene to shard
+``scene_id % workers`` and commits it atomically, so a job killed at any point (SIGKILL
+included) and started again with the same command resumes: scenes already committed are
+skipped, the rest are computed again, no attempt is lost and none is duplicated.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from fpte.errors import ConfigError, DataError, FpteError, PerceptionError
+
+SceneResult = tuple[object, list[object], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What to generate. Everything that changes a record is here (and nothing else)."""
+
+    objects: str = "train"  # object set: train | test | all
+    n_scenes: int = 100
+    grasps_per_scene: int = 32  # K
+    planner: str = "fabrics"
+    seed: int = 0
+    n_cloud_points: int = 1024  # N
+    depth_noise_std: float = 0.0
+    scale_range: tuple[float, float] = (1.0, 1.0)  # uniform object rescale per scene
+    execution_overrides: tuple[tuple[str, float], ...] = ()  # ExecutionConfig field overrides
+
+    def validate(self) -> None:
+        from fpte.scene.objects import SPLITS
+
+        if self.objects not in SPLITS:
+            raise ConfigError(f"unknown object set {self.objects!r}; choose one of {', '.join(SPLITS)}")
+        if self.n_scenes < 1 or self.grasps_per_scene < 1:
+            raise ConfigError("n_scenes and grasps_per_scene must be >= 1")
+        lo, hi = self.scale_range
+        if not (0 < lo <= hi):
+            raise ConfigError(f"scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
+
+
+@dataclass(frozen=True)
+class JobReport:
+    out: str
+    scenes_done: int
+    scenes_skipped: int  # already in the dataset when the job started
+    attempts: int
+    positives: int
+    wall_s: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def attempts_per_s(self) -> float:
+        return self.attempts / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def positive_rate(self) -> float:
+        return self.positives / self.attempts if self.attempts else 0.0
+
+
+def scene_seed(job_seed: int, scene_id: int) -> int:
+    """A 63-bit seed from (job seed, scene id), stable across machines and Python versions."""
+    h = hashlib.blake2b(f"fpte-scene:{job_seed}:{scene_id}".encode(), digest_size=8).digest()
+    return int.from_bytes(h, "little") >> 1
+
+
+# ------------------------------------------------------------------------------------ worker side
+class SceneGenerator:
+    """Builds what a worker reuses across scenes (robot, planner, BPS) and runs scenes."""
+
+    def __init__(self, cfg: GenerationConfig) -> None:
+        import torch
+
+        from fpte.bps import BasisPointSet, BpsConfig
+        from fpte.planning import make_planner
+        from fpte.robot import RobotModel
+        from fpte.scene.objects import list_objects
+
+        torch.set_num_threads(1)
+        cfg.validate()
+        self.cfg = cfg
+        self.robot = RobotModel.lbr4_allegro()
+        self.bps = BasisPointSet.from_config(BpsConfig())
+        self.object_names = list_objects(cfg.objects)
+        self._planner_name = cfg.planner
+        self._planners: dict[tuple[float, ...], object] = {}
+        self._make_planner = make_planner
+
+    def planner_for(self, T_world_base: np.ndarray) -> object:
+        key = tuple(np.round(T_world_base[:3, 3], 6))
+        if key not in self._planners:
+            self._planners[key] = self._make_planner(self._planner_name, self.robot, T_world_base)
+        return self._planners[key]
+
+    def run(self, scene_id: int) -> SceneResult:
+        from fpte.data.schema import AttemptRecord, SceneRecord
+        from fpte.grasp.frames import compose, invert_transform, matrix_to_quat_wxyz
+        from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
+        from fpte.planning import PlanTargets
+        from fpte.planning.world_model import WorldModel
+        from fpte.scene.camera import DepthCamera
+        from fpte.scene.pointcloud import object_frame_from_cloud
+        from fpte.scene.scene import build_scene
+        from fpte.scene.scene_config import CameraConfig, ObjectPlacement, SceneConfig
+        from fpte.sim.execution import ExecutionConfig, GraspExecutor
+
+        cfg = self.cfg
+        t = {"t0": time.perf_counter()}
+        seed = scene_seed(cfg.seed, scene_id)
+        rng = np.random.default_rng(seed)
+        name = self.object_names[int(rng.integers(len(self.object_names)))]
+        scale = float(rng.uniform(*cfg.scale_range))
+        scfg = SceneConfig(
+            objects=(ObjectPlacement(name, scale=scale),),
+            seed=int(rng.integers(2**31)),
+            camera=CameraConfig(depth_noise_std=cfg.depth_noise_std),
+        )
+        scene = build_scene(scfg, robot=self.robot)
+        d = scene.new_data()
+        obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng)
+        T_wo = object_frame_from_cloud(obs.points_world)
+        T_ow = invert_transform(T_wo)
+        cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
+        t["perceive"] = time.perf_counter()
+        K = cfg.grasps_per_scene
+        grasps = propose_grasps(
+            obs.points_world,
+            T_wo,
+            self.robot,
+            HeuristicConfig(n_grasps=K, seed=int(rng.integers(2**31))),
+            table_z=scene.table_top_z,
+        )
+        t["propose"] = time.perf_counter()
+        world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
+        targets = PlanTargets.create(grasps.to_world(T_wo), grasps.thetas_pre, self.robot.n_hand)
+        planner = self.planner_for(scene.T_world_base)
+        plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
+        t["plan"] = time.perf_counter()
+        exe_cfg = replace(ExecutionConfig(nthread=1), **dict(cfg.execution_overrides))
+        res = GraspExecutor(scene, exe_cfg).execute(plan.trajectories, plan.dt, grasps.thetas_grasp)
+        t["execute"] = time.perf_counter()
+        Ts_oh_result = compose(T_ow, plan.Ts_world_palm_terminal)
+        A = self.robot.n_arm
+        body = scene.object_body_ids[0]
+        pose = np.concatenate([d.xpos[body], matrix_to_quat_wxyz(d.xmat[body].reshape(3, 3))])
+        scene_rec = SceneRecord(
+            scene_id=scene_id,
+            seed=seed,
+            object_name=name,
+            object_scale=scale,
+            T_world_object=T_wo,
+            object_pose_world=pose,
+            T_world_camera=obs.T_world_camera,
+            cloud=cloud_obj,
+            bps=self.bps.encode(cloud_obj),
+        )
+        attempts = [
+            AttemptRecord(
+                scene_id=scene_id,
+                attempt_index=k,
+                seed=seed,
+                target_T_object_hand=grasps.Ts_object_hand[k],
+                target_theta_pre=grasps.thetas_pre[k],
+                target_theta_grasp=grasps.thetas_grasp[k],
+                result_T_object_hand=Ts_oh_result[k],
+                result_theta_pre=plan.q_terminal[k, A:],
+                planner=cfg.planner,
+                position_error=float(plan.position_error[k]),
+                rotation_error_deg=plan.rotation_error_deg[k],
+                reached=bool(plan.reached[k]),
+                collision_free=bool(plan.collision_free[k]),
+                unintended_contact=bool(res.unintended_contact[k]),
+                hand_table_contact=bool(res.hand_table_contact[k]),
+                robot_obstacle_contact=bool(res.robot_obstacle_contact[k]),
+                max_penetration=float(res.max_penetration[k]),
+                object_rise=float(np.nan_to_num(res.object_rise[k], nan=0.0)),
+                diverged=bool(res.diverged[k]),
+                label=bool(res.success[k]),
+            )
+            for k in range(K)
+        ]
+        timings = {
+            "perceive_s": t["perceive"] - t["t0"],
+            "propose_s": t["propose"] - t["perceive"],
+            "plan_s": t["plan"] - t["propose"],
+            "execute_s": t["execute"] - t["plan"],
+            "sim_steps": res_steps(res, plan, exe_cfg, scene),
+        }
+        return scene_rec, attempts, timings
+
+
+def res_steps(res: object, plan: object, exe_cfg: object, scene: object) -> float:
+    """Physics steps one scene's execution took (all K copies), for the mj_step bound."""
+    from fpte.sim.execution import ExecutionConfig
+
+    c: ExecutionConfig = exe_cfg  # type: ignore[assignment]
+    approach = (plan.trajectories.shape[1] - 1) * plan.dt  # type: ignore[attr-defined]
+    seconds = approach + c.settle_after_approach + c.close_time + c.settle_after_close + 0.1
+    seconds += c.lift_time + c.hold_time
+    dt = float(scene.model.opt.timestep)  # type: ignore[attr-defined]
+    return seconds / dt * len(res)  # type: ignore[arg-type]
+
+
+_WORKER: SceneGenerator | None = None
+
+
+def _init_worker(cfg: GenerationConfig) -> None:
+    global _WORKER
+    _WORKER = SceneGenerator(cfg)
+
+
+def _run_in_worker(scene_id: int) -> SceneResult:
+    assert _WORKER is not None
+    return _WORKER.run(scene_id)
+
+
+# ------------------------------------------------------------------------------------ driver side
+def dataset_meta(cfg: GenerationConfig) -> object:
+    from fpte.bps import BpsConfig
+    from fpte.data.schema import DatasetMeta
+    from fpte.robot import RobotModel
+
+    robot = RobotModel.lbr4_allegro()
+    return DatasetMeta(
+        robot_name=robot.name,
+        bps=BpsConfig(),
+        n_cloud_points=cfg.n_cloud_points,
+        n_hand_joints=robot.n_hand,
+        n_joints=robot.n_joints,
+    )
+
+
+def completed_scene_ids(out: Path) -> set[int]:
+    from fpte.data.shards import ShardReader, list_shards
+
+    done: set[int] = set()
+    for p in list_shards(out):
+        done |= set(int(i) for i in ShardReader(p).scene_ids())
+    return done
+
+
+def _check_writable(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".fpte-write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise DataError(f"output directory {out} is not writable ({exc}); choose another --out") from exc
+
+
+def run_job(
+    cfg: GenerationConfig,
+    out: str | os.PathLike[str],
+    workers: int = 1,
+    ray_address: str | None = None,
+    progress: bool = True,
+    on_scene: Callable[[int, int, int], None] | None = None,
+) -> JobReport:
+    """Generate ``cfg.n_scenes`` scenes into ``out`` (resuming what is already there)."""
+    from fpte.data.shards import ShardWriter, list_shards
+
+    cfg.validate()
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    out_p = Path(out)
+    _check_writable(out_p)
+    meta = dataset_meta(cfg)
+    n_shards = max(workers, len(list_shards(out_p)))
+    done = completed_scene_ids(out_p) if out_p.exists() else set()
+    todo = [i for i in range(cfg.n_scenes) if i not in done]
+    writers: dict[int, ShardWriter] = {}
+    t0 = time.perf_counter()
+    attempts = positives = 0
+    timings: dict[str, float] = {}
+    bar = _progress(len(todo), cfg.grasps_per_scene, enabled=progress)
+    try:
+        for scene_id, result in _results(cfg, todo, workers, ray_address):
+            scene_rec, att, tm = result
+            shard = scene_id % n_shards
+            if shard not in writers:
+                writers[shard] = ShardWriter(out_p, shard, meta)  # type: ignore[arg-type]
+            writers[shard].append_scene(scene_rec, att)  # type: ignore[arg-type]
+            pos = sum(bool(a.label) for a in att)  # type: ignore[attr-defined]
+            attempts += len(att)
+            positives += pos
+            for k, v in tm.items():
+                timings[k] = timings.get(k, 0.0) + v
+            bar.update(len(att), pos)
+            if on_scene is not None:
+                on_scene(scene_id, len(att), pos)
+    finally:
+        for w in writers.values():
+            w.close()
+        bar.close()
+    return JobReport(
+        out=str(out_p),
+        scenes_done=len(todo),
+        scenes_skipped=len(done),
+        attempts=attempts,
+        positives=positives,
+        wall_s=time.perf_counter() - t0,
+        timings=timings,
+    )
+
+
+def _results(
+    cfg: GenerationConfig, todo: Sequence[int], workers: int, ray_address: str | None
+) -> Iterator[tuple[int, SceneResult]]:
+    if ray_address is not None:
+        from fpte.data.ray_backend import ray_results
+
+        yield from ray_results(cfg, todo, workers, ray_address)
+        return
+    if workers == 1:
+        gen = SceneGenerator(cfg)
+        for i in todo:
+            yield i, _safe_run(gen.run, i)
+        return
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg,)) as pool:
+        pending: dict[Future[SceneResult], int] = {}
+        it = iter(todo)
+        for i in it:  # keep at most 2 scenes per worker in flight
+            pending[pool.submit(_run_in_worker, i)] = i
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in finished:
+                i = pending.pop(f)
+                yield i, f.result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending[pool.submit(_run_in_worker, nxt)] = nxt
+
+
+def _safe_run(fn: Callable[[int], SceneResult], i: int) -> SceneResult:
+    try:
+        return fn(i)
+    except PerceptionError as exc:
+        raise FpteError(f"scene {i}: {exc}") from exc
+
+
+class _progress:
+    """A tqdm bar over attempts with the positives and the rate in its postfix."""
+
+    def __init__(self, n_scenes: int, k: int, enabled: bool) -> None:
+        self.enabled = enabled
+        self.pos = 0
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=n_scenes * k, unit="att", desc="datagen", smoothing=0.05)
+
+    def update(self, n: int, pos: int) -> None:
+        self.pos += pos
+        if self.enabled:
+            self.bar.update(n)
+            done = max(self.bar.n, 1)
+            self.bar.set_postfix(positives=self.pos, rate=f"{100 * self.pos / done:.1f}%", refresh=False)
+
+    def close(self) -> None:
+        if self.enabled:
+            self.bar.close()

@@ -1,0 +1,225 @@
+"""The planner interface: plan(start, K targets, world) -> PlanResult, and the registry.
+
+Every planner plans to all K grasp targets (palm pose T_world_palm plus pre-grasp hand joints
+theta_p) at once and returns one trajectory per target, also those that stop short: FPTE
+evaluates the grasp at each trajectory's terminal configuration. `reached` says whether the
+terminal palm pose is within the threshold (cuRobo's defaults: 0.5 cm, 14 degrees per axis).
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fpte._validate import as_array
+from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError
+from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
+from fpte.robot.kinematics import BatchKinematics
+from fpte.robot.robot_model import RobotModel
+
+
+@dataclass(frozen=True)
+class ReachThreshold:
+    """A terminal palm pose 'reaches' its target within these errors (cuRobo's defaults)."""
+
+    position_m: float = 0.005
+    rotation_deg_per_axis: float = 14.0
+
+
+@dataclass(frozen=True)
+class PlanTargets:
+    """K grasp targets in the world frame."""
+
+    Ts_world_palm: np.ndarray  # [K, 4, 4]
+    thetas_pre: np.ndarray  # [K, H]
+
+    @classmethod
+    def create(cls, Ts_world_palm: np.ndarray, thetas_pre: np.ndarray, n_hand: int) -> PlanTargets:
+        T = as_array(Ts_world_palm, (None, 4, 4), "Ts_world_palm")
+        try:
+            T = as_transform(T, "Ts_world_palm")
+        except ShapeError as exc:
+            raise PlanningError(f"targets: {exc}") from exc
+        th = as_array(thetas_pre, (T.shape[0], n_hand), "thetas_pre")
+        if T.shape[0] == 0:
+            raise PlanningError("targets: K must be at least 1")
+        return cls(T, th)
+
+    def __len__(self) -> int:
+        return self.Ts_world_palm.shape[0]
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """One trajectory per target. Trajectories are time-parameterized with a uniform step."""
+
+    planner: str
+    trajectories: np.ndarray  # [K, T, J], waypoints dt apart; padded with the terminal state
+    dt: float  # seconds between waypoints
+    q_terminal: np.ndarray  # [K, J]
+    Ts_world_palm_terminal: np.ndarray  # [K, 4, 4]
+    position_error: np.ndarray  # [K] m, terminal palm vs target
+    rotation_error_deg: np.ndarray  # [K, 3] per axis, terminal palm vs target
+    reached: np.ndarray  # [K] bool under `threshold`
+    collision_free: np.ndarray  # [K] bool: the whole trajectory is collision-free
+    threshold: ReachThreshold
+    wall_s: float  # total planning time
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return self.trajectories.shape[0]
+
+    @property
+    def executable(self) -> np.ndarray:
+        """Trajectories FPTE may execute: collision-free, reached or not."""
+        return self.collision_free
+
+    @property
+    def duration(self) -> float:
+        return (self.trajectories.shape[1] - 1) * self.dt
+
+
+class Planner(ABC):
+    """Base class: subclasses implement `_plan`; `plan` validates input and finishes results."""
+
+    name: str = ""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        T_world_base: np.ndarray | None = None,
+        threshold: ReachThreshold | None = None,
+    ) -> None:
+        self.robot = robot
+        self.T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, float)
+        self.threshold = threshold or ReachThreshold()
+        self.kin = BatchKinematics(robot, self.T_world_base)
+
+    def plan(self, q_start: np.ndarray, targets: PlanTargets, world: object) -> PlanResult:
+        from fpte.planning.collision import CollisionChecker
+
+        q0 = as_array(q_start, (self.robot.n_joints,), "q_start")
+        try:
+            self.robot.check_configuration(q0, "q_start")
+        except JointLimitError as exc:
+            raise PlanningError(f"start state outside the joint limits: {exc}") from exc
+        if not isinstance(targets, PlanTargets):
+            raise PlanningError("targets must be a PlanTargets (use PlanTargets.create)")
+        checker = CollisionChecker(self.robot, world, T_world_base=self.T_world_base)  # type: ignore[arg-type]
+        if bool(checker.in_collision(q0[None])[0]):
+            raise PlanningError("start state is in collision with the world or itself; move the robot first")
+        t0 = time.perf_counter()
+        trajectories, dt, timings = self._plan(q0, targets, world, checker)
+        wall = time.perf_counter() - t0
+        return finish_result(self, trajectories, dt, targets, checker, wall, timings)
+
+    @abstractmethod
+    def _plan(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
+    ) -> tuple[np.ndarray, float, dict[str, float]]:
+        """Return (trajectories [K, T, J] starting at q_start, dt, timings)."""
+
+
+def retime(paths: np.ndarray, velocity_limits: np.ndarray, dt: float, min_steps: int = 2) -> np.ndarray:
+    """Resample K joint paths [K, N, J] (piecewise linear) to one uniform time grid.
+
+    All K trajectories share dt and the length T of the slowest one; each path is traversed
+    at the fastest constant speed along its arc that respects every joint's velocity limit,
+    and then holds its terminal state.
+    """
+    K, N, J = paths.shape
+    seg = np.abs(np.diff(paths, axis=1)) / velocity_limits  # [K, N-1, J] seconds per joint
+    seg_t = seg.max(axis=2) if N > 1 else np.zeros((K, 0))  # time per segment
+    cum = np.concatenate([np.zeros((K, 1)), np.cumsum(seg_t, axis=1)], axis=1)  # [K, N]
+    total = cum[:, -1]
+    T = max(min_steps, int(np.ceil(total.max() / dt)) + 1)
+    t = np.arange(T) * dt
+    out = np.empty((K, T, J))
+    for k in range(K):
+        if total[k] <= 0:
+            out[k] = paths[k, -1]
+            continue
+        tk = np.minimum(t, total[k])
+        idx = np.clip(np.searchsorted(cum[k], tk, side="right") - 1, 0, N - 2)
+        denom = np.maximum(cum[k, idx + 1] - cum[k, idx], 1e-12)
+        w = ((tk - cum[k, idx]) / denom)[:, None]
+        out[k] = (1 - w) * paths[k, idx] + w * paths[k, idx + 1]
+    return out
+
+
+def finish_result(
+    planner: Planner,
+    trajectories: np.ndarray,
+    dt: float,
+    targets: PlanTargets,
+    checker: object,
+    wall_s: float,
+    timings: dict[str, float],
+) -> PlanResult:
+    """Terminal errors, reach flags and a dense collision check of every trajectory."""
+    robot = planner.robot
+    K = len(targets)
+    if trajectories.ndim != 3 or trajectories.shape[0] != K or trajectories.shape[2] != robot.n_joints:
+        raise ShapeError(
+            f"planner {planner.name!r} returned trajectories of shape {trajectories.shape}, "
+            f"expected [K={K}, T, J={robot.n_joints}]"
+        )
+    lo, hi = robot.joint_limits
+    trajectories = np.clip(trajectories, lo, hi)
+    q_term = trajectories[:, -1].copy()
+    T_term = planner.kin.forward(q_term).Ts_world_palm
+    pos_err = np.linalg.norm(T_term[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
+    rot_err = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T_term[:, :3, :3])
+    th = planner.threshold
+    reached = (pos_err <= th.position_m) & np.all(rot_err <= th.rotation_deg_per_axis, axis=1)
+    t0 = time.perf_counter()
+    collision_free = ~checker.in_collision_path(trajectories)  # type: ignore[attr-defined]
+    timings = dict(timings)
+    timings["final_check_s"] = time.perf_counter() - t0
+    return PlanResult(
+        planner=planner.name,
+        trajectories=trajectories,
+        dt=float(dt),
+        q_terminal=q_term,
+        Ts_world_palm_terminal=T_term,
+        position_error=pos_err,
+        rotation_error_deg=rot_err,
+        reached=reached,
+        collision_free=np.asarray(collision_free, dtype=bool),
+        threshold=th,
+        wall_s=wall_s,
+        timings=timings,
+    )
+
+
+_REGISTRY: dict[str, type[Planner]] = {}
+
+
+def register_planner(name: str) -> Callable[[type[Planner]], type[Planner]]:
+    def deco(cls: type[Planner]) -> type[Planner]:
+        if name in _REGISTRY:
+            raise ConfigError(f"planner {name!r} is registered twice")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def available_planners() -> list[str]:
+    import fpte.planning  # noqa: F401  (registers the built-in planners)
+
+    return sorted(_REGISTRY)
+
+
+def make_planner(
+    name: str, robot: RobotModel, T_world_base: np.ndarray | None = None, **kwargs: object
+) -> Planner:
+    names = available_planners()
+    if name not in _REGISTRY:
+        raise ConfigError(f"unknown planner {name!r}; available: {', '.join(names)}")
+    return _REGISTRY[name](robot, T_world_base, **kwargs)  # type: ignore[arg-type]

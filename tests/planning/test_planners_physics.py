@@ -1,0 +1,52 @@
+"""Every registered planner, checked in physics on seeded table scenes.
+
+Executing a returned trajectory in MuJoCo must end within 5 mm of the planner's terminal palm
+pose, and a trajectory marked collision_free must touch neither the table nor obstacles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fpte.planning import available_planners, make_planner
+from fpte.planning.problems import make_problem
+from fpte.sim.execution import GraspExecutor
+
+N_SCENES = 50
+K = 2
+PLANNERS = [p for p in available_planners() if p != "ompl-one-by-one"]
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_planner_trajectories_hold_in_physics(name: str) -> None:
+    pos_gap, n_free, n_reached, n_total = [], 0, 0, 0
+    planner = None
+    for seed in range(N_SCENES):
+        prob = make_problem(seed, K)
+        if planner is None:
+            planner = make_planner(name, prob.scene.robot, prob.scene.T_world_base)
+        res = planner.plan(prob.q_start, prob.targets, prob.world)
+        assert res.trajectories.shape[0] == K
+        ex = GraspExecutor(prob.scene).execute(
+            res.trajectories, res.dt, res.trajectories[:, -1, prob.scene.robot.n_arm :], approach_only=True
+        )
+        assert not ex.diverged.any()
+        gap = np.linalg.norm(
+            ex.Ts_world_palm_terminal[:, :3, 3] - res.Ts_world_palm_terminal[:, :3, 3], axis=1
+        )
+        pos_gap.extend(gap.tolist())
+        free = res.collision_free
+        assert not np.any(ex.robot_table_contact_approach[free]), f"{name}: table touched (seed {seed})"
+        assert not np.any(ex.robot_obstacle_contact[free]), f"{name}: obstacle touched (seed {seed})"
+        n_free += int(free.sum())
+        n_reached += int(res.reached.sum())
+        n_total += K
+        # reached agrees with the measured terminal errors
+        th = res.threshold
+        want = (res.position_error <= th.position_m) & np.all(
+            res.rotation_error_deg <= th.rotation_deg_per_axis, axis=1
+        )
+        np.testing.assert_array_equal(res.reached, want)
+    assert max(pos_gap) < 0.005, f"{name}: physics ended {max(pos_gap) * 1000:.1f} mm from the plan"
+    assert n_free > 0 and n_reached > 0
