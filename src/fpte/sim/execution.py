@@ -61,6 +61,7 @@ class ExecutionResult:
     robot_table_contact_approach: np.ndarray  # [K] bool: robot touched the table while approaching
     max_penetration: np.ndarray  # [K] m, deepest robot penetration into object/table/obstacles
     q_terminal: np.ndarray  # [K, J] measured joints at the end of the approach
+    Ts_world_palm_terminal: np.ndarray  # [K, 4, 4] measured palm pose at the end of the approach
     tracking_error: np.ndarray  # [K] rad, max |q - q_cmd| at the end of the approach
     diverged_reason: tuple[str, ...] = field(default=())
 
@@ -133,6 +134,7 @@ class GraspExecutor:
         thetas_grasp: np.ndarray,
         object_index: int = 0,
         qpos_start: np.ndarray | None = None,
+        approach_only: bool = False,
     ) -> ExecutionResult:
         """Execute K grasps.
 
@@ -141,6 +143,7 @@ class GraspExecutor:
         thetas_grasp [K, H]: the grasp joints the hand closes to.
         qpos_start [nq]: the full scene state to start from (default: the settled scene with the
         robot at the trajectory's first waypoint).
+        approach_only: track the trajectories and stop (no closing or lifting; success is False).
         """
         qs = np.asarray(trajectories, dtype=float)
         thetas_grasp = np.asarray(thetas_grasp, dtype=float)
@@ -222,6 +225,23 @@ class GraspExecutor:
             step(True)
         q_terminal = qpos[:, sc.robot_qadr].copy()
         tracking_error = np.max(np.abs(q_terminal - qs[:, -1]), axis=1)
+        T_palm_terminal = self._kin.forward(q_terminal).Ts_world_palm
+        if approach_only:
+            return ExecutionResult(
+                success=np.zeros(K, bool),
+                diverged=diverged.copy(),
+                object_rise=np.where(diverged, np.nan, qpos[:, oz] - z_start),
+                object_in_hand=(sens[:, i_hobj] > 0) & ~diverged,
+                unintended_contact=unintended,
+                hand_table_contact=hand_table,
+                robot_obstacle_contact=robot_obst,
+                robot_table_contact_approach=robot_table_approach,
+                max_penetration=max_pen,
+                q_terminal=q_terminal,
+                Ts_world_palm_terminal=T_palm_terminal,
+                tracking_error=tracking_error,
+                diverged_reason=tuple(reasons),
+            )
         # 2. close along a cubic spline theta_p -> theta_g
         theta_p = qs[:, -1, r.n_arm :]
         n_close = max(1, int(round(cfg.close_time / cdt)))
@@ -269,6 +289,7 @@ class GraspExecutor:
             robot_table_contact_approach=robot_table_approach,
             max_penetration=max_pen,
             q_terminal=q_terminal,
+            Ts_world_palm_terminal=T_palm_terminal,
             tracking_error=tracking_error,
             diverged_reason=tuple(reasons),
         )
