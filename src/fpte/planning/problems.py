@@ -20,28 +20,36 @@ def palm_targets_around(
     K: int,
     rng: np.random.Generator,
     distance: tuple[float, float] = (0.08, 0.15),
-    min_elevation_deg: float = 10.0,
-    facing_robot_limit_deg: float = 150.0,
+    min_elevation_deg: float = 25.0,
+    facing_robot_limit_deg: float = 120.0,
+    roll_spread_deg: float = 45.0,
+    robot_base_xy: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
     """K palm poses [K, 4, 4] on a shell around ``center_world``, palm normal (x) pointing at it.
 
-    Directions come from the upper hemisphere (elevation >= ``min_elevation_deg``) and avoid the
-    far side of the object (azimuth within ``facing_robot_limit_deg`` of the -x direction, i.e.
-    reachable from a robot at the origin); roll about the approach axis is uniform.
+    Directions come from the upper hemisphere (elevation >= ``min_elevation_deg``) on the side
+    that faces the robot (azimuth within ``facing_robot_limit_deg`` of the direction to the
+    robot base). The fingers (z) point away from the robot, as level as the approach allows,
+    rolled by up to ``roll_spread_deg`` about the approach axis, so the wrist comes from the
+    robot's side instead of from under the table.
     """
     c = np.asarray(center_world, dtype=float)
+    to_robot = np.array([robot_base_xy[0] - c[0], robot_base_xy[1] - c[1]])
+    az0 = np.arctan2(to_robot[1], to_robot[0])
     el = np.deg2rad(rng.uniform(min_elevation_deg, 89.0, K))
-    az = np.pi + np.deg2rad(rng.uniform(-facing_robot_limit_deg, facing_robot_limit_deg, K))
+    az = az0 + np.deg2rad(rng.uniform(-facing_robot_limit_deg, facing_robot_limit_deg, K))
     d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
     r = rng.uniform(*distance, K)
-    T = np.tile(np.eye(4), (K, 1, 1))
     x = -d  # palm normal toward the object
-    ref = np.where(np.abs(x[:, 2:3]) > 0.95, np.array([[1.0, 0, 0]]), np.array([[0, 0, 1.0]]))
-    y = np.cross(ref, x)
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
-    z = np.cross(x, y)
-    roll = rng.uniform(-np.pi, np.pi, K)[:, None]
-    y, z = np.cos(roll) * y + np.sin(roll) * z, -np.sin(roll) * y + np.cos(roll) * z
+    away = np.array([-np.cos(az0), -np.sin(az0), 0.0])  # horizontal, away from the robot
+    z = away[None, :] - (x @ away)[:, None] * x
+    bad = np.linalg.norm(z, axis=1) < 1e-3  # approach along `away`: any level direction
+    z[bad] = np.cross(x[bad], [0.0, 0.0, 1.0])
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    roll = np.deg2rad(rng.uniform(-roll_spread_deg, roll_spread_deg, K))[:, None]
+    y, z = np.cos(roll) * y - np.sin(roll) * z, np.sin(roll) * y + np.cos(roll) * z
+    T = np.tile(np.eye(4), (K, 1, 1))
     T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, y, z
     T[:, :3, 3] = c + d * r[:, None]
     return T

@@ -1,0 +1,21 @@
+"""Planning: the Planner interface, its registry, and the built-in planners.
+
+Importing this package registers every built-in planner (``available_planners()``):
+teleport, rrt, ompl-one-by-one and fabrics.
+"""
+
+from fpte.planning import fabrics as fabrics  # noqa: F401  (registers "fabrics")
+from fpte.planning import rrt as rrt  # noqa: F401  (registers "rrt", "ompl-one-by-one")
+from fpte.planning import teleport as teleport  # noqa: F401  (registers "teleport")
+from fpte.planning.goal_ik import GoalIkConfig as GoalIkConfig
+from fpte.planning.goal_ik import GoalIkResult as GoalIkResult
+from fpte.planning.goal_ik import solve_goal_ik as solve_goal_ik
+from fpte.planning.planner import Planner as Planner
+from fpte.planning.planner import PlanResult as PlanResult
+from fpte.planning.planner import PlanTargets as PlanTargets
+from fpte.planning.planner import ReachThreshold as ReachThreshold
+from fpte.planning.planner import available_planners as available_planners
+from fpte.planning.planner import make_planner as make_planner
+from fpte.planning.planner import register_planner as register_planner
+from fpte.planning.rrt import RrtConfig as RrtConfig
+from fpte.planning.teleport import TeleportConfig as TeleportConfig

@@ -1,0 +1,554 @@
+"""Collision-aware inverse kinematics of K palm goals, vectorized over K goals x S seeds.
+
+For each goal (palm pose ``T_world_palm`` with the hand joints fixed to its ``theta_p``) the
+solver runs S seeds at once: ``q_start`` itself, perturbations of it (short motions), and
+uniform random arm configurations. Each seed follows Levenberg-Marquardt steps on the
+weighted 6-D palm error (accept a step when the error drops, else reject it and raise the
+damping), projected onto the joint limits. A seed stops as soon as its palm is within
+``ik_tolerance`` (position, metres) and ``rotation_tolerance_deg`` (geodesic) of the goal: the
+residual is *allowed* up to the tolerance, which is the knob of the paper's IK-error ablation
+(set ``stop_at_tolerance=False`` to keep refining and only accept up to it).
+
+Then one solution per goal is chosen, in this order of preference, with collision checks
+(`CollisionChecker.in_collision`) spent lazily, best candidates first:
+
+1. converged and collision-free: the one closest to ``q_start`` (arm joints, L2). Converged
+   solutions count as tied on error (all are within tolerance; with ``stop_at_tolerance=False``
+   those refined to ~1e-6 m tie and merely accepted ones follow by error), and the tie is
+   broken by joint distance, which gives planners the shortest motions;
+2. collision-free but not converged (the goal is out of reach, under the table, or every
+   converged seed collides): the least weighted error among the ``partial_checks`` best
+   candidates (final seeds and snapshots taken every ``checkpoint_every`` iterations of each
+   descent) and the last collision-free point of the joint-space segment from ``q_start``
+   toward the least-error candidate (``segment_checks`` points); else ``q_start`` itself (with
+   the goal's hand) when that is collision-free;
+3. nothing collision-free at all (only when ``q_start`` collides): the least-error candidate,
+   ``collision_free`` False.
+
+Goals still without a converged collision-free solution get ``restarts`` more rounds with
+fresh random seeds. Unreachable goals come back ``converged=False``; they never raise.
+
+Kinematics: the palm pose depends only on the joints of its kinematic chain, so this module
+replays that chain (MuJoCo's hinge recursion, read from the compiled model of a
+`BatchKinematics`) in numpy with an analytic Jacobian. That is ~30x faster than the full-tree
+`BatchKinematics.jacobians` and agrees with it to round-off (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from fpte._validate import as_array
+from fpte.errors import ConfigError, PlanningError, RobotModelError, ShapeError
+from fpte.grasp.frames import as_transform
+from fpte.robot.kinematics import BatchKinematics
+
+
+class SupportsInCollision(Protocol):
+    def in_collision(self, q: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class GoalIkConfig:
+    """Knobs of :func:`solve_goal_ik`. Validated on construction (`ConfigError`)."""
+
+    seeds: int = 12  # S per goal, q_start included
+    iterations: int = 100  # LM iterations per round
+    ik_tolerance: float = 0.005  # m, accepted residual palm position error
+    rotation_tolerance_deg: float = 2.0  # accepted residual geodesic rotation error
+    stop_at_tolerance: bool = True  # stop a seed once within tolerance (the ablation)
+    damping: float = 1e-3  # initial LM damping (lambda, added to J J^T)
+    step_limit: float = 0.4  # rad: largest joint change per iteration (the step is scaled)
+    rotation_weight: float = 0.2  # metres per radian in the error norm
+    near_start_fraction: float = 0.25  # of the random seeds, perturbations of q_start
+    near_start_std: float = 0.3  # rad, std of those perturbations
+    restarts: int = 1  # extra rounds with fresh seeds for goals without a solution
+    checkpoint_every: int = 10  # iterations between snapshots (partial-solution candidates)
+    partial_checks: int = 4  # collision checks per unsolved goal on its best partial candidates
+    segment_checks: int = 8  # checks along the segment q_start -> best candidate (unsolved goals)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.seeds < 1:
+            raise ConfigError(f"seeds must be >= 1, got {self.seeds}")
+        if self.iterations < 0:
+            raise ConfigError(f"iterations must be >= 0, got {self.iterations}")
+        if not (np.isfinite(self.ik_tolerance) and self.ik_tolerance >= 0):
+            raise ConfigError(f"ik_tolerance must be a finite length >= 0 m, got {self.ik_tolerance}")
+        if not (np.isfinite(self.rotation_tolerance_deg) and self.rotation_tolerance_deg >= 0):
+            raise ConfigError(
+                f"rotation_tolerance_deg must be finite and >= 0, got {self.rotation_tolerance_deg}"
+            )
+        for name in ("damping", "step_limit", "rotation_weight"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be finite and > 0, got {v}")
+        if not 0.0 <= self.near_start_fraction <= 1.0:
+            raise ConfigError(f"near_start_fraction must be in [0, 1], got {self.near_start_fraction}")
+        if self.near_start_std < 0:
+            raise ConfigError(f"near_start_std must be >= 0, got {self.near_start_std}")
+        if self.restarts < 0:
+            raise ConfigError(f"restarts must be >= 0, got {self.restarts}")
+        if self.partial_checks < 0 or self.segment_checks < 0:
+            raise ConfigError(
+                f"partial_checks and segment_checks must be >= 0, got {self.partial_checks}, "
+                f"{self.segment_checks}"
+            )
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
+
+
+@dataclass(frozen=True)
+class GoalIkResult:
+    """One chosen solution per goal (hand joints = the goal's theta_p)."""
+
+    qs: np.ndarray  # [K, J]
+    position_error: np.ndarray  # [K] m, palm vs goal
+    rotation_error: np.ndarray  # [K] rad, geodesic palm vs goal
+    converged: np.ndarray  # [K] bool, within the configured tolerances
+    collision_free: np.ndarray  # [K] bool, qs passes CollisionChecker.in_collision
+
+    def __len__(self) -> int:
+        return int(self.qs.shape[0])
+
+    @property
+    def ok(self) -> np.ndarray:
+        """[K] bool: converged and collision-free (a goal a planner can aim at exactly)."""
+        return self.converged & self.collision_free
+
+
+# ------------------------------------------------------------------------------ palm chain
+class PalmChain:
+    """Forward kinematics and the analytic 6 x n_arm Jacobian of the palm site, in numpy.
+
+    Built from the compiled model of a `BatchKinematics` (robot base already placed at
+    ``T_world_base``). Only hinge joints on the path world -> palm body are replayed; joints of
+    the robot's joint vector that are on the chain but are not arm joints are held at their
+    given values (no Jacobian column).
+    """
+
+    def __init__(self, kin: BatchKinematics) -> None:
+        m = kin.model
+        robot = kin.robot
+        self.n_arm = robot.n_arm
+        self.n_joints = robot.n_joints
+        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.palm_site)
+        col = {
+            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
+            for k, j in enumerate(robot.joint_names)
+        }
+        chain: list[int] = []
+        b = int(m.site_bodyid[site])
+        while b != 0:
+            chain.append(b)
+            b = int(m.body_parentid[b])
+        chain.reverse()
+        self._bodies: list[
+            tuple[np.ndarray, np.ndarray, list[tuple[int, float, np.ndarray, np.ndarray]]]
+        ] = []
+        for b in chain:
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, m.body_quat[b])
+            hinges: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+            for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b] + m.body_jntnum[b])):
+                if int(m.jnt_type[j]) != int(mujoco.mjtJoint.mjJNT_HINGE):
+                    raise RobotModelError(
+                        f"robot {robot.name!r}: joint {j} on the palm chain is not a hinge; "
+                        "goal IK supports hinge joints only"
+                    )
+                adr = int(m.jnt_qposadr[j])
+                if adr not in col:
+                    raise RobotModelError(
+                        f"robot {robot.name!r}: joint {j} on the palm chain is not in joint_names"
+                    )
+                a = m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j])
+                hinges.append((col[adr], float(m.qpos0[adr]), a.copy(), m.jnt_pos[j].copy()))
+            self._bodies.append((m.body_pos[b].copy(), R.reshape(3, 3), hinges))
+        cols = [c for _, _, hs in self._bodies for c, *_ in hs]
+        missing = sorted(set(range(self.n_arm)) - set(cols))
+        if missing:
+            raise RobotModelError(
+                f"robot {robot.name!r}: arm joints {missing} do not move the palm site; "
+                "goal IK needs every arm joint on the palm chain"
+            )
+        self._site_pos = m.site_pos[site].copy()
+        Rs = np.empty(9)
+        mujoco.mju_quat2Mat(Rs, m.site_quat[site])
+        self._site_R = Rs.reshape(3, 3)
+
+    def forward(self, q: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """q [N, J] -> (T_world_palm [N, 4, 4], jac [N, 6, n_arm] (translation; rotation) or None)."""
+        N = q.shape[0]
+        R = np.broadcast_to(np.eye(3), (N, 3, 3))
+        p = np.zeros((N, 3))
+        axes: list[tuple[int, np.ndarray, np.ndarray]] = []
+        for pos, Rl, hinges in self._bodies:
+            p = p + R @ pos
+            R = R @ Rl
+            for c, q0, a, anchor in hinges:
+                th = q[:, c] - q0
+                s, cth = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
+                K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+                Rj = np.eye(3) + s * K + (1.0 - cth) * (K @ K)
+                anchor_w = p + R @ anchor
+                if c < self.n_arm:
+                    axes.append((c, R @ a, anchor_w))
+                if np.any(anchor):
+                    p = anchor_w - (R @ Rj) @ anchor
+                R = R @ Rj
+        p_site = p + R @ self._site_pos
+        T = np.zeros((N, 4, 4))
+        T[:, :3, :3] = R @ self._site_R
+        T[:, :3, 3] = p_site
+        T[:, 3, 3] = 1.0
+        if not jacobian:
+            return T, None
+        jac = np.zeros((N, 6, self.n_arm))
+        for c, a_w, anchor_w in axes:
+            jac[:, :3, c] += np.cross(a_w, p_site - anchor_w)
+            jac[:, 3:, c] += a_w
+        return T, jac
+
+
+def pose_error(Ts_cur: np.ndarray, Ts_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame position error [N, 3] and rotation vector [N, 3] of R_goal R_cur^T."""
+    dp = Ts_goal[:, :3, 3] - Ts_cur[:, :3, 3]
+    R_err = Ts_goal[:, :3, :3] @ np.swapaxes(Ts_cur[:, :3, :3], 1, 2)
+    rv = Rotation.from_matrix(R_err).as_rotvec()
+    return dp, rv
+
+
+# ------------------------------------------------------------------------------ the solver
+@dataclass
+class _Pool:
+    """Candidate configurations collected across rounds, not yet collision-checked."""
+
+    goal: list[np.ndarray]
+    q: list[np.ndarray]
+    key: list[np.ndarray]  # lower is better (joint distance or weighted error)
+
+    def add(self, goal: np.ndarray, q: np.ndarray, key: np.ndarray) -> None:
+        if goal.size:
+            self.goal.append(goal)
+            self.q.append(q)
+            self.key.append(key)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self.goal:
+            return np.zeros(0, int), np.zeros((0, 0)), np.zeros(0)
+        return np.concatenate(self.goal), np.concatenate(self.q), np.concatenate(self.key)
+
+
+def _best_per_goal(goal: np.ndarray, key: np.ndarray, K: int) -> np.ndarray:
+    """Index of the least-``key`` entry of each goal in 0..K-1 (-1 where a goal has none)."""
+    out = np.full(K, -1)
+    if goal.size:
+        order = np.lexsort((key, goal))
+        gg, first = np.unique(goal[order], return_index=True)
+        out[gg] = order[first]
+    return out
+
+
+def first_free(
+    checker: SupportsInCollision,
+    goal: np.ndarray,
+    q: np.ndarray,
+    key: np.ndarray,
+    K: int,
+    per_round: int = 4,
+    max_checks: int | None = None,
+) -> np.ndarray:
+    """Per goal, the index of its lowest-``key`` candidate that is collision-free (-1: none).
+
+    Checks lazily: the ``per_round`` best unchecked candidates of every unresolved goal go
+    through ``checker.in_collision`` in one batch per round, so most goals cost one or two
+    checks instead of one per seed. At most ``max_checks`` candidates per goal are tried.
+    """
+    out = np.full(K, -1)
+    if goal.size == 0:
+        return out
+    order = np.lexsort((key, goal))
+    g = goal[order]
+    start = np.searchsorted(g, np.arange(K))
+    rank = np.arange(g.size) - start[g]
+    r0 = 0
+    limit = g.size if max_checks is None else max_checks
+    while r0 < limit:
+        hi = min(r0 + per_round, limit)
+        sel = np.flatnonzero((rank >= r0) & (rank < hi) & (out[g] < 0))
+        if sel.size == 0:
+            break
+        free = ~np.asarray(checker.in_collision(q[order[sel]]), dtype=bool)
+        hit = sel[free]  # sorted by (goal, key): the first hit per goal is its best
+        gg, first = np.unique(g[hit], return_index=True)
+        out[gg] = order[hit[first]]
+        r0 = hi
+    return out
+
+
+def validate_goals(
+    Ts_world_palm: np.ndarray, thetas_pre: np.ndarray, n_hand: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Goals as arrays [K, 4, 4] and [K, H], or raise ShapeError / NonFiniteError / PlanningError."""
+    T = as_array(Ts_world_palm, (None, 4, 4), "Ts_world_palm")
+    if T.shape[0] == 0:
+        raise PlanningError("goal IK: K must be at least 1 goal")
+    try:
+        T = as_transform(T, "Ts_world_palm")
+    except ShapeError as exc:
+        raise PlanningError(f"goal IK: {exc}") from exc
+    th = as_array(thetas_pre, (T.shape[0], n_hand), "thetas_pre")
+    return T, th
+
+
+def solve_goal_ik(
+    kin: BatchKinematics,
+    Ts_world_palm: np.ndarray,
+    thetas_pre: np.ndarray,
+    q_start: np.ndarray,
+    checker: SupportsInCollision,
+    cfg: GoalIkConfig | None = None,
+    chain: PalmChain | None = None,
+) -> GoalIkResult:
+    """Collision-free arm configurations putting the palm at each of K goals (see module doc).
+
+    Args:
+        kin: kinematics of the robot with its base placed (``kin.T_world_base``).
+        Ts_world_palm: ``[K, 4, 4]`` goal palm poses in the world frame.
+        thetas_pre: ``[K, H]`` hand joints at each goal (held fixed during IK).
+        q_start: ``[J]`` the robot's current configuration; one seed, and the reference for
+            the joint-distance tie break.
+        checker: anything with ``in_collision(q [B, J]) -> bool [B]`` (a `CollisionChecker`).
+        cfg: solver knobs.
+        chain: a prebuilt `PalmChain` of ``kin`` (built here when None).
+    """
+    cfg = cfg or GoalIkConfig()
+    robot = kin.robot
+    A, J = robot.n_arm, robot.n_joints
+    Tg, th = validate_goals(Ts_world_palm, thetas_pre, robot.n_hand)
+    q0 = as_array(q_start, (J,), "q_start")
+    K = Tg.shape[0]
+    lo, hi = robot.joint_limits
+    th = np.clip(th, lo[A:], hi[A:])
+    chain = chain or PalmChain(kin)
+    solver = _Solver(chain, Tg, q0, cfg, lo, hi)
+    partial = _Pool([], [], [])  # not converged: keyed by weighted error
+    q_ok = np.zeros((K, J))
+    ok = np.zeros(K, dtype=bool)
+    aim_q = np.zeros((K, J))  # least-error candidate per goal, colliding or not
+    aim_s = np.full(K, np.inf)
+
+    def collect(goal: np.ndarray, q: np.ndarray) -> None:
+        """Converged candidates of unresolved goals are checked now (closest to q_start
+        first); the rest wait in the partial pool."""
+        if goal.size == 0:
+            return
+        pe, re, _ = solver.errors(q, goal, jacobian=False)
+        key = pe + cfg.rotation_weight * re
+        b = _best_per_goal(goal, key, K)
+        g = np.flatnonzero(b >= 0)
+        g = g[key[b[g]] < aim_s[g]]
+        aim_q[g], aim_s[g] = q[b[g]], key[b[g]]
+        conv = solver.converged_of(pe, re) & ~ok[goal]
+        partial.add(goal[~conv], q[~conv], key[~conv])
+        c = np.flatnonzero(conv)
+        dist = np.linalg.norm(q[c, :A] - q0[:A], axis=1)
+        # converged solutions tie on error; when refining, only those refined to the stop
+        # tolerance tie, and merely accepted ones come after them by error
+        precise = (pe[c] <= solver.stop_pos) & (re[c] <= solver.stop_rot)
+        dist = np.where(precise, dist, 1e6 + key[c])
+        best = first_free(checker, goal[c], q[c], dist, K)
+        found = best >= 0
+        q_ok[found] = q[c[best[found]]]
+        ok[found] = True
+
+    # q_start with each goal's hand: the collision-free fallback of every goal
+    all_goals = np.arange(K)
+    q_start_g = np.tile(q0, (K, 1))
+    q_start_g[:, A:] = th
+    start_free = ~np.asarray(checker.in_collision(q_start_g), dtype=bool)
+    collect(all_goals, q_start_g)
+
+    rng = np.random.default_rng(cfg.seed)
+    for rnd in range(cfg.restarts + 1):
+        pending = np.flatnonzero(~ok)
+        if pending.size == 0:
+            break
+        q, goal = _seeds(rng, pending, th, q0, cfg, lo, hi, include_start=rnd == 0, n_arm=A)
+        q, snap_goal, snap_q = solver.descend(q, goal)
+        collect(goal, q)
+        collect(snap_goal, snap_q)
+
+    qs = q_ok.copy()
+    free = ok.copy()
+    missing = ~ok
+    if np.any(missing):
+        pg, pq, pk = partial.arrays()
+        keep = missing[pg]
+        pg, pq, pk = pg[keep], pq[keep], pk[keep]
+        # (1) the best few partial candidates, lazily checked
+        best = first_free(checker, pg, pq, pk, K, max_checks=cfg.partial_checks)
+        found = best >= 0
+        qs[found] = pq[best[found]]
+        score = np.full(K, np.inf)
+        score[found] = pk[best[found]]
+        # (2) the collision-free prefix of the joint-space segment from q_start toward the
+        # least-error candidate (converged ones included): stops right before contact
+        seg = np.flatnonzero(missing & start_free & np.isfinite(aim_s))
+        if seg.size and cfg.segment_checks:
+            n = cfg.segment_checks
+            f = np.arange(1, n + 1) / n
+            pts = q_start_g[seg, None] + f[None, :, None] * (aim_q[seg, None] - q_start_g[seg, None])
+            hit = np.asarray(checker.in_collision(pts.reshape(-1, J)), dtype=bool).reshape(-1, n)
+            prefix = np.argmax(np.concatenate([hit, np.ones((seg.size, 1), bool)], 1), axis=1)
+            has = prefix > 0
+            g_seg, q_seg = seg[has], pts[has, prefix[has] - 1]
+            pe_s, re_s, _ = solver.errors(q_seg, g_seg, jacobian=False)
+            s_seg = pe_s + cfg.rotation_weight * re_s
+            better = s_seg < score[g_seg]
+            qs[g_seg[better]] = q_seg[better]
+            score[g_seg[better]] = s_seg[better]
+            found[g_seg[better]] = True
+        free |= found
+        # (3) stay at q_start (with the goal's hand) if that is free
+        fallback = missing & ~found & start_free
+        qs[fallback] = q_start_g[fallback]
+        free[fallback] = True
+        # (4) nothing collision-free at all (q_start collides): least error, flagged
+        none = missing & ~free
+        qs[none] = aim_q[none]
+    pe, re, _ = solver.errors(qs, all_goals, jacobian=False)
+    return GoalIkResult(
+        qs=qs,
+        position_error=pe,
+        rotation_error=re,
+        converged=solver.converged_of(pe, re),
+        collision_free=free,
+    )
+
+
+def _seeds(
+    rng: np.random.Generator,
+    goals: np.ndarray,
+    th: np.ndarray,
+    q0: np.ndarray,
+    cfg: GoalIkConfig,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    include_start: bool,
+    n_arm: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """S seeds per goal, [len(goals) * S, J], and the goal index of each."""
+    A, S, Kp = n_arm, cfg.seeds, goals.size
+    q = np.empty((Kp, S, q0.shape[0]))
+    q[:, :, :A] = rng.uniform(lo[:A], hi[:A], size=(Kp, S, A))
+    first = 1 if include_start else 0
+    n_near = min(int(round(cfg.near_start_fraction * (S - 1))), S - first)
+    if n_near:
+        noise = rng.normal(0.0, cfg.near_start_std, size=(Kp, n_near, A))
+        q[:, first : first + n_near, :A] = np.clip(q0[:A] + noise, lo[:A], hi[:A])
+    if first:
+        q[:, 0, :A] = q0[:A]
+    q[:, :, A:] = th[goals][:, None, :]
+    return q.reshape(Kp * S, -1), np.repeat(goals, S)
+
+
+class _Solver:
+    """LM descent and candidate bookkeeping for one `solve_goal_ik` call."""
+
+    _LAMBDA_MIN = 1e-8
+    _LAMBDA_STUCK = 1e2  # a seed whose damping grows past this has stalled
+    _STALL = 0.98  # error ratio over one checkpoint interval below which a seed goes on
+
+    def __init__(
+        self,
+        chain: PalmChain,
+        Tg: np.ndarray,
+        q0: np.ndarray,
+        cfg: GoalIkConfig,
+        lo: np.ndarray,
+        hi: np.ndarray,
+    ) -> None:
+        self.chain, self.Tg, self.q0, self.cfg = chain, Tg, q0, cfg
+        self.A = chain.n_arm
+        self.lo, self.hi = lo[: self.A], hi[: self.A]
+        rw = cfg.rotation_weight
+        self.w = np.array([1.0, 1.0, 1.0, rw, rw, rw])
+        self.pos_tol = float(cfg.ik_tolerance)
+        self.rot_tol = np.deg2rad(cfg.rotation_tolerance_deg)
+        if cfg.stop_at_tolerance:
+            self.stop_pos, self.stop_rot = self.pos_tol, self.rot_tol
+        else:
+            self.stop_pos, self.stop_rot = min(self.pos_tol, 1e-6), min(self.rot_tol, 1e-5)
+
+    def errors(
+        self, q: np.ndarray, goal: np.ndarray, jacobian: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position error [N], rotation error [N], weighted 6-D error [N, 6]) and caches the
+        Jacobian of the last call in ``self.jac``."""
+        T, jac = self.chain.forward(q, jacobian=jacobian)
+        self.jac = jac
+        dp, rv = pose_error(T, self.Tg[goal])
+        return np.linalg.norm(dp, axis=1), np.linalg.norm(rv, axis=1), np.concatenate([dp, rv], 1) * self.w
+
+    def converged_of(self, pe: np.ndarray, re: np.ndarray) -> np.ndarray:
+        return (pe <= self.pos_tol) & (re <= self.rot_tol)
+
+    def descend(self, q: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Levenberg-Marquardt from seeds q [N, J] toward goals goal [N].
+
+        Returns the final q [N, J] and snapshots (goal [M], q [M, J]) of the seeds still
+        descending every ``checkpoint_every`` iterations: partial solutions on the way."""
+        cfg, A = self.cfg, self.A
+        q = q.copy()
+        N = q.shape[0]
+        pe, re, e = self.errors(q, goal, jacobian=True)
+        assert self.jac is not None
+        jac = self.jac * self.w[None, :, None]
+        err = np.linalg.norm(e, axis=1)
+        lam = np.full(N, cfg.damping)
+        active = ~((pe <= self.stop_pos) & (re <= self.stop_rot))
+        eye6 = np.eye(6)
+        err_mark = err.copy()
+        snaps_g: list[np.ndarray] = []
+        snaps_q: list[np.ndarray] = []
+        for it in range(cfg.iterations):
+            a = np.flatnonzero(active)
+            if a.size == 0:
+                break
+            Ja = jac[a]
+            JJt = Ja @ np.swapaxes(Ja, 1, 2) + lam[a, None, None] * eye6
+            dq = np.einsum("bji,bj->bi", Ja, np.linalg.solve(JJt, e[a][..., None])[..., 0])
+            big = np.abs(dq).max(axis=1)
+            dq *= np.minimum(1.0, cfg.step_limit / np.maximum(big, 1e-12))[:, None]
+            q_try = q[a].copy()
+            q_try[:, :A] = np.clip(q_try[:, :A] + dq, self.lo, self.hi)
+            pe_t, re_t, e_t = self.errors(q_try, goal[a], jacobian=True)
+            assert self.jac is not None
+            err_t = np.linalg.norm(e_t, axis=1)
+            better = err_t < err[a]
+            b = a[better]
+            q[b], e[b], err[b] = q_try[better], e_t[better], err_t[better]
+            jac[b] = self.jac[better] * self.w[None, :, None]
+            lam[b] = np.maximum(lam[b] / 3.0, self._LAMBDA_MIN)
+            worse = a[~better]
+            lam[worse] *= 4.0
+            done = (pe_t[better] <= self.stop_pos) & (re_t[better] <= self.stop_rot)
+            active[b[done]] = False
+            active[worse[lam[worse] > self._LAMBDA_STUCK]] = False
+            if (it + 1) % cfg.checkpoint_every == 0:
+                # a seed that gained less than 2 % in a checkpoint interval has stalled
+                active &= err < self._STALL * err_mark
+                err_mark = err.copy()
+                s = np.flatnonzero(active)
+                snaps_g.append(goal[s])
+                snaps_q.append(q[s].copy())
+        J = q.shape[1]
+        sg = np.concatenate(snaps_g) if snaps_g else np.zeros(0, int)
+        sq = np.concatenate(snaps_q) if snaps_q else np.zeros((0, J))
+        return q, sg, sq

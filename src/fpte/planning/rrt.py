@@ -1,0 +1,562 @@
+"""``rrt`` and ``ompl-one-by-one``: OMPL RRT-Connect in the arm's joint space, one plan per target.
+
+Goals come from the collision-aware IK of :mod:`fpte.planning.goal_ik`. A target whose IK
+converged to a collision-free configuration is planned to exactly; **a target whose IK did not
+converge is planned to its best collision-free partial IK solution** (so it yields a
+collision-free trajectory that stops short, which FPTE may still execute and evaluate); when
+that partial solution is ``q_start`` itself the trajectory stays at ``q_start``.
+
+Each plan is an RRT-Connect query over the 7 arm joints. The hand joints move linearly from
+``q_start``'s hand to the target's ``theta_p`` along the path's arc length; while planning a
+state is valid only if the robot is collision-free with the hand at *both* ends of that motion
+(a conservative stand-in for the unknown blend). OMPL's discrete motion validator checks
+edges every ``resolution_rad`` (joint-space L2); the simplified path is then re-checked densely
+(``verify_resolution_rad``, with the actual hand blend) in one batched call and cut before its
+first collision, so every returned trajectory is collision-free at that resolution. If
+RRT-Connect finds no exact path within ``time_limit_s`` it returns its approximate path (the
+start-tree branch closest to the goal), else the trajectory stays at ``q_start``.
+
+``rrt`` spreads the K queries over a persistent process pool (``workers``; one pool per robot,
+base pose, worker count and start method, reused across calls and shut down at exit). Each
+worker builds a `CollisionChecker` once per world it sees (keyed by the world's contents).
+``workers=1`` plans serially in-process. ``ompl-one-by-one`` is the baseline a CPU user would
+write: goal IK for one target, then its plan, then the next target, all in-process.
+
+Speed: the search asks about one state at a time, so it uses `StateChecker` (the same test as
+the `CollisionChecker`, in float64 numpy with MuJoCo FK, ~10x faster per state); the returned
+path is re-checked with the `CollisionChecker` itself.
+
+Determinism: the OMPL seed is reset before every query from ``seed`` and the target's index,
+so a query that finishes within its time limit is reproducible (a query that times out
+depends on the machine's speed).
+
+Process pools: with the default ``forkserver`` start method, a script that plans with
+``workers > 1`` must guard its entry point with ``if __name__ == "__main__":`` (as for any
+multiprocessing code that does not fork).
+"""
+
+from __future__ import annotations
+
+import atexit
+import hashlib
+import multiprocessing
+import os
+import time
+from collections import OrderedDict
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fpte.errors import ConfigError, PlanningError
+from fpte.planning.collision import CollisionChecker
+from fpte.planning.goal_ik import GoalIkConfig, PalmChain, solve_goal_ik
+from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner, retime
+from fpte.planning.world_model import WorldModel
+from fpte.robot.kinematics import BatchKinematics
+from fpte.robot.robot_model import RobotModel
+
+_START_METHODS = ("forkserver", "fork", "spawn")
+
+
+@dataclass(frozen=True)
+class RrtConfig:
+    """Knobs of the RRT-Connect planners. Validated on construction (`ConfigError`)."""
+
+    time_limit_s: float = 1.0  # per target
+    workers: int | None = None  # None: os.cpu_count(); 1: serial, in-process
+    simplify: bool = True  # OMPL path simplification (vertex reduction, partial shortcuts)
+    range: float = 0.0  # RRT-Connect step (rad, joint-space L2); 0: OMPL's default
+    seed: int = 0
+    resolution_rad: float = 0.05  # motion validation step while planning (L2, rad)
+    verify_resolution_rad: float = 0.01  # dense re-check of the final path (L2, rad)
+    dt: float = 0.05  # s between trajectory samples
+    start_method: str = "forkserver"  # process-pool start method: forkserver, fork or spawn
+    ik: GoalIkConfig = field(default_factory=GoalIkConfig)  # goal configurations
+
+    def __post_init__(self) -> None:
+        for name in ("time_limit_s", "resolution_rad", "verify_resolution_rad", "dt"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"RrtConfig.{name} must be finite and > 0, got {v}")
+        if not (np.isfinite(self.range) and self.range >= 0):
+            raise ConfigError(f"RrtConfig.range must be >= 0 (0 = OMPL default), got {self.range}")
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"RrtConfig.workers must be >= 1 or None, got {self.workers}")
+        if self.start_method not in _START_METHODS:
+            raise ConfigError(
+                f"RrtConfig.start_method must be one of {_START_METHODS}, got {self.start_method!r}"
+            )
+        if not 0 <= self.seed < 2**31 - 1:
+            raise ConfigError(f"RrtConfig.seed must be in [0, 2^31 - 1), got {self.seed}")
+
+    @property
+    def n_workers(self) -> int:
+        return self.workers if self.workers is not None else max(1, os.cpu_count() or 1)
+
+
+# ------------------------------------------------------------------------------ state checks
+class StateChecker:
+    """The yes/no verdict of a `CollisionChecker` for one or a few configurations, fast.
+
+    A sampling planner asks about one state at a time, where the torch checker pays ~1 ms of
+    per-call overhead. This replays the same test (same robot spheres, world boxes, object
+    spheres, margin, allowed self-collision pairs, ``ignore_object_for_hand``) in float64
+    numpy with MuJoCo FK, ~10x faster per state. The planners use it only while searching;
+    every returned path is re-checked with the `CollisionChecker` itself.
+    """
+
+    def __init__(self, checker: CollisionChecker, T_world_base: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        robot = checker.robot
+        self.kin = BatchKinematics(robot, T_world_base)
+        w = checker.world
+        self.margin = float(checker.margin)
+        self.r = np.asarray(robot.collision_spheres.radii, dtype=np.float64)
+        self.box_c = np.asarray(w.box_centers, dtype=np.float64)
+        self.box_R = np.asarray(w.box_rotations, dtype=np.float64)
+        self.box_h = np.asarray(w.box_half_sizes, dtype=np.float64)
+        self.obj_c = np.asarray(w.object_spheres_centers, dtype=np.float64)
+        self.obj_r = np.asarray(w.object_spheres_radii, dtype=np.float64)
+        mask = np.asarray(checker.hand_sphere_mask, dtype=bool)
+        self.obj_checked = np.flatnonzero(~mask if checker.ignore_object_for_hand else np.ones_like(mask))
+        self.tree = cKDTree(self.obj_c) if len(self.obj_c) and len(self.obj_checked) else None
+        self.obj_rmax = float(self.obj_r.max()) if len(self.obj_r) else 0.0
+        pairs = checker.self_pairs.cpu().numpy() if checker.self_collision else np.zeros((0, 2), int)
+        self.pi, self.pj = pairs[:, 0], pairs[:, 1]
+        self.pr = self.r[self.pi] + self.r[self.pj]
+
+    def in_collision(self, q: np.ndarray) -> np.ndarray:
+        """q [B, J] -> bool [B] (B small; no input validation: internal use)."""
+        x = self.kin.forward(q).spheres_world  # [B, S, 3]
+        B = x.shape[0]
+        hit = np.zeros(B, dtype=bool)
+        if len(self.box_c):
+            local = np.einsum("bski,kij->bskj", x[:, :, None, :] - self.box_c, self.box_R)
+            d = np.abs(local) - self.box_h
+            out = np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(-1), 0.0)
+            hit |= np.any(out.min(-1) - self.r < self.margin, axis=1)
+        if self.tree is not None:
+            xs = x[:, self.obj_checked].reshape(-1, 3)
+            rs = np.tile(self.r[self.obj_checked], B)
+            near = self.tree.query_ball_point(xs, rs + self.obj_rmax + self.margin, return_length=True)
+            for n in np.flatnonzero(near):  # exact test only where some object sphere is close
+                d = np.linalg.norm(self.obj_c - xs[n], axis=1) - self.obj_r - rs[n]
+                if d.min() < self.margin:
+                    hit[n // len(self.obj_checked)] = True
+        if len(self.pi):
+            d = np.linalg.norm(x[:, self.pi] - x[:, self.pj], axis=-1) - self.pr
+            hit |= np.any(d < 0.0, axis=1)
+        return hit
+
+
+# ------------------------------------------------------------------------------ one query
+@dataclass(frozen=True)
+class _Query:
+    world_key: str
+    world: WorldModel
+    q_start: np.ndarray  # [J]
+    q_goal: np.ndarray  # [J]
+    seed: int
+    cfg: RrtConfig
+
+
+@dataclass(frozen=True)
+class _Answer:
+    path: np.ndarray  # [N, J] collision-free at verify_resolution_rad, starts at q_start
+    status: str  # exact, approximate, none, trivial
+    plan_s: float
+    verify_s: float
+    truncated: bool  # the dense re-check cut the path
+    n_checks: int  # single-state validity checks while planning
+
+
+class _Worker:
+    """What a process needs to answer queries: the robot and one checker per world."""
+
+    _MAX_WORLDS = 4
+
+    def __init__(self, robot: RobotModel, T_world_base: np.ndarray) -> None:
+        self.robot = robot
+        self.T_world_base = T_world_base
+        self._checkers: OrderedDict[str, tuple[CollisionChecker, StateChecker]] = OrderedDict()
+
+    def checkers(
+        self, key: str, world: WorldModel, checker: CollisionChecker | None = None
+    ) -> tuple[CollisionChecker, StateChecker]:
+        c = self._checkers.get(key)
+        if c is None:
+            full = checker or CollisionChecker(self.robot, world, T_world_base=self.T_world_base)
+            c = (full, StateChecker(full, self.T_world_base))
+            self._checkers[key] = c
+            while len(self._checkers) > self._MAX_WORLDS:
+                self._checkers.popitem(last=False)
+        else:
+            self._checkers.move_to_end(key)
+        return c
+
+    def answer(self, query: _Query, checker: CollisionChecker | None = None) -> _Answer:
+        full, fast = self.checkers(query.world_key, query.world, checker)
+        return plan_one(self.robot, full, fast, query.q_start, query.q_goal, query.cfg, query.seed)
+
+
+def _quiet_ompl() -> None:
+    import ompl.util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_WARN)
+
+
+def _reseed(seed: int) -> None:
+    """Reset OMPL's seed generator (it warns that sampling already started; it still works)."""
+    import ompl.util as ou
+
+    level = ou.getLogLevel()
+    ou.setLogLevel(ou.LogLevel.LOG_NONE)
+    ou.RNG.setSeed(seed)
+    ou.setLogLevel(level)
+
+
+def hand_blend(arm_path: np.ndarray, hand_a: np.ndarray, hand_b: np.ndarray) -> np.ndarray:
+    """Full configurations [N, J] along an arm path [N, A]: the hand moves linearly from
+    ``hand_a`` to ``hand_b`` with the arm path's arc length (by index when it has none)."""
+    N = arm_path.shape[0]
+    seg = np.linalg.norm(np.diff(arm_path, axis=0), axis=1)
+    total = float(seg.sum())
+    if total > 1e-12:
+        s = np.concatenate([[0.0], np.cumsum(seg)]) / total
+    else:
+        s = np.linspace(0.0, 1.0, N) if N > 1 else np.ones(1)
+    hand = hand_a[None] + s[:, None] * (hand_b - hand_a)[None]
+    return np.concatenate([arm_path, hand], axis=1)
+
+
+def densify(path: np.ndarray, step: float) -> np.ndarray:
+    """Insert points so consecutive configurations of path [N, J] are at most ``step`` apart
+    (L2 over all joints); keeps the original vertices."""
+    if path.shape[0] < 2:
+        return path.copy()
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+        s = (np.arange(1, n + 1) / n)[:, None]
+        out.append(a + s * (b - a))
+    return np.concatenate(out)
+
+
+def plan_one(
+    robot: RobotModel,
+    checker: CollisionChecker,
+    fast: StateChecker,
+    q_start: np.ndarray,
+    q_goal: np.ndarray,
+    cfg: RrtConfig,
+    seed: int,
+) -> _Answer:
+    """One RRT-Connect query from q_start to q_goal [J] (see the module doc).
+
+    ``fast`` answers the planner's single-state questions; ``checker`` re-checks the result.
+    """
+    import ompl.base as ob
+    import ompl.geometric as og
+
+    _quiet_ompl()
+    A = robot.n_arm
+    lo, hi = robot.joint_limits
+    hand_a, hand_b = q_start[A:].copy(), q_goal[A:].copy()
+    hands = [hand_b] if np.allclose(hand_a, hand_b) else [hand_b, hand_a]
+    n_checks = 0
+    t0 = time.perf_counter()
+    if np.allclose(q_start[:A], q_goal[:A], atol=1e-9):
+        arm = np.stack([q_start[:A], q_goal[:A]])
+        status = "trivial"
+    else:
+        _reseed(seed)
+        space = ob.RealVectorStateSpace(A)
+        bounds = ob.RealVectorBounds(A)
+        for j in range(A):
+            bounds.setLow(j, float(lo[j]))
+            bounds.setHigh(j, float(hi[j]))
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+        bufs = [np.concatenate([np.zeros(A), h])[None] for h in hands]
+
+        def valid(state: object) -> bool:
+            nonlocal n_checks
+            n_checks += 1
+            arm_q = [state[j] for j in range(A)]  # type: ignore[index]
+            for buf in bufs:  # goal hand first: it is the one that meets the object
+                buf[0, :A] = arm_q
+                if fast.in_collision(buf)[0]:
+                    return False
+            return True
+
+        ss.setStateValidityChecker(valid)
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(min(1.0, cfg.resolution_rad / float(space.getMaximumExtent())))
+        start, goal = space.allocState(), space.allocState()
+        for j in range(A):
+            start[j] = float(q_start[j])
+            goal[j] = float(q_goal[j])
+        ss.setStartAndGoalStates(start, goal)
+        planner = og.RRTConnect(si)
+        if cfg.range > 0:
+            planner.setRange(cfg.range)
+        ss.setPlanner(planner)
+        ss.solve(cfg.time_limit_s)
+        if ss.haveExactSolutionPath():
+            status = "exact"
+        elif ss.haveSolutionPath():
+            status = "approximate"
+        else:
+            status = "none"
+        if status == "none":
+            arm = q_start[None, :A].copy()
+        else:
+            path = ss.getSolutionPath()
+            if cfg.simplify and path.getStateCount() > 2:
+                ps = og.PathSimplifier(si)
+                ps.reduceVertices(path)
+                ps.partialShortcutPath(path)
+                ps.reduceVertices(path)
+            arm = np.array([[path.getState(i)[j] for j in range(A)] for i in range(path.getStateCount())])
+            arm[0] = q_start[:A]
+            if status == "exact":
+                arm[-1] = q_goal[:A]
+    plan_s = time.perf_counter() - t0
+    # hand blend, then the dense batched re-check; cut before the first collision
+    t1 = time.perf_counter()
+    if status in ("exact", "trivial"):
+        full = hand_blend(arm, hand_a, hand_b)
+    else:  # stops short: move the hand only as far as the arm got
+        frac = _progress(arm, q_start[:A], q_goal[:A])
+        full = hand_blend(arm, hand_a, hand_a + frac * (hand_b - hand_a))
+    dense = densify(full, cfg.verify_resolution_rad)
+    hit = np.asarray(checker.in_collision(dense), dtype=bool)
+    truncated = bool(hit.any())
+    if truncated:
+        first = int(np.argmax(hit))
+        dense = dense[: max(first, 1)]
+        if first == 0:  # q_start itself collides (callers check it first): stay put
+            dense = q_start[None].copy()
+    return _Answer(dense, status, plan_s, time.perf_counter() - t1, truncated, n_checks)
+
+
+def _progress(arm: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Fraction of the way from a to b (joint-space L2) that the arm path's end has come."""
+    d = float(np.linalg.norm(b - a))
+    if d < 1e-12:
+        return 1.0
+    return float(np.clip(1.0 - np.linalg.norm(b - arm[-1]) / d, 0.0, 1.0))
+
+
+# ------------------------------------------------------------------------------ the pool
+_WORKER: _Worker | None = None
+
+
+def _init_worker(robot: RobotModel, T_world_base: np.ndarray) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _quiet_ompl()
+    global _WORKER
+    _WORKER = _Worker(robot, T_world_base)
+
+
+def _answer_in_worker(query: _Query) -> _Answer:
+    assert _WORKER is not None, "worker not initialized"
+    return _WORKER.answer(query)
+
+
+_POOLS: dict[tuple[str, int, str, bytes], ProcessPoolExecutor] = {}
+
+
+def _robot_key(robot: RobotModel) -> str:
+    return hashlib.sha1(robot.mjcf.encode()).hexdigest()
+
+
+def get_pool(
+    robot: RobotModel, T_world_base: np.ndarray, workers: int, start_method: str
+) -> ProcessPoolExecutor:
+    """The persistent process pool for this robot, base pose, size and start method."""
+    key = (start_method, workers, _robot_key(robot), np.asarray(T_world_base, float).tobytes())
+    pool = _POOLS.get(key)
+    if pool is None:
+        ctx = multiprocessing.get_context(start_method)
+        if start_method == "forkserver":
+            ctx.set_forkserver_preload(["fpte.planning.rrt"])
+        pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(robot, np.asarray(T_world_base, float)),
+        )
+        _POOLS[key] = pool
+    return pool
+
+
+def _drop_pool(pool: ProcessPoolExecutor) -> None:
+    for key, p in list(_POOLS.items()):
+        if p is pool:
+            del _POOLS[key]
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
+def shutdown_pools() -> None:
+    """Stop every planning process pool (they restart on the next parallel plan)."""
+    while _POOLS:
+        _, pool = _POOLS.popitem()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+atexit.register(shutdown_pools)
+
+
+def world_key(world: WorldModel) -> str:
+    """A digest of the world's geometry: equal worlds share a worker's checker."""
+    h = hashlib.sha1()
+    for a in (
+        world.box_centers,
+        world.box_rotations,
+        world.box_half_sizes,
+        world.object_spheres_centers,
+        world.object_spheres_radii,
+    ):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        h.update(str(a.shape).encode())
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------------------ planners
+@register_planner("rrt")
+class RrtPlanner(Planner):
+    """Goal IK for all K targets at once, then K RRT-Connect queries over a process pool."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        T_world_base: np.ndarray | None = None,
+        threshold: ReachThreshold | None = None,
+        config: RrtConfig | None = None,
+    ) -> None:
+        super().__init__(robot, T_world_base, threshold)
+        self.config = config or RrtConfig()
+        self._chain = PalmChain(self.kin)
+        self._local = _Worker(robot, self.T_world_base)
+        _quiet_ompl()
+
+    def _plan(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
+    ) -> tuple[np.ndarray, float, dict[str, float]]:
+        assert isinstance(checker, CollisionChecker)
+        if not isinstance(world, WorldModel):
+            raise ConfigError(f"the rrt planner needs a WorldModel, got {type(world).__name__}")
+        cfg = self.config
+        t0 = time.perf_counter()
+        ik = solve_goal_ik(
+            self.kin, targets.Ts_world_palm, targets.thetas_pre, q_start, checker, cfg.ik, self._chain
+        )
+        t1 = time.perf_counter()
+        answers = self._solve_all(q_start, ik.qs, world, checker)
+        t2 = time.perf_counter()
+        traj = retime(self._pad([a.path for a in answers]), self.robot.velocity_limits, cfg.dt)
+        timings = self._timings(answers)
+        timings.update(ik_s=t1 - t0, plan_s=t2 - t1, retime_s=time.perf_counter() - t2)
+        timings["ik_ok"] = float(ik.ok.mean())
+        return traj, cfg.dt, timings
+
+    def _solve_all(
+        self, q_start: np.ndarray, q_goals: np.ndarray, world: WorldModel, checker: CollisionChecker
+    ) -> list[_Answer]:
+        cfg = self.config
+        key = world_key(world)
+        queries = [
+            _Query(key, world, q_start, q_goals[k], _query_seed(cfg.seed, k), cfg)
+            for k in range(q_goals.shape[0])
+        ]
+        if cfg.n_workers == 1 or len(queries) == 1:
+            return [self._local.answer(q, checker) for q in queries]
+        pool = get_pool(self.robot, self.T_world_base, cfg.n_workers, cfg.start_method)
+        try:
+            return list(pool.map(_answer_in_worker, queries))
+        except BrokenProcessPool as exc:
+            _drop_pool(pool)
+            raise PlanningError(
+                f"an RRT worker process died ({exc}); the pool was discarded and the next plan "
+                "starts a new one (workers=1 plans in-process)"
+            ) from exc
+
+    @staticmethod
+    def _pad(paths: list[np.ndarray]) -> np.ndarray:
+        """Stack paths of different lengths [N_k, J] into [K, N_max, J], repeating the last row."""
+        n = max(p.shape[0] for p in paths)
+        out = np.empty((len(paths), n, paths[0].shape[1]))
+        for k, p in enumerate(paths):
+            out[k, : p.shape[0]] = p
+            out[k, p.shape[0] :] = p[-1]
+        return out
+
+    @staticmethod
+    def _timings(answers: list[_Answer]) -> dict[str, float]:
+        status = [a.status for a in answers]
+        K = len(answers)
+        return {
+            "query_plan_s_sum": float(sum(a.plan_s for a in answers)),
+            "query_verify_s_sum": float(sum(a.verify_s for a in answers)),
+            "exact_frac": status.count("exact") / K,
+            "approximate_frac": status.count("approximate") / K,
+            "failed_frac": status.count("none") / K,
+            "truncated_frac": sum(a.truncated for a in answers) / K,
+            "state_checks_mean": float(np.mean([a.n_checks for a in answers])),
+        }
+
+
+@register_planner("ompl-one-by-one")
+class OmplOneByOnePlanner(RrtPlanner):
+    """The CPU baseline: for each target in turn, its goal IK then its RRT-Connect plan."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        T_world_base: np.ndarray | None = None,
+        threshold: ReachThreshold | None = None,
+        config: RrtConfig | None = None,
+    ) -> None:
+        super().__init__(robot, T_world_base, threshold, replace(config or RrtConfig(), workers=1))
+
+    def _plan(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
+    ) -> tuple[np.ndarray, float, dict[str, float]]:
+        assert isinstance(checker, CollisionChecker)
+        if not isinstance(world, WorldModel):
+            raise ConfigError(f"the {self.name} planner needs a WorldModel, got {type(world).__name__}")
+        cfg = self.config
+        key = world_key(world)
+        answers: list[_Answer] = []
+        ik_s = 0.0
+        t0 = time.perf_counter()
+        for k in range(len(targets)):
+            ti = time.perf_counter()
+            ik = solve_goal_ik(
+                self.kin,
+                targets.Ts_world_palm[k : k + 1],
+                targets.thetas_pre[k : k + 1],
+                q_start,
+                checker,
+                replace(cfg.ik, seed=cfg.ik.seed + k),
+                self._chain,
+            )
+            ik_s += time.perf_counter() - ti
+            query = _Query(key, world, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
+            answers.append(self._local.answer(query, checker))
+        t1 = time.perf_counter()
+        traj = retime(self._pad([a.path for a in answers]), self.robot.velocity_limits, cfg.dt)
+        timings = self._timings(answers)
+        timings.update(ik_s=ik_s, plan_s=t1 - t0 - ik_s, retime_s=time.perf_counter() - t1)
+        return traj, cfg.dt, timings
+
+
+def _query_seed(seed: int, k: int) -> int:
+    """A positive OMPL seed per (config seed, target index)."""
+    return int((seed * 1_000_003 + k) % (2**31 - 2)) + 1

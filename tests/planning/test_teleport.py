@@ -1,0 +1,173 @@
+"""The teleport planner: reach flags vs measured errors, limits, unreachable targets, batch sizes,
+determinism and input validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fpte.errors import ConfigError, NonFiniteError, PlanningError, ShapeError
+from fpte.grasp.frames import rotation_error_per_axis_deg
+from fpte.planning import PlanResult, PlanTargets, TeleportConfig, available_planners, make_planner
+from fpte.planning.collision import CollisionChecker
+from fpte.planning.problems import palm_targets_around
+from fpte.planning.teleport import TeleportPlanner
+from fpte.planning.world_model import WorldModel
+from fpte.robot import RobotModel
+
+OBJECT = np.array([0.62, 0.0, 0.65])
+
+
+def _T_base() -> np.ndarray:
+    T = np.eye(4)
+    T[2, 3] = 0.6
+    return T
+
+
+def table_world() -> WorldModel:
+    """Table top at z = 0.6 over x in [0.25, 1.05], y in [-0.5, 0.5] (fpte's default scene)."""
+    return WorldModel.from_boxes([[0.65, 0.0, 0.3]], [[0.4, 0.5, 0.3]], names=("table",))
+
+
+def bad_targets() -> np.ndarray:
+    """A palm under the table top and one 3 m away."""
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[0, :3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[0, :3, 3] = [0.6, 0.0, 0.45]
+    T[1, :3, 3] = [3.0, 0.0, 0.8]
+    return T
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel.lbr4_allegro()
+
+
+@pytest.fixture(scope="module")
+def planner(robot: RobotModel) -> TeleportPlanner:
+    # a coarse time grid keeps the planner's own dense collision check of the result cheap
+    p = make_planner("teleport", robot, _T_base(), config=TeleportConfig(dt=0.15))
+    assert isinstance(p, TeleportPlanner)
+    return p
+
+
+def _targets(robot: RobotModel, K: int, seed: int = 0) -> PlanTargets:
+    T = palm_targets_around(OBJECT, K, np.random.default_rng(seed))
+    return PlanTargets.create(T, np.tile(robot.theta_open, (K, 1)), robot.n_hand)
+
+
+def check_result(res: PlanResult, robot: RobotModel, targets: PlanTargets, world: WorldModel) -> None:
+    """Properties every planner result must have."""
+    K = len(targets)
+    assert res.trajectories.shape[0] == K and res.trajectories.shape[2] == robot.n_joints
+    # reached is exactly the threshold test on independently measured terminal errors
+    from fpte.robot import BatchKinematics
+
+    T = BatchKinematics(robot, _T_base()).forward(res.trajectories[:, -1]).Ts_world_palm
+    pos = np.linalg.norm(T[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
+    rot = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T[:, :3, :3])
+    np.testing.assert_allclose(res.position_error, pos, atol=1e-9)
+    th = res.threshold
+    np.testing.assert_array_equal(
+        res.reached, (pos <= th.position_m) & np.all(rot <= th.rotation_deg_per_axis, axis=1)
+    )
+    # joint and velocity limits
+    lo, hi = robot.joint_limits
+    assert np.all(res.trajectories >= lo - 1e-9) and np.all(res.trajectories <= hi + 1e-9)
+    vel = np.abs(np.diff(res.trajectories, axis=1)) / res.dt
+    assert np.all(vel <= robot.velocity_limits + 1e-6)
+    # collision-free trajectories (the first few) stay free under a 4x denser check
+    free = np.flatnonzero(res.collision_free)[:6]
+    if free.size:
+        dense = CollisionChecker(robot, world, T_world_base=_T_base())
+        assert not dense.in_collision_path(res.trajectories[free], substeps=16).any()
+
+
+def test_registered() -> None:
+    assert "teleport" in available_planners()
+
+
+@pytest.mark.parametrize("K", [1, 64])
+def test_teleport_reaches_its_ik_solutions(robot: RobotModel, planner: TeleportPlanner, K: int) -> None:
+    targets = _targets(robot, K, seed=K)
+    world = table_world()
+    res = planner.plan(robot.q_home, targets, world)
+    check_result(res, robot, targets, world)
+    np.testing.assert_allclose(res.trajectories[:, 0], np.tile(robot.q_home, (K, 1)))
+    if K > 1:
+        assert res.reached.mean() > 0.15
+        assert res.collision_free.mean() > 0.5
+    assert 0.0 <= res.timings["ik_ok"] <= 1.0 and res.wall_s > 0
+
+
+def test_teleport_k512(robot: RobotModel) -> None:
+    p = TeleportPlanner(robot, _T_base(), config=TeleportConfig(seeds=4, dt=0.5))
+    targets = _targets(robot, 512, seed=11)
+    res = p.plan(robot.q_home, targets, table_world())
+    assert len(res) == 512
+    assert res.reached.mean() > 0.15
+    assert res.collision_free.any()
+
+
+def test_unreachable_targets_do_not_raise_or_spoil_the_batch(
+    robot: RobotModel, planner: TeleportPlanner
+) -> None:
+    good = _targets(robot, 10, seed=2)
+    bad = bad_targets()
+    T = np.concatenate([bad[:1], good.Ts_world_palm, bad[1:]])
+    targets = PlanTargets.create(T, np.tile(robot.theta_open, (12, 1)), robot.n_hand)
+    world = table_world()
+    res = planner.plan(robot.q_home, targets, world)
+    check_result(res, robot, targets, world)
+    assert not res.reached[0] and not res.reached[-1]
+    alone = planner.plan(robot.q_home, good, world)
+    assert res.reached[1:-1].sum() >= alone.reached.sum() - 2
+
+
+def test_same_seed_same_result(robot: RobotModel, planner: TeleportPlanner) -> None:
+    targets = _targets(robot, 4, seed=4)
+    a = planner.plan(robot.q_home, targets, table_world())
+    b = planner.plan(robot.q_home, targets, table_world())
+    np.testing.assert_array_equal(a.trajectories, b.trajectories)
+    np.testing.assert_array_equal(a.reached, b.reached)
+
+
+def test_ik_tolerance_knob(robot: RobotModel) -> None:
+    targets = _targets(robot, 16, seed=6)
+    loose = TeleportPlanner(robot, _T_base(), config=TeleportConfig(ik_tolerance=0.04, dt=0.5))
+    res = loose.plan(robot.q_home, targets, table_world())
+    # accepted IK errors up to 4 cm: fewer targets count as reached at the 5 mm threshold
+    assert res.timings["ik_ok"] >= res.reached.mean()
+
+
+def test_bad_input(robot: RobotModel, planner: TeleportPlanner) -> None:
+    world = table_world()
+    T = palm_targets_around(OBJECT, 2, np.random.default_rng(0))
+    th = np.tile(robot.theta_open, (2, 1))
+    with pytest.raises(NonFiniteError):
+        PlanTargets.create(np.where(np.eye(4, dtype=bool), np.nan, T), th, robot.n_hand)
+    bent = T.copy()
+    bent[0, :3, :3] *= 1.1
+    with pytest.raises(PlanningError, match="proper rotation"):
+        PlanTargets.create(bent, th, robot.n_hand)
+    with pytest.raises(ShapeError):
+        PlanTargets.create(T[:, :3], th, robot.n_hand)
+    with pytest.raises(ShapeError):
+        PlanTargets.create(T, th[:, :4], robot.n_hand)
+    targets = PlanTargets.create(T, th, robot.n_hand)
+    with pytest.raises(ShapeError):
+        planner.plan(robot.q_home[:7], targets, world)
+    with pytest.raises(PlanningError, match="outside the joint limits"):
+        planner.plan(robot.q_home + 10.0, targets, world)
+    with pytest.raises(PlanningError, match="PlanTargets"):
+        planner.plan(robot.q_home, T, world)  # type: ignore[arg-type]
+    # start in collision: the table moved up through the arm
+    high = WorldModel.from_boxes([[0.3, 0.0, 0.6]], [[0.6, 0.6, 0.4]])
+    with pytest.raises(PlanningError, match="in collision"):
+        planner.plan(robot.q_home, targets, high)
+
+
+@pytest.mark.parametrize("kwargs", [dict(n_waypoints=1), dict(dt=0.0), dict(seeds=0), dict(ik_tolerance=-1)])
+def test_config_validation(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ConfigError):
+        TeleportConfig(**kwargs)  # type: ignore[arg-type]
