@@ -107,3 +107,21 @@ def test_bad_trajectories(scene: Scene) -> None:
     with pytest.raises(FpteError):
         ex.execute(q, -1.0, th)
     assert J == q.shape[2] and H == th.shape[1]
+
+
+def test_pressing_into_table_or_pushing_over_is_not_success(scene: Scene, kin: BatchKinematics) -> None:
+    c = _center(scene)
+    r = scene.robot
+    # pressing: the palm comes down 7 cm too low onto the box and never closes
+    press = scripted_top_down(kin, r.q_home, c, height_offset=-0.07)
+    # pushing over: the pre-grasp is 12 cm beside the box, then the hand sweeps through it
+    push_a = scripted_top_down(kin, r.q_home, c - [0.0, 0.12, 0.0])
+    push_b = scripted_top_down(kin, push_a.trajectory[-1], c + [0.0, 0.10, 0.0])
+    push = np.concatenate([push_a.trajectory, push_b.trajectory[1:]])
+    T = max(len(press.trajectory), len(push))
+    pad = lambda q: np.concatenate([q, np.repeat(q[-1:], T - len(q), 0)])  # noqa: E731
+    open_hand = np.stack([press.trajectory[-1, r.n_arm :]] * 2)
+    res = GraspExecutor(scene).execute(np.stack([pad(press.trajectory), pad(push)]), press.traj_dt, open_hand)
+    assert res.unintended_contact.all()  # both touched the box before closing
+    assert not res.success.any()
+    assert np.all(np.nan_to_num(res.object_rise, nan=0.0) < 0.05)
