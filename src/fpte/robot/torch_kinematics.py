@@ -68,7 +68,9 @@ class TorchKinematics:
             int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
             for k, j in enumerate(robot.joint_names)
         }
-        local, parents, hinges = [np.eye(4)], [0], [[]]  # world body first
+        local: list[np.ndarray] = [np.eye(4)]  # world body first
+        parents: list[int] = [0]
+        hinges: list[list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]] = [[]]
         for b in range(1, m.nbody):
             parent = int(m.body_parentid[b])
             local.append(self.T_world_base if b == base else _local_T(m.body_pos[b], m.body_quat[b]))
@@ -107,8 +109,11 @@ class TorchKinematics:
         self.sphere_radii = t(cs.radii)
         self.n_bodies = m.nbody
 
-    def _t(self, x: np.ndarray) -> torch.Tensor:
+    def as_tensor(self, x: np.ndarray) -> torch.Tensor:
+        """A constant array as a tensor of this kinematics' dtype and device (copied)."""
         return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
+
+    _t = as_tensor  # short internal alias, also used by fabrics.py
 
     def forward(self, q: torch.Tensor) -> TorchFK:
         """q [B, J] (any float tensor; moved to this device/dtype) -> world frames."""

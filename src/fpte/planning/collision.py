@@ -1,0 +1,367 @@
+"""Sphere-based collision checking of the robot against a `WorldModel`, in torch.
+
+Every robot collision sphere (`RobotModel.collision_spheres`, placed by `TorchKinematics`) is
+tested against the world boxes (exact signed distance to an oriented box minus the radius), the
+object spheres (centre distance minus both radii) and, for self-collision, against the other
+robot spheres of an *allowed pair list* fixed at construction. Everything is batched over B
+configurations and differentiable, so trajectory optimisers can use the same code as the
+yes/no check used by sampling planners.
+
+Sign convention: a distance is > 0 when apart, < 0 when penetrating. ``margin`` inflates every
+robot sphere against the world (boxes and object), not against itself.
+
+Self-collision pairs. A sphere pair (a, b) is checked only if all of these hold:
+
+1. the bodies differ and are not welded together (``body_weldid``: bodies joined without a
+   joint, e.g. a finger's base on the palm, count as one rigid body);
+2. neither rigid body is the direct parent of the other (MuJoCo's ``filterparent`` rule), so
+   a finger's first link is never checked against the palm it hangs from;
+3. the body pair is not in ``robot.excluded_pairs`` (structural contacts);
+4. the two spheres do not already overlap at ``robot.q_home`` or at the zero configuration
+   (clipped to the joint limits): such overlaps are artefacts of the sphere approximation.
+
+Accuracy: box and sphere distances are exact for the spheres; the spheres themselves are the
+approximation. Sphere chains along a capsule dip inside it between centres (up to ~9 mm on
+the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; use ``margin``
+(e.g. 0.01) where a planner must never graze.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import overload
+
+import mujoco
+import numpy as np
+import torch
+
+from fpte.errors import ConfigError, NonFiniteError, ShapeError
+from fpte.planning.world_model import WorldModel
+from fpte.robot.robot_model import RobotModel
+from fpte.robot.torch_kinematics import TorchKinematics
+
+_CHUNK_ROWS = 4096  # robot spheres per block of the nearest-object search
+_CHUNK_CONFIGS = 64  # configurations per block of the self-collision table
+_MM = "use_mm_for_euclid_dist"  # |a|^2 + |b|^2 - 2ab: fast, ~1e-5 m off near contact in float32
+
+
+@dataclass(frozen=True)
+class SignedDistances:
+    """Signed distances for B configurations (+inf where there is nothing to hit)."""
+
+    world_min: torch.Tensor  # [B] min over robot spheres and world items, margin included
+    self_min: torch.Tensor  # [B] min over the allowed self-collision pairs
+    sphere_world: torch.Tensor  # [B, S] per robot sphere, min over the world
+
+
+def check_tensor(x: torch.Tensor, shape: tuple[int | None, ...], name: str) -> None:
+    """Raise ShapeError / NonFiniteError unless x is a tensor of ``shape`` (None = any)."""
+    if not isinstance(x, torch.Tensor):
+        raise ShapeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if x.ndim != len(shape) or any(w is not None and g != w for g, w in zip(x.shape, shape, strict=True)):
+        want = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise ShapeError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
+    if not bool(torch.isfinite(x).all()):
+        raise NonFiniteError(f"{name}: holds NaN or infinite values")
+
+
+def box_signed_distance(
+    points: torch.Tensor, centers: torch.Tensor, rotations: torch.Tensor, half_sizes: torch.Tensor
+) -> torch.Tensor:
+    """Exact signed distance of points [..., 3] to Nb oriented boxes -> [..., Nb].
+
+    ``rotations`` [Nb,3,3] is R_world_box; differentiable everywhere except on the medial
+    surfaces of the box (where any subgradient is returned)."""
+    nb = centers.shape[0]
+    R_cat = rotations.permute(1, 0, 2).reshape(3, 3 * nb)  # x @ R_k = R_k^T x for every box
+    local = (points.reshape(-1, 3) @ R_cat).reshape(*points.shape[:-1], nb, 3)
+    local = local - (centers[:, None, :] @ rotations)[:, 0]
+    q = local.abs() - half_sizes
+    qp = q.clamp(min=0.0)
+    n2 = (qp * qp).sum(-1)
+    pos = n2 > 0
+    outside = torch.where(pos, torch.where(pos, n2, torch.ones_like(n2)).sqrt(), torch.zeros_like(n2))
+    return outside + q.amax(-1).clamp(max=0.0)
+
+
+class CollisionChecker:
+    """Robot-vs-world and self collision for batches of configurations."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        world: WorldModel,
+        margin: float = 0.0,
+        self_collision: bool = True,
+        ignore_object_for_hand: bool = False,
+        T_world_base: np.ndarray | None = None,
+        dtype: torch.dtype = torch.float32,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        if not np.isfinite(margin):
+            raise ConfigError(f"margin must be finite, got {margin}")
+        self.robot, self.world, self.margin = robot, world, float(margin)
+        self.self_collision, self.ignore_object_for_hand = self_collision, ignore_object_for_hand
+        self.dtype, self.device = dtype, torch.device(device)
+        self.kinematics = TorchKinematics(robot, T_world_base, dtype=dtype, device=device)
+        t = self._t
+        self.sphere_radii = t(robot.collision_spheres.radii)
+        self.box_centers, self.box_rotations = t(world.box_centers), t(world.box_rotations)
+        self.box_half_sizes = t(world.box_half_sizes)
+        self.obj_centers, self.obj_radii = (
+            t(world.object_spheres_centers),
+            t(world.object_spheres_radii),
+        )
+        m = robot.mj_model
+        bid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in robot.collision_spheres.bodies]
+        self.sphere_body_ids = np.array(bid, dtype=np.int64)
+        hand = _subtree(m, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.hand_root_body))
+        self.hand_sphere_mask = np.isin(self.sphere_body_ids, hand)  # [S]
+        idx = np.flatnonzero(
+            ~self.hand_sphere_mask if ignore_object_for_hand else np.ones_like(self.hand_sphere_mask)
+        )
+        self._obj_checked = torch.as_tensor(idx, device=self.device)
+        oc, orad = world.object_spheres_centers, world.object_spheres_radii
+        mid = oc.mean(0) if len(oc) else np.zeros(3)
+        self._obj_bound_center = t(mid)  # a sphere enclosing every object sphere
+        self._obj_bound_radius = float(np.max(np.linalg.norm(oc - mid, axis=1) + orad)) if len(oc) else 0.0
+        equal = len(orad) > 0 and bool(np.all(orad == orad[0]))
+        self._obj_aug = t(np.vstack([-2.0 * oc.T, (oc * oc).sum(1)])) if equal else None  # [4, No]
+        pairs = self._allowed_pairs()
+        self.self_pairs = torch.as_tensor(pairs, device=self.device)  # [P, 2] sphere indices
+        # [S, S] offset added to centre distances: -(r_a + r_b) on allowed pairs, +inf elsewhere
+        # (one dense cdist is ~8x faster on CPU than gathering the P pairs)
+        r = robot.collision_spheres.radii
+        off = np.full((len(r), len(r)), np.inf)
+        off[pairs[:, 0], pairs[:, 1]] = -(r[pairs[:, 0]] + r[pairs[:, 1]])
+        self._self_offset = t(off)
+
+    def _t(self, x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
+
+    def _allowed_pairs(self) -> np.ndarray:
+        m, robot = self.robot.mj_model, self.robot
+        weld, parent = m.body_weldid, m.body_parentid
+        name = {
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b): b for b in set(robot.collision_spheres.bodies)
+        }
+        excluded = {frozenset(p) for p in robot.excluded_pairs}
+        b = self.sphere_body_ids
+        i, j = np.triu_indices(len(b), k=1)
+        wi, wj = weld[b[i]], weld[b[j]]
+        keep = (wi != wj) & (wi != weld[parent[wj]]) & (wj != weld[parent[wi]])
+        keep &= np.array(
+            [frozenset((name[x], name[y])) not in excluded for x, y in zip(b[i], b[j], strict=True)]
+        )
+        lo, hi = robot.joint_limits
+        qs = np.stack([robot.q_home, np.clip(np.zeros(robot.n_joints), lo, hi)])
+        kin = TorchKinematics(robot, dtype=torch.float64)
+        c = kin.forward(torch.as_tensor(qs)).spheres.numpy()  # [2, S, 3]
+        r = robot.collision_spheres.radii
+        d = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - r[i] - r[j]
+        keep &= np.all(d > 0, axis=0)
+        return np.stack([i[keep], j[keep]], 1).astype(np.int64)
+
+    # ----------------------------------------------------------------- distances
+    def signed_distances(self, spheres: torch.Tensor) -> SignedDistances:
+        """spheres [B, S, 3] (robot sphere centres, world frame) -> SignedDistances (exact)."""
+        x = self._as_spheres(spheres)
+        d_sph = self._sphere_world(x, prefilter=False)
+        return SignedDistances(world_min=d_sph.amin(-1), self_min=self._self_min(x), sphere_world=d_sph)
+
+    def _as_spheres(self, spheres: torch.Tensor) -> torch.Tensor:
+        check_tensor(spheres, (None, len(self.sphere_radii), 3), "spheres")
+        return spheres.to(device=self.device, dtype=self.dtype)
+
+    def _sphere_world(self, x: torch.Tensor, prefilter: bool) -> torch.Tensor:
+        """[B, S] min signed distance of each robot sphere to the world, margin included.
+
+        With ``prefilter`` the distance to the object is exact only where the sphere is within
+        ``margin`` of the object's bounding sphere (a lower bound elsewhere): the sign, all a
+        yes/no check needs, is unchanged."""
+        B, S = x.shape[:2]
+        d_sph = torch.full((B, S), float("inf"), dtype=self.dtype, device=self.device)
+        if self.world.n_boxes:
+            d_box = box_signed_distance(x, self.box_centers, self.box_rotations, self.box_half_sizes)
+            d_sph = torch.minimum(d_sph, d_box.amin(-1) - self.sphere_radii)
+        d_obj = self._object_min(x, prefilter)
+        if d_obj is not None:
+            k = self._obj_checked
+            d_sph = d_sph.index_copy(1, k, torch.minimum(d_sph[:, k], d_obj))
+        return d_sph - self.margin
+
+    # The big [B, S, No] and [B, S, S] distance tables are built without autograd (and with the
+    # fast matrix-product form of cdist, ~1e-5 m off in float32); only the entries that decide
+    # the result (nearest object sphere, closest or active self pairs) are recomputed exactly
+    # with gradients. Values and gradients equal those of the dense expression (autograd of a
+    # min flows to its argmin anyway) at a fraction of the cost.
+
+    def _self_table(self, x: torch.Tensor) -> torch.Tensor:
+        """[B, S, S] approximate pair distances (no gradient); +inf off the allowed list."""
+        with torch.no_grad():
+            return torch.cdist(x.detach(), x.detach(), compute_mode=_MM) + self._self_offset
+
+    def _self_min(self, x: torch.Tensor) -> torch.Tensor:
+        B, S = x.shape[:2]
+        if not (self.self_collision and len(self.self_pairs)):
+            return torch.full((B,), float("inf"), dtype=self.dtype, device=self.device)
+        flat = torch.cat(
+            [
+                self._self_table(x[k : k + _CHUNK_CONFIGS]).flatten(1).min(-1).indices
+                for k in range(0, B, _CHUNK_CONFIGS)
+            ]
+        )
+        b = torch.arange(B, device=self.device)
+        return self._pair_distances(x, b, flat // S, flat % S)
+
+    def _self_active(self, x: torch.Tensor, eta: float) -> tuple[torch.Tensor, ...]:
+        """(b, i, j) of the allowed pairs closer than eta (approximately; no gradient)."""
+        parts = []
+        for k in range(0, x.shape[0], _CHUNK_CONFIGS):
+            table = self._self_table(x[k : k + _CHUNK_CONFIGS])
+            rows = (table.flatten(1).amin(-1) < eta).nonzero()[:, 0]
+            if len(rows):
+                b, i, j = (table[rows] < eta).nonzero(as_tuple=True)
+                parts.append(torch.stack([rows[b] + k, i, j]))
+        if not parts:
+            return tuple(torch.zeros(0, dtype=torch.long, device=self.device) for _ in range(3))
+        return tuple(torch.cat(parts, 1))
+
+    def _pair_distances(
+        self, x: torch.Tensor, b: torch.Tensor, i: torch.Tensor, j: torch.Tensor
+    ) -> torch.Tensor:
+        diff = x[b, i] - x[b, j]
+        dist = (diff * diff).sum(-1).clamp(min=1e-18).sqrt()
+        return dist - self.sphere_radii[i] - self.sphere_radii[j]
+
+    def _object_min(self, x: torch.Tensor, prefilter: bool = False) -> torch.Tensor | None:
+        """[B, S'] distance of each checked robot sphere to its nearest object sphere (no margin);
+        None when there is no object or every sphere ignores it.
+
+        With ``prefilter`` (verdicts only) the distance is exact where the sphere is within
+        ``margin`` of the object's bounding sphere, and a lower bound elsewhere."""
+        if not self.world.n_object_spheres or not len(self._obj_checked):
+            return None
+        xs = x[:, self._obj_checked]  # [B, S', 3]
+        r = self.sphere_radii[self._obj_checked]
+        if prefilter:
+            with torch.no_grad():
+                out = (xs - self._obj_bound_center).norm(dim=-1) - self._obj_bound_radius - r
+                near = out < self.margin
+                if bool(near.any()):
+                    out[near] = self._nearest_object(xs[near]) - r.expand_as(out)[near]
+            return out
+        return self._nearest_object(xs) - r
+
+    def _nearest_object(self, xs: torch.Tensor) -> torch.Tensor:
+        """xs [..., 3] -> [...] exact distance to the nearest object sphere's surface."""
+        with torch.no_grad():
+            flat = xs.detach().reshape(-1, 3)
+            idx = []
+            for k in range(0, flat.shape[0], _CHUNK_ROWS):  # chunks stay in cache: ~3x faster
+                f = flat[k : k + _CHUNK_ROWS]
+                if self._obj_aug is not None:  # equal radii: argmin |x - c|^2 = argmin |c|^2 - 2 x.c
+                    score = torch.addmm(self._obj_aug[3], f, self._obj_aug[:3])
+                else:
+                    score = torch.cdist(f, self.obj_centers, compute_mode=_MM) - self.obj_radii
+                idx.append(score.min(-1).indices)
+            nearest = torch.cat(idx).reshape(xs.shape[:-1])
+        diff = xs - self.obj_centers[nearest]
+        return (diff * diff).sum(-1).clamp(min=1e-18).sqrt() - self.obj_radii[nearest]
+
+    def collision_cost(
+        self,
+        spheres: torch.Tensor,
+        activation_distance: float = 0.02,
+        self_activation_distance: float = 0.0,
+    ) -> torch.Tensor:
+        """Smooth (C1) penalty [B]: sum of squared hinges max(0, eta - d)^2 over
+
+        * every (robot sphere, box) pair, with eta = activation_distance (margin included);
+        * every robot sphere's nearest object sphere (nearest only, so the cost does not grow
+          with the cloud's density), same eta;
+        * every allowed self pair, with eta = self_activation_distance.
+        Zero when everything is farther than its activation distance."""
+        x = self._as_spheres(spheres)
+        B = x.shape[0]
+        eta = activation_distance + self.margin
+        cost = torch.zeros(B, dtype=self.dtype, device=self.device)
+        if self.world.n_boxes:
+            d_box = box_signed_distance(x, self.box_centers, self.box_rotations, self.box_half_sizes)
+            cost = cost + ((eta - (d_box - self.sphere_radii[:, None])).clamp(min=0) ** 2).sum((1, 2))
+        d_obj = self._object_min(x)
+        if d_obj is not None:
+            cost = cost + ((eta - d_obj).clamp(min=0) ** 2).sum(-1)
+        if self.self_collision and len(self.self_pairs):
+            b, i, j = self._self_active(x, self_activation_distance)
+            hinge = (self_activation_distance - self._pair_distances(x, b, i, j)).clamp(min=0) ** 2
+            cost = cost.index_add(0, b, hinge)
+        return cost
+
+    # ----------------------------------------------------------------- verdicts
+    @overload
+    def in_collision(self, q: np.ndarray) -> np.ndarray: ...
+    @overload
+    def in_collision(self, q: torch.Tensor) -> torch.Tensor: ...
+    def in_collision(self, q: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """q [B, J] -> bool [B], True where the robot hits the world or itself.
+
+        Returns a numpy array for a numpy input, a tensor (on this device) for a tensor."""
+        is_np = not isinstance(q, torch.Tensor)
+        qt = self._as_q(q, 2)
+        with torch.no_grad():
+            out = self._verdict(qt)
+        return out.cpu().numpy() if is_np else out
+
+    @overload
+    def in_collision_path(self, qs: np.ndarray, substeps: int = ...) -> np.ndarray: ...
+    @overload
+    def in_collision_path(self, qs: torch.Tensor, substeps: int = ...) -> torch.Tensor: ...
+    def in_collision_path(
+        self, qs: np.ndarray | torch.Tensor, substeps: int = 4
+    ) -> np.ndarray | torch.Tensor:
+        """qs [B, T, J] waypoints -> bool [B]: True if any waypoint or any of ``substeps - 1``
+        linearly interpolated configurations between consecutive waypoints collides."""
+        if substeps < 1:
+            raise ConfigError(f"substeps must be >= 1, got {substeps}")
+        is_np = not isinstance(qs, torch.Tensor)
+        qt = self._as_q(qs, 3)
+        B, T, J = qt.shape
+        if T > 1:
+            s = torch.arange(substeps, dtype=self.dtype, device=self.device) / substeps
+            seg = qt[:, :-1, None] + s[:, None] * (qt[:, 1:, None] - qt[:, :-1, None])
+            dense = torch.cat([seg.reshape(B, -1, J), qt[:, -1:]], 1)
+        else:
+            dense = qt
+        with torch.no_grad():
+            out = self._verdict(dense.reshape(-1, J)).reshape(B, -1).any(-1)
+        return out.cpu().numpy() if is_np else out
+
+    def _as_q(self, q: np.ndarray | torch.Tensor, ndim: int) -> torch.Tensor:
+        J = self.robot.n_joints
+        shape = (None,) * (ndim - 1) + (J,)
+        if not isinstance(q, torch.Tensor):
+            try:
+                q = torch.as_tensor(np.asarray(q, dtype=np.float64))
+            except (TypeError, ValueError) as exc:
+                raise ShapeError(f"q: cannot convert to an array ({exc})") from exc
+        check_tensor(q, shape, "q")
+        return q.to(device=self.device, dtype=self.dtype)
+
+    def _verdict(self, q: torch.Tensor, chunk: int = 4096) -> torch.Tensor:
+        outs = []
+        for k in range(0, q.shape[0], chunk):
+            x = self.kinematics.forward(q[k : k + chunk]).spheres
+            outs.append((self._sphere_world(x, prefilter=True).amin(-1) < 0) | (self._self_min(x) < 0))
+        if not outs:
+            return torch.zeros(0, dtype=torch.bool, device=self.device)
+        return torch.cat(outs)
+
+
+def _subtree(m: mujoco.MjModel, root: int) -> np.ndarray:
+    """Body ids of root and all its descendants."""
+    ids = {root}
+    for b in range(root + 1, m.nbody):  # MuJoCo orders parents before children
+        if int(m.body_parentid[b]) in ids:
+            ids.add(b)
+    return np.array(sorted(ids), dtype=np.int64)
