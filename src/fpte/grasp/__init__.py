@@ -17,19 +17,37 @@ from fpte.grasp.frames import (
     transform_points,
 )
 from fpte.grasp.grasp import Grasps
+from fpte.grasp.heuristic import (
+    ConvexRegion,
+    HandKinematics,
+    HeuristicConfig,
+    HeuristicProposals,
+    estimate_normals,
+    fingertip_ik,
+    propose_grasps,
+    propose_grasps_detailed,
+)
 
 __all__ = [
     "ROTATION_ATOL",
+    "ConvexRegion",
     "Grasps",
+    "HandKinematics",
+    "HeuristicConfig",
+    "HeuristicProposals",
     "as_rotation",
     "as_transform",
     "compose",
+    "estimate_normals",
+    "fingertip_ik",
     "invert_transform",
     "is_rotation",
     "make_transform",
     "matrix_from_rotation_6d",
     "matrix_to_quat_wxyz",
     "position_error",
+    "propose_grasps",
+    "propose_grasps_detailed",
     "quat_wxyz_to_matrix",
     "rotation_6d_from_matrix",
     "rotation_error_per_axis_deg",

@@ -93,7 +93,11 @@ class Planner(ABC):
         robot: RobotModel,
         T_world_base: np.ndarray | None = None,
         threshold: ReachThreshold | None = None,
+        world_margin: float = 0.005,
     ) -> None:
+        """``world_margin`` (m) pads the robot's spheres against the world, covering the sag of
+        the sphere approximation; the start state only has to be collision-free without it."""
+        self.world_margin = float(world_margin)
         self.robot = robot
         self.T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, float)
         self.threshold = threshold or ReachThreshold()
@@ -109,9 +113,23 @@ class Planner(ABC):
             raise PlanningError(f"start state outside the joint limits: {exc}") from exc
         if not isinstance(targets, PlanTargets):
             raise PlanningError("targets must be a PlanTargets (use PlanTargets.create)")
-        checker = CollisionChecker(self.robot, world, T_world_base=self.T_world_base)  # type: ignore[arg-type]
-        if bool(checker.in_collision(q0[None])[0]):
-            raise PlanningError("start state is in collision with the world or itself; move the robot first")
+        checker = CollisionChecker(
+            self.robot,
+            world,  # type: ignore[arg-type]
+            margin=self.world_margin,
+            T_world_base=self.T_world_base,
+        )
+        import torch
+
+        with torch.no_grad():
+            fk = checker.kinematics.forward(torch.as_tensor(q0[None], dtype=checker.dtype))
+            sd = checker.signed_distances(fk.spheres)
+        if float(sd.world_min[0]) + self.world_margin < 0 or float(sd.self_min[0]) < 0:
+            raise PlanningError(
+                "start state is in collision with the world or itself "
+                f"(world {float(sd.world_min[0]) + self.world_margin:+.4f} m, self "
+                f"{float(sd.self_min[0]):+.4f} m); move the robot first"
+            )
         t0 = time.perf_counter()
         trajectories, dt, timings = self._plan(q0, targets, world, checker)
         wall = time.perf_counter() - t0

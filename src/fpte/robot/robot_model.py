@@ -57,7 +57,7 @@ class RobotModel:
     q_home: np.ndarray  # [J]
     theta_open: np.ndarray  # [H] a wide-open hand
     excluded_pairs: tuple[tuple[str, str], ...] = ()  # body pairs never checked for collision
-    sphere_spacing: float = 1.0  # spacing of spheres along a capsule, in radii
+    sphere_spacing: float = 0.75  # spacing of spheres along a capsule, in radii (sag < 8%)
     _extra_spheres: tuple[tuple[str, tuple[float, float, float], float], ...] = field(default=())
 
     def __post_init__(self) -> None:

@@ -81,8 +81,8 @@ class SceneConfig:
 
 def shelf_obstacles(
     table: TableConfig,
-    center_xy: tuple[float, float] = (0.66, 0.0),
-    inner_size: tuple[float, float, float] = (0.32, 0.5, 0.32),
+    center_xy: tuple[float, float] = (0.8, 0.0),
+    inner_size: tuple[float, float, float] = (0.34, 0.6, 0.36),
     board: float = 0.02,
 ) -> tuple[BoxObstacle, ...]:
     """A shelf preset: top board, back wall and two side walls around ``center_xy``.
