@@ -6,6 +6,8 @@ pose, and a trajectory marked collision_free must touch neither the table nor ob
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,7 @@ from fpte.planning import available_planners, make_planner
 from fpte.planning.problems import make_problem
 from fpte.sim.execution import GraspExecutor
 
-N_SCENES = 50
+N_SCENES = int(os.environ.get("FPTE_PHYSICS_SCENES", "50"))
 K = 2
 PLANNERS = [p for p in available_planners() if p != "ompl-one-by-one"]
 

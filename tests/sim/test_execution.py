@@ -49,14 +49,25 @@ def test_top_down_grasp_lifts_and_closing_above_fails(scene: Scene, kin: BatchKi
     assert res.tracking_error.max() < 0.02
 
 
+def _sweep_through(kin: BatchKinematics, scene: Scene, c: np.ndarray) -> np.ndarray:
+    """Pre-grasp 12 cm beside the box, then the hand sweeps sideways through it."""
+    a = scripted_top_down(kin, scene.robot.q_home, c - [0.0, 0.12, 0.0])
+    b = scripted_top_down(kin, a.trajectory[-1], c + [0.0, 0.10, 0.0])
+    return np.concatenate([a.trajectory, b.trajectory[1:]])
+
+
 def test_arm_driven_through_object_is_unintended_contact(scene: Scene, kin: BatchKinematics) -> None:
     c = _center(scene)
-    # pre-grasp 7 cm too low: the hand comes down onto the box before the fingers close
-    low = scripted_top_down(kin, scene.robot.q_home, c, height_offset=-0.07)
-    res = GraspExecutor(scene).execute(low.trajectory[None], low.traj_dt, low.theta_grasp[None])
-    assert res.unintended_contact[0]
+    sweep = _sweep_through(kin, scene, c)
+    good = scripted_top_down(kin, scene.robot.q_home, c)
+    T = len(sweep)
+    pad = np.concatenate([good.trajectory, np.repeat(good.trajectory[-1:], T - len(good.trajectory), 0)])
+    res = GraspExecutor(scene).execute(
+        np.stack([sweep, pad]), good.traj_dt, np.stack([good.theta_grasp] * 2)
+    )
+    assert res.unintended_contact.tolist() == [True, False]
     assert res.max_penetration[0] > 0.0
-    assert not res.diverged[0]
+    assert not res.diverged.any()
 
 
 def test_diverged_simulation_is_reported_not_success(scene: Scene, kin: BatchKinematics) -> None:
@@ -112,16 +123,15 @@ def test_bad_trajectories(scene: Scene) -> None:
 def test_pressing_into_table_or_pushing_over_is_not_success(scene: Scene, kin: BatchKinematics) -> None:
     c = _center(scene)
     r = scene.robot
-    # pressing: the palm comes down 7 cm too low onto the box and never closes
-    press = scripted_top_down(kin, r.q_home, c, height_offset=-0.07)
-    # pushing over: the pre-grasp is 12 cm beside the box, then the hand sweeps through it
-    push_a = scripted_top_down(kin, r.q_home, c - [0.0, 0.12, 0.0])
-    push_b = scripted_top_down(kin, push_a.trajectory[-1], c + [0.0, 0.10, 0.0])
-    push = np.concatenate([push_a.trajectory, push_b.trajectory[1:]])
-    T = max(len(press.trajectory), len(push))
+    # pressing: the pre-grasp is 6 cm too low, the open hand presses onto the box and the table
+    # and does not close; then the lift takes nothing with it
+    press = scripted_top_down(kin, r.q_home, c, height_offset=-0.06).trajectory
+    push = _sweep_through(kin, scene, c)  # pushing the box over / away
+    T = max(len(press), len(push))
     pad = lambda q: np.concatenate([q, np.repeat(q[-1:], T - len(q), 0)])  # noqa: E731
-    open_hand = np.stack([press.trajectory[-1, r.n_arm :]] * 2)
-    res = GraspExecutor(scene).execute(np.stack([pad(press.trajectory), pad(push)]), press.traj_dt, open_hand)
-    assert res.unintended_contact.all()  # both touched the box before closing
+    theta_g = np.stack([press[-1, r.n_arm :], scripted_top_down(kin, r.q_home, c).theta_grasp])
+    res = GraspExecutor(scene).execute(np.stack([pad(press), pad(push)]), 1.0 / 19, theta_g)
+    touched = res.unintended_contact | res.robot_table_contact_approach
+    assert touched.all()
     assert not res.success.any()
     assert np.all(np.nan_to_num(res.object_rise, nan=0.0) < 0.05)

@@ -142,26 +142,37 @@ class Planner(ABC):
         """Return (trajectories [K, T, J] starting at q_start, dt, timings)."""
 
 
-def retime(paths: np.ndarray, velocity_limits: np.ndarray, dt: float, min_steps: int = 2) -> np.ndarray:
+def retime(
+    paths: np.ndarray,
+    velocity_limits: np.ndarray,
+    dt: float,
+    min_steps: int = 2,
+    speed_scale: float = 0.5,
+) -> np.ndarray:
     """Resample K joint paths [K, N, J] (piecewise linear) to one uniform time grid.
 
-    All K trajectories share dt and the length T of the slowest one; each path is traversed
-    at the fastest constant speed along its arc that respects every joint's velocity limit,
-    and then holds its terminal state.
+    Each path is traversed along its arc with a cubic time scaling s = 3 tau^2 - 2 tau^3: it
+    starts and ends at rest, and its peak joint speed is ``speed_scale`` times the tightest
+    velocity limit (a real arm's position controller then tracks it to millimetres). All K
+    trajectories share dt and the length T of the slowest one and hold their terminal state.
     """
     K, N, J = paths.shape
+    if not 0 < speed_scale <= 1:
+        raise ConfigError(f"speed_scale must be in (0, 1], got {speed_scale}")
     seg = np.abs(np.diff(paths, axis=1)) / velocity_limits  # [K, N-1, J] seconds per joint
-    seg_t = seg.max(axis=2) if N > 1 else np.zeros((K, 0))  # time per segment
+    seg_t = seg.max(axis=2) if N > 1 else np.zeros((K, 0))  # time per segment at full speed
     cum = np.concatenate([np.zeros((K, 1)), np.cumsum(seg_t, axis=1)], axis=1)  # [K, N]
     total = cum[:, -1]
-    T = max(min_steps, int(np.ceil(total.max() / dt)) + 1)
+    duration = 1.5 * total / speed_scale  # peak speed of the cubic scaling is 1.5x its mean
+    T = max(min_steps, int(np.ceil(duration.max() / dt)) + 1)
     t = np.arange(T) * dt
     out = np.empty((K, T, J))
     for k in range(K):
         if total[k] <= 0:
             out[k] = paths[k, -1]
             continue
-        tk = np.minimum(t, total[k])
+        tau = np.clip(t / duration[k], 0.0, 1.0)
+        tk = total[k] * tau * tau * (3.0 - 2.0 * tau)
         idx = np.clip(np.searchsorted(cum[k], tk, side="right") - 1, 0, N - 2)
         denom = np.maximum(cum[k, idx + 1] - cum[k, idx], 1e-12)
         w = ((tk - cum[k, idx]) / denom)[:, None]

@@ -120,6 +120,10 @@ class GraspExecutor:
         r = scene.robot
         self._hand_acts = scene.robot_actuators[r.n_arm :]
         self._arm_acts = scene.robot_actuators[: r.n_arm]
+        # position actuators apply kp (ctrl - q) - kv qdot; shifting the set-point by (kv / kp) v
+        # turns that into kp (q_ref - q) + kv (v - qdot): velocity feed-forward, no ramp lag
+        acts = scene.robot_actuators
+        self._ff = -m.actuator_biasprm[acts, 2] / np.maximum(m.actuator_gainprm[acts, 0], 1e-9)
 
     def _batch_for(self, K: int) -> Batch:
         if self._batch is None or self._nsim != K:
@@ -214,11 +218,14 @@ class GraspExecutor:
         # 1. approach: linear interpolation of the waypoints at the control rate
         t_end = (T - 1) * traj_dt
         n_app = int(np.ceil(t_end / cdt)) if T > 1 else 0
+        vel = np.diff(qs, axis=1) / traj_dt if T > 1 else np.zeros((K, 1, qs.shape[2]))
         for c in range(1, n_app + 1):
             u = min(c * cdt / traj_dt, T - 1 - 1e-12)
             i0 = int(np.floor(u))
             w = u - i0
-            ctrl[:, sc.robot_actuators] = (1 - w) * qs[:, i0] + w * qs[:, min(i0 + 1, T - 1)]
+            q_ref = (1 - w) * qs[:, i0] + w * qs[:, min(i0 + 1, T - 1)]
+            v_ref = vel[:, min(i0, vel.shape[1] - 1)] if c < n_app else 0.0
+            ctrl[:, sc.robot_actuators] = q_ref + self._ff * v_ref
             step(True)
         ctrl[:, sc.robot_actuators] = qs[:, -1]
         for _ in range(int(round(cfg.settle_after_approach / cdt))):
@@ -270,9 +277,10 @@ class GraspExecutor:
             JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
             dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), np.linalg.solve(JJt, v[..., None])[..., 0])
             q_cmd[:, : r.n_arm] = np.clip(q_cmd[:, : r.n_arm] + dq, lo[: r.n_arm], hi[: r.n_arm])
-            ctrl[:, self._arm_acts] = q_cmd[:, : r.n_arm]
+            ctrl[:, self._arm_acts] = q_cmd[:, : r.n_arm] + self._ff[: r.n_arm] * dq / cdt
             step(False)
         # 5. hold
+        ctrl[:, self._arm_acts] = q_cmd[:, : r.n_arm]
         for _ in range(int(round(cfg.hold_time / cdt))):
             step(False)
         rise = np.where(diverged, np.nan, qpos[:, oz] - z_start)
