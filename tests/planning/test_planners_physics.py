@@ -1,7 +1,8 @@
 """Every registered planner, checked in physics on seeded table scenes.
 
-Executing a returned trajectory in MuJoCo must end within 5 mm of the planner's terminal palm
-pose, and a trajectory marked collision_free must touch neither the table nor obstacles.
+Executing a collision-free trajectory in MuJoCo must end within 5 mm of the planner's terminal
+palm pose and touch neither the table nor obstacles (one in collision is stopped by what it hits,
+so only collision-free ones are held to the 5 mm).
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ def test_planner_trajectories_hold_in_physics(name: str) -> None:
         gap = np.linalg.norm(
             ex.Ts_world_palm_terminal[:, :3, 3] - res.Ts_world_palm_terminal[:, :3, 3], axis=1
         )
-        pos_gap.extend(gap.tolist())
         free = res.collision_free
+        pos_gap.extend(gap[free].tolist())  # a trajectory in collision is stopped by what it hits
         assert not np.any(ex.robot_table_contact_approach[free]), f"{name}: table touched (seed {seed})"
         assert not np.any(ex.robot_obstacle_contact[free]), f"{name}: obstacle touched (seed {seed})"
         n_free += int(free.sum())

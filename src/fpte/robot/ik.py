@@ -108,9 +108,10 @@ def solve_palm_ik(
     ok = (pe < cfg.position_tolerance) & (re < cfg.rotation_tolerance)
     if q_seed is not None:
         # among converged seeds prefer the solution closest to q_seed (a short joint motion)
-        dist = np.linalg.norm(
-            q.reshape(K, S, J)[:, :, :A] - np.asarray(q_seed, dtype=float)[..., :A], axis=-1
-        )
+        seed_a = np.asarray(q_seed, dtype=float)[..., :A]
+        if seed_a.ndim == 2:  # one seed per goal [K, J]
+            seed_a = seed_a[:, None, :]
+        dist = np.linalg.norm(q.reshape(K, S, J)[:, :, :A] - seed_a, axis=-1)
         score = np.where(ok, dist - 1e3, score)
     best = np.argmin(score, axis=1)
     idx = np.arange(K)

@@ -1,0 +1,81 @@
+"""`fpte bench datagen`: attempts/s per core beside the MuJoCo-step bound, 1 and 2 workers."""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+from fpte.cli._common import write_json
+
+
+def add_parser(bsub: argparse._SubParsersAction) -> None:
+    p = bsub.add_parser("datagen", help="data-generation throughput vs the mj_step bound")
+    p.add_argument("--scenes", type=int, default=4, help="scenes per run (per worker count)")
+    p.add_argument("--grasps-per-scene", type=int, default=32)
+    p.add_argument("--planner", default="fabrics")
+    p.add_argument("--workers", default="1,2", help="worker counts to compare")
+    p.add_argument("--json", default=None)
+    p.set_defaults(func=run)
+
+
+def _mj_step_us(n: int = 3000) -> float:
+    import mujoco
+
+    from fpte.scene.scene import build_scene
+    from fpte.scene.scene_config import SceneConfig
+
+    scene = build_scene(SceneConfig())
+    d = scene.new_data()
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(scene.model, d)
+        best = min(best, (time.perf_counter() - t) / n)
+    return float(best * 1e6)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fpte.data.generate import GenerationConfig, run_job
+
+    step_us = _mj_step_us()
+    rows = []
+    print(f"fpte bench datagen: planner {args.planner}, {args.scenes} scenes x {args.grasps_per_scene} grasps")
+    print(f"  mj_step (full scene, one core): {step_us:.1f} us")
+    for w in (int(x) for x in args.workers.split(",")):
+        cfg = GenerationConfig(
+            n_scenes=args.scenes * w, grasps_per_scene=args.grasps_per_scene, planner=args.planner, seed=123
+        )
+        with tempfile.TemporaryDirectory() as tmp:
+            rep = run_job(cfg, tmp, workers=w, progress=False)
+        steps_per_attempt = rep.timings.get("sim_steps", 0.0) / max(rep.attempts, 1)
+        bound_per_core = 1e6 / (step_us * steps_per_attempt) if steps_per_attempt else float("nan")
+        per_core = rep.attempts_per_s / w
+        row = {
+            "workers": w,
+            "attempts": rep.attempts,
+            "wall_s": rep.wall_s,
+            "attempts_per_s": rep.attempts_per_s,
+            "attempts_per_s_per_core": per_core,
+            "steps_per_attempt": steps_per_attempt,
+            "mj_step_us": step_us,
+            "mj_step_bound_attempts_per_s_per_core": bound_per_core,
+            "fraction_of_bound": per_core / bound_per_core,
+            "positive_rate": rep.positive_rate,
+            "time_split_s": {k: v for k, v in rep.timings.items() if k.endswith("_s")},
+        }
+        rows.append(row)
+        print(
+            f"  workers={w}: {rep.attempts_per_s:.2f} attempts/s ({per_core:.2f} per core); bound "
+            f"{bound_per_core:.2f} per core ({steps_per_attempt:.0f} steps/attempt) -> "
+            f"{100 * row['fraction_of_bound']:.0f}% of the bound; positives {100 * rep.positive_rate:.1f}%"
+        )
+        print(f"    time per stage (s, all scenes): {row['time_split_s']}")
+    if len(rows) >= 2:
+        print(f"  scaling {rows[0]['workers']} -> {rows[-1]['workers']} workers: "
+              f"{rows[-1]['attempts_per_s'] / rows[0]['attempts_per_s']:.2f}x")
+    write_json(args.json, {"rows": rows})
+    return 0

@@ -1,0 +1,982 @@
+"""Heuristic precision-grasp proposals from a single-view point cloud.
+
+The data-generation heuristic of the paper (after Matak et al., precision grasps): palm poses
+are sampled around the observed object, the open pre-grasp ``theta_p`` is checked for collision
+against the cloud, and the grasp ``theta_g`` puts the fingertips onto the surface by fingertip
+IK, the thumb opposite the fingers, with targets pushed past the surface so that the position
+actuators squeeze when the hand closes.
+
+Pipeline of :func:`propose_grasps` (world frame inside, object frame out):
+
+1. *Shape estimate.* Normals of the observed cloud by PCA over the ``normal_k`` nearest
+   neighbours, oriented away from the object's centre. The unseen back is filled in by turning
+   the cloud 180 degrees about the vertical axis through the centre of its horizontal bounding
+   box (exact for boxes and cylinders, a guess for everything else); the cloud and its copy,
+   extruded down to the table, give a convex hull: the *occupied region* used for contacts and
+   collision checks.
+2. *Palm poses.* Two families: approaches along ``-normal`` of sampled points of the
+   completed cloud (palm normal = -surface normal, the palm faces the surface), and top-down
+   approaches (palm normal = world down) since the table blocks the bottom. Each gets a roll
+   about the approach axis and a standoff from the surface; the palm's pinch axis passes (near)
+   the object's centre, raised toward the top for side approaches. Approaches from below
+   (``max_approach_tilt_deg``) are rejected.
+3. *Contacts.* In the palm frame the fingers close toward the palm normal and the thumb
+   opposes them along the finger direction ``z``. One line along ``z`` per finger at the
+   contact depth (fewer fingers, closer together, on narrow objects): the fingers take the
+   farthest cloud point near their line, the thumb the nearest, counting only points whose
+   normal faces the finger; where the cloud has none (an unseen face) the hull's exit / entry
+   point and facet normal stand in.
+4. *Fingertip IK* (damped least squares per finger, position only, all candidates at once) to
+   the touching positions, then to targets backed off ``pre_clearance`` along the contact
+   normals (``theta_p``) and pushed ``squeeze`` past the surface (``theta_g``). Fingers
+   without a contact stay at the robot's ``theta_open``.
+5. *Checks.* Every contact is reached within ``contact_tolerance``, and no fingertip touching
+   its contact is buried elsewhere in the cloud; the hand's collision spheres at ``theta_p``,
+   at the grasp pose and backed off along the approach axis (``approach_sweep``), stay outside
+   the hull and above ``table_z + table_clearance``; at ``theta_g`` above the table.
+6. *Selection.* K of the valid candidates at random (oversampled in rounds).
+
+Hand-frame convention (see :mod:`fpte.grasp.grasp`): the palm site frame, ``x`` = palm normal
+(the fingers curl toward ``+x``), ``z`` = finger direction, ``y`` toward the index finger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from fpte._validate import as_array
+from fpte.errors import ConfigError, PerceptionError, PlanningError, RobotModelError, ShapeError
+from fpte.grasp.frames import as_transform, invert_transform
+from fpte.grasp.grasp import Grasps
+from fpte.robot.robot_model import RobotModel
+from fpte.scene.pointcloud import drop_invalid, validate_cloud
+
+__all__ = [
+    "ConvexRegion",
+    "HandKinematics",
+    "HeuristicConfig",
+    "HeuristicProposals",
+    "estimate_normals",
+    "fingertip_ik",
+    "propose_grasps",
+    "propose_grasps_detailed",
+]
+
+# The Allegro pre-grasp that the scripted top-down pinch uses: fingers half curled, thumb opposed.
+_ALLEGRO_PRESHAPE = (0.0, 0.7, 0.4, 0.2) * 3 + (1.396, 0.1, 0.2, 0.3)
+
+
+@dataclass(frozen=True)
+class HeuristicConfig:
+    """Parameters of the heuristic (metres, radians unless named ``_deg``).
+
+    Attributes:
+        n_grasps: K, the number of proposals returned.
+        standoff_range: palm-face distance from the surface along the approach axis, sampled.
+        n_rolls: discrete rolls about the approach axis (evenly spaced, random phase per pose).
+        top_down_fraction: share of candidates approaching straight down; the rest approach
+            along sampled surface normals.
+        max_approach_tilt_deg: largest angle between the approach direction (palm normal) and
+            world down; above 90 allows side approaches, below 180 rejects those from under.
+        normal_k: neighbours of the PCA normal estimate.
+        pinch_offset: where along the finger direction (palm ``z``) the pinch centre sits.
+        thumb_lateral: palm ``y`` of the thumb's contact line (the pinch centre's ``y``).
+        finger_spacing: lateral distance between neighbouring fingers' contact lines.
+        min_finger_spacing: fingers closer than this (narrow objects) are left out of contact.
+        contact_depth_fraction: contact depth below the surface point, as a fraction of the
+            object's thickness along the approach axis, limited to ``contact_depth_range``.
+        contact_x_range: reach of the contacts along the palm normal, from the palm face.
+        center_jitter: std of the pinch axis' offset from the object's centre.
+        side_top_margin: side approaches raise the pinch axis by up to the object's half height
+            less this (uniformly sampled).
+        touch_penetration: with the fingertips touching their contacts, no fingertip sphere may
+            be deeper than this in the cloud elsewhere (e.g. a bottle's shoulder under its neck).
+        contact_tube_radius: cloud points this close to a contact line count as on it.
+        pre_clearance: theta_p keeps each fingertip this far out of its contact.
+        squeeze: theta_g pushes each fingertip this far past the surface.
+        collision_margin: extra clearance of the hand spheres from the hull.
+        table_clearance: every hand sphere of theta_p stays this far above the table.
+        approach_sweep: theta_p is also checked backed off by these distances along the axis.
+        contact_tolerance: a contact counts as reached within this IK residual.
+        oversample: candidates drawn per requested grasp and round.
+        max_rounds: rounds of sampling before giving up on finding K valid grasps.
+        ik_iterations, ik_damping, ik_step_limit: fingertip damped least squares.
+        preshape: nominal open hand [H] where the fingertip IK starts; None: the Allegro
+            pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
+        thumb_site: index of the thumb in ``RobotModel.fingertip_sites`` (-1: the last).
+        seed: the random generator's seed (the proposals are a function of the inputs and it).
+    """
+
+    n_grasps: int = 32
+    standoff_range: tuple[float, float] = (0.02, 0.06)
+    n_rolls: int = 8
+    top_down_fraction: float = 0.5
+    max_approach_tilt_deg: float = 100.0
+    normal_k: int = 16
+    pinch_offset: float = 0.06
+    thumb_lateral: float = 0.01
+    finger_spacing: float = 0.03
+    min_finger_spacing: float = 0.025
+    contact_depth_fraction: float = 0.5
+    contact_depth_range: tuple[float, float] = (0.012, 0.05)
+    contact_x_range: tuple[float, float] = (0.045, 0.105)
+    center_jitter: float = 0.008
+    side_top_margin: float = 0.02
+    touch_penetration: float = 0.004
+    contact_tube_radius: float = 0.006
+    pre_clearance: float = 0.025
+    squeeze: float = 0.015
+    collision_margin: float = 0.003
+    table_clearance: float = 0.008
+    approach_sweep: tuple[float, ...] = (0.03, 0.06, 0.09, 0.12)
+    contact_tolerance: float = 0.008
+    oversample: int = 8
+    max_rounds: int = 4
+    ik_iterations: int = 40
+    ik_damping: float = 0.01
+    ik_step_limit: float = 0.25
+    preshape: tuple[float, ...] | None = None
+    thumb_site: int = -1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def positive(name: str) -> None:
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"HeuristicConfig.{name} must be > 0, got {getattr(self, name)}")
+
+        for name in ("n_grasps", "n_rolls", "normal_k", "oversample", "max_rounds", "ik_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise ConfigError(f"HeuristicConfig.{name} must be an int >= 1, got {v!r}")
+        if self.normal_k < 3:
+            raise ConfigError(f"HeuristicConfig.normal_k must be >= 3 for a PCA normal, got {self.normal_k}")
+        for name in ("standoff_range", "contact_depth_range", "contact_x_range"):
+            lo, hi = getattr(self, name)
+            if not (0 <= lo <= hi):
+                raise ConfigError(f"HeuristicConfig.{name} must be 0 <= lo <= hi, got {(lo, hi)}")
+        if self.standoff_range[0] <= 0:
+            raise ConfigError("HeuristicConfig.standoff_range must start above 0 (palm off the surface)")
+        if not 0.0 <= self.top_down_fraction <= 1.0:
+            raise ConfigError(
+                f"HeuristicConfig.top_down_fraction must be in [0, 1], got {self.top_down_fraction}"
+            )
+        if not 0.0 < self.max_approach_tilt_deg <= 180.0:
+            raise ConfigError(
+                f"HeuristicConfig.max_approach_tilt_deg must be in (0, 180], got {self.max_approach_tilt_deg}"
+            )
+        for name in (
+            "finger_spacing",
+            "min_finger_spacing",
+            "contact_tolerance",
+            "ik_damping",
+            "ik_step_limit",
+            "contact_tube_radius",
+        ):
+            positive(name)
+        for name in (
+            "pre_clearance",
+            "squeeze",
+            "collision_margin",
+            "table_clearance",
+            "center_jitter",
+            "side_top_margin",
+            "touch_penetration",
+        ):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"HeuristicConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 < self.contact_depth_fraction <= 1.0:
+            raise ConfigError(
+                f"HeuristicConfig.contact_depth_fraction must be in (0, 1], got {self.contact_depth_fraction}"
+            )
+        if any(d < 0 for d in self.approach_sweep):
+            raise ConfigError("HeuristicConfig.approach_sweep distances must be >= 0")
+
+
+# ================================================================== geometry (pure functions)
+def estimate_normals(points: npt.ArrayLike, k: int, center: npt.ArrayLike | None = None) -> np.ndarray:
+    """Unit normals [N, 3] of a cloud [N, 3]: smallest PCA axis of the k nearest neighbours,
+    oriented away from ``center`` (default: the cloud's centroid)."""
+    pts = as_array(points, (None, 3), "points")
+    n = pts.shape[0]
+    if n < 3:
+        raise PerceptionError(f"points: need at least 3 points to estimate normals, got {n}")
+    k = int(min(k, n))
+    _, idx = cKDTree(pts).query(pts, k=k)
+    nb = pts[idx]  # [N, k, 3]
+    d = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", d, d)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
+    normals = vecs[:, :, 0]
+    c = pts.mean(axis=0) if center is None else as_array(center, (3,), "center")
+    flip = np.einsum("ni,ni->n", normals, pts - c) < 0
+    normals[flip] *= -1.0
+    return normals
+
+
+@dataclass(frozen=True, eq=False)
+class ConvexRegion:
+    """A convex polytope ``{x : A x + b <= 0}`` (unit outward normals ``A`` [M, 3]) and points
+    sampled on its surface (for distances outside it)."""
+
+    A: np.ndarray  # [M, 3]
+    b: np.ndarray  # [M]
+    center: np.ndarray  # [3] centre of the bounding box
+    upper: np.ndarray  # [3] the bounding box's upper corner
+    surface: np.ndarray  # [P, 3] samples of the boundary, about ``spacing`` apart
+    spacing: float
+
+    @classmethod
+    def from_points(cls, points: npt.ArrayLike, spacing: float = 0.003) -> ConvexRegion:
+        pts = as_array(points, (None, 3), "points")
+        try:
+            hull = ConvexHull(pts)
+        except QhullError:
+            try:
+                hull = ConvexHull(pts, qhull_options="QJ")
+            except QhullError as exc:
+                raise PerceptionError(
+                    f"the object cloud ({len(pts)} points) spans no volume; it cannot bound the object"
+                ) from exc
+        eq = hull.equations
+        tri = pts[hull.simplices]  # [M, 3, 3]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        counts = np.ceil(area / spacing**2).astype(int) + 1
+        rng = np.random.default_rng(0)  # fixed: the region is a function of the points
+        u = rng.uniform(size=(int(counts.sum()), 2))
+        flip = u.sum(axis=1) > 1
+        u[flip] = 1 - u[flip]
+        t = np.repeat(tri, counts, axis=0)
+        surf = t[:, 0] + u[:, :1] * (t[:, 1] - t[:, 0]) + u[:, 1:] * (t[:, 2] - t[:, 0])
+        surf = np.concatenate([surf, pts[hull.vertices]])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return cls(
+            A=eq[:, :3].copy(),
+            b=eq[:, 3].copy(),
+            center=0.5 * (lo + hi),
+            upper=hi,
+            surface=surf,
+            spacing=float(spacing),
+        )
+
+    @cached_property
+    def _tree(self) -> cKDTree:
+        return cKDTree(self.surface)
+
+    def signed_distance(self, x: np.ndarray) -> np.ndarray:
+        """Signed distance of x [..., 3] to the boundary (< 0 inside): exact inside; outside,
+        the distance to the nearest surface sample less half the sampling spacing (within
+        about one spacing of the true distance, and never below the facet-plane bound)."""
+        plane = np.max(x @ self.A.T + self.b, axis=-1)
+        outside = plane > 0
+        out = plane.copy()
+        if np.any(outside):
+            dist, _ = self._tree.query(x[outside])
+            out[outside] = np.maximum(dist - 0.5 * self.spacing, plane[outside])
+        return out
+
+    @cached_property
+    def _radius(self) -> float:
+        return float(np.max(np.linalg.norm(self.surface - self.center, axis=1)))
+
+    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """Whether spheres at x [..., 3] of radius r (broadcasting to ``x[..., 0]``) are clear
+        of the region (``signed_distance > r``); points far from it are not looked at closely."""
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        out = np.ones(x.shape[:-1], bool)
+        near = np.linalg.norm(x - self.center, axis=-1) <= self._radius + r
+        if np.any(near):
+            out[near] = self.signed_distance(x[near]) > r[near]
+        return out
+
+    def clip_lines(self, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Lines ``a + t d`` (a, d [..., 3]) against the polytope.
+
+        Returns (hit [...], t_in [...], t_out [...], normal_in [..., 3], normal_out [..., 3]):
+        the parameters where each line enters and leaves and the facet normals there.
+        """
+        num = -(a @ self.A.T + self.b)  # [..., M]: A(a + t d) + b <= 0  <=>  t (A d) <= num
+        den = d @ self.A.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / den
+        enter = den < -1e-12
+        leave = den > 1e-12
+        parallel_out = (~enter & ~leave) & (num < 0)
+        t_in_all = np.where(enter, t, -np.inf)
+        t_out_all = np.where(leave, t, np.inf)
+        i_in = np.argmax(t_in_all, axis=-1)
+        i_out = np.argmin(t_out_all, axis=-1)
+        t_in = np.take_along_axis(t_in_all, i_in[..., None], -1)[..., 0]
+        t_out = np.take_along_axis(t_out_all, i_out[..., None], -1)[..., 0]
+        hit = (t_in <= t_out) & ~np.any(parallel_out, axis=-1) & np.isfinite(t_in) & np.isfinite(t_out)
+        return hit, t_in, t_out, self.A[i_in], self.A[i_out]
+
+
+def _complete_cloud(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cloud plus its copy turned 180 degrees about the vertical axis through the centre
+    of its horizontal bounding box (the unseen back of a centrally symmetric object)."""
+    c = 0.5 * (points[:, :2].min(axis=0) + points[:, :2].max(axis=0))
+    back = points.copy()
+    back[:, :2] = 2 * c - points[:, :2]
+    nb = normals.copy()
+    nb[:, :2] *= -1.0
+    return np.concatenate([points, back]), np.concatenate([normals, nb])
+
+
+def _frames_from_normals(n: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """Palm rotations [M, 3, 3] with x = -n and the finger direction z rolled about x."""
+    x = -n
+    ref = np.where(np.abs(n[:, 2:3]) > 0.95, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]))
+    e1 = ref - np.sum(ref * x, axis=1, keepdims=True) * x
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(x, e1)
+    z = np.cos(roll)[:, None] * e1 + np.sin(roll)[:, None] * e2
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=2)
+
+
+# ================================================================== hand kinematics
+class HandKinematics:
+    """Hand-only forward kinematics and fingertip Jacobians in the palm-site frame, in numpy.
+
+    Reads the hand's kinematic tree (the bodies below ``robot.hand_root_body``, their offsets
+    and hinge joints) from the robot's compiled MuJoCo model and evaluates it for B hand
+    configurations at once. It agrees with `BatchKinematics` (which needs the whole arm) to
+    machine precision, and is much faster for the many small solves of the fingertip IK.
+    Only hinge joints are supported in the hand.
+    """
+
+    def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
+        m = robot.mj_model
+        obj = mujoco.mjtObj
+        root = mujoco.mj_name2id(m, obj.mjOBJ_BODY, robot.hand_root_body)
+        parent = m.body_parentid
+        in_hand = np.zeros(m.nbody, bool)
+        for bid in range(m.nbody):
+            p = bid
+            while p > 0 and p != root:
+                p = int(parent[p])
+            in_hand[bid] = p == root
+        self._bodies = np.flatnonzero(in_hand)  # parents come before children in MuJoCo
+        slot = {int(bid): i for i, bid in enumerate(self._bodies)}
+        self._parent_slot = np.array([slot.get(int(parent[b]), -1) for b in self._bodies])
+        self._body_pos = m.body_pos[self._bodies].copy()
+        self._body_R = np.stack([_quat_wxyz_matrix(q) for q in m.body_quat[self._bodies]])
+        hand_joint = {mujoco.mj_name2id(m, obj.mjOBJ_JOINT, j): h for h, j in enumerate(robot.hand_joints)}
+        self._joints: list[list[tuple[int, np.ndarray, np.ndarray, float]]] = []
+        for b in self._bodies:
+            js = []
+            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or j not in hand_joint:
+                    raise RobotModelError(
+                        f"robot {robot.name!r}: joint {mujoco.mj_id2name(m, obj.mjOBJ_JOINT, j)!r} "
+                        "below the hand root must be a hinge listed in hand_joints"
+                    )
+                js.append(
+                    (
+                        hand_joint[j],
+                        m.jnt_pos[j].copy(),
+                        m.jnt_axis[j].copy(),
+                        float(m.qpos0[m.jnt_qposadr[j]]),
+                    )
+                )
+            self._joints.append(js)
+        # skew matrices of the hinge axes (body frames) for Rodrigues' formula, [H, 3, 3]
+        self._K = np.zeros((robot.n_hand, 3, 3))
+        self._q0 = np.zeros(robot.n_hand)
+        for js in self._joints:
+            for h, _, (x, y, z), q0 in js:
+                self._K[h] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
+                self._q0[h] = q0
+        self._K2 = self._K @ self._K
+        # joints that move each body (ancestry), [n_bodies, H]
+        H = robot.n_hand
+        moves = np.zeros((len(self._bodies), H), bool)
+        for i, js in enumerate(self._joints):
+            if self._parent_slot[i] >= 0:
+                moves[i] = moves[self._parent_slot[i]]
+            for h, *_ in js:
+                moves[i, h] = True
+        palm = mujoco.mj_name2id(m, obj.mjOBJ_SITE, robot.palm_site)
+        pb = int(m.site_bodyid[palm])
+        if pb not in slot or moves[slot[pb]].any():
+            raise RobotModelError(
+                f"robot {robot.name!r}: the palm site must be on the hand root or a body welded to it"
+            )
+        self._palm = (slot[pb], m.site_pos[palm].copy(), _quat_wxyz_matrix(m.site_quat[palm]))
+        tips = [mujoco.mj_name2id(m, obj.mjOBJ_SITE, t) for t in robot.fingertip_sites]
+        self._tip_slot = np.array([slot[int(m.site_bodyid[t])] for t in tips])
+        self._tip_pos = m.site_pos[tips].copy()
+        self.n_tips = len(tips)
+        self.tip_joint_mask = moves[self._tip_slot]  # [F, H] the joints that move each tip
+        cs = robot.collision_spheres
+        body_ids = np.array([mujoco.mj_name2id(m, obj.mjOBJ_BODY, b) for b in cs.bodies])
+        self.sphere_index = np.flatnonzero(in_hand[body_ids])
+        self._sphere_slot = np.array([slot[int(b)] for b in body_ids[self.sphere_index]])
+        self._sphere_local = cs.centers_body[self.sphere_index].copy()
+        self.sphere_radii = cs.radii[self.sphere_index].copy()
+        tip_bodies = {int(m.site_bodyid[t]) for t in tips}
+        radii = [
+            m.geom_size[g, 0]
+            for g in range(m.ngeom)
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE and int(m.geom_bodyid[g]) in tip_bodies
+        ]
+        self.tip_radius = float(max(radii, default=0.0))
+        # the collision spheres of the fingertips (the spheres centred on a fingertip site)
+        tip_sites = np.array([[slot[int(m.site_bodyid[t])], *m.site_pos[t]] for t in tips])
+        sph = np.column_stack([self._sphere_slot, self._sphere_local])
+        self.tip_sphere_index = np.array(
+            [i for i, row in enumerate(sph) if np.any(np.all(np.abs(tip_sites - row) < 1e-9, axis=1))],
+            dtype=int,
+        )
+
+    def _frames(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Body rotations/positions [B, nb, 3, 3]/[B, nb, 3] and joint axes/anchors [B, H, 3],
+        all in the palm-site frame."""
+        B, nb, H = th.shape[0], len(self._bodies), self.robot.n_hand
+        # every hinge's rotation in its body's frame at once (Rodrigues about the fixed axis)
+        ang = th - self._q0
+        s, c = np.sin(ang)[..., None, None], np.cos(ang)[..., None, None]
+        R_joint = np.eye(3) + s * self._K + (1 - c) * self._K2  # [B, H, 3, 3]
+        R = np.empty((B, nb, 3, 3))
+        p = np.empty((B, nb, 3))
+        axes = np.zeros((B, H, 3))
+        anchors = np.zeros((B, H, 3))
+        for i in range(nb):
+            ps = self._parent_slot[i]
+            if ps < 0:
+                Ri = np.broadcast_to(self._body_R[i], (B, 3, 3))
+                pi = np.broadcast_to(self._body_pos[i], (B, 3))
+            else:
+                Ri = R[:, ps] @ self._body_R[i]
+                pi = p[:, ps] + R[:, ps] @ self._body_pos[i]
+            for h, jpos, jaxis, _ in self._joints[i]:
+                # rotation about the axis through jpos: x -> jpos + Rj (x - jpos), body frame
+                axes[:, h] = Ri @ jaxis
+                anchors[:, h] = pi + Ri @ jpos
+                pi = anchors[:, h] - np.einsum("bij,bjk,k->bi", Ri, R_joint[:, h], jpos)
+                Ri = Ri @ R_joint[:, h]
+            R[:, i], p[:, i] = Ri, pi
+        # re-express in the palm-site frame (the root's frame is arbitrary here)
+        ps, spos, sR = self._palm
+        R_palm = R[:, ps] @ sR
+        p_palm = p[:, ps] + R[:, ps] @ spos
+        Rt = np.swapaxes(R_palm, 1, 2)
+        R = Rt[:, None] @ R
+        p = np.einsum("bij,bnj->bni", Rt, p - p_palm[:, None])
+        axes = np.einsum("bij,bhj->bhi", Rt, axes)
+        anchors = np.einsum("bij,bhj->bhi", Rt, anchors - p_palm[:, None])
+        return R, p, axes, anchors
+
+    def _tips(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return p[:, self._tip_slot] + np.einsum("bfij,fj->bfi", R[:, self._tip_slot], self._tip_pos)
+
+    def forward(self, thetas: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """thetas [B, H] -> (fingertip sites [B, F, 3], hand collision-sphere centres [B, S, 3])
+        in the palm frame."""
+        th = as_array(thetas, (None, self.robot.n_hand), "thetas")
+        R, p, _, _ = self._frames(th)
+        spheres = p[:, self._sphere_slot] + np.einsum(
+            "bsij,sj->bsi", R[:, self._sphere_slot], self._sphere_local
+        )
+        return self._tips(R, p), spheres
+
+    def jacobians(self, thetas: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """thetas [B, H] -> (fingertips [B, F, 3], position Jacobians [B, F, 3, H]), palm frame."""
+        th = as_array(thetas, (None, self.robot.n_hand), "thetas")
+        R, p, axes, anchors = self._frames(th)
+        tips = self._tips(R, p)
+        jac = np.cross(axes[:, None], tips[:, :, None] - anchors[:, None])  # [B, F, H, 3]
+        jac *= self.tip_joint_mask[None, :, :, None]
+        return tips, np.swapaxes(jac, 2, 3)
+
+
+def _quat_wxyz_matrix(q: np.ndarray) -> np.ndarray:
+    out = np.empty(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, dtype=float))
+    return out.reshape(3, 3)
+
+
+def fingertip_ik(
+    hand: HandKinematics,
+    thetas_start: npt.ArrayLike,
+    targets_palm: npt.ArrayLike,
+    active: npt.ArrayLike | None = None,
+    iterations: int = 40,
+    damping: float = 0.01,
+    step_limit: float = 0.25,
+    theta_rest: npt.ArrayLike | None = None,
+    rest_gain: float = 0.2,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Damped-least-squares fingertip IK, every finger on its own joints, B problems at once.
+
+    thetas_start [B, H]; targets_palm [B, F, 3] fingertip-site targets in the palm frame;
+    active [B, F] (default all): inactive fingers keep their start joints. A finger has more
+    joints than its tip has coordinates: ``theta_rest`` ([H] or [B, H]) picks the posture, by
+    pulling the joints toward it (``rest_gain`` per iteration) in the Jacobian's null space.
+    Returns (thetas [B, H] within the joint limits, residual [B, F] m; 0 where inactive).
+    """
+    robot = hand.robot
+    th = as_array(thetas_start, (None, robot.n_hand), "thetas_start").copy()
+    B, F = th.shape[0], hand.n_tips
+    tg = as_array(targets_palm, (B, F, 3), "targets_palm")
+    act = np.ones((B, F), bool) if active is None else np.asarray(active, bool)
+    if act.shape != (B, F):
+        raise ShapeError(f"active: expected shape ({B}, {F}), got {act.shape}")
+    lo, hi = (lim[robot.n_arm :] for lim in robot.joint_limits)
+    mask = hand.tip_joint_mask[None] & act[:, :, None]  # [B, F, H]
+    lam2 = damping**2
+    rest = None
+    if theta_rest is not None:
+        rest = np.broadcast_to(np.asarray(theta_rest, dtype=float), th.shape)
+    moving = mask.any(axis=1)  # [B, H] joints of active fingers
+    for it in range(iterations):
+        tips, jac = hand.jacobians(th)
+        e = np.where(act[..., None], tg - tips, 0.0)
+        Jm = jac * mask[:, :, None, :]  # [B, F, 3, H]
+        JJt = Jm @ np.swapaxes(Jm, -1, -2) + lam2 * np.eye(3)
+        W = np.linalg.solve(JJt, Jm)  # [B, F, 3, H] = (J J^T + l^2)^-1 J
+        dq = np.einsum("bfih,bfi->bh", W, e)
+        if rest is not None and it < iterations - iterations // 4:  # the last quarter converges
+            r = np.where(moving, rest - th, 0.0) * rest_gain
+            # (I - J^+ J) r, finger by finger (their joints are disjoint)
+            dq += r - np.einsum("bfih,bfij,bj->bh", Jm, W, r)
+        th = np.clip(th + np.clip(dq, -step_limit, step_limit), lo, hi)
+    tips, _ = hand.forward(th)
+    resid = np.where(act, np.linalg.norm(tg - tips, axis=-1), 0.0)
+    return th, resid
+
+
+# ================================================================== proposals
+@dataclass(frozen=True)
+class HeuristicProposals:
+    """Proposals with the intermediate quantities (world frame), for tests and diagnostics.
+
+    Attributes:
+        grasps: the K proposals in the object frame.
+        Ts_world_hand: [K, 4, 4] palm-site poses in the world.
+        contacts_world: [K, F, 3] contact points on the estimated surface.
+        contact_active: [K, F] fingers in contact (the others keep theta_p).
+        thetas_touch: [K, H] fingertips touching the contacts.
+        touch_residual: [K, F] fingertip-to-touching-position IK residual (m).
+        is_top_down: [K] the approach family.
+        n_candidates, n_valid: how many candidates were drawn and passed every check.
+        rejected: candidates rejected per check (each at the first check it failed).
+    """
+
+    grasps: Grasps
+    Ts_world_hand: np.ndarray
+    contacts_world: np.ndarray
+    contact_active: np.ndarray
+    thetas_touch: np.ndarray
+    touch_residual: np.ndarray
+    is_top_down: np.ndarray
+    n_candidates: int
+    n_valid: int
+    rejected: dict[str, int]
+
+
+@dataclass(frozen=True, eq=False)
+class _Shape:
+    points: np.ndarray  # completed cloud [N2, 3]
+    normals: np.ndarray  # [N2, 3]
+    region: ConvexRegion
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        return cKDTree(self.points)
+
+
+def _estimate_shape(points: np.ndarray, cfg: HeuristicConfig, table_z: float | None) -> _Shape:
+    c_xy = 0.5 * (points[:, :2].min(axis=0) + points[:, :2].max(axis=0))
+    center = np.array([c_xy[0], c_xy[1], points[:, 2].mean()])
+    normals = estimate_normals(points, cfg.normal_k, center)
+    full, full_n = _complete_cloud(points, normals)
+    floor = full.copy()
+    floor[:, 2] = points[:, 2].min() if table_z is None else min(table_z, points[:, 2].min())
+    region = ConvexRegion.from_points(np.concatenate([full, floor]))
+    return _Shape(points=full, normals=full_n, region=region)
+
+
+def _preshape(robot: RobotModel, cfg: HeuristicConfig) -> np.ndarray:
+    if cfg.preshape is not None:
+        th = as_array(cfg.preshape, (robot.n_hand,), "HeuristicConfig.preshape")
+    elif robot.n_hand == len(_ALLEGRO_PRESHAPE):
+        th = np.array(_ALLEGRO_PRESHAPE)
+    else:
+        th = robot.theta_open.copy()
+    lo, hi = (lim[robot.n_arm :] for lim in robot.joint_limits)
+    return np.clip(th, lo, hi)
+
+
+def _finger_offsets(n_fingers: int, spacing: float) -> np.ndarray:
+    """Lateral offsets of the fingers' contact lines, first finger at +y."""
+    return spacing * (np.arange(n_fingers)[::-1] - (n_fingers - 1) / 2)
+
+
+def _sample_candidates(
+    shape: _Shape, cfg: HeuristicConfig, M: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Approach normals n [M, 3] (palm normal = -n), rolls [M], top-down flags [M]."""
+    n_top = int(round(M * cfg.top_down_fraction))
+    cos_max = np.cos(np.deg2rad(cfg.max_approach_tilt_deg))
+    allowed = shape.normals[:, 2] >= cos_max  # palm normal (-n) within the tilt of world down
+    normals = np.zeros((M, 3))
+    normals[:, 2] = 1.0
+    top = np.zeros(M, bool)
+    top[:n_top] = True
+    if M > n_top:
+        if not np.any(allowed):
+            top[:] = True
+        else:
+            pick = rng.choice(np.flatnonzero(allowed), size=M - n_top, replace=True)
+            normals[n_top:] = shape.normals[pick]
+    phase = rng.uniform(0, 2 * np.pi, size=M)
+    rolls = phase + 2 * np.pi * rng.integers(0, cfg.n_rolls, size=M) / cfg.n_rolls
+    return normals, rolls, top
+
+
+@dataclass(frozen=True)
+class _PalmPoses:
+    """M candidate palm poses (world) and where their contacts lie along the palm normal."""
+
+    n: np.ndarray  # [M, 3] approach normal (palm normal = -n)
+    R: np.ndarray  # [M, 3, 3] palm rotations
+    p: np.ndarray  # [M, 3] palm-site positions
+    x_c: np.ndarray  # [M] depth of the contact lines from the palm face, along the palm normal
+    top: np.ndarray  # [M] top-down family
+    hit: np.ndarray  # [M] the pinch axis meets the object
+    deep_enough: np.ndarray  # [M] the contacts lie below the surface
+
+
+def _palm_poses(
+    shape: _Shape,
+    cfg: HeuristicConfig,
+    M: int,
+    rng: np.random.Generator,
+    table_z: float | None,
+    tip_radius: float,
+) -> _PalmPoses:
+    reg = shape.region
+    n, roll, top = _sample_candidates(shape, cfg, M, rng)
+    R = _frames_from_normals(n, roll)
+    y_h, z_h = R[:, :, 1], R[:, :, 2]
+    # the pinch axis: a line along -n through the object's centre, jittered sideways
+    jit = rng.normal(0.0, cfg.center_jitter, size=(M, 2))
+    q = reg.center + jit[:, :1] * y_h + jit[:, 1:] * z_h
+    # side approaches pinch anywhere from the centre up to near the top: the palm is wider than
+    # a short object is tall, so a pinch at half height can put the palm into the table
+    up = np.array([0.0, 0.0, 1.0]) - n[:, 2:3] * n
+    room = max(float(reg.upper[2] - reg.center[2]) - cfg.side_top_margin, 0.0)
+    q += np.where(top, 0.0, rng.uniform(0.0, room, size=M))[:, None] * up
+    far = 1.0  # start the axis outside the object
+    hit, t_in, t_out, _, _ = reg.clip_lines(q + far * n, -n)
+    thickness = np.where(hit, t_out - t_in, 0.0)
+    surface = q + (far - np.where(hit, t_in, 0.0))[:, None] * n  # where the axis meets it
+    standoff = rng.uniform(*cfg.standoff_range, size=M)
+    depth = np.clip(cfg.contact_depth_fraction * thickness, *cfg.contact_depth_range)
+    depth = np.minimum(depth, thickness - 0.005)
+    if table_z is not None:  # low objects: keep the fingertips off the table (pinch higher up)
+        above = surface[:, 2] - table_z - tip_radius - cfg.table_clearance - 0.002
+        depth = np.where(n[:, 2] > 1e-3, np.minimum(depth, above / np.maximum(n[:, 2], 1e-3)), depth)
+    x_c = np.clip(standoff + depth, *cfg.contact_x_range)
+    # palm face `standoff` off the surface; the pinch centre (x_c, thumb_lateral, pinch_offset)
+    # of the palm frame on the axis
+    p = surface + standoff[:, None] * n - cfg.pinch_offset * z_h - cfg.thumb_lateral * y_h
+    return _PalmPoses(n=n, R=R, p=p, x_c=x_c, top=top, hit=hit, deep_enough=x_c - standoff > 0.004)
+
+
+def _contact_lines(
+    reg: ConvexRegion, poses: _PalmPoses, fingers: list[int], F: int, thumb: int, cfg: HeuristicConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Origins [M, F, 3] (world) of the contact lines, which run along the palm's z, and which
+    fingers take part [M, F]. The thumb's line passes the pinch centre; the fingers' lines are
+    spread sideways as far as the object's width allows, fewer fingers on narrow objects."""
+    M = len(poses.p)
+    x_h, y_h, z_h = poses.R[:, :, 0], poses.R[:, :, 1], poses.R[:, :, 2]
+    centre = poses.p + poses.x_c[:, None] * x_h + cfg.thumb_lateral * y_h + cfg.pinch_offset * z_h
+    lhit, l_in, l_out, _, _ = reg.clip_lines(centre, y_h)
+    half = np.where(lhit, np.minimum(-l_in, l_out), 0.0)  # to the nearer lateral side
+    y_lines = np.zeros((M, F))
+    active = np.zeros((M, F), bool)
+    active[:, thumb] = True
+    assigned = np.zeros(M, bool)
+    margin = 0.004
+    for count in range(len(fingers), 0, -1):
+        if count > 1:  # narrower objects: the spacing shrinks down to min_finger_spacing
+            sp = np.minimum(cfg.finger_spacing, (half - margin) / ((count - 1) / 2))
+            fits = ~assigned & (sp >= cfg.min_finger_spacing)
+        else:
+            sp = np.zeros(M)
+            fits = ~assigned & (half > margin)
+        unit = _finger_offsets(count, 1.0)
+        for j, f in enumerate(_central_fingers(fingers, count)):
+            y_lines[fits, f] = unit[j] * sp[fits]
+            active[fits, f] = True
+        assigned |= fits
+    return centre[:, None, :] + y_lines[:, :, None] * y_h[:, None, :], active
+
+
+def _candidates(
+    shape: _Shape,
+    hand: HandKinematics,
+    theta0: np.ndarray,
+    cfg: HeuristicConfig,
+    table_z: float | None,
+    M: int,
+    rng: np.random.Generator,
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Draw M candidates and run every stage: (arrays of the last stage's candidates with their
+    ``valid`` mask, rejections per check, each candidate counted at the first check it fails)."""
+    reg = shape.region
+    F = hand.n_tips
+    thumb = cfg.thumb_site % F
+    # the other fingers in lateral order, +y (index side) first, as they sit in the preshape
+    tips0, _ = hand.forward(theta0[None])
+    lo, hi = (lim[hand.robot.n_arm :] for lim in hand.robot.joint_limits)
+    theta_open = np.clip(hand.robot.theta_open, lo, hi)
+    fingers = sorted((f for f in range(F) if f != thumb), key=lambda f: -tips0[0, f, 1])
+    valid = np.ones(M, bool)
+    rejected: dict[str, int] = {}
+
+    def check(stage: str, ok: npt.ArrayLike) -> None:
+        ok = np.asarray(ok, bool)
+        rejected[stage] = rejected.get(stage, 0) + int(np.count_nonzero(valid & ~ok))
+        valid[:] &= ok
+
+    # 1. palm poses
+    poses = _palm_poses(shape, cfg, M, rng, table_z, hand.tip_radius)
+    check("axis misses the object", poses.hit)
+    check("contacts above the surface", poses.deep_enough)
+    # 2. contacts: fingers where their lines leave the object, the thumb where its line enters
+    a, active = _contact_lines(reg, poses, fingers, F, thumb, cfg)
+    check("object too narrow for a finger", active[:, fingers].any(axis=1))
+    # the expensive stages only see the candidates still in the running
+    keep = np.flatnonzero(valid)
+    R, p_palm, n, top = poses.R[keep], poses.p[keep], poses.n[keep], poses.top[keep]
+    a, active = a[keep], active[keep]
+    valid = np.ones(len(keep), bool)
+    z_h = R[:, :, 2]
+    d = np.broadcast_to(z_h[:, None, :], a.shape)
+    hit, t_in, t_out, n_in, n_out = reg.clip_lines(a, d)
+    is_thumb = np.arange(F) == thumb
+    t_c = np.where(hit, np.where(is_thumb[None], t_in, t_out), 0.0)
+    contacts = a + t_c[..., None] * d
+    c_normals = np.where(is_thumb[None, :, None], n_in, n_out)
+    # where the (completed) cloud has points along a contact line, its extreme point there is
+    # the contact: the hull bridges concavities (a bottle's neck) and would leave the fingers
+    # closing on air; the hull stays the fallback where the cloud has no points (unseen faces)
+    side = np.where(is_thumb, -1.0, 1.0)
+    contacts, c_normals, from_cloud = _cloud_contacts(
+        shape, a, z_h, side, cfg.contact_tube_radius, contacts, c_normals
+    )
+    active &= hit | from_cloud
+    check("contact line misses the object", active[:, thumb] & active[:, fingers].any(axis=1))
+    # 3. fingertip IK in the palm frame: touching, backed off (theta_p), pushed in (theta_g)
+    Rt = np.swapaxes(R, 1, 2)
+    c_palm = np.einsum("mij,mfj->mfi", Rt, contacts - p_palm[:, None, :])
+    n_palm = np.einsum("mij,mfj->mfi", Rt, c_normals)
+    touch = c_palm + hand.tip_radius * n_palm
+
+    def ik(start: np.ndarray, targets: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return fingertip_ik(hand, start, targets, act, cfg.ik_iterations, cfg.ik_damping, cfg.ik_step_limit)
+
+    # fingers out of contact stay open, out of the way (the preshape curls them toward the table)
+    idle = (hand.tip_joint_mask[None] & ~active[:, :, None]).any(axis=1)  # [M, H]
+    start = np.where(idle, theta_open[None], theta0[None])
+    th_touch, resid = ik(start, touch, active)
+    check("contact out of the fingers' reach", np.all(resid <= cfg.contact_tolerance, axis=1))
+    # touching its contact, a fingertip must not be buried in another part of the object
+    _, sph_t = hand.forward(th_touch)
+    which = hand.tip_sphere_index
+    sph_tw = np.einsum("mij,msj->msi", R, sph_t[:, which]) + p_palm[:, None, :]
+    dist, _ = shape.tree.query(sph_tw.reshape(-1, 3))
+    buried = dist.reshape(len(R), -1) < hand.sphere_radii[which] - cfg.touch_penetration
+    check("fingers buried in the object when touching", ~buried.any(axis=1))
+    keep = np.flatnonzero(valid)
+    R, p_palm, n, top, active = R[keep], p_palm[keep], n[keep], top[keep], active[keep]
+    contacts, touch, n_palm = contacts[keep], touch[keep], n_palm[keep]
+    th_touch, resid = th_touch[keep], resid[keep]
+    valid = np.ones(len(keep), bool)
+    th_pre, _ = ik(th_touch, touch + cfg.pre_clearance * n_palm, active)
+    th_grasp, _ = ik(th_touch, touch - cfg.squeeze * n_palm, active)
+    # 4. theta_p clears the object and the table at the pose and backed off along the axis
+    radii = hand.sphere_radii[None]
+    _, sph = hand.forward(th_pre)
+    sph_w = np.einsum("mij,msj->msi", R, sph) + p_palm[:, None, :]
+    for off in (0.0, *cfg.approach_sweep):
+        pts = sph_w + off * n[:, None, :]
+        check("theta_p hits the object", reg.clear_of(pts, radii + cfg.collision_margin).all(axis=1))
+        if table_z is not None:
+            check("theta_p hits the table", np.all(pts[..., 2] - radii > table_z + cfg.table_clearance, 1))
+    if table_z is not None:  # closing must not drive the hand into the table either
+        _, sph_g = hand.forward(th_grasp)
+        sph_gw = np.einsum("mij,msj->msi", R, sph_g) + p_palm[:, None, :]
+        check("theta_g goes below the table", np.all(sph_gw[..., 2] - radii > table_z, axis=1))
+    T = np.zeros((len(R), 4, 4))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = p_palm
+    T[:, 3, 3] = 1.0
+    out = dict(
+        valid=valid,
+        T=T,
+        th_pre=th_pre,
+        th_grasp=th_grasp,
+        th_touch=th_touch,
+        contacts=contacts,
+        active=active,
+        resid=resid,
+        top=top,
+    )
+    return out, rejected
+
+
+def _cloud_contacts(
+    shape: _Shape,
+    a: np.ndarray,
+    z_dir: np.ndarray,
+    side: np.ndarray,
+    radius: float,
+    contacts: np.ndarray,
+    normals: np.ndarray,
+    min_facing: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Contacts from the cloud: along each line ``a[m, f] + t z_dir[m]``, the cloud point within
+    ``radius`` of it with the largest ``side[f] * t`` among those whose normal faces the finger
+    (``side[f] * n . z_dir > min_facing``). Lines without such points keep the given
+    ``contacts`` / ``normals`` [M, F, 3]. Returns (contacts, normals, found [M, F])."""
+    pts, nrm = shape.points, shape.normals
+    contacts, normals = contacts.copy(), normals.copy()
+    found = np.zeros(a.shape[:2], bool)
+    pp = np.einsum("ni,ni->n", pts, pts)
+    F = a.shape[1]
+    chunk = max(1, 4_000_000 // max(len(pts) * F, 1))
+    for s0 in range(0, a.shape[0], chunk):
+        sl = slice(s0, s0 + chunk)
+        am, zm = a[sl], z_dir[sl]
+        m = am.shape[0]
+        # t along the line and squared distance to it, through matrix products
+        pa = (am.reshape(-1, 3) @ pts.T).reshape(m, F, -1)  # [m, F, N]
+        az = np.einsum("mfi,mi->mf", am, zm)
+        t = (zm @ pts.T)[:, None, :] - az[..., None]
+        perp2 = pp - 2 * pa + np.einsum("mfi,mfi->mf", am, am)[..., None] - t * t
+        # only surface that faces the finger: a face the line grazes says nothing about
+        # where the line leaves the object
+        facing = side[None, :, None] * (zm @ nrm.T)[:, None, :]  # [m, F, N]
+        near = (perp2 < radius**2) & (facing > min_facing)
+        score = np.where(near, side[None, :, None] * t, -np.inf)
+        best = np.argmax(score, axis=-1)  # [m, F]
+        ok = np.isfinite(np.take_along_axis(score, best[..., None], -1)[..., 0])
+        t_best = np.take_along_axis(t, best[..., None], -1)[..., 0]
+        c = am + t_best[..., None] * zm[:, None, :]
+        contacts[sl] = np.where(ok[..., None], c, contacts[sl])
+        normals[sl] = np.where(ok[..., None], nrm[best], normals[sl])
+        found[sl] = ok
+    return contacts, normals, found
+
+
+def _central_fingers(fingers: list[int], count: int) -> list[int]:
+    """``count`` neighbouring fingers from the middle of the row (+y side first)."""
+    start = (len(fingers) - count) // 2
+    return fingers[start : start + count]
+
+
+def propose_grasps_detailed(
+    points_world: npt.ArrayLike,
+    T_world_object: npt.ArrayLike,
+    robot: RobotModel,
+    cfg: HeuristicConfig | None = None,
+    table_z: float | None = None,
+    hand: HandKinematics | None = None,
+) -> HeuristicProposals:
+    """:func:`propose_grasps` with the contacts and intermediate results (see the module doc).
+
+    ``hand`` may be passed to reuse a `HandKinematics` across calls.
+    """
+    cfg = cfg or HeuristicConfig()
+    pts = drop_invalid(validate_cloud(points_world, "points_world"))
+    if pts.shape[0] < max(cfg.normal_k, 4):
+        raise PerceptionError(
+            f"points_world: {pts.shape[0]} points are too few to propose grasps "
+            f"(need at least {max(cfg.normal_k, 4)}); is the object visible?"
+        )
+    T_wo = as_transform(T_world_object, "T_world_object")
+    if T_wo.shape != (4, 4):
+        raise ShapeError(f"T_world_object: expected shape (4, 4), got {T_wo.shape}")
+    if table_z is not None and not np.isfinite(table_z):
+        raise ConfigError(f"table_z must be finite or None, got {table_z}")
+    hand = hand if hand is not None else HandKinematics(robot)
+    if hand.robot is not robot and hand.robot.mjcf != robot.mjcf:
+        raise ConfigError("hand: HandKinematics was built for another RobotModel")
+    rng = np.random.default_rng(cfg.seed)
+    shape = _estimate_shape(pts, cfg, table_z)
+    theta0 = _preshape(robot, cfg)
+    K = cfg.n_grasps
+    M = K * cfg.oversample
+    keep: list[dict[str, np.ndarray]] = []
+    n_cand = n_valid = 0
+    rejected: dict[str, int] = {}
+    for _ in range(cfg.max_rounds):
+        c, rej = _candidates(shape, hand, theta0, cfg, table_z, M, rng)
+        for k_, v_ in rej.items():
+            rejected[k_] = rejected.get(k_, 0) + v_
+        n_cand += M
+        v = np.flatnonzero(c["valid"])
+        n_valid += len(v)
+        keep.append({k: val[v] for k, val in c.items()})
+        if n_valid >= K:
+            break
+    if n_valid == 0:
+        raise PlanningError(
+            f"no heuristic grasp passed the checks among {n_cand} candidates; the object may be "
+            "too large or too small for the hand, or the cloud too sparse (try more points, a "
+            "wider standoff_range or a larger max_approach_tilt_deg)"
+        )
+    allc = {k: np.concatenate([p[k] for p in keep]) for k in keep[0]}
+    # K of the valid candidates, families mixed as drawn; repeat valid ones if too few
+    order = rng.permutation(n_valid)
+    if n_valid < K:
+        order = np.resize(order, K)
+    pick = order[:K]
+    sel = {k: val[pick] for k, val in allc.items()}
+    lo, hi = (lim[robot.n_arm :] for lim in robot.joint_limits)
+    Ts_oh = invert_transform(T_wo) @ sel["T"]
+    grasps = Grasps.create(Ts_oh, np.clip(sel["th_pre"], lo, hi), np.clip(sel["th_grasp"], lo, hi))
+    return HeuristicProposals(
+        grasps=grasps,
+        Ts_world_hand=sel["T"],
+        contacts_world=sel["contacts"],
+        contact_active=sel["active"],
+        thetas_touch=sel["th_touch"],
+        touch_residual=sel["resid"],
+        is_top_down=sel["top"],
+        n_candidates=n_cand,
+        n_valid=n_valid,
+        rejected=rejected,
+    )
+
+
+def propose_grasps(
+    points_world: npt.ArrayLike,
+    T_world_object: npt.ArrayLike,
+    robot: RobotModel,
+    cfg: HeuristicConfig | None = None,
+    table_z: float | None = None,
+) -> Grasps:
+    """K heuristic precision grasps of the object seen as ``points_world`` [N, 3].
+
+    Returns `Grasps` in the frame ``T_world_object`` [4, 4] (e.g.
+    :func:`fpte.scene.pointcloud.object_frame_from_cloud`): palm-site poses, collision-checked
+    open pre-grasps ``theta_p`` and squeezing grasps ``theta_g``. ``table_z`` (world z of the
+    table top) enables the table checks. Rows of the cloud with NaN are ignored. If fewer than K
+    candidates pass every check within ``cfg.max_rounds``, the valid ones are repeated
+    (`propose_grasps_detailed` reports ``n_valid``). Deterministic for a given ``cfg.seed``.
+    Raises PerceptionError for an unusable cloud, PlanningError if no candidate passes.
+    """
+    return propose_grasps_detailed(points_world, T_world_object, robot, cfg, table_z).grasps

@@ -1,0 +1,125 @@
+"""Data generation jobs: determinism, resume after SIGKILL, Ray, label replay, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fpte.data import open_dataset
+from fpte.data.generate import GenerationConfig, SceneGenerator, run_job, scene_seed
+from fpte.errors import ConfigError, DataError, SchemaVersionError
+
+CFG = GenerationConfig(objects="train", n_scenes=3, grasps_per_scene=4, planner="teleport", seed=5)
+FIELDS = ("scene_id", "attempt_index", "label", "position_error", "target_T_object_hand", "object_rise")
+
+
+def _attempts(path: Path) -> dict[str, np.ndarray]:
+    att = open_dataset(path).attempts(list(FIELDS))
+    order = np.lexsort((att["attempt_index"], att["scene_id"]))
+    return {k: np.asarray(att[k])[order] for k in FIELDS}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ref") / "ds"
+    rep = run_job(CFG, out, workers=1, progress=False)
+    assert rep.scenes_done == CFG.n_scenes and rep.attempts == CFG.n_scenes * CFG.grasps_per_scene
+    return out
+
+
+def test_scene_seed_is_stable() -> None:
+    assert scene_seed(0, 1) == scene_seed(0, 1)
+    assert scene_seed(0, 1) != scene_seed(0, 2) != scene_seed(1, 1)
+
+
+def test_same_seed_same_records_any_worker_count(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "two"
+    run_job(CFG, out, workers=2, progress=False)
+    a, b = _attempts(reference), _attempts(out)
+    for k in FIELDS:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert len(open_dataset(out).info().to_json()) > 0
+
+
+def test_stored_labels_replay_from_their_seeds(reference: Path) -> None:
+    att = _attempts(reference)
+    gen = SceneGenerator(CFG)
+    for sid in np.unique(att["scene_id"])[:2]:
+        _, replay, _ = gen.run(int(sid))
+        stored = att["label"][att["scene_id"] == sid]
+        assert [bool(r.label) for r in replay] == stored.tolist()
+
+
+def test_resume_after_sigkill(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    cmd = [
+        sys.executable, "-m", "fpte.cli.main", "datagen", "--objects", "train", "--scenes", "3",
+        "--grasps-per-scene", "4", "--planner", "teleport", "--seed", "5", "--out", str(out),
+        "--workers", "1", "--no-progress",
+    ]
+    env = dict(os.environ)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    try:
+        while time.time() < deadline:  # wait for the first committed scene, then kill -9
+            if out.exists() and any(out.glob("shard-*.zarr")):
+                try:
+                    if len(open_dataset(out).scenes(["scene_id"])["scene_id"]) >= 1:
+                        break
+                except DataError:
+                    pass
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    partial = len(open_dataset(out).scenes(["scene_id"])["scene_id"])
+    assert 1 <= partial <= 3
+    done = subprocess.run(cmd + ["--json", str(tmp_path / "r.json")], env=env, capture_output=True)
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["scenes_skipped"] == partial and rep["scenes_done"] == 3 - partial
+    a, b = _attempts(reference), _attempts(out)
+    for k in FIELDS:  # no attempt lost, none duplicated, identical records
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.ray
+def test_ray_local_matches_process_pool(reference: Path, tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    run_job(CFG, out, workers=2, ray_address="local", progress=False)
+    a, b = _attempts(reference), _attempts(out)
+    for k in FIELDS:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_bad_input(tmp_path: Path, reference: Path) -> None:
+    with pytest.raises(ConfigError, match="unknown object set"):
+        run_job(GenerationConfig(objects="kitchen"), tmp_path / "x", progress=False)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    with pytest.raises(DataError, match="not writable|cannot create"):
+        run_job(CFG, blocker / "ds", progress=False)
+    # a shard of another schema version: refused, and nothing in it is touched
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(reference, other)
+    shard = next(other.glob("shard-*.zarr"))
+    meta_file = shard / "zarr.json"
+    doc = json.loads(meta_file.read_text())
+    doc["attributes"]["schema_version"] = 999
+    meta_file.write_text(json.dumps(doc))
+    before = {p: p.read_bytes() for p in other.rglob("*") if p.is_file()}
+    with pytest.raises(SchemaVersionError):
+        run_job(CFG, other, progress=False)
+    after = {p: p.read_bytes() for p in other.rglob("*") if p.is_file()}
+    assert before == after
