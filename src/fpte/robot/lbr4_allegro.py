@@ -278,7 +278,7 @@ def lbr4_allegro_mjcf(
             rgba="0.15 0.15 0.15 1"/>
     </default>
     <default class="tip_col">
-      <geom contype="1" conaffinity="1" condim="6" friction="1.2 0.02 0.001" group="0"
+      <geom contype="1" conaffinity="1" condim="4" friction="1.2 0.02 0.001" group="0"
             solref="0.004 1" solimp="0.95 0.99 0.001" rgba="0.9 0.9 0.9 1"/>
     </default>
     <default class="hand_joint">

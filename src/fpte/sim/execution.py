@@ -27,13 +27,13 @@ class ExecutionConfig:
     """Timing and thresholds of the grasp-execution script (seconds, metres)."""
 
     control_dt: float = 0.004  # controls are updated every control_dt
-    settle_after_approach: float = 0.25
-    close_time: float = 0.6
-    settle_after_close: float = 0.2
+    settle_after_approach: float = 0.2
+    close_time: float = 0.5
+    settle_after_close: float = 0.15
     stiffness_gain: float = 4.0  # finger kp multiplier once the hand has closed
     lift_height: float = 0.15
-    lift_time: float = 1.0
-    hold_time: float = 1.0
+    lift_time: float = 0.8
+    hold_time: float = 0.6
     success_height: float = 0.10  # object z rise at the end of the hold
     max_speed: float = 50.0  # |qvel| above this (rad/s or m/s) counts as a blow-up
     lift_damping: float = 0.02  # damped least squares lambda of the lift's differential IK
@@ -195,7 +195,8 @@ class GraspExecutor:
         last_time = np.zeros(K)
 
         def step(approach: bool) -> None:
-            b.step(nstep=self.substeps, stage=int(mujoco.mjtStage.mjSTAGE_VEL))
+            # sensors and contacts come from the last substep's forward pass (as in mj_step)
+            b.step(nstep=self.substeps)
             s = sens
             # divergence: NaN, blow-up, or MuJoCo's automatic reset (time goes back)
             bad = ~np.all(np.isfinite(qpos), axis=1) | ~np.all(np.isfinite(qvel), axis=1)
