@@ -147,7 +147,7 @@ def retime(
     velocity_limits: np.ndarray,
     dt: float,
     min_steps: int = 2,
-    speed_scale: float = 1.0,
+    speed_scale: float = 0.5,
 ) -> np.ndarray:
     """Resample K joint paths [K, N, J] (piecewise linear) to one uniform time grid.
 
