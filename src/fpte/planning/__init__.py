@@ -1,12 +1,14 @@
 """Planning: the Planner interface, its registry, and the built-in planners.
 
 Importing this package registers every built-in planner (``available_planners()``):
-teleport, rrt, ompl-one-by-one and fabrics.
+teleport, fabrics, trajopt, rrt and ompl-one-by-one.
 """
 
 from fpte.planning import fabrics as fabrics  # noqa: F401  (registers "fabrics")
 from fpte.planning import rrt as rrt  # noqa: F401  (registers "rrt", "ompl-one-by-one")
 from fpte.planning import teleport as teleport  # noqa: F401  (registers "teleport")
+from fpte.planning import trajopt as trajopt  # noqa: F401  (registers "trajopt")
+from fpte.planning.fabrics import FabricsConfig as FabricsConfig
 from fpte.planning.goal_ik import GoalIkConfig as GoalIkConfig
 from fpte.planning.goal_ik import GoalIkResult as GoalIkResult
 from fpte.planning.goal_ik import solve_goal_ik as solve_goal_ik
@@ -19,3 +21,4 @@ from fpte.planning.planner import make_planner as make_planner
 from fpte.planning.planner import register_planner as register_planner
 from fpte.planning.rrt import RrtConfig as RrtConfig
 from fpte.planning.teleport import TeleportConfig as TeleportConfig
+from fpte.planning.trajopt import TrajOptConfig as TrajOptConfig

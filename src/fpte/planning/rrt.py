@@ -51,6 +51,7 @@ import numpy as np
 
 from fpte.errors import ConfigError, PlanningError
 from fpte.planning.collision import CollisionChecker
+from fpte.planning.fabrics import hold_before_first_collision
 from fpte.planning.goal_ik import GoalIkConfig, PalmChain, solve_goal_ik
 from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner, retime
 from fpte.planning.world_model import WorldModel
@@ -461,6 +462,9 @@ class RrtPlanner(Planner):
         answers = self._solve_all(q_start, ik.qs, world, checker)
         t2 = time.perf_counter()
         traj = retime(self._pad([a.path for a in answers]), self.robot.velocity_limits, cfg.dt)
+        # the search validated motions at resolution_rad; hold each path before the first
+        # collision the dense final check would see (a dip between validated states)
+        traj, _ = hold_before_first_collision(traj, checker)
         timings = self._timings(answers)
         timings.update(ik_s=t1 - t0, plan_s=t2 - t1, retime_s=time.perf_counter() - t2)
         timings["ik_ok"] = float(ik.ok.mean())
@@ -552,6 +556,9 @@ class OmplOneByOnePlanner(RrtPlanner):
             answers.append(self._local.answer(query, checker))
         t1 = time.perf_counter()
         traj = retime(self._pad([a.path for a in answers]), self.robot.velocity_limits, cfg.dt)
+        # the search validated motions at resolution_rad; hold each path before the first
+        # collision the dense final check would see (a dip between validated states)
+        traj, _ = hold_before_first_collision(traj, checker)
         timings = self._timings(answers)
         timings.update(ik_s=ik_s, plan_s=t1 - t0 - ik_s, retime_s=time.perf_counter() - t1)
         return traj, cfg.dt, timings

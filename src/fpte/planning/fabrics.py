@@ -1,0 +1,602 @@
+"""A reactive, second-order planner in the spirit of geometric fabrics, rolled out for K targets.
+
+Every target gets its own copy of the robot, and all K copies are integrated together as one
+batch in PyTorch. At each step the joint acceleration is the metric-weighted blend of a few
+leaf policies (Ratliff et al.'s RMPs / Van Wyk et al.'s geometric fabrics, simplified):
+
+* **palm attractor** (task space, 6-D: position and the rotation vector of
+  ``R_target R_palm^T``): a soft-saturated spring with task-space damping, pulled back through
+  the analytic palm Jacobian with metric ``J^T W J``;
+* **obstacles**: one 1-D leaf per robot collision sphere, ``x = signed distance - margin``
+  (the `CollisionChecker`'s world, its margin included; distances and surface normals in
+  closed form by `world_distances`), with a barrier push ``k (1/x - 1/r)`` inside
+  ``push_range`` and a
+  braking term ``k xdot^2 / x`` that acts only while the sphere approaches; the leaf's metric
+  grows near contact and while approaching, so it dominates the blend there and vanishes when
+  the sphere moves away or rests far off;
+* **self collision**: the same leaf for every arm sphere and its nearest allowed partner
+  (the checker's self-collision pair list), so the wrist does not fold the hand into the arm;
+* **joint-limit barriers** (the same shape of leaf in joint space);
+* **hand** joints driven to ``theta_p`` by a joint-space spring, and a weak arm posture
+  regularizer toward ``q_start`` (resolves the redundant 7th DoF, keeps the blend invertible);
+
+Then ``qdd = (sum_i M_i)^-1 sum_i M_i a_i - beta qd`` with a speed-dependent damping ``beta``
+(extra braking above ``speed_fraction`` of the joint speed limits),
+semi-implicit Euler with ``dt``, and the joint velocities scaled into ``velocity_scale`` times
+``RobotModel.velocity_limits`` (as `retime` does for the other planners, so a position-controlled
+arm tracks the result to millimetres). A copy that has come to rest is frozen; the rollout ends when
+every copy rests (or at ``horizon_s``). Copies that stop short of their target are kept: FPTE
+evaluates the terminal configuration. With ``hold_before_collision`` a trajectory that still
+touched something is cut at its last collision-free waypoint and holds there, so returned
+trajectories are executable.
+
+Jacobians are analytic (hinge axes and anchors from the differentiable FK) and contracted with
+the surface normals by two batched matrix products, so nothing of size K x S x J x 3 is formed
+and nothing loops over K.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import torch
+
+from fpte.errors import ConfigError
+from fpte.planning.collision import CollisionChecker
+from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner
+from fpte.robot.robot_model import RobotModel
+from fpte.robot.torch_kinematics import TorchKinematics
+
+
+@dataclass(frozen=True)
+class FabricsConfig:
+    """Gains of the reactive planner. Units: metres, radians, seconds."""
+
+    dt: float = 0.02  # integration step (s)
+    horizon_s: float = 5.0  # longest rollout (s)
+    # palm attractor (task space)
+    position_gain: float = 40.0  # 1/s^2
+    rotation_gain: float = 40.0  # 1/s^2
+    position_saturation: float = 0.15  # m: beyond this error the pull no longer grows
+    rotation_saturation: float = 1.0  # rad
+    task_damping: float = 12.0  # 1/s, on the palm's task-space velocity
+    rotation_weight: float = 0.1  # metric weight of the rotation rows (m^2/rad^2)
+    # obstacle and self-collision leaves
+    obstacle_margin: float = 0.001  # m kept free beyond the sphere radii (world)
+    self_margin: float = 0.001  # m between robot spheres
+    push_range: float = 0.004  # m: the barrier push acts within this distance (world)
+    self_push_range: float = 0.004  # m: the same between robot spheres
+    push_gain: float = 0.01  # m^2/s^2 (push = gain * (1/x - 1/range))
+    approach_speed: float = 0.02  # m/s: braking and its metric switch on above this speed
+    brake_range: float = 0.06  # m: braking acts within this distance
+    brake_gain: float = 1.5  # dimensionless (brake = gain * xdot^2 / x)
+    distance_metric: float = 0.05  # metric scale of the distance leaves (m)
+    # joint limits
+    limit_margin: float = 0.02  # rad: the joint-limit barrier acts within this distance
+    limit_gain: float = 0.5  # rad^2/s^2
+    limit_metric: float = 0.05
+    # hand joints and arm posture
+    hand_gain: float = 60.0  # 1/s^2
+    hand_damping: float = 15.0  # 1/s
+    posture_gain: float = 1.0  # 1/s^2, arm joints toward q_start (null space)
+    posture_metric: float = 0.003
+    # damping of the whole blend (speed-dependent)
+    damping: float = 1.0  # 1/s everywhere on the arm
+    velocity_scale: float = 0.5  # joint speeds are kept within this fraction of the limits
+    speed_fraction: float = 0.9  # of those speeds, above which extra braking acts
+    speed_damping: float = 20.0  # 1/s per unit of excess speed ratio
+    # stopping, output
+    rest_velocity: float = 0.01  # rad/s: a copy rests below this joint speed ...
+    rest_acceleration: float = 0.2  # rad/s^2: ... and this joint acceleration
+    min_time_s: float = 0.3  # never stop before this
+    check_every: int = 5  # steps between rest checks
+    max_waypoints: int = 101  # output subsampled to at most this many states
+    hold_before_collision: bool = True
+    dtype: str = "float32"  # "float32" | "float64"
+    device: str = "cpu"  # "cpu" | "cuda" | "auto"
+
+    def __post_init__(self) -> None:
+        positive = (
+            "dt horizon_s position_gain rotation_gain position_saturation rotation_saturation "
+            "push_range self_push_range brake_range approach_speed limit_margin rest_velocity "
+            "rest_acceleration speed_fraction velocity_scale"
+        ).split()
+        for name in positive:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"FabricsConfig.{name} must be finite and > 0, got {v}")
+        nonneg = (
+            "task_damping rotation_weight obstacle_margin self_margin push_gain brake_gain "
+            "distance_metric limit_gain limit_metric hand_gain hand_damping posture_gain "
+            "posture_metric damping speed_damping "
+            "min_time_s"
+        ).split()
+        for name in nonneg:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"FabricsConfig.{name} must be finite and >= 0, got {v}")
+        if self.velocity_scale > 1.0:
+            raise ConfigError(f"FabricsConfig.velocity_scale must be <= 1, got {self.velocity_scale}")
+        if self.check_every < 1 or self.max_waypoints < 2:
+            raise ConfigError("FabricsConfig: check_every >= 1 and max_waypoints >= 2 are required")
+        if self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"FabricsConfig.dtype must be float32 or float64, got {self.dtype!r}")
+        if self.device not in ("cpu", "cuda", "auto"):
+            raise ConfigError(f"FabricsConfig.device must be cpu, cuda or auto, got {self.device!r}")
+
+
+# ---------------------------------------------------------------------- shared helpers
+def resolve_device(device: str) -> torch.device:
+    """'auto' -> cuda if available else cpu; 'cuda' without a GPU is a ConfigError."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device {device!r} asked for, but torch sees no CUDA device; use 'auto'")
+    return torch.device(device)
+
+
+def planning_checker(
+    checker: CollisionChecker, world: object, device: torch.device, dtype: torch.dtype
+) -> CollisionChecker:
+    """The given checker if it lives on ``device`` in ``dtype``, else an equivalent one (same
+    world, margin, self-collision and object rules) that does."""
+    if checker.device == device and checker.dtype == dtype:
+        return checker
+    return CollisionChecker(
+        checker.robot,
+        world,  # type: ignore[arg-type]
+        margin=checker.margin,
+        self_collision=checker.self_collision,
+        ignore_object_for_hand=checker.ignore_object_for_hand,
+        T_world_base=checker.kinematics.T_world_base,
+        dtype=dtype,
+        device=device,
+    )
+
+
+def hold_before_first_collision(
+    trajectories: np.ndarray,
+    checker: CollisionChecker,
+    substeps: int = 4,
+    candidates: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cut each trajectory [K, T, J] at its last collision-free waypoint and hold it there.
+
+    Uses the same dense samples as ``CollisionChecker.in_collision_path`` (``substeps`` per
+    segment), so a trajectory returned here passes that check whenever its first waypoint
+    does. ``candidates`` [K] bool limits the (costly) check to those trajectories. Returns
+    (trajectories, cut [K] bool: whether a trajectory was shortened)."""
+    K, T, J = trajectories.shape
+    out = np.array(trajectories, dtype=np.float64)
+    cut = np.zeros(K, dtype=bool)
+    ks = np.arange(K) if candidates is None else np.flatnonzero(candidates)
+    if T < 2 or ks.size == 0:
+        return out, cut
+    qs = out[ks]
+    s = np.arange(substeps) / substeps
+    dense = qs[:, :-1, None] + s[:, None] * (qs[:, 1:, None] - qs[:, :-1, None])  # [k,T-1,s,J]
+    hit = np.asarray(checker.in_collision(dense.reshape(-1, J))).reshape(len(ks), T - 1, substeps)
+    hit_last = np.asarray(checker.in_collision(qs[:, -1]))
+    for i in np.flatnonzero(hit.any(axis=(1, 2)) | hit_last):
+        flat = hit[i].reshape(-1)
+        if flat.any():
+            seg, sub = divmod(int(np.argmax(flat)), substeps)
+            keep = seg if sub > 0 else seg - 1  # the last waypoint whose samples are all free
+        else:
+            keep = T - 2  # only the final waypoint collides
+        keep = max(keep, 0)
+        k = ks[i]
+        out[k, keep + 1 :] = out[k, keep]
+        cut[k] = True
+    return out, cut
+
+
+def rotvec_from_matrix(R: torch.Tensor) -> torch.Tensor:
+    """Rotation vectors [..., 3] (angle * axis, angle in [0, pi]) of rotations R [..., 3, 3].
+
+    Through the quaternion (Shepperd's choice of the largest component), so it is accurate
+    near 0 and near pi."""
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = m00 + m11 + m22
+    r21, r12 = R[..., 2, 1], R[..., 1, 2]
+    r02, r20 = R[..., 0, 2], R[..., 2, 0]
+    r10, r01 = R[..., 1, 0], R[..., 0, 1]
+    cands = torch.stack(
+        [
+            torch.stack([1 + tr, r21 - r12, r02 - r20, r10 - r01], -1),
+            torch.stack([r21 - r12, 1 + m00 - m11 - m22, r01 + r10, r02 + r20], -1),
+            torch.stack([r02 - r20, r01 + r10, 1 - m00 + m11 - m22, r12 + r21], -1),
+            torch.stack([r10 - r01, r02 + r20, r12 + r21, 1 - m00 - m11 + m22], -1),
+        ],
+        -2,
+    )  # [..., 4 cases, 4 components], each case = 4 c q for its largest component c
+    choice = torch.stack([tr, m00, m11, m22], -1).argmax(-1)
+    quat = torch.gather(cands, -2, choice[..., None, None].expand(*choice.shape, 1, 4))[..., 0, :]
+    quat = quat / quat.norm(dim=-1, keepdim=True)
+    quat = torch.where(quat[..., :1] < 0, -quat, quat)
+    w, v = quat[..., 0], quat[..., 1:]
+    s = v.norm(dim=-1)
+    angle = 2 * torch.atan2(s, w)
+    scale = torch.where(s > 1e-7, angle / s.clamp(min=1e-7), 2.0 / w.clamp(min=1e-7))
+    return v * scale[..., None]
+
+
+def world_distances(
+    checker: CollisionChecker, x: torch.Tensor, reach: float | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Signed distances [K, S] of robot spheres x [K, S, 3] to the checker's world (boxes and
+    object spheres, the checker's margin and object rule included) and the outward unit
+    normals [K, S, 3] of the nearest item (the distances' gradients), in closed form.
+
+    Agrees with ``CollisionChecker.signed_distances(x).sphere_world`` (tested); the normals are
+    what autograd through it would give, without a graph. With ``reach`` only robot spheres
+    within ``reach`` of the object's bounding sphere are compared with every object sphere;
+    the others get the distance to that bounding sphere (a lower bound, >= reach)."""
+    K, S, _ = x.shape
+    r = checker.sphere_radii
+    d = torch.full((K, S), 1e3, dtype=x.dtype, device=x.device)
+    n = torch.zeros_like(x)
+    n[..., 2] = 1.0
+    if checker.world.n_boxes:
+        R = checker.box_rotations  # [Nb, 3, 3]
+        Nb = R.shape[0]
+        # box frames in one matmul: local_b = (x - c_b) R_b = x R_b - c_b R_b
+        R_cat = R.permute(1, 0, 2).reshape(3, 3 * Nb)
+        c_loc = torch.einsum("bi,bij->bj", checker.box_centers, R)
+        local = (x @ R_cat).view(K, S, Nb, 3) - c_loc
+        q = local.abs() - checker.box_half_sizes
+        outside = q.clamp(min=0.0).norm(dim=-1)
+        db = outside + q.amax(-1).clamp(max=0.0)  # [K, S, Nb]
+        d_box, ib = db.min(-1)
+        pick = ib[..., None, None].expand(K, S, 1, 3)
+        loc = torch.gather(local, 2, pick)[:, :, 0]
+        qb = torch.gather(q, 2, pick)[:, :, 0]
+        sign = torch.where(loc < 0, -1.0, 1.0).to(x.dtype)
+        qbp = qb.clamp(min=0.0)
+        qn = qbp.norm(dim=-1, keepdim=True)
+        face = torch.nn.functional.one_hot(qb.argmax(-1), 3).to(x.dtype)
+        n_loc = sign * torch.where(qn > 1e-9, qbp / qn.clamp(min=1e-9), face)
+        n = (R[ib] @ n_loc[..., None])[..., 0]
+        d = d_box - r
+    if checker.world.n_object_spheres:
+        oc, orad = checker.obj_centers, checker.obj_radii
+        checked = torch.ones(S, dtype=torch.bool, device=x.device)
+        if checker.ignore_object_for_hand:
+            checked = torch.as_tensor(~checker.hand_sphere_mask, device=x.device)
+        c_b = oc.mean(0)  # a sphere around every object sphere
+        r_b = ((oc - c_b).norm(dim=-1) + orad).amax()
+        diff_b = x - c_b
+        dist_b = diff_b.norm(dim=-1).clamp(min=1e-9)
+        d_obj = dist_b - r_b - r  # a lower bound, [K, S]
+        dir_obj = diff_b / dist_b[..., None]
+        sel = checked.expand(K, S) & (True if reach is None else d_obj < reach)
+        flat = sel.reshape(-1).nonzero()[:, 0]
+        if flat.numel():
+            xs = x.reshape(-1, 3)[flat]
+            gap, io = (torch.cdist(xs, oc) - orad).min(-1)
+            diff = xs - oc[io]
+            dist = diff.norm(dim=-1).clamp(min=1e-9)
+            d_obj = d_obj.reshape(-1).index_put((flat,), dist - orad[io] - r.repeat(K)[flat]).view(K, S)
+            dir_obj = dir_obj.reshape(-1, 3).index_put((flat,), diff / dist[:, None]).view(K, S, 3)
+        closer = checked & (d_obj < d)
+        d = torch.where(closer, d_obj, d)
+        n = torch.where(closer[..., None], dir_obj, n)
+    return d - checker.margin, n
+
+
+@dataclass(frozen=True)
+class SelfPairs:
+    """Each arm sphere against its nearest allowed self-collision partner (any robot sphere).
+
+    Built from a checker's pair list; hand-vs-hand pairs are left out (the hand follows its
+    joint-space targets; the checker's own verdict still covers them)."""
+
+    arm: torch.Tensor  # [Sa] indices of the arm spheres that have an allowed partner
+    offset: torch.Tensor  # [Sa, S] -(r_a + r_b) on allowed pairs, +inf elsewhere
+
+    @classmethod
+    def from_checker(
+        cls, checker: CollisionChecker, dtype: torch.dtype, device: torch.device
+    ) -> SelfPairs | None:
+        """None when the checker ignores self collision or allows no pair."""
+        if not checker.self_collision or not len(checker.self_pairs):
+            return None
+        pairs = checker.self_pairs.cpu().numpy()
+        r = checker.robot.collision_spheres.radii
+        off = np.full((len(r), len(r)), np.inf)
+        off[pairs[:, 0], pairs[:, 1]] = -(r[pairs[:, 0]] + r[pairs[:, 1]])
+        off[pairs[:, 1], pairs[:, 0]] = off[pairs[:, 0], pairs[:, 1]]
+        arm = np.flatnonzero(~checker.hand_sphere_mask & np.isfinite(off).any(1))
+        if arm.size == 0:
+            return None
+        return cls(
+            torch.as_tensor(arm, device=device),
+            torch.as_tensor(off[arm], device=device).to(dtype),
+        )
+
+    def __len__(self) -> int:
+        return int(self.arm.numel())
+
+    def nearest(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Robot spheres x [N, S, 3] -> (signed distance [N, Sa] of each arm sphere to its
+        nearest allowed partner, the partner's index [N, Sa], and the unit direction from the
+        partner to the arm sphere [N, Sa, 3])."""
+        xa = x.index_select(1, self.arm)
+        d, partner = (torch.cdist(xa, x) + self.offset).min(-1)
+        xb = torch.gather(x, 1, partner[..., None].expand(-1, -1, 3))
+        n_ab = xa - xb
+        n_ab = n_ab / n_ab.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+        return d.clamp(max=1e3), partner, n_ab
+
+
+class HingeJacobians:
+    """Analytic world-frame Jacobians of a hinge-jointed robot from `TorchKinematics` frames.
+
+    For hinge j with world axis a_j and anchor p_j, a point c on a body it moves has velocity
+    ``a_j x (c - p_j)`` per unit joint speed, and the body rotates with ``a_j``. Along a unit
+    direction n that is ``a_j . (c x n) - n . (a_j x p_j)``: two batched matrix products."""
+
+    def __init__(self, robot: RobotModel, kin: TorchKinematics) -> None:
+        m = robot.mj_model
+        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.joint_names]
+        jb = np.array([m.jnt_bodyid[j] for j in jid], dtype=np.int64)
+        axes = np.array([m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j]) for j in jid])
+        t = kin._t
+        self.joint_body = torch.as_tensor(jb, device=kin.device)
+        self.axis_local = t(axes)
+        self.anchor_local = t(np.array([m.jnt_pos[j] for j in jid]))
+
+        def moved_by(body: int) -> np.ndarray:  # [J] joints between the world and `body`
+            chain = {body}
+            while body > 0:
+                body = int(m.body_parentid[body])
+                chain.add(body)
+            return np.isin(jb, list(chain))
+
+        palm_body = int(m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.palm_site)])
+        sbodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in robot.collision_spheres.bodies]
+        self.palm_mask = t(moved_by(palm_body).astype(float))  # [J]
+        self.sphere_mask = t(np.stack([moved_by(b) for b in sbodies]).astype(float))  # [S, J]
+
+    def joint_frames(self, Ts_world_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """World axes a [B, J, 3] and a x p [B, J, 3] (p the anchors) of every joint."""
+        T = Ts_world_body.index_select(1, self.joint_body)  # [B, J, 4, 4]
+        R, p = T[..., :3, :3], T[..., :3, 3]
+        axes = (R @ self.axis_local[..., None])[..., 0]
+        anchors = p + (R @ self.anchor_local[..., None])[..., 0]
+        return axes, torch.linalg.cross(axes, anchors)
+
+    def palm(self, axes: torch.Tensor, a_x_p: torch.Tensor, p_palm: torch.Tensor) -> torch.Tensor:
+        """[B, 6, J]: rows 0-2 linear, 3-5 angular velocity of the palm."""
+        lin = (torch.linalg.cross(axes, p_palm[:, None].expand_as(axes)) - a_x_p) * self.palm_mask[:, None]
+        ang = axes * self.palm_mask[:, None]
+        return torch.cat([lin, ang], -1).transpose(1, 2)
+
+    def along(
+        self,
+        axes: torch.Tensor,
+        a_x_p: torch.Tensor,
+        centers: torch.Tensor,
+        normals: torch.Tensor,
+        mask: torch.Tensor,
+    ) -> torch.Tensor:
+        """[B, n, J]: d(n . c)/dq for points c [B, n, 3] along unit directions n [B, n, 3];
+        ``mask`` [n, J] or [B, n, J] says which joints move each point."""
+        c_x_n = torch.linalg.cross(centers, normals)
+        rows = c_x_n @ axes.transpose(1, 2) - normals @ a_x_p.transpose(1, 2)
+        return rows * mask
+
+
+@dataclass(frozen=True)
+class _Episode:
+    """Per-call tensors of one rollout."""
+
+    target_p: torch.Tensor  # [K, 3]
+    target_R: torch.Tensor  # [K, 3, 3]
+    theta_p: torch.Tensor  # [K, H]
+    q_rest: torch.Tensor  # [K, J] posture (q_start)
+    world: CollisionChecker  # distances to the world (its margin and object rule)
+    reach: float  # object spheres are compared exactly within this distance (m)
+    self_pairs: SelfPairs | None  # arm spheres vs their nearest allowed partner
+    inv_push_range: torch.Tensor  # [S (+ Sa)] 1 / push range of each distance leaf
+
+
+# ---------------------------------------------------------------------- the planner
+@register_planner("fabrics")
+class FabricsPlanner(Planner):
+    """Reactive, batched second-order rollout to all K targets (see the module docstring)."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        T_world_base: np.ndarray | None = None,
+        threshold: ReachThreshold | None = None,
+        config: FabricsConfig | None = None,
+        world_margin: float = 0.005,
+    ) -> None:
+        super().__init__(robot, T_world_base, threshold, world_margin)
+        self.config = config or FabricsConfig()
+        self.device = resolve_device(self.config.device)
+        self.dtype = torch.float32 if self.config.dtype == "float32" else torch.float64
+        self.tkin = TorchKinematics(robot, self.T_world_base, dtype=self.dtype, device=self.device)
+        self.jac = HingeJacobians(robot, self.tkin)
+        t = self.tkin._t
+        lo, hi = robot.joint_limits
+        self._lo, self._hi = t(lo), t(hi)
+        self._vmax = t(robot.velocity_limits * self.config.velocity_scale)
+        self._arm = torch.zeros(robot.n_joints, dtype=torch.bool, device=self.device)
+        self._arm[: robot.n_arm] = True
+        c = self.config
+        w = [1.0, 1.0, 1.0] + [c.rotation_weight] * 3
+        self._task_w = torch.tensor(w, dtype=self.dtype, device=self.device)
+        self._reg = t(np.where(np.arange(robot.n_joints) < robot.n_arm, c.posture_metric, 1.0))
+
+    # ---------------------------------------------------------------- leaves
+    def _distance_leaves(
+        self,
+        M: torch.Tensor,
+        f: torch.Tensor,
+        x: torch.Tensor,
+        Jx: torch.Tensor,
+        qd: torch.Tensor,
+        inv_range: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Add 1-D distance leaves x [K, n] (> 0 apart) with Jacobians Jx [K, n, J];
+        inv_range [n] is 1 / the push range of each leaf."""
+        c = self.config
+        xdot = (Jx @ qd[..., None])[..., 0]  # [K, n]
+        x = x.clamp(min=1e-3)
+        # ~1 while approaching faster than ~3 cm/s, ~0.02 at rest, 0 moving away
+        approaching = 0.5 * (1.0 - torch.tanh((xdot + c.approach_speed) / (0.5 * c.approach_speed)))
+        inv_push = (1.0 / x - inv_range).clamp(min=0)
+        inv_brake = (1.0 / x - 1.0 / c.brake_range).clamp(min=0)
+        brake = approaching * (x < c.brake_range).to(x.dtype) * xdot.square() / x
+        accel = c.push_gain * inv_push + c.brake_gain * brake
+        g = (c.distance_metric * (inv_push + approaching * inv_brake)).clamp(max=1e3)
+        gJ = Jx * g[..., None]
+        return M + gJ.transpose(1, 2) @ Jx, f + (gJ.transpose(1, 2) @ accel[..., None])[..., 0]
+
+    # ---------------------------------------------------------------- one step
+    def _accel(self, q: torch.Tensor, qd: torch.Tensor, ep: _Episode) -> tuple[torch.Tensor, torch.Tensor]:
+        """Joint accelerations [K, J] and the clearance [K] (min over world and self distances,
+        margins excluded) at state (q, qd)."""
+        c = self.config
+        A = self.robot.n_arm
+        fk = self.tkin.forward(q)
+        axes, a_x_p = self.jac.joint_frames(fk.Ts_world_body)
+        p = fk.palm[:, :3, 3]
+        Jp = self.jac.palm(axes, a_x_p, p)  # [K, 6, J]
+        spheres = fk.spheres
+        d_w, normal = world_distances(ep.world, spheres, ep.reach)
+        clearance = d_w.amin(-1)
+        # --- palm attractor
+        e_pos = ep.target_p - p
+        e_rot = rotvec_from_matrix(ep.target_R @ fk.palm[:, :3, :3].transpose(1, 2))
+        n_pos = e_pos.norm(dim=-1, keepdim=True)
+        n_rot = e_rot.norm(dim=-1, keepdim=True)
+        sat_p = c.position_saturation / n_pos.clamp(min=c.position_saturation)
+        sat_r = c.rotation_saturation / n_rot.clamp(min=c.rotation_saturation)
+        a_att = torch.cat([c.position_gain * sat_p * e_pos, c.rotation_gain * sat_r * e_rot], -1)
+        a_att = a_att - c.task_damping * (Jp @ qd[..., None])[..., 0]
+        JtW = Jp.transpose(1, 2) * self._task_w
+        M = JtW @ Jp  # [K, J, J]
+        f = (JtW @ a_att[..., None])[..., 0]  # [K, J]
+        # --- world obstacles: one leaf per robot sphere
+        Jd = self.jac.along(axes, a_x_p, spheres, normal, self.jac.sphere_mask)
+        x_all, J_all = d_w - c.obstacle_margin, Jd
+        # --- self collision: each arm sphere and its nearest allowed partner
+        if ep.self_pairs is not None:
+            sp = ep.self_pairs
+            d_self, partner, n_ab = sp.nearest(spheres)
+            clearance = torch.minimum(clearance, d_self.amin(-1))
+            xa = spheres.index_select(1, sp.arm)
+            xb = torch.gather(spheres, 1, partner[..., None].expand(-1, -1, 3))
+            mask = self.jac.sphere_mask
+            Js = self.jac.along(axes, a_x_p, xa, n_ab, mask[sp.arm]) - self.jac.along(
+                axes, a_x_p, xb, n_ab, mask[partner]
+            )
+            x_all = torch.cat([x_all, d_self - c.self_margin], 1)
+            J_all = torch.cat([J_all, Js], 1)
+        M, f = self._distance_leaves(M, f, x_all, J_all, qd, ep.inv_push_range)
+        # --- joint limits: leaves x = q - lo and x = hi - q (Jacobians +-1)
+        x_lo = (q - self._lo).clamp(min=1e-3)
+        x_hi = (self._hi - q).clamp(min=1e-3)
+        inv_m = 1.0 / c.limit_margin
+        b_lo = (1.0 / x_lo - inv_m).clamp(min=0)
+        b_hi = (1.0 / x_hi - inv_m).clamp(min=0)
+        g_lo = c.limit_metric * b_lo * (1.5 - 0.5 * torch.tanh(qd / 0.05))
+        g_hi = c.limit_metric * b_hi * (1.5 + 0.5 * torch.tanh(qd / 0.05))
+        a_lo = c.limit_gain * b_lo + qd.clamp(max=0).square() / x_lo
+        a_hi = c.limit_gain * b_hi + qd.clamp(min=0).square() / x_hi
+        diag = g_lo + g_hi + self._reg
+        f = f + g_lo * a_lo - g_hi * a_hi
+        # --- hand spring to theta_p, arm posture (null space)
+        a_hand = c.hand_gain * (ep.theta_p - q[:, A:]) - c.hand_damping * qd[:, A:]
+        a_post = c.posture_gain * (ep.q_rest[:, :A] - q[:, :A]) - 2.0 * math.sqrt(c.posture_gain) * qd[:, :A]
+        f = f + self._reg * torch.cat([a_post, a_hand], -1)
+        M = M + torch.diag_embed(diag)
+        # M is a sum of PSD leaf metrics plus a positive diagonal: Cholesky
+        qdd = torch.cholesky_solve(f[..., None], torch.linalg.cholesky_ex(M).L)[..., 0]
+        # --- speed-dependent damping of the arm
+        excess = ((qd.abs() / self._vmax).amax(-1) - c.speed_fraction).clamp(min=0)
+        beta = c.damping + c.speed_damping * excess
+        qdd = qdd - torch.where(self._arm, beta[:, None], torch.zeros_like(qd)) * qd
+        return qdd, clearance
+
+    # ---------------------------------------------------------------- rollout
+    def _plan(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
+    ) -> tuple[np.ndarray, float, dict[str, float]]:
+        c = self.config
+        assert isinstance(checker, CollisionChecker)
+        timings: dict[str, float] = {}
+        t_setup = time.perf_counter()
+        K, J, A = len(targets), self.robot.n_joints, self.robot.n_arm
+        world_chk = planning_checker(checker, world, self.device, self.dtype)
+        t = self.tkin._t
+        lo, hi = self.robot.joint_limits
+        q = t(np.tile(q_start, (K, 1)))
+        pairs = SelfPairs.from_checker(checker, self.dtype, self.device)
+        S = len(self.robot.collision_spheres)
+        inv_range = np.full(S, 1.0 / c.push_range)
+        if pairs is not None:
+            inv_range = np.concatenate([inv_range, np.full(len(pairs), 1.0 / c.self_push_range)])
+        ep = _Episode(
+            target_p=t(targets.Ts_world_palm[:, :3, 3]),
+            target_R=t(targets.Ts_world_palm[:, :3, :3]),
+            theta_p=t(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
+            q_rest=q.clone(),
+            world=world_chk,
+            reach=c.brake_range + c.obstacle_margin + 0.01,
+            self_pairs=pairs,
+            inv_push_range=t(inv_range),
+        )
+        qd = torch.zeros_like(q)
+        resting = torch.zeros(K, dtype=torch.bool, device=self.device)
+        touched = torch.zeros(K, dtype=torch.bool, device=self.device)
+        n_steps = int(math.ceil(c.horizon_s / c.dt))
+        min_steps = int(math.ceil(c.min_time_s / c.dt))
+        states = [q]
+        t0 = time.perf_counter()
+        timings["setup_s"] = t0 - t_setup
+        steps = 0
+        with torch.no_grad():
+            for step in range(1, n_steps + 1):
+                qdd, clearance = self._accel(q, qd, ep)
+                touched |= clearance < 1e-3
+                qd = torch.where(resting[:, None], torch.zeros_like(qd), qd + qdd * c.dt)
+                over = (qd.abs() / self._vmax).amax(-1, keepdim=True).clamp(min=1.0)
+                qd = qd / over  # scaled into the velocity limits, direction kept
+                q_new = q + qd * c.dt
+                q_cl = torch.minimum(torch.maximum(q_new, self._lo), self._hi)
+                qd = torch.where(q_cl != q_new, torch.zeros_like(qd), qd)
+                q = q_cl
+                states.append(q)
+                steps = step
+                if step >= min_steps and step % c.check_every == 0:
+                    calm = (qd.abs().amax(-1) < c.rest_velocity) & (qdd.abs().amax(-1) < c.rest_acceleration)
+                    resting |= calm
+                    if bool(resting.all()):
+                        break
+        timings["rollout_s"] = time.perf_counter() - t0
+        timings["steps"] = float(steps)
+        traj = torch.stack(states, 1).cpu().numpy().astype(np.float64)  # [K, steps + 1, J]
+        stride = max(1, int(math.ceil((traj.shape[1] - 1) / (c.max_waypoints - 1))))
+        idx = np.arange(0, traj.shape[1], stride)
+        if idx[-1] != traj.shape[1] - 1:  # keep the terminal state; a shorter last gap is
+            idx = np.append(idx, traj.shape[1] - 1)  # only a slower last segment
+        traj = traj[:, idx]
+        if c.hold_before_collision:
+            t1 = time.perf_counter()
+            # the costly dense check only where the rollout came close to something, or where
+            # the terminal state collides (finger-finger pairs are not watched during the rollout)
+            suspect = touched.cpu().numpy() | np.asarray(checker.in_collision(traj[:, -1]))
+            traj, cut = hold_before_first_collision(traj, checker, candidates=suspect)
+            timings["hold_check_s"] = time.perf_counter() - t1
+            timings["n_cut"] = float(cut.sum())
+        assert traj.shape[0] == K and traj.shape[2] == J
+        return traj, c.dt * stride, timings
