@@ -383,3 +383,21 @@ def test_from_scene_reads_table_obstacles_floor_and_object(robot: RobotModel) ->
     assert ours[1] and ref[1]
     assert 0.1 < ref.mean() < 0.9
     assert np.mean(ours == ref) >= 0.95
+
+
+def test_path_check_skipping_repeats_matches_full_dense_check(robot: RobotModel) -> None:
+    """Held terminal states and tiny segments are skipped; the verdict must not change."""
+    world = WorldModel.from_boxes([[0.65, 0.0, 0.58]], [[0.4, 0.5, 0.02]])
+    checker = CollisionChecker(robot, world)
+    rng = np.random.default_rng(0)
+    lo, hi = robot.joint_limits
+    q = rng.uniform(lo, hi, (64, 6, robot.n_joints))
+    q[:, 3:] = q[:, 2:3]  # hold the state like a padded trajectory
+    q[:10, 1] = q[:10, 0] + 1e-4  # a tiny first segment
+    fast = checker.in_collision_path(q, substeps=4)
+    s = np.arange(4) / 4
+    seg = q[:, :-1, None] + s[:, None] * (q[:, 1:, None] - q[:, :-1, None])
+    dense = np.concatenate([seg.reshape(64, -1, robot.n_joints), q[:, -1:]], 1)
+    full = checker.in_collision(dense.reshape(-1, robot.n_joints)).reshape(64, -1).any(1)
+    np.testing.assert_array_equal(fast, full)
+    assert 0 < full.sum() < 64

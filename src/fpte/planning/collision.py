@@ -84,6 +84,9 @@ def box_signed_distance(
     return outside + q.amax(-1).clamp(max=0.0)
 
 
+PATH_RESOLUTION_RAD = 0.002  # segments moving less than this are checked at their endpoints
+
+
 class CollisionChecker:
     """Robot-vs-world and self collision for batches of configurations."""
 
@@ -329,12 +332,25 @@ class CollisionChecker:
         B, T, J = qt.shape
         if T > 1:
             s = torch.arange(substeps, dtype=self.dtype, device=self.device) / substeps
-            seg = qt[:, :-1, None] + s[:, None] * (qt[:, 1:, None] - qt[:, :-1, None])
+            step = qt[:, 1:] - qt[:, :-1]  # [B, T-1, J]
+            seg = qt[:, :-1, None] + s[:, None] * step[:, :, None]
             dense = torch.cat([seg.reshape(B, -1, J), qt[:, -1:]], 1)
+            # skip work that cannot change the verdict: repeated configurations (a trajectory
+            # holding its terminal state) and in-between samples of segments shorter than
+            # PATH_RESOLUTION_RAD (their endpoints are checked)
+            moving = step.abs().amax(-1) > PATH_RESOLUTION_RAD  # [B, T-1]
+            need = torch.ones(B, T - 1, substeps, dtype=torch.bool, device=self.device)
+            need[:, :, 1:] = moving[:, :, None]
+            repeat = step.abs().amax(-1) <= 1e-12
+            need[:, :, 0] &= ~torch.cat([torch.zeros_like(repeat[:, :1]), repeat[:, :-1]], 1)
+            need = torch.cat([need.reshape(B, -1), ~repeat[:, -1:]], 1)
         else:
             dense = qt
+            need = torch.ones(B, 1, dtype=torch.bool, device=self.device)
         with torch.no_grad():
-            out = self._verdict(dense.reshape(-1, J)).reshape(B, -1).any(-1)
+            rows = torch.arange(B, device=self.device)[:, None].expand_as(need)[need]
+            hit = self._verdict(dense[need].reshape(-1, J)).to(self.dtype)
+            out = torch.zeros(B, dtype=self.dtype, device=self.device).index_add_(0, rows, hit) > 0
         return out.cpu().numpy() if is_np else out
 
     def _as_q(self, q: np.ndarray | torch.Tensor, ndim: int) -> torch.Tensor:
