@@ -61,9 +61,25 @@ def test_stored_labels_replay_from_their_seeds(reference: Path) -> None:
 def test_resume_after_sigkill(reference: Path, tmp_path: Path) -> None:
     out = tmp_path / "killed"
     cmd = [
-        sys.executable, "-m", "fpte.cli.main", "datagen", "--objects", "train", "--scenes", "3",
-        "--grasps-per-scene", "4", "--planner", "teleport", "--seed", "5", "--out", str(out),
-        "--workers", "1", "--no-progress",
+        sys.executable,
+        "-m",
+        "fpte.cli.main",
+        "datagen",
+        "--objects",
+        "train",
+        "--scenes",
+        "3",
+        "--grasps-per-scene",
+        "4",
+        "--planner",
+        "teleport",
+        "--seed",
+        "5",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-progress",
     ]
     env = dict(os.environ)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -62,9 +62,7 @@ def test_arm_driven_through_object_is_unintended_contact(scene: Scene, kin: Batc
     good = scripted_top_down(kin, scene.robot.q_home, c)
     T = len(sweep)
     pad = np.concatenate([good.trajectory, np.repeat(good.trajectory[-1:], T - len(good.trajectory), 0)])
-    res = GraspExecutor(scene).execute(
-        np.stack([sweep, pad]), good.traj_dt, np.stack([good.theta_grasp] * 2)
-    )
+    res = GraspExecutor(scene).execute(np.stack([sweep, pad]), good.traj_dt, np.stack([good.theta_grasp] * 2))
     assert res.unintended_contact.tolist() == [True, False]
     assert res.max_penetration[0] > 0.0
     assert not res.diverged.any()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from typing import Any
 
 import numpy as np
 
@@ -42,8 +43,10 @@ def run(args: argparse.Namespace) -> int:
     from fpte.data.generate import GenerationConfig, run_job
 
     step_us = _mj_step_us()
-    rows = []
-    print(f"fpte bench datagen: planner {args.planner}, {args.scenes} scenes x {args.grasps_per_scene} grasps")
+    rows: list[dict[str, Any]] = []
+    print(
+        f"fpte bench datagen: planner {args.planner}, {args.scenes} scenes x {args.grasps_per_scene} grasps"
+    )
     print(f"  mj_step (full scene, one core): {step_us:.1f} us")
     for w in (int(x) for x in args.workers.split(",")):
         cfg = GenerationConfig(
@@ -54,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         steps_per_attempt = rep.timings.get("sim_steps", 0.0) / max(rep.attempts, 1)
         bound_per_core = 1e6 / (step_us * steps_per_attempt) if steps_per_attempt else float("nan")
         per_core = rep.attempts_per_s / w
-        row = {
+        row: dict[str, Any] = {
             "workers": w,
             "attempts": rep.attempts,
             "wall_s": rep.wall_s,
@@ -75,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"    time per stage (s, all scenes): {row['time_split_s']}")
     if len(rows) >= 2:
-        print(f"  scaling {rows[0]['workers']} -> {rows[-1]['workers']} workers: "
-              f"{rows[-1]['attempts_per_s'] / rows[0]['attempts_per_s']:.2f}x")
+        print(
+            f"  scaling {rows[0]['workers']} -> {rows[-1]['workers']} workers: "
+            f"{rows[-1]['attempts_per_s'] / rows[0]['attempts_per_s']:.2f}x"
+        )
     write_json(args.json, {"rows": rows})
     return 0

@@ -18,12 +18,13 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from fpte.errors import ConfigError, DataError, FpteError, PerceptionError
 
-SceneResult = tuple[object, list[object], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
+SceneResult = tuple[Any, list[Any], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
 
 
 @dataclass(frozen=True)
@@ -149,7 +150,7 @@ class SceneGenerator:
         planner = self.planner_for(scene.T_world_base)
         plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
         t["plan"] = time.perf_counter()
-        exe_cfg = replace(ExecutionConfig(nthread=1), **dict(cfg.execution_overrides))
+        exe_cfg = replace(ExecutionConfig(nthread=1), **dict(cfg.execution_overrides))  # type: ignore[arg-type]
         res = GraspExecutor(scene, exe_cfg).execute(plan.trajectories, plan.dt, grasps.thetas_grasp)
         t["execute"] = time.perf_counter()
         Ts_oh_result = compose(T_ow, plan.Ts_world_palm_terminal)

@@ -199,10 +199,10 @@ class RobotModel:
                     f"geom {g} of robot {self.name!r}: type {t} has no sphere approximation; "
                     "use capsules, spheres, cylinders or boxes for collision geometry"
                 )
-            for c, r in local:
+            for c_local, r_local in local:
                 bodies.append(bname)
-                centers.append(pos + rot @ c)
-                radii.append(r)
+                centers.append(pos + rot @ c_local)
+                radii.append(r_local)
         for bname, c_extra, r_extra in self._extra_spheres:
             bodies.append(bname)
             centers.append(np.asarray(c_extra, dtype=float))
