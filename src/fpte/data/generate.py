@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from fpte.errors import ConfigError, DataError, FpteError, PerceptionError
+from fpte.errors import ConfigError, DataError, FpteError, PerceptionError, PlanningError
 
 SceneResult = tuple[Any, list[Any], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
 
@@ -122,28 +122,37 @@ class SceneGenerator:
         t = {"t0": time.perf_counter()}
         seed = scene_seed(cfg.seed, scene_id)
         rng = np.random.default_rng(seed)
-        name = self.object_names[int(rng.integers(len(self.object_names)))]
-        scale = float(rng.uniform(*cfg.scale_range))
-        scfg = SceneConfig(
-            objects=(ObjectPlacement(name, scale=scale),),
-            seed=int(rng.integers(2**31)),
-            camera=CameraConfig(depth_noise_std=cfg.depth_noise_std),
-        )
-        scene = build_scene(scfg, robot=self.robot)
-        d = scene.new_data()
-        obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng)
-        T_wo = object_frame_from_cloud(obs.points_world)
-        T_ow = invert_transform(T_wo)
-        cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
-        t["perceive"] = time.perf_counter()
-        K = cfg.grasps_per_scene
-        grasps = propose_grasps(
-            obs.points_world,
-            T_wo,
-            self.robot,
-            HeuristicConfig(n_grasps=K, seed=int(rng.integers(2**31))),
-            table_z=scene.table_top_z,
-        )
+        # an object the heuristic finds no grasp on (e.g. a bowl: no rim grasps yet) is replaced
+        # by another draw from the same rng, so the choice stays a function of the seed
+        for _ in range(8):
+            name = self.object_names[int(rng.integers(len(self.object_names)))]
+            scale = float(rng.uniform(*cfg.scale_range))
+            scfg = SceneConfig(
+                objects=(ObjectPlacement(name, scale=scale),),
+                seed=int(rng.integers(2**31)),
+                camera=CameraConfig(depth_noise_std=cfg.depth_noise_std),
+            )
+            scene = build_scene(scfg, robot=self.robot)
+            d = scene.new_data()
+            obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng)
+            T_wo = object_frame_from_cloud(obs.points_world)
+            T_ow = invert_transform(T_wo)
+            cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
+            t["perceive"] = time.perf_counter()
+            K = cfg.grasps_per_scene
+            try:
+                grasps = propose_grasps(
+                    obs.points_world,
+                    T_wo,
+                    self.robot,
+                    HeuristicConfig(n_grasps=K, seed=int(rng.integers(2**31))),
+                    table_z=scene.table_top_z,
+                )
+                break
+            except PlanningError:
+                continue
+        else:
+            raise PlanningError(f"scene {scene_id}: no grasp proposals on 8 object draws")
         t["propose"] = time.perf_counter()
         world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
         targets = PlanTargets.create(grasps.to_world(T_wo), grasps.thetas_pre, self.robot.n_hand)
