@@ -35,3 +35,18 @@ def as_array(
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         raise NonFiniteError(f"{name}: {bad} of {arr.size} values are NaN or infinite")
     return arr
+
+
+def check_config_numbers(cfg: object, positive: Sequence[str] = (), nonnegative: Sequence[str] = ()) -> None:
+    """Raise ConfigError unless the named fields of a config are finite and > 0 / >= 0."""
+    from fpte.errors import ConfigError
+
+    cls = type(cfg).__name__
+    for name in positive:
+        v = getattr(cfg, name)
+        if not (np.isfinite(v) and v > 0):
+            raise ConfigError(f"{cls}.{name} must be finite and > 0, got {v}")
+    for name in nonnegative:
+        v = getattr(cfg, name)
+        if not (np.isfinite(v) and v >= 0):
+            raise ConfigError(f"{cls}.{name} must be finite and >= 0, got {v}")

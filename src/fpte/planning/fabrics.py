@@ -45,9 +45,16 @@ import mujoco
 import numpy as np
 import torch
 
+from fpte._validate import check_config_numbers
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner
+from fpte.planning.planner import (
+    Planner,
+    PlanTargets,
+    ReachThreshold,
+    hold_before_first_collision,
+    register_planner,
+)
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.torch_kinematics import TorchKinematics
 
@@ -105,20 +112,13 @@ class FabricsConfig:
             "push_range self_push_range brake_range approach_speed limit_margin rest_velocity "
             "rest_acceleration speed_fraction velocity_scale"
         ).split()
-        for name in positive:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"FabricsConfig.{name} must be finite and > 0, got {v}")
         nonneg = (
             "task_damping rotation_weight obstacle_margin self_margin push_gain brake_gain "
             "distance_metric limit_gain limit_metric hand_gain hand_damping posture_gain "
             "posture_metric damping speed_damping "
             "min_time_s"
         ).split()
-        for name in nonneg:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"FabricsConfig.{name} must be finite and >= 0, got {v}")
+        check_config_numbers(self, positive, nonneg)
         if self.velocity_scale > 1.0:
             raise ConfigError(f"FabricsConfig.velocity_scale must be <= 1, got {self.velocity_scale}")
         if self.check_every < 1 or self.max_waypoints < 2:
@@ -156,43 +156,6 @@ def planning_checker(
         dtype=dtype,
         device=device,
     )
-
-
-def hold_before_first_collision(
-    trajectories: np.ndarray,
-    checker: CollisionChecker,
-    substeps: int = 4,
-    candidates: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Cut each trajectory [K, T, J] at its last collision-free waypoint and hold it there.
-
-    Uses the same dense samples as ``CollisionChecker.in_collision_path`` (``substeps`` per
-    segment), so a trajectory returned here passes that check whenever its first waypoint
-    does. ``candidates`` [K] bool limits the (costly) check to those trajectories. Returns
-    (trajectories, cut [K] bool: whether a trajectory was shortened)."""
-    K, T, J = trajectories.shape
-    out = np.array(trajectories, dtype=np.float64)
-    cut = np.zeros(K, dtype=bool)
-    ks = np.arange(K) if candidates is None else np.flatnonzero(candidates)
-    if T < 2 or ks.size == 0:
-        return out, cut
-    qs = out[ks]
-    s = np.arange(substeps) / substeps
-    dense = qs[:, :-1, None] + s[:, None] * (qs[:, 1:, None] - qs[:, :-1, None])  # [k,T-1,s,J]
-    hit = np.asarray(checker.in_collision(dense.reshape(-1, J))).reshape(len(ks), T - 1, substeps)
-    hit_last = np.asarray(checker.in_collision(qs[:, -1]))
-    for i in np.flatnonzero(hit.any(axis=(1, 2)) | hit_last):
-        flat = hit[i].reshape(-1)
-        if flat.any():
-            seg, sub = divmod(int(np.argmax(flat)), substeps)
-            keep = seg if sub > 0 else seg - 1  # the last waypoint whose samples are all free
-        else:
-            keep = T - 2  # only the final waypoint collides
-        keep = max(keep, 0)
-        k = ks[i]
-        out[k, keep + 1 :] = out[k, keep]
-        cut[k] = True
-    return out, cut
 
 
 def rotvec_from_matrix(R: torch.Tensor) -> torch.Tensor:

@@ -12,6 +12,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.robot_model import RobotModel
+
+if TYPE_CHECKING:
+    from fpte.planning.collision import CollisionChecker
 
 
 @dataclass(frozen=True)
@@ -223,6 +227,43 @@ def finish_result(
         wall_s=wall_s,
         timings=timings,
     )
+
+
+def hold_before_first_collision(
+    trajectories: np.ndarray,
+    checker: CollisionChecker,
+    substeps: int = 4,
+    candidates: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cut each trajectory [K, T, J] at its last collision-free waypoint and hold it there.
+
+    Uses the same dense samples as ``CollisionChecker.in_collision_path`` (``substeps`` per
+    segment), so a trajectory returned here passes that check whenever its first waypoint
+    does. ``candidates`` [K] bool limits the (costly) check to those trajectories. Returns
+    (trajectories, cut [K] bool: whether a trajectory was shortened)."""
+    K, T, J = trajectories.shape
+    out = np.array(trajectories, dtype=np.float64)
+    cut = np.zeros(K, dtype=bool)
+    ks = np.arange(K) if candidates is None else np.flatnonzero(candidates)
+    if T < 2 or ks.size == 0:
+        return out, cut
+    qs = out[ks]
+    s = np.arange(substeps) / substeps
+    dense = qs[:, :-1, None] + s[:, None] * (qs[:, 1:, None] - qs[:, :-1, None])  # [k,T-1,s,J]
+    hit = np.asarray(checker.in_collision(dense.reshape(-1, J))).reshape(len(ks), T - 1, substeps)
+    hit_last = np.asarray(checker.in_collision(qs[:, -1]))
+    for i in np.flatnonzero(hit.any(axis=(1, 2)) | hit_last):
+        flat = hit[i].reshape(-1)
+        if flat.any():
+            seg, sub = divmod(int(np.argmax(flat)), substeps)
+            keep = seg if sub > 0 else seg - 1  # the last waypoint whose samples are all free
+        else:
+            keep = T - 2  # only the final waypoint collides
+        keep = max(keep, 0)
+        k = ks[i]
+        out[k, keep + 1 :] = out[k, keep]
+        cut[k] = True
+    return out, cut
 
 
 _REGISTRY: dict[str, type[Planner]] = {}

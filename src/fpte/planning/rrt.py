@@ -51,9 +51,15 @@ import numpy as np
 
 from fpte.errors import ConfigError, PlanningError
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.fabrics import hold_before_first_collision
 from fpte.planning.goal_ik import GoalIkConfig, PalmChain, solve_goal_ik
-from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner, retime
+from fpte.planning.planner import (
+    Planner,
+    PlanTargets,
+    ReachThreshold,
+    hold_before_first_collision,
+    register_planner,
+    retime,
+)
 from fpte.planning.world_model import WorldModel
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.robot_model import RobotModel

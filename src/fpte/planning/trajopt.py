@@ -44,16 +44,23 @@ from typing import Any
 import numpy as np
 import torch
 
+from fpte._validate import check_config_numbers
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
 from fpte.planning.fabrics import (
     SelfPairs,
-    hold_before_first_collision,
     planning_checker,
     resolve_device,
     world_distances,
 )
-from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner, retime
+from fpte.planning.planner import (
+    Planner,
+    PlanTargets,
+    ReachThreshold,
+    hold_before_first_collision,
+    register_planner,
+    retime,
+)
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.torch_kinematics import TorchKinematics
 
@@ -113,20 +120,13 @@ class TrajOptConfig:
             if not isinstance(v, int) or v < least:
                 raise ConfigError(f"TrajOptConfig.{name} must be an integer >= {least}, got {v!r}")
         positive = "lr dt speed_scale ik_tolerance ik_rotation_tolerance_deg".split()
-        for name in positive:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"TrajOptConfig.{name} must be finite and > 0, got {v}")
         nonneg = (
             "stall_tolerance suspect_clearance seed_noise goal_position_weight goal_rotation_weight "
             "hand_weight velocity_weight "
             "acceleration_weight collision_weight limit_weight activation_distance "
             "self_activation_distance limit_margin final_activation_fraction taper"
         ).split()
-        for name in nonneg:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"TrajOptConfig.{name} must be finite and >= 0, got {v}")
+        check_config_numbers(self, positive, nonneg)
         if self.speed_scale > 1.0:
             raise ConfigError(f"TrajOptConfig.speed_scale must be <= 1, got {self.speed_scale}")
         if self.dtype not in ("float32", "float64"):
