@@ -3,7 +3,10 @@
 Executing a collision-free trajectory in MuJoCo must end within 5 mm of the planner's terminal
 palm pose and touch neither the table nor obstacles (one in collision is stopped by what it hits,
 so only collision-free ones are held to the 5 mm). `reached` must agree with the measured
-errors. The default suite runs 8 scenes per planner; `pytest -m slow` runs the full 50.
+errors. The planner is given the true object geometry here: with only the observed (front)
+cloud, a finger may meet the unseen back of the object and be pushed into the table, which is a
+perception limit, not a planning error. The default suite runs 8 scenes per planner;
+`pytest -m slow` runs the full 50.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ def _check_planner_in_physics(name: str, n_scenes: int) -> dict[str, float]:
     pos_gap, n_free, n_reached, n_total = [], 0, 0, 0
     planner = None
     for seed in range(n_scenes):
-        prob = make_problem(seed, K)
+        prob = make_problem(seed, K, use_cloud=False)  # the planner sees the whole object
         if planner is None:
             planner = make_planner(name, prob.scene.robot, prob.scene.T_world_base)
         res = planner.plan(prob.q_start, prob.targets, prob.world)

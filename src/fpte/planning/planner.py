@@ -146,19 +146,31 @@ class Planner(ABC):
         """Return (trajectories [K, T, J] starting at q_start, dt, timings)."""
 
 
+_PEAK = 1.875  # peak / mean speed of the quintic time scaling
+
+
+def _quintic(tau: np.ndarray) -> np.ndarray:
+    return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
 def retime(
     paths: np.ndarray,
     velocity_limits: np.ndarray,
     dt: float,
     min_steps: int = 2,
     speed_scale: float = 0.5,
+    stop_at_vertices: bool = False,
 ) -> np.ndarray:
     """Resample K joint paths [K, N, J] (piecewise linear) to one uniform time grid.
 
-    Each path is traversed along its arc with a cubic time scaling s = 3 tau^2 - 2 tau^3: it
-    starts and ends at rest, and its peak joint speed is ``speed_scale`` times the tightest
-    velocity limit (a real arm's position controller then tracks it to millimetres). All K
+    Each path is traversed along its arc with a quintic time scaling
+    s = 10 tau^3 - 15 tau^4 + 6 tau^5: it starts and ends at rest with zero acceleration, and its
+    peak joint speed is ``speed_scale`` times the tightest velocity limit (a real arm's position controller then tracks it to millimetres). All K
     trajectories share dt and the length T of the slowest one and hold their terminal state.
+
+    ``stop_at_vertices`` applies the scaling to every segment instead, coming to rest at
+    each vertex: for polylines with sharp corners (RRT paths), which a position-controlled arm
+    cannot follow at speed without cutting the corners.
     """
     K, N, J = paths.shape
     if not 0 < speed_scale <= 1:
@@ -167,7 +179,20 @@ def retime(
     seg_t = seg.max(axis=2) if N > 1 else np.zeros((K, 0))  # time per segment at full speed
     cum = np.concatenate([np.zeros((K, 1)), np.cumsum(seg_t, axis=1)], axis=1)  # [K, N]
     total = cum[:, -1]
-    duration = 1.5 * total / speed_scale  # peak speed of the cubic scaling is 1.5x its mean
+    duration = _PEAK * total / speed_scale  # peak speed of the quintic is 1.875x its mean
+    if stop_at_vertices:
+        seg_d = _PEAK * seg_t / speed_scale  # [K, N-1] per-segment durations
+        cum_d = np.concatenate([np.zeros((K, 1)), np.cumsum(seg_d, axis=1)], axis=1)
+        T = max(min_steps, int(np.ceil(cum_d[:, -1].max() / dt)) + 1)
+        t = np.arange(T) * dt
+        out = np.empty((K, T, J))
+        for k in range(K):
+            tk = np.minimum(t, cum_d[k, -1])
+            idx = np.clip(np.searchsorted(cum_d[k], tk, side="right") - 1, 0, N - 2)
+            tau = np.clip((tk - cum_d[k, idx]) / np.maximum(seg_d[k, idx], 1e-12), 0.0, 1.0)
+            w = _quintic(tau)[:, None]
+            out[k] = (1 - w) * paths[k, idx] + w * paths[k, idx + 1]
+        return out
     T = max(min_steps, int(np.ceil(duration.max() / dt)) + 1)
     t = np.arange(T) * dt
     out = np.empty((K, T, J))
@@ -176,7 +201,7 @@ def retime(
             out[k] = paths[k, -1]
             continue
         tau = np.clip(t / duration[k], 0.0, 1.0)
-        tk = total[k] * tau * tau * (3.0 - 2.0 * tau)
+        tk = total[k] * _quintic(tau)
         idx = np.clip(np.searchsorted(cum[k], tk, side="right") - 1, 0, N - 2)
         denom = np.maximum(cum[k, idx + 1] - cum[k, idx], 1e-12)
         w = ((tk - cum[k, idx]) / denom)[:, None]

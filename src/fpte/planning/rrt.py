@@ -467,7 +467,12 @@ class RrtPlanner(Planner):
         t1 = time.perf_counter()
         answers = self._solve_all(q_start, ik.qs, world, checker)
         t2 = time.perf_counter()
-        traj = retime(self._pad([a.path for a in answers]), self.robot.velocity_limits, cfg.dt)
+        traj = retime(
+            self._pad([a.path for a in answers]),
+            self.robot.velocity_limits,
+            cfg.dt,
+            stop_at_vertices=True,
+        )
         # the search validated motions at resolution_rad; hold each path before the first
         # collision the dense final check would see (a dip between validated states)
         traj, _ = hold_before_first_collision(traj, checker)
@@ -561,7 +566,12 @@ class OmplOneByOnePlanner(RrtPlanner):
             query = _Query(key, world, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
             answers.append(self._local.answer(query, checker))
         t1 = time.perf_counter()
-        traj = retime(self._pad([a.path for a in answers]), self.robot.velocity_limits, cfg.dt)
+        traj = retime(
+            self._pad([a.path for a in answers]),
+            self.robot.velocity_limits,
+            cfg.dt,
+            stop_at_vertices=True,
+        )
         # the search validated motions at resolution_rad; hold each path before the first
         # collision the dense final check would see (a dip between validated states)
         traj, _ = hold_before_first_collision(traj, checker)

@@ -83,7 +83,7 @@ class AllegroParams:
 class Gains:
     """Position-actuator gains (N m / rad and N m s / rad)."""
 
-    arm_kp: tuple[float, ...] = (1200, 1200, 600, 600, 300, 200, 100)
+    arm_kp: tuple[float, ...] = (4000, 4000, 2000, 2000, 1000, 600, 300)
     arm_damping_ratio: float = 1.0
     hand_kp: float = 3.0
     hand_kv: float = 0.1
