@@ -164,8 +164,9 @@ def retime(
     """Resample K joint paths [K, N, J] (piecewise linear) to one uniform time grid.
 
     Each path is traversed along its arc with a quintic time scaling
-    s = 10 tau^3 - 15 tau^4 + 6 tau^5: it starts and ends at rest with zero acceleration, and its
-    peak joint speed is ``speed_scale`` times the tightest velocity limit (a real arm's position controller then tracks it to millimetres). All K
+    s = 10 tau^3 - 15 tau^4 + 6 tau^5: it starts and ends at rest with zero acceleration, and
+    its peak joint speed is ``speed_scale`` times the tightest velocity limit (a real arm's
+    position controller then tracks it to millimetres). All K
     trajectories share dt and the length T of the slowest one and hold their terminal state.
 
     ``stop_at_vertices`` applies the scaling to every segment instead, coming to rest at
