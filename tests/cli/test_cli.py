@@ -1,0 +1,36 @@
+"""The thin CLI: the demo grasps in physics, errors come back as exit code 2 with a message."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from fpte.cli.main import main
+
+
+def test_demo_grasps_the_box(tmp_path: Path) -> None:
+    out = tmp_path / "demo.json"
+    assert main(["demo", "--no-render", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["success"] is True and not res["diverged"]
+    assert res["object_rise_m"] >= 0.10
+
+
+def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scene", "--list"]) == 0
+    text = capsys.readouterr().out
+    assert "train:" in text and "test:" in text and "mug_01" in text
+    try:
+        code = main(["scene", "--out", str(tmp_path), "--objects", "can_01"])
+    except Exception as exc:  # pragma: no cover - no offscreen GL here
+        pytest.skip(f"no offscreen rendering: {exc}")
+    assert code == 0
+    for name in ("scene.png", "scene_with_cloud.png", "camera_depth.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_bad_input_exits_2_with_a_message(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--object", "no_such_object", "--no-render"]) == 2
+    assert "no built-in object" in capsys.readouterr().err
