@@ -467,19 +467,24 @@ class RrtPlanner(Planner):
         t1 = time.perf_counter()
         answers = self._solve_all(q_start, ik.qs, world, checker)
         t2 = time.perf_counter()
-        traj = retime(
-            self._pad([a.path for a in answers]),
-            self.robot.velocity_limits,
-            cfg.dt,
-            stop_at_vertices=True,
-        )
-        # the search validated motions at resolution_rad; hold each path before the first
-        # collision the dense final check would see (a dip between validated states)
-        traj, _ = hold_before_first_collision(traj, checker)
+        traj = self._trajectories(answers, checker)
         timings = self._timings(answers)
         timings.update(ik_s=t1 - t0, plan_s=t2 - t1, retime_s=time.perf_counter() - t2)
         timings["ik_ok"] = float(ik.ok.mean())
         return traj, cfg.dt, timings
+
+    def _trajectories(self, answers: list[_Answer], checker: CollisionChecker) -> np.ndarray:
+        """Paths -> one time grid, resting at each vertex, each held before its first collision.
+
+        The search validated motions at ``resolution_rad``; the hold catches a dip between
+        validated states that the dense final check would see."""
+        traj = retime(
+            self._pad([a.path for a in answers]),
+            self.robot.velocity_limits,
+            self.config.dt,
+            stop_at_vertices=True,
+        )
+        return hold_before_first_collision(traj, checker)[0]
 
     def _solve_all(
         self, q_start: np.ndarray, q_goals: np.ndarray, world: WorldModel, checker: CollisionChecker
@@ -566,15 +571,7 @@ class OmplOneByOnePlanner(RrtPlanner):
             query = _Query(key, world, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
             answers.append(self._local.answer(query, checker))
         t1 = time.perf_counter()
-        traj = retime(
-            self._pad([a.path for a in answers]),
-            self.robot.velocity_limits,
-            cfg.dt,
-            stop_at_vertices=True,
-        )
-        # the search validated motions at resolution_rad; hold each path before the first
-        # collision the dense final check would see (a dip between validated states)
-        traj, _ = hold_before_first_collision(traj, checker)
+        traj = self._trajectories(answers, checker)
         timings = self._timings(answers)
         timings.update(ik_s=ik_s, plan_s=t1 - t0 - ik_s, retime_s=time.perf_counter() - t1)
         return traj, cfg.dt, timings
