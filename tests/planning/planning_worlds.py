@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from fpte.grasp.frames import rotation_error_per_axis_deg
+from fpte.planning import PlanResult, PlanTargets
+from fpte.planning.collision import CollisionChecker
 from fpte.planning.world_model import WorldModel
+from fpte.robot import BatchKinematics, RobotModel
 
 OBJECT = np.array([0.62, 0.0, 0.65])
 
@@ -27,3 +31,36 @@ def bad_targets() -> np.ndarray:
     T[0, :3, 3] = [0.6, 0.0, 0.45]
     T[1, :3, 3] = [3.0, 0.0, 0.8]
     return T
+
+
+def check_result(
+    res: PlanResult,
+    robot: RobotModel,
+    targets: PlanTargets,
+    world: WorldModel,
+    q_start: np.ndarray | None = None,
+) -> None:
+    """Properties every planner result must have."""
+    K = len(targets)
+    assert res.trajectories.shape[0] == K and res.trajectories.shape[2] == robot.n_joints
+    if q_start is not None:
+        np.testing.assert_allclose(res.trajectories[:, 0], np.tile(q_start, (K, 1)), atol=1e-9)
+    # reached is exactly the threshold test on independently measured terminal errors
+    T = BatchKinematics(robot, _T_base()).forward(res.trajectories[:, -1]).Ts_world_palm
+    pos = np.linalg.norm(T[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
+    rot = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T[:, :3, :3])
+    np.testing.assert_allclose(res.position_error, pos, atol=1e-9)
+    th = res.threshold
+    np.testing.assert_array_equal(
+        res.reached, (pos <= th.position_m) & np.all(rot <= th.rotation_deg_per_axis, axis=1)
+    )
+    # joint and velocity limits
+    lo, hi = robot.joint_limits
+    assert np.all(res.trajectories >= lo - 1e-9) and np.all(res.trajectories <= hi + 1e-9)
+    vel = np.abs(np.diff(res.trajectories, axis=1)) / res.dt
+    assert np.all(vel <= robot.velocity_limits + 1e-6)
+    # collision-free trajectories (the first few) stay free under a 4x denser check
+    free = np.flatnonzero(res.collision_free)[:6]
+    if free.size:
+        dense = CollisionChecker(robot, world, T_world_base=_T_base())
+        assert not dense.in_collision_path(res.trajectories[free], substeps=16).any()

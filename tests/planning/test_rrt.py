@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from planning_worlds import _T_base, check_result  # noqa: E402
 
 from fpte.errors import ConfigError
-from fpte.grasp.frames import rotation_error_per_axis_deg
-from fpte.planning import PlanResult, PlanTargets, RrtConfig, available_planners, make_planner
+from fpte.planning import PlanTargets, RrtConfig, available_planners, make_planner
 from fpte.planning.collision import CollisionChecker
 from fpte.planning.problems import palm_targets_around
 from fpte.planning.rrt import OmplOneByOnePlanner, RrtPlanner, StateChecker, densify, get_pool, hand_blend
@@ -18,12 +18,6 @@ from fpte.robot import BatchKinematics, RobotModel
 
 OBJECT = np.array([0.62, 0.0, 0.65])
 TABLE = ([0.65, 0.0, 0.3], [0.4, 0.5, 0.3])  # top at z = 0.6, x in [0.25, 1.05], y in [-0.5, 0.5]
-
-
-def _T_base() -> np.ndarray:
-    T = np.eye(4)
-    T[2, 3] = 0.6
-    return T
 
 
 def world_with(*boxes: tuple[list[float], list[float]]) -> WorldModel:
@@ -51,29 +45,6 @@ def _targets(robot: RobotModel, K: int, seed: int = 0, with_bad: bool = False) -
         bad = bad_targets()
         T = np.concatenate([bad[:1], T, bad[1:]])
     return PlanTargets.create(T, np.tile(robot.theta_open, (K, 1)), robot.n_hand)
-
-
-def check_result(
-    res: PlanResult, robot: RobotModel, targets: PlanTargets, world: WorldModel, q_start: np.ndarray
-) -> None:
-    K = len(targets)
-    assert res.trajectories.shape[0] == K and res.trajectories.shape[2] == robot.n_joints
-    np.testing.assert_allclose(res.trajectories[:, 0], np.tile(q_start, (K, 1)), atol=1e-9)
-    T = BatchKinematics(robot, _T_base()).forward(res.trajectories[:, -1]).Ts_world_palm
-    pos = np.linalg.norm(T[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
-    rot = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T[:, :3, :3])
-    th = res.threshold
-    np.testing.assert_array_equal(
-        res.reached, (pos <= th.position_m) & np.all(rot <= th.rotation_deg_per_axis, axis=1)
-    )
-    lo, hi = robot.joint_limits
-    assert np.all(res.trajectories >= lo - 1e-9) and np.all(res.trajectories <= hi + 1e-9)
-    vel = np.abs(np.diff(res.trajectories, axis=1)) / res.dt
-    assert np.all(vel <= robot.velocity_limits + 1e-6)
-    free = np.flatnonzero(res.collision_free)[:6]
-    if free.size:
-        dense = CollisionChecker(robot, world, T_world_base=_T_base())
-        assert not dense.in_collision_path(res.trajectories[free], substeps=16).any()
 
 
 def test_registered() -> None:

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from planning_worlds import OBJECT, _T_base, bad_targets, table_world  # noqa: E402
+from planning_worlds import OBJECT, _T_base, bad_targets, check_result, table_world  # noqa: E402
 
 from fpte.errors import ConfigError, NonFiniteError, PlanningError, ShapeError
-from fpte.grasp.frames import rotation_error_per_axis_deg
-from fpte.planning import PlanResult, PlanTargets, TeleportConfig, available_planners, make_planner
-from fpte.planning.collision import CollisionChecker
+from fpte.planning import PlanTargets, TeleportConfig, available_planners, make_planner
 from fpte.planning.problems import palm_targets_around
 from fpte.planning.teleport import TeleportPlanner
 from fpte.planning.world_model import WorldModel
@@ -33,33 +31,6 @@ def planner(robot: RobotModel) -> TeleportPlanner:
 def _targets(robot: RobotModel, K: int, seed: int = 0) -> PlanTargets:
     T = palm_targets_around(OBJECT, K, np.random.default_rng(seed))
     return PlanTargets.create(T, np.tile(robot.theta_open, (K, 1)), robot.n_hand)
-
-
-def check_result(res: PlanResult, robot: RobotModel, targets: PlanTargets, world: WorldModel) -> None:
-    """Properties every planner result must have."""
-    K = len(targets)
-    assert res.trajectories.shape[0] == K and res.trajectories.shape[2] == robot.n_joints
-    # reached is exactly the threshold test on independently measured terminal errors
-    from fpte.robot import BatchKinematics
-
-    T = BatchKinematics(robot, _T_base()).forward(res.trajectories[:, -1]).Ts_world_palm
-    pos = np.linalg.norm(T[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
-    rot = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T[:, :3, :3])
-    np.testing.assert_allclose(res.position_error, pos, atol=1e-9)
-    th = res.threshold
-    np.testing.assert_array_equal(
-        res.reached, (pos <= th.position_m) & np.all(rot <= th.rotation_deg_per_axis, axis=1)
-    )
-    # joint and velocity limits
-    lo, hi = robot.joint_limits
-    assert np.all(res.trajectories >= lo - 1e-9) and np.all(res.trajectories <= hi + 1e-9)
-    vel = np.abs(np.diff(res.trajectories, axis=1)) / res.dt
-    assert np.all(vel <= robot.velocity_limits + 1e-6)
-    # collision-free trajectories (the first few) stay free under a 4x denser check
-    free = np.flatnonzero(res.collision_free)[:6]
-    if free.size:
-        dense = CollisionChecker(robot, world, T_world_base=_T_base())
-        assert not dense.in_collision_path(res.trajectories[free], substeps=16).any()
 
 
 def test_registered() -> None:
