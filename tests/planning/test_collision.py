@@ -401,3 +401,48 @@ def test_path_check_skipping_repeats_matches_full_dense_check(robot: RobotModel)
     full = checker.in_collision(dense.reshape(-1, robot.n_joints)).reshape(64, -1).any(1)
     np.testing.assert_array_equal(fast, full)
     assert 0 < full.sum() < 64
+
+
+def test_sweep_bounds_hold_along_random_segments(robot: RobotModel) -> None:
+    """The certified-free shortcut of the path check rests on two bounds: no sphere moves
+    farther than `sweep_bound`, and no allowed self pair's distance changes by more than its
+    pair lever sum. Measured on densely sampled random joint-space segments."""
+    checker = CollisionChecker(robot, WorldModel.from_boxes([TABLE_C], [TABLE_H]), T_world_base=_T_base())
+    rng = np.random.default_rng(3)
+    lo, hi = robot.joint_limits
+    q0 = rng.uniform(lo, hi, (32, robot.n_joints))
+    q1 = np.clip(q0 + rng.normal(0, 0.3, q0.shape), lo, hi)
+    u = np.linspace(0, 1, 41)
+    path = q0[:, None] + u[:, None] * (q1 - q0)[:, None]  # [32, 41, J]
+    kin = checker.kinematics
+    x = kin.forward(torch.as_tensor(path.reshape(-1, robot.n_joints), dtype=torch.float64)).spheres
+    x = x.view(32, 41, -1, 3).numpy()
+    moved = np.linalg.norm(x - x[:, :1], axis=-1).max(1)  # [32, S]
+    bound = checker.sweep_bound(torch.as_tensor(q1 - q0)).numpy()
+    assert np.all(moved <= bound + 1e-5)
+    assert np.mean(moved / np.maximum(bound, 1e-9)) > 0.1  # not vacuous
+    pa, pb = checker.self_pairs[:, 0].numpy(), checker.self_pairs[:, 1].numpy()
+    dist = np.linalg.norm(x[:, :, pa] - x[:, :, pb], axis=-1)  # [32, 41, P]
+    change = np.abs(dist - dist[:, :1]).max(1)
+    pair_bound = np.abs(q1 - q0) @ checker._lever_pairs.numpy().astype(np.float64)
+    assert np.all(change <= pair_bound + 1e-5)
+
+
+def test_certified_path_check_matches_dense_samples_near_obstacles(robot: RobotModel) -> None:
+    """Smooth paths that graze the table and the object: the shortcut must not change a verdict."""
+    cloud = np.random.default_rng(5).normal([0.6, 0.0, 0.68], 0.03, (300, 3))
+    world = WorldModel.from_boxes([TABLE_C], [TABLE_H]).with_object_cloud(cloud)
+    checker = CollisionChecker(robot, world, margin=0.005, T_world_base=_T_base())
+    rng = np.random.default_rng(4)
+    lo, hi = robot.joint_limits
+    a = np.clip(robot.q_home + rng.normal(0, 0.4, (48, robot.n_joints)), lo, hi)
+    b = np.clip(robot.q_home + rng.normal(0, 0.8, (48, robot.n_joints)), lo, hi)
+    u = np.linspace(0, 1, 30)[:, None]
+    q = a[:, None] + (3 * u**2 - 2 * u**3) * (b - a)[:, None]
+    fast = checker.in_collision_path(q, substeps=4)
+    s = np.arange(4) / 4
+    seg = q[:, :-1, None] + s[:, None] * (q[:, 1:, None] - q[:, :-1, None])
+    dense = np.concatenate([seg.reshape(48, -1, robot.n_joints), q[:, -1:]], 1)
+    full = checker.in_collision(dense.reshape(-1, robot.n_joints)).reshape(48, -1).any(1)
+    np.testing.assert_array_equal(fast, full)
+    assert 0 < full.sum() < 48

@@ -43,6 +43,7 @@ from fpte.robot.torch_kinematics import TorchKinematics
 _CHUNK_ROWS = 4096  # robot spheres per block of the nearest-object search
 _CHUNK_CONFIGS = 64  # configurations per block of the self-collision table
 _MM = "use_mm_for_euclid_dist"  # |a|^2 + |b|^2 - 2ab: fast, ~1e-5 m off near contact in float32
+_CDIST_SLACK = 1e-4  # m: what certified bounds allow for that error
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,36 @@ def box_signed_distance(
 
 
 PATH_RESOLUTION_RAD = 0.002  # segments moving less than this are checked at their endpoints
+
+
+def sphere_lever_arms(robot: RobotModel) -> np.ndarray:
+    """[J, S] upper bounds on the distance from joint j's axis to the centre of robot sphere s,
+    over all configurations (0 where joint j does not move sphere s).
+
+    By the triangle inequality along the kinematic chain: |anchor -> first child| + the body
+    offsets below it + the sphere's offset in its body. A joint-space segment dq then moves
+    sphere s by at most ``sum_j |dq_j| L[j, s]`` (hinge joints)."""
+    m = robot.mj_model
+    spheres = robot.collision_spheres
+    J, S = robot.n_joints, len(spheres)
+    out = np.zeros((J, S))
+    for j, jname in enumerate(robot.joint_names):
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, jname)
+        jbody, anchor = int(m.jnt_bodyid[jid]), np.asarray(m.jnt_pos[jid], dtype=float)
+        for s, bname in enumerate(spheres.bodies):
+            chain = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, bname)]
+            while chain[-1] != jbody and chain[-1] > 0:
+                chain.append(int(m.body_parentid[chain[-1]]))
+            if chain[-1] != jbody:
+                continue  # joint j is not above sphere s
+            chain = chain[::-1]  # jbody ... sphere's body
+            if len(chain) == 1:
+                out[j, s] = np.linalg.norm(spheres.centers_body[s] - anchor)
+                continue
+            length = np.linalg.norm(m.body_pos[chain[1]] - anchor)
+            length += sum(np.linalg.norm(m.body_pos[b]) for b in chain[2:])
+            out[j, s] = length + np.linalg.norm(spheres.centers_body[s])
+    return out
 
 
 class CollisionChecker:
@@ -138,6 +169,15 @@ class CollisionChecker:
         off = np.full((len(r), len(r)), np.inf)
         off[pairs[:, 0], pairs[:, 1]] = -(r[pairs[:, 0]] + r[pairs[:, 1]])
         self._self_offset = t(off)
+        self._lever = t(sphere_lever_arms(robot))  # [J, S]
+        # a pair's distance changes only through the joints that move one sphere and not the
+        # other (the joints above both carry the pair rigidly): per-pair sweep levers [J, P]
+        lever = sphere_lever_arms(robot)
+        moves = lever > 0
+        a, b = pairs[:, 0], pairs[:, 1]
+        only_a, only_b = moves[:, a] & ~moves[:, b], moves[:, b] & ~moves[:, a]
+        self._lever_pairs = t(np.where(only_a, lever[:, a], 0.0) + np.where(only_b, lever[:, b], 0.0))
+        self._pair_flat = torch.as_tensor(a * len(r) + b, device=self.device)  # into [S*S]
 
     def _t(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
@@ -316,6 +356,45 @@ class CollisionChecker:
             out = self._verdict(qt)
         return out.cpu().numpy() if is_np else out
 
+    def clearance(self, q: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """q [B, J] -> [B] a lower bound on the robot's distance to the world and to itself
+        (margin included; negative in collision). Exact wherever it is below the margin."""
+        is_np = not isinstance(q, torch.Tensor)
+        with torch.no_grad():
+            d_world, d_self = self._clearances(self._as_q(q, 2))
+            out = torch.minimum(d_world, d_self)
+        return out.cpu().numpy() if is_np else out
+
+    def _clearances(self, q: torch.Tensor, chunk: int = 4096) -> tuple[torch.Tensor, torch.Tensor]:
+        """q [B, J] -> (world [B], self [B]) lower bounds (exact below the margin)."""
+        world, self_ = [], []
+        for k in range(0, q.shape[0], chunk):
+            x = self.kinematics.forward(q[k : k + chunk]).spheres
+            world.append(self._sphere_world(x, prefilter=True).amin(-1))
+            self_.append(self._self_min(x))
+        if not world:
+            empty = torch.zeros(0, dtype=self.dtype, device=self.device)
+            return empty, empty
+        return torch.cat(world), torch.cat(self_)
+
+    def _pair_table(self, x: torch.Tensor) -> torch.Tensor:
+        """x [N, S, 3] -> [N, P] signed distances of the allowed self pairs (fast cdist, up to
+        `_CDIST_SLACK` too large)."""
+        if not (self.self_collision and len(self.self_pairs)):
+            return torch.full((x.shape[0], 0), float("inf"), dtype=self.dtype, device=self.device)
+        S = x.shape[1]
+        rows = []
+        for c in range(0, x.shape[0], _CHUNK_CONFIGS):
+            xc = x[c : c + _CHUNK_CONFIGS]
+            table = torch.cdist(xc, xc, compute_mode=_MM) + self._self_offset
+            rows.append(table.view(-1, S * S).index_select(1, self._pair_flat))
+        return torch.cat(rows)
+
+    def sweep_bound(self, steps: torch.Tensor) -> torch.Tensor:
+        """steps [..., J] joint-space segments -> [..., S]: the most each robot sphere centre
+        moves along the straight-line interpolation (see `sphere_lever_arms`)."""
+        return steps.abs().to(self.dtype) @ self._lever
+
     @overload
     def in_collision_path(self, qs: np.ndarray, substeps: int = ...) -> np.ndarray: ...
     @overload
@@ -324,34 +403,48 @@ class CollisionChecker:
         self, qs: np.ndarray | torch.Tensor, substeps: int = 4
     ) -> np.ndarray | torch.Tensor:
         """qs [B, T, J] waypoints -> bool [B]: True if any waypoint or any of ``substeps - 1``
-        linearly interpolated configurations between consecutive waypoints collides."""
+        linearly interpolated configurations between consecutive waypoints collides.
+
+        Work that cannot change the verdict is skipped: the waypoints' clearances are computed
+        first, per robot sphere and per self pair, and a segment along which no sphere (pair)
+        can move farther than its two end clearances add up to (`sweep_bound`, and the pair
+        levers for self pairs) is free along its whole length, so its in-between samples are
+        not checked; neither are those of segments shorter than PATH_RESOLUTION_RAD or of
+        trajectories already found colliding at a waypoint."""
         if substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {substeps}")
         is_np = not isinstance(qs, torch.Tensor)
         qt = self._as_q(qs, 3)
         B, T, J = qt.shape
-        if T > 1:
-            s = torch.arange(substeps, dtype=self.dtype, device=self.device) / substeps
-            step = qt[:, 1:] - qt[:, :-1]  # [B, T-1, J]
-            seg = qt[:, :-1, None] + s[:, None] * step[:, :, None]
-            dense = torch.cat([seg.reshape(B, -1, J), qt[:, -1:]], 1)
-            # skip work that cannot change the verdict: repeated configurations (a trajectory
-            # holding its terminal state) and in-between samples of segments shorter than
-            # PATH_RESOLUTION_RAD (their endpoints are checked)
-            moving = step.abs().amax(-1) > PATH_RESOLUTION_RAD  # [B, T-1]
-            need = torch.ones(B, T - 1, substeps, dtype=torch.bool, device=self.device)
-            need[:, :, 1:] = moving[:, :, None]
-            repeat = step.abs().amax(-1) <= 1e-12
-            need[:, :, 0] &= ~torch.cat([torch.zeros_like(repeat[:, :1]), repeat[:, :-1]], 1)
-            need = torch.cat([need.reshape(B, -1), ~repeat[:, -1:]], 1)
-        else:
-            dense = qt
-            need = torch.ones(B, 1, dtype=torch.bool, device=self.device)
+        rows = max(1, 1024 // T)  # trajectories per block
         with torch.no_grad():
-            rows = torch.arange(B, device=self.device)[:, None].expand_as(need)[need]
-            hit = self._verdict(dense[need].reshape(-1, J)).to(self.dtype)
-            out = torch.zeros(B, dtype=self.dtype, device=self.device).index_add_(0, rows, hit) > 0
+            out = torch.cat([self._path_hits(qt[k : k + rows], substeps) for k in range(0, B, rows)])
         return out.cpu().numpy() if is_np else out
+
+    def _path_hits(self, qt: torch.Tensor, substeps: int) -> torch.Tensor:
+        """qt [b, T, J] -> bool [b], the verdict of `in_collision_path` for a block."""
+        b, T, J = qt.shape
+        x = self.kinematics.forward(qt.reshape(-1, J)).spheres
+        d_world = self._sphere_world(x, prefilter=True).view(b, T, -1)  # [b, T, S] lower bounds
+        d_pair = self._pair_table(x).view(b, T, -1)  # [b, T, P]
+        out = (d_world.amin(-1) < 0).any(-1) | (d_pair.amin(-1) < 0).any(-1)
+        if T == 1 or substeps == 1:
+            return out
+        step = qt[:, 1:] - qt[:, :-1]  # [b, T-1, J]
+        # certified free: per sphere and per pair, the end clearances add up to more than the
+        # most that sphere (pair) can move along the segment
+        free = (d_world[:, :-1] + d_world[:, 1:] > self.sweep_bound(step)).all(-1)
+        sweep_pair = step.abs().to(self.dtype) @ self._lever_pairs  # [b, T-1, P]
+        free &= (d_pair[:, :-1] + d_pair[:, 1:] - 2 * _CDIST_SLACK > sweep_pair).all(-1)
+        moving = step.abs().amax(-1) > PATH_RESOLUTION_RAD
+        need = moving & ~free & ~out[:, None]
+        if bool(need.any()):
+            k, i = need.nonzero(as_tuple=True)
+            u = torch.arange(1, substeps, dtype=self.dtype, device=self.device) / substeps
+            inner = qt[k, i][:, None] + u[:, None] * step[k, i][:, None]  # [n, substeps-1, J]
+            hit = self._verdict(inner.reshape(-1, J)).view(-1, substeps - 1).any(-1)
+            out = out.index_fill(0, k[hit], True)
+        return out
 
     def _as_q(self, q: np.ndarray | torch.Tensor, ndim: int) -> torch.Tensor:
         J = self.robot.n_joints
