@@ -446,3 +446,22 @@ def test_certified_path_check_matches_dense_samples_near_obstacles(robot: RobotM
     full = checker.in_collision(dense.reshape(-1, robot.n_joints)).reshape(48, -1).any(1)
     np.testing.assert_array_equal(fast, full)
     assert 0 < full.sum() < 48
+
+
+def test_clear_prefix_stops_before_the_path_comes_close(robot: RobotModel, table_checker) -> None:
+    """A path from home down through the table: the prefix ends at a waypoint that is still at
+    least the clearance away, and the next one is not; a clearance of 0 reaches further."""
+    q_in = _pushed_through_table(robot)
+    u = np.linspace(0, 1, 40)[:, None]
+    path = robot.q_home + u * (q_in - robot.q_home)
+    qs = np.stack([path, np.repeat(robot.q_home[None], 40, 0)])
+    far = table_checker.clear_prefix(qs, 0.05)
+    near = table_checker.clear_prefix(qs, 0.0)
+    assert far[1] == 39  # never moves: all clear
+    x = table_checker.kinematics.forward(torch.as_tensor(path, dtype=torch.float32)).spheres
+    d = table_checker.signed_distances(x).world_min.numpy()
+    assert np.all(d[: far[0] + 1] >= 0.05)
+    assert 0 < far[0] < near[0] < 39
+    assert d[near[0] + 1] < 0.05 or d[far[0] + 1] < 0.05
+    with pytest.raises(ConfigError):
+        table_checker.clear_prefix(qs, -1.0)

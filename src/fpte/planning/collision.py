@@ -446,6 +446,32 @@ class CollisionChecker:
             out = out.index_fill(0, k[hit], True)
         return out
 
+    def clear_prefix(self, qs: np.ndarray, clearance: float) -> np.ndarray:
+        """qs [B, T, J] -> [B] ints: the last waypoint index up to which each path stays at
+        least ``clearance`` (beyond the margin) from the world (self collision not counted),
+        waypoints and the segments between them (certified by `sweep_bound`); 0 when even
+        the first segment comes closer."""
+        if not np.isfinite(clearance) or clearance < 0:
+            raise ConfigError(f"clearance must be a finite number >= 0, got {clearance}")
+        qt = self._as_q(qs, 3)
+        B, T, J = qt.shape
+        rows = max(1, 1024 // T)
+        out = []
+        with torch.no_grad():
+            for k in range(0, B, rows):
+                q = qt[k : k + rows]
+                x = self.kinematics.forward(q.reshape(-1, J)).spheres
+                d = self._sphere_world(x, prefilter=True).view(len(q), T, -1) - clearance
+                ok = torch.ones(len(q), T, dtype=torch.bool, device=self.device)
+                ok[:, 0] = d[:, 0].amin(-1) >= 0
+                if T > 1:
+                    sweep = self.sweep_bound(q[:, 1:] - q[:, :-1])
+                    ok[:, 1:] = (d[:, 1:].amin(-1) >= 0) & (d[:, :-1] + d[:, 1:] > sweep).all(-1)
+                # index of the last waypoint of the leading run of ok ones
+                run = ok.to(torch.long).cumprod(-1).sum(-1)
+                out.append((run - 1).clamp(min=0))
+        return torch.cat(out).cpu().numpy()
+
     def _as_q(self, q: np.ndarray | torch.Tensor, ndim: int) -> torch.Tensor:
         J = self.robot.n_joints
         shape = (None,) * (ndim - 1) + (J,)

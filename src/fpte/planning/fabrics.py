@@ -24,9 +24,10 @@ Then ``qdd = (sum_i M_i)^-1 sum_i M_i a_i - beta qd`` with a speed-dependent dam
 (extra braking above ``speed_fraction`` of the joint speed limits),
 semi-implicit Euler with ``dt``, and the joint velocities scaled into ``velocity_scale`` times
 ``RobotModel.velocity_limits`` (as `retime` does for the other planners, so a position-controlled
-arm tracks the result to millimetres). A copy that has come to rest is frozen; the rollout ends when
-every copy rests (or at ``horizon_s``). Copies that stop short of their target are kept: FPTE
-evaluates the terminal configuration. With ``hold_before_collision`` a trajectory that still
+arm tracks the result to millimetres). A copy that has come to rest (all joints still, or its palm
+and hand still while only the redundant arm posture drifts) is frozen and no longer computed; the
+rollout ends when every copy rests (or at ``horizon_s``). Copies that stop short of their target
+are kept: FPTE evaluates the terminal configuration. With ``hold_before_collision`` a trajectory that still
 touched something is cut at its last collision-free waypoint and holds there, so returned
 trajectories are executable.
 
@@ -39,7 +40,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -98,7 +99,10 @@ class FabricsConfig:
     speed_damping: float = 20.0  # 1/s per unit of excess speed ratio
     # stopping, output
     rest_velocity: float = 0.01  # rad/s: a copy rests below this joint speed ...
-    rest_acceleration: float = 0.2  # rad/s^2: ... and this joint acceleration
+    rest_acceleration: float = 0.2  # rad/s^2: ... and this joint acceleration,
+    rest_palm_speed: float = 0.005  # m/s: ... or once its palm moves slower than this ...
+    rest_palm_angular_speed: float = 0.02  # rad/s: ... and turns slower than this ...
+    rest_hand_velocity: float = 0.05  # rad/s: ... with its hand joints slower than this
     min_time_s: float = 0.3  # never stop before this
     check_every: int = 5  # steps between rest checks
     max_waypoints: int = 101  # output subsampled to at most this many states
@@ -110,7 +114,8 @@ class FabricsConfig:
         positive = (
             "dt horizon_s position_gain rotation_gain position_saturation rotation_saturation "
             "push_range self_push_range brake_range approach_speed limit_margin rest_velocity "
-            "rest_acceleration speed_fraction velocity_scale"
+            "rest_acceleration rest_palm_speed rest_palm_angular_speed rest_hand_velocity "
+            "speed_fraction velocity_scale"
         ).split()
         nonneg = (
             "task_damping rotation_weight obstacle_margin self_margin push_gain brake_gain "
@@ -367,6 +372,16 @@ class _Episode:
     self_pairs: SelfPairs | None  # arm spheres vs their nearest allowed partner
     inv_push_range: torch.Tensor  # [S (+ Sa)] 1 / push range of each distance leaf
 
+    def select(self, rows: torch.Tensor) -> _Episode:
+        """The episode of the copies ``rows`` only."""
+        return replace(
+            self,
+            target_p=self.target_p[rows],
+            target_R=self.target_R[rows],
+            theta_p=self.theta_p[rows],
+            q_rest=self.q_rest[rows],
+        )
+
 
 # ---------------------------------------------------------------------- the planner
 @register_planner("fabrics")
@@ -424,9 +439,11 @@ class FabricsPlanner(Planner):
         return M + gJ.transpose(1, 2) @ Jx, f + (gJ.transpose(1, 2) @ accel[..., None])[..., 0]
 
     # ---------------------------------------------------------------- one step
-    def _accel(self, q: torch.Tensor, qd: torch.Tensor, ep: _Episode) -> tuple[torch.Tensor, torch.Tensor]:
-        """Joint accelerations [K, J] and the clearance [K] (min over world and self distances,
-        margins excluded) at state (q, qd)."""
+    def _accel(
+        self, q: torch.Tensor, qd: torch.Tensor, ep: _Episode
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Joint accelerations [K, J], the clearance [K] (min over world and self distances,
+        margins excluded) and the palm poses [K, 4, 4] at state (q, qd)."""
         c = self.config
         A = self.robot.n_arm
         fk = self.tkin.forward(q)
@@ -488,7 +505,7 @@ class FabricsPlanner(Planner):
         excess = ((qd.abs() / self._vmax).amax(-1) - c.speed_fraction).clamp(min=0)
         beta = c.damping + c.speed_damping * excess
         qdd = qdd - torch.where(self._arm, beta[:, None], torch.zeros_like(qd)) * qd
-        return qdd, clearance
+        return qdd, clearance, fk.palm
 
     # ---------------------------------------------------------------- rollout
     def _plan(
@@ -524,29 +541,53 @@ class FabricsPlanner(Planner):
         n_steps = int(math.ceil(c.horizon_s / c.dt))
         min_steps = int(math.ceil(c.min_time_s / c.dt))
         states = [q]
+        palm_prev = self.tkin.forward(q).palm
+        window = c.check_every * c.dt
+        act = torch.arange(K, device=self.device)  # copies still moving: only these are computed
+        ep_act = ep
         t0 = time.perf_counter()
         timings["setup_s"] = t0 - t_setup
-        steps = 0
+        steps, copy_steps = 0, 0
         with torch.no_grad():
             for step in range(1, n_steps + 1):
-                qdd, clearance = self._accel(q, qd, ep)
-                touched |= clearance < 1e-3
-                qd = torch.where(resting[:, None], torch.zeros_like(qd), qd + qdd * c.dt)
-                over = (qd.abs() / self._vmax).amax(-1, keepdim=True).clamp(min=1.0)
-                qd = qd / over  # scaled into the velocity limits, direction kept
-                q_new = q + qd * c.dt
+                qa, qda = q[act], qd[act]
+                qdd, clearance, palm = self._accel(qa, qda, ep_act)
+                copy_steps += len(act)
+                touched[act] |= clearance < 1e-3
+                qda = qda + qdd * c.dt
+                over = (qda.abs() / self._vmax).amax(-1, keepdim=True).clamp(min=1.0)
+                qda = qda / over  # scaled into the velocity limits, direction kept
+                q_new = qa + qda * c.dt
                 q_cl = torch.minimum(torch.maximum(q_new, self._lo), self._hi)
-                qd = torch.where(q_cl != q_new, torch.zeros_like(qd), qd)
-                q = q_cl
+                qda = torch.where(q_cl != q_new, torch.zeros_like(qda), qda)
+                q, qd = q.index_copy(0, act, q_cl), qd.index_copy(0, act, qda)
                 states.append(q)
                 steps = step
-                if step >= min_steps and step % c.check_every == 0:
-                    calm = (qd.abs().amax(-1) < c.rest_velocity) & (qdd.abs().amax(-1) < c.rest_acceleration)
-                    resting |= calm
-                    if bool(resting.all()):
-                        break
+                if step % c.check_every == 0:
+                    prev = palm_prev[act]
+                    palm_prev = palm_prev.index_copy(0, act, palm)
+                    if step < min_steps:
+                        continue
+                    still = qda.abs().amax(-1) < c.rest_velocity
+                    still &= qdd.abs().amax(-1) < c.rest_acceleration
+                    # the palm has stopped (null-space drift of the arm does not change the grasp)
+                    moved = (palm[:, :3, 3] - prev[:, :3, 3]).norm(dim=-1)
+                    dR = palm[:, :3, :3] @ prev[:, :3, :3].transpose(1, 2)
+                    turned = rotvec_from_matrix(dR).norm(dim=-1)
+                    parked = moved < c.rest_palm_speed * window
+                    parked &= turned < c.rest_palm_angular_speed * window
+                    parked &= qda[:, A:].abs().amax(-1) < c.rest_hand_velocity
+                    calm = still | parked
+                    if bool(calm.any()):
+                        resting[act[calm]] = True
+                        qd[act[calm]] = 0.0
+                        act = act[~calm]
+                        if not len(act):
+                            break
+                        ep_act = ep.select(act)
         timings["rollout_s"] = time.perf_counter() - t0
         timings["steps"] = float(steps)
+        timings["copy_steps"] = float(copy_steps)
         traj = torch.stack(states, 1).cpu().numpy().astype(np.float64)  # [K, steps + 1, J]
         stride = max(1, int(math.ceil((traj.shape[1] - 1) / (c.max_waypoints - 1))))
         idx = np.arange(0, traj.shape[1], stride)
