@@ -139,3 +139,20 @@ def test_bad_input(tmp_path: Path, reference: Path) -> None:
         run_job(CFG, other, progress=False)
     after = {p: p.read_bytes() for p in other.rglob("*") if p.is_file()}
     assert before == after
+
+
+def test_resume_with_other_settings_is_refused(reference: Path, tmp_path: Path) -> None:
+    """A job directory remembers its settings: resuming it with another seed, K or planner
+    would mix two datasets and is refused without touching it; more scenes is allowed."""
+    import shutil
+    from dataclasses import replace
+
+    out = tmp_path / "ds"
+    shutil.copytree(reference, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    for change in ({"seed": 6}, {"grasps_per_scene": 8}, {"planner": "fabrics"}):
+        with pytest.raises(ConfigError, match=next(iter(change))):
+            run_job(replace(CFG, **change), out, progress=False)
+    assert before == {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    rep = run_job(replace(CFG, n_scenes=CFG.n_scenes), out, progress=False)
+    assert rep.scenes_done == 0 and rep.scenes_skipped == CFG.n_scenes

@@ -13,7 +13,7 @@ from fpte.grasp.scripted import scripted_top_down
 from fpte.robot import BatchKinematics
 from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig
-from fpte.sim.execution import GraspExecutor, smoothstep_cubic
+from fpte.sim.execution import ExecutionConfig, GraspExecutor, _PalmJacobian, smoothstep_cubic
 
 
 @pytest.fixture(scope="module")
@@ -133,3 +133,101 @@ def test_pressing_into_table_or_pushing_over_is_not_success(scene: Scene, kin: B
     assert touched.all()
     assert not res.success.any()
     assert np.all(np.nan_to_num(res.object_rise, nan=0.0) < 0.05)
+
+
+def _pad(q: np.ndarray, T: int) -> np.ndarray:
+    """q [t, J] -> [T, J], the last waypoint repeated (as planners pad short trajectories)."""
+    return np.concatenate([q, np.repeat(q[-1:], T - len(q), 0)])
+
+
+def _good_high_sweep(kin: BatchKinematics, scene: Scene) -> tuple[list[np.ndarray], np.ndarray, float]:
+    """A good top-down grasp, the same closed 5 cm higher, a sweep through the box."""
+    c = _center(scene)
+    good = scripted_top_down(kin, scene.robot.q_home, c)
+    high = scripted_top_down(kin, scene.robot.q_home, c, height_offset=0.05)
+    sweep = _sweep_through(kin, scene, c)
+    return [good.trajectory, high.trajectory, sweep], np.stack([good.theta_grasp] * 3), good.traj_dt
+
+
+def test_each_copy_runs_on_its_own_clock(scene: Scene, kin: BatchKinematics) -> None:
+    # in a batch, copy k's outcome is the one it has alone: its approach ends at its own last
+    # moving waypoint, however long the others' (or its own padding) are
+    trajs, thetas, dt = _good_high_sweep(kin, scene)
+    T = len(trajs[2]) + 60  # the good grasp gets ~80 repeated final waypoints
+    ex = GraspExecutor(scene)
+    res = ex.execute(np.stack([_pad(q, T) for q in trajs]), dt, thetas)
+    assert res.success.tolist() == [True, False, False]
+    for k, q in enumerate(trajs):
+        alone = ex.execute(q[None], dt, thetas[k : k + 1])  # unpadded, one copy (a reused batch)
+        assert alone.success[0] == res.success[k]
+        np.testing.assert_allclose(alone.object_rise[0], res.object_rise[k], atol=1e-6)
+        np.testing.assert_allclose(alone.q_terminal[0], res.q_terminal[k], atol=1e-9)
+        assert alone.sim_steps[0] == res.sim_steps[k]
+    assert res.sim_steps[0] < res.sim_steps[2]  # the padding cost nothing
+
+
+def test_early_stop_keeps_labels_and_saves_steps(scene: Scene, kin: BatchKinematics) -> None:
+    trajs, thetas, dt = _good_high_sweep(kin, scene)
+    qs = np.stack([_pad(q, len(trajs[2])) for q in trajs])
+    on = GraspExecutor(scene).execute(qs, dt, thetas)
+    off = GraspExecutor(scene, ExecutionConfig(early_stop=False)).execute(qs, dt, thetas)
+    assert off.success.tolist() == [True, False, False]
+    assert on.success.tolist() == off.success.tolist()
+    assert on.diverged.tolist() == off.diverged.tolist() == [False] * 3
+    assert on.sim_steps[0] == off.sim_steps[0]  # the success ran to the end
+    assert on.object_rise[0] == off.object_rise[0]
+    # closing in the air touches nothing: stopped before the lift, the box untouched
+    assert on.sim_steps[1] < off.sim_steps[1]
+    assert not on.object_in_hand[1] and abs(on.object_rise[1]) < 0.01
+    assert np.all(on.sim_steps <= off.sim_steps)
+
+
+def test_start_index_skips_free_space(scene: Scene, kin: BatchKinematics) -> None:
+    g = scripted_top_down(kin, scene.robot.q_home, _center(scene))
+    qs, th = np.stack([g.trajectory] * 2), np.stack([g.theta_grasp] * 2)
+    ex = GraspExecutor(scene)
+    full = ex.execute(qs, g.traj_dt, th, approach_only=True)
+    # waypoint 10: halfway from home to the hover pose, far from the table and the box
+    part = ex.execute(qs, g.traj_dt, th, approach_only=True, start_index=np.array([0, 10]))
+    np.testing.assert_array_equal(part.q_terminal[0], full.q_terminal[0])  # start 0 = default
+    p_full, p_part = full.Ts_world_palm_terminal[:, :3, 3], part.Ts_world_palm_terminal[:, :3, 3]
+    assert np.linalg.norm(p_part[1] - p_full[1]) < 1e-3
+    assert part.sim_steps[1] < part.sim_steps[0] == full.sim_steps[0]
+    assert not part.unintended_contact.any() and part.tracking_error.max() < 0.02
+    T = qs.shape[1]
+    for bad in (np.array([0]), np.array([0, T]), np.array([-1, 0]), np.array([0.0, 10.0])):
+        with pytest.raises(TrajectoryError, match="start_index"):
+            ex.execute(qs, g.traj_dt, th, start_index=bad)
+
+
+def test_sim_steps_count(scene: Scene) -> None:
+    r = scene.robot
+    # arm joint 0 turns 0.1 rad over 10 waypoints 0.04 s apart (100 ticks of 4 ms), then 20
+    # repeated final waypoints; a copy that does not move; the hand stays open in free space
+    move = np.tile(r.q_home, (31, 1))
+    move[:11, 0] += np.linspace(0.0, 0.1, 11)
+    move[11:, 0] += 0.1
+    qs = np.stack([move, move, np.tile(r.q_home, (31, 1))])
+    th = np.tile(r.q_home[r.n_arm :], (3, 1))
+    cfg = ExecutionConfig(close_time=0.4, settle_after_close=0.2, early_stop=False)
+    ex = GraspExecutor(scene, cfg)
+    assert ex.substeps == 2  # timestep 2 ms, control 4 ms
+    start = np.array([0, 4, 0])
+    # ticks: approach 100 / 60 / 0, settle 50, close 100, settle 50, stiffen 25, lift 200, hold 150
+    res = ex.execute(qs, 0.04, th, start_index=start)
+    assert res.sim_steps.tolist() == [1350, 1270, 1150]
+    assert not res.success.any()
+    res = ex.execute(qs, 0.04, th, start_index=start, approach_only=True)
+    assert res.sim_steps.tolist() == [300, 220, 100]
+    # early stop: the hand touches nothing after stiffening, so no lift and no hold
+    on = GraspExecutor(scene, dataclasses.replace(cfg, early_stop=True))
+    assert on.execute(qs, 0.04, th, start_index=start).sim_steps.tolist() == [650, 570, 450]
+
+
+def test_palm_jacobian_matches_kinematics(scene: Scene, kin: BatchKinematics) -> None:
+    lo, hi = scene.robot.joint_limits
+    qs = np.random.default_rng(0).uniform(lo, hi, (40, scene.robot.n_joints))
+    pj = _PalmJacobian(BatchKinematics(scene.robot, scene.T_world_base))
+    A = scene.robot.n_arm
+    for n in (40, 3, 1):  # the first call on a fresh batch too
+        np.testing.assert_array_equal(pj(qs[:n]), kin.jacobians(qs[:n]).jac_palm[:, :, :A])

@@ -40,6 +40,9 @@ class GenerationConfig:
     depth_noise_std: float = 0.0
     scale_range: tuple[float, float] = (1.0, 1.0)  # uniform object rescale per scene
     execution_overrides: tuple[tuple[str, float], ...] = ()  # ExecutionConfig field overrides
+    # the leading part of an approach that stays this far (m) from the table, obstacles and the
+    # true object is not simulated: physics starts at its last waypoint (0: simulate it all)
+    free_space_clearance: float = 0.03
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -48,6 +51,8 @@ class GenerationConfig:
             raise ConfigError(f"unknown object set {self.objects!r}; choose one of {', '.join(SPLITS)}")
         if self.n_scenes < 1 or self.grasps_per_scene < 1:
             raise ConfigError("n_scenes and grasps_per_scene must be >= 1")
+        if not (np.isfinite(self.free_space_clearance) and self.free_space_clearance >= 0):
+            raise ConfigError(f"free_space_clearance must be >= 0 m, got {self.free_space_clearance}")
         lo, hi = self.scale_range
         if not (0 < lo <= hi):
             raise ConfigError(f"scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
@@ -111,6 +116,7 @@ class SceneGenerator:
         from fpte.grasp.frames import compose, invert_transform, matrix_to_quat_wxyz
         from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
         from fpte.planning import PlanTargets
+        from fpte.planning.collision import CollisionChecker
         from fpte.planning.world_model import WorldModel
         from fpte.scene.camera import DepthCamera
         from fpte.scene.pointcloud import object_frame_from_cloud
@@ -159,8 +165,19 @@ class SceneGenerator:
         planner = self.planner_for(scene.T_world_base)
         plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
         t["plan"] = time.perf_counter()
+        start = None
+        if cfg.free_space_clearance > 0:  # against the true scene, not the partial cloud
+            truth = CollisionChecker(
+                self.robot,
+                WorldModel.from_scene(scene, include_objects=True),
+                self_collision=False,
+                T_world_base=scene.T_world_base,
+            )
+            start = truth.clear_prefix(plan.trajectories, cfg.free_space_clearance)
         exe_cfg = replace(ExecutionConfig(nthread=1), **dict(cfg.execution_overrides))  # type: ignore[arg-type]
-        res = GraspExecutor(scene, exe_cfg).execute(plan.trajectories, plan.dt, grasps.thetas_grasp)
+        res = GraspExecutor(scene, exe_cfg).execute(
+            plan.trajectories, plan.dt, grasps.thetas_grasp, start_index=start
+        )
         t["execute"] = time.perf_counter()
         Ts_oh_result = compose(T_ow, plan.Ts_world_palm_terminal)
         A = self.robot.n_arm
@@ -207,21 +224,9 @@ class SceneGenerator:
             "propose_s": t["propose"] - t["perceive"],
             "plan_s": t["plan"] - t["propose"],
             "execute_s": t["execute"] - t["plan"],
-            "sim_steps": res_steps(res, plan, exe_cfg, scene),
+            "sim_steps": float(np.sum(res.sim_steps)),
         }
         return scene_rec, attempts, timings
-
-
-def res_steps(res: object, plan: object, exe_cfg: object, scene: object) -> float:
-    """Physics steps one scene's execution took (all K copies), for the mj_step bound."""
-    from fpte.sim.execution import ExecutionConfig
-
-    c: ExecutionConfig = exe_cfg  # type: ignore[assignment]
-    approach = (plan.trajectories.shape[1] - 1) * plan.dt  # type: ignore[attr-defined]
-    seconds = approach + c.settle_after_approach + c.close_time + c.settle_after_close + 0.1
-    seconds += c.lift_time + c.hold_time
-    dt = float(scene.model.opt.timestep)  # type: ignore[attr-defined]
-    return seconds / dt * len(res)  # type: ignore[arg-type]
 
 
 _WORKER: SceneGenerator | None = None
@@ -272,6 +277,43 @@ def _check_writable(out: Path) -> None:
         raise DataError(f"output directory {out} is not writable ({exc}); choose another --out") from exc
 
 
+JOB_FILE = "generation.json"  # the job's config, kept beside the shards
+
+
+def _job_identity(cfg: GenerationConfig) -> dict[str, Any]:
+    """What must match for a resumed job to append the same records (n_scenes may grow)."""
+    import dataclasses
+    import json
+
+    d = dataclasses.asdict(cfg)
+    d.pop("n_scenes")
+    return dict(json.loads(json.dumps(d)))  # tuples -> lists, as read back from the file
+
+
+def _check_same_job(out: Path, cfg: GenerationConfig) -> None:
+    """Record the job's config in ``out``; refuse to resume a job with a different one."""
+    import json
+
+    path = out / JOB_FILE
+    ident = _job_identity(cfg)
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise DataError(f"{path} is unreadable ({exc}); it records how {out} was generated") from exc
+        if old != ident:
+            diff = sorted(k for k in set(old) | set(ident) if old.get(k) != ident.get(k))
+            raise ConfigError(
+                f"{out} holds a job generated with other settings ({', '.join(diff)}: "
+                f"{', '.join(f'{k}={old.get(k)!r}' for k in diff)}); resume it with the same "
+                "settings or choose another --out"
+            )
+        return
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(ident, indent=1, sort_keys=True))
+    tmp.replace(path)
+
+
 def run_job(
     cfg: GenerationConfig,
     out: str | os.PathLike[str],
@@ -288,6 +330,7 @@ def run_job(
         raise ConfigError(f"workers must be >= 1, got {workers}")
     out_p = Path(out)
     _check_writable(out_p)
+    _check_same_job(out_p, cfg)
     meta = dataset_meta(cfg)
     n_shards = max(workers, len(list_shards(out_p)))
     done = completed_scene_ids(out_p) if out_p.exists() else set()

@@ -450,7 +450,8 @@ class CollisionChecker:
         """qs [B, T, J] -> [B] ints: the last waypoint index up to which each path stays at
         least ``clearance`` (beyond the margin) from the world (self collision not counted),
         waypoints and the segments between them (certified by `sweep_bound`); 0 when even
-        the first segment comes closer."""
+        the first segment comes closer. A sphere that starts closer than ``clearance`` (the
+        arm's base on its pedestal) is held to its starting distance instead."""
         if not np.isfinite(clearance) or clearance < 0:
             raise ConfigError(f"clearance must be a finite number >= 0, got {clearance}")
         qt = self._as_q(qs, 3)
@@ -461,7 +462,8 @@ class CollisionChecker:
             for k in range(0, B, rows):
                 q = qt[k : k + rows]
                 x = self.kinematics.forward(q.reshape(-1, J)).spheres
-                d = self._sphere_world(x, prefilter=True).view(len(q), T, -1) - clearance
+                d = self._sphere_world(x, prefilter=True).view(len(q), T, -1)
+                d = d - torch.minimum(d[:, :1], torch.full_like(d[:, :1], clearance))
                 ok = torch.ones(len(q), T, dtype=torch.bool, device=self.device)
                 ok[:, 0] = d[:, 0].amin(-1) >= 0
                 if T > 1:

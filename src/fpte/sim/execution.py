@@ -7,18 +7,30 @@ straight up and holds. A copy succeeds when its object ends the hold at least
 from the scene's contact sensors: robot-object before closing (unintended contact), hand-table
 and robot-obstacle at any time, and the deepest penetration. A copy whose simulation diverges
 (NaN, blow-up, MuJoCo's instability reset) is reported as diverged and never as a success.
+
+Every copy runs on its own clock: its approach ends at its own last moving waypoint (planners
+pad short trajectories by repeating the last one), and its remaining phases follow at once. At
+each control tick only the copies that still have work are stepped, so a copy costs the
+physics steps of its own script (``ExecutionResult.sim_steps``), whatever the other copies do.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
 from fpte.errors import ConfigError, JointLimitError, ShapeError, TrajectoryError
 from fpte.robot.kinematics import BatchKinematics
 from fpte.scene.scene import Scene
+
+# the phases of a copy's script, in order
+APPROACH, SETTLE, CLOSE, SETTLE_CLOSED, STIFFEN, LIFT, HOLD = range(7)
+PHASES = ("approach", "settle", "close", "settle_closed", "stiffen", "lift", "hold")
+STIFFEN_TIME = 0.1  # s between raising the finger stiffness and the lift
+MOVING_TOL = 1e-9  # a waypoint this close (max over joints) to the final one is padding
 
 
 @dataclass(frozen=True)
@@ -37,6 +49,9 @@ class ExecutionConfig:
     max_speed: float = 50.0  # |qvel| above this (rad/s or m/s) counts as a blow-up
     lift_damping: float = 0.02  # damped least squares lambda of the lift's differential IK
     nthread: int = 0  # threads of the batch (0: all CPUs)
+    # stop stepping a copy once its label is decided (diverged, or no hand-object contact
+    # before or after the lift): see GraspExecutor.execute
+    early_stop: bool = True
 
     def validate(self) -> None:
         for name in ("control_dt", "close_time", "lift_time", "lift_height", "success_height"):
@@ -63,6 +78,8 @@ class ExecutionResult:
     Ts_world_palm_terminal: np.ndarray  # [K, 4, 4] measured palm pose at the end of the approach
     tracking_error: np.ndarray  # [K] rad, max |q - q_cmd| at the end of the approach
     diverged_reason: tuple[str, ...] = field(default=())
+    # [K] physics steps (mj_step calls) each copy took; "the end" above is where it stopped
+    sim_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
 
     def __len__(self) -> int:
         return len(self.success)
@@ -97,10 +114,94 @@ def _check_trajectories(scene: Scene, qs: np.ndarray, thetas_grasp: np.ndarray) 
         raise TrajectoryError(str(exc)) from exc
 
 
+def _check_start_index(start_index: np.ndarray | None, K: int, T: int) -> np.ndarray:
+    if start_index is None:
+        return np.zeros(K, int)
+    s = np.asarray(start_index)
+    if s.shape != (K,) or not np.issubdtype(s.dtype, np.integer):
+        raise TrajectoryError(f"start_index must be [K={K}] integers, got {s.dtype} {s.shape}")
+    if np.any(s < 0) or np.any(s > T - 1):
+        raise TrajectoryError(f"start_index must lie in [0, T-1={T - 1}], got {s.min()}..{s.max()}")
+    return s.astype(int)
+
+
+def motion_end(qs: np.ndarray, tol: float = MOVING_TOL) -> np.ndarray:
+    """qs [K, T, J] -> [K] index of each trajectory's last moving waypoint.
+
+    That is the waypoint where the motion arrives: one past the last waypoint that differs
+    from the final one by more than ``tol`` in any joint, 0 for a trajectory that never moves.
+    The waypoints after it only repeat the final one (padding).
+    """
+    moving = np.any(np.abs(qs - qs[:, -1:]) > tol, axis=2)  # [K, T]
+    T = qs.shape[1]
+    last = T - 1 - np.argmax(moving[:, ::-1], axis=1)  # last moving index where any
+    return np.where(moving.any(axis=1), last + 1, 0)
+
+
 def smoothstep_cubic(s: np.ndarray) -> np.ndarray:
     """The cubic spline with zero end velocities on [0, 1]: 3 s^2 - 2 s^3."""
     s = np.clip(s, 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
+
+
+@dataclass(frozen=True)
+class PhaseSchedule:
+    """Per-copy phase table, in control ticks: copy k runs phase p (`PHASES`) during the global
+    ticks ``[bounds[k, p], bounds[k, p + 1])`` and has no work left from ``bounds[k, -1]`` on."""
+
+    bounds: np.ndarray  # [K, len(PHASES) + 1] int
+
+    @classmethod
+    def build(cls, n_approach: np.ndarray, lengths: tuple[int, ...]) -> PhaseSchedule:
+        """n_approach [K] approach ticks per copy; lengths: ticks of the later phases."""
+        n = np.column_stack([n_approach, np.broadcast_to(lengths, (len(n_approach), len(lengths)))])
+        return cls(np.concatenate([np.zeros((len(n), 1), int), np.cumsum(n, axis=1)], axis=1))
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.bounds[:, -1]
+
+    def phase(self, t: int) -> np.ndarray:
+        """[K] the phase each copy runs at tick t (meaningful where t < end)."""
+        return np.sum(self.bounds[:, 1:-1] <= t, axis=1)
+
+    def starts(self, t: int, p: int) -> np.ndarray:
+        """[K] whether phase p begins at tick t (also when it lasts no tick)."""
+        return self.bounds[:, p] == t
+
+    def ends_after(self, t: int, p: int) -> np.ndarray:
+        """[K] whether tick t is the last before phase p ends (also when it lasts no tick)."""
+        return self.bounds[:, p + 1] == t + 1
+
+
+class _PalmJacobian:
+    """The palm site's Jacobian w.r.t. the arm joints at commanded joints, [n, J] -> [n, 6, A]:
+    ``BatchKinematics.jacobians(qs).jac_palm[:, :, :A]`` without the fingertips, for the lift's
+    differential IK, which asks for a few copies at a time."""
+
+    def __init__(self, kin: BatchKinematics) -> None:
+        m, r = kin.model, kin.robot
+        self._model = m
+        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in r.joint_names])
+        self._dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in r.joint_names])
+        self._n_arm = r.n_arm
+        self._site = m.site(r.palm_site).id
+        self._body = int(m.site_bodyid[self._site])
+        self._batch: Batch | None = None
+
+    def __call__(self, qs: np.ndarray) -> np.ndarray:
+        n = len(qs)
+        if self._batch is None or self._batch.nsim < n:
+            self._batch = Batch(self._model, nsim=max(n, 16), nthread=1)
+            self._batch.bind("site_xpos")  # an output is filled from the call after its binding
+        b, ids = self._batch, np.arange(n)
+        b.bind("qpos")[:n, self._qadr] = qs
+        b.forward(ids=ids, stage=int(mujoco.mjtStage.mjSTAGE_POS))
+        jp, jr = b.jac(self._body, b.bind("site_xpos")[:n, self._site], ids=ids)
+        # laid out as BatchKinematics lays it out, so that the IK's products round the same
+        jac = np.empty((n, 6, len(self._dofadr)))
+        jac[:, :3], jac[:, 3:] = jp[:, :, self._dofadr], jr[:, :, self._dofadr]
+        return jac[:, :, : self._n_arm]
 
 
 class GraspExecutor:
@@ -114,6 +215,7 @@ class GraspExecutor:
         self.dt = float(m.opt.timestep)
         self.substeps = max(1, int(round(self.cfg.control_dt / self.dt)))
         self._kin = BatchKinematics(scene.robot, scene.T_world_base, nthread=1)
+        self._palm_jac = _PalmJacobian(self._kin)
         self._batch: Batch | None = None
         self._nsim = 0
         r = scene.robot
@@ -130,6 +232,26 @@ class GraspExecutor:
             self._nsim = K
         return self._batch
 
+    def schedule(
+        self, qs: np.ndarray, traj_dt: float, start_index: np.ndarray, approach_only: bool = False
+    ) -> PhaseSchedule:
+        """The per-copy phase table of trajectories qs [K, T, J] started at start_index [K]."""
+        cfg = self.cfg
+        cdt = self.substeps * self.dt
+        moving = motion_end(qs) - start_index
+        n_app = np.ceil(np.maximum(moving, 0) * traj_dt / cdt).astype(int)
+        lengths: tuple[int, ...] = (
+            int(round(cfg.settle_after_approach / cdt)),
+            max(1, int(round(cfg.close_time / cdt))),
+            int(round(cfg.settle_after_close / cdt)),
+            int(round(STIFFEN_TIME / cdt)),
+            max(1, int(round(cfg.lift_time / cdt))),
+            int(round(cfg.hold_time / cdt)),
+        )
+        if approach_only:
+            lengths = lengths[:1] + (0,) * (len(lengths) - 1)
+        return PhaseSchedule.build(n_app, lengths)
+
     def execute(
         self,
         trajectories: np.ndarray,
@@ -138,15 +260,39 @@ class GraspExecutor:
         object_index: int = 0,
         qpos_start: np.ndarray | None = None,
         approach_only: bool = False,
+        start_index: np.ndarray | None = None,
     ) -> ExecutionResult:
         """Execute K grasps.
 
         trajectories [K, T, J]: arm + hand joint waypoints ``traj_dt`` seconds apart, starting at
-        the robot's start state; the hand part of the last waypoint is theta_p.
+        the robot's start state; the hand part of the last waypoint is theta_p. Copy k's
+        approach ends at its last moving waypoint (`motion_end`); the repeated final waypoints
+        of a padded trajectory cost nothing.
         thetas_grasp [K, H]: the grasp joints the hand closes to.
         qpos_start [nq]: the full scene state to start from (default: the settled scene with the
         robot at the trajectory's first waypoint).
         approach_only: track the trajectories and stop (no closing or lifting; success is False).
+        start_index [K] ints in [0, T-1]: copy k starts at waypoint ``start_index[k]``, with the
+        trajectory's velocity there (the finite difference to the next waypoint; 0 at waypoint
+        0, where the robot is at rest, and from the last moving waypoint on), instead of at
+        waypoint 0 at rest. For skipping a free-space part of the approach that the caller
+        knows to be collision-free: the object and table are not simulated against it.
+
+        With ``ExecutionConfig.early_stop`` a copy is no longer stepped once its label is
+        decided, and its outcome (object_rise, object_in_hand, contacts, ...) is the one where it
+        stopped; contacts after that are not recorded. It stops (a) as soon as it diverges,
+        which is never a success; (b) at the end of stiffening, right before the lift, if the
+        hand does not touch the object; (c) at the end of the lift if the hand does not touch the
+        object. Why (b) and (c) cannot change a label: a success needs the object at least
+        ``success_height`` above its start and touching the hand at the end of the hold, and
+        only the robot can raise it. From the end of stiffening on, the fingers hold their final
+        stiffened closing command and the hand only moves straight up (lift), then stays put
+        (hold). (b) A closed hand that does not touch the object carries nothing, and moving up,
+        away from an object that rests on the table below it, it does not reach it again. (c) An
+        object the raised hand does not touch at the end of the lift is not carried: it falls or
+        lies on the table, below a hand that no longer moves. The only way around both is an
+        object caught from below without touching it first (fingers hooked under a handle at a
+        distance), which closing the fingers onto the object's surface does not produce.
         """
         qs = np.asarray(trajectories, dtype=float)
         thetas_grasp = np.asarray(thetas_grasp, dtype=float)
@@ -155,6 +301,19 @@ class GraspExecutor:
             raise TrajectoryError(f"traj_dt must be a positive number of seconds, got {traj_dt}")
         sc, cfg, r = self.scene, self.cfg, self.scene.robot
         K, T, _ = qs.shape
+        s0 = _check_start_index(start_index, K, T)
+        q0 = sc.qpos_init if qpos_start is None else np.asarray(qpos_start, dtype=float)
+        if q0.shape != (sc.model.nq,) or not np.all(np.isfinite(q0)):
+            raise TrajectoryError(
+                f"qpos_start must be a finite [nq={sc.model.nq}] scene state, got shape {q0.shape}"
+            )
+        sched = self.schedule(qs, traj_dt, s0, approach_only)
+        E = motion_end(qs)
+        cdt = self.substeps * self.dt
+        # the approach's velocity reference, per segment
+        vel = np.diff(qs, axis=1) / traj_dt  # [K, T-1, J]
+        rows = np.arange(K)
+
         b = self._batch_for(K)
         qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         time_, sens = b.bind("time"), b.bind("sensordata")
@@ -163,19 +322,19 @@ class GraspExecutor:
         bias = b.expand("actuator_biasprm")
         gain[:] = sc.model.actuator_gainprm
         bias[:] = sc.model.actuator_biasprm
-        q0 = sc.qpos_init if qpos_start is None else np.asarray(qpos_start, dtype=float)
-        if q0.shape != (sc.model.nq,) or not np.all(np.isfinite(q0)):
-            raise TrajectoryError(
-                f"qpos_start must be a finite [nq={sc.model.nq}] scene state, got shape {q0.shape}"
-            )
         qpos[:] = q0
-        qpos[:, sc.robot_qadr] = qs[:, 0]
+        qpos[:, sc.robot_qadr] = qs[rows, s0]
         qvel[:] = 0.0
+        starts_moving = (s0 > 0) & (s0 < E)
+        if starts_moving.any():
+            k = np.flatnonzero(starts_moving)
+            qvel[k[:, None], sc.robot_dofadr] = vel[k, s0[k]]
         time_[:] = 0.0
         if act is not None:
             act[:] = 0.0
+        b.bind("qacc_warmstart")[:] = 0.0  # a reused batch must not remember the last call
         ctrl[:] = 0.0
-        ctrl[:, sc.robot_actuators] = qs[:, 0]
+        ctrl[:, sc.robot_actuators] = qs[rows, s0]
         b.forward()
 
         sa = sc.sensor_adr
@@ -185,6 +344,7 @@ class GraspExecutor:
         z_start = qpos[:, oz].copy()
 
         diverged = np.zeros(K, bool)
+        stopped = np.zeros(K, bool)  # early stop: no longer stepped before its script's end
         reasons = [""] * K
         unintended = np.zeros(K, bool)
         hand_table = np.zeros(K, bool)
@@ -192,100 +352,118 @@ class GraspExecutor:
         robot_table_approach = np.zeros(K, bool)
         max_pen = np.zeros(K)
         last_time = np.zeros(K)
-
-        def step(approach: bool) -> None:
-            # sensors and contacts come from the last substep's forward pass (as in mj_step)
-            b.step(nstep=self.substeps)
-            s = sens
-            # divergence: NaN, blow-up, or MuJoCo's automatic reset (time goes back)
-            bad = ~np.all(np.isfinite(qpos), axis=1) | ~np.all(np.isfinite(qvel), axis=1)
-            bad |= np.max(np.abs(np.nan_to_num(qvel, nan=np.inf)), axis=1) > cfg.max_speed
-            bad |= time_[:] < last_time - 1e-9
-            for k in np.flatnonzero(bad & ~diverged):
-                reasons[k] = b.error(int(k)) or "non-finite or exploding state"
-            diverged[:] |= bad
-            last_time[:] = time_
-            if approach:
-                unintended[:] |= s[:, i_robj] > 0
-                robot_table_approach[:] |= s[:, i_rtab] > 0
-                max_pen[:] = np.maximum(max_pen, np.where(s[:, i_robj] > 0, -s[:, i_robj + 1], 0.0))
-            hand_table[:] |= s[:, i_htab] > 0
-            robot_obst[:] |= s[:, i_robs] > 0
-            for i in (i_rtab, i_robs):
-                max_pen[:] = np.maximum(max_pen, np.where(s[:, i] > 0, -s[:, i + 1], 0.0))
-
-        cdt = self.substeps * self.dt
-        # 1. approach: linear interpolation of the waypoints at the control rate
-        t_end = (T - 1) * traj_dt
-        n_app = int(np.ceil(t_end / cdt)) if T > 1 else 0
-        vel = np.diff(qs, axis=1) / traj_dt if T > 1 else np.zeros((K, 1, qs.shape[2]))
-        for c in range(1, n_app + 1):
-            u = min(c * cdt / traj_dt, T - 1 - 1e-12)
-            i0 = int(np.floor(u))
-            w = u - i0
-            q_ref = (1 - w) * qs[:, i0] + w * qs[:, min(i0 + 1, T - 1)]
-            v_ref = vel[:, min(i0, vel.shape[1] - 1)] if c < n_app else 0.0
-            ctrl[:, sc.robot_actuators] = q_ref + self._ff * v_ref
-            step(True)
-        ctrl[:, sc.robot_actuators] = qs[:, -1]
-        for _ in range(int(round(cfg.settle_after_approach / cdt))):
-            step(True)
+        touching = sens[:, i_hobj] > 0  # hand-object contact at each copy's last step
+        sim_steps = np.zeros(K, int)
+        # measured joints at the end of each copy's approach + settle
+        at_terminal = sched.bounds[:, SETTLE + 1] == 0
         q_terminal = qpos[:, sc.robot_qadr].copy()
+
+        # contact sensors: "found" flags and (where kept) the distance after each
+        found_cols = np.array([i_robj, i_rtab, i_htab, i_robs, i_hobj])
+
+        def observe(stepped: np.ndarray, pre_close: np.ndarray) -> None:
+            """Divergence and contacts of the copies just stepped (stepped [K] bool; pre_close [K]:
+            the copy has not started closing). The others' derived fields are stale (unchanged
+            since their last step) and masked out."""
+            # sensors and contacts come from the last substep's forward pass (as in mj_step)
+            # divergence: NaN, blow-up, or MuJoCo's automatic reset (time goes back)
+            bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+            bad |= np.abs(qvel).max(axis=1) > cfg.max_speed
+            bad |= time_ < last_time - 1e-9
+            bad &= stepped
+            for k in np.flatnonzero(bad & ~diverged).tolist():
+                reasons[k] = b.error(k) or "non-finite or exploding state"
+            diverged[:] |= bad
+            np.copyto(last_time, time_, where=stepped)
+            f = (sens[:, found_cols] > 0) & stepped[:, None]  # [K, 5] robj, rtab, htab, robs, hobj
+            unintended[:] |= f[:, 0] & pre_close
+            robot_table_approach[:] |= f[:, 1] & pre_close
+            hand_table[:] |= f[:, 2]
+            robot_obst[:] |= f[:, 3]
+            np.copyto(touching, f[:, 4], where=stepped)
+            f[:, 0] &= pre_close  # object penetration only before closing
+            pen = np.where(f[:, [0, 1, 3]], -sens[:, [i_robj + 1, i_rtab + 1, i_robs + 1]], 0.0)
+            np.maximum(max_pen, pen.max(axis=1), out=max_pen)
+
+        theta_p = qs[:, -1, r.n_arm :]
+        q_cmd = qs[:, -1].copy()  # the lift's commanded joints
+        q_cmd[:, r.n_arm :] = thetas_grasp
+        n_close = sched.bounds[:, CLOSE + 1] - sched.bounds[:, CLOSE]
+        n_lift = sched.bounds[:, LIFT + 1] - sched.bounds[:, LIFT]
+        lift_step = np.zeros((K, 6))  # palm displacement per tick, straight up
+        lift_step[:, 2] = cfg.lift_height / (np.maximum(n_lift, 1) * cdt) * cdt
+        lo, hi = r.joint_limits
+        A = r.n_arm
+        robot_acts, arm_acts, hand_acts = sc.robot_actuators, self._arm_acts, self._hand_acts
+
+        for t in range(int(sched.end.max(initial=0))):
+            run = ~stopped & (t < sched.end)
+            if not run.any():
+                break
+            phase = np.where(run, sched.phase(t), -1)  # -1: not stepped at this tick
+            # 1. approach: linear interpolation of the waypoints at the control rate
+            if (m := phase == APPROACH).any():
+                k = np.flatnonzero(m)
+                c = t + 1
+                u = np.minimum(s0[k] + c * cdt / traj_dt, E[k] - 1e-12)
+                i0 = np.floor(u).astype(int)
+                w = (u - i0)[:, None]
+                q_ref = (1 - w) * qs[k, i0] + w * qs[k, np.minimum(i0 + 1, T - 1)]
+                last = (c >= sched.bounds[k, APPROACH + 1])[:, None]
+                v_ref = np.where(last, 0.0, vel[k, np.minimum(i0, T - 2)])
+                ctrl[k[:, None], robot_acts] = q_ref + self._ff * v_ref
+            # then hold the final waypoint
+            if (m := run & sched.starts(t, SETTLE)).any():
+                k = np.flatnonzero(m)
+                ctrl[k[:, None], robot_acts] = qs[k, -1]
+            # 2. close along a cubic spline theta_p -> theta_g
+            if (m := phase == CLOSE).any():
+                k = np.flatnonzero(m)
+                sp = smoothstep_cubic((t - sched.bounds[k, CLOSE] + 1) / n_close[k])[:, None]
+                ctrl[k[:, None], hand_acts] = theta_p[k] + sp * (thetas_grasp[k] - theta_p[k])
+            # 3. raise the finger stiffness
+            if (m := run & sched.starts(t, STIFFEN)).any():
+                k = np.flatnonzero(m)[:, None]
+                gain[k, hand_acts, 0] *= cfg.stiffness_gain
+                bias[k, hand_acts, 1] *= cfg.stiffness_gain
+                bias[k, hand_acts, 2] *= np.sqrt(cfg.stiffness_gain)
+            # 4. lift the palm straight up with differential IK on the commanded arm joints
+            if (m := phase == LIFT).any():
+                k = np.flatnonzero(m)
+                jac = self._palm_jac(q_cmd[k])  # [n, 6, A]
+                JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
+                y = np.linalg.solve(JJt, lift_step[k][..., None])[..., 0]
+                dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
+                q_cmd[k, :A] = np.clip(q_cmd[k, :A] + dq, lo[:A], hi[:A])
+                ctrl[k[:, None], arm_acts] = q_cmd[k, :A] + self._ff[:A] * dq / cdt
+            # 5. hold
+            if (m := run & sched.starts(t, HOLD)).any():
+                k = np.flatnonzero(m)
+                ctrl[k[:, None], arm_acts] = q_cmd[k, :A]
+
+            ids = np.flatnonzero(run)
+            b.step(ids=ids, nstep=self.substeps)
+            sim_steps[ids] += self.substeps
+            observe(run, phase <= SETTLE)
+            done = run & sched.ends_after(t, SETTLE)  # the end of the approach + settle
+            q_terminal[done] = qpos[done][:, sc.robot_qadr]
+            at_terminal |= done
+            if cfg.early_stop:
+                stopped |= diverged
+                if not approach_only:
+                    no_touch = run & ~touching
+                    stopped |= no_touch & (sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT))
+
+        # a copy that stopped before the end of its settle: its state where it stopped
+        q_terminal[~at_terminal] = qpos[~at_terminal][:, sc.robot_qadr]
         tracking_error = np.max(np.abs(q_terminal - qs[:, -1]), axis=1)
         T_palm_terminal = self._kin.forward(q_terminal).Ts_world_palm
-        if approach_only:
-            return ExecutionResult(
-                success=np.zeros(K, bool),
-                diverged=diverged.copy(),
-                object_rise=np.where(diverged, np.nan, qpos[:, oz] - z_start),
-                object_in_hand=(sens[:, i_hobj] > 0) & ~diverged,
-                unintended_contact=unintended,
-                hand_table_contact=hand_table,
-                robot_obstacle_contact=robot_obst,
-                robot_table_contact_approach=robot_table_approach,
-                max_penetration=max_pen,
-                q_terminal=q_terminal,
-                Ts_world_palm_terminal=T_palm_terminal,
-                tracking_error=tracking_error,
-                diverged_reason=tuple(reasons),
-            )
-        # 2. close along a cubic spline theta_p -> theta_g
-        theta_p = qs[:, -1, r.n_arm :]
-        n_close = max(1, int(round(cfg.close_time / cdt)))
-        for c in range(1, n_close + 1):
-            s = smoothstep_cubic(np.array(c / n_close))
-            ctrl[:, self._hand_acts] = theta_p + s * (thetas_grasp - theta_p)
-            step(False)
-        for _ in range(int(round(cfg.settle_after_close / cdt))):
-            step(False)
-        # 3. raise the finger stiffness
-        gain[:, self._hand_acts, 0] *= cfg.stiffness_gain
-        bias[:, self._hand_acts, 1] *= cfg.stiffness_gain
-        bias[:, self._hand_acts, 2] *= np.sqrt(cfg.stiffness_gain)
-        for _ in range(int(round(0.1 / cdt))):
-            step(False)
-        # 4. lift the palm straight up with differential IK on the commanded arm joints
-        q_cmd = qs[:, -1].copy()
-        q_cmd[:, r.n_arm :] = thetas_grasp
-        n_lift = max(1, int(round(cfg.lift_time / cdt)))
-        vz = cfg.lift_height / (n_lift * cdt)
-        lo, hi = r.joint_limits
-        for _ in range(n_lift):
-            jac = self._kin.jacobians(q_cmd).jac_palm[:, :, : r.n_arm]  # [K, 6, A]
-            v = np.zeros((K, 6))
-            v[:, 2] = vz * cdt
-            JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
-            dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), np.linalg.solve(JJt, v[..., None])[..., 0])
-            q_cmd[:, : r.n_arm] = np.clip(q_cmd[:, : r.n_arm] + dq, lo[: r.n_arm], hi[: r.n_arm])
-            ctrl[:, self._arm_acts] = q_cmd[:, : r.n_arm] + self._ff[: r.n_arm] * dq / cdt
-            step(False)
-        # 5. hold
-        ctrl[:, self._arm_acts] = q_cmd[:, : r.n_arm]
-        for _ in range(int(round(cfg.hold_time / cdt))):
-            step(False)
         rise = np.where(diverged, np.nan, qpos[:, oz] - z_start)
-        in_hand = (sens[:, i_hobj] > 0) & ~diverged
-        success = ~diverged & in_hand & (np.nan_to_num(rise, nan=-1.0) >= cfg.success_height)
+        in_hand = touching & ~diverged
+        if approach_only:
+            success = np.zeros(K, bool)
+        else:
+            success = ~diverged & in_hand & (np.nan_to_num(rise, nan=-1.0) >= cfg.success_height)
         return ExecutionResult(
             success=success,
             diverged=diverged.copy(),
@@ -300,4 +478,5 @@ class GraspExecutor:
             Ts_world_palm_terminal=T_palm_terminal,
             tracking_error=tracking_error,
             diverged_reason=tuple(reasons),
+            sim_steps=sim_steps,
         )
