@@ -424,19 +424,26 @@ class CollisionChecker:
     def _path_hits(self, qt: torch.Tensor, substeps: int) -> torch.Tensor:
         """qt [b, T, J] -> bool [b], the verdict of `in_collision_path` for a block."""
         b, T, J = qt.shape
-        x = self.kinematics.forward(qt.reshape(-1, J)).spheres
+        x = self.kinematics.forward(qt.reshape(-1, J)).spheres  # [b T, S, 3]
         d_world = self._sphere_world(x, prefilter=True).view(b, T, -1)  # [b, T, S] lower bounds
-        d_pair = self._pair_table(x).view(b, T, -1)  # [b, T, P]
-        out = (d_world.amin(-1) < 0).any(-1) | (d_pair.amin(-1) < 0).any(-1)
+        out = (d_world.amin(-1) < 0).any(-1) | (self._self_min(x).view(b, T) < 0).any(-1)
         if T == 1 or substeps == 1:
             return out
         step = qt[:, 1:] - qt[:, :-1]  # [b, T-1, J]
-        # certified free: per sphere and per pair, the end clearances add up to more than the
-        # most that sphere (pair) can move along the segment
-        free = (d_world[:, :-1] + d_world[:, 1:] > self.sweep_bound(step)).all(-1)
-        sweep_pair = step.abs().to(self.dtype) @ self._lever_pairs  # [b, T-1, P]
-        free &= (d_pair[:, :-1] + d_pair[:, 1:] - 2 * _CDIST_SLACK > sweep_pair).all(-1)
         moving = step.abs().amax(-1) > PATH_RESOLUTION_RAD
+        # certified free: per sphere and per self pair, the end clearances add up to more than
+        # the most that sphere (pair) can move along the segment; the pairs (the costlier
+        # test) only where the world test passed
+        free = (d_world[:, :-1] + d_world[:, 1:] > self.sweep_bound(step)).all(-1)
+        free &= moving & ~out[:, None]
+        if bool(free.any()) and self.self_collision and len(self.self_pairs):
+            k, i = free.nonzero(as_tuple=True)
+            xk = x.view(b, T, -1, 3)
+            ends = self._pair_table(torch.cat([xk[k, i], xk[k, i + 1]]))  # [2n, P]
+            sweep = step[k, i].abs().to(self.dtype) @ self._lever_pairs  # [n, P]
+            n = len(k)
+            ok = (ends[:n] + ends[n:] - 2 * _CDIST_SLACK > sweep).all(-1)
+            free = free.index_put((k, i), ok)
         need = moving & ~free & ~out[:, None]
         if bool(need.any()):
             k, i = need.nonzero(as_tuple=True)
