@@ -385,6 +385,15 @@ def test_from_scene_reads_table_obstacles_floor_and_object(robot: RobotModel) ->
     assert np.mean(ours == ref) >= 0.95
 
 
+def _every_dense_sample_checked(checker: CollisionChecker, q: np.ndarray, substeps: int) -> np.ndarray:
+    """The path verdict [B] the slow way: every waypoint and every in-between sample."""
+    B, _, J = q.shape
+    s = np.arange(substeps) / substeps
+    seg = q[:, :-1, None] + s[:, None] * (q[:, 1:, None] - q[:, :-1, None])
+    dense = np.concatenate([seg.reshape(B, -1, J), q[:, -1:]], 1)
+    return checker.in_collision(dense.reshape(-1, J)).reshape(B, -1).any(1)
+
+
 def test_path_check_skipping_repeats_matches_full_dense_check(robot: RobotModel) -> None:
     """Held terminal states and tiny segments are skipped; the verdict must not change."""
     world = WorldModel.from_boxes([[0.65, 0.0, 0.58]], [[0.4, 0.5, 0.02]])
@@ -395,10 +404,7 @@ def test_path_check_skipping_repeats_matches_full_dense_check(robot: RobotModel)
     q[:, 3:] = q[:, 2:3]  # hold the state like a padded trajectory
     q[:10, 1] = q[:10, 0] + 1e-4  # a tiny first segment
     fast = checker.in_collision_path(q, substeps=4)
-    s = np.arange(4) / 4
-    seg = q[:, :-1, None] + s[:, None] * (q[:, 1:, None] - q[:, :-1, None])
-    dense = np.concatenate([seg.reshape(64, -1, robot.n_joints), q[:, -1:]], 1)
-    full = checker.in_collision(dense.reshape(-1, robot.n_joints)).reshape(64, -1).any(1)
+    full = _every_dense_sample_checked(checker, q, substeps=4)
     np.testing.assert_array_equal(fast, full)
     assert 0 < full.sum() < 64
 
@@ -440,10 +446,7 @@ def test_certified_path_check_matches_dense_samples_near_obstacles(robot: RobotM
     u = np.linspace(0, 1, 30)[:, None]
     q = a[:, None] + (3 * u**2 - 2 * u**3) * (b - a)[:, None]
     fast = checker.in_collision_path(q, substeps=4)
-    s = np.arange(4) / 4
-    seg = q[:, :-1, None] + s[:, None] * (q[:, 1:, None] - q[:, :-1, None])
-    dense = np.concatenate([seg.reshape(48, -1, robot.n_joints), q[:, -1:]], 1)
-    full = checker.in_collision(dense.reshape(-1, robot.n_joints)).reshape(48, -1).any(1)
+    full = _every_dense_sample_checked(checker, q, substeps=4)
     np.testing.assert_array_equal(fast, full)
     assert 0 < full.sum() < 48
 
