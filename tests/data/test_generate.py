@@ -156,3 +156,28 @@ def test_resume_with_other_settings_is_refused(reference: Path, tmp_path: Path) 
     assert before == {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     rep = run_job(replace(CFG, n_scenes=CFG.n_scenes), out, progress=False)
     assert rep.scenes_done == 0 and rep.scenes_skipped == CFG.n_scenes
+
+
+def test_a_placement_touching_the_start_state_is_redrawn(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Scene 60 of the validation recipe (test objects, seed 1) first places a sphere under the
+    hand, within the planner's margin of the robot's start state: planning from there is
+    refused, and the scene redraws (deterministically) instead of ending the job."""
+    from fpte.planning.planner import Planner
+
+    gen = SceneGenerator(GenerationConfig(objects="test", seed=1, grasps_per_scene=2, planner="teleport"))
+    errors: list[str] = []
+    orig = Planner.plan
+
+    def plan(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        try:
+            return orig(self, *args, **kwargs)
+        except Exception as exc:
+            errors.append(str(exc))
+            raise
+
+    monkeypatch.setattr(Planner, "plan", plan)
+    scene, attempts, _ = gen.run(60)
+    again, _, _ = gen.run(60)
+    assert len(errors) == 2 and all("start state is in collision" in e for e in errors)
+    assert len(attempts) == 2 and scene.object_name == again.object_name
+    np.testing.assert_array_equal(scene.cloud, again.cloud)

@@ -130,6 +130,7 @@ class SceneGenerator:
         rng = np.random.default_rng(seed)
         # an object the heuristic finds no grasp on (e.g. a bowl: no rim grasps yet) is replaced
         # by another draw from the same rng, so the choice stays a function of the seed
+        last_error: Exception | None = None
         for _ in range(8):
             name = self.object_names[int(rng.integers(len(self.object_names)))]
             scale = float(rng.uniform(*cfg.scale_range))
@@ -154,16 +155,22 @@ class SceneGenerator:
                     HeuristicConfig(n_grasps=K, seed=int(rng.integers(2**31))),
                     table_z=scene.table_top_z,
                 )
+                t["propose"] = time.perf_counter()
+                # a placement that leaves the robot's start state touching the observed object
+                # (within the planner's margin) cannot be planned from: redrawn like the above
+                world = WorldModel.from_scene(scene, include_objects=False)
+                world = world.with_object_cloud(obs.points_world)
+                targets = PlanTargets.create(grasps.to_world(T_wo), grasps.thetas_pre, self.robot.n_hand)
+                planner = self.planner_for(scene.T_world_base)
+                plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
                 break
-            except PlanningError:
+            except PlanningError as exc:
+                last_error = exc
                 continue
         else:
-            raise PlanningError(f"scene {scene_id}: no grasp proposals on 8 object draws")
-        t["propose"] = time.perf_counter()
-        world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
-        targets = PlanTargets.create(grasps.to_world(T_wo), grasps.thetas_pre, self.robot.n_hand)
-        planner = self.planner_for(scene.T_world_base)
-        plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
+            raise PlanningError(
+                f"scene {scene_id}: no plannable grasp proposals on 8 object draws ({last_error})"
+            )
         t["plan"] = time.perf_counter()
         start = None
         if cfg.free_space_clearance > 0:  # against the true scene, not the partial cloud
