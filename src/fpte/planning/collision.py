@@ -424,12 +424,18 @@ class CollisionChecker:
     def _path_hits(self, qt: torch.Tensor, substeps: int) -> torch.Tensor:
         """qt [b, T, J] -> bool [b], the verdict of `in_collision_path` for a block."""
         b, T, J = qt.shape
-        x = self.kinematics.forward(qt.reshape(-1, J)).spheres  # [b T, S, 3]
-        d_world = self._sphere_world(x, prefilter=True).view(b, T, -1)  # [b, T, S] lower bounds
-        out = (d_world.amin(-1) < 0).any(-1) | (self._self_min(x).view(b, T) < 0).any(-1)
+        step = qt[:, 1:] - qt[:, :-1]  # [b, T-1, J]
+        # a waypoint that repeats the one before it (a held terminal state) is computed once
+        first = torch.ones(b, T, dtype=torch.bool, device=self.device)
+        first[:, 1:] = step.abs().amax(-1) > 1e-12
+        x = self.kinematics.forward(qt[first]).spheres  # [n, S, 3], n unique waypoints
+        row = first.reshape(-1).cumsum(0).view(b, T) - 1  # row in x of each new waypoint
+        src = torch.where(first, torch.arange(T, device=self.device), 0).cummax(-1).values
+        row = row.gather(1, src)  # [b, T] row in x of every waypoint
+        d_world = self._sphere_world(x, prefilter=True)[row]  # [b, T, S] lower bounds
+        out = (d_world.amin(-1) < 0).any(-1) | (self._self_min(x)[row] < 0).any(-1)
         if T == 1 or substeps == 1:
             return out
-        step = qt[:, 1:] - qt[:, :-1]  # [b, T-1, J]
         moving = step.abs().amax(-1) > PATH_RESOLUTION_RAD
         # certified free: per sphere and per self pair, the end clearances add up to more than
         # the most that sphere (pair) can move along the segment; the pairs (the costlier
@@ -438,8 +444,7 @@ class CollisionChecker:
         free &= moving & ~out[:, None]
         if bool(free.any()) and self.self_collision and len(self.self_pairs):
             k, i = free.nonzero(as_tuple=True)
-            xk = x.view(b, T, -1, 3)
-            ends = self._pair_table(torch.cat([xk[k, i], xk[k, i + 1]]))  # [2n, P]
+            ends = self._pair_table(x[torch.cat([row[k, i], row[k, i + 1]])])  # [2n, P]
             sweep = step[k, i].abs().to(self.dtype) @ self._lever_pairs  # [n, P]
             n = len(k)
             ok = (ends[:n] + ends[n:] - 2 * _CDIST_SLACK > sweep).all(-1)
