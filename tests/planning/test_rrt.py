@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from planning_worlds import _T_base, check_result  # noqa: E402
+from planning_worlds import _T_base, bad_targets, check_result  # noqa: E402
 
 from fpte.errors import ConfigError
 from fpte.planning import PlanTargets, RrtConfig, available_planners, make_planner
@@ -23,15 +23,6 @@ TABLE = ([0.65, 0.0, 0.3], [0.4, 0.5, 0.3])  # top at z = 0.6, x in [0.25, 1.05]
 def world_with(*boxes: tuple[list[float], list[float]]) -> WorldModel:
     c, h = zip(TABLE, *boxes, strict=True)
     return WorldModel.from_boxes(list(c), list(h))
-
-
-def bad_targets() -> np.ndarray:
-    """A palm under the table top and one 3 m away."""
-    T = np.tile(np.eye(4), (2, 1, 1))
-    T[0, :3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[0, :3, 3] = [0.6, 0.0, 0.45]
-    T[1, :3, 3] = [3.0, 0.0, 0.8]
-    return T
 
 
 @pytest.fixture(scope="module")

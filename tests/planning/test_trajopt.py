@@ -9,6 +9,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import torch
+from planning_worlds import bad_targets
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
@@ -58,15 +59,6 @@ def scene_world(extra: list[tuple[list[float], list[float]]] | None = None) -> W
         object_spheres_centers=OBJECT + g,
         object_spheres_radii=np.full(len(g), 0.015),
     )
-
-
-def bad_targets() -> np.ndarray:
-    """A palm under the table top and one 3 m away."""
-    T = np.tile(np.eye(4), (2, 1, 1))
-    T[0, :3, :3] = np.diag([1.0, -1.0, -1.0])
-    T[0, :3, 3] = [0.6, 0.0, 0.45]
-    T[1, :3, 3] = [3.0, 0.0, 0.8]
-    return T
 
 
 def targets_for(robot: RobotModel, Ts: np.ndarray) -> PlanTargets:
