@@ -181,3 +181,41 @@ def test_a_placement_touching_the_start_state_is_redrawn(monkeypatch: pytest.Mon
     assert len(errors) == 2 and all("start state is in collision" in e for e in errors)
     assert len(attempts) == 2 and scene.object_name == again.object_name
     np.testing.assert_array_equal(scene.cloud, again.cloud)
+
+
+def test_replay_reproduces_a_dataset_and_reports_what_differs(reference: Path, tmp_path: Path) -> None:
+    """`replay_dataset` recomputes committed scenes bit for bit; a dataset whose recorded job
+    differs from what made its rows (here: another seed) is reported field by field."""
+    import shutil
+
+    from fpte.data.replay import job_config, replay_dataset
+
+    assert job_config(reference) == replace_n(CFG, 1)
+    rep = replay_dataset(reference, n_scenes=2)
+    assert rep.exact and rep.label_flips == 0
+    assert len(rep.scene_ids) == 2 and rep.n_attempts == 2 * CFG.grasps_per_scene
+
+    other = tmp_path / "other"
+    shutil.copytree(reference, other)
+    job = other / "generation.json"
+    job.write_text(job.read_text().replace('"seed": 5', '"seed": 6'))
+    rep = replay_dataset(other, scene_ids=[0])
+    assert not rep.exact
+    assert {("scenes", "seed"), ("attempts", "seed")} <= {(m.table, m.field) for m in rep.mismatches}
+
+    from fpte.cli.main import main
+
+    assert main(["data", "replay", str(reference), "--ids", "1", "--json", str(tmp_path / "r.json")]) == 0
+    assert json.loads((tmp_path / "r.json").read_text())["exact"] is True
+    assert main(["data", "replay", str(other), "--ids", "0"]) == 1  # differs: exit 1
+    with pytest.raises(DataError, match="not committed"):
+        replay_dataset(reference, scene_ids=[CFG.n_scenes + 5])
+    job.unlink()
+    with pytest.raises(DataError, match="generation.json is missing"):
+        replay_dataset(other)
+
+
+def replace_n(cfg: GenerationConfig, n: int) -> GenerationConfig:
+    from dataclasses import replace
+
+    return replace(cfg, n_scenes=n)

@@ -1,4 +1,4 @@
-"""`fpte datagen` (generate labelled grasp attempts) and `fpte data info DIR`."""
+"""`fpte datagen` (generate labelled grasp attempts), `fpte data info DIR`, `fpte data replay DIR`."""
 
 from __future__ import annotations
 
@@ -30,6 +30,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     i.add_argument("dir")
     i.add_argument("--json", default=None)
     i.set_defaults(func=run_info)
+    r = dsub.add_parser("replay", help="recompute stored scenes from their seeds and compare every field")
+    r.add_argument("dir")
+    r.add_argument("--scenes", type=int, default=4, help="committed scenes to replay (drawn at random)")
+    r.add_argument("--ids", default=None, help="comma-separated scene ids to replay instead")
+    r.add_argument("--seed", type=int, default=0, help="seed of the random draw of scenes")
+    r.add_argument("--json", default=None)
+    r.set_defaults(func=run_replay)
 
 
 def run_datagen(args: argparse.Namespace) -> int:
@@ -85,3 +92,22 @@ def run_info(args: argparse.Namespace) -> int:
             print(f"    {name:20s} {row}")
     write_json(args.json, payload)
     return 0
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from fpte.data.replay import replay_dataset
+
+    ids = [int(x) for x in args.ids.split(",")] if args.ids else None
+    rep = replay_dataset(args.dir, scene_ids=ids, n_scenes=args.scenes, seed=args.seed)
+    verdict = "bit-identical" if rep.exact else f"{len(rep.mismatches)} fields differ"
+    print(
+        f"replay {args.dir}: scenes {list(rep.scene_ids)}, {rep.n_attempts} attempts: {verdict}; "
+        f"{rep.label_flips} labels flipped"
+    )
+    for m in rep.mismatches[:40]:
+        print(
+            f"  scene {m.scene_id} {m.table}/{m.field}: {m.n_rows} rows differ "
+            f"(max |diff| {m.max_abs_diff:.3g})"
+        )
+    write_json(args.json, rep.to_json())
+    return 0 if rep.exact else 1
