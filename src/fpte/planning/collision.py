@@ -155,6 +155,8 @@ class CollisionChecker:
             ~self.hand_sphere_mask if ignore_object_for_hand else np.ones_like(self.hand_sphere_mask)
         )
         self._obj_checked = torch.as_tensor(idx, device=self.device)
+        self._obj_checked_mask = torch.zeros(len(self.hand_sphere_mask), dtype=torch.bool, device=self.device)
+        self._obj_checked_mask[self._obj_checked] = True
         oc, orad = world.object_spheres_centers, world.object_spheres_radii
         mid = oc.mean(0) if len(oc) else np.zeros(3)
         self._obj_bound_center = t(mid)  # a sphere enclosing every object sphere
@@ -245,17 +247,27 @@ class CollisionChecker:
             return torch.cdist(x.detach(), x.detach(), compute_mode=_MM) + self._self_offset
 
     def _self_min(self, x: torch.Tensor) -> torch.Tensor:
+        return self._self_min_and_pairs(x, pairs=False)[0]
+
+    def _self_min_and_pairs(self, x: torch.Tensor, pairs: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """x [B, S, 3] -> (min signed distance over the allowed self pairs [B], exact at the pair
+        the fast table finds closest; with ``pairs`` also that table's [B, P] allowed pairs, up
+        to `_CDIST_SLACK` too large), from one table per block."""
         B, S = x.shape[:2]
         if not (self.self_collision and len(self.self_pairs)):
-            return torch.full((B,), float("inf"), dtype=self.dtype, device=self.device)
-        flat = torch.cat(
-            [
-                self._self_table(x[k : k + _CHUNK_CONFIGS]).flatten(1).min(-1).indices
-                for k in range(0, B, _CHUNK_CONFIGS)
-            ]
-        )
+            inf = torch.full((B,), float("inf"), dtype=self.dtype, device=self.device)
+            return inf, (
+                torch.full((B, 0), float("inf"), dtype=self.dtype, device=self.device) if pairs else None
+            )
+        flat, rows = [], []
+        for k in range(0, B, _CHUNK_CONFIGS):
+            table = self._self_table(x[k : k + _CHUNK_CONFIGS]).flatten(1)
+            flat.append(table.min(-1).indices)
+            if pairs:
+                rows.append(table.index_select(1, self._pair_flat))
+        idx = torch.cat(flat)
         b = torch.arange(B, device=self.device)
-        return self._pair_distances(x, b, flat // S, flat % S)
+        return self._pair_distances(x, b, idx // S, idx % S), (torch.cat(rows) if pairs else None)
 
     def _self_active(self, x: torch.Tensor, eta: float) -> tuple[torch.Tensor, ...]:
         """(b, i, j) of the allowed pairs closer than eta (approximately; no gradient)."""
@@ -377,19 +389,6 @@ class CollisionChecker:
             return empty, empty
         return torch.cat(world), torch.cat(self_)
 
-    def _pair_table(self, x: torch.Tensor) -> torch.Tensor:
-        """x [N, S, 3] -> [N, P] signed distances of the allowed self pairs (fast cdist, up to
-        `_CDIST_SLACK` too large)."""
-        if not (self.self_collision and len(self.self_pairs)):
-            return torch.full((x.shape[0], 0), float("inf"), dtype=self.dtype, device=self.device)
-        S = x.shape[1]
-        rows = []
-        for c in range(0, x.shape[0], _CHUNK_CONFIGS):
-            xc = x[c : c + _CHUNK_CONFIGS]
-            table = torch.cdist(xc, xc, compute_mode=_MM) + self._self_offset
-            rows.append(table.view(-1, S * S).index_select(1, self._pair_flat))
-        return torch.cat(rows)
-
     def sweep_bound(self, steps: torch.Tensor) -> torch.Tensor:
         """steps [..., J] joint-space segments -> [..., S]: the most each robot sphere centre
         moves along the straight-line interpolation (see `sphere_lever_arms`)."""
@@ -433,30 +432,60 @@ class CollisionChecker:
         src = torch.where(first, torch.arange(T, device=self.device), 0).cummax(-1).values
         row = row.gather(1, src)  # [b, T] row in x of every waypoint
         d_world = self._sphere_world(x, prefilter=True)[row]  # [b, T, S] lower bounds
-        out = (d_world.amin(-1) < 0).any(-1) | (self._self_min(x)[row] < 0).any(-1)
+        d_self, pairs = self._self_min_and_pairs(x, pairs=T > 1 and substeps > 1)
+        out = (d_world.amin(-1) < 0).any(-1) | (d_self[row] < 0).any(-1)
         if T == 1 or substeps == 1:
             return out
-        moving = step.abs().amax(-1) > PATH_RESOLUTION_RAD
-        # certified free: per sphere and per self pair, the end clearances add up to more than
-        # the most that sphere (pair) can move along the segment; the pairs (the costlier
-        # test) only where the world test passed
-        free = (d_world[:, :-1] + d_world[:, 1:] > self.sweep_bound(step)).all(-1)
-        free &= moving & ~out[:, None]
-        if bool(free.any()) and self.self_collision and len(self.self_pairs):
-            k, i = free.nonzero(as_tuple=True)
-            ends = self._pair_table(x[torch.cat([row[k, i], row[k, i + 1]])])  # [2n, P]
+        # the segments whose in-between samples can change the verdict
+        todo = (step.abs().amax(-1) > PATH_RESOLUTION_RAD) & ~out[:, None]
+        if not bool(todo.any()):
+            return out
+        k, i = todo.nonzero(as_tuple=True)
+        # certified free: the end clearances add up to more than the most the sphere (pair)
+        # can move along the segment; per sphere for the world, for all pairs at once for self
+        world_ok = d_world[k, i] + d_world[k, i + 1] > self.sweep_bound(step[k, i])  # [n, S]
+        self_ok = torch.ones(len(k), dtype=torch.bool, device=self.device)
+        if pairs is not None and pairs.shape[1]:  # [unique waypoints, P]
             sweep = step[k, i].abs().to(self.dtype) @ self._lever_pairs  # [n, P]
-            n = len(k)
-            ok = (ends[:n] + ends[n:] - 2 * _CDIST_SLACK > sweep).all(-1)
-            free = free.index_put((k, i), ok)
-        need = moving & ~free & ~out[:, None]
-        if bool(need.any()):
-            k, i = need.nonzero(as_tuple=True)
-            u = torch.arange(1, substeps, dtype=self.dtype, device=self.device) / substeps
-            inner = qt[k, i][:, None] + u[:, None] * step[k, i][:, None]  # [n, substeps-1, J]
-            hit = self._verdict(inner.reshape(-1, J)).view(-1, substeps - 1).any(-1)
-            out = out.index_fill(0, k[hit], True)
-        return out
+            self_ok = (pairs[row[k, i]] + pairs[row[k, i + 1]] - 2 * _CDIST_SLACK > sweep).all(-1)
+        need = ~world_ok.all(-1) | ~self_ok
+        if not bool(need.any()):
+            return out
+        # sample the rest, testing only what the ends did not certify: the uncertified spheres
+        # against the world, the self pairs only where they were not certified
+        k, i, world_ok, self_ok = k[need], i[need], world_ok[need], self_ok[need]
+        n, m = len(k), substeps - 1
+        u = torch.arange(1, substeps, dtype=self.dtype, device=self.device) / substeps
+        inner = qt[k, i][:, None] + u[:, None] * step[k, i][:, None]  # [n, m, J]
+        xs = self.kinematics.forward(inner.reshape(-1, J)).spheres.view(n, m, -1, 3)
+        hit = torch.zeros(n, dtype=torch.bool, device=self.device)
+        sn, ss = (~world_ok).nonzero(as_tuple=True)
+        if len(sn):
+            d = self._point_world(xs[sn, :, ss].reshape(-1, 3), ss.repeat_interleave(m))
+            hit = hit.index_fill(0, sn[(d.view(-1, m) < 0).any(-1)], True)
+        rs = (~self_ok).nonzero()[:, 0]
+        if len(rs):
+            d = self._self_min(xs[rs].reshape(len(rs) * m, -1, 3)).view(-1, m)
+            hit = hit.index_fill(0, rs[(d < 0).any(-1)], True)
+        return out.index_fill(0, k[hit], True)
+
+    def _point_world(self, pts: torch.Tensor, sph: torch.Tensor) -> torch.Tensor:
+        """pts [p, 3] centres of the robot spheres sph [p] -> [p] their signed distances to the
+        world, margin included: `_sphere_world` with ``prefilter`` sphere by sphere (exact where
+        below the margin, a lower bound elsewhere)."""
+        r = self.sphere_radii[sph]
+        d = torch.full_like(r, float("inf"))
+        if self.world.n_boxes:
+            box = box_signed_distance(pts, self.box_centers, self.box_rotations, self.box_half_sizes)
+            d = box.amin(-1) - r
+        if self.world.n_object_spheres and len(self._obj_checked):
+            checked = self._obj_checked_mask[sph]
+            obj = (pts - self._obj_bound_center).norm(dim=-1) - self._obj_bound_radius - r
+            near = checked & (obj < self.margin)
+            if bool(near.any()):
+                obj[near] = self._nearest_object(pts[near]) - r[near]
+            d = torch.where(checked, torch.minimum(d, obj), d)
+        return d - self.margin
 
     def clear_prefix(self, qs: np.ndarray, clearance: float) -> np.ndarray:
         """qs [B, T, J] -> [B] ints: the last waypoint index up to which each path stays at
