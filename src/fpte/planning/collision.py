@@ -28,6 +28,8 @@ the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; us
 
 from __future__ import annotations
 
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import overload
 
@@ -83,6 +85,19 @@ def box_signed_distance(
     pos = n2 > 0
     outside = torch.where(pos, torch.where(pos, n2, torch.ones_like(n2)).sqrt(), torch.zeros_like(n2))
     return outside + q.amax(-1).clamp(max=0.0)
+
+
+# what a checker derives from its robot alone, computed once per robot (read-only arrays)
+_PER_ROBOT: weakref.WeakKeyDictionary[RobotModel, dict[str, np.ndarray]] = weakref.WeakKeyDictionary()
+
+
+def _per_robot(robot: RobotModel, key: str, make: Callable[[], np.ndarray]) -> np.ndarray:
+    cache = _PER_ROBOT.setdefault(robot, {})
+    if key not in cache:
+        arr = np.array(make())
+        arr.flags.writeable = False
+        cache[key] = arr
+    return cache[key]
 
 
 PATH_RESOLUTION_RAD = 0.002  # segments moving less than this are checked at their endpoints
@@ -163,18 +178,18 @@ class CollisionChecker:
         self._obj_bound_radius = float(np.max(np.linalg.norm(oc - mid, axis=1) + orad)) if len(oc) else 0.0
         equal = len(orad) > 0 and bool(np.all(orad == orad[0]))
         self._obj_aug = t(np.vstack([-2.0 * oc.T, (oc * oc).sum(1)])) if equal else None  # [4, No]
-        pairs = self._allowed_pairs()
-        self.self_pairs = torch.as_tensor(pairs, device=self.device)  # [P, 2] sphere indices
+        pairs = _per_robot(robot, "self_pairs", self._allowed_pairs)
+        self.self_pairs = torch.as_tensor(pairs.copy(), device=self.device)  # [P, 2] sphere indices
         # [S, S] offset added to centre distances: -(r_a + r_b) on allowed pairs, +inf elsewhere
         # (one dense cdist is ~8x faster on CPU than gathering the P pairs)
         r = robot.collision_spheres.radii
         off = np.full((len(r), len(r)), np.inf)
         off[pairs[:, 0], pairs[:, 1]] = -(r[pairs[:, 0]] + r[pairs[:, 1]])
         self._self_offset = t(off)
-        self._lever = t(sphere_lever_arms(robot))  # [J, S]
+        lever = _per_robot(robot, "lever_arms", lambda: sphere_lever_arms(robot))
+        self._lever = t(lever)  # [J, S]
         # a pair's distance changes only through the joints that move one sphere and not the
         # other (the joints above both carry the pair rigidly): per-pair sweep levers [J, P]
-        lever = sphere_lever_arms(robot)
         moves = lever > 0
         a, b = pairs[:, 0], pairs[:, 1]
         only_a, only_b = moves[:, a] & ~moves[:, b], moves[:, b] & ~moves[:, a]
