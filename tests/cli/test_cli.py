@@ -34,3 +34,14 @@ def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[s
 def test_bad_input_exits_2_with_a_message(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--object", "no_such_object", "--no-render"]) == 2
     assert "no built-in object" in capsys.readouterr().err
+
+
+def test_bench_datagen_reports_throughput_beside_the_step_bound(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    args = ["bench", "datagen", "--scenes", "1", "--grasps-per-scene", "2", "--workers", "1"]
+    assert main([*args, "--planner", "teleport", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["attempts"] == 2 and row["steps_per_attempt"] > 0
+    assert 0 < row["fraction_of_bound"] < 1  # nothing beats the physics it runs
+    assert 0 < row["physics_share_of_scene_time"] < 1
+    assert row["mj_step_us_in_attempts"] > 0

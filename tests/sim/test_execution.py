@@ -217,6 +217,7 @@ def test_sim_steps_count(scene: Scene) -> None:
     res = ex.execute(qs, 0.04, th, start_index=start)
     assert res.sim_steps.tolist() == [1350, 1270, 1150]
     assert not res.success.any()
+    assert res.physics_s > 0.0  # the time inside MuJoCo's step is measured
     res = ex.execute(qs, 0.04, th, start_index=start, approach_only=True)
     assert res.sim_steps.tolist() == [300, 220, 100]
     # early stop: the hand touches nothing after stiffening, so no lift and no hold

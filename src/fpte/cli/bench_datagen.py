@@ -14,7 +14,7 @@ from fpte.cli._common import write_json
 
 def add_parser(bsub: argparse._SubParsersAction) -> None:
     p = bsub.add_parser("datagen", help="data-generation throughput vs the mj_step bound")
-    p.add_argument("--scenes", type=int, default=4, help="scenes per run (per worker count)")
+    p.add_argument("--scenes", type=int, default=6, help="scenes per worker in each run")
     p.add_argument("--grasps-per-scene", type=int, default=32)
     p.add_argument("--planner", default="fabrics")
     p.add_argument("--workers", default="1,2", help="worker counts to compare")
@@ -45,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
     step_us = _mj_step_us()
     rows: list[dict[str, Any]] = []
     print(
-        f"fpte bench datagen: planner {args.planner}, {args.scenes} scenes x {args.grasps_per_scene} grasps"
+        f"fpte bench datagen: planner {args.planner}, {args.scenes} scenes per worker, "
+        f"{args.grasps_per_scene} grasps each"
     )
     print(f"  mj_step (full scene, one core): {step_us:.1f} us")
     for w in (int(x) for x in args.workers.split(",")):
@@ -54,9 +55,14 @@ def run(args: argparse.Namespace) -> int:
         )
         with tempfile.TemporaryDirectory() as tmp:
             rep = run_job(cfg, tmp, workers=w, progress=False)
-        steps_per_attempt = rep.timings.get("sim_steps", 0.0) / max(rep.attempts, 1)
+        steps = rep.timings.get("sim_steps", 0.0)
+        steps_per_attempt = steps / max(rep.attempts, 1)
         bound_per_core = 1e6 / (step_us * steps_per_attempt) if steps_per_attempt else float("nan")
         per_core = rep.attempts_per_s / w
+        # what the attempts' own steps cost (contacts make them dearer than the idle scene's)
+        physics_s = rep.timings.get("physics_s", 0.0)
+        step_us_attempts = 1e6 * physics_s / steps if steps else float("nan")
+        busy_s = sum(v for k, v in rep.timings.items() if k.endswith("_s") and k != "physics_s")
         row: dict[str, Any] = {
             "workers": w,
             "attempts": rep.attempts,
@@ -67,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
             "mj_step_us": step_us,
             "mj_step_bound_attempts_per_s_per_core": bound_per_core,
             "fraction_of_bound": per_core / bound_per_core,
+            "mj_step_us_in_attempts": step_us_attempts,
+            "fraction_of_bound_at_attempt_step_cost": per_core * steps_per_attempt * step_us_attempts / 1e6,
+            "physics_share_of_scene_time": physics_s / busy_s if busy_s else float("nan"),
             "positive_rate": rep.positive_rate,
             "time_split_s": {k: v for k, v in rep.timings.items() if k.endswith("_s")},
         }
@@ -76,7 +85,13 @@ def run(args: argparse.Namespace) -> int:
             f"{bound_per_core:.2f} per core ({steps_per_attempt:.0f} steps/attempt) -> "
             f"{100 * row['fraction_of_bound']:.0f}% of the bound; positives {100 * rep.positive_rate:.1f}%"
         )
-        print(f"    time per stage (s, all scenes): {row['time_split_s']}")
+        print(
+            f"    the attempts' own steps cost {step_us_attempts:.1f} us each: "
+            f"{100 * row['fraction_of_bound_at_attempt_step_cost']:.0f}% of that bound; physics is "
+            f"{100 * row['physics_share_of_scene_time']:.0f}% of the scenes' time"
+        )
+        split = ", ".join(f"{k[:-2]} {v:.1f}" for k, v in row["time_split_s"].items())
+        print(f"    time per stage (s, all scenes; physics is part of execute): {split}")
     if len(rows) >= 2:
         print(
             f"  scaling {rows[0]['workers']} -> {rows[-1]['workers']} workers: "

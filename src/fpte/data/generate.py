@@ -232,6 +232,7 @@ class SceneGenerator:
             "plan_s": t["plan"] - t["propose"],
             "execute_s": t["execute"] - t["plan"],
             "sim_steps": float(np.sum(res.sim_steps)),
+            "physics_s": res.physics_s,  # inside execute_s
         }
         return scene_rec, attempts, timings
 

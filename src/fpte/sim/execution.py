@@ -16,6 +16,7 @@ physics steps of its own script (``ExecutionResult.sim_steps``), whatever the ot
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import mujoco
@@ -80,6 +81,7 @@ class ExecutionResult:
     diverged_reason: tuple[str, ...] = field(default=())
     # [K] physics steps (mj_step calls) each copy took; "the end" above is where it stopped
     sim_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    physics_s: float = 0.0  # wall time spent inside MuJoCo's batched step, all copies together
 
     def __len__(self) -> int:
         return len(self.success)
@@ -354,6 +356,7 @@ class GraspExecutor:
         last_time = np.zeros(K)
         touching = sens[:, i_hobj] > 0  # hand-object contact at each copy's last step
         sim_steps = np.zeros(K, int)
+        physics_s = 0.0
         # measured joints at the end of each copy's approach + settle
         at_terminal = sched.bounds[:, SETTLE + 1] == 0
         q_terminal = qpos[:, sc.robot_qadr].copy()
@@ -442,7 +445,9 @@ class GraspExecutor:
                 ctrl[k[:, None], arm_acts] = q_cmd[k, :A]
 
             ids = np.flatnonzero(run)
+            t_step = time.perf_counter()
             b.step(ids=ids, nstep=self.substeps)
+            physics_s += time.perf_counter() - t_step
             sim_steps[ids] += self.substeps
             observe(run, phase <= SETTLE)
             done = run & sched.ends_after(t, SETTLE)  # the end of the approach + settle
@@ -479,4 +484,5 @@ class GraspExecutor:
             tracking_error=tracking_error,
             diverged_reason=tuple(reasons),
             sim_steps=sim_steps,
+            physics_s=physics_s,
         )
