@@ -17,7 +17,7 @@ from fpte.data import open_dataset
 from fpte.data.generate import GenerationConfig, SceneGenerator, run_job, scene_seed
 from fpte.errors import ConfigError, DataError, SchemaVersionError
 
-CFG = GenerationConfig(objects="train", n_scenes=3, grasps_per_scene=4, planner="teleport", seed=5)
+CFG = GenerationConfig(objects="train", n_scenes=3, grasps_per_scene=6, planner="teleport", seed=5)
 FIELDS = ("scene_id", "attempt_index", "label", "position_error", "target_T_object_hand", "object_rise")
 
 
@@ -51,8 +51,9 @@ def test_same_seed_same_records_any_worker_count(reference: Path, tmp_path: Path
 
 def test_stored_labels_replay_from_their_seeds(reference: Path) -> None:
     att = _attempts(reference)
+    assert att["label"].any() and not att["label"].all()  # successes and failures both replayed
     gen = SceneGenerator(CFG)
-    for sid in np.unique(att["scene_id"])[:2]:
+    for sid in np.unique(att["scene_id"]):
         _, replay, _ = gen.run(int(sid))
         stored = att["label"][att["scene_id"] == sid]
         assert [bool(r.label) for r in replay] == stored.tolist()
@@ -68,13 +69,13 @@ def test_resume_after_sigkill(reference: Path, tmp_path: Path) -> None:
         "--objects",
         "train",
         "--scenes",
-        "3",
+        str(CFG.n_scenes),
         "--grasps-per-scene",
-        "4",
+        str(CFG.grasps_per_scene),
         "--planner",
-        "teleport",
+        CFG.planner,
         "--seed",
-        "5",
+        str(CFG.seed),
         "--out",
         str(out),
         "--workers",
@@ -97,11 +98,11 @@ def test_resume_after_sigkill(reference: Path, tmp_path: Path) -> None:
     finally:
         proc.wait()
     partial = len(open_dataset(out).scenes(["scene_id"])["scene_id"])
-    assert 1 <= partial <= 3
+    assert 1 <= partial <= CFG.n_scenes
     done = subprocess.run(cmd + ["--json", str(tmp_path / "r.json")], env=env, capture_output=True)
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     rep = json.loads((tmp_path / "r.json").read_text())
-    assert rep["scenes_skipped"] == partial and rep["scenes_done"] == 3 - partial
+    assert rep["scenes_skipped"] == partial and rep["scenes_done"] == CFG.n_scenes - partial
     a, b = _attempts(reference), _attempts(out)
     for k in FIELDS:  # no attempt lost, none duplicated, identical records
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
