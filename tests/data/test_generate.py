@@ -184,6 +184,32 @@ def test_a_placement_touching_the_start_state_is_redrawn(monkeypatch: pytest.Mon
     np.testing.assert_array_equal(scene.cloud, again.cloud)
 
 
+def test_a_placement_the_camera_barely_sees_is_redrawn(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cloud too small to use (PerceptionError) redraws the scene from the same generator
+    instead of ending the job, and the redraw is deterministic."""
+    from fpte.errors import PerceptionError
+    from fpte.scene.camera import DepthCamera
+
+    gen = SceneGenerator(replace_n(CFG, 1))
+    plain, _, _ = gen.run(0)
+    orig = DepthCamera.observe
+    calls: list[int] = []
+
+    def observe(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        if len(calls) % 2 == 1:  # the first draw of each run sees nothing
+            raise PerceptionError("the object is out of view (test)")
+        return orig(self, *args, **kwargs)
+
+    monkeypatch.setattr(DepthCamera, "observe", observe)
+    scene, attempts, _ = gen.run(0)
+    again, _, _ = gen.run(0)
+    assert len(calls) == 4 and len(attempts) == CFG.grasps_per_scene
+    np.testing.assert_array_equal(scene.cloud, again.cloud)
+    assert scene.object_name == again.object_name
+    assert not np.array_equal(scene.cloud, plain.cloud)  # a second draw, not the first scene
+
+
 def test_replay_reproduces_a_dataset_and_reports_what_differs(reference: Path, tmp_path: Path) -> None:
     """`replay_dataset` recomputes committed scenes bit for bit; a dataset whose recorded job
     differs from what made its rows (here: another seed) is reported field by field."""

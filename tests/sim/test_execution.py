@@ -85,6 +85,39 @@ def test_diverged_simulation_is_reported_not_success(scene: Scene, kin: BatchKin
         GraspExecutor(scene).execute(g.trajectory[None], g.traj_dt, g.theta_grasp[None], qpos_start=q0)
 
 
+def test_a_copy_whose_state_turns_nan_is_diverged_and_the_others_go_on(
+    scene: Scene, kin: BatchKinematics
+) -> None:
+    """NaN in one copy's state (what a blow-up leaves when MuJoCo does not reset it) marks that
+    copy diverged, with a NaN terminal palm pose, and leaves its neighbour's outcome alone."""
+    c = _center(scene)
+    g = scripted_top_down(kin, scene.robot.q_home, c)
+    qs, th = np.stack([g.trajectory] * 2), np.stack([g.theta_grasp] * 2)
+    ex = GraspExecutor(scene)
+    clean = ex.execute(qs, g.traj_dt, th)
+
+    class Poisoned:  # the real batch, with copy 0's state set to NaN after its 10th step
+        def __init__(self, batch: object) -> None:
+            self._b, self._n = batch, 0
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self._b, name)
+
+        def step(self, ids: np.ndarray, nstep: int) -> None:
+            self._b.step(ids=ids, nstep=nstep)  # type: ignore[attr-defined]
+            self._n += 1
+            if self._n == 10:
+                self._b.bind("qpos")[0] = np.nan  # type: ignore[attr-defined]
+
+    real = ex._batch_for(2)
+    ex._batch_for = lambda K: Poisoned(real)  # type: ignore[method-assign]
+    res = ex.execute(qs, g.traj_dt, th)
+    assert res.diverged.tolist() == [True, False] and not res.success[0]
+    assert np.isnan(res.Ts_world_palm_terminal[0]).all() and np.isnan(res.object_rise[0])
+    assert res.success[1] == clean.success[1] and res.object_rise[1] == clean.object_rise[1]
+    np.testing.assert_array_equal(res.Ts_world_palm_terminal[1], clean.Ts_world_palm_terminal[1])
+
+
 def test_cubic_close_spline() -> None:
     s = np.linspace(0, 1, 11)
     y = smoothstep_cubic(s)

@@ -141,13 +141,14 @@ class SceneGenerator:
             )
             scene = build_scene(scfg, robot=self.robot)
             d = scene.new_data()
-            obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng)
-            T_wo = object_frame_from_cloud(obs.points_world)
-            T_ow = invert_transform(T_wo)
-            cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
-            t["perceive"] = time.perf_counter()
             K = cfg.grasps_per_scene
             try:
+                # a placement the camera sees too little of is redrawn as well
+                obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng)
+                T_wo = object_frame_from_cloud(obs.points_world)
+                T_ow = invert_transform(T_wo)
+                cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
+                t["perceive"] = time.perf_counter()
                 grasps = propose_grasps(
                     obs.points_world,
                     T_wo,
@@ -164,12 +165,13 @@ class SceneGenerator:
                 planner = self.planner_for(scene.T_world_base)
                 plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
                 break
-            except PlanningError as exc:
+            except (PlanningError, PerceptionError) as exc:
                 last_error = exc
                 continue
         else:
             raise PlanningError(
-                f"scene {scene_id}: no plannable grasp proposals on 8 object draws ({last_error})"
+                f"scene {scene_id}: no observable object with plannable grasp proposals on 8 object "
+                f"draws ({last_error})"
             )
         t["plan"] = time.perf_counter()
         start = None

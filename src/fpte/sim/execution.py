@@ -462,7 +462,13 @@ class GraspExecutor:
         # a copy that stopped before the end of its settle: its state where it stopped
         q_terminal[~at_terminal] = qpos[~at_terminal][:, sc.robot_qadr]
         tracking_error = np.max(np.abs(q_terminal - qs[:, -1]), axis=1)
-        T_palm_terminal = self._kin.forward(q_terminal).Ts_world_palm
+        # a copy that diverged may hold no finite joints: its palm pose is NaN, not an error
+        T_palm_terminal = np.full((K, 4, 4), np.nan)
+        finite = np.isfinite(q_terminal).all(axis=1)
+        if finite.all():
+            T_palm_terminal = self._kin.forward(q_terminal).Ts_world_palm
+        elif finite.any():
+            T_palm_terminal[finite] = self._kin.forward(q_terminal[finite]).Ts_world_palm
         rise = np.where(diverged, np.nan, qpos[:, oz] - z_start)
         in_hand = touching & ~diverged
         if approach_only:
