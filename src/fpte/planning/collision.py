@@ -424,7 +424,9 @@ class CollisionChecker:
         can move farther than its two end clearances add up to (`sweep_bound`, and the pair
         levers for self pairs) is free along its whole length, so its in-between samples are
         not checked; neither are those of segments shorter than PATH_RESOLUTION_RAD or of
-        trajectories already found colliding at a waypoint."""
+        trajectories already found colliding at a waypoint. The samples of the other segments
+        test only what the ends do not certify: the world for the uncertified spheres, self
+        collision where the pairs are not certified."""
         if substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {substeps}")
         is_np = not isinstance(qs, torch.Tensor)
