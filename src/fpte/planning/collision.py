@@ -42,6 +42,13 @@ from fpte.planning.world_model import WorldModel
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.torch_kinematics import TorchKinematics
 
+
+def _no_autograd(numpy_caller: bool) -> torch.autograd.grad_mode.no_grad | torch.inference_mode:
+    """The autograd-free context for a checker entry point. A numpy caller gets its results as
+    numpy copies, so the cheaper inference mode is safe (same kernels, same bits, less per-op
+    overhead); a tensor caller may feed the result to autograd later, so it gets ``no_grad``."""
+    return torch.inference_mode() if numpy_caller else torch.no_grad()
+
 _CHUNK_ROWS = 4096  # robot spheres per block of the nearest-object search
 _CHUNK_CONFIGS = 64  # configurations per block of the self-collision table
 _MM = "use_mm_for_euclid_dist"  # |a|^2 + |b|^2 - 2ab: fast, ~1e-5 m off near contact in float32
@@ -379,7 +386,7 @@ class CollisionChecker:
         Returns a numpy array for a numpy input, a tensor (on this device) for a tensor."""
         is_np = not isinstance(q, torch.Tensor)
         qt = self._as_q(q, 2)
-        with torch.no_grad():
+        with _no_autograd(is_np):
             out = self._verdict(qt)
         return out.cpu().numpy() if is_np else out
 
@@ -387,7 +394,7 @@ class CollisionChecker:
         """q [B, J] -> [B] a lower bound on the robot's distance to the world and to itself
         (margin included; negative in collision). Exact wherever it is below the margin."""
         is_np = not isinstance(q, torch.Tensor)
-        with torch.no_grad():
+        with _no_autograd(is_np):
             d_world, d_self = self._clearances(self._as_q(q, 2))
             out = torch.minimum(d_world, d_self)
         return out.cpu().numpy() if is_np else out
@@ -433,7 +440,7 @@ class CollisionChecker:
         qt = self._as_q(qs, 3)
         B, T, J = qt.shape
         rows = max(1, 1024 // T)  # trajectories per block
-        with torch.no_grad():
+        with _no_autograd(is_np):
             out = torch.cat([self._path_hits(qt[k : k + rows], substeps) for k in range(0, B, rows)])
         return out.cpu().numpy() if is_np else out
 
@@ -516,7 +523,7 @@ class CollisionChecker:
         B, T, J = qt.shape
         rows = max(1, 1024 // T)
         out = []
-        with torch.no_grad():
+        with torch.inference_mode():  # numpy out
             for k in range(0, B, rows):
                 q = qt[k : k + rows]
                 x = self.kinematics.forward(q.reshape(-1, J)).spheres

@@ -548,7 +548,7 @@ class FabricsPlanner(Planner):
         t0 = time.perf_counter()
         timings["setup_s"] = t0 - t_setup
         steps, copy_steps = 0, 0
-        with torch.no_grad():
+        with torch.inference_mode():  # the trajectories leave as numpy
             for step in range(1, n_steps + 1):
                 qa, qda = q[act], qd[act]
                 qdd, clearance, palm = self._accel(qa, qda, ep_act)

@@ -125,7 +125,7 @@ class Planner(ABC):
         )
         import torch
 
-        with torch.no_grad():
+        with torch.inference_mode():
             fk = checker.kinematics.forward(torch.as_tensor(q0[None], dtype=checker.dtype))
             sd = checker.signed_distances(fk.spheres)
         if float(sd.world_min[0]) + self.world_margin < 0 or float(sd.self_min[0]) < 0:
