@@ -17,6 +17,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     scene.add_parser(sub)
     bench.add_parser(sub)
+    from fpte.cli import train
+
+    train.add_parser(sub)
     try:
         from fpte.cli import data  # noqa: F401
 

@@ -338,6 +338,9 @@ class GraspDataset(Dataset[GraspSample]):
         P = self.reader.meta.bps.n_points
         self.bps = torch.from_numpy(np.concatenate(bps_parts) if bps_parts else np.zeros((0, P), np.float32))
         """``[S_used, P]`` BPS of the kept scenes."""
+        self.kept_scene_rows = torch.from_numpy(used.astype(np.int64))
+        """``[S_used]`` each kept scene's row among all the dataset's scenes (shard order), the
+        row of :meth:`DatasetReader.scenes`."""
         self.scene_row = torch.from_numpy(new_row[at["scene_row"][keep]])
         """``[A]`` row of each attempt's scene in :attr:`bps`."""
         self.grasps = torch.from_numpy(

@@ -1,0 +1,131 @@
+"""`fpte train MODEL` (train a generator or the evaluator on a dataset) and `fpte models`
+(list the registered models, describe a model file)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from typing import Any
+
+from fpte.cli._common import write_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    t = sub.add_parser("train", help="train a grasp generator or the evaluator on a dataset")
+    t.add_argument("model", help="registered model: cvae, diffusion, mdn or evaluator (fpte models list)")
+    t.add_argument("--data", required=True, help="training dataset directory")
+    t.add_argument("--val", default=None, help="validation dataset directory (best epoch kept)")
+    t.add_argument("--out", required=True, help="model file to write (.safetensors)")
+    t.add_argument(
+        "--grasp",
+        choices=("result", "target"),
+        default="result",
+        help="learn the grasp at the trajectory's end (result) or the planner's target",
+    )
+    t.add_argument("--epochs", type=int, default=30)
+    t.add_argument("--batch-size", type=int, default=512)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--weight-decay", type=float, default=1e-4)
+    t.add_argument("--max-steps-per-epoch", type=int, default=None)
+    t.add_argument("--width", type=int, default=None, help="hidden width (model default if unset)")
+    t.add_argument("--blocks", type=int, default=None, help="residual blocks (model default if unset)")
+    t.add_argument(
+        "--augment",
+        type=int,
+        default=0,
+        metavar="V",
+        help="perturbed-cloud BPS variants per scene (jitter + point dropout)",
+    )
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--device", default="cpu")
+    t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--json", default=None, help="write the training report here")
+    t.set_defaults(func=run_train)
+
+    m = sub.add_parser("models", help="registered models and model files")
+    msub = m.add_subparsers(dest="models_command", required=True)
+    ls = msub.add_parser("list", help="registered model names and their default configs")
+    ls.set_defaults(func=run_list)
+    i = msub.add_parser("info", help="what a model file holds (model, config, training summary)")
+    i.add_argument("file")
+    i.add_argument("--json", default=None)
+    i.set_defaults(func=run_info)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from fpte.models import AugmentConfig, TrainConfig, TrainingData, make_model, save_model, train_model
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    aug = AugmentConfig(variants=args.augment, seed=args.seed)
+    train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug)
+    val = TrainingData.from_dataset(args.val, grasp=args.grasp) if args.val else None
+    # the model's input sizes come from the data
+    overrides: dict[str, Any] = {
+        "n_bps": int(train.bps.shape[-1]),
+        "n_hand": (int(train.grasps.shape[-1]) - 9) // 2,
+    }
+    overrides |= {k: v for k, v in (("width", args.width), ("blocks", args.blocks)) if v is not None}
+    model = make_model(args.model, None, **overrides)
+    cfg = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        max_steps_per_epoch=args.max_steps_per_epoch,
+        seed=args.seed,
+        device=args.device,
+        progress=not args.no_progress,
+    )
+    report = train_model(model, train, val, cfg)
+    info = {
+        "data": str(args.data),
+        "val": args.val,
+        "grasp": args.grasp,
+        "augment": dataclasses.asdict(aug),
+        "best_epoch": report.best_epoch,
+        "best_val_loss": report.best_val_loss,
+        "best_val": report.best_val,
+        "train_attempts": report.train_attempts,
+        "train_scenes": report.train_scenes,
+        "seconds": report.seconds,
+    }
+    out = save_model(model, args.out, info=json.loads(json.dumps(info, default=str).replace("NaN", "null")))
+    last = report.history[-1]
+    extra = "".join(f", val {k} {v:.3f}" for k, v in report.best_val.items() if k in ("ap", "auc"))
+    vl = (
+        ""
+        if not math.isfinite(report.best_val_loss)
+        else f", best val loss {report.best_val_loss:.4f} (epoch {report.best_epoch})"
+    )
+    print(
+        f"train {args.model}: {report.train_attempts} rows from {report.train_scenes} scenes, "
+        f"{len(report.history)} epochs in {report.seconds:.1f} s, "
+        f"last train loss {last.train_loss:.4f}{vl}{extra} -> {out}"
+    )
+    if args.json:
+        write_json(args.json, json.loads(report.to_json()))
+    return 0
+
+
+def run_list(args: argparse.Namespace) -> int:
+    from fpte.models import available_models, model_class
+
+    for name in available_models():
+        cls = model_class(name)
+        print(f"{name:10s} {cls.kind:9s} {json.dumps(cls.config_cls().to_dict())}")
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    from fpte.models import model_info
+
+    head = model_info(args.file)
+    print(json.dumps(head, indent=2))
+    write_json(args.json, head)
+    return 0

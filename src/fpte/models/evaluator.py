@@ -1,0 +1,96 @@
+"""The evaluator: p(success | BPS, G), trained with cross-entropy on successes, failures and
+hard negatives (`hard_negatives.py`). FPTE applies it to the grasp at each trajectory's
+terminal configuration."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from fpte.errors import ConfigError, ShapeError
+from fpte.grasp import Grasps
+from fpte.models.base import GraspModel, ModelConfig, ModelKind, register_model
+from fpte.models.hard_negatives import perturb_grasps
+from fpte.models.layers import ResMLP
+
+
+@dataclass(frozen=True)
+class EvaluatorConfig(ModelConfig):
+    hard_negatives: float = 0.5  # hard negatives per positive of a batch (0: none)
+    hard_negative_shift: float = 0.05  # m, per axis
+    hard_negative_angle_deg: float = 60.0  # per axis
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.hard_negatives >= 0:
+            raise ConfigError(f"EvaluatorConfig.hard_negatives must be >= 0, got {self.hard_negatives}")
+        if not (self.hard_negative_shift >= 0 and self.hard_negative_angle_deg >= 0):
+            raise ConfigError("EvaluatorConfig: hard-negative ranges must be >= 0")
+
+
+@register_model("evaluator")
+class GraspEvaluator(GraspModel):
+    kind: ClassVar[ModelKind] = "evaluator"
+    config_cls = EvaluatorConfig
+    config: EvaluatorConfig
+
+    def __init__(self, config: EvaluatorConfig | None = None) -> None:
+        super().__init__(config)
+        c = self.config
+        self.head = ResMLP(c.width + c.grasp_dim, 1, c.width, c.blocks, c.dropout)
+
+    def logits(self, bps: torch.Tensor, grasps: torch.Tensor) -> torch.Tensor:
+        """bps [B, P] and grasps [B, D] -> [B] logits of success."""
+        bps = self.check_bps(bps)
+        g = self.grasp_norm(self.check_grasps(grasps, len(bps)))
+        return self.head(torch.cat([self.encode_bps(bps), g], -1))[:, 0]
+
+    def loss(
+        self, bps: torch.Tensor, grasps: torch.Tensor, labels: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        if labels is None:
+            raise ConfigError("the evaluator's loss needs labels")
+        c = self.config
+        y = labels.to(torch.float32).reshape(-1)
+        if y.shape[0] != grasps.shape[0]:
+            raise ShapeError(f"labels: {y.shape[0]} for {grasps.shape[0]} grasps")
+        pos = torch.nonzero(y > 0.5).flatten()
+        n_hard = int(round(c.hard_negatives * len(pos)))
+        if n_hard:
+            pick = pos[torch.randint(len(pos), (n_hard,), device=pos.device)]
+            hard = perturb_grasps(grasps[pick], c.hard_negative_shift, c.hard_negative_angle_deg)
+            bps = torch.cat([bps, bps[pick]])
+            grasps = torch.cat([grasps, hard])
+            y = torch.cat([y, torch.zeros(n_hard, device=y.device)])
+        logit = self.logits(bps, grasps)
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, y)
+        return {"loss": bce, "bce": bce}
+
+    @torch.no_grad()
+    def predict(self, bps: torch.Tensor, grasps: torch.Tensor) -> torch.Tensor:
+        """bps [B, P] (or [P], shared by all rows) and grasps [B, D] -> [B] success
+        probabilities, in eval mode."""
+        if bps.ndim == 1:
+            bps = bps[None].expand(grasps.shape[0], -1)
+        was_training = self.training
+        self.eval()
+        try:
+            return torch.sigmoid(self.logits(bps.to(self.device), grasps.to(self.device)))
+        finally:
+            self.train(was_training)
+
+    def score(self, bps: npt.ArrayLike, grasps: Grasps) -> np.ndarray:
+        """One scene: bps [P] and K `Grasps` (object frame) -> [K] success probabilities."""
+        arr = np.asarray(bps, dtype=np.float32)
+        if arr.ndim != 1:
+            raise ShapeError(
+                f"bps: expected one scene's vector of shape ({self.config.n_bps},), got {arr.shape}"
+            )
+        if not isinstance(grasps, Grasps):
+            raise ShapeError(f"grasps: expected a fpte.grasp.Grasps, got {type(grasps).__name__}")
+        v = torch.from_numpy(grasps.to_vector().astype(np.float32))
+        return self.predict(torch.from_numpy(arr), v).cpu().numpy().astype(np.float64)

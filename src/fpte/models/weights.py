@@ -1,0 +1,122 @@
+"""Model files: safetensors with the model's name, kind and config in the header.
+
+A file holds every parameter and buffer (input statistics included) as float32 tensors plus
+string metadata: ``fpte_format`` (this module's format version), ``fpte_model`` (registry
+name), ``fpte_kind``, ``fpte_config`` (JSON of the config dataclass), ``fpte_version`` and
+free-form ``fpte_info`` (JSON: what it was trained on, its validation numbers).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+
+from fpte.errors import ConfigError, ModelError
+from fpte.models.base import GraspModel, ModelKind, model_class
+
+FORMAT_VERSION = 1
+
+
+def save_model(model: GraspModel, path: str | os.PathLike[str], info: dict[str, Any] | None = None) -> Path:
+    """Write ``model`` to ``path`` atomically (a temporary file, then a rename)."""
+    from fpte import __version__
+
+    out = Path(path)
+    if out.suffix != ".safetensors":
+        raise ModelError(f"{out}: a model file must end in .safetensors")
+    if not model.name:
+        raise ModelError(f"{type(model).__name__} is not a registered model")
+    meta = {
+        "fpte_format": str(FORMAT_VERSION),
+        "fpte_model": model.name,
+        "fpte_kind": model.kind,
+        "fpte_config": json.dumps(model.config.to_dict(), sort_keys=True),
+        "fpte_version": __version__,
+        "fpte_info": json.dumps(info or {}, sort_keys=True),
+    }
+    tensors = {k: v.detach().to("cpu", torch.float32).contiguous() for k, v in model.state_dict().items()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=out.name, suffix=".tmp", dir=out.parent)
+    os.close(fd)
+    try:
+        save_file(tensors, tmp, metadata=meta)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out
+
+
+def read_header(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The metadata of a model file (no tensors loaded)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ModelError(f"{p}: no such model file")
+    try:
+        with safe_open(str(p), framework="pt") as f:
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise ModelError(f"{p}: not a readable safetensors file ({exc})") from exc
+    missing = [k for k in ("fpte_format", "fpte_model", "fpte_kind", "fpte_config") if k not in meta]
+    if missing:
+        raise ModelError(f"{p}: not an fpte model file (header lacks {missing})")
+    if meta["fpte_format"] != str(FORMAT_VERSION):
+        raise ModelError(f"{p}: model file format {meta['fpte_format']}, this fpte reads {FORMAT_VERSION}")
+    return dict(meta)
+
+
+def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """``{"model", "kind", "config", "fpte_version", "info"}`` of a model file."""
+    meta = read_header(path)
+    try:
+        return {
+            "model": meta["fpte_model"],
+            "kind": meta["fpte_kind"],
+            "config": json.loads(meta["fpte_config"]),
+            "fpte_version": meta.get("fpte_version", ""),
+            "info": json.loads(meta.get("fpte_info", "{}")),
+        }
+    except json.JSONDecodeError as exc:
+        raise ModelError(f"{path}: corrupt model header ({exc})") from exc
+
+
+def load_model(
+    path: str | os.PathLike[str], kind: ModelKind | None = None, device: str | torch.device = "cpu"
+) -> GraspModel:
+    """Rebuild the model a file describes and load its tensors (strict: every tensor present,
+    none extra, shapes equal). ``kind`` asks for a generator or an evaluator. Returned in eval mode."""
+    p = Path(path)
+    head = model_info(p)
+    if kind is not None and head["kind"] != kind:
+        raise ModelError(f"{p}: holds a {head['kind']} ({head['model']!r}), a {kind} was asked for")
+    try:
+        cls = model_class(head["model"])
+        model = cls(cls.config_cls.from_dict(head["config"]))
+    except ConfigError as exc:
+        raise ModelError(f"{p}: cannot rebuild its model ({exc})") from exc
+    try:
+        with safe_open(str(p), framework="pt", device="cpu") as f:
+            state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open has no __iter__)
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise ModelError(f"{p}: corrupt tensor data ({exc})") from exc
+    expected = model.state_dict()
+    missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or extra:
+        raise ModelError(
+            f"{p}: tensors do not match a {head['model']!r} model (missing {missing[:5]}, extra {extra[:5]})"
+        )
+    bad = [k for k, v in expected.items() if tuple(v.shape) != tuple(state[k].shape)]
+    if bad:
+        raise ModelError(f"{p}: tensor shapes differ from the config's for {bad[:5]}")
+    nonfinite = [k for k, v in state.items() if not bool(torch.isfinite(v).all())]
+    if nonfinite:
+        raise ModelError(f"{p}: non-finite values in {nonfinite[:5]}")
+    model.load_state_dict(state)
+    return model.to(device).eval()

@@ -1,0 +1,107 @@
+"""Training tensors from a dataset directory, cloud augmentation, and `fpte train` end to end."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
+from data_records import META, make_scene  # noqa: E402
+
+from fpte.bps import BasisPointSet  # noqa: E402
+from fpte.cli.main import main  # noqa: E402
+from fpte.data import GraspDataset, ShardWriter  # noqa: E402
+from fpte.errors import DataError  # noqa: E402
+from fpte.models import AugmentConfig, TrainingData, load_model, model_info  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("train_ds")
+    with ShardWriter(root, 0, META) as w:
+        for s in range(8):
+            w.append_scene(*make_scene(s, 12, p_label=0.5))
+    return root
+
+
+def test_tensors_match_the_dataset(dataset: Path) -> None:
+    td = TrainingData.from_dataset(dataset)
+    ds = GraspDataset(dataset)
+    assert len(td) == len(ds) and td.bps.shape == (8, 1, META.bps.n_points)
+    for i in (0, 17, len(ds) - 1):
+        b, g, y = td.batch(torch.tensor([i]))
+        s = ds[i]
+        assert torch.equal(b[0], s.bps) and torch.equal(g[0], s.grasp) and float(y[0]) == float(s.label)
+    pos = td.positives()
+    assert len(pos) == int(td.labels.sum()) and bool((pos.labels == 1).all())
+
+
+def test_augmented_variants_are_perturbed_encodings_of_the_stored_cloud(dataset: Path) -> None:
+    aug = AugmentConfig(variants=2, noise_std=0.001, dropout=0.25, seed=3)
+    td = TrainingData.from_dataset(dataset, augment=aug)
+    assert td.bps.shape == (8, 3, META.bps.n_points)
+    plain = TrainingData.from_dataset(dataset)
+    assert torch.equal(td.bps[:, 0], plain.bps[:, 0])
+    ds = GraspDataset(dataset)
+    clouds = ds.reader.scenes(["cloud"])["cloud"]
+    basis = BasisPointSet.from_config(META.bps)
+    clean = basis.encode_batch(list(clouds), workers=1)
+    for v in (1, 2):
+        d = td.bps[:, v].numpy() - clean
+        assert np.abs(d).max() > 1e-4  # perturbed
+        assert np.median(np.abs(d)) < 0.02  # but still the same object
+        # thinning a cloud never brings a basis point closer (up to the jitter)
+        assert np.quantile(d, 0.05) > -3 * aug.noise_std
+    assert not torch.equal(td.bps[:, 1], td.bps[:, 2])
+    again = TrainingData.from_dataset(dataset, augment=aug)
+    assert torch.equal(again.bps, td.bps)  # seeded
+
+
+def test_bad_training_data(dataset: Path, tmp_path: Path) -> None:
+    with pytest.raises(DataError):
+        TrainingData.from_dataset(tmp_path / "nothing")
+    td = TrainingData.from_dataset(dataset)
+    with pytest.raises(DataError, match="inconsistent shapes"):
+        TrainingData(td.bps, td.scene_row[:-1], td.grasps, td.labels)
+    with pytest.raises(DataError, match="outside bps"):
+        TrainingData(td.bps, td.scene_row + 8, td.grasps, td.labels)
+
+
+@pytest.mark.parametrize("name", ["evaluator", "mdn"])
+def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: Path, name: str) -> None:
+    out, rep = tmp_path / f"{name}.safetensors", tmp_path / f"{name}.json"
+    argv = [
+        "train",
+        name,
+        "--data",
+        str(dataset),
+        "--val",
+        str(dataset),
+        "--out",
+        str(out),
+        "--epochs",
+        "2",
+        "--batch-size",
+        "16",
+        "--width",
+        "16",
+        "--blocks",
+        "1",
+        "--no-progress",
+        "--json",
+        str(rep),
+    ]
+    assert main(argv) == 0
+    m = load_model(out)
+    assert m.name == name and m.config.n_bps == META.bps.n_points
+    report = json.loads(rep.read_text())
+    assert len(report["history"]) == 2 and report["best_epoch"] in (0, 1)
+    assert model_info(out)["info"]["train_scenes"] == report["train_scenes"]
+    if name == "evaluator":
+        assert 0.0 <= report["best_val"]["ap"] <= 1.0
+    assert main(["train", "gan", "--data", str(dataset), "--out", str(tmp_path / "x.safetensors")]) == 2
