@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from fpte.models import GraspEvaluator, TrainConfig, TrainingData, available_models, make_model, train_model
+from fpte.models import (
+    GraspEvaluator,
+    TrainConfig,
+    TrainingData,
+    available_models,
+    make_model,
+    sample_quality,
+    train_model,
+)
 
 P, H = 16, 2
 D = 9 + 2 * H
@@ -65,6 +73,8 @@ def test_generator_follows_condition_and_keeps_both_modes(name: str) -> None:
             f"{name}: {m0 + m1:.2f} near the modes, {wrong:.2f} on the other object"
         )
     assert before[0] + before[1] < 0.3  # untrained, it does not do this
+    q = sample_quality(model, data, k=64, max_scenes=6, max_distance=0.03, max_angle_deg=30.0)
+    assert q.scenes == 6 and q.precision > 0.3 and q.coverage > 0.5, q
 
 
 def test_evaluator_learns_a_rule_of_object_and_grasp() -> None:

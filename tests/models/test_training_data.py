@@ -104,4 +104,11 @@ def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: P
     assert model_info(out)["info"]["train_scenes"] == report["train_scenes"]
     if name == "evaluator":
         assert 0.0 <= report["best_val"]["ap"] <= 1.0
+    else:
+        qj = tmp_path / "q.json"
+        assert (
+            main(["models", "quality", str(out), "--data", str(dataset), "--k", "8", "--json", str(qj)]) == 0
+        )
+        q = json.loads(qj.read_text())
+        assert q["scenes"] > 0 and 0.0 <= q["precision"] <= 1.0 and 0.0 <= q["coverage"] <= 1.0
     assert main(["train", "gan", "--data", str(dataset), "--out", str(tmp_path / "x.safetensors")]) == 2

@@ -49,6 +49,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     msub = m.add_subparsers(dest="models_command", required=True)
     ls = msub.add_parser("list", help="registered model names and their default configs")
     ls.set_defaults(func=run_list)
+    q = msub.add_parser("quality", help="a generator's samples against the successes stored in a dataset")
+    q.add_argument("file", help="generator model file")
+    q.add_argument("--data", required=True, help="dataset directory (e.g. the validation split)")
+    q.add_argument("--evaluator", default=None, help="evaluator model file: also report its mean score")
+    q.add_argument("--k", type=int, default=64, help="samples per scene")
+    q.add_argument("--scenes", type=int, default=200, help="scenes drawn (all if fewer)")
+    q.add_argument("--max-distance", type=float, default=0.02, help="m, palm position tolerance")
+    q.add_argument("--max-angle", type=float, default=20.0, help="degrees, palm rotation tolerance")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--json", default=None)
+    q.set_defaults(func=run_quality)
     i = msub.add_parser("info", help="what a model file holds (model, config, training summary)")
     i.add_argument("file")
     i.add_argument("--json", default=None)
@@ -58,7 +69,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_train(args: argparse.Namespace) -> int:
     import torch
 
-    from fpte.models import AugmentConfig, TrainConfig, TrainingData, make_model, save_model, train_model
+    from fpte.models import (
+        AugmentConfig,
+        EpochStats,
+        TrainConfig,
+        TrainingData,
+        make_model,
+        save_model,
+        train_model,
+    )
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -82,7 +101,13 @@ def run_train(args: argparse.Namespace) -> int:
         device=args.device,
         progress=not args.no_progress,
     )
-    report = train_model(model, train, val, cfg)
+
+    def show(e: EpochStats) -> None:
+        vals = "".join(f" {k} {v:.3f}" for k, v in e.val.items() if k in ("ap", "auc", "accuracy"))
+        line = f"epoch {e.epoch}: train {e.train_loss:.4f}, val {e.val_loss:.4f}{vals} ({e.seconds:.1f} s)"
+        print(line, flush=True)
+
+    report = train_model(model, train, val, cfg, on_epoch=show)
     info = {
         "data": str(args.data),
         "val": args.val,
@@ -128,4 +153,22 @@ def run_info(args: argparse.Namespace) -> int:
     head = model_info(args.file)
     print(json.dumps(head, indent=2))
     write_json(args.json, head)
+    return 0
+
+
+def run_quality(args: argparse.Namespace) -> int:
+    from fpte.models import GraspEvaluator, GraspGenerator, TrainingData, load_model, sample_quality
+
+    gen = load_model(args.file, kind="generator")
+    ev = load_model(args.evaluator, kind="evaluator") if args.evaluator else None
+    assert isinstance(gen, GraspGenerator) and (ev is None or isinstance(ev, GraspEvaluator))
+    data = TrainingData.from_dataset(args.data)
+    q = sample_quality(gen, data, args.k, args.scenes, ev, args.max_distance, args.max_angle, args.seed)
+    ev_txt = f", evaluator mean {q.evaluator_mean:.3f}" if ev is not None else ""
+    print(
+        f"quality {gen.name}: {q.scenes} scenes x {q.samples_per_scene} samples, "
+        f"precision {q.precision:.3f}, coverage {q.coverage:.3f} "
+        f"(within {q.max_distance * 100:.1f} cm / {q.max_angle_deg:.0f} deg){ev_txt}"
+    )
+    write_json(args.json, {"model": gen.name, "file": args.file, "data": args.data, **dataclasses.asdict(q)})
     return 0

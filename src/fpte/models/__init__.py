@@ -21,6 +21,7 @@ from fpte.models.hard_negatives import perturb_grasps
 from fpte.models.mdn import MdnConfig, MdnGenerator
 from fpte.models.metrics import average_precision, classification_report, roc_auc
 from fpte.models.pretrained import available_pretrained, load_pretrained, pretrained_path
+from fpte.models.quality import SampleQuality, sample_quality
 from fpte.models.train import EpochStats, TrainConfig, TrainReport, evaluate, train_model
 from fpte.models.training_data import AugmentConfig, TrainingData
 from fpte.models.weights import load_model, model_info, save_model
@@ -39,6 +40,7 @@ __all__ = [
     "MdnConfig",
     "MdnGenerator",
     "ModelConfig",
+    "SampleQuality",
     "TrainConfig",
     "TrainReport",
     "TrainingData",
@@ -56,6 +58,7 @@ __all__ = [
     "pretrained_path",
     "register_model",
     "roc_auc",
+    "sample_quality",
     "save_model",
     "train_model",
 ]

@@ -12,6 +12,7 @@ import copy
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -132,10 +133,14 @@ def evaluate(
 
 
 def train_model(
-    model: GraspModel, train: TrainingData, val: TrainingData | None = None, cfg: TrainConfig | None = None
+    model: GraspModel,
+    train: TrainingData,
+    val: TrainingData | None = None,
+    cfg: TrainConfig | None = None,
+    on_epoch: Callable[[EpochStats], None] | None = None,
 ) -> TrainReport:
     """Train ``model`` in place (it ends with its best-validation-epoch weights; the last
-    epoch's without ``val``) and return the report."""
+    epoch's without ``val``) and return the report. ``on_epoch`` sees each epoch's numbers."""
     cfg = cfg or TrainConfig()
     is_eval = isinstance(model, GraspEvaluator)
     rows = train if is_eval else train.positives()
@@ -202,9 +207,10 @@ def train_model(
         val_loss, val_metrics = (
             evaluate(model, val, cfg.eval_batch_size, cfg.seed) if val is not None else (float("nan"), {})
         )
-        report.history.append(
-            EpochStats(epoch, float(np.mean(losses)), val_loss, val_metrics, time.perf_counter() - t0)
-        )
+        stats = EpochStats(epoch, float(np.mean(losses)), val_loss, val_metrics, time.perf_counter() - t0)
+        report.history.append(stats)
+        if on_epoch is not None:
+            on_epoch(stats)
         better = val is None or (math.isfinite(val_loss) and val_loss < report.best_val_loss)
         if better:
             report.best_epoch, report.best_val_loss, report.best_val = epoch, val_loss, val_metrics
