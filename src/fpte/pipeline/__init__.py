@@ -1,0 +1,37 @@
+"""Grasping pipelines: FPTE (plan to all K targets, evaluate the terminal grasps, execute the
+best) and the traditional generator-evaluator-planner baseline, behind one `Strategy`
+interface; `run_episode` runs one in simulation."""
+
+from fpte.pipeline.decision import Decision
+from fpte.pipeline.episode import EpisodeResult, run_episode
+from fpte.pipeline.fpte_strategy import FpteStrategy, terminal_grasps
+from fpte.pipeline.observation import Observation, observation_from_cloud, observe_scene
+from fpte.pipeline.proposers import GeneratorProposer, HeuristicProposer, Proposer
+from fpte.pipeline.strategy import (
+    Strategy,
+    StrategyConfig,
+    available_strategies,
+    make_strategy,
+    register_strategy,
+)
+from fpte.pipeline.traditional import TraditionalStrategy
+
+__all__ = [
+    "Decision",
+    "EpisodeResult",
+    "FpteStrategy",
+    "GeneratorProposer",
+    "HeuristicProposer",
+    "Observation",
+    "Proposer",
+    "Strategy",
+    "StrategyConfig",
+    "TraditionalStrategy",
+    "available_strategies",
+    "make_strategy",
+    "observation_from_cloud",
+    "observe_scene",
+    "register_strategy",
+    "run_episode",
+    "terminal_grasps",
+]

@@ -1,0 +1,49 @@
+"""Step 1: K grasp targets for an observation, in its object frame.
+
+A proposer is anything with ``propose(observation, k, seed) -> Grasps``: a learned generator
+(`GeneratorProposer`) or the data generator's heuristic (`HeuristicProposer`, no weights
+needed).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from fpte.grasp import Grasps
+from fpte.models.generator import GraspGenerator
+from fpte.pipeline.observation import Observation
+from fpte.robot import RobotModel
+
+
+class Proposer(Protocol):
+    name: str
+
+    def propose(self, obs: Observation, k: int, seed: int) -> Grasps: ...
+
+
+class GeneratorProposer:
+    """A learned generator's samples, joints clipped into the hand's limits."""
+
+    def __init__(self, generator: GraspGenerator, robot: RobotModel) -> None:
+        self.generator, self.robot = generator, robot
+        self.name = generator.name
+        lo, hi = robot.joint_limits
+        self._limits = (lo[robot.n_arm :], hi[robot.n_arm :])
+
+    def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
+        return self.generator.propose(obs.bps, k, seed=seed, hand_limits=self._limits)
+
+
+class HeuristicProposer:
+    """`fpte.grasp.heuristic.propose_grasps` (surface normals, fingertip IK), as in datagen."""
+
+    name = "heuristic"
+
+    def __init__(self, robot: RobotModel, table_z: float | None = None) -> None:
+        self.robot, self.table_z = robot, table_z
+
+    def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
+        from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
+
+        cfg = HeuristicConfig(n_grasps=k, seed=seed)
+        return propose_grasps(obs.points_world, obs.T_world_object, self.robot, cfg, table_z=self.table_z)

@@ -1,0 +1,126 @@
+"""The strategy interface and registry; `fpte.py` and `traditional.py` implement it.
+
+A strategy owns a proposer, an evaluator and a planner (by name, built per robot base pose)
+and turns an `Observation` plus the planner's world and the robot's start state into a
+`Decision`.
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from fpte.errors import ConfigError
+from fpte.models.evaluator import GraspEvaluator
+from fpte.pipeline.decision import Decision
+from fpte.pipeline.observation import Observation
+from fpte.pipeline.proposers import Proposer
+from fpte.planning import PlanTargets, make_planner
+from fpte.planning.planner import Planner
+from fpte.robot import RobotModel
+
+
+@dataclass(frozen=True)
+class StrategyConfig:
+    k: int = 64  # grasp targets proposed per decision
+    planner: str = "fabrics"
+    abstain_below: float | None = None  # execute nothing when the best score is lower
+    max_plans: int = 3  # traditional: targets tried, best-ranked first (the paper's real-world 3)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.k < 1 or self.max_plans < 1:
+            raise ConfigError(f"StrategyConfig: k and max_plans must be >= 1, got {self.k}, {self.max_plans}")
+        if self.abstain_below is not None and not 0.0 <= self.abstain_below <= 1.0:
+            raise ConfigError(f"StrategyConfig.abstain_below must be in [0, 1], got {self.abstain_below}")
+
+
+class Strategy(ABC):
+    name: ClassVar[str] = ""
+
+    def __init__(
+        self,
+        proposer: Proposer,
+        evaluator: GraspEvaluator,
+        robot: RobotModel,
+        config: StrategyConfig | None = None,
+        planner_options: dict[str, Any] | None = None,
+    ) -> None:
+        self.proposer, self.evaluator, self.robot = proposer, evaluator, robot
+        self.config = config or StrategyConfig()
+        self._planner_options = dict(planner_options or {})
+        self._planners: dict[tuple[float, ...], Planner] = {}
+
+    def planner_for(self, T_world_base: np.ndarray) -> Planner:
+        key = tuple(np.round(np.asarray(T_world_base, dtype=float).ravel(), 6))
+        if key not in self._planners:
+            self._planners[key] = make_planner(
+                self.config.planner, self.robot, T_world_base, **self._planner_options
+            )
+        return self._planners[key]
+
+    def targets(self, obs: Observation, grasps: Any) -> PlanTargets:
+        return PlanTargets.create(grasps.to_world(obs.T_world_object), grasps.thetas_pre, self.robot.n_hand)
+
+    def decide(
+        self,
+        obs: Observation,
+        world: object,
+        q_start: np.ndarray,
+        T_world_base: np.ndarray,
+        seed: int | None = None,
+    ) -> Decision:
+        """Propose, plan, evaluate: the `Decision` for one observation."""
+        t0 = time.perf_counter()
+        d = self._decide(
+            obs,
+            world,
+            np.asarray(q_start, dtype=float),
+            T_world_base,
+            self.config.seed if seed is None else seed,
+        )
+        d.timings["total_s"] = time.perf_counter() - t0
+        return d
+
+    @abstractmethod
+    def _decide(
+        self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
+    ) -> Decision: ...
+
+    def _abstains(self, score: float) -> bool:
+        a = self.config.abstain_below
+        return a is not None and score < a
+
+
+_REGISTRY: dict[str, type[Strategy]] = {}
+
+
+def register_strategy(name: str) -> Callable[[type[Strategy]], type[Strategy]]:
+    def deco(cls: type[Strategy]) -> type[Strategy]:
+        if name in _REGISTRY:
+            raise ConfigError(f"strategy {name!r} is registered twice")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def available_strategies() -> list[str]:
+    import fpte.pipeline  # noqa: F401  (registers the built-in strategies)
+
+    return sorted(_REGISTRY)
+
+
+def make_strategy(
+    name: str, proposer: Proposer, evaluator: GraspEvaluator, robot: RobotModel, **kwargs: Any
+) -> Strategy:
+    names = available_strategies()
+    if name not in _REGISTRY:
+        raise ConfigError(f"unknown strategy {name!r}; available: {', '.join(names)}")
+    return _REGISTRY[name](proposer, evaluator, robot, **kwargs)

@@ -1,0 +1,119 @@
+"""FPTE and the traditional pipeline on a real scene (heuristic proposals, teleport planner,
+a small untrained evaluator: its scores are arbitrary but fixed, which is all the selection
+logic needs)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from fpte.bps import BasisPointSet, BpsConfig
+from fpte.errors import ConfigError, PerceptionError, ShapeError
+from fpte.grasp.frames import compose, invert_transform
+from fpte.models import GraspEvaluator, make_model
+from fpte.pipeline import (
+    HeuristicProposer,
+    StrategyConfig,
+    available_strategies,
+    make_strategy,
+    observation_from_cloud,
+    observe_scene,
+    run_episode,
+)
+from fpte.planning.world_model import WorldModel
+from fpte.robot import BatchKinematics, RobotModel
+from fpte.scene.scene import build_scene
+from fpte.scene.scene_config import ObjectPlacement, SceneConfig
+
+K = 12
+
+
+@pytest.fixture(scope="module")
+def setup() -> dict:
+    robot = RobotModel.lbr4_allegro()
+    scene = build_scene(SceneConfig(objects=(ObjectPlacement("box_01"),), seed=0), robot=robot)
+    basis = BasisPointSet.from_config(BpsConfig())
+    obs = observe_scene(scene, scene.new_data(), basis, n_points=512, rng=np.random.default_rng(0))
+    world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
+    torch.manual_seed(0)
+    ev = make_model("evaluator", width=16, blocks=1, bps_blocks=1)
+    assert isinstance(ev, GraspEvaluator)
+    return {"robot": robot, "scene": scene, "basis": basis, "obs": obs, "world": world, "ev": ev.eval()}
+
+
+def _strategy(setup: dict, name: str, **cfg: object):  # type: ignore[no-untyped-def]
+    proposer = HeuristicProposer(setup["robot"], setup["scene"].table_top_z)
+    config = StrategyConfig(k=K, planner="teleport", **cfg)  # type: ignore[arg-type]
+    return make_strategy(name, proposer, setup["ev"], setup["robot"], config=config)
+
+
+def test_registry() -> None:
+    assert available_strategies() == ["fpte", "traditional"]
+    with pytest.raises(ConfigError, match="unknown strategy"):
+        make_strategy("greedy", None, None, None)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        StrategyConfig(abstain_below=1.5)
+
+
+def test_fpte_executes_the_best_terminal_grasp(setup: dict) -> None:
+    obs, robot = setup["obs"], setup["robot"]
+    d = _strategy(setup, "fpte").decide(obs, setup["world"], robot.q_home, setup["scene"].T_world_base)
+    assert d.plan_calls == 1 and d.planned.all() and len(d.proposals) == K
+    # scores are the evaluator's on the terminal grasps, which keep the targets' theta_g
+    np.testing.assert_array_equal(d.scores, setup["ev"].score(obs.bps, d.evaluated))
+    np.testing.assert_array_equal(d.evaluated.thetas_grasp, d.proposals.thetas_grasp)
+    assert d.index is not None and d.collision_free[d.index]
+    assert d.score == pytest.approx(np.max(d.scores[d.collision_free]))
+    # the evaluated grasp is where the executed trajectory ends
+    kin = BatchKinematics(robot, setup["scene"].T_world_base)
+    T_wp = kin.forward(d.trajectory[-1:]).Ts_world_palm[0]
+    T_oh = compose(invert_transform(obs.T_world_object), T_wp)
+    np.testing.assert_allclose(T_oh, d.evaluated.Ts_object_hand[d.index], atol=1e-6)
+    np.testing.assert_allclose(d.trajectory[-1, robot.n_arm :], d.evaluated.thetas_pre[d.index], atol=1e-9)
+
+
+def test_traditional_plans_best_ranked_targets_in_order(setup: dict) -> None:
+    obs, robot = setup["obs"], setup["robot"]
+    d = _strategy(setup, "traditional", max_plans=4).decide(
+        obs, setup["world"], robot.q_home, setup["scene"].T_world_base
+    )
+    np.testing.assert_array_equal(d.scores, setup["ev"].score(obs.bps, d.proposals))
+    order = np.argsort(-d.scores, kind="stable")
+    assert 1 <= d.plan_calls <= 4
+    np.testing.assert_array_equal(np.flatnonzero(d.planned), np.sort(order[: d.plan_calls]))
+    ok = d.reached & d.collision_free
+    if d.index is not None:
+        assert d.index == order[d.plan_calls - 1] and ok[d.index]
+        assert not ok[order[: d.plan_calls - 1]].any()  # the better-ranked ones were rejected
+    else:
+        assert d.plan_calls == 4 and not ok.any()
+
+
+@pytest.mark.parametrize("name", ["fpte", "traditional"])
+def test_abstention_executes_nothing(setup: dict, name: str) -> None:
+    res = run_episode(setup["scene"], _strategy(setup, name, abstain_below=1.0), setup["basis"], n_points=512)
+    assert res.decision.abstained and not res.executed and not res.success
+    assert "below" in res.decision.reason
+
+
+def test_episode_executes_in_physics(setup: dict) -> None:
+    res = run_episode(setup["scene"], _strategy(setup, "fpte"), setup["basis"], n_points=512)
+    assert res.executed and not res.diverged and np.isfinite(res.object_rise)
+    from fpte.sim.execution import ExecutionConfig
+
+    # a success is an object raised at least success_height (the labels' rule)
+    assert not res.success or res.object_rise >= ExecutionConfig().success_height
+    assert res.decision.timings["total_s"] <= res.wall_s
+
+
+def test_observation_from_cloud_errors(setup: dict) -> None:
+    basis = setup["basis"]
+    with pytest.raises(PerceptionError):
+        observation_from_cloud(np.full((50, 3), np.nan), basis)
+    with pytest.raises(PerceptionError):
+        observation_from_cloud(np.zeros((0, 3)), basis)
+    with pytest.raises(ShapeError):
+        observation_from_cloud(np.zeros((50, 2)), basis)
+    obs = observation_from_cloud(setup["obs"].points_world, basis)
+    np.testing.assert_array_equal(obs.bps, setup["obs"].bps)
