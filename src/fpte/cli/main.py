@@ -17,9 +17,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     scene.add_parser(sub)
     bench.add_parser(sub)
-    from fpte.cli import train
+    from fpte.cli import experiment, train
 
     train.add_parser(sub)
+    experiment.add_parser(sub)
     try:
         from fpte.cli import data  # noqa: F401
 

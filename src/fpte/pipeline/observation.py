@@ -24,9 +24,12 @@ class Observation:
     T_world_object: np.ndarray  # [4, 4] the object frame the grasps are expressed in
     cloud_object: np.ndarray  # [N, 3] the cloud in that frame
     bps: np.ndarray  # [P] float32 BPS of cloud_object
+    table_z: float | None = None  # world z of the supporting table top, where known
 
 
-def observation_from_cloud(points_world: npt.ArrayLike, basis: BasisPointSet) -> Observation:
+def observation_from_cloud(
+    points_world: npt.ArrayLike, basis: BasisPointSet, table_z: float | None = None
+) -> Observation:
     """A segmented object cloud [N, 3] (world frame; NaN rows dropped) -> `Observation`."""
     pts = as_array(points_world, (None, 3), "points_world", finite=False)
     pts = pts[np.isfinite(pts).all(axis=1)]
@@ -35,7 +38,7 @@ def observation_from_cloud(points_world: npt.ArrayLike, basis: BasisPointSet) ->
     T_wo = object_frame_from_cloud(pts)
     T_ow = invert_transform(T_wo)
     cloud = pts @ T_ow[:3, :3].T + T_ow[:3, 3]
-    return Observation(pts, T_wo, cloud, basis.encode(cloud))
+    return Observation(pts, T_wo, cloud, basis.encode(cloud), table_z)
 
 
 def observe_scene(
@@ -49,4 +52,4 @@ def observe_scene(
     from fpte.scene.camera import DepthCamera
 
     obs = DepthCamera(scene).observe(data, n_points=n_points, rng=rng)  # type: ignore[arg-type]
-    return observation_from_cloud(obs.points_world, basis)
+    return observation_from_cloud(obs.points_world, basis, float(scene.table_top_z))  # type: ignore[attr-defined]

@@ -35,7 +35,8 @@ class GeneratorProposer:
 
 
 class HeuristicProposer:
-    """`fpte.grasp.heuristic.propose_grasps` (surface normals, fingertip IK), as in datagen."""
+    """`fpte.grasp.heuristic.propose_grasps` (surface normals, fingertip IK), as in datagen.
+    ``table_z`` (default: the observation's) enables its table checks."""
 
     name = "heuristic"
 
@@ -46,4 +47,5 @@ class HeuristicProposer:
         from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
 
         cfg = HeuristicConfig(n_grasps=k, seed=seed)
-        return propose_grasps(obs.points_world, obs.T_world_object, self.robot, cfg, table_z=self.table_z)
+        table_z = self.table_z if self.table_z is not None else obs.table_z
+        return propose_grasps(obs.points_world, obs.T_world_object, self.robot, cfg, table_z=table_z)

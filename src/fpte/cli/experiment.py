@@ -1,0 +1,77 @@
+"""`fpte experiment compare`: FPTE against the traditional pipeline on the same scenes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from fpte.cli._common import write_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser("experiment", help="the paper's experiments")
+    esub = e.add_subparsers(dest="experiment_command", required=True)
+    c = esub.add_parser("compare", help="grasp success of FPTE vs the traditional pipeline, same scenes")
+    c.add_argument("--generator", required=True, help="generator model file, or 'heuristic'")
+    c.add_argument("--evaluator", required=True, help="evaluator model file")
+    c.add_argument(
+        "--objects", default="train", help="object set (train, test, all) or comma-separated names"
+    )
+    c.add_argument("--scenes", type=int, default=20)
+    c.add_argument("--strategies", default="fpte,traditional")
+    c.add_argument("--k", type=int, default=64, help="grasp targets per decision")
+    c.add_argument("--planner", default="fabrics")
+    c.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--quiet", action="store_true", help="no line per episode")
+    c.add_argument("--json", default=None)
+    c.set_defaults(func=run_compare_cmd)
+
+
+def run_compare_cmd(args: argparse.Namespace) -> int:
+    import json
+
+    from fpte.experiments import CompareConfig, EpisodeRow, format_summary, run_compare
+    from fpte.models import GraspEvaluator, GraspGenerator, load_model
+    from fpte.pipeline import GeneratorProposer, HeuristicProposer
+    from fpte.robot import RobotModel
+
+    robot = RobotModel.lbr4_allegro()
+    ev = load_model(args.evaluator, kind="evaluator")
+    assert isinstance(ev, GraspEvaluator)
+    if args.generator == "heuristic":
+        proposer: object = HeuristicProposer(robot)
+    else:
+        gen = load_model(Path(args.generator), kind="generator")
+        assert isinstance(gen, GraspGenerator)
+        proposer = GeneratorProposer(gen, robot)
+    cfg = CompareConfig(
+        objects=args.objects,
+        n_scenes=args.scenes,
+        strategies=tuple(s.strip() for s in args.strategies.split(",")),
+        k=args.k,
+        planner=args.planner,
+        max_plans=args.max_plans,
+        seed=args.seed,
+    )
+
+    def show(r: EpisodeRow) -> None:
+        out = (
+            "SUCCESS"
+            if r.success
+            else ("abstained" if r.abstained else ("failure" if r.executed else "no trajectory"))
+        )
+        print(
+            f"scene {r.scene:3d} {r.object_name:16s} {r.strategy:12s} {out:13s} score {r.score:.2f} "
+            f"plans {r.plan_calls} {r.wall_s:.1f} s",
+            flush=True,
+        )
+
+    rep = run_compare(cfg, proposer, ev, progress=None if args.quiet else show, robot=robot)
+    print(format_summary(rep.summary()))
+    for e in rep.errors:
+        print(f"error: {e}")
+    print(f"{len(rep.rows)} episodes in {rep.seconds:.1f} s")
+    if args.json:
+        write_json(args.json, json.loads(rep.to_json()))
+    return 0
