@@ -42,7 +42,8 @@ def test_run_compare_bookkeeping(evaluator_file: Path) -> None:
     cfg = CompareConfig(objects="box_01,cylinder_01", n_scenes=2, k=6, planner="teleport", max_plans=2)
     rep = run_compare(cfg, HeuristicProposer(robot), load_model(evaluator_file), robot=robot)
     assert not rep.errors and len(rep.rows) == 4
-    assert [r.object_name for r in rep.rows] == ["box_01", "box_01", "cylinder_01", "cylinder_01"]
+    names = [r.object_name for r in rep.rows]
+    assert sorted(names) == ["box_01", "box_01", "cylinder_01", "cylinder_01"] and names[0] == names[1]
     summ = rep.summary()
     for s in ("fpte", "traditional"):
         rows = [r for r in rep.rows if r.strategy == s]

@@ -1,7 +1,7 @@
 """The paper's main comparison: grasp success of FPTE against the traditional pipeline on the
 same scenes (same object placements, same observations, same proposals' seeds).
 
-Scene i places object ``objects[i % n]`` by ``SceneConfig.seed = 1000 * seed + i`` (other seeds
+Scene i places object ``objects[i % n]`` (the set in a seeded random order) by ``SceneConfig.seed = 1000 * seed + i`` (other seeds
 than the data generator's scenes use, which draw placements from their own per-scene rng).
 """
 
@@ -140,6 +140,8 @@ def run_compare(
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
 
     names = _object_names(cfg.objects)
+    if len(names) > 1:  # a seeded order, so that a short run spans the object families
+        names = [names[j] for j in np.random.default_rng(cfg.seed).permutation(len(names))]
     rob = robot if robot is not None else RobotModel.lbr4_allegro()
     basis = BasisPointSet.from_config(BpsConfig())
     scfg = StrategyConfig(k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed)
