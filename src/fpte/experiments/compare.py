@@ -1,9 +1,9 @@
 """The paper's main comparison: grasp success of FPTE against the traditional pipeline on the
 same scenes (same object placements, same observations, same proposals' seeds).
 
-Scene i places object ``objects[i % n]`` (the set in a seeded random order) by ``SceneConfig.seed = 1000 * seed + i`` (other seeds
-than the data generator's scenes use, which draw placements from their own per-scene rng).
-"""
+Scene i places object ``objects[i % n]`` (the set in a seeded random order) by
+``SceneConfig.seed = 1000 * seed + i`` (other seeds than the data generator's scenes use, which
+draw placements from their own per-scene rng)."""
 
 from __future__ import annotations
 
