@@ -26,6 +26,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--quiet", action="store_true", help="no line per episode")
     c.add_argument("--json", default=None)
     c.set_defaults(func=run_compare_cmd)
+    s = esub.add_parser(
+        "sensitivity", help="evaluator precision on targets vs terminal grasps, by planner miss"
+    )
+    s.add_argument("--evaluator", required=True, help="evaluator model file")
+    s.add_argument("--data", required=True, help="dataset directory (e.g. the validation split)")
+    s.add_argument("--edges", default="0,0.005,0.01,0.02,0.05,inf", help="position-error bin edges, m")
+    s.add_argument("--json", default=None)
+    s.set_defaults(func=run_sensitivity_cmd)
 
 
 def run_compare_cmd(args: argparse.Namespace) -> int:
@@ -74,4 +82,31 @@ def run_compare_cmd(args: argparse.Namespace) -> int:
     print(f"{len(rep.rows)} episodes in {rep.seconds:.1f} s")
     if args.json:
         write_json(args.json, json.loads(rep.to_json()))
+    return 0
+
+
+def run_sensitivity_cmd(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from fpte.errors import ConfigError
+    from fpte.experiments.sensitivity import evaluator_sensitivity
+    from fpte.models import GraspEvaluator, load_model
+
+    ev = load_model(args.evaluator, kind="evaluator")
+    assert isinstance(ev, GraspEvaluator)
+    try:
+        edges = tuple(float(x) for x in args.edges.split(","))
+    except ValueError as exc:
+        raise ConfigError(f"--edges: comma-separated numbers, got {args.edges!r}") from exc
+    rows = evaluator_sensitivity(ev, args.data, edges)
+    print("position error       attempts  positive  AP target  AP result  AUC target  AUC result")
+    for r in rows:
+        print(
+            f"[{r.lo * 100:5.1f}, {r.hi * 100:5.1f}) cm  {r.attempts:8d}  {r.positive_rate:8.3f}"
+            f"  {r.ap_target:9.3f}  {r.ap_result:9.3f}  {r.auc_target:10.3f}  {r.auc_result:10.3f}"
+        )
+    write_json(
+        args.json,
+        {"evaluator": args.evaluator, "data": args.data, "rows": [dataclasses.asdict(r) for r in rows]},
+    )
     return 0

@@ -8,5 +8,15 @@ from fpte.experiments.compare import (
     run_compare,
     wilson,
 )
+from fpte.experiments.sensitivity import SensitivityRow, evaluator_sensitivity
 
-__all__ = ["CompareConfig", "CompareReport", "EpisodeRow", "format_summary", "run_compare", "wilson"]
+__all__ = [
+    "CompareConfig",
+    "CompareReport",
+    "EpisodeRow",
+    "SensitivityRow",
+    "evaluator_sensitivity",
+    "format_summary",
+    "run_compare",
+    "wilson",
+]
