@@ -9,6 +9,7 @@ import json
 import math
 from typing import Any
 
+from fpte._jsonsafe import finite_json
 from fpte.cli._common import write_json
 
 
@@ -120,7 +121,7 @@ def run_train(args: argparse.Namespace) -> int:
         "train_scenes": report.train_scenes,
         "seconds": report.seconds,
     }
-    out = save_model(model, args.out, info=json.loads(json.dumps(info, default=str).replace("NaN", "null")))
+    out = save_model(model, args.out, info=finite_json(info))
     last = report.history[-1]
     extra = "".join(f", val {k} {v:.3f}" for k, v in report.best_val.items() if k in ("ap", "auc"))
     vl = (

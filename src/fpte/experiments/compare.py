@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError
 
 
@@ -85,17 +86,8 @@ class CompareReport:
         return out
 
     def to_json(self) -> str:
-        def clean(x: object) -> object:
-            if isinstance(x, float) and not math.isfinite(x):
-                return None
-            if isinstance(x, dict):
-                return {k: clean(v) for k, v in x.items()}
-            if isinstance(x, list):
-                return [clean(v) for v in x]
-            return x
-
         payload = {**asdict(self), "summary": self.summary()}
-        return json.dumps(clean(payload), indent=2)
+        return json.dumps(finite_json(payload), indent=2)
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:

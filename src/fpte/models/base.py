@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from fpte._registry import Registry
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
 from fpte.models.layers import ResMLP, Standardizer
 
@@ -140,33 +141,24 @@ class GraspModel(nn.Module, ABC):
         to minimise."""
 
 
-_REGISTRY: dict[str, type[GraspModel]] = {}
+_REGISTRY: Registry[type[GraspModel]] = Registry("model")
 _M = TypeVar("_M", bound=type[GraspModel])
 
 
 def register_model(name: str) -> Callable[[_M], _M]:
-    def deco(cls: _M) -> _M:
-        if name in _REGISTRY:
-            raise ConfigError(f"model {name!r} is registered twice")
-        cls.name = name
-        _REGISTRY[name] = cls
-        return cls
-
-    return deco
+    return _REGISTRY.register(name)  # type: ignore[return-value]
 
 
 def available_models(kind: ModelKind | None = None) -> list[str]:
     """Registered model names (optionally of one kind), sorted."""
     import fpte.models  # noqa: F401  (registers the built-in models)
 
-    return sorted(n for n, c in _REGISTRY.items() if kind is None or c.kind == kind)
+    return [n for n, c in _REGISTRY.items() if kind is None or c.kind == kind]
 
 
 def model_class(name: str) -> type[GraspModel]:
-    names = available_models()
-    if name not in _REGISTRY:
-        raise ConfigError(f"unknown model {name!r}; available: {', '.join(names)}")
-    return _REGISTRY[name]
+    available_models()
+    return _REGISTRY.get(name)
 
 
 def make_model(name: str, config: ModelConfig | None = None, **overrides: Any) -> GraspModel:

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, DataError
 from fpte.models.base import GraspModel
 from fpte.models.evaluator import GraspEvaluator
@@ -77,16 +78,7 @@ class TrainReport:
     history: list[EpochStats] = field(default_factory=list)
 
     def to_json(self, indent: int | None = 2) -> str:
-        def clean(x: Any) -> Any:
-            if isinstance(x, float) and not math.isfinite(x):
-                return None
-            if isinstance(x, dict):
-                return {k: clean(v) for k, v in x.items()}
-            if isinstance(x, list):
-                return [clean(v) for v in x]
-            return x
-
-        return json.dumps(clean(asdict(self)), indent=indent)
+        return json.dumps(finite_json(asdict(self)), indent=indent)
 
 
 def _lr_factor(step: int, total: int, warmup: int) -> float:

@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from fpte._registry import Registry
 from fpte.errors import ConfigError
 from fpte.models.evaluator import GraspEvaluator
 from fpte.pipeline.decision import Decision
@@ -97,30 +98,21 @@ class Strategy(ABC):
         return a is not None and score < a
 
 
-_REGISTRY: dict[str, type[Strategy]] = {}
+_REGISTRY: Registry[type[Strategy]] = Registry("strategy")
 
 
 def register_strategy(name: str) -> Callable[[type[Strategy]], type[Strategy]]:
-    def deco(cls: type[Strategy]) -> type[Strategy]:
-        if name in _REGISTRY:
-            raise ConfigError(f"strategy {name!r} is registered twice")
-        cls.name = name
-        _REGISTRY[name] = cls
-        return cls
-
-    return deco
+    return _REGISTRY.register(name)
 
 
 def available_strategies() -> list[str]:
     import fpte.pipeline  # noqa: F401  (registers the built-in strategies)
 
-    return sorted(_REGISTRY)
+    return _REGISTRY.names()
 
 
 def make_strategy(
     name: str, proposer: Proposer, evaluator: GraspEvaluator, robot: RobotModel, **kwargs: Any
 ) -> Strategy:
-    names = available_strategies()
-    if name not in _REGISTRY:
-        raise ConfigError(f"unknown strategy {name!r}; available: {', '.join(names)}")
-    return _REGISTRY[name](proposer, evaluator, robot, **kwargs)
+    available_strategies()
+    return _REGISTRY.get(name)(proposer, evaluator, robot, **kwargs)

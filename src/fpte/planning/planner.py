@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from fpte._registry import Registry
 from fpte._validate import as_array
 from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
@@ -292,30 +293,21 @@ def hold_before_first_collision(
     return out, cut
 
 
-_REGISTRY: dict[str, type[Planner]] = {}
+_REGISTRY: Registry[type[Planner]] = Registry("planner")
 
 
 def register_planner(name: str) -> Callable[[type[Planner]], type[Planner]]:
-    def deco(cls: type[Planner]) -> type[Planner]:
-        if name in _REGISTRY:
-            raise ConfigError(f"planner {name!r} is registered twice")
-        cls.name = name
-        _REGISTRY[name] = cls
-        return cls
-
-    return deco
+    return _REGISTRY.register(name)
 
 
 def available_planners() -> list[str]:
     import fpte.planning  # noqa: F401  (registers the built-in planners)
 
-    return sorted(_REGISTRY)
+    return _REGISTRY.names()
 
 
 def make_planner(
     name: str, robot: RobotModel, T_world_base: np.ndarray | None = None, **kwargs: object
 ) -> Planner:
-    names = available_planners()
-    if name not in _REGISTRY:
-        raise ConfigError(f"unknown planner {name!r}; available: {', '.join(names)}")
-    return _REGISTRY[name](robot, T_world_base, **kwargs)  # type: ignore[arg-type]
+    available_planners()
+    return _REGISTRY.get(name)(robot, T_world_base, **kwargs)  # type: ignore[arg-type]
