@@ -7,6 +7,7 @@ from fpte.pipeline.episode import EpisodeResult, run_episode
 from fpte.pipeline.fpte_strategy import FpteStrategy, terminal_grasps
 from fpte.pipeline.observation import Observation, observation_from_cloud, observe_scene
 from fpte.pipeline.proposers import GeneratorProposer, HeuristicProposer, Proposer
+from fpte.pipeline.robot_interface import GraspCommand, GraspRequest, plan_grasp
 from fpte.pipeline.strategy import (
     Strategy,
     StrategyConfig,
@@ -21,6 +22,8 @@ __all__ = [
     "EpisodeResult",
     "FpteStrategy",
     "GeneratorProposer",
+    "GraspCommand",
+    "GraspRequest",
     "HeuristicProposer",
     "Observation",
     "Proposer",
@@ -31,6 +34,7 @@ __all__ = [
     "make_strategy",
     "observation_from_cloud",
     "observe_scene",
+    "plan_grasp",
     "register_strategy",
     "run_episode",
     "terminal_grasps",

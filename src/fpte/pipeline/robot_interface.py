@@ -1,0 +1,117 @@
+"""The real-robot entry point: a segmented object cloud and obstacle boxes in, the grasp to run
+out (approach trajectory, closing profile, stiffness and lift), with no simulator involved.
+
+The robot's driver tracks ``approach`` (joint waypoints ``dt`` apart), then commands the hand
+along ``closing`` (theta_p -> theta_g on the cubic spline the simulator uses), multiplies the
+finger stiffness by ``stiffness_gain`` and lifts the palm by ``lift_height``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fpte._validate import as_array
+from fpte.bps import BasisPointSet
+from fpte.errors import PlanningError
+from fpte.pipeline.decision import Decision
+from fpte.pipeline.observation import observation_from_cloud
+from fpte.pipeline.strategy import Strategy
+
+
+@dataclass(frozen=True)
+class GraspRequest:
+    points_world: np.ndarray  # [N, 3] the object's cloud, robot world frame (NaN rows ignored)
+    q_current: np.ndarray  # [J] the robot's joints now (arm, then hand)
+    box_centers: np.ndarray  # [Nb, 3] obstacles (table, shelf boards, ...), world frame
+    box_half_sizes: np.ndarray  # [Nb, 3]
+    box_rotations: np.ndarray | None = None  # [Nb, 3, 3] R_world_box; identity when None
+    T_world_base: np.ndarray | None = None  # [4, 4] the arm's base; identity when None
+    table_z: float | None = None  # the supporting surface's height, for heuristic proposals
+
+    @classmethod
+    def create(
+        cls,
+        points_world: npt.ArrayLike,
+        q_current: npt.ArrayLike,
+        box_centers: npt.ArrayLike,
+        box_half_sizes: npt.ArrayLike,
+        box_rotations: npt.ArrayLike | None = None,
+        T_world_base: npt.ArrayLike | None = None,
+        table_z: float | None = None,
+    ) -> GraspRequest:
+        c = as_array(box_centers, (None, 3), "box_centers")
+        return cls(
+            as_array(points_world, (None, 3), "points_world", finite=False),
+            as_array(q_current, (None,), "q_current"),
+            c,
+            as_array(box_half_sizes, (len(c), 3), "box_half_sizes"),
+            None if box_rotations is None else as_array(box_rotations, (len(c), 3, 3), "box_rotations"),
+            None if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base"),
+            table_z,
+        )
+
+
+@dataclass(frozen=True)
+class GraspCommand:
+    decision: Decision
+    approach: np.ndarray  # [T, J]
+    dt: float
+    closing: np.ndarray  # [C, H] hand joint targets, closing_dt apart, theta_p -> theta_g
+    closing_dt: float
+    stiffness_gain: float
+    lift_height: float
+
+    def to_json(self) -> str:
+        return json.dumps(
+            {
+                "strategy": self.decision.strategy,
+                "score": self.decision.score,
+                "approach": self.approach.tolist(),
+                "dt": self.dt,
+                "closing": self.closing.tolist(),
+                "closing_dt": self.closing_dt,
+                "stiffness_gain": self.stiffness_gain,
+                "lift_height": self.lift_height,
+            }
+        )
+
+
+def plan_grasp(
+    request: GraspRequest,
+    strategy: Strategy,
+    basis: BasisPointSet,
+    close_time: float = 0.5,
+    closing_dt: float = 0.02,
+) -> GraspCommand:
+    """Decide with ``strategy`` and return the command; `PlanningError` when nothing is executable
+    (the decision's reason says why: no collision-free trajectory, or abstention)."""
+    from fpte.planning.world_model import WorldModel
+    from fpte.sim.execution import ExecutionConfig, smoothstep_cubic
+
+    robot = strategy.robot
+    if request.q_current.shape != (robot.n_joints,):
+        raise PlanningError(f"q_current: expected {robot.n_joints} joints, got {request.q_current.shape}")
+    T_wb = np.eye(4) if request.T_world_base is None else request.T_world_base
+    obs = observation_from_cloud(request.points_world, basis, request.table_z)
+    world = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
+    world = world.with_object_cloud(obs.points_world)
+    d = strategy.decide(obs, world, request.q_current, T_wb)
+    if d.trajectory is None or d.theta_grasp is None:
+        raise PlanningError(f"no grasp to execute: {d.reason}")
+    n = max(1, int(round(close_time / closing_dt)))
+    s = smoothstep_cubic(np.arange(1, n + 1) / n)[:, None]
+    theta_p = d.trajectory[-1, robot.n_arm :]
+    cfg = ExecutionConfig()
+    return GraspCommand(
+        decision=d,
+        approach=d.trajectory,
+        dt=d.dt,
+        closing=theta_p + s * (d.theta_grasp - theta_p),
+        closing_dt=closing_dt,
+        stiffness_gain=cfg.stiffness_gain,
+        lift_height=cfg.lift_height,
+    )
