@@ -31,9 +31,7 @@ class FpteStrategy(Strategy):
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
         c, t = self.config, dict[str, float]()
-        t0 = time.perf_counter()
-        grasps = self.proposer.propose(obs, c.k, seed)
-        t["propose_s"] = time.perf_counter() - t0
+        grasps = self._propose(obs, seed, t)
         t0 = time.perf_counter()
         plan = self.planner_for(T_world_base).plan(q_start, self.targets(obs, grasps), world)
         t["plan_s"] = time.perf_counter() - t0

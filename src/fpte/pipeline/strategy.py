@@ -17,6 +17,7 @@ import numpy as np
 
 from fpte._registry import Registry
 from fpte.errors import ConfigError
+from fpte.grasp import Grasps
 from fpte.models.evaluator import GraspEvaluator
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import Observation
@@ -92,6 +93,13 @@ class Strategy(ABC):
     def _decide(
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision: ...
+
+    def _propose(self, obs: Observation, seed: int, timings: dict[str, float]) -> Grasps:
+        """Step 1 for both strategies: K proposals, timed into ``timings["propose_s"]``."""
+        t0 = time.perf_counter()
+        grasps = self.proposer.propose(obs, self.config.k, seed)
+        timings["propose_s"] = time.perf_counter() - t0
+        return grasps
 
     def _abstains(self, score: float) -> bool:
         a = self.config.abstain_below

@@ -22,9 +22,7 @@ class TraditionalStrategy(Strategy):
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
         c, t = self.config, dict[str, float]()
-        t0 = time.perf_counter()
-        grasps = self.proposer.propose(obs, c.k, seed)
-        t["propose_s"] = time.perf_counter() - t0
+        grasps = self._propose(obs, seed, t)
         t0 = time.perf_counter()
         scores = self.evaluator.score(obs.bps, grasps)
         t["evaluate_s"] = time.perf_counter() - t0
