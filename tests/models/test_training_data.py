@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -95,10 +96,16 @@ def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: P
         "--no-progress",
         "--json",
         str(rep),
+        "--set",
+        "dropout=0.25",
     ]
+    if name == "mdn":
+        argv += ["--set", "components=3"]
     assert main(argv) == 0
     m = load_model(out)
-    assert m.name == name and m.config.n_bps == META.bps.n_points
+    assert m.name == name and m.config.n_bps == META.bps.n_points and m.config.dropout == 0.25
+    if name == "mdn":
+        assert dataclasses.asdict(m.config)["components"] == 3
     report = json.loads(rep.read_text())
     assert len(report["history"]) == 2 and report["best_epoch"] in (0, 1)
     assert model_info(out)["info"]["train_scenes"] == report["train_scenes"]
@@ -112,3 +119,7 @@ def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: P
         q = json.loads(qj.read_text())
         assert q["scenes"] > 0 and 0.0 <= q["precision"] <= 1.0 and 0.0 <= q["coverage"] <= 1.0
     assert main(["train", "gan", "--data", str(dataset), "--out", str(tmp_path / "x.safetensors")]) == 2
+    for bad in ("nope=1", "dropout", "blocks=two"):
+        x = tmp_path / "bad.safetensors"
+        assert main(["train", name, "--data", str(dataset), "--out", str(x), "--set", bad]) == 2
+        assert not x.exists()

@@ -33,6 +33,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--width", type=int, default=None, help="hidden width (model default if unset)")
     t.add_argument("--blocks", type=int, default=None, help="residual blocks (model default if unset)")
     t.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a field of the model's config, e.g. --set dropout=0.1 --set components=8 (fpte models list)",
+    )
+    t.add_argument(
         "--augment",
         type=int,
         default=0,
@@ -67,6 +74,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     i.set_defaults(func=run_info)
 
 
+def config_overrides(config_cls: type, items: list[str]) -> dict[str, Any]:
+    """``["dropout=0.1", ...]`` -> typed overrides of a config dataclass's fields."""
+    from fpte.errors import ConfigError
+
+    fields = {f.name: f for f in dataclasses.fields(config_cls)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or key not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY one of {known}")
+        kind: type = type(fields[key].default)
+        try:
+            if kind is bool:
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                out[key] = text.lower() in ("true", "1")
+            else:
+                out[key] = kind(text)
+        except ValueError:
+            raise ConfigError(f"--set {item!r}: {key} takes a {kind.__name__}") from None
+    return out
+
+
 def run_train(args: argparse.Namespace) -> int:
     import torch
 
@@ -76,12 +108,14 @@ def run_train(args: argparse.Namespace) -> int:
         TrainConfig,
         TrainingData,
         make_model,
+        model_class,
         save_model,
         train_model,
     )
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    user_config = config_overrides(model_class(args.model).config_cls, args.set)  # before any loading
     aug = AugmentConfig(variants=args.augment, seed=args.seed)
     train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug)
     val = TrainingData.from_dataset(args.val, grasp=args.grasp) if args.val else None
@@ -91,6 +125,7 @@ def run_train(args: argparse.Namespace) -> int:
         "n_hand": (int(train.grasps.shape[-1]) - 9) // 2,
     }
     overrides |= {k: v for k, v in (("width", args.width), ("blocks", args.blocks)) if v is not None}
+    overrides |= user_config
     model = make_model(args.model, None, **overrides)
     cfg = TrainConfig(
         epochs=args.epochs,

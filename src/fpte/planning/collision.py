@@ -49,6 +49,7 @@ def _no_autograd(numpy_caller: bool) -> torch.autograd.grad_mode.no_grad | torch
     overhead); a tensor caller may feed the result to autograd later, so it gets ``no_grad``."""
     return torch.inference_mode() if numpy_caller else torch.no_grad()
 
+
 _CHUNK_ROWS = 4096  # robot spheres per block of the nearest-object search
 _CHUNK_CONFIGS = 64  # configurations per block of the self-collision table
 _MM = "use_mm_for_euclid_dist"  # |a|^2 + |b|^2 - 2ab: fast, ~1e-5 m off near contact in float32
