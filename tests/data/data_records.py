@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from fpte.bps import BpsConfig
-from fpte.data import AttemptRecord, DatasetMeta, SceneRecord
+from fpte.data import AttemptRecord, DatasetMeta, SceneRecord, ShardWriter
 from fpte.grasp.frames import make_transform, quat_wxyz_to_matrix
 
 META = DatasetMeta(
@@ -70,3 +72,11 @@ def make_scene(
         for i in range(n_attempts)
     ]
     return scene, attempts
+
+
+def write_dataset(root: Path, n_scenes: int, n_attempts: int, *, p_label: float = 0.4) -> Path:
+    """A one-shard synthetic dataset of scenes 0..n_scenes-1 under ``root``."""
+    with ShardWriter(root, 0, META) as w:
+        for s in range(n_scenes):
+            w.append_scene(*make_scene(s, n_attempts, p_label=p_label))
+    return root

@@ -13,10 +13,10 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
-from data_records import META, make_scene  # noqa: E402
+from data_records import META, write_dataset  # noqa: E402
 
 from fpte.cli.main import main  # noqa: E402
-from fpte.data import GraspDataset, ShardWriter  # noqa: E402
+from fpte.data import GraspDataset  # noqa: E402
 from fpte.errors import ConfigError  # noqa: E402
 from fpte.experiments import evaluator_sensitivity  # noqa: E402
 from fpte.models import GraspEvaluator, average_precision, make_model, save_model  # noqa: E402
@@ -24,11 +24,7 @@ from fpte.models import GraspEvaluator, average_precision, make_model, save_mode
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("sens")
-    with ShardWriter(root, 0, META) as w:
-        for s in range(10):
-            w.append_scene(*make_scene(s, 20, p_label=0.5))
-    return root
+    return write_dataset(tmp_path_factory.mktemp("sens"), 10, 20, p_label=0.5)
 
 
 def test_bins_and_scores(dataset: Path) -> None:

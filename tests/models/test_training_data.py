@@ -12,22 +12,18 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "data"))
-from data_records import META, make_scene  # noqa: E402
+from data_records import META, write_dataset  # noqa: E402
 
 from fpte.bps import BasisPointSet  # noqa: E402
 from fpte.cli.main import main  # noqa: E402
-from fpte.data import GraspDataset, ShardWriter  # noqa: E402
+from fpte.data import GraspDataset  # noqa: E402
 from fpte.errors import DataError  # noqa: E402
 from fpte.models import AugmentConfig, TrainingData, load_model, model_info  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("train_ds")
-    with ShardWriter(root, 0, META) as w:
-        for s in range(8):
-            w.append_scene(*make_scene(s, 12, p_label=0.5))
-    return root
+    return write_dataset(tmp_path_factory.mktemp("train_ds"), 8, 12, p_label=0.5)
 
 
 def test_tensors_match_the_dataset(dataset: Path) -> None:
