@@ -10,12 +10,60 @@ import pytest
 from fpte.cli.main import main
 
 
-def test_demo_grasps_the_box(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def small_models(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, str]:
+    """A freshly initialised cvae and evaluator saved as model files (the demo's mechanics do
+    not depend on the weights)."""
+    from fpte.models import make_model, save_model
+
+    d = tmp_path_factory.mktemp("models")
+    small = {"width": 32, "blocks": 1, "bps_blocks": 1}
+    gen = save_model(make_model("cvae", None, **small), d / "cvae.safetensors")
+    ev = save_model(make_model("evaluator", None, **small), d / "ev.safetensors")
+    return str(gen), str(ev)
+
+
+def test_demo_runs_both_pipelines_on_the_same_proposals(
+    tmp_path: Path, small_models: tuple[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    gen, ev = small_models
     out = tmp_path / "demo.json"
-    assert main(["demo", "--no-render", "--json", str(out)]) == 0
+    args = ["demo", "--generator", gen, "--evaluator", ev, "--k", "8", "--planner", "teleport"]
+    assert main([*args, "--out", str(tmp_path / "pics"), "--json", str(out)]) == 0
     res = json.loads(out.read_text())
-    assert res["success"] is True and not res["diverged"]
-    assert res["object_rise_m"] >= 0.10
+    assert res["same_proposals"] is True
+    for name in ("fpte", "traditional"):
+        o = res[name]
+        assert o["k"] == 8 and 0 <= o["reached"] <= o["collision_free"] <= 8
+        if o["executed"]:
+            assert 0.0 <= o["score"] <= 1.0 and o["chosen"] is not None
+            assert isinstance(o["success"], bool)
+        else:
+            assert o["success"] is False and o["reason"]
+    assert res["fpte"]["plan_calls"] == 1
+    assert res["traditional"]["plan_calls"] <= 3
+    text = capsys.readouterr().out
+    assert "fpte" in text and "traditional" in text and "collision-free" in text
+    pics = res["pictures"]
+    assert (tmp_path / "pics" / "fpte_decision.png").stat().st_size > 1000
+    if res["fpte"]["executed"]:
+        gif = Path(pics["fpte_trajectory"])
+        from PIL import Image
+
+        with Image.open(gif) as im:
+            assert im.n_frames > 10
+
+
+def test_demo_without_shipped_weights_or_with_bad_names_says_so(
+    capsys: pytest.CaptureFixture[str], small_models: tuple[str, str]
+) -> None:
+    gen, ev = small_models
+    assert main(["demo", "--generator", "no_such_model", "--evaluator", ev, "--no-render"]) == 2
+    assert "no shipped weights for 'no_such_model'" in capsys.readouterr().err
+    assert main(["demo", "--generator", ev, "--evaluator", ev, "--no-render"]) == 2
+    assert "a generator was asked for" in capsys.readouterr().err
+    assert main(["demo", "--generator", gen, "--evaluator", ev, "--strategies", "nope", "--no-render"]) == 2
+    assert "unknown strategies" in capsys.readouterr().err
 
 
 def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -31,8 +79,12 @@ def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[s
         assert (tmp_path / name).stat().st_size > 1000
 
 
-def test_bad_input_exits_2_with_a_message(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--object", "no_such_object", "--no-render"]) == 2
+def test_bad_input_exits_2_with_a_message(
+    capsys: pytest.CaptureFixture[str], small_models: tuple[str, str]
+) -> None:
+    gen, ev = small_models
+    argv = ["demo", "--object", "no_such_object", "--generator", gen, "--evaluator", ev, "--no-render"]
+    assert main(argv) == 2
     assert "no built-in object" in capsys.readouterr().err
 
 

@@ -1,79 +1,164 @@
-"""`fpte demo`: build the default scene, look at the object, grasp it in physics."""
+"""`fpte demo`: FPTE and the traditional pipeline on one scene, with the shipped models.
+
+The default scene, one camera observation, K proposals from the shipped generator; FPTE plans
+to all K and executes the best-scored terminal grasp, the traditional pipeline plans to the
+best-ranked targets in turn; both are executed in physics. Prints what each did, draws pictures.
+"""
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
-
-import numpy as np
+from typing import Any
 
 from fpte.cli._common import write_json
 
+STRATEGIES = ("fpte", "traditional")
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="scene -> camera -> scripted top-down grasp in physics")
+    p = sub.add_parser("demo", help="FPTE vs the traditional pipeline on one scene, in physics")
     p.add_argument("--object", default="box_01", help="built-in object name (see `fpte scene --list`)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="fpte-demo", help="folder for the pictures")
-    p.add_argument("--no-render", action="store_true", help="skip the PNGs")
-    p.add_argument("--json", default=None, help="also write the outcome as JSON")
+    p.add_argument("--mesh", default=None, help="an OBJ/STL/PLY mesh file (metres) instead of --object")
+    p.add_argument("--seed", type=int, default=0, help="scene placement, camera noise and sampling seed")
+    p.add_argument("--k", type=int, default=64, help="grasp targets proposed")
+    p.add_argument("--generator", default="cvae", help="shipped generator name or .safetensors file")
+    p.add_argument("--evaluator", default="evaluator", help="shipped evaluator name or .safetensors file")
+    p.add_argument("--planner", default="fabrics")
+    p.add_argument(
+        "--strategies", default=",".join(STRATEGIES), help="comma-separated strategies (fpte strategies)"
+    )
+    p.add_argument("--out", default="fpte-demo", help="folder for the pictures and the animation")
+    p.add_argument("--no-render", action="store_true", help="skip the pictures")
+    p.add_argument("--json", default=None, help="also write both outcomes as JSON (keys: the strategies)")
     p.set_defaults(func=run)
 
 
+def _outcome(res: Any, k: int) -> dict[str, Any]:
+    d = res.decision
+    i = d.index
+    return {
+        "k": k,
+        "collision_free": int(d.collision_free.sum()),
+        "reached": int((d.reached & d.collision_free).sum()),
+        "planned": int(d.planned.sum()),
+        "plan_calls": int(d.plan_calls),
+        "executed": bool(res.executed),
+        "chosen": None if i is None else int(i),
+        "chosen_reached_target": None if i is None else bool(d.reached[i]),
+        "score": float(d.score),
+        "success": bool(res.success),
+        "diverged": bool(res.diverged),
+        "object_rise_m": float(res.object_rise),
+        "reason": d.reason,
+        "timings_s": {k2: round(float(v), 4) for k2, v in d.timings.items()},
+    }
+
+
+def _status(o: dict[str, Any]) -> str:
+    if not o["executed"]:
+        return f"NOTHING EXECUTED ({o['reason']})"
+    if o["diverged"]:
+        return "DIVERGED"
+    return ("SUCCESS" if o["success"] else "FAILURE") + f", object rose {100 * o['object_rise_m']:.1f} cm"
+
+
 def run(args: argparse.Namespace) -> int:
-    from fpte.grasp.scripted import scripted_top_down
-    from fpte.robot import BatchKinematics
-    from fpte.scene.camera import DepthCamera
-    from fpte.scene.pointcloud import object_frame_from_cloud
+    import time
+
+    from fpte.bps import BasisPointSet, BpsConfig
+    from fpte.errors import ConfigError
+    from fpte.models import GraspEvaluator, GraspGenerator, model_info
+    from fpte.models.pretrained import load_model_spec, pretrained_path
+    from fpte.pipeline import GeneratorProposer, StrategyConfig, available_strategies, make_strategy
+    from fpte.pipeline.side_by_side import run_side_by_side
+    from fpte.robot import RobotModel
     from fpte.scene.scene import build_scene
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
-    from fpte.sim.execution import GraspExecutor
 
     t0 = time.perf_counter()
-    scene = build_scene(SceneConfig(objects=(ObjectPlacement(args.object),), seed=args.seed))
-    d = scene.new_data()
-    obs = DepthCamera(scene).observe(d, rng=np.random.default_rng(args.seed))
-    T_wo = object_frame_from_cloud(obs.points_world)
-    pts = obs.points_world
-    lo, hi = pts.min(0), pts.max(0)
-    center = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (scene.table_top_z + hi[2]) / 2])
-    print(
-        f"scene: object {args.object} ({scene.objects[0].mass():.3f} kg), table top at "
-        f"z = {scene.table_top_z:.2f} m; camera sees {obs.n_visible} object pixels"
-    )
-    print(f"object frame from the cloud: origin {np.round(T_wo[:3, 3], 3)}")
-    out = Path(args.out)
-    if not args.no_render:
-        from fpte.scene.render import camera_view, depth_to_png, render_rgb, save_png
+    names = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    unknown = [s for s in names if s not in available_strategies()]
+    if not names or unknown:
+        raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(available_strategies())}")
+    gen = load_model_spec(args.generator, kind="generator")
+    ev = load_model_spec(args.evaluator, kind="evaluator")
+    assert isinstance(gen, GraspGenerator) and isinstance(ev, GraspEvaluator)
+    robot = RobotModel.lbr4_allegro()
+    user: dict[str, Any] = {}
+    if args.mesh:
+        from fpte.scene.objects.mesh_import import load_mesh_object
 
-        out.mkdir(parents=True, exist_ok=True)
-        save_png(render_rgb(scene, d, points=obs.points_world), out / "scene.png")
-        save_png(camera_view(scene, d), out / "camera_rgb.png")
-        depth_to_png(obs.depth, out / "camera_depth.png")
-        print(f"pictures: {out}/scene.png, camera_rgb.png, camera_depth.png")
-    kin = BatchKinematics(scene.robot, scene.T_world_base)
-    # fingers along the object's shorter horizontal side: pinch across its narrow width
-    ext = hi[:2] - lo[:2]
-    yaw = 0.0 if ext[0] <= ext[1] else np.pi / 2
-    grasp = scripted_top_down(kin, scene.robot.q_home, center, yaw=yaw)
-    res = GraspExecutor(scene).execute(grasp.trajectory[None], grasp.traj_dt, grasp.theta_grasp[None])
-    outcome = "SUCCESS" if res.success[0] else ("DIVERGED" if res.diverged[0] else "FAILURE")
+        obj = load_mesh_object(args.mesh)
+        user[obj.name] = obj
+        placement = ObjectPlacement(obj.name)
+    else:
+        placement = ObjectPlacement(args.object)
+    scene = build_scene(SceneConfig(objects=(placement,), seed=args.seed), robot=robot, user_objects=user)
+    cfg = StrategyConfig(k=args.k, planner=args.planner, seed=args.seed)
+    proposer = GeneratorProposer(gen, robot)
+    strategies = [make_strategy(s, proposer, ev, robot, config=cfg) for s in names]
+    basis = BasisPointSet.from_config(BpsConfig())
+
+    def card(spec: str) -> str:
+        try:
+            path = Path(spec) if Path(spec).suffix == ".safetensors" else pretrained_path(spec)
+            status = model_info(path)["info"].get("status", "")
+            return f"{path.name}" + (f" [{status}]" if status else "")
+        except Exception:  # noqa: BLE001 (a label only)
+            return spec
+
+    obj_name = scene.objects[0].name
     print(
-        f"grasp: {outcome} — object rose {res.object_rise[0] * 100:.1f} cm, in hand: "
-        f"{bool(res.object_in_hand[0])}, unintended contact: {bool(res.unintended_contact[0])}, "
-        f"hand-table contact: {bool(res.hand_table_contact[0])}"
+        f"scene: {obj_name} ({scene.objects[0].mass():.3f} kg), seed {args.seed}; generator "
+        f"{card(args.generator)}, evaluator {card(args.evaluator)}, planner {args.planner}, K = {args.k}"
     )
+    sbs = run_side_by_side(scene, strategies, basis, seed=args.seed)
+    print(
+        f"observation: {len(sbs.observation.points_world)} cloud points; "
+        f"{'same' if sbs.same_proposals else 'DIFFERENT'} proposals for every strategy"
+    )
+    outcomes = {name: _outcome(res, args.k) for name, res in sbs.results.items()}
+    for name, o in outcomes.items():
+        t = o["timings_s"]
+        print(
+            f"{name:12s} K {o['k']}, collision-free {o['collision_free']}, reached {o['reached']}, "
+            f"plan calls {o['plan_calls']}, chosen score {o['score']:.3f} -> {_status(o)} "
+            f"(decided in {t.get('total_s', float('nan')):.2f} s)"
+        )
+    pictures: dict[str, str] = {}
+    if not args.no_render:
+        from fpte.pipeline.pictures import render_decision, render_grasp, trajectory_animation
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, res in sbs.results.items():
+            key = name.replace("-", "_")
+            pictures[f"{key}_decision"] = str(
+                render_decision(scene, sbs.observation, res.decision, out / f"{key}_decision.png")
+            )
+            g = render_grasp(scene, sbs.observation, res.decision, out / f"{key}_grasp.png")
+            if g is not None:
+                pictures[f"{key}_grasp"] = str(g)
+        first = sbs.results.get("fpte")
+        if first is not None:
+            a = trajectory_animation(scene, sbs.observation, first.decision, out / "fpte_trajectory.gif")
+            if a is not None:
+                pictures["fpte_trajectory"] = str(a)
+        print(f"pictures: {', '.join(sorted(Path(p).name for p in pictures.values()))} in {out}/")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     write_json(
         args.json,
         {
-            "object": args.object,
+            "object": obj_name,
             "seed": args.seed,
-            "success": bool(res.success[0]),
-            "diverged": bool(res.diverged[0]),
-            "object_rise_m": float(res.object_rise[0]),
-            "unintended_contact": bool(res.unintended_contact[0]),
+            "k": args.k,
+            "planner": args.planner,
+            "generator": args.generator,
+            "evaluator": args.evaluator,
+            "same_proposals": sbs.same_proposals,
+            **outcomes,
+            "pictures": pictures,
         },
     )
     return 0

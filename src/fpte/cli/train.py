@@ -7,6 +7,7 @@ import argparse
 import dataclasses
 import json
 import math
+import shlex
 from typing import Any
 
 from fpte._jsonsafe import finite_json
@@ -18,6 +19,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     t.add_argument("model", help="registered model: cvae, diffusion, mdn or evaluator (fpte models list)")
     t.add_argument("--data", required=True, help="training dataset directory")
     t.add_argument("--val", default=None, help="validation dataset directory (best epoch kept)")
+    t.add_argument(
+        "--val-objects",
+        type=float,
+        default=None,
+        metavar="FRACTION",
+        help="instead of --val: hold out this fraction of --data's objects (seeded) for validation",
+    )
     t.add_argument("--out", required=True, help="model file to write (.safetensors)")
     t.add_argument(
         "--grasp",
@@ -46,6 +54,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="V",
         help="perturbed-cloud BPS variants per scene (jitter + point dropout)",
     )
+    t.add_argument(
+        "--no-calibrate",
+        action="store_true",
+        help="evaluator: skip temperature scaling on --val (done by default when --val is given)",
+    )
+    t.add_argument("--half", action="store_true", help="store the weight matrices as float16 (shipped files)")
+    t.add_argument("--status", default="", help="a line for the model card (e.g. 'interim: v1 data')")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--device", default="cpu")
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -72,6 +87,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     i.add_argument("file")
     i.add_argument("--json", default=None)
     i.set_defaults(func=run_info)
+    te = msub.add_parser(
+        "test", help="metrics of a model file on a held-out split (AP, ECE, ...; precision, coverage)"
+    )
+    te.add_argument("file", help="model file, or the name of a shipped model")
+    te.add_argument("--data", required=True, help="dataset directory of the held-out split")
+    te.add_argument("--split-name", default="test", help="key of the metrics in the card")
+    te.add_argument("--grasp", choices=("result", "target"), default="result")
+    te.add_argument("--k", type=int, default=64, help="generator: samples per scene")
+    te.add_argument("--scenes", type=int, default=200, help="generator: scenes drawn")
+    te.add_argument("--reliability", default=None, metavar="PNG", help="evaluator: reliability diagram")
+    te.add_argument("--write-card", action="store_true", help="store the metrics in the file's card")
+    te.add_argument("--json", default=None)
+    te.set_defaults(func=run_test)
 
 
 def config_overrides(config_cls: type, items: list[str]) -> dict[str, Any]:
@@ -117,8 +145,31 @@ def run_train(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     user_config = config_overrides(model_class(args.model).config_cls, args.set)  # before any loading
     aug = AugmentConfig(variants=args.augment, seed=args.seed)
-    train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug)
-    val = TrainingData.from_dataset(args.val, grasp=args.grasp) if args.val else None
+    val_objects: list[str] | None = None
+    if args.val_objects is not None:
+        from fpte.data import open_dataset
+        from fpte.errors import ConfigError
+
+        if args.val:
+            raise ConfigError("give --val or --val-objects, not both")
+        reader = open_dataset(args.data)
+        train_ids, val_ids = reader.split_scene_ids(args.val_objects, seed=args.seed, by="object")
+        if not train_ids or not val_ids:
+            raise ConfigError(f"--val-objects {args.val_objects} leaves an empty train or validation part")
+        sc = reader.scenes(["scene_id", "object_id"])
+        val_objects = sorted(
+            {
+                reader.object_names[int(o)]
+                for s, o in zip(sc["scene_id"], sc["object_id"], strict=True)
+                if int(s) in val_ids
+            }
+        )
+        train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug, scene_ids=train_ids)
+        val = TrainingData.from_dataset(args.data, grasp=args.grasp, scene_ids=val_ids)
+        print(f"validation objects held out of {args.data}: {', '.join(val_objects)}")
+    else:
+        train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug)
+        val = TrainingData.from_dataset(args.val, grasp=args.grasp) if args.val else None
     # the model's input sizes come from the data
     overrides: dict[str, Any] = {
         "n_bps": int(train.bps.shape[-1]),
@@ -144,9 +195,29 @@ def run_train(args: argparse.Namespace) -> int:
         print(line, flush=True)
 
     report = train_model(model, train, val, cfg, on_epoch=show)
+    from fpte.models import GraspEvaluator
+    from fpte.models.model_card import data_fingerprint
+
+    calibration = None
+    if isinstance(model, GraspEvaluator) and val is not None and not args.no_calibrate:
+        from fpte.models.calibration import fit_temperature
+
+        calibration = fit_temperature(model, val)
+        print(
+            f"calibration on --val: temperature {calibration.temperature:.3f}, ECE "
+            f"{calibration.ece_before:.3f} -> {calibration.ece_after:.3f}, NLL "
+            f"{calibration.nll_before:.4f} -> {calibration.nll_after:.4f}"
+        )
     info = {
+        "status": args.status,
+        "command": "fpte " + shlex.join(getattr(args, "argv", [])),
+        "train_data": data_fingerprint(train),
+        "val_data": data_fingerprint(val) if val is not None else None,
+        "epochs": args.epochs,
+        "calibration": calibration.to_dict() if calibration is not None else None,
         "data": str(args.data),
         "val": args.val,
+        "val_objects": val_objects,
         "grasp": args.grasp,
         "augment": dataclasses.asdict(aug),
         "best_epoch": report.best_epoch,
@@ -156,7 +227,7 @@ def run_train(args: argparse.Namespace) -> int:
         "train_scenes": report.train_scenes,
         "seconds": report.seconds,
     }
-    out = save_model(model, args.out, info=finite_json(info))
+    out = save_model(model, args.out, info=finite_json(info), half=args.half)
     last = report.history[-1]
     extra = "".join(f", val {k} {v:.3f}" for k, v in report.best_val.items() if k in ("ap", "auc"))
     vl = (
@@ -175,11 +246,63 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    from fpte.models import available_models, model_class
+    from fpte.models import available_models, available_pretrained, model_class, model_info, pretrained_path
 
+    print("registered models (name, kind, default config):")
     for name in available_models():
         cls = model_class(name)
-        print(f"{name:10s} {cls.kind:9s} {json.dumps(cls.config_cls().to_dict())}")
+        print(f"  {name:10s} {cls.kind:9s} {json.dumps(cls.config_cls().to_dict())}")
+    shipped = available_pretrained()
+    print(f"shipped weights ({pretrained_path.__module__.replace('.', '/')}: src/fpte/assets/models/):")
+    for name in shipped:
+        path = pretrained_path(name)
+        card = model_info(path)["info"]
+        test = card.get("test") or {}
+        keys = ("ap", "ece") if "ap" in test else ("precision", "coverage")
+        metrics = ", ".join(f"{k} {test[k]:.3f}" for k in keys if isinstance(test.get(k), float))
+        status = card.get("status", "")
+        print(
+            f"  {name:10s} {path.stat().st_size / 1e6:5.1f} MB  {status}  "
+            f"trained on {card.get('train_data', {}).get('attempts', '?')} attempts; test: {metrics or 'n/a'}"
+        )
+    if not shipped:
+        print("  none")
+    return 0
+
+
+def run_test(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fpte.models import TrainingData, pretrained_path
+    from fpte.models.model_card import heldout_metrics, update_card
+
+    path = Path(args.file) if Path(args.file).suffix == ".safetensors" else pretrained_path(args.file)
+    data = TrainingData.from_dataset(args.data, grasp=args.grasp)
+    m = heldout_metrics(path, data, k=args.k, scenes=args.scenes)
+    m["data"] = str(args.data)
+    shown = ("ap", "auc", "accuracy", "brier", "ece", "precision", "coverage", "loss")
+    print(
+        f"{path.name} on {args.data}: "
+        + ", ".join(f"{k} {m[k]:.4f}" for k in shown if isinstance(m.get(k), float))
+    )
+    if args.reliability and "reliability" in m:
+        import numpy as np
+
+        from fpte.models.calibration import ReliabilityBins, plot_reliability
+
+        r = m["reliability"]
+        bins = ReliabilityBins(
+            np.asarray(r["edges"]),
+            np.asarray(r["counts"]),
+            np.asarray(r["mean_probability"], dtype=float),
+            np.asarray(r["success_rate"], dtype=float),
+        )
+        plot_reliability({args.split_name: bins}, args.reliability, title=f"{path.stem} on {args.split_name}")
+        print(f"reliability diagram -> {args.reliability}")
+    if args.write_card:
+        update_card(path, {args.split_name: m})
+        print(f"card of {path} updated ({args.split_name})")
+    write_json(args.json, m)
     return 0
 
 

@@ -1,6 +1,10 @@
 """The evaluator: p(success | BPS, G), trained with cross-entropy on successes, failures and
 hard negatives (`hard_negatives.py`). FPTE applies it to the grasp at each trajectory's
-terminal configuration."""
+terminal configuration.
+
+Its probabilities are calibrated after training by temperature scaling (`calibration.py`): the
+logit is divided by ``temperature``, a buffer fitted on held-out data and stored with the
+weights (1 until fitted)."""
 
 from __future__ import annotations
 
@@ -42,9 +46,22 @@ class GraspEvaluator(GraspModel):
         super().__init__(config)
         c = self.config
         self.head = ResMLP(c.width + c.grasp_dim, 1, c.width, c.blocks, c.dropout)
+        self.register_buffer("temperature", torch.ones(1))
+
+    temperature: torch.Tensor
+
+    def set_temperature(self, value: float) -> None:
+        if not (np.isfinite(value) and value > 0):
+            raise ConfigError(f"evaluator temperature must be a positive number, got {value}")
+        self.temperature.fill_(float(value))
 
     def logits(self, bps: torch.Tensor, grasps: torch.Tensor) -> torch.Tensor:
-        """bps [B, P] and grasps [B, D] -> [B] logits of success."""
+        """bps [B, P] and grasps [B, D] -> [B] logits of success (calibrated: divided by the
+        fitted temperature)."""
+        return self.raw_logits(bps, grasps) / self.temperature
+
+    def raw_logits(self, bps: torch.Tensor, grasps: torch.Tensor) -> torch.Tensor:
+        """The network's logits before temperature scaling."""
         bps = self.check_bps(bps)
         g = self.grasp_norm(self.check_grasps(grasps, len(bps)))
         return self.head(torch.cat([self.encode_bps(bps), g], -1))[:, 0]

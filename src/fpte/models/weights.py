@@ -1,7 +1,10 @@
 """Model files: safetensors with the model's name, kind and config in the header.
 
-A file holds every parameter and buffer (input statistics included) as float32 tensors plus
-string metadata: ``fpte_format`` (this module's format version), ``fpte_model`` (registry
+A file holds every parameter and buffer (input statistics included) plus string metadata.
+Tensors are float32, or, in a file written with ``half=True`` (the shipped weights), the weight
+matrices (tensors of two or more dimensions) are float16 and everything else float32; loading
+casts them back to float32 (header ``fpte_storage``: ``float32`` or ``float16-matrices``). The
+metadata: ``fpte_format`` (this module's format version), ``fpte_model`` (registry
 name), ``fpte_kind``, ``fpte_config`` (JSON of the config dataclass), ``fpte_version`` and
 free-form ``fpte_info`` (JSON: what it was trained on, its validation numbers).
 """
@@ -24,8 +27,14 @@ from fpte.models.base import GraspModel, ModelKind, model_class
 FORMAT_VERSION = 1
 
 
-def save_model(model: GraspModel, path: str | os.PathLike[str], info: dict[str, Any] | None = None) -> Path:
-    """Write ``model`` to ``path`` atomically (a temporary file, then a rename)."""
+def save_model(
+    model: GraspModel,
+    path: str | os.PathLike[str],
+    info: dict[str, Any] | None = None,
+    half: bool = False,
+) -> Path:
+    """Write ``model`` to ``path`` atomically (a temporary file, then a rename). ``half`` stores
+    the weight matrices as float16 (half the size; outputs change by about 1e-3)."""
     from fpte import __version__
 
     out = Path(path)
@@ -40,8 +49,14 @@ def save_model(model: GraspModel, path: str | os.PathLike[str], info: dict[str, 
         "fpte_config": json.dumps(model.config.to_dict(), sort_keys=True),
         "fpte_version": __version__,
         "fpte_info": json.dumps(info or {}, sort_keys=True),
+        "fpte_storage": "float16-matrices" if half else "float32",
     }
-    tensors = {k: v.detach().to("cpu", torch.float32).contiguous() for k, v in model.state_dict().items()}
+
+    def stored(v: torch.Tensor) -> torch.Tensor:
+        dtype = torch.float16 if half and v.ndim >= 2 and v.is_floating_point() else torch.float32
+        return v.detach().to("cpu", dtype).contiguous()
+
+    tensors = {k: stored(v) for k, v in model.state_dict().items()}
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=out.name, suffix=".tmp", dir=out.parent)
     os.close(fd)
@@ -103,7 +118,7 @@ def load_model(
         raise ModelError(f"{p}: cannot rebuild its model ({exc})") from exc
     try:
         with safe_open(str(p), framework="pt", device="cpu") as f:
-            state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (safe_open has no __iter__)
+            state = {k: f.get_tensor(k).to(torch.float32) for k in f.keys()}  # noqa: SIM118
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise ModelError(f"{p}: corrupt tensor data ({exc})") from exc
     expected = model.state_dict()

@@ -34,10 +34,7 @@ def run_episode(
     execution_overrides: dict[str, object] | None = None,
 ) -> EpisodeResult:
     """``scene``: a built `fpte.scene.Scene` with one object; the robot starts at ``q_home``."""
-    from dataclasses import replace
-
     from fpte.planning.world_model import WorldModel
-    from fpte.sim.execution import ExecutionConfig, GraspExecutor
 
     t0 = time.perf_counter()
     sc = scene
@@ -46,11 +43,29 @@ def run_episode(
     world = WorldModel.from_scene(sc, include_objects=False).with_object_cloud(obs.points_world)  # type: ignore[arg-type]
     robot = strategy.robot
     decision = strategy.decide(obs, world, robot.q_home, sc.T_world_base, seed=seed)  # type: ignore[attr-defined]
+    return execute_decision(sc, decision, execution_overrides, t0)
+
+
+def execute_decision(
+    scene: object,
+    decision: Decision,
+    execution_overrides: dict[str, object] | None = None,
+    t_start: float | None = None,
+) -> EpisodeResult:
+    """Execute a decision's trajectory in physics (close, stiffen, lift, hold) in ``scene`` as
+    built, and label it; a decision that executes nothing is a failed, unexecuted episode."""
+    from dataclasses import replace
+
+    from fpte.sim.execution import ExecutionConfig, GraspExecutor
+
+    t0 = time.perf_counter() if t_start is None else t_start
     if not decision.executes:
         return EpisodeResult(decision, False, False, False, float("nan"), False, time.perf_counter() - t0)
     assert decision.trajectory is not None and decision.theta_grasp is not None
     cfg = replace(ExecutionConfig(), **dict(execution_overrides or {}))  # type: ignore[arg-type]
-    res = GraspExecutor(sc, cfg).execute(decision.trajectory[None], decision.dt, decision.theta_grasp[None])  # type: ignore[arg-type]
+    res = GraspExecutor(scene, cfg).execute(  # type: ignore[arg-type]
+        decision.trajectory[None], decision.dt, decision.theta_grasp[None]
+    )
     return EpisodeResult(
         decision,
         True,

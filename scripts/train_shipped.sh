@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Trains the weights shipped in src/fpte/assets/models/ and writes their model cards.
+#   DATA: the training split (its objects are split 85/15 into train and validation objects),
+#   TEST: the test split (the `test` objects), used for the cards' metrics only.
+# Usage: DATA=/work/data/train TEST=/work/data/test STATUS="..." bash scripts/train_shipped.sh
+set -euo pipefail
+DATA=${DATA:?set DATA to the training split}
+TEST=${TEST:?set TEST to the test split}
+STATUS=${STATUS:-}
+EPOCHS=${EPOCHS:-30}
+OUT=${OUT:-src/fpte/assets/models}
+LOGS=${LOGS:-docs/bench/models}
+mkdir -p "$OUT" "$LOGS"
+common=(--data "$DATA" --val-objects 0.15 --augment 2 --half --no-progress --seed 0 --status "$STATUS")
+for m in ${MODELS:-evaluator cvae mdn diffusion}; do
+  fpte train "$m" "${common[@]}" --epochs "$EPOCHS" --out "$OUT/$m.safetensors" \
+    --json "$LOGS/train_$m.json" 2>&1 | tee "$LOGS/train_$m.log"
+done
+fpte models test "$OUT/evaluator.safetensors" --data "$TEST" --write-card \
+  --reliability docs/img/evaluator_reliability.png --json "$LOGS/test_evaluator.json"
+for m in cvae mdn diffusion; do
+  fpte models test "$OUT/$m.safetensors" --data "$TEST" --write-card --json "$LOGS/test_$m.json"
+done
+fpte models list

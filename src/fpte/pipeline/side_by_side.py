@@ -1,0 +1,50 @@
+"""Several strategies on one observation: the same camera image, the same proposals (each
+strategy's proposer is called with the same seed), each decision executed in its own physics
+copy of the same scene. What `fpte demo` shows."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fpte.bps import BasisPointSet
+from fpte.pipeline.episode import EpisodeResult, execute_decision
+from fpte.pipeline.observation import Observation, observe_scene
+from fpte.pipeline.strategy import Strategy
+
+
+@dataclass(frozen=True)
+class SideBySide:
+    observation: Observation
+    world: object  # the planner's world (table, obstacles, observed cloud)
+    results: dict[str, EpisodeResult]  # by strategy name, in the order given
+    wall_s: float
+    same_proposals: bool  # every strategy planned from identical proposals
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def run_side_by_side(
+    scene: object,
+    strategies: list[Strategy],
+    basis: BasisPointSet,
+    n_points: int = 1024,
+    seed: int = 0,
+    execution_overrides: dict[str, object] | None = None,
+) -> SideBySide:
+    """Observe ``scene`` once, let every strategy decide on that observation, execute each."""
+    from fpte.planning.world_model import WorldModel
+
+    t0 = time.perf_counter()
+    d = scene.new_data()  # type: ignore[attr-defined]
+    obs = observe_scene(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))  # type: ignore[arg-type]
+    world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)  # type: ignore[arg-type]
+    results: dict[str, EpisodeResult] = {}
+    for st in strategies:
+        t_st = time.perf_counter()
+        decision = st.decide(obs, world, st.robot.q_home, scene.T_world_base, seed=seed)  # type: ignore[attr-defined]
+        results[st.name] = execute_decision(scene, decision, execution_overrides, t_st)
+    vecs = [r.decision.proposals.to_vector() for r in results.values()]
+    same = all(v.shape == vecs[0].shape and np.array_equal(v, vecs[0]) for v in vecs)
+    return SideBySide(obs, world, results, time.perf_counter() - t0, same)
