@@ -146,6 +146,7 @@ def run_train(args: argparse.Namespace) -> int:
     user_config = config_overrides(model_class(args.model).config_cls, args.set)  # before any loading
     aug = AugmentConfig(variants=args.augment, seed=args.seed)
     val_objects: list[str] | None = None
+    val: TrainingData | None
     if args.val_objects is not None:
         from fpte.data import open_dataset
         from fpte.errors import ConfigError
