@@ -29,7 +29,7 @@ def test_register_get_and_errors() -> None:
 def test_every_registry_is_populated() -> None:
     assert {"teleport", "fabrics", "trajopt", "rrt", "ompl-one-by-one"} <= set(available_planners())
     assert available_models() == ["cvae", "diffusion", "evaluator", "mdn"]
-    assert available_strategies() == ["fpte", "traditional"]
+    assert available_strategies() == ["fpte", "plan-all-reached", "traditional"]
 
 
 def test_finite_json() -> None:

@@ -49,7 +49,7 @@ def _strategy(setup: dict, name: str, **cfg: object):  # type: ignore[no-untyped
 
 
 def test_registry() -> None:
-    assert available_strategies() == ["fpte", "traditional"]
+    assert available_strategies() == ["fpte", "plan-all-reached", "traditional"]
     with pytest.raises(ConfigError, match="unknown strategy"):
         make_strategy("greedy", None, None, None)  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
@@ -90,7 +90,51 @@ def test_traditional_plans_best_ranked_targets_in_order(setup: dict) -> None:
         assert d.plan_calls == 4 and not ok.any()
 
 
-@pytest.mark.parametrize("name", ["fpte", "traditional"])
+def test_plan_all_reached_executes_the_best_reached_target(setup: dict) -> None:
+    obs, robot, T_wb = setup["obs"], setup["robot"], setup["scene"].T_world_base
+    # on this scene teleport's reached targets all touch the object's cloud spheres; without
+    # them in the planner's world some are reached collision-free, which the selection needs
+    world = WorldModel.from_scene(setup["scene"], include_objects=False)
+    st = _strategy(setup, "plan-all-reached")
+    d = st.decide(obs, world, robot.q_home, T_wb)
+    # one plan call to all K; the scores are the evaluator's on the targets themselves
+    assert d.plan_calls == 1 and d.planned.all() and len(d.proposals) == K
+    np.testing.assert_array_equal(d.scores, setup["ev"].score(obs.bps, d.proposals))
+    # reached / collision-free are the planner's own verdicts on the same K targets
+    plan = st.planner_for(T_wb).plan(robot.q_home, st.targets(obs, d.proposals), world)
+    np.testing.assert_array_equal(d.reached, plan.reached)
+    np.testing.assert_array_equal(d.collision_free, plan.collision_free)
+    ok = d.reached & d.collision_free
+    assert ok.any() and not ok.all(), "the test needs reached and unreached targets"
+    assert d.index is not None and ok[d.index]
+    assert d.score == d.scores[d.index] == np.max(d.scores[ok])
+    np.testing.assert_array_equal(d.theta_grasp, d.proposals.thetas_grasp[d.index])
+    # the executed trajectory ends at its target (0.5 cm), hand at the target's theta_p
+    kin = BatchKinematics(robot, T_wb)
+    T_wp = kin.forward(d.trajectory[-1:]).Ts_world_palm[0]
+    T_target = compose(obs.T_world_object, d.proposals.Ts_object_hand[d.index])
+    assert np.linalg.norm(T_wp[:3, 3] - T_target[:3, 3]) <= 0.005 + 1e-9
+    np.testing.assert_allclose(d.trajectory[-1, robot.n_arm :], d.proposals.thetas_pre[d.index], atol=1e-6)
+    # abstention reads the best executable score
+    a = _strategy(setup, "plan-all-reached", abstain_below=1.0).decide(obs, world, robot.q_home, T_wb)
+    assert a.abstained and not a.executes and a.score == d.score and "below" in a.reason
+
+
+@pytest.mark.parametrize("name", available_strategies())
+def test_every_strategy_decides_consistently(setup: dict, name: str) -> None:
+    obs, robot = setup["obs"], setup["robot"]
+    d = _strategy(setup, name).decide(obs, setup["world"], robot.q_home, setup["scene"].T_world_base)
+    assert d.strategy == name and d.plan_calls >= 1 and d.scores.shape == (K,)
+    assert d.planned.sum() >= d.plan_calls if name == "traditional" else d.planned.all()
+    if d.executes:
+        assert d.index is not None and d.trajectory is not None and d.collision_free[d.index]
+        assert d.score == d.scores[d.index] and d.reason == ""
+        np.testing.assert_allclose(d.trajectory[0], robot.q_home, atol=1e-9)
+    else:
+        assert d.reason
+
+
+@pytest.mark.parametrize("name", ["fpte", "traditional"])  # plan-all-reached: in its own test
 def test_abstention_executes_nothing(setup: dict, name: str) -> None:
     res = run_episode(setup["scene"], _strategy(setup, name, abstain_below=1.0), setup["basis"], n_points=512)
     assert res.decision.abstained and not res.executed and not res.success

@@ -1,11 +1,13 @@
 """Grasping pipelines: FPTE (plan to all K targets, evaluate the terminal grasps, execute the
-best) and the traditional generator-evaluator-planner baseline, behind one `Strategy`
+best), the traditional generator-evaluator-planner baseline and plan-all-reached (plan to all,
+execute the best-scored target that was reached), behind one `Strategy`
 interface; `run_episode` runs one in simulation."""
 
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.episode import EpisodeResult, run_episode
 from fpte.pipeline.fpte_strategy import FpteStrategy, terminal_grasps
 from fpte.pipeline.observation import Observation, observation_from_cloud, observe_scene
+from fpte.pipeline.plan_all_reached import PlanAllReachedStrategy
 from fpte.pipeline.proposers import GeneratorProposer, HeuristicProposer, Proposer
 from fpte.pipeline.robot_interface import GraspCommand, GraspRequest, plan_grasp
 from fpte.pipeline.strategy import (
@@ -26,6 +28,7 @@ __all__ = [
     "GraspRequest",
     "HeuristicProposer",
     "Observation",
+    "PlanAllReachedStrategy",
     "Proposer",
     "Strategy",
     "StrategyConfig",
