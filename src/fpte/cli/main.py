@@ -17,10 +17,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     scene.add_parser(sub)
     bench.add_parser(sub)
-    from fpte.cli import experiment, train
+    from fpte.cli import eval as eval_cmd
+    from fpte.cli import experiment, grasp, train
 
     train.add_parser(sub)
     experiment.add_parser(sub)
+    eval_cmd.add_parser(sub)
+    grasp.add_parser(sub)
     try:
         from fpte.cli import data  # noqa: F401
 

@@ -53,6 +53,61 @@ class EpisodeRow:
     reason: str
     decide_s: float
     wall_s: float
+    error: str = ""  # the fpte error that ended the episode (then a failure), "" when none
+
+    @classmethod
+    def failed(cls, scene: int, object_name: str, scene_seed: int, strategy: str, error: str) -> EpisodeRow:
+        """The row of an episode an `FpteError` ended: a failure, nothing executed."""
+        nan = float("nan")
+        return cls(
+            scene,
+            object_name,
+            scene_seed,
+            strategy,
+            False,
+            False,
+            False,
+            False,
+            nan,
+            False,
+            0,
+            error,
+            nan,
+            nan,
+            error,
+        )
+
+
+def episode_row(
+    scene: object,
+    strategy: object,
+    basis: object,
+    scene_index: int,
+    object_name: str,
+    scene_seed: int,
+    n_points: int,
+) -> EpisodeRow:
+    """Run one episode (`fpte.pipeline.run_episode`) and book it as a row."""
+    from fpte.pipeline import run_episode
+
+    res = run_episode(scene, strategy, basis, n_points=n_points, seed=scene_seed)  # type: ignore[arg-type]
+    d = res.decision
+    return EpisodeRow(
+        scene=scene_index,
+        object_name=object_name,
+        scene_seed=scene_seed,
+        strategy=d.strategy,
+        executed=res.executed,
+        success=res.success,
+        diverged=res.diverged,
+        abstained=d.abstained,
+        score=d.score,
+        reached=bool(d.index is not None and d.reached[d.index]),
+        plan_calls=d.plan_calls,
+        reason=d.reason,
+        decide_s=d.timings.get("total_s", float("nan")),
+        wall_s=res.wall_s,
+    )
 
 
 @dataclass
@@ -126,7 +181,7 @@ def run_compare(
     """Every strategy on every scene; a scene whose episode raises an fpte error is recorded in
     ``errors`` (and counts for no strategy), never silently dropped."""
     from fpte.bps import BasisPointSet, BpsConfig
-    from fpte.pipeline import StrategyConfig, make_strategy, run_episode
+    from fpte.pipeline import StrategyConfig, make_strategy
     from fpte.robot import RobotModel
     from fpte.scene.scene import build_scene
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
@@ -151,26 +206,7 @@ def run_compare(
         try:
             for st in strategies:
                 scene = build_scene(SceneConfig(objects=(ObjectPlacement(name),), seed=seed), robot=rob)  # type: ignore[arg-type]
-                res = run_episode(scene, st, basis, n_points=cfg.n_cloud_points, seed=seed)
-                d = res.decision
-                rows.append(
-                    EpisodeRow(
-                        scene=i,
-                        object_name=name,
-                        scene_seed=seed,
-                        strategy=st.name,
-                        executed=res.executed,
-                        success=res.success,
-                        diverged=res.diverged,
-                        abstained=d.abstained,
-                        score=d.score,
-                        reached=bool(d.index is not None and d.reached[d.index]),
-                        plan_calls=d.plan_calls,
-                        reason=d.reason,
-                        decide_s=d.timings.get("total_s", float("nan")),
-                        wall_s=res.wall_s,
-                    )
-                )
+                rows.append(episode_row(scene, st, basis, i, name, seed, cfg.n_cloud_points))
         except FpteError as exc:
             report.errors.append(f"scene {i} ({name}, seed {seed}): {type(exc).__name__}: {exc}")
             continue

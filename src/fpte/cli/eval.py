@@ -1,0 +1,55 @@
+"""`fpte eval`: strategies on the same scenes (built-in objects or a mesh directory), success
+with Wilson intervals and McNemar's test per pair, every episode as a JSON row."""
+
+from __future__ import annotations
+
+import argparse
+
+from fpte.cli._common import write_json
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser("eval", help="grasp success of strategies on the same scenes, JSON rows")
+    e.add_argument(
+        "--objects",
+        default="test",
+        help="object set (train, test, all), comma-separated names, or a directory of OBJ/STL/PLY meshes (m)",
+    )
+    e.add_argument("--scenes", type=int, default=20)
+    e.add_argument(
+        "--generator", default="cvae", help="shipped model name, .safetensors file, or 'heuristic'"
+    )
+    e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
+    e.add_argument("--planner", default="fabrics")
+    e.add_argument("--strategies", default="fpte,traditional", help="comma-separated strategy names")
+    e.add_argument("--k", type=int, default=64, help="grasp targets per decision")
+    e.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--workers", type=int, default=1, help="local worker processes")
+    e.add_argument(
+        "--ray", default=None, metavar="ADDRESS", help="run scenes as Ray tasks ('local' starts one)"
+    )
+    e.add_argument("--no-progress", action="store_true")
+    e.add_argument("--json", default=None, metavar="FILE")
+    e.set_defaults(func=run_eval_cmd)
+
+
+def run_eval_cmd(args: argparse.Namespace) -> int:
+    from fpte.experiments.evaluate import EvalConfig, format_eval, run_eval
+
+    cfg = EvalConfig(
+        objects=args.objects,
+        n_scenes=args.scenes,
+        generator=args.generator,
+        evaluator=args.evaluator,
+        planner=args.planner,
+        strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
+        k=args.k,
+        max_plans=args.max_plans,
+        seed=args.seed,
+    )
+    rep = run_eval(cfg, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
+    print(format_eval(rep))
+    print(f"{len(rep.rows)} episodes in {rep.seconds:.1f} s")
+    write_json(args.json, rep.to_dict())
+    return 0

@@ -1,0 +1,379 @@
+"""`fpte eval`: grasp success of several strategies on the same scenes, with Wilson intervals
+and McNemar's exact test on each pair.
+
+Scene i places object ``objects[i % n]`` (the set's order, or the mesh directory's sorted file
+names) the way the data generator places objects: an rng seeded from ``scene_seed(seed, i)``
+draws the `SceneConfig` seed, and the scene's placement config (table area, random yaw) does
+the rest. Every strategy runs on the same scene, observation seed and proposal seed; an
+`FpteError` ends that strategy's episode as a failure with the error in its row, never a
+dropped row.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fpte._jsonsafe import finite_json
+from fpte.errors import ConfigError, FpteError, SceneError
+from fpte.experiments.compare import EpisodeRow, _object_names, episode_row, wilson
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    objects: str = "test"  # object set (train, test, all), comma-separated names, or a mesh directory
+    n_scenes: int = 20
+    generator: str = "cvae"  # shipped model name, .safetensors file, or 'heuristic'
+    evaluator: str = "evaluator"  # shipped model name or .safetensors file
+    planner: str = "fabrics"
+    strategies: tuple[str, ...] = ("fpte", "traditional")
+    k: int = 64
+    max_plans: int = 3
+    seed: int = 0
+    n_cloud_points: int = 1024
+
+    def __post_init__(self) -> None:
+        if self.n_scenes < 1 or self.k < 1 or self.max_plans < 1 or self.n_cloud_points < 10:
+            raise ConfigError(
+                f"EvalConfig: scenes, k, max_plans must be >= 1 and cloud points >= 10, got "
+                f"{self.n_scenes}, {self.k}, {self.max_plans}, {self.n_cloud_points}"
+            )
+        if not self.strategies:
+            raise ConfigError("EvalConfig: name at least one strategy")
+
+
+@dataclass(frozen=True)
+class StrategySummary:
+    episodes: int
+    successes: int
+    success_rate: float
+    ci95: tuple[float, float]
+    executed: int
+    mean_score_executed: float  # NaN when nothing was executed
+
+
+@dataclass(frozen=True)
+class PairTest:
+    """McNemar's exact test of two strategies on the scenes both ran."""
+
+    a: str
+    b: str
+    a_only: int  # scenes a succeeded on and b failed
+    b_only: int
+    p_value: float
+
+
+@dataclass
+class EvalReport:
+    config: EvalConfig
+    objects: list[str]
+    rows: list[EpisodeRow] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def summary(self) -> dict[str, StrategySummary]:
+        out = {}
+        for s in self.config.strategies:
+            rs = [r for r in self.rows if r.strategy == s]
+            n, ok = len(rs), sum(r.success for r in rs)
+            ex = [r.score for r in rs if r.executed]
+            out[s] = StrategySummary(
+                episodes=n,
+                successes=ok,
+                success_rate=ok / n if n else float("nan"),
+                ci95=wilson(ok, n),
+                executed=len(ex),
+                mean_score_executed=float(np.mean(ex)) if ex else float("nan"),
+            )
+        return out
+
+    def pair_tests(self) -> list[PairTest]:
+        by = {(r.scene, r.strategy): r.success for r in self.rows}
+        scenes = sorted({r.scene for r in self.rows})
+        st = self.config.strategies
+        out = []
+        for i, a in enumerate(st):
+            for b in st[i + 1 :]:
+                both = [s for s in scenes if (s, a) in by and (s, b) in by]
+                n10 = sum(by[s, a] and not by[s, b] for s in both)
+                n01 = sum(by[s, b] and not by[s, a] for s in both)
+                out.append(PairTest(a, b, n10, n01, mcnemar_exact(n10, n01)))
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        tests = self.pair_tests()
+        summary: dict[str, Any] = {}
+        for s, v in self.summary().items():
+            summary[s] = {**asdict(v), "ci95": list(v.ci95)}
+            summary[s]["mcnemar_p"] = {
+                (t.b if t.a == s else t.a): t.p_value for t in tests if s in (t.a, t.b)
+            }
+        rows = []
+        for r in self.rows:
+            d = asdict(r)
+            d["object"] = d.pop("object_name")
+            rows.append(d)
+        return finite_json(
+            {
+                "summary": summary,
+                "mcnemar": [asdict(t) for t in tests],
+                "config": {**asdict(self.config), "strategies": list(self.config.strategies)},
+                "objects": self.objects,
+                "seconds": self.seconds,
+                "rows": rows,
+            }
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+
+def mcnemar_exact(a_only: int, b_only: int) -> float:
+    """Two-sided exact McNemar p-value: the binomial test of ``min(a_only, b_only)`` successes in
+    ``a_only + b_only`` discordant pairs at p = 1/2 (1.0 without discordant pairs)."""
+    if a_only < 0 or b_only < 0:
+        raise ConfigError(f"discordant counts must be >= 0, got {a_only}, {b_only}")
+    n, k = a_only + b_only, min(a_only, b_only)
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def resolve_objects(objects: str) -> tuple[list[str], dict[str, Any] | None]:
+    """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name."""
+    p = Path(objects).expanduser()
+    if p.is_dir():
+        from fpte.scene.objects.mesh_import import load_mesh_directory
+
+        specs = load_mesh_directory(p)
+        return sorted(specs), specs
+    if os.sep in objects or objects.startswith("."):
+        raise SceneError(
+            f"--objects {objects!r} looks like a path but is not a directory; pass a directory of "
+            "OBJ/STL/PLY meshes (metres), an object set (train, test, all) or object names"
+        )
+    return _object_names(objects), None
+
+
+class SceneRunner:
+    """What one worker builds once (robot, BPS, models, strategies) and reuses for every scene."""
+
+    def __init__(self, cfg: EvalConfig, user_objects: Mapping[str, Any] | None, names: Sequence[str]) -> None:
+        import torch
+
+        from fpte.bps import BasisPointSet, BpsConfig
+        from fpte.pipeline import StrategyConfig, make_strategy
+        from fpte.pipeline.components import load_evaluator, make_proposer
+        from fpte.robot import RobotModel
+
+        torch.set_num_threads(1)
+        self.cfg, self.user_objects, self.names = cfg, user_objects, list(names)
+        self.robot = RobotModel.lbr4_allegro()
+        self.basis = BasisPointSet.from_config(BpsConfig())
+        proposer, ev = make_proposer(cfg.generator, self.robot), load_evaluator(cfg.evaluator)
+        scfg = StrategyConfig(k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed)
+        self.strategies = [make_strategy(s, proposer, ev, self.robot, config=scfg) for s in cfg.strategies]
+
+    def run(self, i: int) -> list[EpisodeRow]:
+        from fpte.data.generate import scene_seed
+        from fpte.scene.scene import build_scene
+        from fpte.scene.scene_config import ObjectPlacement, SceneConfig
+
+        name = self.names[i % len(self.names)]
+        seed = int(np.random.default_rng(scene_seed(self.cfg.seed, i)).integers(2**31))
+        rows = []
+        for st in self.strategies:
+            try:
+                scfg = SceneConfig(objects=(ObjectPlacement(name),), seed=seed)
+                scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
+                rows.append(episode_row(scene, st, self.basis, i, name, seed, self.cfg.n_cloud_points))
+            except FpteError as exc:
+                rows.append(EpisodeRow.failed(i, name, seed, st.name, f"{type(exc).__name__}: {exc}"))
+        return rows
+
+
+_RUNNER: SceneRunner | None = None
+
+
+def _init_worker(cfg: EvalConfig, user_objects: Mapping[str, Any] | None, names: Sequence[str]) -> None:
+    global _RUNNER
+    _RUNNER = SceneRunner(cfg, user_objects, names)
+
+
+def _run_in_worker(i: int) -> list[EpisodeRow]:
+    assert _RUNNER is not None
+    return _RUNNER.run(i)
+
+
+def _ray_scene(cfg: EvalConfig, user_objects: Any, names: Sequence[str], i: int) -> list[EpisodeRow]:
+    global _RUNNER
+    if _RUNNER is None or _RUNNER.cfg != cfg or _RUNNER.names != list(names):
+        _RUNNER = SceneRunner(cfg, user_objects, names)
+    return _RUNNER.run(i)
+
+
+def _scene_results(
+    cfg: EvalConfig,
+    user_objects: Mapping[str, Any] | None,
+    names: Sequence[str],
+    workers: int,
+    ray_address: str | None,
+) -> Iterator[list[EpisodeRow]]:
+    todo = range(cfg.n_scenes)
+    if ray_address is not None:
+        yield from _ray_results(cfg, user_objects, names, todo, workers, ray_address)
+        return
+    if workers == 1:
+        runner = SceneRunner(cfg, user_objects, names)
+        for i in todo:
+            yield runner.run(i)
+        return
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg, user_objects, names)
+    ) as pool:
+        pending: dict[Future[list[EpisodeRow]], int] = {}
+        it = iter(todo)
+        for i in it:  # at most 2 scenes per worker in flight
+            pending[pool.submit(_run_in_worker, i)] = i
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in finished:
+                pending.pop(f)
+                yield f.result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending[pool.submit(_run_in_worker, nxt)] = nxt
+
+
+def _ray_results(
+    cfg: EvalConfig,
+    user_objects: Mapping[str, Any] | None,
+    names: Sequence[str],
+    todo: Sequence[int],
+    workers: int,
+    address: str,
+) -> Iterator[list[EpisodeRow]]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ConfigError("--ray needs the optional extra: pip install 'fpte[ray]'") from exc
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address == "local":
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_scene)
+        objs = ray.put(dict(user_objects) if user_objects is not None else None)
+        limit = 2 * max(1, int(ray.cluster_resources().get("CPU", workers)))
+        it = iter(todo)
+        pending = []
+        for i in it:
+            pending.append(remote.remote(cfg, objs, list(names), i))
+            if len(pending) >= limit:
+                break
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield ray.get(ref)
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending.append(remote.remote(cfg, objs, list(names), nxt))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def run_eval(
+    cfg: EvalConfig,
+    workers: int = 1,
+    ray_address: str | None = None,
+    progress: bool = False,
+    on_scene: Callable[[list[EpisodeRow]], None] | None = None,
+) -> EvalReport:
+    """Every strategy of ``cfg`` on ``cfg.n_scenes`` scenes; rows sorted by scene, then strategy
+    in ``cfg.strategies`` order. Names of models, planner and strategies are checked first."""
+    from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
+    from fpte.robot import RobotModel
+
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    check_strategies(cfg.strategies)
+    check_planner(cfg.planner)
+    make_proposer(cfg.generator, RobotModel.lbr4_allegro())  # fail here, not in every worker
+    load_evaluator(cfg.evaluator)
+    names, user_objects = resolve_objects(cfg.objects)
+    report = EvalReport(config=cfg, objects=names)
+    bar = _Progress(cfg.n_scenes, cfg.strategies, progress)
+    t0 = time.perf_counter()
+    try:
+        for rows in _scene_results(cfg, user_objects, names, workers, ray_address):
+            report.rows.extend(rows)
+            bar.update(rows)
+            if on_scene is not None:
+                on_scene(rows)
+    finally:
+        bar.close()
+    order = {s: j for j, s in enumerate(cfg.strategies)}
+    report.rows.sort(key=lambda r: (r.scene, order[r.strategy]))
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+class _Progress:
+    """A tqdm bar over scenes, each strategy's successes so far in its postfix."""
+
+    def __init__(self, n_scenes: int, strategies: Sequence[str], enabled: bool) -> None:
+        self.enabled = enabled
+        self.ok = dict.fromkeys(strategies, 0)
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=n_scenes, unit="scene", desc="eval", smoothing=0.1)
+
+    def update(self, rows: Sequence[EpisodeRow]) -> None:
+        for r in rows:
+            self.ok[r.strategy] += int(r.success)
+        if self.enabled:
+            self.bar.update(1)
+            self.bar.set_postfix({s: f"{v}/{self.bar.n}" for s, v in self.ok.items()}, refresh=False)
+
+    def close(self) -> None:
+        if self.enabled:
+            self.bar.close()
+
+
+def format_eval(report: EvalReport) -> str:
+    """A fixed-width table of the summary and the pair tests."""
+    lines = [
+        f"{'strategy':>18s} {'success':>9s} {'rate':>6s} {'95% CI':>11s} {'executed':>9s} {'score|exec':>10s}"
+    ]
+    for s, v in report.summary().items():
+        lines.append(
+            f"{s:>18s} {v.successes:>4d}/{v.episodes:<4d} {v.success_rate:6.3f} "
+            f"{v.ci95[0]:5.2f}-{v.ci95[1]:4.2f} {v.executed:>9d} {v.mean_score_executed:10.3f}"
+        )
+    for t in report.pair_tests():
+        lines.append(f"McNemar {t.a} vs {t.b}: {t.a_only} vs {t.b_only} discordant, p = {t.p_value:.4f}")
+    errors = [r for r in report.rows if r.error]
+    if errors:
+        lines.append(
+            f"{len(errors)} episodes ended in an error (counted as failures), e.g. {errors[0].error}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,74 @@
+"""The pipeline's parts from the names a user types: a shipped model's name or a .safetensors
+file for the generator and the evaluator ('heuristic' for the data generator's proposals), a
+registered planner's name. Checked up front, so that a typo fails before any scene is built."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fpte.errors import ConfigError, ModelError
+from fpte.models.base import GraspModel, ModelKind
+from fpte.models.evaluator import GraspEvaluator
+from fpte.models.generator import GraspGenerator
+from fpte.pipeline.proposers import GeneratorProposer, HeuristicProposer, Proposer
+from fpte.robot import RobotModel
+
+HEURISTIC = "heuristic"
+
+
+def load_model_spec(spec: str, kind: ModelKind) -> GraspModel:
+    """``spec``: a path to a .safetensors file, or the name of a shipped model
+    (`fpte.models.available_pretrained`)."""
+    from fpte.models.pretrained import available_pretrained, load_pretrained
+    from fpte.models.weights import load_model
+
+    p = Path(spec)
+    if p.suffix == ".safetensors" or p.is_file():
+        if not p.is_file():
+            raise ModelError(f"{kind} file {spec!r} does not exist; check the path")
+        return load_model(p, kind=kind)
+    shipped = available_pretrained()
+    if spec not in shipped:
+        raise ModelError(
+            f"unknown {kind} {spec!r}: not a file and not a shipped model (shipped: "
+            f"{', '.join(shipped) or 'none'}); pass a .safetensors file written by `fpte train`"
+        )
+    return load_pretrained(spec, kind=kind)
+
+
+def make_proposer(spec: str, robot: RobotModel) -> Proposer:
+    """A generator's proposer from ``spec`` (see `load_model_spec`), or the heuristic's for
+    ``'heuristic'``."""
+    if spec == HEURISTIC:
+        return HeuristicProposer(robot)
+    gen = load_model_spec(spec, "generator")
+    assert isinstance(gen, GraspGenerator)
+    return GeneratorProposer(gen, robot)
+
+
+def load_evaluator(spec: str) -> GraspEvaluator:
+    ev = load_model_spec(spec, "evaluator")
+    assert isinstance(ev, GraspEvaluator)
+    return ev
+
+
+def check_planner(name: str) -> str:
+    """``name`` if a planner of that name is registered, else a `ConfigError` listing them."""
+    from fpte.planning import available_planners
+
+    names = available_planners()
+    if name not in names:
+        raise ConfigError(f"unknown planner {name!r}; available: {', '.join(names)}")
+    return name
+
+
+def check_strategies(names: tuple[str, ...]) -> tuple[str, ...]:
+    from fpte.pipeline.strategy import available_strategies
+
+    have = available_strategies()
+    bad = [n for n in names if n not in have]
+    if bad or not names:
+        raise ConfigError(f"unknown strategies {bad or names!r}; available: {', '.join(have)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"strategies listed twice in {names!r}")
+    return names
