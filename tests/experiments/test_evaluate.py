@@ -1,0 +1,191 @@
+"""`fpte eval`: McNemar's exact test, the JSON it writes, failed scenes kept as rows, mesh
+directories no other test uses (small runs: teleport planner, small untrained models)."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from scipy.stats import binomtest
+
+from fpte.cli.main import main
+from fpte.errors import ConfigError, FpteError, MeshError, ModelError
+from fpte.experiments.compare import wilson
+from fpte.experiments.evaluate import EvalConfig, mcnemar_exact, run_eval
+from fpte.models import make_model, save_model
+
+ROW_KEYS = {
+    "scene",
+    "object",
+    "strategy",
+    "executed",
+    "success",
+    "score",
+    "reached",
+    "plan_calls",
+    "decide_s",
+}
+SUMMARY_KEYS = {"episodes", "successes", "success_rate", "ci95", "executed", "mean_score_executed"}
+
+
+def test_mcnemar_exact_by_hand_and_against_scipy() -> None:
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(5, 0) == pytest.approx(2 / 32)  # 2 * 0.5^5
+    assert mcnemar_exact(1, 6) == pytest.approx(2 * (1 + 7) / 128)  # 2 * (C(7,0) + C(7,1)) / 2^7
+    assert mcnemar_exact(3, 3) == 1.0  # capped at 1
+    assert mcnemar_exact(2, 9) == mcnemar_exact(9, 2)
+    for a in range(0, 15, 2):
+        for b in range(0, 20, 3):
+            if a + b:
+                want = binomtest(min(a, b), a + b, 0.5).pvalue
+                assert mcnemar_exact(a, b) == pytest.approx(want, rel=1e-12)
+    with pytest.raises(ConfigError):
+        mcnemar_exact(-1, 2)
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("models")
+    torch.manual_seed(0)
+    ev = save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), d / "ev.safetensors")
+    gen = save_model(make_model("cvae", width=16, blocks=1, bps_blocks=1), d / "gen.safetensors")
+    return {"ev": ev, "gen": gen}
+
+
+def _check_report(rep: dict, strategies: list[str], n_scenes: int) -> None:
+    assert list(rep["summary"]) == strategies
+    assert len(rep["rows"]) == n_scenes * len(strategies)
+    for r in rep["rows"]:
+        assert ROW_KEYS <= set(r) and "error" in r
+        assert r["success"] <= r["executed"]
+    for s in strategies:
+        v, rows = rep["summary"][s], [r for r in rep["rows"] if r["strategy"] == s]
+        assert SUMMARY_KEYS <= set(v)
+        assert sorted(r["scene"] for r in rows) == list(range(n_scenes))  # paired: every scene, once
+        ok = sum(r["success"] for r in rows)
+        assert (v["episodes"], v["successes"], v["executed"]) == (
+            len(rows),
+            ok,
+            sum(r["executed"] for r in rows),
+        )
+        assert v["success_rate"] == ok / len(rows) and v["ci95"] == list(wilson(ok, len(rows)))
+        scores = [r["score"] for r in rows if r["executed"]]
+        assert v["mean_score_executed"] == (pytest.approx(np.mean(scores)) if scores else None)
+    for t in rep["mcnemar"]:
+        a = {r["scene"]: r["success"] for r in rep["rows"] if r["strategy"] == t["a"]}
+        b = {r["scene"]: r["success"] for r in rep["rows"] if r["strategy"] == t["b"]}
+        n10 = sum(a[s] and not b[s] for s in a)
+        n01 = sum(b[s] and not a[s] for s in a)
+        assert (t["a_only"], t["b_only"]) == (n10, n01)
+        assert t["p_value"] == mcnemar_exact(n10, n01) == rep["summary"][t["a"]]["mcnemar_p"][t["b"]]
+
+
+def test_cli_eval_writes_the_json(models: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "eval.json"
+    strategies = ["fpte", "traditional", "plan-all-reached"]
+    argv = ["eval", "--objects", "box_01", "--scenes", "1", "--generator", str(models["gen"]),
+            "--evaluator", str(models["ev"]), "--planner", "teleport", "--strategies", ",".join(strategies),
+            "--k", "4", "--no-progress", "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rep = json.loads(out.read_text())
+    _check_report(rep, strategies, 1)
+    assert {r["object"] for r in rep["rows"]} == {"box_01"}
+    assert all(r["plan_calls"] == 1 for r in rep["rows"] if r["strategy"] != "traditional")
+    assert len(rep["mcnemar"]) == 3
+
+
+def _noisy(mesh: trimesh.Trimesh, rng: np.random.Generator, sigma: float = 0.0007) -> trimesh.Trimesh:
+    m = mesh.copy()
+    m.vertices = m.vertices + rng.normal(0.0, sigma, m.vertices.shape)
+    return m
+
+
+def test_eval_on_a_directory_of_meshes(models: dict[str, Path], tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    d = tmp_path / "meshes"
+    d.mkdir()
+    _noisy(trimesh.creation.box(extents=(0.05, 0.06, 0.08)), rng).export(d / "brick.obj")
+    _noisy(trimesh.creation.icosphere(subdivisions=2, radius=0.035), rng).export(d / "pebble.ply")
+    open_box = trimesh.creation.box(extents=(0.055, 0.055, 0.07))
+    open_box.update_faces(np.arange(len(open_box.faces)) != 0)  # one face removed: not watertight
+    open_box.remove_unreferenced_vertices()
+    assert not open_box.is_watertight
+    _noisy(open_box, rng).export(d / "tray.stl")
+    (d / "notes.txt").write_text("not a mesh")
+    cfg = EvalConfig(objects=str(d), n_scenes=3, generator="heuristic", evaluator=str(models["ev"]),
+                     planner="teleport", strategies=("fpte",), k=4)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the open box's hull fallback
+        rep = run_eval(cfg)
+    assert rep.objects == ["brick", "pebble", "tray"]
+    assert [r.object_name for r in rep.rows] == ["brick", "pebble", "tray"]  # scenes cycle the objects
+    assert [r.error for r in rep.rows] == ["", "", ""]  # every mesh was placed, seen and decided on
+    assert all(r.decide_s > 0 and r.plan_calls == 1 for r in rep.rows)
+    _check_report(rep.to_dict(), ["fpte"], 3)
+
+
+def test_a_failing_scene_is_a_failed_row_for_every_strategy(models: dict[str, Path], tmp_path: Path) -> None:
+    d = tmp_path / "big"
+    d.mkdir()
+    trimesh.creation.box(extents=(1.5, 1.5, 0.3)).export(d / "slab.stl")  # larger than the table
+    cfg = EvalConfig(objects=str(d), n_scenes=2, generator="heuristic", evaluator=str(models["ev"]),
+                     planner="teleport", strategies=("fpte", "traditional"), k=4)  # fmt: skip
+    rep = run_eval(cfg)
+    assert len(rep.rows) == 4 and all("SceneError" in r.error and not r.success for r in rep.rows)
+    s = rep.summary()
+    assert s["fpte"].episodes == s["traditional"].episodes == 2 and s["fpte"].successes == 0
+    _check_report(rep.to_dict(), ["fpte", "traditional"], 2)
+
+
+def test_bad_names_fail_before_any_scene(models: dict[str, Path], tmp_path: Path) -> None:
+    ev = str(models["ev"])
+    with pytest.raises(ModelError, match="not a shipped model"):
+        run_eval(EvalConfig(objects="box_01", n_scenes=1, generator="cvea", evaluator=ev))
+    with pytest.raises(ModelError, match="does not exist"):
+        run_eval(
+            EvalConfig(objects="box_01", n_scenes=1, generator="heuristic", evaluator="nope.safetensors")
+        )
+    with pytest.raises(ModelError, match="generator was asked for"):
+        run_eval(EvalConfig(objects="box_01", n_scenes=1, generator=ev, evaluator=ev))
+    with pytest.raises(ConfigError, match="unknown planner 'rtt'"):
+        run_eval(EvalConfig(objects="box_01", n_scenes=1, generator="heuristic", evaluator=ev, planner="rtt"))
+    with pytest.raises(ConfigError, match="unknown strategies"):
+        run_eval(
+            EvalConfig(objects="box_01", n_scenes=1, generator="heuristic", evaluator=ev, strategies=("x",))
+        )
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "readme.md").write_text("no meshes here")
+    with pytest.raises(MeshError, match="holds no"):
+        run_eval(EvalConfig(objects=str(empty), n_scenes=1, generator="heuristic", evaluator=ev))
+    with pytest.raises(FpteError, match="not a directory"):
+        run_eval(
+            EvalConfig(objects=str(tmp_path / "missing"), n_scenes=1, generator="heuristic", evaluator=ev)
+        )
+    argv = ["eval", "--objects", "box_01", "--scenes", "1", "--evaluator", ev, "--generator", "cvea"]
+    assert main(argv) == 2  # a clear message and exit 2, no traceback
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["pool", "ray"])
+def test_workers_and_ray_give_the_same_rows(models: dict[str, Path], backend: str) -> None:
+    if backend == "ray":
+        pytest.importorskip("ray")
+    ev = str(models["ev"])
+    cfg = EvalConfig(objects="box_01,cylinder_01", n_scenes=2, generator="heuristic", evaluator=ev,
+                     planner="teleport", strategies=("fpte", "plan-all-reached"), k=4)  # fmt: skip
+    one = run_eval(cfg)
+    two = run_eval(cfg, workers=2, ray_address="local" if backend == "ray" else None)
+
+    def key(rep):  # type: ignore[no-untyped-def]
+        return [
+            (r.scene, r.strategy, r.object_name, r.executed, r.success, r.score, r.plan_calls)
+            for r in rep.rows
+        ]
+
+    assert key(one) == key(two)
