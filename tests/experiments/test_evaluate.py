@@ -184,7 +184,7 @@ def test_workers_and_ray_give_the_same_rows(models: dict[str, Path], backend: st
 
     def key(rep):  # type: ignore[no-untyped-def]
         return [
-            (r.scene, r.strategy, r.object_name, r.executed, r.success, r.score, r.plan_calls)
+            (r.scene, r.strategy, r.object_name, r.executed, r.success, repr(r.score), r.plan_calls)
             for r in rep.rows
         ]
 
