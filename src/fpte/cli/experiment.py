@@ -34,6 +34,57 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--edges", default="0,0.005,0.01,0.02,0.05,inf", help="position-error bin edges, m")
     s.add_argument("--json", default=None)
     s.set_defaults(func=run_sensitivity_cmd)
+    r = esub.add_parser("report", help="the paper's tables and figures, resumable -> docs/results.md")
+    r.add_argument(
+        "--results", required=True, help="results directory (one JSON line per episode; resumable)"
+    )
+    r.add_argument("--scenes-per-cell", type=int, default=30)
+    r.add_argument("--generators", default="cvae,diffusion,mdn", help="shipped names, files or 'heuristic'")
+    r.add_argument("--planners", default="fabrics,trajopt,teleport")
+    r.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
+    r.add_argument("--objects", default="test")
+    r.add_argument("--studies", default="main,reach,abstain,env", help="any of main, reach, abstain, env")
+    r.add_argument("--reach-cm", default="0.5,1,2,3,5")
+    r.add_argument("--k", type=int, default=64)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--ray", default=None, metavar="ADDRESS")
+    r.add_argument(
+        "--doc", default="docs/results.md", help="the markdown written (figures in img/results/ beside it)"
+    )
+    r.add_argument("--no-progress", action="store_true")
+    r.set_defaults(func=run_report_cmd)
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+def run_report_cmd(args: argparse.Namespace) -> int:
+    from fpte.errors import ConfigError
+    from fpte.experiments.report import ReportConfig, run_report, write_document
+
+    try:
+        reach = tuple(float(x) for x in _csv(args.reach_cm))
+    except ValueError as exc:
+        raise ConfigError(f"--reach-cm: comma-separated numbers, got {args.reach_cm!r}") from exc
+    cfg = ReportConfig(
+        scenes_per_cell=args.scenes_per_cell,
+        generators=_csv(args.generators),
+        planners=_csv(args.planners),
+        evaluator=args.evaluator,
+        objects=args.objects,
+        k=args.k,
+        seed=args.seed,
+        studies=_csv(args.studies),
+        reach_cm=reach,
+    )
+    episodes = run_report(
+        cfg, args.results, workers=args.workers, ray_address=args.ray, progress=not args.no_progress
+    )
+    for p in write_document(cfg, episodes, args.doc):
+        print(f"wrote {p}")
+    return 0
 
 
 def run_compare_cmd(args: argparse.Namespace) -> int:

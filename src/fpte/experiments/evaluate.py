@@ -29,6 +29,66 @@ from fpte.experiments.compare import EpisodeRow, _object_names, episode_row, wil
 
 
 @dataclass(frozen=True)
+class Environment:
+    """Where the scenes are: the table's height, a shelf around the objects, clutter (the target
+    plus ``clutter - 1`` other objects of the set) and ``boxes`` box obstacles beside them.
+
+    The planner sees the table, shelf and boxes and the target's cloud, not the other objects.
+    """
+
+    name: str = "table"
+    table_height: float = 0.6
+    shelf: bool = False
+    clutter: int = 1
+    boxes: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.3 <= self.table_height <= 1.0 or not 1 <= self.clutter <= 6 or not 0 <= self.boxes <= 4:
+            raise ConfigError(
+                f"Environment {self.name!r}: table_height in [0.3, 1.0] m, clutter 1..6, boxes 0..4; got "
+                f"{self.table_height}, {self.clutter}, {self.boxes}"
+            )
+
+    def scene_config(self, names: Sequence[str], target: str, seed: int) -> Any:
+        """The `SceneConfig` of one scene: ``target`` first (the object the camera segments)."""
+        from fpte.scene.scene_config import (
+            BoxObstacle,
+            CameraConfig,
+            ObjectPlacement,
+            PlacementConfig,
+            SceneConfig,
+            TableConfig,
+            shelf_obstacles,
+        )
+
+        rng = np.random.default_rng(seed)
+        h = self.table_height
+        table = TableConfig(height=h)
+        objects = [ObjectPlacement(target)]
+        objects += [ObjectPlacement(names[int(j)]) for j in rng.integers(len(names), size=self.clutter - 1)]
+        obstacles: list[Any] = []
+        placement, camera = (
+            PlacementConfig(),
+            CameraConfig(pos=(1.25, 0.0, h + 0.55), lookat=(0.62, 0.0, h + 0.02)),
+        )
+        if self.shelf:
+            obstacles += shelf_obstacles(table, center_xy=(0.8, 0.0), inner_size=(0.34, 0.6, 0.36))
+            placement = PlacementConfig(x_range=(0.70, 0.84), y_range=(-0.14, 0.14))
+            camera = CameraConfig(
+                pos=(0.30, 0.45, h + 0.45), lookat=(0.78, 0.0, h + 0.05)
+            )  # into the open side
+        for b in range(self.boxes):
+            side = 1.0 if b % 2 == 0 else -1.0
+            half = (0.04, 0.04, float(rng.uniform(0.05, 0.12)))
+            xy = (float(rng.uniform(0.5, 0.8)), side * 0.36)
+            obstacles.append(BoxObstacle(f"box{b}", (xy[0], xy[1], h + half[2]), half))
+        return SceneConfig(
+            table=table, obstacles=tuple(obstacles), objects=tuple(objects), placement=placement,
+            camera=camera, seed=seed,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
 class EvalConfig:
     objects: str = "test"  # object set (train, test, all), comma-separated names, or a mesh directory
     n_scenes: int = 20
@@ -40,8 +100,14 @@ class EvalConfig:
     max_plans: int = 3
     seed: int = 0
     n_cloud_points: int = 1024
+    environment: Environment = field(default_factory=Environment)
+    reach_position_m: float = 0.005  # the planner's reach threshold (rotation: 14 deg per axis)
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.reach_position_m <= 0.5:
+            raise ConfigError(
+                f"EvalConfig.reach_position_m must be in (0, 0.5] m, got {self.reach_position_m}"
+            )
         if self.n_scenes < 1 or self.k < 1 or self.max_plans < 1 or self.n_cloud_points < 10:
             raise ConfigError(
                 f"EvalConfig: scenes, k, max_plans must be >= 1 and cloud points >= 10, got "
@@ -180,20 +246,25 @@ class SceneRunner:
         self.robot = RobotModel.lbr4_allegro()
         self.basis = BasisPointSet.from_config(BpsConfig())
         proposer, ev = make_proposer(cfg.generator, self.robot), load_evaluator(cfg.evaluator)
+        from fpte.planning.planner import ReachThreshold
+
         scfg = StrategyConfig(k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed)
-        self.strategies = [make_strategy(s, proposer, ev, self.robot, config=scfg) for s in cfg.strategies]
+        popts = {"threshold": ReachThreshold(position_m=cfg.reach_position_m)}
+        self.strategies = [
+            make_strategy(s, proposer, ev, self.robot, config=scfg, planner_options=popts)
+            for s in cfg.strategies
+        ]
 
     def run(self, i: int) -> list[EpisodeRow]:
         from fpte.data.generate import scene_seed
         from fpte.scene.scene import build_scene
-        from fpte.scene.scene_config import ObjectPlacement, SceneConfig
 
         name = self.names[i % len(self.names)]
         seed = int(np.random.default_rng(scene_seed(self.cfg.seed, i)).integers(2**31))
         rows = []
         for st in self.strategies:
             try:
-                scfg = SceneConfig(objects=(ObjectPlacement(name),), seed=seed)
+                scfg = self.cfg.environment.scene_config(self.names, name, seed)
                 scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
                 rows.append(episode_row(scene, st, self.basis, i, name, seed, self.cfg.n_cloud_points))
             except FpteError as exc:
@@ -227,8 +298,8 @@ def _scene_results(
     names: Sequence[str],
     workers: int,
     ray_address: str | None,
+    todo: Sequence[int],
 ) -> Iterator[list[EpisodeRow]]:
-    todo = range(cfg.n_scenes)
     if ray_address is not None:
         yield from _ray_results(cfg, user_objects, names, todo, workers, ray_address)
         return
@@ -306,9 +377,11 @@ def run_eval(
     ray_address: str | None = None,
     progress: bool = False,
     on_scene: Callable[[list[EpisodeRow]], None] | None = None,
+    scenes: Sequence[int] | None = None,
 ) -> EvalReport:
-    """Every strategy of ``cfg`` on ``cfg.n_scenes`` scenes; rows sorted by scene, then strategy
-    in ``cfg.strategies`` order. Names of models, planner and strategies are checked first."""
+    """Every strategy of ``cfg`` on ``cfg.n_scenes`` scenes (or on the scene ids ``scenes``);
+    rows sorted by scene, then strategy in ``cfg.strategies`` order. Names of models, planner
+    and strategies are checked first."""
     from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
     from fpte.robot import RobotModel
 
@@ -320,10 +393,11 @@ def run_eval(
     load_evaluator(cfg.evaluator)
     names, user_objects = resolve_objects(cfg.objects)
     report = EvalReport(config=cfg, objects=names)
-    bar = _Progress(cfg.n_scenes, cfg.strategies, progress)
+    todo = list(range(cfg.n_scenes) if scenes is None else scenes)
+    bar = _Progress(len(todo), cfg.strategies, progress)
     t0 = time.perf_counter()
     try:
-        for rows in _scene_results(cfg, user_objects, names, workers, ray_address):
+        for rows in _scene_results(cfg, user_objects, names, workers, ray_address, todo):
             report.rows.extend(rows)
             bar.update(rows)
             if on_scene is not None:

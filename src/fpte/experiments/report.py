@@ -1,0 +1,359 @@
+"""`fpte experiment report`: the paper's tables and figures from one resumable job.
+
+Studies (each a set of cells; a cell is an `EvalConfig` run on ``scenes_per_cell`` scenes):
+- ``main``: every strategy for every generator x planner on the objects (the test set).
+- ``reach``: success against the planner's reach threshold (0.5 ... 5 cm), first generator and
+  planner: the traditional pipeline and plan-all-reached accept more as it grows, FPTE does not
+  read it.
+- ``abstain``: success and coverage against the abstention threshold, read off the ``main``
+  cell of the first generator and planner (a post-hoc reading: abstaining only removes
+  executions, so no episode is rerun).
+- ``env``: novel environments: table heights, a shelf, clutter with box obstacles.
+
+Every finished scene is one JSON line per strategy in ``results/episodes.jsonl`` (written as it
+finishes); a rerun skips the (cell, scene) pairs already there, so a killed job resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fpte.errors import ConfigError, DataError
+from fpte.experiments.compare import EpisodeRow, wilson
+from fpte.experiments.evaluate import Environment, EvalConfig, EvalReport, run_eval
+
+STUDIES = ("main", "reach", "abstain", "env")
+ALL_STRATEGIES = ("fpte", "traditional", "plan-all-reached")
+
+
+def default_environments() -> tuple[Environment, ...]:
+    return (
+        *(Environment(f"table {h:.2f} m", table_height=h) for h in (0.45, 0.6, 0.75, 0.9)),
+        Environment("shelf", shelf=True),
+        *(Environment(f"clutter {n}", clutter=n, boxes=2) for n in (2, 3, 4)),
+    )
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    scenes_per_cell: int = 30
+    generators: tuple[str, ...] = ("cvae", "diffusion", "mdn")
+    planners: tuple[str, ...] = ("fabrics", "trajopt", "teleport")
+    evaluator: str = "evaluator"
+    objects: str = "test"
+    k: int = 64
+    seed: int = 0
+    studies: tuple[str, ...] = STUDIES
+    reach_cm: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0, 5.0)
+    abstain_thresholds: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+    environments: tuple[Environment, ...] = field(default_factory=default_environments)
+
+    def __post_init__(self) -> None:
+        if self.scenes_per_cell < 1 or not self.generators or not self.planners:
+            raise ConfigError("ReportConfig: scenes_per_cell >= 1 and at least one generator and planner")
+        bad = [s for s in self.studies if s not in STUDIES]
+        if bad:
+            raise ConfigError(f"unknown studies {bad}; choose from {', '.join(STUDIES)}")
+
+    def cells(self) -> dict[str, EvalConfig]:
+        """Every cell of the selected studies, by key ``study/...``."""
+        base = EvalConfig(
+            objects=self.objects,
+            n_scenes=self.scenes_per_cell,
+            generator=self.generators[0],
+            evaluator=self.evaluator,
+            planner=self.planners[0],
+            strategies=ALL_STRATEGIES,
+            k=self.k,
+            seed=self.seed,
+        )
+        out: dict[str, EvalConfig] = {}
+        if "main" in self.studies or "abstain" in self.studies:
+            for g in self.generators if "main" in self.studies else self.generators[:1]:
+                for p in self.planners if "main" in self.studies else self.planners[:1]:
+                    out[f"main/{_label(g)}/{p}"] = replace(base, generator=g, planner=p)
+        if "reach" in self.studies:
+            for r in self.reach_cm:
+                out[f"reach/{r:g}cm"] = replace(base, reach_position_m=r / 100)
+        if "env" in self.studies:
+            for e in self.environments:
+                out[f"env/{e.name}"] = replace(base, environment=e, strategies=("fpte", "traditional"))
+        return out
+
+
+def _label(spec: str) -> str:
+    return Path(spec).stem if spec.endswith(".safetensors") else spec
+
+
+# ----------------------------------------------------------------------------- the results file
+def _episodes_file(results: Path) -> Path:
+    return results / "episodes.jsonl"
+
+
+def load_episodes(results: str | os.PathLike[str]) -> dict[str, list[EpisodeRow]]:
+    """The finished episodes by cell; a torn last line (a killed writer) is ignored."""
+    f = _episodes_file(Path(results))
+    out: dict[str, list[EpisodeRow]] = {}
+    if not f.exists():
+        return out
+    lines = f.read_text().splitlines()
+    for n, line in enumerate(lines):
+        try:
+            d = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if n == len(lines) - 1:
+                break
+            raise DataError(f"{f}: line {n + 1} is not JSON ({exc}); the file is damaged") from exc
+        cell = d.pop("cell")
+        d = {
+            k: (float("nan") if v is None and k in ("score", "decide_s", "wall_s") else v)
+            for k, v in d.items()
+        }
+        out.setdefault(cell, []).append(EpisodeRow(**d))
+    return out
+
+
+def _check_same_job(results: Path, cfg: ReportConfig) -> None:
+    ident = json.loads(json.dumps(asdict(cfg)))
+    f = results / "config.json"
+    if f.exists():
+        have = json.loads(f.read_text())
+        if have != ident:
+            diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
+            raise ConfigError(
+                f"{results} holds a report job with other settings ({', '.join(diff)}); use another "
+                "--results directory or the same settings"
+            )
+        return
+    results.mkdir(parents=True, exist_ok=True)
+    f.write_text(json.dumps(ident, indent=1))
+
+
+def run_report(
+    cfg: ReportConfig,
+    results: str | os.PathLike[str],
+    workers: int = 1,
+    ray_address: str | None = None,
+    progress: bool = False,
+    on_scene: Callable[[str, list[EpisodeRow]], None] | None = None,
+) -> dict[str, list[EpisodeRow]]:
+    """Run what is missing of every cell, appending each finished scene's rows to the results."""
+    res = Path(results)
+    _check_same_job(res, cfg)
+    done = load_episodes(res)
+    with _episodes_file(res).open("a") as fh:
+        for key, ecfg in cfg.cells().items():
+            have = {r.scene for r in done.get(key, [])}
+            todo = [i for i in range(ecfg.n_scenes) if i not in have]
+            if not todo:
+                continue
+
+            def write(rows: list[EpisodeRow], key: str = key) -> None:
+                for r in rows:
+                    fh.write(json.dumps({"cell": key, **_finite(asdict(r))}) + "\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+                done.setdefault(key, []).extend(rows)
+                if on_scene is not None:
+                    on_scene(key, rows)
+
+            run_eval(
+                ecfg, workers=workers, ray_address=ray_address, progress=progress, on_scene=write, scenes=todo
+            )
+    return done
+
+
+def _finite(d: dict[str, Any]) -> dict[str, Any]:
+    from fpte._jsonsafe import finite_json
+
+    out: dict[str, Any] = finite_json(d)
+    return out
+
+
+# ----------------------------------------------------------------------------------- the document
+def _report(cfg: ReportConfig, key: str, rows: list[EpisodeRow]) -> EvalReport:
+    ecfg = cfg.cells()[key]
+    rep = EvalReport(config=ecfg, objects=[])
+    rep.rows = sorted(rows, key=lambda r: (r.scene, ecfg.strategies.index(r.strategy)))
+    return rep
+
+
+def abstention_curve(rows: Sequence[EpisodeRow], thresholds: Sequence[float]) -> list[dict[str, float]]:
+    """Per threshold t: coverage (episodes executed with score >= t), success overall and
+    success among the covered ones, from the rows of one strategy."""
+    n = len(rows)
+    out = []
+    for t in thresholds:
+        kept = [r for r in rows if r.executed and r.score >= t]
+        ok = sum(r.success for r in kept)
+        out.append(
+            {
+                "threshold": float(t),
+                "coverage": len(kept) / n if n else float("nan"),
+                "success": ok / n if n else float("nan"),
+                "success_when_covered": ok / len(kept) if kept else float("nan"),
+            }
+        )
+    return out
+
+
+def _rate(rows: Sequence[EpisodeRow], strategy: str) -> tuple[int, int, tuple[float, float]]:
+    rs = [r for r in rows if r.strategy == strategy]
+    ok = sum(r.success for r in rs)
+    return ok, len(rs), wilson(ok, len(rs))
+
+
+def write_document(
+    cfg: ReportConfig, episodes: dict[str, list[EpisodeRow]], doc: str | os.PathLike[str]
+) -> list[Path]:
+    """``doc`` (markdown) with a table per study and PNG figures beside it in ``img/results/``;
+    returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    doc_p = Path(doc)
+    img = doc_p.parent / "img" / "results"
+    img.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    cells = cfg.cells()
+    md = [
+        "# Results",
+        "",
+        f"Written by `fpte experiment report` ({cfg.scenes_per_cell} scenes per cell, K = {cfg.k}, "
+        f"objects `{cfg.objects}`, evaluator `{_label(cfg.evaluator)}`, seed {cfg.seed}). Success with "
+        "Wilson 95 % intervals; an episode an error ended counts as a failure.",
+        "",
+    ]
+
+    def cell_line(key: str, strategies: Sequence[str]) -> str:
+        rows = episodes.get(key, [])
+        cells_s = []
+        for s in strategies:
+            ok, n, (lo, hi) = _rate(rows, s)
+            cells_s.append(f"{ok}/{n} ({lo:.2f}–{hi:.2f})" if n else "–")
+        return " | ".join(cells_s)
+
+    def save(fig: Any, name: str) -> str:
+        p = img / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+        return os.path.relpath(p, doc_p.parent)
+
+    main_keys = [k for k in cells if k.startswith("main/")]
+    if "main" in cfg.studies and main_keys:
+        md += ["## Strategies for every generator x planner", ""]
+        md += [
+            "| generator | planner | " + " | ".join(ALL_STRATEGIES) + " | McNemar p (fpte vs traditional) |"
+        ]
+        md += ["|---" * (3 + len(ALL_STRATEGIES)) + "|"]
+        labels: list[str] = []
+        rates: dict[str, list[float]] = {s: [] for s in ALL_STRATEGIES}
+        for k in main_keys:
+            _, g, p = k.split("/", 2)
+            rep = _report(cfg, k, episodes.get(k, []))
+            pt = {(t.a, t.b): t.p_value for t in rep.pair_tests()}
+            p_ft = pt.get(("fpte", "traditional"), float("nan"))
+            md.append(f"| {g} | {p} | {cell_line(k, ALL_STRATEGIES)} | {p_ft:.3f} |")
+            labels.append(f"{g}\n{p}")
+            for s in ALL_STRATEGIES:
+                ok, n, _ = _rate(episodes.get(k, []), s)
+                rates[s].append(ok / n if n else float("nan"))
+        fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(labels)), 3.2))
+        x = np.arange(len(labels))
+        for j, s in enumerate(ALL_STRATEGIES):
+            ax.bar(x + (j - 1) * 0.27, rates[s], 0.27, label=s)
+        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel("success")
+        ax.legend(fontsize=7)
+        md += ["", f"![main]({save(fig, 'main.png')})", ""]
+
+    reach_keys = [k for k in cells if k.startswith("reach/")]
+    if reach_keys:
+        md += [
+            "## Success against the reach threshold",
+            "",
+            "| threshold | " + " | ".join(ALL_STRATEGIES) + " |",
+        ]
+        md += ["|---" * (1 + len(ALL_STRATEGIES)) + "|"]
+        fig, ax = plt.subplots(figsize=(4.5, 3.2))
+        xs = [cells[k].reach_position_m * 100 for k in reach_keys]
+        for k, xv in zip(reach_keys, xs, strict=True):
+            md.append(f"| {xv:g} cm | {cell_line(k, ALL_STRATEGIES)} |")
+        for s in ALL_STRATEGIES:
+            line: list[float] = []
+            for k in reach_keys:
+                ok, n, _ = _rate(episodes.get(k, []), s)
+                line.append(ok / n if n else float("nan"))
+            ax.plot(xs, line, marker="o", label=s)
+        ax.set_xlabel("reach threshold (cm)")
+        ax.set_ylabel("success")
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=7)
+        md += ["", f"![reach]({save(fig, 'reach.png')})", ""]
+
+    if "abstain" in cfg.studies and main_keys:
+        k0 = main_keys[0]
+        curve = abstention_curve(
+            [r for r in episodes.get(k0, []) if r.strategy == "fpte"], cfg.abstain_thresholds
+        )
+        md += [f"## Abstention (FPTE, cell `{k0}`, read off its episodes)", ""]
+        md += ["| threshold | coverage | success | success when covered |", "|---|---|---|---|"]
+        for c in curve:
+            md.append(
+                f"| {c['threshold']:.2f} | {c['coverage']:.2f} | {c['success']:.2f} "
+                f"| {c['success_when_covered']:.2f} |"
+            )
+        fig, ax = plt.subplots(figsize=(4.5, 3.2))
+        ts = [c["threshold"] for c in curve]
+        ax.plot(ts, [c["coverage"] for c in curve], marker="o", label="coverage")
+        ax.plot(ts, [c["success_when_covered"] for c in curve], marker="s", label="success when covered")
+        ax.set_xlabel("abstention threshold")
+        ax.set_ylim(0, 1.05)
+        ax.legend(fontsize=7)
+        md += ["", f"![abstain]({save(fig, 'abstain.png')})", ""]
+
+    env_keys = [k for k in cells if k.startswith("env/")]
+    if env_keys:
+        strat = ("fpte", "traditional")
+        md += [
+            "## Novel environments",
+            "",
+            "| environment | " + " | ".join(strat) + " | errors |",
+            "|---|---|---|---|",
+        ]
+        names: list[str] = []
+        ys: dict[str, list[float]] = {s: [] for s in strat}
+        for k in env_keys:
+            rows = episodes.get(k, [])
+            errs = sorted({r.error.split(":")[0] for r in rows if r.error})
+            md.append(f"| {cells[k].environment.name} | {cell_line(k, strat)} | {', '.join(errs) or '–'} |")
+            names.append(cells[k].environment.name)
+            for s in strat:
+                ok, n, _ = _rate(rows, s)
+                ys[s].append(ok / n if n else float("nan"))
+        fig, ax = plt.subplots(figsize=(max(4.0, 0.9 * len(names)), 3.2))
+        x = np.arange(len(names))
+        for j, s in enumerate(strat):
+            ax.bar(x + (j - 0.5) * 0.38, ys[s], 0.38, label=s)
+        ax.set_xticks(x, names, fontsize=7, rotation=30)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel("success")
+        ax.legend(fontsize=7)
+        md += ["", f"![env]({save(fig, 'env.png')})", ""]
+
+    doc_p.parent.mkdir(parents=True, exist_ok=True)
+    doc_p.write_text("\n".join(md) + "\n")
+    written.append(doc_p)
+    return written

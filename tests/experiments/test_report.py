@@ -1,0 +1,85 @@
+"""`fpte experiment report` at tiny scale: cells, resume (nothing rerun), the abstention
+curve against hand counts, the document and its figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from fpte.errors import ConfigError
+from fpte.experiments.compare import EpisodeRow
+from fpte.experiments.report import ReportConfig, abstention_curve, load_episodes, run_report, write_document
+from fpte.models import make_model, save_model
+
+
+def _row(scene: int, executed: bool, success: bool, score: float) -> EpisodeRow:
+    return EpisodeRow(
+        scene, "box_01", 0, "fpte", executed, success, False, False, score, True, 1, "", 0.1, 0.2
+    )
+
+
+def test_abstention_curve_by_hand() -> None:
+    rows = [
+        _row(0, True, True, 0.9),
+        _row(1, True, False, 0.2),
+        _row(2, True, True, 0.5),
+        _row(3, False, False, 0.0),
+    ]
+    c = abstention_curve(rows, (0.0, 0.3, 0.95))
+    assert [x["coverage"] for x in c] == [0.75, 0.5, 0.0]
+    assert [x["success"] for x in c] == [0.5, 0.5, 0.0]
+    assert c[0]["success_when_covered"] == pytest.approx(2 / 3) and c[1]["success_when_covered"] == 1.0
+
+
+def test_cells_follow_the_config() -> None:
+    cfg = ReportConfig(scenes_per_cell=2, generators=("a.safetensors", "b"), planners=("teleport", "fabrics"))
+    keys = list(cfg.cells())
+    assert [k for k in keys if k.startswith("main/")] == [
+        "main/a/teleport", "main/a/fabrics", "main/b/teleport", "main/b/fabrics",
+    ]  # fmt: skip
+    assert [cfg.cells()[k].reach_position_m for k in keys if k.startswith("reach/")] == [
+        0.005,
+        0.01,
+        0.02,
+        0.03,
+        0.05,
+    ]
+    assert all(c.n_scenes == 2 for c in cfg.cells().values())
+    with pytest.raises(ConfigError, match="unknown studies"):
+        ReportConfig(studies=("main", "ablation"))
+
+
+def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    torch.manual_seed(0)
+    ev = save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), tmp_path / "ev.safetensors")
+    cfg = ReportConfig(scenes_per_cell=1, generators=("heuristic",), planners=("teleport",),
+                       evaluator=str(ev), objects="box_01", k=4, studies=("main", "abstain"))  # fmt: skip
+    res = tmp_path / "results"
+    seen: list[str] = []
+    run_report(cfg, res, on_scene=lambda key, rows: seen.append(key))
+    assert seen == ["main/heuristic/teleport"]
+    lines = (res / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 3 and {json.loads(x)["strategy"] for x in lines} == {
+        "fpte",
+        "traditional",
+        "plan-all-reached",
+    }
+    again: list[str] = []
+    episodes = run_report(cfg, res, on_scene=lambda key, rows: again.append(key))
+    assert (
+        again == [] and len((res / "episodes.jsonl").read_text().splitlines()) == 3
+    )  # resumed: nothing rerun
+    assert repr(episodes) == repr(load_episodes(res))  # repr: NaN scores compare equal
+    with pytest.raises(ConfigError, match="other settings"):
+        run_report(ReportConfig(scenes_per_cell=2, generators=("heuristic",), planners=("teleport",)), res)
+    doc = tmp_path / "docs" / "results.md"
+    files = write_document(cfg, episodes, doc)
+    text = doc.read_text()
+    assert "| heuristic | teleport |" in text and "## Abstention" in text
+    pngs = [f for f in files if f.suffix == ".png"]
+    assert {p.name for p in pngs} == {"main.png", "abstain.png"}
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
