@@ -189,3 +189,30 @@ def test_workers_and_ray_give_the_same_rows(models: dict[str, Path], backend: st
         ]
 
     assert key(one) == key(two)
+
+
+def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The defaults (cvae, evaluator) load from the shipped-weights folder once files are there."""
+    import shutil
+
+    import fpte.models.pretrained as pretrained
+    from fpte.models import GraspEvaluator
+    from fpte.pipeline import GeneratorProposer
+    from fpte.pipeline.components import load_evaluator, make_proposer
+    from fpte.robot import RobotModel
+
+    shipped = models["ev"].parent / "shipped"
+    shipped.mkdir(exist_ok=True)
+    shutil.copy(models["gen"], shipped / "cvae.safetensors")
+    shutil.copy(models["ev"], shipped / "evaluator.safetensors")
+    monkeypatch.setattr(pretrained, "PRETRAINED_DIR", shipped)
+    prop = make_proposer(EvalConfig().generator, RobotModel.lbr4_allegro())
+    ev = load_evaluator(EvalConfig().evaluator)
+    assert isinstance(prop, GeneratorProposer) and prop.name == "cvae" and isinstance(ev, GraspEvaluator)
+    from fpte.models import load_model
+
+    ref = load_model(models["ev"])
+    for (k, a), (_, b) in zip(ev.state_dict().items(), ref.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    with pytest.raises(ModelError, match="shipped: cvae, evaluator"):
+        make_proposer("diffusion", RobotModel.lbr4_allegro())

@@ -12,10 +12,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("eval", help="grasp success of strategies on the same scenes, JSON rows")
     e.add_argument(
         "--objects",
-        default="test",
+        required=True,
         help="object set (train, test, all), comma-separated names, or a directory of OBJ/STL/PLY meshes (m)",
     )
-    e.add_argument("--scenes", type=int, default=20)
+    e.add_argument("--scenes", type=int, required=True)
     e.add_argument(
         "--generator", default="cvae", help="shipped model name, .safetensors file, or 'heuristic'"
     )
