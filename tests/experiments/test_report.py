@@ -83,3 +83,24 @@ def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
     pngs = [f for f in files if f.suffix == ".png"]
     assert {p.name for p in pngs} == {"main.png", "abstain.png"}
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+@pytest.mark.slow
+def test_cli_report_every_study(tmp_path: Path) -> None:
+    """All four studies through the CLI at one scene per cell (about 1.5 min here)."""
+    pytest.importorskip("matplotlib")
+    from fpte.cli.main import main
+
+    torch.manual_seed(0)
+    ev = save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), tmp_path / "ev.safetensors")
+    doc = tmp_path / "docs" / "results.md"
+    argv = ["experiment", "report", "--results", str(tmp_path / "r"), "--scenes-per-cell", "1",
+            "--generators", "heuristic", "--planners", "teleport", "--evaluator", str(ev), "--k", "4",
+            "--reach-cm", "0.5,5", "--doc", str(doc), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    text = doc.read_text()
+    for head in ("generator x planner", "reach threshold", "Abstention", "Novel environments"):
+        assert head in text
+    assert text.count("| table ") == 4 and "| shelf |" in text and text.count("| clutter ") == 3
+    rows = [json.loads(x) for x in (tmp_path / "r" / "episodes.jsonl").read_text().splitlines()]
+    assert len(rows) == 3 + 2 * 3 + 8 * 2  # main, reach x 2, env x 8 (fpte, traditional)
