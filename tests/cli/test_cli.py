@@ -59,7 +59,7 @@ def test_demo_without_shipped_weights_or_with_bad_names_says_so(
 ) -> None:
     gen, ev = small_models
     assert main(["demo", "--generator", "no_such_model", "--evaluator", ev, "--no-render"]) == 2
-    assert "no shipped weights for 'no_such_model'" in capsys.readouterr().err
+    assert "unknown generator 'no_such_model'" in capsys.readouterr().err
     assert main(["demo", "--generator", ev, "--evaluator", ev, "--no-render"]) == 2
     assert "a generator was asked for" in capsys.readouterr().err
     assert main(["demo", "--generator", gen, "--evaluator", ev, "--strategies", "nope", "--no-render"]) == 2

@@ -22,7 +22,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mesh", default=None, help="an OBJ/STL/PLY mesh file (metres) instead of --object")
     p.add_argument("--seed", type=int, default=0, help="scene placement, camera noise and sampling seed")
     p.add_argument("--k", type=int, default=64, help="grasp targets proposed")
-    p.add_argument("--generator", default="cvae", help="shipped generator name or .safetensors file")
+    p.add_argument(
+        "--generator", default="cvae", help="shipped generator name, .safetensors file, or 'heuristic'"
+    )
     p.add_argument("--evaluator", default="evaluator", help="shipped evaluator name or .safetensors file")
     p.add_argument("--planner", default="fabrics")
     p.add_argument(
@@ -67,24 +69,21 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from fpte.bps import BasisPointSet, BpsConfig
-    from fpte.errors import ConfigError
-    from fpte.models import GraspEvaluator, GraspGenerator, model_info
-    from fpte.models.pretrained import load_model_spec, pretrained_path
-    from fpte.pipeline import GeneratorProposer, StrategyConfig, available_strategies, make_strategy
+    from fpte.models import model_info
+    from fpte.models.pretrained import pretrained_path
+    from fpte.pipeline import StrategyConfig, make_strategy
+    from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
     from fpte.pipeline.side_by_side import run_side_by_side
     from fpte.robot import RobotModel
     from fpte.scene.scene import build_scene
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
 
     t0 = time.perf_counter()
-    names = [s.strip() for s in args.strategies.split(",") if s.strip()]
-    unknown = [s for s in names if s not in available_strategies()]
-    if not names or unknown:
-        raise ConfigError(f"unknown strategies {unknown}; choose from {', '.join(available_strategies())}")
-    gen = load_model_spec(args.generator, kind="generator")
-    ev = load_model_spec(args.evaluator, kind="evaluator")
-    assert isinstance(gen, GraspGenerator) and isinstance(ev, GraspEvaluator)
+    names = check_strategies(tuple(s.strip() for s in args.strategies.split(",") if s.strip()))
+    check_planner(args.planner)
     robot = RobotModel.lbr4_allegro()
+    proposer = make_proposer(args.generator, robot)
+    ev = load_evaluator(args.evaluator)
     user: dict[str, Any] = {}
     if args.mesh:
         from fpte.scene.objects.mesh_import import load_mesh_object
@@ -96,7 +95,6 @@ def run(args: argparse.Namespace) -> int:
         placement = ObjectPlacement(args.object)
     scene = build_scene(SceneConfig(objects=(placement,), seed=args.seed), robot=robot, user_objects=user)
     cfg = StrategyConfig(k=args.k, planner=args.planner, seed=args.seed)
-    proposer = GeneratorProposer(gen, robot)
     strategies = [make_strategy(s, proposer, ev, robot, config=cfg) for s in names]
     basis = BasisPointSet.from_config(BpsConfig())
 

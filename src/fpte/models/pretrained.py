@@ -33,13 +33,3 @@ def load_pretrained(
 ) -> GraspModel:
     """The shipped model ``name``, in eval mode."""
     return load_model(pretrained_path(name), kind=kind, device=device)
-
-
-def load_model_spec(
-    spec: str, kind: ModelKind | None = None, device: str | torch.device = "cpu"
-) -> GraspModel:
-    """A model by shipped name (``cvae``) or by file path (``my/ev.safetensors``)."""
-    p = Path(spec)
-    if p.suffix == ".safetensors" or p.exists():
-        return load_model(p, kind=kind, device=device)
-    return load_pretrained(spec, kind=kind, device=device)
