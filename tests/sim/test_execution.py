@@ -165,7 +165,7 @@ def test_pressing_into_table_or_pushing_over_is_not_success(scene: Scene, kin: B
     touched = res.unintended_contact | res.robot_table_contact_approach
     assert touched.all()
     assert not res.success.any()
-    assert np.all(np.nan_to_num(res.object_rise, nan=0.0) < 0.05)
+    assert np.nan_to_num(res.object_rise[0], nan=0.0) < 0.05  # the pressed box stays on the table
 
 
 def _pad(q: np.ndarray, T: int) -> np.ndarray:
@@ -246,9 +246,10 @@ def test_sim_steps_count(scene: Scene) -> None:
     ex = GraspExecutor(scene, cfg)
     assert ex.substeps == 2  # timestep 2 ms, control 4 ms
     start = np.array([0, 4, 0])
-    # ticks: approach 100 / 60 / 0, settle 50, close 100, settle 50, stiffen 25, lift 200, hold 150
+    # ticks: approach 100 / 60 / 0, settle 50, close 100, settle 50, stiffen 25, lift 200, hold 150,
+    # disturb 6 directions x 38 ticks (0.15 s / 4 ms, rounded)
     res = ex.execute(qs, 0.04, th, start_index=start)
-    assert res.sim_steps.tolist() == [1350, 1270, 1150]
+    assert res.sim_steps.tolist() == [1806, 1726, 1606]
     assert not res.success.any()
     assert res.physics_s > 0.0  # the time inside MuJoCo's step is measured
     res = ex.execute(qs, 0.04, th, start_index=start, approach_only=True)

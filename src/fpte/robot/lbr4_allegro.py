@@ -81,17 +81,49 @@ class AllegroParams:
 
 @dataclass(frozen=True)
 class Gains:
-    """Position-actuator gains (N m / rad and N m s / rad)."""
+    """Position-actuator gains and joint limits (N m / rad, N m s / rad, N m). See docs/physics.md."""
 
     arm_kp: tuple[float, ...] = (4000, 4000, 2000, 2000, 1000, 600, 300)
     arm_damping_ratio: float = 1.0
+    # Allegro finger joint stiffness and damping: 3 N m/rad and 0.1 N m s/rad are the PD gains
+    # that the widely used simulated Allegro hands run with (Isaac Gym's AllegroHand task,
+    # Qi et al. 2022 "In-Hand Object Rotation via Rapid Motor Adaptation"); at 0.7 N m they
+    # saturate 0.23 rad from the set-point, as the real hand's current-limited servos do.
     hand_kp: float = 3.0
     hand_kv: float = 0.1
     arm_armature: float = 0.2
+    # reflected rotor inertia of the Allegro's geared DC motors (order 1e-3 kg m^2 at the joint);
+    # TOOL-NOTES: small finger links at dt = 0.002 need armature or they blow up
     hand_armature: float = 0.003
     hand_damping: float = 0.05
-    hand_force_limit: float = 1.5  # N m at a finger joint (at raised stiffness)
+    # Allegro Hand V4 (Wonik Robotics spec sheet): about 0.7 N m continuous per finger joint.
+    # The servo never exerts more, also after stiffening.
+    hand_force_limit: float = 0.7
+    # LBR4 (KUKA LWR4+ data sheet): 176 N m at J1-J2, 100 N m at J3-J5, 38 N m at J6-J7
     arm_force_limit: tuple[float, ...] = (176, 176, 100, 100, 100, 38, 38)
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Friction and solver settings of the robot's contacts (see docs/physics.md).
+
+    Elliptic friction cones with ``impratio`` > 1 are MuJoCo's documented setting for grasping:
+    the pyramidal default and impratio 1 let a held object creep out of the soft frictional
+    constraint (TOOL-NOTES: grasps slip at impratio 1). Friction is the sliding coefficient;
+    the object's own coefficient is randomized per scene and MuJoCo uses the larger of the pair.
+    """
+
+    impratio: float = 5.0  # frictional/normal impedance ratio; 10 was generous (docs/physics.md)
+    # rubber-like fingertip pad on household surfaces: mu 0.6-1.0 (Allegro tips are silicone)
+    tip_friction: float = 0.8
+    # aluminium/plastic links and palm: mu about 0.5
+    link_friction: float = 0.5
+    # torsional friction (m): a contact patch of about 1 cm radius on a soft pad
+    torsional_friction: float = 0.01
+    rolling_friction: float = 0.0001
+    # tip contact stiffness: time constant 4 ms (twice dt = 2 ms, MuJoCo's stability rule)
+    tip_solref: tuple[float, float] = (0.004, 1.0)
+    tip_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
 
 
 @dataclass(frozen=True)
@@ -99,6 +131,7 @@ class Lbr4AllegroConfig:
     arm: Lbr4Params = field(default_factory=Lbr4Params)
     hand: AllegroParams = field(default_factory=AllegroParams)
     gains: Gains = field(default_factory=Gains)
+    contacts: ContactParams = field(default_factory=ContactParams)
     hand_roll_deg: float = 0.0  # mounting roll of the hand about the flange axis
 
 
@@ -256,7 +289,9 @@ def lbr4_allegro_mjcf(
     """
     cfg = cfg or Lbr4AllegroConfig()
     excludes = "".join(f'<exclude body1="{a}" body2="{b}"/>' for a, b in excluded_pairs)
-    g = cfg.gains
+    g, c = cfg.gains, cfg.contacts
+    tip_fr = f"{_f(c.tip_friction)} {_f(c.torsional_friction)} {_f(c.rolling_friction)}"
+    link_fr = f"{_f(c.link_friction)} {_f(c.torsional_friction)} {_f(c.rolling_friction)}"
     arm_open, arm_close = _arm_xml(cfg.arm, g)
     hand = _hand_xml(cfg.hand, cfg.hand_roll_deg, cfg.arm.d7)
     acts = []
@@ -268,18 +303,18 @@ def lbr4_allegro_mjcf(
         acts.append(f'<position name="{j}_act" joint="{j}" class="hand_act" inheritrange="1"/>')
     return f"""<mujoco model="lbr4_allegro">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" cone="elliptic" impratio="10" integrator="implicitfast"/>
+  <option timestep="0.002" cone="elliptic" impratio="{_f(c.impratio)}" integrator="implicitfast"/>
   <default>
     <default class="arm_col">
       <geom contype="1" conaffinity="1" condim="3" group="0" rgba="0.85 0.45 0.1 1"/>
     </default>
     <default class="hand_col">
-      <geom contype="1" conaffinity="1" condim="4" friction="1.0 0.02 0.001" group="0"
+      <geom contype="1" conaffinity="1" condim="4" friction="{link_fr}" group="0"
             rgba="0.15 0.15 0.15 1"/>
     </default>
     <default class="tip_col">
-      <geom contype="1" conaffinity="1" condim="4" friction="1.2 0.02 0.001" group="0"
-            solref="0.004 1" solimp="0.95 0.99 0.001" rgba="0.9 0.9 0.9 1"/>
+      <geom contype="1" conaffinity="1" condim="4" friction="{tip_fr}" group="0"
+            solref="{_v(c.tip_solref)}" solimp="{_v(c.tip_solimp)}" rgba="0.9 0.9 0.9 1"/>
     </default>
     <default class="hand_joint">
       <joint armature="{_f(g.hand_armature)}" damping="{_f(g.hand_damping)}"

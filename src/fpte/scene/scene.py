@@ -14,11 +14,14 @@ import mujoco
 import numpy as np
 
 from fpte.errors import SceneError
+from fpte.robot.lbr4_allegro import FINGERS
 from fpte.robot.robot_model import RobotModel
 from fpte.scene.objects import ObjectSpec, get_object
 from fpte.scene.scene_config import CameraConfig, SceneConfig
 
 CAMERA_NAME = "depth_cam"
+TABLE_PRIORITY = 2  # contact priorities: table over objects over the robot (docs/physics.md)
+OBJECT_PRIORITY = 1
 TABLE_BODY = "table"
 OBSTACLE_BODY = "obstacles"
 
@@ -174,6 +177,9 @@ def build_scene(
         size=[t.size_xy[0] / 2, t.size_xy[1] / 2, t.thickness / 2],
         friction=[t.friction, 0.005, 0.0001],
         rgba=[0.62, 0.5, 0.38, 1],
+        # MuJoCo mixes two geoms' friction by taking the larger unless their priorities differ:
+        # the table (2) sets object-table friction, the object (1) hand-object friction
+        priority=TABLE_PRIORITY,
     )
     leg_h = t.height - t.thickness
     for k, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
@@ -242,12 +248,16 @@ def build_scene(
         )
         z = t.height + float(ospec.resting_height()) + 1e-3
         ospec.add_to_spec(spec, object_body(i), np.array([xy[0], xy[1], z]), _yaw_quat(yaw))
+        for g in spec.body(object_body(i)).geoms:
+            g.priority = OBJECT_PRIORITY
         specs.append(ospec)
         placed.append((xy[0], xy[1], radius))
     # contact sensors
     for i in range(len(specs)):
         _add_contact_sensor(spec, f"robot_obj{i}", robot.base_body, object_body(i), True)
-        _add_contact_sensor(spec, f"hand_obj{i}", robot.hand_root_body, object_body(i), False)
+        _add_contact_sensor(spec, f"hand_obj{i}", robot.hand_root_body, object_body(i), True)
+        for f in FINGERS:  # each finger's subtree (its links and tip), not the palm
+            _add_contact_sensor(spec, f"{f}_obj{i}", f"{f}_base", object_body(i), False)
         _add_contact_sensor(spec, f"table_obj{i}", TABLE_BODY, object_body(i), False)
     _add_contact_sensor(spec, "robot_table", robot.base_body, TABLE_BODY, True)
     _add_contact_sensor(spec, "hand_table", robot.hand_root_body, TABLE_BODY, True)

@@ -2,8 +2,18 @@
 
 Each copy tracks its own arm + hand joint trajectory with the position actuators, closes the
 hand along a cubic spline theta_p -> theta_g, raises the finger stiffness, lifts the palm
-straight up and holds. A copy succeeds when its object ends the hold at least
-``success_height`` above where it started and still touches the hand. Contacts are recorded
+straight up, holds, and is then disturbed: a force of ``disturb_accel`` times the object's
+mass pushes the object along +-x, +-y, +-z in turn (what moving the arm briskly does to a held
+object). A copy succeeds when, at the end of the disturbance, its object
+
+* is at least ``success_height`` above where it started and does not touch the table,
+* touches at least ``min_finger_contacts`` fingers (a palm alone carries nothing sideways),
+* has moved no more than ``max_slip`` relative to the palm during the disturbance,
+* is not penetrated by the hand deeper than ``max_end_penetration`` (a deep overlap holds by
+  solver artefact, not by friction).
+
+The same criteria at the end of the hold, before the disturbance, are kept as
+``held_before_disturbance``. Contacts are recorded
 from the scene's contact sensors: robot-object before closing (unintended contact), hand-table
 and robot-obstacle at any time, and the deepest penetration. A copy whose simulation diverges
 (NaN, blow-up, MuJoCo's instability reset) is reported as diverged and never as a success.
@@ -25,11 +35,16 @@ from mujoco.batch import Batch
 
 from fpte.errors import ConfigError, JointLimitError, ShapeError, TrajectoryError
 from fpte.robot.kinematics import BatchKinematics
+from fpte.robot.lbr4_allegro import FINGERS
 from fpte.scene.scene import Scene
 
 # the phases of a copy's script, in order
-APPROACH, SETTLE, CLOSE, SETTLE_CLOSED, STIFFEN, LIFT, HOLD = range(7)
-PHASES = ("approach", "settle", "close", "settle_closed", "stiffen", "lift", "hold")
+APPROACH, SETTLE, CLOSE, SETTLE_CLOSED, STIFFEN, LIFT, HOLD, DISTURB = range(8)
+PHASES = ("approach", "settle", "close", "settle_closed", "stiffen", "lift", "hold", "disturb")
+# the disturbance's push directions (world frame), one after another
+DISTURB_DIRECTIONS = np.array(
+    [[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]]
+)
 STIFFEN_TIME = 0.1  # s between raising the finger stiffness and the lift
 MOVING_TOL = 1e-9  # a waypoint this close (max over joints) to the final one is padding
 
@@ -42,11 +57,21 @@ class ExecutionConfig:
     settle_after_approach: float = 0.2
     close_time: float = 0.5
     settle_after_close: float = 0.15
-    stiffness_gain: float = 4.0  # finger kp multiplier once the hand has closed
+    # finger kp multiplier once the hand has closed: the squeeze; the torque stays capped at
+    # the joint rating (Gains.hand_force_limit), see docs/physics.md
+    stiffness_gain: float = 4.0
     lift_height: float = 0.15
     lift_time: float = 0.8
     hold_time: float = 0.6
-    success_height: float = 0.10  # object z rise at the end of the hold
+    success_height: float = 0.10  # object z rise at the end of the disturbance
+    # disturbance: disturb_accel * object mass along each of DISTURB_DIRECTIONS for
+    # disturb_step_time seconds each (0: no disturbance). 5 m/s^2 is about 0.5 g, what a
+    # held object feels when the arm starts or stops a 0.5 m/s motion in 0.1 s
+    disturb_accel: float = 5.0
+    disturb_step_time: float = 0.15
+    max_slip: float = 0.03  # m, object motion relative to the palm during the disturbance
+    min_finger_contacts: int = 2  # fingers (thumb included) touching the object at the end
+    max_end_penetration: float = 0.01  # m, deepest hand-object overlap allowed at the end
     max_speed: float = 50.0  # |qvel| above this (rad/s or m/s) counts as a blow-up
     lift_damping: float = 0.02  # damped least squares lambda of the lift's differential IK
     nthread: int = 0  # threads of the batch (0: all CPUs)
@@ -58,6 +83,14 @@ class ExecutionConfig:
         for name in ("control_dt", "close_time", "lift_time", "lift_height", "success_height"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"ExecutionConfig.{name} must be positive")
+        for name in ("disturb_accel", "disturb_step_time", "max_slip", "max_end_penetration"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"ExecutionConfig.{name} must be a finite number >= 0, got {v}")
+        if not 0 <= self.min_finger_contacts <= 4:
+            raise ConfigError(
+                f"ExecutionConfig.min_finger_contacts must lie in 0..4, got {self.min_finger_contacts}"
+            )
         if self.success_height > self.lift_height:
             raise ConfigError("ExecutionConfig.success_height cannot exceed lift_height")
 
@@ -66,7 +99,7 @@ class ExecutionConfig:
 class ExecutionResult:
     """Per-copy outcome of K executed grasps."""
 
-    success: np.ndarray  # [K] bool: lifted and held, not diverged
+    success: np.ndarray  # [K] bool: lifted, held through the disturbance, not diverged
     diverged: np.ndarray  # [K] bool
     object_rise: np.ndarray  # [K] m, object z at the end minus at the start (NaN if diverged)
     object_in_hand: np.ndarray  # [K] bool: hand touches the object at the end
@@ -79,6 +112,14 @@ class ExecutionResult:
     Ts_world_palm_terminal: np.ndarray  # [K, 4, 4] measured palm pose at the end of the approach
     tracking_error: np.ndarray  # [K] rad, max |q - q_cmd| at the end of the approach
     diverged_reason: tuple[str, ...] = field(default=())
+    # [K, 4] fingers (index, middle, ring, thumb) touching the object at the end
+    finger_contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), bool))
+    palm_only_contact: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    object_table_contact_end: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    end_penetration: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [K] m, >= 0
+    slip: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [K] m during the disturbance
+    # [K] the success criteria held at the end of the hold, before the disturbance
+    held_before_disturbance: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     # [K] physics steps (mj_step calls) each copy took; "the end" above is where it stopped
     sim_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     physics_s: float = 0.0  # wall time spent inside MuJoCo's batched step, all copies together
@@ -234,6 +275,11 @@ class GraspExecutor:
             self._nsim = K
         return self._batch
 
+    def _n_disturb_step(self) -> int:
+        if self.cfg.disturb_accel <= 0:
+            return 0
+        return int(round(self.cfg.disturb_step_time / (self.substeps * self.dt)))
+
     def schedule(
         self, qs: np.ndarray, traj_dt: float, start_index: np.ndarray, approach_only: bool = False
     ) -> PhaseSchedule:
@@ -249,6 +295,7 @@ class GraspExecutor:
             int(round(STIFFEN_TIME / cdt)),
             max(1, int(round(cfg.lift_time / cdt))),
             int(round(cfg.hold_time / cdt)),
+            self._n_disturb_step() * len(DISTURB_DIRECTIONS),
         )
         if approach_only:
             lengths = lengths[:1] + (0,) * (len(lengths) - 1)
@@ -335,6 +382,8 @@ class GraspExecutor:
         if act is not None:
             act[:] = 0.0
         b.bind("qacc_warmstart")[:] = 0.0  # a reused batch must not remember the last call
+        qfrc = b.bind("qfrc_applied")
+        qfrc[:] = 0.0
         ctrl[:] = 0.0
         ctrl[:, sc.robot_actuators] = qs[rows, s0]
         b.forward()
@@ -342,7 +391,15 @@ class GraspExecutor:
         sa = sc.sensor_adr
         i_robj, i_hobj = sa[f"robot_obj{object_index}"], sa[f"hand_obj{object_index}"]
         i_rtab, i_htab, i_robs = sa["robot_table"], sa["hand_table"], sa["robot_obstacle"]
-        oz = sc.object_qadr[object_index] + 2
+        i_fingers = np.array([sa[f"{f}_obj{object_index}"] for f in FINGERS])
+        i_tobj = sa[f"table_obj{object_index}"]
+        oq = sc.object_qadr[object_index]
+        oz = oq + 2
+        odof = int(sc.model.body_dofadr[sc.object_body_ids[object_index]])
+        push = cfg.disturb_accel * float(sc.model.body_mass[sc.object_body_ids[object_index]])
+        n_push = max(self._n_disturb_step(), 1)
+        palm_site = sc.model.site(r.palm_site).id
+        site_xpos, site_xmat = b.bind("site_xpos"), b.bind("site_xmat")
         z_start = qpos[:, oz].copy()
 
         diverged = np.zeros(K, bool)
@@ -360,6 +417,31 @@ class GraspExecutor:
         # measured joints at the end of each copy's approach + settle
         at_terminal = sched.bounds[:, SETTLE + 1] == 0
         q_terminal = qpos[:, sc.robot_qadr].copy()
+
+        def object_in_palm() -> np.ndarray:
+            """[K, 3] object position in the palm frame (from the last forward pass)."""
+            R = site_xmat[:, palm_site].reshape(-1, 3, 3)
+            return np.einsum("kji,kj->ki", R, qpos[:, oq : oq + 3] - site_xpos[:, palm_site])
+
+        def criteria() -> tuple[np.ndarray, ...]:
+            """Success criteria at the current state, all copies (see the module doc)."""
+            fingers = sens[:, i_fingers] > 0
+            hand = sens[:, i_hobj] > 0
+            pen = np.where(hand, np.maximum(-sens[:, i_hobj + 1], 0.0), 0.0)
+            on_table = sens[:, i_tobj] > 0
+            rise_now = np.nan_to_num(qpos[:, oz] - z_start, nan=-1.0)
+            ok = (
+                ~diverged
+                & hand
+                & (rise_now >= cfg.success_height)
+                & ~on_table
+                & (fingers.sum(axis=1) >= cfg.min_finger_contacts)
+                & (pen <= cfg.max_end_penetration)
+            )
+            return ok, fingers, hand & ~fingers.any(axis=1), on_table, pen
+
+        held_before = np.zeros(K, bool)
+        rel_start = np.full((K, 3), np.nan)
 
         # contact sensors: "found" flags and (where kept) the distance after each
         found_cols = np.array([i_robj, i_rtab, i_htab, i_robs, i_hobj])
@@ -443,6 +525,12 @@ class GraspExecutor:
             if (m := run & sched.starts(t, HOLD)).any():
                 k = np.flatnonzero(m)
                 ctrl[k[:, None], arm_acts] = q_cmd[k, :A]
+            # 6. disturb: push the object along each direction in turn
+            qfrc[:, odof : odof + 3] = 0.0
+            if (m := phase == DISTURB).any():
+                k = np.flatnonzero(m)
+                j = np.minimum((t - sched.bounds[k, DISTURB]) // n_push, len(DISTURB_DIRECTIONS) - 1)
+                qfrc[k, odof : odof + 3] = push * DISTURB_DIRECTIONS[j]
 
             ids = np.flatnonzero(run)
             t_step = time.perf_counter()
@@ -453,11 +541,16 @@ class GraspExecutor:
             done = run & sched.ends_after(t, SETTLE)  # the end of the approach + settle
             q_terminal[done] = qpos[done][:, sc.robot_qadr]
             at_terminal |= done
+            if (held := run & sched.ends_after(t, HOLD)).any():  # the disturbance starts
+                held_before[held] = criteria()[0][held]
+                rel_start[held] = object_in_palm()[held]
             if cfg.early_stop:
                 stopped |= diverged
                 if not approach_only:
                     no_touch = run & ~touching
-                    stopped |= no_touch & (sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT))
+                    stopped |= no_touch & (
+                        sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT) | sched.ends_after(t, HOLD)
+                    )
 
         # a copy that stopped before the end of its settle: its state where it stopped
         q_terminal[~at_terminal] = qpos[~at_terminal][:, sc.robot_qadr]
@@ -471,10 +564,13 @@ class GraspExecutor:
             T_palm_terminal[finite] = self._kin.forward(q_terminal[finite]).Ts_world_palm
         rise = np.where(diverged, np.nan, qpos[:, oz] - z_start)
         in_hand = touching & ~diverged
+        ok_end, fingers, palm_only, on_table, pen_end = criteria()
+        slip = np.linalg.norm(object_in_palm() - rel_start, axis=1)
+        slip = np.where(np.isfinite(slip), slip, np.inf)  # never reached the disturbance: inf
         if approach_only:
             success = np.zeros(K, bool)
         else:
-            success = ~diverged & in_hand & (np.nan_to_num(rise, nan=-1.0) >= cfg.success_height)
+            success = ok_end & (slip <= cfg.max_slip) & ~diverged
         return ExecutionResult(
             success=success,
             diverged=diverged.copy(),
@@ -491,4 +587,10 @@ class GraspExecutor:
             diverged_reason=tuple(reasons),
             sim_steps=sim_steps,
             physics_s=physics_s,
+            finger_contacts=fingers & ~diverged[:, None],
+            palm_only_contact=palm_only & ~diverged,
+            object_table_contact_end=on_table & ~diverged,
+            end_penetration=np.where(diverged, 0.0, pen_end),
+            slip=slip,
+            held_before_disturbance=held_before & ~diverged,
         )
