@@ -14,6 +14,7 @@ import numpy as np
 
 from fpte.errors import PerceptionError
 from fpte.scene.pointcloud import add_depth_noise, resample_cloud
+from fpte.scene.randomization import CameraNoise, apply_camera_noise
 from fpte.scene.scene import CAMERA_NAME, Scene
 
 # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
@@ -93,8 +94,13 @@ class DepthCamera:
         n_points: int | None = 2048,
         rng: np.random.Generator | None = None,
         depth_noise_std: float | None = None,
+        noise: CameraNoise | None = None,
     ) -> Observation:
         """The target object's partial cloud, segmented by the geoms the rays hit.
+
+        ``noise``: the camera noise model (range noise + point dropout,
+        :func:`fpte.scene.randomization.apply_camera_noise`) applied to the object's points
+        before resampling; when given, ``depth_noise_std`` and the config's are not used.
 
         Raises PerceptionError if the object is not visible.
         """
@@ -109,7 +115,9 @@ class DepthCamera:
             )
         pts_cam = self._rays_cv.reshape(self.height, self.width, 3)[mask] * depth[mask][:, None]
         sigma = self.scene.config.camera.depth_noise_std if depth_noise_std is None else depth_noise_std
-        if sigma > 0:
+        if noise is not None:
+            pts_cam = apply_camera_noise(pts_cam, noise, rng)
+        elif sigma > 0:
             pts_cam = add_depth_noise(pts_cam, sigma, rng)
         if n_points is not None:
             pts_cam = resample_cloud(pts_cam, n_points, rng)

@@ -8,7 +8,7 @@ yaws inside the placement region, lets them settle, and records the ids fpte nee
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -51,6 +51,12 @@ class Scene:
     obstacle_geoms: np.ndarray
     object_geoms: tuple[np.ndarray, ...]
     sensor_adr: Mapping[str, int]  # contact sensor name -> sensordata address (found, [dist])
+    # per object, after the settle and the rest check: tilt since placed (deg), xy drift (m),
+    # speed (m/s, angular speed counted at 0.1 m); and how many placements were redrawn
+    rest_tilt_deg: tuple[float, ...] = ()
+    rest_drift: tuple[float, ...] = ()
+    rest_speed: tuple[float, ...] = ()
+    placement_redraws: int = 0
 
     @property
     def n_objects(self) -> int:
@@ -143,10 +149,44 @@ def build_scene(
     user_objects: Mapping[str, ObjectSpec] | None = None,
 ) -> Scene:
     """Compile the scene of ``cfg``. Objects are looked up in ``user_objects`` first, then in the
-    built-in library. Raises SceneError for unknown objects or objects off the table."""
+    built-in library. Raises SceneError for unknown objects, objects off the table, or objects
+    that are not at rest where placed (`PlacementConfig`): a sampled placement is redrawn from
+    the seeded generator first, up to ``max_redraws`` times."""
     cfg = cfg or SceneConfig()
     robot = robot or RobotModel.lbr4_allegro()
     rng = np.random.default_rng(cfg.seed)
+    p = cfg.placement
+    sampled = any(pl.xy is None or pl.yaw is None for pl in cfg.objects)
+    report = ""
+    for redraw in range(p.max_redraws + 1 if sampled else 1):
+        scene = _build_once(cfg, robot, user_objects, rng)
+        moving = [
+            i
+            for i in range(scene.n_objects)
+            if scene.rest_tilt_deg[i] > p.max_tilt_deg
+            or scene.rest_drift[i] > p.max_drift
+            or scene.rest_speed[i] > p.max_speed
+        ]
+        if not moving:
+            return replace(scene, placement_redraws=redraw)
+        report = "; ".join(
+            f"{scene.objects[i].name}: tilted {scene.rest_tilt_deg[i]:.1f} deg, slid "
+            f"{100 * scene.rest_drift[i]:.1f} cm, moving at {100 * scene.rest_speed[i]:.1f} cm/s"
+            for i in moving
+        )
+    raise SceneError(
+        f"objects not at rest where placed after {redraw + 1} placement(s) ({report}); the object "
+        "topples or rolls on the table: give it a stable pose (e.g. re-orient the mesh so it stands "
+        "on a face) or loosen PlacementConfig.max_tilt_deg / max_drift / max_speed"
+    )
+
+
+def _build_once(
+    cfg: SceneConfig,
+    robot: RobotModel,
+    user_objects: Mapping[str, ObjectSpec] | None,
+    rng: np.random.Generator,
+) -> Scene:
     spec = robot.spec()
     spec.modelname = "fpte_scene"
     base_xyz = np.array(cfg.robot_base_xyz, dtype=float)
@@ -316,11 +356,20 @@ def _finish(
     d.qpos[qadr] = robot.q_home
     d.ctrl[acts] = robot.q_home
     mujoco.mj_forward(model, d)
-    n_settle = int(round(cfg.settle_time / model.opt.timestep))
+    placed = [d.qpos[a : a + 7].copy() for a in obj_qadr]
+    n_settle = int(round((cfg.settle_time + cfg.placement.rest_check_time) / model.opt.timestep))
     for _ in range(n_settle):
         mujoco.mj_step(model, d)
     if not np.all(np.isfinite(d.qpos)):
         raise SceneError("the scene diverged while its objects settled; check object sizes and masses")
+    tilt, drift, speed = [], [], []
+    for a, dof, q0 in zip(obj_qadr, model.jnt_dofadr[model.body_jntadr[obj_ids]], placed, strict=True):
+        z0 = _quat_z_axis(q0[3:7])
+        z1 = _quat_z_axis(d.qpos[a + 3 : a + 7])
+        tilt.append(float(np.degrees(np.arccos(np.clip(z0 @ z1, -1.0, 1.0)))))
+        drift.append(float(np.linalg.norm(d.qpos[a : a + 2] - q0[:2])))
+        v = d.qvel[dof : dof + 6]
+        speed.append(float(max(np.linalg.norm(v[:3]), 0.1 * np.linalg.norm(v[3:]))))
     qpos_init = d.qpos.copy()
     qpos_init[qadr] = robot.q_home
     return Scene(
@@ -341,4 +390,14 @@ def _finish(
         obstacle_geoms=obstacle_geoms,
         object_geoms=obj_geoms,
         sensor_adr=sensor_adr,
+        rest_tilt_deg=tuple(tilt),
+        rest_drift=tuple(drift),
+        rest_speed=tuple(speed),
     )
+
+
+def _quat_z_axis(q: np.ndarray) -> np.ndarray:
+    """The body z axis in the world of a wxyz quaternion."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, q / np.linalg.norm(q))
+    return m.reshape(3, 3)[:, 2]

@@ -34,6 +34,15 @@ class PlacementConfig:
     y_range: tuple[float, float] = (-0.2, 0.2)
     random_yaw: bool = True
     min_separation: float = 0.02  # between object footprints when placing several
+    # a placement is accepted only once every object is at rest: after the settle, another
+    # rest_check_time of physics, then the object must have tilted less than max_tilt_deg and
+    # slid less than max_drift since it was placed, and move slower than max_speed (m/s, and
+    # rad/s x 0.1 m). A sampled placement that fails is redrawn up to max_redraws times.
+    rest_check_time: float = 0.3
+    max_tilt_deg: float = 10.0
+    max_drift: float = 0.015
+    max_speed: float = 0.01
+    max_redraws: int = 5
 
 
 @dataclass(frozen=True)
