@@ -299,7 +299,7 @@ def test_approach_filter_and_side_family(box_scene: Scene, box_cloud) -> None:
     assert np.all(down >= np.cos(np.deg2rad(60.0)) - 1e-9)
     assert not p.is_top_down.any()
     # with the default 100 degrees, surface normals also give side approaches, none from below
-    cfg = HeuristicConfig(n_grasps=16, top_down_fraction=0.0)
+    cfg = HeuristicConfig(n_grasps=64, top_down_fraction=0.0)  # enough draws to see both kinds
     p = propose_grasps_detailed(pts, T_wo, box_scene.robot, cfg, box_scene.table_top_z)
     assert np.any(np.abs(p.Ts_world_hand[:, 2, 0]) < 0.5)  # some approach from the side
     assert np.all(p.Ts_world_hand[:, 2, 0] < np.cos(np.deg2rad(80.0)))
@@ -366,3 +366,44 @@ def test_box_grasps_lift_in_physics(box_scene: Scene, box_cloud, box_proposals) 
     assert rate >= 0.5  # the paper's heuristic: 0.6 %
     assert not res.diverged.any()
     assert res.object_rise[ok].min() >= 0.10
+
+
+def _pairwise_same(g) -> int:
+    """How many pairs of proposals are the same grasp within DISTINCT_TOL."""
+    from fpte.grasp.heuristic import DISTINCT_TOL
+
+    Ts, th = g.Ts_object_hand, g.thetas_grasp
+    same = 0
+    for i in range(len(g)):
+        for j in range(i):
+            dp = np.linalg.norm(Ts[i, :3, 3] - Ts[j, :3, 3])
+            cos = (np.trace(Ts[i, :3, :3].T @ Ts[j, :3, :3]) - 1) / 2
+            dr = np.arccos(np.clip(cos, -1, 1))
+            same += bool(
+                dp <= DISTINCT_TOL[0]
+                and dr <= DISTINCT_TOL[1]
+                and np.abs(th[i] - th[j]).max() <= DISTINCT_TOL[2]
+            )
+    return same
+
+
+def test_too_few_valid_grasps_gives_fewer_than_k_never_copies(box_scene: Scene, box_cloud, hand) -> None:
+    pts, T_wo = box_cloud
+    # one round of K candidates cannot yield K valid ones: the old code repeated them to fill K
+    cfg = HeuristicConfig(n_grasps=48, seed=3, oversample=1, max_rounds=1)
+    p = propose_grasps_detailed(pts, T_wo, box_scene.robot, cfg, box_scene.table_top_z, hand=hand)
+    assert 0 < p.n_valid < 48
+    assert len(p.grasps) == p.n_distinct <= p.n_valid
+    assert _pairwise_same(p.grasps) == 0
+
+
+def test_repeated_candidates_are_dropped() -> None:
+    from fpte.grasp.heuristic import _distinct
+
+    rng = np.random.default_rng(0)
+    Ts = np.tile(np.eye(4), (5, 1, 1))
+    Ts[:, :3, 3] = rng.normal(size=(5, 3)) * 0.1
+    th = rng.normal(size=(5, 16))
+    Ts2, th2 = np.concatenate([Ts, Ts[[1, 3]]]), np.concatenate([th, th[[1, 3]] + 1e-4])  # 2 copies
+    pick = _distinct(Ts2, th2, np.arange(7)[::-1], K=7)
+    assert len(pick) == 5 and len({i % 5 if i < 5 else [1, 3][i - 5] for i in pick}) == 5

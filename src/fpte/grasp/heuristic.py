@@ -567,6 +567,8 @@ class HeuristicProposals:
         touch_residual: [K, F] fingertip-to-touching-position IK residual (m).
         is_top_down: [K] the approach family.
         n_candidates, n_valid: how many candidates were drawn and passed every check.
+        n_distinct: how many proposals are returned: distinct valid ones (`DISTINCT_TOL`),
+            at most K; fewer than K when the heuristic found fewer (never repeated).
         rejected: candidates rejected per check (each at the first check it failed).
     """
 
@@ -578,6 +580,7 @@ class HeuristicProposals:
     touch_residual: np.ndarray
     is_top_down: np.ndarray
     n_candidates: int
+    n_distinct: int
     n_valid: int
     rejected: dict[str, int]
 
@@ -887,6 +890,31 @@ def _central_fingers(fingers: list[int], count: int) -> list[int]:
     return fingers[start : start + count]
 
 
+# two proposals closer than this in every respect are the same grasp: palm position (m), palm
+# rotation (rad), grasp joints (rad, max over joints)
+DISTINCT_TOL = (0.005, np.deg2rad(5.0), 0.05)
+
+
+def _distinct(Ts: np.ndarray, thetas: np.ndarray, order: np.ndarray, K: int) -> np.ndarray:
+    """The first (at most) K indices of ``order`` that differ from every earlier pick by more
+    than `DISTINCT_TOL` in palm position, palm rotation or grasp joints."""
+    tp, tr, tj = DISTINCT_TOL
+    picked: list[int] = []
+    for i in order.tolist():
+        if picked:
+            j = np.array(picked)
+            dp = np.linalg.norm(Ts[j, :3, 3] - Ts[i, :3, 3], axis=1)
+            cos = (np.einsum("kab,ab->k", Ts[j, :3, :3], Ts[i, :3, :3]) - 1.0) / 2.0
+            dr = np.arccos(np.clip(cos, -1.0, 1.0))
+            dj = np.abs(thetas[j] - thetas[i]).max(axis=1)
+            if np.any((dp <= tp) & (dr <= tr) & (dj <= tj)):
+                continue
+        picked.append(i)
+        if len(picked) == K:
+            break
+    return np.array(picked, dtype=int)
+
+
 def propose_grasps_detailed(
     points_world: npt.ArrayLike,
     T_world_object: npt.ArrayLike,
@@ -939,11 +967,8 @@ def propose_grasps_detailed(
             "wider standoff_range or a larger max_approach_tilt_deg)"
         )
     allc = {k: np.concatenate([p[k] for p in keep]) for k in keep[0]}
-    # K of the valid candidates, families mixed as drawn; repeat valid ones if too few
-    order = rng.permutation(n_valid)
-    if n_valid < K:
-        order = np.resize(order, K)
-    pick = order[:K]
+    # up to K distinct valid candidates, families mixed as drawn; never repeated to fill K
+    pick = _distinct(allc["T"], allc["th_grasp"], rng.permutation(n_valid), K)
     sel = {k: val[pick] for k, val in allc.items()}
     lo, hi = (lim[robot.n_arm :] for lim in robot.joint_limits)
     Ts_oh = invert_transform(T_wo) @ sel["T"]
@@ -957,6 +982,7 @@ def propose_grasps_detailed(
         touch_residual=sel["resid"],
         is_top_down=sel["top"],
         n_candidates=n_cand,
+        n_distinct=len(pick),
         n_valid=n_valid,
         rejected=rejected,
     )
@@ -975,8 +1001,9 @@ def propose_grasps(
     :func:`fpte.scene.pointcloud.object_frame_from_cloud`): palm-site poses, collision-checked
     open pre-grasps ``theta_p`` and squeezing grasps ``theta_g``. ``table_z`` (world z of the
     table top) enables the table checks. Rows of the cloud with NaN are ignored. If fewer than K
-    candidates pass every check within ``cfg.max_rounds``, the valid ones are repeated
-    (`propose_grasps_detailed` reports ``n_valid``). Deterministic for a given ``cfg.seed``.
+    candidates pass every check within ``cfg.max_rounds``, or fewer are distinct, fewer than K
+    are returned, never copies (`propose_grasps_detailed` reports ``n_valid`` and
+    ``n_distinct``). Deterministic for a given ``cfg.seed``.
     Raises PerceptionError for an unusable cloud, PlanningError if no candidate passes.
     """
     return propose_grasps_detailed(points_world, T_world_object, robot, cfg, table_z).grasps
