@@ -45,6 +45,13 @@ def make_scene(
         T_world_camera=_transform(rng),
         cloud=rng.uniform(-0.1, 0.1, (meta.n_cloud_points, 3)),
         bps=rng.uniform(0.0, 0.2, meta.bps.n_points),
+        object_mass=float(rng.uniform(0.03, 0.5)),
+        object_friction=float(rng.uniform(0.4, 1.0)),
+        table_friction=float(rng.uniform(0.3, 0.8)),
+        depth_noise_std=float(rng.uniform(0.0, 0.003)),
+        point_dropout=float(rng.uniform(0.0, 0.15)),
+        placement_redraws=int(rng.integers(0, 3)),
+        n_distinct_proposals=n_attempts,
     )
     attempts = [
         AttemptRecord(
@@ -67,6 +74,12 @@ def make_scene(
             max_penetration=float(rng.uniform(0, 0.002)),
             object_rise=float(rng.uniform(-0.01, 0.2)),
             diverged=bool(rng.random() < 0.02),
+            finger_contacts=int(rng.integers(0, 16)),
+            palm_only_contact=bool(rng.random() < 0.1),
+            object_table_contact_end=bool(rng.random() < 0.3),
+            end_penetration=float(rng.uniform(0, 0.005)),
+            slip=float(rng.uniform(0, 0.05)) if i != 2 else float("inf"),
+            held_before_disturbance=bool(rng.random() < 0.5),
             label=bool(rng.random() < p_label),
         )
         for i in range(n_attempts)

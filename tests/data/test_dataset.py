@@ -62,7 +62,7 @@ def test_info_counts_and_positive_rate_per_object(dataset: tuple[Path, dict]) ->
     pos = sum(a.label for _, a in atts)
     assert (info.shards, info.scenes, info.attempts, info.positives) == (2, 11, len(atts), pos)
     assert info.positive_rate == pytest.approx(pos / len(atts))
-    assert info.schema_version == 1 and info.meta == META.to_attrs()
+    assert info.schema_version == 2 and info.meta == META.to_attrs()
     for name in OBJECTS:
         mine = [a for s, a in atts if s.object_name == name]
         st = info.per_object[name]
@@ -206,3 +206,16 @@ def test_iterable_two_workers_each_attempt_exactly_once(dataset: tuple[Path, dic
         np.testing.assert_array_equal(_rows(got), want)
         orders.append(torch.cat([b.grasp for b in batches]))
     assert not torch.equal(orders[0], orders[1])  # the epoch changes the shuffle
+
+
+def test_paper_filter_drops_attempts_with_unintended_contact(dataset: tuple[Path, dict]) -> None:
+    root, recs = dataset
+    pairs = _all_attempts(recs)
+    clean = [(sc, a) for sc, a in pairs if not a.unintended_contact]
+    assert 0 < len(clean) < len(pairs)  # the synthetic data has some of each
+    ds = GraspDataset(root, drop_unintended_contact=True)
+    assert len(ds) == len(clean)
+    assert [float(ds[i].label) for i in range(len(ds))] == [float(a.label) for _, a in clean]
+    for i, (sc, _) in enumerate(clean):
+        np.testing.assert_array_equal(ds[i].bps.numpy(), sc.bps.astype(np.float32))
+    assert len(GraspDataset(root)) == len(pairs)  # off by default

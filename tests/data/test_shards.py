@@ -233,7 +233,15 @@ def test_schema_version_mismatch(tmp_path: Path) -> None:
         lambda: open_dataset(tmp_path),
         lambda: open_dataset(tmp_path, skip_corrupt=True),
     ):
-        with pytest.raises(SchemaVersionError, match="schema version 2"):
+        with pytest.raises(SchemaVersionError, match=f"schema version {SCHEMA_VERSION + 1}"):
+            opener()
+
+
+def test_version_1_data_is_refused_with_what_to_do(tmp_path: Path) -> None:
+    write(tmp_path, 0, [0])
+    _set_attr(shard_path(tmp_path, 0), "schema_version", 1)
+    for opener in (lambda: ShardReader(shard_path(tmp_path, 0)), lambda: open_dataset(tmp_path)):
+        with pytest.raises(SchemaVersionError, match="schema version 1.*regenerate"):
             opener()
 
 

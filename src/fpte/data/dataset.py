@@ -306,6 +306,9 @@ class GraspDataset(Dataset[GraspSample]):
         objects: keep only scenes of these objects (by name); ``None`` keeps all.
         scene_ids: keep only these scenes (e.g. one side of ``split_scene_ids``).
         skip_corrupt: passed to :func:`open_dataset`.
+        drop_unintended_contact: the paper's filter: leave out attempts whose robot touched the
+            object on the way to the pre-grasp (``unintended_contact``); their label says more
+            about the approach than about the grasp.
     """
 
     def __init__(
@@ -316,6 +319,7 @@ class GraspDataset(Dataset[GraspSample]):
         objects: Collection[str] | None = None,
         scene_ids: Collection[int] | None = None,
         skip_corrupt: bool = False,
+        drop_unintended_contact: bool = False,
     ) -> None:
         names = _check_choice(grasp)
         self.reader = open_dataset(path, skip_corrupt=skip_corrupt)
@@ -323,8 +327,11 @@ class GraspDataset(Dataset[GraspSample]):
         sc = self.reader.scenes(["scene_id", "object_id"])
         obj_names = [self.reader.object_names[i] for i in sc["object_id"]]
         keep_scene = _scene_mask(sc["scene_id"], obj_names, objects, scene_ids)
-        at = self.reader.attempts([*names, "label", "scene_row"])
+        at = self.reader.attempts([*names, "label", "scene_row", "unintended_contact"])
         keep = keep_scene[at["scene_row"]]
+        if drop_unintended_contact:
+            keep = keep & ~at["unintended_contact"]
+            keep_scene = keep_scene & np.isin(np.arange(len(keep_scene)), at["scene_row"][keep])
         used = np.flatnonzero(keep_scene)
         new_row = np.full(len(keep_scene), -1, dtype=np.int64)
         new_row[used] = np.arange(len(used))

@@ -42,9 +42,11 @@ __all__ = [
     "scene_from_row",
 ]
 
-SCHEMA_VERSION = 1
-"""Version of the on-disk layout. Bumped on any change to fields, dtypes, shapes or meaning;
-a reader opens only shards of exactly this version (:class:`fpte.errors.SchemaVersionError`)."""
+SCHEMA_VERSION = 2
+"""Version of the on-disk layout (2: per-scene randomization, distinct-proposal count,
+disturbance outcome and finger contacts per attempt). Bumped on any change to fields, dtypes,
+shapes or meaning; a reader opens only shards of exactly this version
+(:class:`fpte.errors.SchemaVersionError`)."""
 
 _TRANSFORM_ATOL = 1e-4  # rotations are stored as float32; allow its rounding and a little more
 _QUAT_ATOL = 1e-4
@@ -95,6 +97,18 @@ SCENE_FIELDS: tuple[Field, ...] = (
     Field("cloud", "float32", ("N", 3), "observed object point cloud in the object frame [m]"),
     Field("bps", "float32", ("P",), "BPS encoding of `cloud` (distances [m])"),
     Field("n_attempts", "int32", (), "number of attempt rows of this scene (written by fpte)"),
+    Field("object_mass", "float32", (), "object mass [kg] (randomized per scene)"),
+    Field("object_friction", "float32", (), "hand-object sliding friction coefficient"),
+    Field("table_friction", "float32", (), "object-table sliding friction coefficient"),
+    Field("depth_noise_std", "float32", (), "camera range noise std [m] of the observed cloud"),
+    Field("point_dropout", "float32", (), "fraction of object points the camera dropped"),
+    Field("placement_redraws", "int32", (), "placements redrawn because the object was not at rest"),
+    Field(
+        "n_distinct_proposals",
+        "int32",
+        (),
+        "distinct grasps the proposer found (= the scene's attempts; < K when it found fewer)",
+    ),
 )
 
 ATTEMPT_FIELDS: tuple[Field, ...] = (
@@ -139,6 +153,28 @@ ATTEMPT_FIELDS: tuple[Field, ...] = (
     ),
     Field("object_rise", "float32", (), "object height gain where the copy's simulation ended [m]"),
     Field("diverged", "bool", (), "the simulation diverged (the label is then False)"),
+    Field(
+        "finger_contacts",
+        "uint8",
+        (),
+        "fingers touching the object at the end, bit i = index, middle, ring, thumb (1, 2, 4, 8)",
+    ),
+    Field("palm_only_contact", "bool", (), "at the end only the palm touched the object"),
+    Field("object_table_contact_end", "bool", (), "the object touched the table at the end"),
+    Field("end_penetration", "float32", (), "deepest hand-object overlap at the end [m], >= 0"),
+    Field(
+        "slip",
+        "float32",
+        (),
+        "object motion relative to the palm during the disturbance [m]; +inf if not reached",
+        allow_inf=True,
+    ),
+    Field(
+        "held_before_disturbance",
+        "bool",
+        (),
+        "the success criteria held at the end of the hold, before the disturbance",
+    ),
     Field("label", "bool", (), "the grasp succeeded"),
 )
 
@@ -250,6 +286,13 @@ class SceneRecord:
     T_world_camera: np.ndarray
     cloud: np.ndarray
     bps: np.ndarray
+    object_mass: float
+    object_friction: float
+    table_friction: float
+    depth_noise_std: float
+    point_dropout: float
+    placement_redraws: int
+    n_distinct_proposals: int
 
 
 @dataclass(frozen=True, eq=False)
@@ -279,6 +322,12 @@ class AttemptRecord:
     max_penetration: float
     object_rise: float
     diverged: bool
+    finger_contacts: int
+    palm_only_contact: bool
+    object_table_contact_end: bool
+    end_penetration: float
+    slip: float
+    held_before_disturbance: bool
     label: bool
 
 
@@ -322,6 +371,13 @@ def scene_columns(
         raise DataError(f"{where}.object_pose_world: quaternion wxyz has norm {qn:.6g}, not 1")
     if np.any(cols["bps"] < 0):
         raise DataError(f"{where}.bps: BPS distances must be >= 0")
+    for name in ("object_mass", "object_friction"):
+        if not cols[name][0] > 0:
+            raise DataError(f"{where}.{name} must be > 0, got {getattr(scene, name)!r}")
+    if not 0 <= cols["point_dropout"][0] < 1 or cols["depth_noise_std"][0] < 0:
+        raise DataError(f"{where}: point_dropout must lie in [0, 1) and depth_noise_std be >= 0")
+    if cols["n_distinct_proposals"][0] < 0 or cols["placement_redraws"][0] < 0:
+        raise DataError(f"{where}: n_distinct_proposals and placement_redraws must be >= 0")
     return cols
 
 
@@ -354,6 +410,9 @@ def attempt_columns(
     checks = (
         (cols["attempt_index"] < 0, "attempt_index must be >= 0"),
         (cols["max_penetration"] < 0, "max_penetration must be >= 0"),
+        (cols["end_penetration"] < 0, "end_penetration must be >= 0"),
+        (cols["slip"] < 0, "slip must be >= 0"),
+        (cols["finger_contacts"] > 15, "finger_contacts is a 4-bit mask (0..15)"),
         (cols["position_error"] < 0, "position_error must be >= 0"),
         (np.any(cols["rotation_error_deg"] < 0, axis=1), "rotation_error_deg must be >= 0"),
     )
@@ -371,7 +430,7 @@ def _column(vals: Sequence[object], f: Field, dims: Mapping[str, int], where: An
             if not isinstance(v, bool | np.bool_):
                 raise DataError(f"{where(i)}.{f.name} must be a bool, got {v!r}")
         return np.array(vals, dtype=bool).reshape(n)
-    if f.dtype.startswith("int"):
+    if f.dtype.startswith(("int", "uint")):
         for i, v in enumerate(vals):
             if isinstance(v, bool) or not isinstance(v, int | np.integer):
                 raise DataError(f"{where(i)}.{f.name} must be an int, got {v!r}")
@@ -427,6 +486,13 @@ def scene_from_row(row: Mapping[str, np.ndarray], object_names: Sequence[str]) -
         T_world_camera=np.array(row["T_world_camera"]),
         cloud=np.array(row["cloud"]),
         bps=np.array(row["bps"]),
+        object_mass=float(row["object_mass"]),
+        object_friction=float(row["object_friction"]),
+        table_friction=float(row["table_friction"]),
+        depth_noise_std=float(row["depth_noise_std"]),
+        point_dropout=float(row["point_dropout"]),
+        placement_redraws=int(row["placement_redraws"]),
+        n_distinct_proposals=int(row["n_distinct_proposals"]),
     )
 
 
@@ -438,7 +504,7 @@ def attempt_from_row(row: Mapping[str, np.ndarray], planner_names: Sequence[str]
             kw["planner"] = planner_names[int(row["planner_id"])]
         elif f.dtype == "bool":
             kw[f.name] = bool(row[f.name])
-        elif f.dtype.startswith("int"):
+        elif f.dtype.startswith(("int", "uint")):
             kw[f.name] = int(row[f.name])
         elif f.shape == ():
             kw[f.name] = float(row[f.name])

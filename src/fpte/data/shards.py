@@ -138,6 +138,13 @@ def _read_state(path: Path, attrs: Mapping[str, Any]) -> _State:
         raise DataError(f"{path}: no 'schema_version' attribute; not an fpte shard")
     version = attrs["schema_version"]
     if version != SCHEMA_VERSION:
+        if version == 1:
+            raise SchemaVersionError(
+                f"{path}: schema version 1 (labels from the physics before issue 12: 1.5 N m "
+                "fingers, no disturbance, palm-only holds counted), but this fpte reads version "
+                f"{SCHEMA_VERSION}; regenerate the data with `fpte datagen` (docs/datagen.md, v2 "
+                "recipe) or read it with the fpte version that wrote it"
+            )
         raise SchemaVersionError(
             f"{path}: schema version {version!r}, but this fpte reads version {SCHEMA_VERSION}; "
             "use the fpte version that wrote it (attribute 'fpte_version': "
