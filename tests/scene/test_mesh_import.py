@@ -11,10 +11,20 @@ import pytest
 import trimesh
 
 from fpte.errors import ConfigError, MeshError
-from fpte.scene.objects import ObjectSpec, load_mesh_directory, load_mesh_object
+from fpte.scene.objects import ObjectSpec, load_mesh_directory, load_mesh_object, open_mesh_directory
+from fpte.scene.objects import mesh_import as MI
 
 TABLE_TOP = 0.7
 DENSITY = 600.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _private_cache(tmp_path_factory: pytest.TempPathFactory):
+    """Decompositions go to a fresh cache folder, not the user's."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv(MI.CACHE_ENV, str(tmp_path_factory.mktemp("fpte-cache")))
+    yield
+    mp.undo()
 
 
 def l_prism(a: float = 0.08, b: float = 0.08, t: float = 0.03, depth: float = 0.04):
@@ -202,3 +212,41 @@ def test_empty_directory_and_bad_options(tmp_path: Path, mesh_dir: Path) -> None
         load_mesh_object(mesh_dir / "block.obj", convex_decomposition="vhacd")  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
         load_mesh_object(mesh_dir / "block.obj", target_size=-1.0)
+
+
+def _no_child_process(*args: object, **kwargs: object) -> None:
+    raise AssertionError("coacd was run although its result is cached")
+
+
+def test_decomposition_is_cached_by_mesh_hash(mesh_dir: Path, ell_coacd: ObjectSpec, monkeypatch) -> None:
+    entries = list((MI.cache_dir() / "decompositions").glob("*.npz"))
+    assert entries  # the fixture's decomposition was stored
+    monkeypatch.setattr(MI.subprocess, "run", _no_child_process)
+    again = load_mesh_object(mesh_dir / "ell.obj", density=DENSITY, convex_decomposition="coacd")
+    assert len(again.parts) == len(ell_coacd.parts) > 1
+    for a, b in zip(again.parts, ell_coacd.parts, strict=True):
+        np.testing.assert_array_equal(a.vertices, b.vertices)
+    # another mesh (a scaled copy) has another hash: it is not served from the cache
+    with pytest.raises(AssertionError, match="cached"):
+        load_mesh_object(mesh_dir / "ell.obj", convex_decomposition="coacd", target_size=0.1)
+
+
+def test_too_slow_decomposition_falls_back_to_the_hull(mesh_dir: Path, monkeypatch) -> None:
+    """A cap far below what coacd needs: the child is stopped, the hull is used, and that outcome
+    is cached so the next load does not wait for the cap again."""
+    with pytest.warns(UserWarning, match="past its 0.001 s cap"):
+        obj = load_mesh_object(mesh_dir / "ell.obj", convex_decomposition="coacd", coacd_time_cap_s=1e-3)
+    assert len(obj.parts) == 1  # the convex hull
+    monkeypatch.setattr(MI.subprocess, "run", _no_child_process)
+    again = load_mesh_object(mesh_dir / "ell.obj", convex_decomposition="coacd", coacd_time_cap_s=1e-3)
+    assert len(again.parts) == 1
+    with pytest.raises(ConfigError):
+        load_mesh_object(mesh_dir / "ell.obj", coacd_time_cap_s=0.0)
+
+
+def test_open_mesh_directory_loads_only_what_is_used(mesh_dir: Path) -> None:
+    meshes = open_mesh_directory(mesh_dir, convex_decomposition="hull")
+    assert sorted(meshes) == sorted(load_mesh_directory(mesh_dir, convex_decomposition="hull"))
+    assert meshes.loaded == ()
+    assert meshes["torus"].name == "torus"
+    assert meshes.loaded == ("torus",)

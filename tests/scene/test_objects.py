@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from fpte.data.dataset import object_family
 from fpte.errors import ConfigError, FpteError, MeshError, SceneError
 from fpte.scene.objects import (
     ObjectPart,
@@ -197,19 +198,24 @@ def test_flat_points_are_not_a_convex_mesh() -> None:
 
 
 def test_library_size_splits_and_names() -> None:
-    train, test, every = (object_library(s) for s in ("train", "test", "all"))
-    assert len(every) >= 40 and len(train) >= 30 and len(test) >= 10
-    assert not set(train) & set(test)
-    assert set(every) == set(train) | set(test)
+    train, val, test, every = (object_library(s) for s in ("train", "val", "test", "all"))
+    assert len(train) >= 100 and len(val) >= 16 and len(test) >= 10
+    assert not set(train) & set(test) and not set(val) & set(test) and not set(train) & set(val)
+    assert set(every) == set(train) | set(val) | set(test)
     assert list_objects("all") == sorted(every)
     assert all(key == obj.name for key, obj in every.items())
-    families = {n.rsplit("_", 1)[0] for n in every}
-    train_families = {n.rsplit("_", 1)[0] for n in train}
-    assert len(families) >= 12
+    fam = object_family
+    families, train_families = {fam(n) for n in every}, {fam(n) for n in train}
+    assert len(train_families) >= 15
+    assert {fam(n) for n in val} <= train_families  # val: new instances of the train families
     assert families - train_families, "the test split should hold unseen shape families"
     kinds = {p.kind for obj in every.values() for p in obj.parts}
     assert kinds == {"box", "cylinder", "sphere", "ellipsoid", "capsule", "mesh"}
     assert object_split("mug_01") == "train" and object_split("bowl_01") == "test"
+    assert object_split("mug_v01") == "val"
+    # thin and flat objects are in train
+    thin = [o for n, o in train.items() if fam(n) in ("plate", "book")]
+    assert len(thin) >= 10 and all(min(o.extents()) <= 0.035 for o in thin)
 
 
 def test_library_is_deterministic() -> None:
@@ -221,7 +227,7 @@ def test_library_is_deterministic() -> None:
 
 
 def test_unknown_split_and_name_raise_scene_error() -> None:
-    with pytest.raises(SceneError, match="train, test, all"):
+    with pytest.raises(SceneError, match="train, val, test, all"):
         object_library("validation")
     with pytest.raises(SceneError, match="mug_01"):
         get_object("mug_1")
@@ -239,9 +245,12 @@ def test_every_object_compiles_with_its_mass_and_graspable_size() -> None:
         assert mass == pytest.approx(obj.mass(), rel=1e-4), obj.name
         assert 0.03 <= mass <= 1.0, (obj.name, mass)
         ext = obj.extents()
+        assert max(ext) <= 0.25, (obj.name, ext)
+        if object_family(obj.name) in ("plate", "book"):  # thin on purpose, not thinner than 8 mm
+            assert min(ext) >= 0.008 and sorted(ext)[1] >= 0.06, (obj.name, ext)
+            continue
         assert 0.03 <= ext[2] <= 0.22, (obj.name, ext)  # height
         assert 0.035 <= min(ext[:2]) <= 0.11, (obj.name, ext)  # fits in the hand
-        assert max(ext) <= 0.25, (obj.name, ext)
 
 
 def test_add_to_spec_names_groups_and_collision_flags() -> None:

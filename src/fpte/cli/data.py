@@ -10,7 +10,14 @@ from fpte.cli._common import write_json
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     g = sub.add_parser("datagen", help="generate full-robot grasp attempts labelled in physics")
-    g.add_argument("--objects", default="train", help="object set: train, test or all")
+    g.add_argument(
+        "--objects",
+        default=None,
+        help="object set: train, val, test or all (default train; mesh with --mesh-dir)",
+    )
+    g.add_argument(
+        "--mesh-dir", default=None, help="draw objects from the OBJ/STL/PLY meshes in this directory"
+    )
     g.add_argument("--scenes", type=int, default=10, help="number of scenes N")
     g.add_argument("--grasps-per-scene", type=int, default=32, help="grasp attempts per scene K")
     g.add_argument("--out", required=True, help="dataset directory (created; resumed if it exists)")
@@ -18,7 +25,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--planner", default="fabrics")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--cloud-points", type=int, default=1024)
-    g.add_argument("--depth-noise", type=float, default=0.0)
+    g.add_argument(
+        "--no-randomization",
+        action="store_true",
+        help="keep object masses and frictions, the table's friction, a noiseless camera",
+    )
     g.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster ('local' starts one)")
     g.add_argument("--no-progress", action="store_true")
     g.add_argument("--json", default=None)
@@ -40,16 +51,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_datagen(args: argparse.Namespace) -> int:
-    from fpte.data.generate import GenerationConfig, run_job
+    import dataclasses
 
+    from fpte.data.generate import GenerationConfig, run_job
+    from fpte.errors import ConfigError
+    from fpte.scene.randomization import RandomizationConfig
+
+    if args.mesh_dir and args.objects not in (None, "mesh"):
+        raise ConfigError(f"--mesh-dir draws from the meshes; drop --objects {args.objects}")
     cfg = GenerationConfig(
-        objects=args.objects,
+        objects="mesh" if args.mesh_dir else (args.objects or "train"),
+        mesh_dir=args.mesh_dir,
+        randomization=RandomizationConfig(enabled=not args.no_randomization),
         n_scenes=args.scenes,
         grasps_per_scene=args.grasps_per_scene,
         planner=args.planner,
         seed=args.seed,
         n_cloud_points=args.cloud_points,
-        depth_noise_std=args.depth_noise,
     )
     rep = run_job(cfg, args.out, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
     print(
@@ -60,7 +78,7 @@ def run_datagen(args: argparse.Namespace) -> int:
     write_json(
         args.json,
         {
-            "config": vars(cfg) | {"scale_range": list(cfg.scale_range)},
+            "config": dataclasses.asdict(cfg),
             "scenes_done": rep.scenes_done,
             "scenes_skipped": rep.scenes_skipped,
             "attempts": rep.attempts,
@@ -85,6 +103,13 @@ def run_info(args: argparse.Namespace) -> int:
     for k in ("schema_version", "shards", "scenes", "attempts", "positives", "positive_rate"):
         if k in payload:
             print(f"  {k:15s} {payload[k]}")
+    for k in ("per_split", "per_family"):
+        print(f"  {k} (scenes, attempts, positives, positive rate):")
+        for name, row in sorted(payload[k].items()):
+            print(f"    {name:20s} {row}")
+    print("  randomization ranges (stored per scene, min..max):")
+    for name, (lo, hi) in payload["randomization_observed"].items():
+        print(f"    {name:20s} {lo:.4g} .. {hi:.4g}")
     per = payload.get("per_object") or {}
     if per:
         print("  per object (attempts, positive rate):")

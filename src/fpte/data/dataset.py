@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import warnings
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -82,9 +83,31 @@ class DatasetInfo:
     positive_rate: float
     per_object: dict[str, ObjectStats] = field(default_factory=dict)
     per_planner: dict[str, ObjectStats] = field(default_factory=dict)
+    # object split (train / val / test, 'mesh' for objects outside the library) and family
+    per_split: dict[str, ObjectStats] = field(default_factory=dict)
+    per_family: dict[str, ObjectStats] = field(default_factory=dict)
+    # scene field -> [min, max] over the stored scenes (randomization parameters, schema v2)
+    randomization_observed: dict[str, list[float]] = field(default_factory=dict)
+    # the job's randomization ranges from generation.json (empty if the directory has none)
+    randomization_config: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(asdict(self), indent=indent, sort_keys=False)
+
+
+def object_family(name: str) -> str:
+    """The family of a library object name: ``mug_03`` -> ``mug``, ``box_v02`` -> ``box``."""
+    return re.sub(r"_v?\d+$", "", name)
+
+
+def _split_of(name: str) -> str:
+    from fpte.errors import SceneError
+    from fpte.scene.objects import object_split
+
+    try:
+        return str(object_split(name))
+    except SceneError:
+        return "mesh"
 
 
 def _rate(pos: int, n: int) -> float:
@@ -200,12 +223,35 @@ class DatasetReader:
             for i, name in enumerate(self.planner_names)
         }
         pos = int(label.sum())
+        groups: dict[str, dict[str, ObjectStats]] = {"split": {}, "family": {}}
+        for kind, key_of in (("split", _split_of), ("family", object_family)):
+            acc: dict[str, list[int]] = {}
+            for name, st in per_object.items():
+                a = acc.setdefault(key_of(name), [0, 0, 0])
+                a[0] += st.scenes
+                a[1] += st.attempts
+                a[2] += st.positives
+            groups[kind] = {
+                k: ObjectStats(v[0], v[1], v[2], _rate(v[2], v[1])) for k, v in sorted(acc.items())
+            }
+        rand_fields = ("object_mass", "object_friction", "table_friction", "depth_noise_std", "point_dropout")
+        rs = self.scenes(list(rand_fields))
+        observed = {k: [float(np.min(rs[k])), float(np.max(rs[k]))] for k in rand_fields if len(rs[k])}
+        job: dict[str, Any] = {}
+        try:
+            job = dict(json.loads((self.path / "generation.json").read_text()).get("randomization", {}))
+        except (OSError, ValueError):
+            pass
         return DatasetInfo(
             path=str(self.path),
             schema_version=SCHEMA_VERSION,
             fpte_versions=sorted({s.fpte_version for s in self.shards}),
             meta=self.meta.to_attrs(),
             shards=len(self.shards),
+            per_split=groups["split"],
+            per_family=groups["family"],
+            randomization_observed=observed,
+            randomization_config=job,
             scenes=self.n_scenes,
             attempts=self.n_attempts,
             positives=pos,

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from fpte.errors import ConfigError, DataError, FpteError, PerceptionError, PlanningError
+from fpte.errors import ConfigError, DataError, FpteError, PerceptionError, PlanningError, SceneError
+from fpte.scene.randomization import RandomizationConfig
 
 SceneResult = tuple[Any, list[Any], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
 
@@ -31,13 +32,15 @@ SceneResult = tuple[Any, list[Any], dict[str, float]]  # (SceneRecord, [AttemptR
 class GenerationConfig:
     """What to generate. Everything that changes a record is here (and nothing else)."""
 
-    objects: str = "train"  # object set: train | test | all
+    objects: str = "train"  # object set: train | val | test | all | mesh (the meshes of mesh_dir)
     n_scenes: int = 100
     grasps_per_scene: int = 32  # K
     planner: str = "fabrics"
     seed: int = 0
     n_cloud_points: int = 1024  # N
-    depth_noise_std: float = 0.0
+    # per-scene mass, friction, table friction, camera noise (fpte.scene.randomization)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    mesh_dir: str | None = None  # a directory of OBJ/STL/PLY meshes: objects="mesh" draws from it
     scale_range: tuple[float, float] = (1.0, 1.0)  # uniform object rescale per scene
     execution_overrides: tuple[tuple[str, float], ...] = ()  # ExecutionConfig field overrides
     # the leading part of an approach that stays this far (m) from the table, obstacles and the
@@ -47,8 +50,13 @@ class GenerationConfig:
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
 
-        if self.objects not in SPLITS:
-            raise ConfigError(f"unknown object set {self.objects!r}; choose one of {', '.join(SPLITS)}")
+        if self.objects == "mesh":
+            if not self.mesh_dir:
+                raise ConfigError("objects='mesh' needs mesh_dir (fpte datagen --mesh-dir DIR)")
+        elif self.objects not in SPLITS:
+            raise ConfigError(
+                f"unknown object set {self.objects!r}; choose one of {', '.join(SPLITS)} or 'mesh'"
+            )
         if self.n_scenes < 1 or self.grasps_per_scene < 1:
             raise ConfigError("n_scenes and grasps_per_scene must be >= 1")
         if not (np.isfinite(self.free_space_clearance) and self.free_space_clearance >= 0):
@@ -77,6 +85,16 @@ class JobReport:
         return self.positives / self.attempts if self.attempts else 0.0
 
 
+def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
+    """The :class:`GenerationConfig` of a ``generation.json`` dict (lists back to tuples)."""
+    d = dict(d)
+    d["scale_range"] = tuple(d["scale_range"])
+    d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
+    r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
+    d["randomization"] = RandomizationConfig(**r)
+    return GenerationConfig(n_scenes=n_scenes, **d)
+
+
 def scene_seed(job_seed: int, scene_id: int) -> int:
     """A 63-bit seed from (job seed, scene id), stable across machines and Python versions."""
     h = hashlib.blake2b(f"fpte-scene:{job_seed}:{scene_id}".encode(), digest_size=8).digest()
@@ -93,14 +111,21 @@ class SceneGenerator:
         from fpte.bps import BasisPointSet, BpsConfig
         from fpte.planning import make_planner
         from fpte.robot import RobotModel
-        from fpte.scene.objects import list_objects
+        from fpte.scene.objects import get_object, list_objects, open_mesh_directory
 
         torch.set_num_threads(1)
         cfg.validate()
         self.cfg = cfg
         self.robot = RobotModel.lbr4_allegro()
         self.bps = BasisPointSet.from_config(BpsConfig())
-        self.object_names = list_objects(cfg.objects)
+        if cfg.objects == "mesh":
+            assert cfg.mesh_dir is not None
+            meshes = open_mesh_directory(cfg.mesh_dir)  # lazy: a mesh is loaded when drawn
+            self.object_names = sorted(meshes)
+            self._get_object: Callable[[str], Any] = meshes.__getitem__
+        else:
+            self.object_names = list_objects(cfg.objects)
+            self._get_object = get_object
         self._planner_name = cfg.planner
         self._planners: dict[tuple[float, ...], object] = {}
         self._make_planner = make_planner
@@ -114,48 +139,54 @@ class SceneGenerator:
     def run(self, scene_id: int) -> SceneResult:
         from fpte.data.schema import AttemptRecord, SceneRecord
         from fpte.grasp.frames import compose, invert_transform, matrix_to_quat_wxyz
-        from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
+        from fpte.grasp.heuristic import HeuristicConfig, propose_grasps_detailed
         from fpte.planning import PlanTargets
         from fpte.planning.collision import CollisionChecker
         from fpte.planning.world_model import WorldModel
         from fpte.scene.camera import DepthCamera
         from fpte.scene.pointcloud import object_frame_from_cloud
+        from fpte.scene.randomization import draw_randomization, randomize_object, randomize_table
         from fpte.scene.scene import build_scene
-        from fpte.scene.scene_config import CameraConfig, ObjectPlacement, SceneConfig
+        from fpte.scene.scene_config import ObjectPlacement, SceneConfig, TableConfig
         from fpte.sim.execution import ExecutionConfig, GraspExecutor
 
         cfg = self.cfg
         t = {"t0": time.perf_counter()}
         seed = scene_seed(cfg.seed, scene_id)
         rng = np.random.default_rng(seed)
-        # an object the heuristic finds no grasp on (e.g. a bowl: no rim grasps yet) is replaced
-        # by another draw from the same rng, so the choice stays a function of the seed
+        # an object the heuristic finds no grasp on (e.g. a bowl: no rim grasps yet), or one not
+        # at rest where placed, is replaced by another draw from the same rng, so the choice
+        # stays a function of the seed
         last_error: Exception | None = None
         for _ in range(8):
             name = self.object_names[int(rng.integers(len(self.object_names)))]
             scale = float(rng.uniform(*cfg.scale_range))
+            rand = draw_randomization(cfg.randomization, rng)
+            spec = self._get_object(name)
+            spec = randomize_object(spec.scaled(scale) if scale != 1.0 else spec, rand)
             scfg = SceneConfig(
-                objects=(ObjectPlacement(name, scale=scale),),
+                table=randomize_table(TableConfig(), rand),
+                objects=(ObjectPlacement(name),),
                 seed=int(rng.integers(2**31)),
-                camera=CameraConfig(depth_noise_std=cfg.depth_noise_std),
             )
-            scene = build_scene(scfg, robot=self.robot)
-            d = scene.new_data()
             K = cfg.grasps_per_scene
             try:
+                scene = build_scene(scfg, robot=self.robot, user_objects={name: spec})
+                d = scene.new_data()
                 # a placement the camera sees too little of is redrawn as well
-                obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng)
+                obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng, noise=rand.camera)
                 T_wo = object_frame_from_cloud(obs.points_world)
                 T_ow = invert_transform(T_wo)
                 cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
                 t["perceive"] = time.perf_counter()
-                grasps = propose_grasps(
+                proposals = propose_grasps_detailed(
                     obs.points_world,
                     T_wo,
                     self.robot,
                     HeuristicConfig(n_grasps=K, seed=int(rng.integers(2**31))),
                     table_z=scene.table_top_z,
                 )
+                grasps = proposals.grasps  # distinct grasps only: possibly fewer than K
                 t["propose"] = time.perf_counter()
                 # a placement that leaves the robot's start state touching the observed object
                 # (within the planner's margin) cannot be planned from: redrawn like the above
@@ -165,7 +196,7 @@ class SceneGenerator:
                 planner = self.planner_for(scene.T_world_base)
                 plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
                 break
-            except (PlanningError, PerceptionError) as exc:
+            except (PlanningError, PerceptionError, SceneError) as exc:
                 last_error = exc
                 continue
         else:
@@ -202,7 +233,15 @@ class SceneGenerator:
             T_world_camera=obs.T_world_camera,
             cloud=cloud_obj,
             bps=self.bps.encode(cloud_obj),
+            object_mass=float(scene.model.body_mass[body]),
+            object_friction=float(spec.friction[0]),
+            table_friction=float(scfg.table.friction),
+            depth_noise_std=float(rand.camera.depth_noise_std),
+            point_dropout=float(rand.camera.dropout),
+            placement_redraws=int(scene.placement_redraws),
+            n_distinct_proposals=int(proposals.n_distinct),
         )
+        fingers = res.finger_contacts.astype(np.uint8) @ (1 << np.arange(4, dtype=np.uint8))
         attempts = [
             AttemptRecord(
                 scene_id=scene_id,
@@ -224,9 +263,15 @@ class SceneGenerator:
                 max_penetration=float(res.max_penetration[k]),
                 object_rise=float(np.nan_to_num(res.object_rise[k], nan=0.0)),
                 diverged=bool(res.diverged[k]),
+                finger_contacts=int(fingers[k]),
+                palm_only_contact=bool(res.palm_only_contact[k]),
+                object_table_contact_end=bool(res.object_table_contact_end[k]),
+                end_penetration=float(res.end_penetration[k]),
+                slip=float(res.slip[k]),
+                held_before_disturbance=bool(res.held_before_disturbance[k]),
                 label=bool(res.success[k]),
             )
-            for k in range(K)
+            for k in range(len(grasps))
         ]
         timings = {
             "perceive_s": t["perceive"] - t["t0"],

@@ -58,7 +58,7 @@ class ReplayReport:
 def job_config(path: str | os.PathLike[str]) -> Any:
     """The :class:`GenerationConfig` a dataset directory was generated with (its
     ``generation.json``); ``n_scenes`` is not recorded and is set to 1."""
-    from fpte.data.generate import JOB_FILE, GenerationConfig
+    from fpte.data.generate import JOB_FILE, config_from_json
 
     p = Path(path) / JOB_FILE
     try:
@@ -68,9 +68,7 @@ def job_config(path: str | os.PathLike[str]) -> Any:
     except (OSError, ValueError) as exc:
         raise DataError(f"{p} is unreadable ({exc})") from exc
     try:
-        d["scale_range"] = tuple(d["scale_range"])
-        d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
-        return GenerationConfig(n_scenes=1, **d)
+        return config_from_json(d)
     except (KeyError, TypeError) as exc:
         raise DataError(f"{p} does not describe a generation job ({exc})") from exc
 

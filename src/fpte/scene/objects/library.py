@@ -1,9 +1,17 @@
 """The built-in object library: procedural objects with seeded parameter variation.
 
-Each family draws its parameters from its own seeded generator, train objects first, so the
-library is identical on every machine and every call. The test split holds unseen parameter
-ranges of train families (e.g. boxier/diamond superquadrics, slender bottles, a strongly tapered
-cup) and two families that never appear in train (``bowl``, ``hammer``).
+Each family draws its parameters from its own seeded generator, so the library is identical on
+every machine and every call. Three splits:
+
+* ``train`` (120 objects, 16 families): boxes, cylinders, spheres, ellipsoids, capsules,
+  superquadrics, mugs, bottles, cans, cups, bowls, dumbbells, T-handles, L-shapes, thin flat
+  plates and thin upright books. The first 35 (``box_01`` ...) are the objects of library v1,
+  unchanged; the others continue each family's numbering from a second seeded stream.
+* ``val`` (``<family>_vNN``, 2 per train family): new draws from the train ranges, for model
+  selection, so that the test objects are never used to choose a model.
+* ``test`` (15 objects, unchanged since v1): unseen parameter ranges of train families (boxier /
+  diamond superquadrics, slender bottles, a strongly tapered cup, deep bowls) and a family that
+  never appears in train (``hammer``).
 """
 
 from __future__ import annotations
@@ -20,7 +28,7 @@ from fpte.errors import SceneError
 from fpte.scene.objects import procedural as P
 from fpte.scene.objects.object_spec import ObjectSpec
 
-SPLITS: tuple[str, ...] = ("train", "test", "all")
+SPLITS: tuple[str, ...] = ("train", "val", "test", "all")
 
 LIBRARY_SEED = 20_24
 
@@ -102,6 +110,8 @@ def _cup(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
 
 
 def _bowl(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    if split == "train":  # shallow and wide (the test bowls are deeper)
+        return P.bowl(name, _u(rng, 0.030, 0.036), _u(rng, 0.05, 0.06), _u(rng, 0.03, 0.04))
     return P.bowl(name, _u(rng, 0.022, 0.028), _u(rng, 0.042, 0.05), _u(rng, 0.04, 0.055))
 
 
@@ -132,44 +142,68 @@ def _l_stack(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
     return P.l_stack(name, base, top)
 
 
+def _plate(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Thin and flat, lying on the table (a coaster, a tablet, a small tray)."""
+    return P.box(name, (_u(rng, 0.07, 0.12), _u(rng, 0.06, 0.10), _u(rng, 0.008, 0.02)))
+
+
+def _book(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Thin and upright (a book, a phone box standing on its edge)."""
+    return P.box(name, (_u(rng, 0.022, 0.035), _u(rng, 0.08, 0.12), _u(rng, 0.09, 0.14)))
+
+
 @dataclass(frozen=True)
 class _Family:
     name: str
-    n_train: int
+    n_train: int  # library v1: these and the test objects come from the first stream
     n_test: int
     make: _Maker
+    n_extra_train: int = 0  # train objects from the second stream
+    n_val: int = 0  # val objects from the third stream (train ranges)
 
 
 _FAMILIES: tuple[_Family, ...] = (
-    _Family("box", 5, 1, _box),
-    _Family("cylinder", 4, 1, _cylinder),
-    _Family("sphere", 2, 1, _sphere),
-    _Family("ellipsoid", 2, 0, _ellipsoid),
-    _Family("capsule", 2, 1, _capsule),
-    _Family("superquadric", 4, 2, _superquadric),
-    _Family("mug", 3, 1, _mug),
-    _Family("bottle", 3, 1, _bottle),
-    _Family("can", 2, 1, _can),
-    _Family("cup", 2, 1, _cup),
-    _Family("bowl", 0, 2, _bowl),
-    _Family("dumbbell", 2, 0, _dumbbell),
-    _Family("t_handle", 2, 0, _t_handle),
+    _Family("box", 5, 1, _box, 8, 2),
+    _Family("cylinder", 4, 1, _cylinder, 8, 2),
+    _Family("sphere", 2, 1, _sphere, 4, 2),
+    _Family("ellipsoid", 2, 0, _ellipsoid, 4, 2),
+    _Family("capsule", 2, 1, _capsule, 4, 2),
+    _Family("superquadric", 4, 2, _superquadric, 8, 2),
+    _Family("mug", 3, 1, _mug, 6, 2),
+    _Family("bottle", 3, 1, _bottle, 6, 2),
+    _Family("can", 2, 1, _can, 4, 2),
+    _Family("cup", 2, 1, _cup, 5, 2),
+    _Family("bowl", 0, 2, _bowl, 5, 2),
+    _Family("dumbbell", 2, 0, _dumbbell, 3, 2),
+    _Family("t_handle", 2, 0, _t_handle, 4, 2),
     _Family("hammer", 0, 2, _hammer),
-    _Family("l_stack", 2, 1, _l_stack),
+    _Family("l_stack", 2, 1, _l_stack, 4, 2),
+    _Family("plate", 0, 0, _plate, 6, 2),
+    _Family("book", 0, 0, _book, 6, 2),
 )
 
 
 @cache
 def _build() -> dict[str, dict[str, ObjectSpec]]:
-    out: dict[str, dict[str, ObjectSpec]] = {"train": {}, "test": {}}
+    out: dict[str, dict[str, ObjectSpec]] = {"train": {}, "val": {}, "test": {}}
     for fam in _FAMILIES:
-        rng = np.random.default_rng([LIBRARY_SEED, zlib.crc32(fam.name.encode())])
+        crc = zlib.crc32(fam.name.encode())
+        rng = np.random.default_rng([LIBRARY_SEED, crc])
         index = 0
         for split, count in (("train", fam.n_train), ("test", fam.n_test)):
             for _ in range(count):
                 index += 1
                 name = f"{fam.name}_{index:02d}"
                 out[split][name] = fam.make(rng, name, split)
+        rng = np.random.default_rng([LIBRARY_SEED, crc, 1])
+        for _ in range(fam.n_extra_train):
+            index += 1
+            name = f"{fam.name}_{index:02d}"
+            out["train"][name] = fam.make(rng, name, "train")
+        rng = np.random.default_rng([LIBRARY_SEED, crc, 2])
+        for j in range(fam.n_val):
+            name = f"{fam.name}_v{j + 1:02d}"
+            out["val"][name] = fam.make(rng, name, "train")
     return out
 
 
@@ -179,10 +213,11 @@ def _check_split(split: str) -> None:
 
 
 def object_library(split: str = "all") -> dict[str, ObjectSpec]:
-    """The built-in objects of ``split`` ('train', 'test' or 'all'), keyed and sorted by name."""
+    """The built-in objects of ``split`` ('train', 'val', 'test' or 'all'), keyed and sorted by
+    name."""
     _check_split(split)
     built = _build()
-    chosen = {**built["train"], **built["test"]} if split == "all" else built[split]
+    chosen = {**built["train"], **built["val"], **built["test"]} if split == "all" else built[split]
     return {name: chosen[name] for name in sorted(chosen)}
 
 
@@ -202,6 +237,6 @@ def get_object(name: str) -> ObjectSpec:
 
 
 def object_split(name: str) -> str:
-    """'train' or 'test': the split the built-in object ``name`` belongs to."""
+    """'train', 'val' or 'test': the split the built-in object ``name`` belongs to."""
     get_object(name)
-    return "train" if name in _build()["train"] else "test"
+    return next(split for split, objs in _build().items() if name in objs)

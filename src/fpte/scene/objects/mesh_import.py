@@ -4,14 +4,26 @@ The mesh is centred at its bounding-box centre (the body origin), optionally res
 into convex pieces, because MuJoCo collides with the convex hull of every mesh geom. The mass
 is ``density`` times the volume of the watertight input mesh, not of the (overlapping, larger)
 pieces.
+
+Convex decompositions (coacd) are cached by a hash of the mesh and the decomposition settings
+under :func:`cache_dir` (``$FPTE_CACHE_DIR``, else ``$XDG_CACHE_HOME/fpte`` or ``~/.cache/fpte``),
+so a directory loads in seconds the second time. coacd runs in a child process with a time cap
+(``coacd_time_cap_s``); a decomposition that takes longer is stopped and the mesh falls back to its
+convex hull (with a warning, and that outcome is cached too). :func:`open_mesh_directory` loads a
+mesh only when it is first asked for, so a job decomposes only the meshes it draws.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
+import subprocess
+import sys
+import tempfile
 import warnings
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -90,20 +102,106 @@ def _hull(mesh: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
     return hull
 
 
-def _coacd_parts(
-    mesh: trimesh.Trimesh, threshold: float, max_convex_hull: int, min_volume: float
-) -> list[ObjectPart]:
-    import coacd
+CACHE_ENV = "FPTE_CACHE_DIR"
+_CACHE_VERSION = 1  # bump when the cached content or its meaning changes
 
-    if hasattr(coacd, "set_log_level"):
-        coacd.set_log_level("error")
-    pieces = coacd.run_coacd(
-        coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-        threshold=threshold,
-        max_convex_hull=max_convex_hull,
-    )
+# run by the child process: decompose the mesh in argv[1] (npz) into argv[2] (npz)
+_COACD_CHILD = """
+import sys
+import numpy as np
+import coacd
+if hasattr(coacd, "set_log_level"):
+    coacd.set_log_level("error")
+a = np.load(sys.argv[1])
+pieces = coacd.run_coacd(coacd.Mesh(a["vertices"], a["faces"]), threshold=float(a["threshold"]),
+                         max_convex_hull=int(a["max_convex_hull"]))
+np.savez(sys.argv[2], *[np.asarray(v, dtype=np.float64) for v, _ in pieces])
+"""
+
+
+def cache_dir() -> Path:
+    """fpte's cache folder: ``$FPTE_CACHE_DIR``, else ``$XDG_CACHE_HOME/fpte``, else ``~/.cache/fpte``."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "fpte"
+
+
+def _decomposition_key(mesh: trimesh.Trimesh, threshold: float, max_convex_hull: int, cap: float) -> str:
+    h = hashlib.sha256()
+    h.update(f"coacd:{_CACHE_VERSION}:{threshold:.6g}:{max_convex_hull}:{cap:.6g}".encode())
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()
+
+
+def _coacd_pieces(
+    mesh: trimesh.Trimesh, threshold: float, max_convex_hull: int, time_cap_s: float, label: str
+) -> list[np.ndarray] | None:
+    """coacd's convex pieces (vertex arrays), from the cache or a capped child process; None
+    when the decomposition ran past ``time_cap_s`` (the caller falls back to the hull)."""
+    folder = cache_dir() / "decompositions"
+    path = folder / f"{_decomposition_key(mesh, threshold, max_convex_hull, time_cap_s)}.npz"
+    if path.exists():
+        try:
+            with np.load(path) as z:
+                if "timed_out" in z.files:
+                    return None
+                return [z[k] for k in sorted(z.files, key=lambda k: int(k.split("_")[1]))]
+        except (OSError, ValueError):
+            pass  # a damaged cache entry is recomputed
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        src, dst = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
+        np.savez(
+            src,
+            vertices=np.asarray(mesh.vertices, dtype=np.float64),
+            faces=np.asarray(mesh.faces, dtype=np.int64),
+            threshold=threshold,
+            max_convex_hull=max_convex_hull,
+        )
+        try:
+            subprocess.run(
+                [sys.executable, "-c", _COACD_CHILD, str(src), str(dst)],
+                timeout=time_cap_s,
+                check=True,
+                capture_output=True,
+            )
+        except subprocess.TimeoutExpired:
+            warnings.warn(
+                f"convex decomposition of {label} ran past its {time_cap_s:g} s cap; using the "
+                "convex hull (raise coacd_time_cap_s to decompose it)",
+                UserWarning,
+                stacklevel=3,
+            )
+            np.savez(Path(tmp) / "timeout.npz", timed_out=np.array(True))
+            os.replace(Path(tmp) / "timeout.npz", path)
+            return None
+        except subprocess.CalledProcessError as exc:
+            raise MeshError(
+                f"convex decomposition of {label} failed ({exc.stderr.decode(errors='replace')[-300:]}); "
+                "load it with convex_decomposition='hull'"
+            ) from exc
+        with np.load(dst) as z:
+            pieces = [z[k] for k in sorted(z.files, key=lambda k: int(k.split("_")[1]))]
+        os.replace(dst, path)  # atomic: a concurrent reader sees all or nothing
+    return pieces
+
+
+def _coacd_parts(
+    mesh: trimesh.Trimesh,
+    threshold: float,
+    max_convex_hull: int,
+    min_volume: float,
+    time_cap_s: float = 60.0,
+    label: str = "a mesh",
+) -> list[ObjectPart]:
+    pieces = _coacd_pieces(mesh, threshold, max_convex_hull, time_cap_s, label)
+    if pieces is None:
+        return []
     parts = []
-    for vertices, _faces in pieces:
+    for vertices in pieces:
         try:
             part = ObjectPart.convex_mesh(np.asarray(vertices, dtype=np.float64))
         except MeshError:
@@ -122,6 +220,7 @@ def load_mesh_object(
     convex_decomposition: Decomposition = "auto",
     coacd_threshold: float = 0.08,
     max_convex_hull: int = 16,
+    coacd_time_cap_s: float = 60.0,
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001),
     rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0),
 ) -> ObjectSpec:
@@ -132,8 +231,11 @@ def load_mesh_object(
     decomposition, ``coacd_threshold`` concavity, at most ``max_convex_hull`` pieces), 'none'
     (the mesh as one geom; MuJoCo collides with its hull) or 'auto' (the hull when the mesh fills
     more than 95% of it, else coacd). A mesh that is not watertight falls back to its convex hull
-    with a warning, and its mass is then taken from the hull.
+    with a warning, and its mass is then taken from the hull. coacd results are cached (module
+    doc); a decomposition running past ``coacd_time_cap_s`` seconds falls back to the hull.
     """
+    if not (math.isfinite(coacd_time_cap_s) and coacd_time_cap_s > 0.0):
+        raise ConfigError(f"coacd_time_cap_s must be > 0 s, got {coacd_time_cap_s}")
     if convex_decomposition not in _DECOMPOSITIONS:
         raise ConfigError(f"convex_decomposition {convex_decomposition!r} is not one of {_DECOMPOSITIONS}")
     if not (math.isfinite(density) and density > 0.0):
@@ -181,7 +283,14 @@ def load_mesh_object(
 
     parts: list[ObjectPart] = []
     if mode == "coacd":
-        parts = _coacd_parts(mesh, coacd_threshold, int(max_convex_hull), _MIN_PIECE_FRACTION * volume)
+        parts = _coacd_parts(
+            mesh,
+            coacd_threshold,
+            int(max_convex_hull),
+            _MIN_PIECE_FRACTION * volume,
+            coacd_time_cap_s,
+            repr(str(file)),
+        )
     elif mode == "none":
         parts = [ObjectPart.mesh(mesh.vertices, mesh.faces)]
     if not parts:  # 'hull', or coacd found nothing usable
@@ -202,7 +311,39 @@ def load_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> dic
 
     Names come from file stems; files sharing a stem (``a.obj``, ``a.stl``) are named
     ``a_obj``, ``a_stl``. Keyword arguments go to :func:`load_mesh_object` (except ``name``).
+    :func:`open_mesh_directory` is the lazy version (loads a mesh when it is asked for).
     """
+    return dict(open_mesh_directory(directory, **kwargs).items())
+
+
+class MeshDirectory(Mapping[str, ObjectSpec]):
+    """The meshes of a directory by object name, each loaded (and decomposed) on first access."""
+
+    def __init__(self, files: dict[str, Path], kwargs: dict[str, Any]) -> None:
+        self._files = files
+        self._kwargs = kwargs
+        self._loaded: dict[str, ObjectSpec] = {}
+
+    def __getitem__(self, name: str) -> ObjectSpec:
+        if name not in self._loaded:
+            self._loaded[name] = load_mesh_object(self._files[name], name=name, **self._kwargs)
+        return self._loaded[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._files)
+
+    def __len__(self) -> int:
+        return len(self._files)
+
+    @property
+    def loaded(self) -> tuple[str, ...]:
+        """Names of the meshes loaded so far."""
+        return tuple(self._loaded)
+
+
+def open_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> MeshDirectory:
+    """The OBJ/STL/PLY files directly in ``directory`` as a lazy mapping (see
+    :func:`load_mesh_directory` for the names); nothing is read until a mesh is asked for."""
     if "name" in kwargs:
         raise ConfigError("load_mesh_directory names objects after their files; drop 'name'")
     folder = Path(directory)
@@ -212,10 +353,10 @@ def load_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> dic
     if not files:
         raise MeshError(f"mesh directory {str(folder)!r} holds no {', '.join(MESH_EXTENSIONS)} files")
     stems = [_name_from_path(p) for p in files]
-    out: dict[str, ObjectSpec] = {}
+    out: dict[str, Path] = {}
     for file, stem in zip(files, stems, strict=True):
         name = stem if stems.count(stem) == 1 else f"{stem}_{file.suffix.lower()[1:]}"
         if name in out:
             raise MeshError(f"two files in {str(folder)!r} map to the object name {name!r}")
-        out[name] = load_mesh_object(file, name=name, **kwargs)
-    return out
+        out[name] = file
+    return MeshDirectory(out, kwargs)
