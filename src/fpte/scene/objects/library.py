@@ -111,7 +111,7 @@ def _cup(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
 
 def _bowl(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
     if split == "train":  # shallow and wide (the test bowls are deeper)
-        return P.bowl(name, _u(rng, 0.030, 0.036), _u(rng, 0.05, 0.06), _u(rng, 0.03, 0.04))
+        return P.bowl(name, _u(rng, 0.028, 0.034), _u(rng, 0.044, 0.05), _u(rng, 0.03, 0.04))
     return P.bowl(name, _u(rng, 0.022, 0.028), _u(rng, 0.042, 0.05), _u(rng, 0.04, 0.055))
 
 
