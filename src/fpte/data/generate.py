@@ -102,6 +102,29 @@ def scene_seed(job_seed: int, scene_id: int) -> int:
 
 
 # ------------------------------------------------------------------------------------ worker side
+@dataclass(frozen=True, eq=False)
+class PreparedScene:
+    """A scene up to its plans (`SceneGenerator.prepare`): what `SceneGenerator.label` executes."""
+
+    scene_id: int
+    seed: int
+    name: str
+    scale: float
+    rand: Any  # SceneRandomization
+    spec: Any  # ObjectSpec, scaled and randomized
+    scene_config: Any  # SceneConfig
+    scene: Any  # Scene
+    data: Any  # MjData at the settled state
+    obs: Any  # Observation
+    T_wo: np.ndarray
+    T_ow: np.ndarray
+    cloud_obj: np.ndarray
+    proposals: Any  # HeuristicProposals
+    plan: Any  # PlanResult
+    start: np.ndarray | None
+    timings: dict[str, float]
+
+
 class SceneGenerator:
     """Builds what a worker reuses across scenes (robot, planner, BPS) and runs scenes."""
 
@@ -130,6 +153,11 @@ class SceneGenerator:
         self._planners: dict[tuple[float, ...], object] = {}
         self._make_planner = make_planner
 
+    def execution_config(self) -> Any:
+        from fpte.sim.execution import ExecutionConfig
+
+        return replace(ExecutionConfig(nthread=1), **dict(self.cfg.execution_overrides))  # type: ignore[arg-type]
+
     def planner_for(self, T_world_base: np.ndarray) -> object:
         key = tuple(np.round(T_world_base[:3, 3], 6))
         if key not in self._planners:
@@ -137,8 +165,13 @@ class SceneGenerator:
         return self._planners[key]
 
     def run(self, scene_id: int) -> SceneResult:
-        from fpte.data.schema import AttemptRecord, SceneRecord
-        from fpte.grasp.frames import compose, invert_transform, matrix_to_quat_wxyz
+        """Scene ``scene_id``'s records: :meth:`prepare`, then :meth:`label`."""
+        return self.label(self.prepare(scene_id))
+
+    def prepare(self, scene_id: int) -> PreparedScene:
+        """Scene, observation, distinct proposals and plans of scene ``scene_id``: everything
+        before physics (also used to re-execute fixed attempts, `fpte.sim.sensitivity`)."""
+        from fpte.grasp.frames import invert_transform
         from fpte.grasp.heuristic import HeuristicConfig, propose_grasps_detailed
         from fpte.planning import PlanTargets
         from fpte.planning.collision import CollisionChecker
@@ -148,7 +181,6 @@ class SceneGenerator:
         from fpte.scene.randomization import draw_randomization, randomize_object, randomize_table
         from fpte.scene.scene import build_scene
         from fpte.scene.scene_config import ObjectPlacement, SceneConfig, TableConfig
-        from fpte.sim.execution import ExecutionConfig, GraspExecutor
 
         cfg = self.cfg
         t = {"t0": time.perf_counter()}
@@ -214,7 +246,47 @@ class SceneGenerator:
                 T_world_base=scene.T_world_base,
             )
             start = truth.clear_prefix(plan.trajectories, cfg.free_space_clearance)
-        exe_cfg = replace(ExecutionConfig(nthread=1), **dict(cfg.execution_overrides))  # type: ignore[arg-type]
+        return PreparedScene(
+            scene_id,
+            seed,
+            name,
+            scale,
+            rand,
+            spec,
+            scfg,
+            scene,
+            d,
+            obs,
+            T_wo,
+            T_ow,
+            cloud_obj,
+            proposals,
+            plan,
+            start,
+            t,
+        )
+
+    def label(self, p: PreparedScene, exe_cfg: Any = None) -> SceneResult:
+        """Execute the prepared attempts in physics and build the records."""
+        from fpte.data.schema import AttemptRecord, SceneRecord
+        from fpte.grasp.frames import compose, matrix_to_quat_wxyz
+        from fpte.sim.execution import GraspExecutor
+
+        cfg = self.cfg
+        scene_id, seed, name, scale, rand, spec, scfg = (
+            p.scene_id,
+            p.seed,
+            p.name,
+            p.scale,
+            p.rand,
+            p.spec,
+            p.scene_config,
+        )
+        scene, d, obs, T_wo, T_ow, cloud_obj = p.scene, p.data, p.obs, p.T_wo, p.T_ow, p.cloud_obj
+        proposals, plan, start, t = p.proposals, p.plan, p.start, p.timings
+        grasps = proposals.grasps
+        if exe_cfg is None:
+            exe_cfg = self.execution_config()
         res = GraspExecutor(scene, exe_cfg).execute(
             plan.trajectories, plan.dt, grasps.thetas_grasp, start_index=start
         )
