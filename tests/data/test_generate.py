@@ -31,7 +31,10 @@ def _attempts(path: Path) -> dict[str, np.ndarray]:
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ref") / "ds"
     rep = run_job(CFG, out, workers=1, progress=False)
-    assert rep.scenes_done == CFG.n_scenes and rep.attempts == CFG.n_scenes * CFG.grasps_per_scene
+    assert rep.scenes_done == CFG.n_scenes and 0 < rep.attempts <= CFG.n_scenes * CFG.grasps_per_scene
+    sc = open_dataset(out).scenes(["n_distinct_proposals", "n_attempts"])
+    np.testing.assert_array_equal(sc["n_distinct_proposals"], sc["n_attempts"])  # no copies stored
+    assert rep.attempts == int(sc["n_attempts"].sum())
     return out
 
 
@@ -246,3 +249,27 @@ def replace_n(cfg: GenerationConfig, n: int) -> GenerationConfig:
     from dataclasses import replace
 
     return replace(cfg, n_scenes=n)
+
+
+def test_datagen_from_a_mesh_directory_and_info_v2(tmp_path: Path) -> None:
+    """`fpte datagen --mesh-dir` draws the directory's meshes (loaded lazily); `fpte data info
+    --json` reports schema 2, the mesh split and family, and the stored randomization ranges."""
+    import trimesh
+
+    from fpte.cli.main import main
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box((0.05, 0.06, 0.09)).export(meshes / "carton.obj")
+    out, info = tmp_path / "ds", tmp_path / "info.json"
+    args = ["datagen", "--mesh-dir", str(meshes), "--scenes", "1", "--grasps-per-scene", "3"]
+    assert main([*args, "--planner", "teleport", "--out", str(out), "--no-progress"]) == 0
+    assert main(["data", "info", str(out), "--json", str(info)]) == 0
+    d = json.loads(info.read_text())
+    assert d["schema_version"] == 2 and d["scenes"] == 1
+    assert set(d["per_split"]) == {"mesh"} and set(d["per_family"]) == {"carton"}
+    lo, hi = d["randomization_observed"]["object_mass"]
+    assert 0.03 <= lo <= hi <= 0.5
+    assert d["randomization_config"]["mass_range"] == [0.03, 0.5]
+    with pytest.raises(ConfigError, match="mesh_dir"):
+        GenerationConfig(objects="mesh").validate()
