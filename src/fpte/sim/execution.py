@@ -331,8 +331,9 @@ class GraspExecutor:
         decided, and its outcome (object_rise, object_in_hand, contacts, ...) is the one where it
         stopped; contacts after that are not recorded. It stops (a) as soon as it diverges,
         which is never a success; (b) at the end of stiffening, right before the lift, if the
-        hand does not touch the object; (c) at the end of the lift if the hand does not touch the
-        object. Why (b) and (c) cannot change a label: a success needs the object at least
+        hand does not touch the object; (c) at the end of the lift, or (d) of the hold, if the hand
+        does not touch the object (the same argument as (c): nothing moves the hand up after it).
+        Why (b) and (c) cannot change a label: a success needs the object at least
         ``success_height`` above its start and touching the hand at the end of the hold, and
         only the robot can raise it. From the end of stiffening on, the fingers hold their final
         stiffened closing command and the hand only moves straight up (lift), then stays put
