@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import warnings
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -82,9 +83,31 @@ class DatasetInfo:
     positive_rate: float
     per_object: dict[str, ObjectStats] = field(default_factory=dict)
     per_planner: dict[str, ObjectStats] = field(default_factory=dict)
+    # object split (train / val / test, 'mesh' for objects outside the library) and family
+    per_split: dict[str, ObjectStats] = field(default_factory=dict)
+    per_family: dict[str, ObjectStats] = field(default_factory=dict)
+    # scene field -> [min, max] over the stored scenes (randomization parameters, schema v2)
+    randomization_observed: dict[str, list[float]] = field(default_factory=dict)
+    # the job's randomization ranges from generation.json (empty if the directory has none)
+    randomization_config: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(asdict(self), indent=indent, sort_keys=False)
+
+
+def object_family(name: str) -> str:
+    """The family of a library object name: ``mug_03`` -> ``mug``, ``box_v02`` -> ``box``."""
+    return re.sub(r"_v?\d+$", "", name)
+
+
+def _split_of(name: str) -> str:
+    from fpte.errors import SceneError
+    from fpte.scene.objects import object_split
+
+    try:
+        return str(object_split(name))
+    except SceneError:
+        return "mesh"
 
 
 def _rate(pos: int, n: int) -> float:
@@ -200,12 +223,35 @@ class DatasetReader:
             for i, name in enumerate(self.planner_names)
         }
         pos = int(label.sum())
+        groups: dict[str, dict[str, ObjectStats]] = {"split": {}, "family": {}}
+        for kind, key_of in (("split", _split_of), ("family", object_family)):
+            acc: dict[str, list[int]] = {}
+            for name, st in per_object.items():
+                a = acc.setdefault(key_of(name), [0, 0, 0])
+                a[0] += st.scenes
+                a[1] += st.attempts
+                a[2] += st.positives
+            groups[kind] = {
+                k: ObjectStats(v[0], v[1], v[2], _rate(v[2], v[1])) for k, v in sorted(acc.items())
+            }
+        rand_fields = ("object_mass", "object_friction", "table_friction", "depth_noise_std", "point_dropout")
+        rs = self.scenes(list(rand_fields))
+        observed = {k: [float(np.min(rs[k])), float(np.max(rs[k]))] for k in rand_fields if len(rs[k])}
+        job: dict[str, Any] = {}
+        try:
+            job = dict(json.loads((self.path / "generation.json").read_text()).get("randomization", {}))
+        except (OSError, ValueError):
+            pass
         return DatasetInfo(
             path=str(self.path),
             schema_version=SCHEMA_VERSION,
             fpte_versions=sorted({s.fpte_version for s in self.shards}),
             meta=self.meta.to_attrs(),
             shards=len(self.shards),
+            per_split=groups["split"],
+            per_family=groups["family"],
+            randomization_observed=observed,
+            randomization_config=job,
             scenes=self.n_scenes,
             attempts=self.n_attempts,
             positives=pos,
@@ -306,6 +352,9 @@ class GraspDataset(Dataset[GraspSample]):
         objects: keep only scenes of these objects (by name); ``None`` keeps all.
         scene_ids: keep only these scenes (e.g. one side of ``split_scene_ids``).
         skip_corrupt: passed to :func:`open_dataset`.
+        drop_unintended_contact: the paper's filter: leave out attempts whose robot touched the
+            object on the way to the pre-grasp (``unintended_contact``); their label says more
+            about the approach than about the grasp.
     """
 
     def __init__(
@@ -316,6 +365,7 @@ class GraspDataset(Dataset[GraspSample]):
         objects: Collection[str] | None = None,
         scene_ids: Collection[int] | None = None,
         skip_corrupt: bool = False,
+        drop_unintended_contact: bool = False,
     ) -> None:
         names = _check_choice(grasp)
         self.reader = open_dataset(path, skip_corrupt=skip_corrupt)
@@ -323,8 +373,11 @@ class GraspDataset(Dataset[GraspSample]):
         sc = self.reader.scenes(["scene_id", "object_id"])
         obj_names = [self.reader.object_names[i] for i in sc["object_id"]]
         keep_scene = _scene_mask(sc["scene_id"], obj_names, objects, scene_ids)
-        at = self.reader.attempts([*names, "label", "scene_row"])
+        at = self.reader.attempts([*names, "label", "scene_row", "unintended_contact"])
         keep = keep_scene[at["scene_row"]]
+        if drop_unintended_contact:
+            keep = keep & ~at["unintended_contact"]
+            keep_scene = keep_scene & np.isin(np.arange(len(keep_scene)), at["scene_row"][keep])
         used = np.flatnonzero(keep_scene)
         new_row = np.full(len(keep_scene), -1, dtype=np.int64)
         new_row[used] = np.arange(len(used))
