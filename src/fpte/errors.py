@@ -61,3 +61,11 @@ class SchemaVersionError(DataError):
 
 class ModelError(FpteError):
     """A learned model's weights are missing, corrupt or do not match its config."""
+
+
+class DecisionFileError(DataError):
+    """A saved-decision file is missing, of another format or version, or inconsistent."""
+
+
+class ViewerError(FpteError):
+    """The viewer cannot start or show what was asked (port in use, nothing to show, ...)."""
