@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
         data.add_parser(sub)
     except ImportError:
         pass
+    from fpte.cli import view
+
+    view.add_parser(sub)
     return p
 
 

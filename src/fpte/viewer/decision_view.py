@@ -135,6 +135,9 @@ def show_decision(server: Any, df: DecisionFile, robot: RobotModel | None = None
     robot = robot or RobotModel.lbr4_allegro()
     geo = RobotGeometry(robot)
     draw_scene(server, df.scene, df.cloud_world)
+    c = df.cloud_world.mean(axis=0) if len(df.cloud_world) else df.T_world_object[:3, 3]
+    server.initial_camera.look_at = tuple(c)
+    server.initial_camera.position = tuple(c + np.array([0.75, -0.75, 0.55]))
     view = DecisionView(hands={})
     names = list(df.strategies)
     nodes: dict[str, dict[str, list[Any]]] = {}
