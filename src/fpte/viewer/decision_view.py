@@ -124,7 +124,8 @@ def _draw_strategy(
                     f"{root}/short_of_target",
                     seg.astype(np.float32),
                     colors=colors.STOPPED_SHORT,
-                    line_width=1.5,
+                    thickness=1.5,
+                    thickness_units="screen",
                 )
             )
     return {"targets": s.k, "terminal": int(term.sum())}, nodes

@@ -20,6 +20,7 @@ class Screenshot:
     path: Path
     seconds_to_frame: float  # from opening the page to a rendered frame after ``wait_text`` showed
     external_requests: tuple[str, ...]  # refused requests to anything but this machine
+    text: str  # the page's visible text (the GUI panel) when the screenshot was taken
 
 
 def find_chromium() -> str | None:
@@ -75,12 +76,14 @@ def screenshot(
                 page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
                 dt = time.perf_counter() - t0
                 # close the "software WebGL" notice, let shading and shadows settle
-                for b in page.locator("button.mantine-Notification-closeButton").all():
-                    b.click()
+                page.add_style_tag(
+                    content='[class*="mantine-Notification"] { visibility: hidden !important; }'
+                )
                 page.wait_for_timeout(settle_s * 1000)
                 page.screenshot(path=str(out))
+                text = page.inner_text("body")
             finally:
                 browser.close()
     except PlaywrightError as exc:
         raise ViewerError(f"headless chromium could not show {url}: {exc}") from exc
-    return Screenshot(out, dt, tuple(external))
+    return Screenshot(out, dt, tuple(external), text)
