@@ -83,7 +83,6 @@ def show_data(server: Any, path: str | Path, robot: RobotModel | None = None) ->
     view = DataView(
         reader.n_scenes, gui={"object": obj, "label": lab, "planner": miss, "scene": idx, "info": info}
     )
-    server.scene.add_grid("/grid", width=1.0, height=1.0, cell_size=0.05)
 
     def draw(_: Any = None) -> None:
         m_att = attempt_mask(att, str(lab.value), str(miss.value))
@@ -91,7 +90,6 @@ def show_data(server: Any, path: str | Path, robot: RobotModel | None = None) ->
         if obj.value != "all":
             rows = rows[scenes["object_id"][rows] == reader.object_names.index(str(obj.value))]
         server.scene.reset()
-        server.scene.add_grid("/grid", width=1.0, height=1.0, cell_size=0.05)
         if len(rows) == 0:
             view.shown = {"hands": 0, "scene_row": -1}
             info.content = "**no scene matches these filters** (hands: 0)"
@@ -101,7 +99,10 @@ def show_data(server: Any, path: str | Path, robot: RobotModel | None = None) ->
         r = int(rows[i])
         sel = np.flatnonzero(m_att & (att["scene_row"] == r))
         T_wo = scenes["T_world_object"][r].astype(float)
-        draw_cloud(server, "/cloud", transform_points(T_wo, scenes["cloud"][r].astype(float)), (20, 20, 20))
+        cloud = transform_points(T_wo, scenes["cloud"][r].astype(float))
+        floor = (T_wo[0, 3], T_wo[1, 3], float(cloud[:, 2].min()))
+        server.scene.add_grid("/grid", width=0.6, height=0.6, cell_size=0.05, position=floor)
+        draw_cloud(server, "/cloud", cloud, (20, 20, 20))
         if show_bps.value:
             draw_cloud(server, "/bps", transform_points(T_wo, basis), (120, 160, 230), size=0.002)
         lbl = att["label"][sel].astype(bool)
@@ -131,6 +132,7 @@ def show_data(server: Any, path: str | Path, robot: RobotModel | None = None) ->
             f"{int((~att['reached'][sel]).sum())} planner missed)"
         )
         server.initial_camera.look_at = tuple(T_wo[:3, 3])
+        server.initial_camera.position = tuple(T_wo[:3, 3] + np.array([0.45, -0.45, 0.35]))
 
     def select(
         object_name: str = "all", label: str = "all", planner: str = "all", scene_index: int = 0

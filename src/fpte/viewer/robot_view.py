@@ -28,7 +28,7 @@ def show_robot(
     T_wb = np.eye(4) if T_world_base is None else np.asarray(T_world_base, dtype=float)
     geo = RobotGeometry(robot)
     server.scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1)
-    node = RobotNode(server, "/robot", geo, T_wb)
+    node = RobotNode(server, "/robot", geo, T_wb, opacity=0.45)
     ball = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
     lo, hi = robot.joint_limits
     gui = server.gui
@@ -58,8 +58,8 @@ def show_robot(
             batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(c), 1)),
             batched_positions=c,
             batched_scales=r,
-            batched_colors=(80, 200, 255),
-            opacity=0.35,
+            batched_colors=(30, 110, 250),
+            opacity=0.6,
             lod="off",
             visible=bool(show_spheres.value),
         )

@@ -80,7 +80,7 @@ def screenshot(
                     content='[class*="mantine-Notification"] { visibility: hidden !important; }'
                 )
                 page.wait_for_timeout(settle_s * 1000)
-                page.screenshot(path=str(out))
+                page.screenshot(path=str(out), timeout=timeout_s * 1000)
                 text = page.inner_text("body")
             finally:
                 browser.close()
