@@ -40,19 +40,20 @@ def merge_meshes(meshes: Sequence[TriangleMesh]) -> TriangleMesh:
 
 
 def _capsule(radius: float, half: float, sections: int) -> TriangleMesh:
-    m = trimesh.creation.capsule(height=2 * half, radius=radius, count=[sections, sections // 2 + 1])
+    m = trimesh.creation.capsule(height=2 * half, radius=radius, count=[sections, max(3, sections // 2 - 1)])
     return TriangleMesh(np.asarray(m.vertices), np.asarray(m.faces))
 
 
-def geom_mesh(model: mujoco.MjModel, g: int, sections: int = 12) -> TriangleMesh:
-    """Geom ``g`` of ``model`` as a triangle mesh in the geom's frame."""
+def geom_mesh(model: mujoco.MjModel, g: int, sections: int = 16) -> TriangleMesh:
+    """Geom ``g`` of ``model`` as a triangle mesh in the geom's frame (round primitives with
+    ``sections`` segments around)."""
     t = int(model.geom_type[g])
     size = model.geom_size[g]
     G = mujoco.mjtGeom
     if t == int(G.mjGEOM_BOX):
         m = trimesh.creation.box(extents=2 * size)
     elif t == int(G.mjGEOM_SPHERE):
-        m = trimesh.creation.icosphere(subdivisions=1, radius=float(size[0]))
+        m = trimesh.creation.icosphere(subdivisions=1 if sections >= 10 else 0, radius=float(size[0]))
     elif t == int(G.mjGEOM_ELLIPSOID):
         m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         m.vertices = np.asarray(m.vertices) * size

@@ -141,9 +141,17 @@ def show_decision(server: Any, df: DecisionFile, robot: RobotModel | None = None
     server.initial_camera.position = tuple(c + np.array([0.75, -0.75, 0.55]))
     view = DecisionView(hands={})
     names = list(df.strategies)
-    nodes: dict[str, dict[str, list[Any]]] = {}
+    nodes: dict[str, dict[str, list[Any]]] = {}  # drawn when first shown
+
+    def ensure_drawn(name: str) -> None:
+        if name not in nodes:
+            view.hands[name], nodes[name] = _draw_strategy(
+                server, geo, df.strategies[name], f"/candidates/{name}"
+            )
+
     for name, s in df.strategies.items():
-        view.hands[name], nodes[name] = _draw_strategy(server, geo, s, f"/candidates/{name}")
+        view.hands[name] = {"targets": s.k, "terminal": int(s.has_terminal.sum())}
+    ensure_drawn(names[0])
     gui = server.gui
     gui.add_markdown(
         f"### Decision on {df.scene.object_name or 'an unknown object'}\n\n{comparison_markdown(df)}"
@@ -159,7 +167,8 @@ def show_decision(server: Any, df: DecisionFile, robot: RobotModel | None = None
     view.gui.update(shown=shown, legend=legend, hands=hands_md)
 
     def refresh(_: Any = None) -> None:
-        for name in names:
+        ensure_drawn(str(shown.value))
+        for name in nodes:
             on = name == shown.value
             for part, box in (("targets", show_targets), ("terminal", show_terminal), ("status", None)):
                 for h in nodes[name][part]:

@@ -55,13 +55,13 @@ def draw_hands(
     colors: np.ndarray,
     opacity: float | None = None,
 ) -> list[Any]:
-    """K hands as one batched mesh per hand geom (instances carry pose and colour)."""
+    """K hands as one batched mesh per hand geom (instances carry pose and colour), coarse."""
     if len(Ts_world_palm) == 0:
         return []
     poses = geometry.hand_geom_poses(Ts_world_palm, thetas_hand)  # [K, Gh, 4, 4]
     handles = []
     for j, g in enumerate(geometry.hand_geoms):
-        mesh = geometry.meshes[int(g)]
+        mesh = geometry.hand_meshes[int(g)]
         handles.append(
             server.scene.add_batched_meshes_simple(
                 f"{name}/geom{int(g)}",

@@ -25,9 +25,10 @@ def _subtree(model: mujoco.MjModel, root: int) -> np.ndarray:
 
 
 class RobotGeometry:
-    """Geom meshes and kinematics of ``robot`` for drawing. Geom g's mesh is in its own frame."""
+    """Geom meshes and kinematics of ``robot`` for drawing. Geom g's mesh is in its own frame;
+    ``hand_meshes`` are coarser ones (``hand_sections`` around) for drawing hundreds of hands."""
 
-    def __init__(self, robot: RobotModel) -> None:
+    def __init__(self, robot: RobotModel, hand_sections: int = 8) -> None:
         self.robot = robot
         self.model = robot.mj_model
         self.data = mujoco.MjData(self.model)
@@ -37,6 +38,7 @@ class RobotGeometry:
         hand_bodies = _subtree(m, hand_root)
         self.hand_geoms = self.geoms[np.isin(m.geom_bodyid[self.geoms], hand_bodies)]
         self.meshes: dict[int, TriangleMesh] = {int(g): geom_mesh(m, int(g)) for g in self.geoms}
+        self.hand_meshes = {int(g): geom_mesh(m, int(g), hand_sections) for g in self.hand_geoms}
         self.rgb = {int(g): tuple(int(255 * c) for c in m.geom_rgba[g, :3]) for g in self.geoms}
         self._palm = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.palm_site)
         self._qadr = robot.qpos_indices
