@@ -68,3 +68,14 @@ def test_score_colours() -> None:
     np.testing.assert_array_equal(
         colors.label_colors(np.array([True, False])), [colors.POSITIVE, colors.NEGATIVE]
     )
+
+
+def test_without_viser_the_viewer_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from fpte.errors import ViewerError
+    from fpte.viewer.server import start_server
+
+    monkeypatch.setitem(sys.modules, "viser", None)  # makes `import viser` fail
+    with pytest.raises(ViewerError, match=r"fpte\[viewer\]"):
+        start_server("127.0.0.1", 8080)
