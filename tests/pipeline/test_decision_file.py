@@ -139,6 +139,8 @@ def test_other_formats_and_versions_are_refused(synthetic: Path, tmp_path: Path)
         load_decision_file(_rewrite_header(saved, tmp_path / "v2.npz", version=VERSION + 1))
     with pytest.raises(DecisionFileError, match="format"):
         load_decision_file(_rewrite_header(saved, tmp_path / "other.npz", format="something-else"))
+    with pytest.raises(DecisionFileError, match="no strategy"):
+        load_decision_file(_rewrite_header(saved, tmp_path / "none.npz", strategies=[]))
     np.savez(tmp_path / "plain.npz", a=np.zeros(3))
     with pytest.raises(DecisionFileError, match="no header"):
         load_decision_file(tmp_path / "plain.npz")

@@ -401,6 +401,8 @@ def _build(header: dict[str, Any], a: dict[str, np.ndarray]) -> DecisionFile:
             timings={str(k2): float(v) for k2, v in rec["timings"].items()},
             **per,
         )
+    if not strategies:
+        raise ValueError("the file holds no strategy's decision")
     return DecisionFile(
         version=int(header["version"]),
         fpte_version=str(header["fpte_version"]),
