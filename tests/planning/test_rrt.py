@@ -4,11 +4,13 @@ process pool works and is reused."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from planning_worlds import _T_base, bad_targets, check_result  # noqa: E402
 
-from fpte.errors import ConfigError
+from fpte.errors import ConfigError, PlanningError
 from fpte.planning import PlanTargets, RrtConfig, available_planners, make_planner
 from fpte.planning.collision import CollisionChecker
 from fpte.planning.problems import palm_targets_around
@@ -155,3 +157,53 @@ def test_ompl_one_by_one(robot: RobotModel) -> None:
 def test_config_validation(kwargs: dict[str, object]) -> None:
     with pytest.raises(ConfigError):
         RrtConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_rrt_pooled_equals_serial(robot: RobotModel) -> None:
+    """Worker processes test states with the caller's margin and flags: the pool's verdicts on
+    states near the world equal the serial checker's (and differ from a margin-0 checker's), and
+    a pooled plan equals the serial one."""
+    from fpte.planning.rrt import CheckerSpec, _Query, _Worker, verdicts_in_worker, world_key
+
+    world = world_with(([0.555, 0.0, 0.9], [0.05, 0.05, 0.15]))
+    lo, hi = robot.joint_limits
+    rng = np.random.default_rng(0)
+    qs = np.clip(robot.q_home + 0.5 * rng.normal(size=(400, robot.n_joints)), lo, hi)
+    pool = get_pool(robot, _T_base(), 2, "forkserver")
+    for kw in ({"margin": 0.04}, {"margin": 0.04, "self_collision": False}):
+        checker = CollisionChecker(robot, world, T_world_base=_T_base(), **kw)  # type: ignore[arg-type]
+        spec = CheckerSpec.of(checker)
+        q = _Query(world_key(world, spec), world, spec, robot.q_home, robot.q_home, 1, RrtConfig())
+        serial = _Worker(robot, _T_base()).checkers(q.world_key, world, spec, checker)[1].in_collision(qs)
+        pooled = pool.submit(verdicts_in_worker, q, qs).result()
+        np.testing.assert_array_equal(pooled, serial)
+        loose = CheckerSpec(0.0, spec.self_collision, spec.ignore_object_for_hand)
+        q0 = _Query(world_key(world, loose), world, loose, robot.q_home, robot.q_home, 1, RrtConfig())
+        assert (pool.submit(verdicts_in_worker, q0, qs).result() != serial).sum() >= 10
+    # whole plans: two targets behind the pillar, serial and pooled
+    qa, qb, qc = robot.q_home.copy(), robot.q_home.copy(), robot.q_home.copy()
+    qa[0], qb[0], qc[0] = -1.0, 1.0, 0.8
+    T = BatchKinematics(robot, _T_base()).forward(np.stack([qb, qc])).Ts_world_palm
+    targets = PlanTargets.create(T, np.tile(robot.theta_open, (2, 1)), robot.n_hand)
+    cfg = RrtConfig(seed=2, time_limit_s=5.0, dt=0.2)
+    serial_plan = RrtPlanner(robot, _T_base(), config=replace(cfg, workers=1), world_margin=0.04)
+    pooled_plan = RrtPlanner(robot, _T_base(), config=replace(cfg, workers=2), world_margin=0.04)
+    a = serial_plan.plan(qa, targets, world)
+    b = pooled_plan.plan(qa, targets, world)
+    assert a.timings["exact_frac"] == b.timings["exact_frac"] == 1.0
+    assert a.timings["state_checks_mean"] == b.timings["state_checks_mean"]
+    np.testing.assert_allclose(a.trajectories, b.trajectories, atol=1e-9)
+
+
+def test_worker_rejects_a_mismatched_checker(robot: RobotModel) -> None:
+    from fpte.planning.rrt import CheckerSpec, _Query, _Worker, world_key
+
+    world = world_with()
+    checker = CollisionChecker(robot, world, margin=0.01, T_world_base=_T_base())
+    spec = CheckerSpec.of(checker)
+    assert spec == CheckerSpec(0.01, True, False)
+    assert spec.build(robot, world, _T_base()).margin == 0.01
+    other = CheckerSpec(0.0, True, False)
+    q = _Query(world_key(world), world, other, robot.q_home, robot.q_home, 1, RrtConfig())
+    with pytest.raises(PlanningError):
+        _Worker(robot, _T_base()).answer(q, checker)

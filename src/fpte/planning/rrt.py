@@ -18,9 +18,11 @@ start-tree branch closest to the goal), else the trajectory stays at ``q_start``
 
 ``rrt`` spreads the K queries over a persistent process pool (``workers``; one pool per robot,
 base pose, worker count and start method, reused across calls and shut down at exit). Each
-worker builds a `CollisionChecker` once per world it sees (keyed by the world's contents).
-``workers=1`` plans serially in-process. ``ompl-one-by-one`` is the baseline a CPU user would
-write: goal IK for one target, then its plan, then the next target, all in-process.
+worker builds a `CollisionChecker` once per world and checker setting it sees (keyed by the
+world's contents and the caller's margin and flags, which every query carries, so pooled and
+serial planning test states identically). ``workers=1`` plans serially in-process.
+``ompl-one-by-one`` is the baseline a CPU user would write: goal IK for one target, then its
+plan, then the next target, all in-process.
 
 Speed: the search asks about one state at a time, so it uses `StateChecker` (the same test as
 the `CollisionChecker`, in float64 numpy with MuJoCo FK, ~10x faster per state); the returned
@@ -161,9 +163,33 @@ class StateChecker:
 
 # ------------------------------------------------------------------------------ one query
 @dataclass(frozen=True)
+class CheckerSpec:
+    """The settings of the caller's `CollisionChecker` that a worker process must reproduce."""
+
+    margin: float
+    self_collision: bool
+    ignore_object_for_hand: bool
+
+    @classmethod
+    def of(cls, checker: CollisionChecker) -> CheckerSpec:
+        return cls(float(checker.margin), bool(checker.self_collision), bool(checker.ignore_object_for_hand))
+
+    def build(self, robot: RobotModel, world: WorldModel, T_world_base: np.ndarray) -> CollisionChecker:
+        return CollisionChecker(
+            robot,
+            world,
+            margin=self.margin,
+            self_collision=self.self_collision,
+            ignore_object_for_hand=self.ignore_object_for_hand,
+            T_world_base=T_world_base,
+        )
+
+
+@dataclass(frozen=True)
 class _Query:
-    world_key: str
+    world_key: str  # the world's digest and the checker settings: equal keys share a checker
     world: WorldModel
+    spec: CheckerSpec
     q_start: np.ndarray  # [J]
     q_goal: np.ndarray  # [J]
     seed: int
@@ -191,11 +217,11 @@ class _Worker:
         self._checkers: OrderedDict[str, tuple[CollisionChecker, StateChecker]] = OrderedDict()
 
     def checkers(
-        self, key: str, world: WorldModel, checker: CollisionChecker | None = None
+        self, key: str, world: WorldModel, spec: CheckerSpec, checker: CollisionChecker | None = None
     ) -> tuple[CollisionChecker, StateChecker]:
         c = self._checkers.get(key)
         if c is None:
-            full = checker or CollisionChecker(self.robot, world, T_world_base=self.T_world_base)
+            full = checker or spec.build(self.robot, world, self.T_world_base)
             c = (full, StateChecker(full, self.T_world_base))
             self._checkers[key] = c
             while len(self._checkers) > self._MAX_WORLDS:
@@ -205,7 +231,9 @@ class _Worker:
         return c
 
     def answer(self, query: _Query, checker: CollisionChecker | None = None) -> _Answer:
-        full, fast = self.checkers(query.world_key, query.world, checker)
+        if checker is not None and CheckerSpec.of(checker) != query.spec:
+            raise PlanningError("internal: the query's checker settings differ from its checker")
+        full, fast = self.checkers(query.world_key, query.world, query.spec, checker)
         return plan_one(self.robot, full, fast, query.q_start, query.q_goal, query.cfg, query.seed)
 
 
@@ -376,6 +404,14 @@ def _answer_in_worker(query: _Query) -> _Answer:
     return _WORKER.answer(query)
 
 
+def verdicts_in_worker(query: _Query, qs: np.ndarray) -> np.ndarray:
+    """In a pool worker: its state checker's verdicts bool [B] for qs [B, J] under the query's
+    world and checker settings, i.e. what the query's search sees (submit it to `get_pool`)."""
+    assert _WORKER is not None, "worker not initialized"
+    _, fast = _WORKER.checkers(query.world_key, query.world, query.spec)
+    return fast.in_collision(qs)
+
+
 _POOLS: dict[tuple[str, int, str, bytes], ProcessPoolExecutor] = {}
 
 
@@ -420,9 +456,12 @@ def shutdown_pools() -> None:
 atexit.register(shutdown_pools)
 
 
-def world_key(world: WorldModel) -> str:
-    """A digest of the world's geometry: equal worlds share a worker's checker."""
+def world_key(world: WorldModel, spec: CheckerSpec | None = None) -> str:
+    """A digest of the world's geometry (and of the checker settings, when given): equal keys
+    share a worker's checker."""
     h = hashlib.sha1()
+    if spec is not None:
+        h.update(repr(spec).encode())
     for a in (
         world.box_centers,
         world.box_rotations,
@@ -446,8 +485,9 @@ class RrtPlanner(Planner):
         T_world_base: np.ndarray | None = None,
         threshold: ReachThreshold | None = None,
         config: RrtConfig | None = None,
+        world_margin: float = 0.005,
     ) -> None:
-        super().__init__(robot, T_world_base, threshold)
+        super().__init__(robot, T_world_base, threshold, world_margin)
         self.config = config or RrtConfig()
         self._chain = PalmChain(self.kin)
         self._local = _Worker(robot, self.T_world_base)
@@ -490,9 +530,10 @@ class RrtPlanner(Planner):
         self, q_start: np.ndarray, q_goals: np.ndarray, world: WorldModel, checker: CollisionChecker
     ) -> list[_Answer]:
         cfg = self.config
-        key = world_key(world)
+        spec = CheckerSpec.of(checker)
+        key = world_key(world, spec)
         queries = [
-            _Query(key, world, q_start, q_goals[k], _query_seed(cfg.seed, k), cfg)
+            _Query(key, world, spec, q_start, q_goals[k], _query_seed(cfg.seed, k), cfg)
             for k in range(q_goals.shape[0])
         ]
         if cfg.n_workers == 1 or len(queries) == 1:
@@ -542,8 +583,10 @@ class OmplOneByOnePlanner(RrtPlanner):
         T_world_base: np.ndarray | None = None,
         threshold: ReachThreshold | None = None,
         config: RrtConfig | None = None,
+        world_margin: float = 0.005,
     ) -> None:
-        super().__init__(robot, T_world_base, threshold, replace(config or RrtConfig(), workers=1))
+        cfg = replace(config or RrtConfig(), workers=1)
+        super().__init__(robot, T_world_base, threshold, cfg, world_margin)
 
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
@@ -552,7 +595,8 @@ class OmplOneByOnePlanner(RrtPlanner):
         if not isinstance(world, WorldModel):
             raise ConfigError(f"the {self.name} planner needs a WorldModel, got {type(world).__name__}")
         cfg = self.config
-        key = world_key(world)
+        spec = CheckerSpec.of(checker)
+        key = world_key(world, spec)
         answers: list[_Answer] = []
         ik_s = 0.0
         t0 = time.perf_counter()
@@ -568,7 +612,7 @@ class OmplOneByOnePlanner(RrtPlanner):
                 self._chain,
             )
             ik_s += time.perf_counter() - ti
-            query = _Query(key, world, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
+            query = _Query(key, world, spec, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
             answers.append(self._local.answer(query, checker))
         t1 = time.perf_counter()
         traj = self._trajectories(answers, checker)
