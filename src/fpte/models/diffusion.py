@@ -1,11 +1,25 @@
 """Diffusion generator (DDPM, in the manner of DexDiffuser): a noise-prediction network
-eps(x_t, t, BPS) trained on standardized grasp vectors; sampling runs the reverse chain from
-N(0, I) with the posterior variance, predicted x_0 clipped to a plausible range."""
+eps(x_t, t, BPS) trained on standardized grasp vectors.
+
+Two samplers (`DiffusionSampling`, an attribute of the model, not part of its config, so the
+weights file format is unchanged):
+
+* ``"ddim"`` (default, ``steps=8``): deterministic (DDIM's eta = 0) steps on a subsequence of
+  the trained steps spaced quadratically (denser near t = 0, where a step changes the sample
+  most), each predicted x_0 clipped as below. ``order=2`` (default) corrects each step after
+  the first with the previous x_0 prediction, the second-order multistep update of
+  DPM-Solver++(2M) in log-SNR; ``order=1`` is plain DDIM. Only the starting noise is random.
+  With an exact noise predictor for Gaussian data, 8 steps give the data's standard deviation
+  within ~1 % at order 2 and ~16 % too small at order 1 (see the tests).
+* ``"ddpm"``: the original ancestral reverse chain over all ``DiffusionConfig.steps`` steps from
+  N(0, I) with the posterior variance, predicted x_0 clipped to a plausible range.
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
@@ -31,6 +45,32 @@ class DiffusionConfig(ModelConfig):
             raise ConfigError(f"DiffusionConfig.clip_x0 must be > 0, got {self.clip_x0}")
 
 
+@dataclass(frozen=True)
+class DiffusionSampling:
+    """How `DiffusionGenerator` samples: ``method`` ddim (``steps`` denoiser calls) or ddpm
+    (every trained step; ``steps`` is ignored)."""
+
+    method: Literal["ddim", "ddpm"] = "ddim"
+    steps: int = 8
+    order: int = 2  # ddim only: 1 plain DDIM, 2 with the multistep correction
+
+    def __post_init__(self) -> None:
+        if self.method not in ("ddim", "ddpm"):
+            raise ConfigError(f"DiffusionSampling.method must be 'ddim' or 'ddpm', got {self.method!r}")
+        if self.steps < 1:
+            raise ConfigError(f"DiffusionSampling.steps must be >= 1, got {self.steps}")
+        if self.order not in (1, 2):
+            raise ConfigError(f"DiffusionSampling.order must be 1 or 2, got {self.order}")
+
+
+def ddim_timesteps(trained_steps: int, steps: int) -> list[int]:
+    """A strictly decreasing subsequence of [T, ..., 0] from T to 0, quadratically spaced (dense
+    near 0), with at most ``steps`` + 1 entries (fewer where rounding merges steps)."""
+    n = min(steps, trained_steps)
+    ts = [round(trained_steps * ((n - i) / n) ** 2) for i in range(n + 1)]
+    return list(dict.fromkeys(ts))
+
+
 def cosine_alpha_bar(steps: int, s: float = 0.008) -> torch.Tensor:
     """[T + 1] cumulative signal fractions, alpha_bar(0) = 1 (Nichol & Dhariwal's schedule,
     betas capped at 0.999)."""
@@ -46,8 +86,11 @@ class DiffusionGenerator(GraspGenerator):
     config_cls = DiffusionConfig
     config: DiffusionConfig
 
-    def __init__(self, config: DiffusionConfig | None = None) -> None:
+    def __init__(
+        self, config: DiffusionConfig | None = None, sampling: DiffusionSampling | None = None
+    ) -> None:
         super().__init__(config)
+        self.sampling = sampling or DiffusionSampling()
         c = self.config
         self.denoiser = ResMLP(c.width + c.grasp_dim + c.time_dim, c.grasp_dim, c.width, c.blocks, c.dropout)
         ab = cosine_alpha_bar(c.steps)
@@ -74,6 +117,40 @@ class DiffusionGenerator(GraspGenerator):
     def _sample_normalized(
         self, features: torch.Tensor, k: int, generator: torch.Generator | None
     ) -> torch.Tensor:
+        if self.sampling.method == "ddim":
+            return self._sample_ddim(features, k, generator, self.sampling.steps, self.sampling.order)
+        return self._sample_ddpm(features, k, generator)
+
+    def _sample_ddim(
+        self, features: torch.Tensor, k: int, generator: torch.Generator | None, steps: int, order: int
+    ) -> torch.Tensor:
+        c = self.config
+        B, W = features.shape
+        f = features[:, None].expand(B, k, W).reshape(B * k, W)
+        x = randn((B * k, c.grasp_dim), generator, features.device)
+        ab = self.alpha_bar
+        ts = ddim_timesteps(c.steps, steps)
+        x0_prev, h_prev = None, 0.0
+        for t, t_next in zip(ts[:-1], ts[1:], strict=True):
+            tt = torch.full((B * k,), t, device=x.device, dtype=torch.long)
+            eps = self._eps(f, x, tt)
+            a, s = ab[t].sqrt(), (1 - ab[t]).sqrt()
+            x0 = ((x - s * eps) / a).clamp(-c.clip_x0, c.clip_x0)
+            if t_next == 0:
+                x = x0
+                break
+            a_n, s_n = ab[t_next].sqrt(), (1 - ab[t_next]).sqrt()
+            h = float(torch.log(a_n / s_n) - torch.log(a / s))  # log-SNR step (> 0)
+            d = x0
+            if order == 2 and x0_prev is not None:
+                w = h_prev / h
+                d = ((1 + 0.5 / w) * x0 - (0.5 / w) * x0_prev).clamp(-c.clip_x0, c.clip_x0)
+            # x_next = a_n x0 + s_n eps(x0): the DDIM update, written in x_0 and log-SNR
+            x = (s_n / s) * x + a_n * (1 - math.exp(-h)) * d
+            x0_prev, h_prev = x0, h
+        return x.reshape(B, k, c.grasp_dim)
+
+    def _sample_ddpm(self, features: torch.Tensor, k: int, generator: torch.Generator | None) -> torch.Tensor:
         c = self.config
         B, W = features.shape
         f = features[:, None].expand(B, k, W).reshape(B * k, W)
