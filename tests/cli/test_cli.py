@@ -45,3 +45,27 @@ def test_bench_datagen_reports_throughput_beside_the_step_bound(tmp_path: Path) 
     assert 0 < row["fraction_of_bound"] < 1  # nothing beats the physics it runs
     assert 0 < row["physics_share_of_scene_time"] < 1
     assert row["mj_step_us_in_attempts"] > 0
+
+
+def test_bench_decision_config_rejects_bad_values() -> None:
+    from fpte.errors import ConfigError
+    from fpte.experiments.decision_bench import DecisionBenchConfig
+
+    assert DecisionBenchConfig().proposers == ("cvae", "diffusion", "mdn", "heuristic")
+    for kw in ({"ks": ()}, {"ks": (0,)}, {"proposers": ("nope",)}, {"repeat": 0}):
+        with pytest.raises(ConfigError):
+            DecisionBenchConfig(**kw)  # type: ignore[arg-type]
+
+
+def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
+    out = tmp_path / "decision.json"
+    args = ["bench", "decision", "--k", "1,2", "--proposers", "mdn", "--planner", "teleport"]
+    assert main([*args, "--sample-k", "8", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["weights"] == {"mdn": "fresh", "evaluator": "fresh"}
+    assert [(r["proposer"], r["k"]) for r in rep["rows"]] == [("mdn", 1), ("mdn", 2)]
+    for r in rep["rows"]:
+        parts = r["propose_s"] + r["plan_s"] + r["evaluate_s"] + r["choose_s"]
+        assert abs(parts - r["decision_s"]) < 1e-9 and min(r["propose_s"], r["plan_s"], r["choose_s"]) >= 0
+        assert 0.0 <= r["collision_free_rate"] <= 1.0
+    assert rep["sample_ms"]["mdn"] > 0 and rep["evaluate_sample_ms"] > 0

@@ -1,4 +1,4 @@
-"""`fpte bench sim|planners|datagen`: timings (benchmarks, never tests)."""
+"""`fpte bench sim|planners|decision|datagen`: timings (benchmarks, never tests)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         from fpte.cli import bench_planners
 
         bench_planners.add_parser(bsub)
+    except ImportError:
+        pass
+    try:
+        from fpte.cli import bench_decision
+
+        bench_decision.add_parser(bsub)
     except ImportError:
         pass
     try:

@@ -1,0 +1,239 @@
+"""Timing one FPTE decision, stage by stage (`fpte bench decision`; a benchmark, never a test).
+
+One seeded table scene is observed once (camera ray cast -> object cloud -> object frame and
+BPS, the planning world from the cloud); then, for every proposer and every K, one
+`FpteStrategy` decision: propose K grasps, plan to all K, evaluate the terminal grasps, choose.
+The learned proposers (cvae, diffusion, mdn) and the evaluator are **freshly initialised**
+models unless weight files are given: their timings do not depend on the weights, but their
+samples do, so the fresh models' grasp normalizers are fitted to the heuristic proposer's
+grasps on this scene (samples spread like plausible grasps around the object instead of around
+the object frame's origin in standard units). The heuristic proposer is reported separately.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from functools import partial
+
+import numpy as np
+import torch
+
+from fpte.errors import ConfigError
+
+LEARNED = ("cvae", "diffusion", "mdn")
+
+
+@dataclass(frozen=True)
+class DecisionBenchConfig:
+    ks: tuple[int, ...] = (1, 32, 128)
+    proposers: tuple[str, ...] = (*LEARNED, "heuristic")
+    planner: str = "fabrics"
+    seed: int = 0  # scene seed (object and placement), and the decisions' seed
+    objects: str = "train"
+    n_cloud_points: int = 1024
+    sample_k: int = 512  # generator sampling alone is also timed at this K (0: skip)
+    repeat: int = 1  # decisions per row; the one with the median total time is kept
+    weights: tuple[tuple[str, str], ...] = ()  # (model name, weights file) pairs; others fresh
+
+    def __post_init__(self) -> None:
+        if not self.ks or min(self.ks) < 1:
+            raise ConfigError(f"DecisionBenchConfig.ks must be K values >= 1, got {self.ks}")
+        unknown = sorted(set(self.proposers) - {*LEARNED, "heuristic"})
+        if not self.proposers or unknown:
+            raise ConfigError(
+                f"DecisionBenchConfig.proposers: unknown {unknown}; choose from {(*LEARNED, 'heuristic')}"
+            )
+        if self.repeat < 1 or self.sample_k < 0 or self.n_cloud_points < 10:
+            raise ConfigError("DecisionBenchConfig: repeat >= 1, sample_k >= 0, n_cloud_points >= 10")
+
+
+@dataclass(frozen=True)
+class DecisionRow:
+    proposer: str
+    k: int
+    propose_s: float
+    plan_s: float
+    evaluate_s: float
+    choose_s: float  # the rest of the decision: targets, terminal grasps, the choice
+    decision_s: float  # the whole decision (propose + plan + evaluate + choose)
+    collision_free_rate: float
+    reached_rate: float
+    executes: bool
+
+
+@dataclass
+class DecisionBenchReport:
+    config: dict[str, object]
+    scene_object: str
+    weights: dict[str, str]  # model name -> "fresh" or its file
+    observe_s: float  # depth camera ray cast -> object cloud
+    bps_s: float  # object frame + BPS encoding of the cloud
+    world_s: float  # planning world from the scene and the cloud
+    rows: list[DecisionRow] = field(default_factory=list)
+    sample_ms: dict[str, float] = field(default_factory=dict)  # generator sampling at sample_k
+    evaluate_sample_ms: float = float("nan")  # the evaluator on sample_k grasps
+    torch_threads: int = 0
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+def _median_by_total(decide: Callable[[], object], repeat: int) -> object:
+    runs = [decide() for _ in range(repeat)]
+    totals = [r.timings["total_s"] for r in runs]  # type: ignore[attr-defined]
+    return runs[int(np.argsort(totals)[len(totals) // 2])]
+
+
+def _time_ms(fn: Callable[[], object], repeat: int = 5) -> float:
+    fn()  # warm-up
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts)) * 1e3
+
+
+def run_decision_bench(
+    cfg: DecisionBenchConfig, progress: Callable[[DecisionRow], None] | None = None
+) -> DecisionBenchReport:
+    """Every (proposer, K) decision on one observed scene; see the module doc."""
+    from fpte.bps import BasisPointSet, BpsConfig
+    from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
+    from fpte.models import GraspEvaluator, GraspGenerator, load_model, make_model
+    from fpte.pipeline import FpteStrategy, GeneratorProposer, HeuristicProposer, StrategyConfig
+    from fpte.pipeline.observation import observation_from_cloud
+    from fpte.pipeline.proposers import Proposer
+    from fpte.planning.world_model import WorldModel
+    from fpte.scene.camera import DepthCamera
+    from fpte.scene.objects import list_objects
+    from fpte.scene.scene import build_scene
+    from fpte.scene.scene_config import ObjectPlacement, SceneConfig
+
+    rng = np.random.default_rng(cfg.seed)
+    names = list_objects(cfg.objects)
+    name = names[int(rng.integers(len(names)))]
+    scene = build_scene(SceneConfig(objects=(ObjectPlacement(name),), seed=cfg.seed))
+    robot = scene.robot
+    d = scene.new_data()
+    basis = BasisPointSet.from_config(BpsConfig())
+    camera = DepthCamera(scene)
+    camera.observe(d, n_points=cfg.n_cloud_points, rng=np.random.default_rng(cfg.seed))  # warm-up
+    t0 = time.perf_counter()
+    cloud = camera.observe(d, n_points=cfg.n_cloud_points, rng=np.random.default_rng(cfg.seed))
+    t1 = time.perf_counter()
+    obs = observation_from_cloud(cloud.points_world, basis, float(scene.table_top_z))
+    t2 = time.perf_counter()
+    world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
+    t3 = time.perf_counter()
+
+    given = dict(cfg.weights)
+    learned = [p for p in cfg.proposers if p in LEARNED]
+    fit_grasps: torch.Tensor | None = None
+    if any(m not in given for m in (*learned, "evaluator")):
+        ref = propose_grasps(
+            obs.points_world,
+            obs.T_world_object,
+            robot,
+            HeuristicConfig(n_grasps=64, seed=cfg.seed),
+            obs.table_z,
+        )
+        fit_grasps = torch.from_numpy(ref.to_vector().astype(np.float32))
+    bps_row = torch.from_numpy(np.asarray(obs.bps, dtype=np.float32))[None]
+
+    def model(name: str, kind: str) -> object:
+        if name in given:
+            return load_model(given[name], kind=kind)  # type: ignore[arg-type]
+        m = make_model(name)
+        assert fit_grasps is not None
+        m.fit_normalizers(bps_row, fit_grasps)
+        return m.eval()
+
+    evaluator = model("evaluator", "evaluator")
+    assert isinstance(evaluator, GraspEvaluator)
+    report = DecisionBenchReport(
+        config=asdict(cfg),
+        scene_object=name,
+        weights={m: given.get(m, "fresh") for m in (*learned, "evaluator")},
+        observe_s=t1 - t0,
+        bps_s=t2 - t1,
+        world_s=t3 - t2,
+        torch_threads=torch.get_num_threads(),
+    )
+    for pname in cfg.proposers:
+        proposer: Proposer
+        if pname == "heuristic":
+            proposer = HeuristicProposer(robot)
+        else:
+            gen = model(pname, "generator")
+            assert isinstance(gen, GraspGenerator)
+            proposer = GeneratorProposer(gen, robot)
+            if cfg.sample_k:
+                report.sample_ms[pname] = _time_ms(partial(proposer.propose, obs, cfg.sample_k, cfg.seed))
+        for k in cfg.ks:
+            strategy = FpteStrategy(
+                proposer, evaluator, robot, StrategyConfig(k=k, planner=cfg.planner, seed=cfg.seed)
+            )
+            if k == cfg.ks[0]:  # warm-up (planner caches, pools), not timed
+                FpteStrategy(proposer, evaluator, robot, StrategyConfig(k=1, planner=cfg.planner)).decide(
+                    obs, world, robot.q_home, scene.T_world_base
+                )
+            dec = _median_by_total(
+                partial(strategy.decide, obs, world, robot.q_home, scene.T_world_base), cfg.repeat
+            )
+            t = dec.timings  # type: ignore[attr-defined]
+            row = DecisionRow(
+                proposer=pname,
+                k=k,
+                propose_s=t["propose_s"],
+                plan_s=t["plan_s"],
+                evaluate_s=t["evaluate_s"],
+                choose_s=t["total_s"] - t["propose_s"] - t["plan_s"] - t["evaluate_s"],
+                decision_s=t["total_s"],
+                collision_free_rate=float(np.mean(dec.collision_free)),  # type: ignore[attr-defined]
+                reached_rate=float(np.mean(dec.reached)),  # type: ignore[attr-defined]
+                executes=bool(dec.executes),  # type: ignore[attr-defined]
+            )
+            report.rows.append(row)
+            if progress is not None:
+                progress(row)
+    if cfg.sample_k and fit_grasps is not None:
+        g = fit_grasps[
+            torch.randint(len(fit_grasps), (cfg.sample_k,), generator=torch.Generator().manual_seed(0))
+        ]
+        report.evaluate_sample_ms = _time_ms(lambda: evaluator.predict(bps_row[0], g))
+    return report
+
+
+def format_report(report: DecisionBenchReport) -> str:
+    """A fixed-width table of the report."""
+    lines = [
+        f"fpte bench decision: scene seed {report.config['seed']} ({report.scene_object}), "
+        f"planner {report.config['planner']}, torch threads {report.torch_threads}",
+        "models: "
+        + ", ".join(f"{m} {w}" for m, w in report.weights.items())
+        + (
+            "  (fresh = freshly initialised; grasp normalizers fitted to heuristic grasps)"
+            if "fresh" in report.weights.values()
+            else ""
+        ),
+        f"observation: ray cast {report.observe_s * 1e3:.1f} ms, frame + BPS {report.bps_s * 1e3:.1f} ms, "
+        f"planning world {report.world_s * 1e3:.1f} ms (once per scene, not in the decision)",
+        f"{'proposer':10s} {'K':>4s} {'propose_s':>10s} {'plan_s':>8s} {'evaluate_s':>10s} "
+        f"{'choose_s':>9s} {'decision_s':>10s} {'coll_free':>9s} {'reached':>8s}",
+    ]
+    for r in report.rows:
+        lines.append(
+            f"{r.proposer:10s} {r.k:4d} {r.propose_s:10.4f} {r.plan_s:8.3f} {r.evaluate_s:10.4f} "
+            f"{r.choose_s:9.4f} {r.decision_s:10.3f} {r.collision_free_rate:9.2f} {r.reached_rate:8.2f}"
+        )
+    if report.sample_ms:
+        k = report.config["sample_k"]
+        lines.append(
+            f"sampling alone at K={k}: "
+            + ", ".join(f"{n} {ms:.1f} ms" for n, ms in report.sample_ms.items())
+            + f"; evaluator on {k} grasps {report.evaluate_sample_ms:.1f} ms"
+        )
+    return "\n".join(lines)
