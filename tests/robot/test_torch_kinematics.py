@@ -134,3 +134,16 @@ def test_cuda_matches_cpu(robot: RobotModel) -> None:
     np.testing.assert_allclose(out.spheres.cpu().numpy(), cpu.spheres.numpy(), atol=1e-9)
     out.palm[:, :3, 3].sum().backward()
     assert q.grad is not None and bool(torch.isfinite(q.grad).all())
+
+
+def test_level_recursion_equals_body_recursion(robot: RobotModel) -> None:
+    """The tree-level batched recursion and the per-body fallback give the same frames."""
+    kin = TorchKinematics(robot, dtype=torch.float64)
+    assert kin._levels is not None  # every LBR4 + Allegro body has at most one hinge
+    lo, hi = robot.joint_limits
+    q = torch.as_tensor(np.random.default_rng(3).uniform(lo, hi, (16, robot.n_joints)))
+    Ra, pa = kin._forward_levels(q)
+    Rb, pb = kin._forward_bodies(q)
+    assert Ra.shape == Rb.shape == (16, kin.n_bodies, 3, 3)
+    torch.testing.assert_close(Ra, Rb, rtol=0, atol=1e-12)
+    torch.testing.assert_close(pa, pb, rtol=0, atol=1e-12)

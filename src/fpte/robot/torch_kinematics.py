@@ -13,6 +13,12 @@ map). So this module rebuilds the kinematic tree from the *compiled* MuJoCo mode
 
 The base body is placed at ``T_world_base`` (its own ``pos``/``quat`` replaced, as
 `BatchKinematics` does), so both agree to float64 round-off.
+
+Speed: every joint's rotation (Rodrigues) and anchor offset is computed for all joints in one
+batched op, and the recursion runs over the tree's *levels* (all bodies at the same depth at
+once: the four fingers advance together), so the Python loop has one iteration per depth
+instead of one per body and joint. A tree with a body of several hinges falls back to the
+per-body recursion.
 """
 
 from __future__ import annotations
@@ -108,6 +114,51 @@ class TorchKinematics:
         self._sphere_local = t(cs.centers_body)
         self.sphere_radii = t(cs.radii)
         self.n_bodies = m.nbody
+        self._levels = (
+            self._build_levels(parents, hinges, local) if all(len(h) <= 1 for h in hinges) else None
+        )
+
+    def _build_levels(
+        self,
+        parents: list[int],
+        hinges: list[list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]],
+        local: list[np.ndarray],
+    ) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]]:
+        """Per depth d >= 1: (bodies [n_d], their parents' slots in level d - 1 [n_d], local
+        rotations [n_d, 3, 3], local positions [n_d, 3], joint columns [n_d] (J: none))."""
+        J = self.robot.n_joints
+        depth = [0] * len(parents)
+        for b in range(1, len(parents)):
+            depth[b] = depth[parents[b]] + 1
+        slot: dict[int, int] = {0: 0}
+        levels = []
+        for d in range(1, max(depth) + 1):
+            bodies = [b for b in range(len(parents)) if depth[b] == d]
+            for i, b in enumerate(bodies):
+                slot[b] = i
+            L = np.stack([local[b] for b in bodies])
+            cols = [hinges[b][0][0] if hinges[b] else J for b in bodies]
+            levels.append(
+                (
+                    torch.as_tensor(bodies, device=self.device),
+                    torch.as_tensor([slot[parents[b]] for b in bodies], device=self.device),
+                    self._t(L[:, :3, :3]),
+                    self._t(L[:, :3, 3]),
+                    torch.as_tensor(cols, device=self.device),
+                )
+            )
+        # every joint's constants, one row per joint column (+ a zero row for "no joint")
+        K = np.zeros((J + 1, 3, 3))
+        K2 = np.zeros((J + 1, 3, 3))
+        anchor = np.zeros((J + 1, 3))
+        q0 = np.zeros(J + 1)
+        for js in hinges:
+            for c, q0c, Kc, K2c, pc in js:
+                K[c], K2[c], anchor[c], q0[c] = Kc, K2c, pc, q0c
+        self._jK, self._jK2, self._janchor, self._jq0 = self._t(K), self._t(K2), self._t(anchor), self._t(q0)
+        order = np.argsort(np.concatenate([lv[0].cpu().numpy() for lv in levels]))
+        self._level_order = torch.as_tensor(order, device=self.device)  # cat(levels)[order] = bodies 1..
+        return levels
 
     def as_tensor(self, x: np.ndarray) -> torch.Tensor:
         """A constant array as a tensor of this kinematics' dtype and device (copied)."""
@@ -125,6 +176,47 @@ class TorchKinematics:
         if not bool(torch.isfinite(q).all()):
             raise NonFiniteError("q: holds NaN or infinite values")
         B = q.shape[0]
+        if self._levels is not None:
+            R_all, p_all = self._forward_levels(q)
+        else:
+            R_all, p_all = self._forward_bodies(q)
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=self.dtype, device=self.device)
+        Tb = torch.cat(
+            [torch.cat([R_all, p_all[..., None]], 3), bottom.expand(B, self.n_bodies, 1, 4)],
+            2,
+        )
+        sites = Tb.index_select(1, self._site_body) @ self._site_T
+        Rsph = R_all.index_select(1, self._sphere_body)
+        spheres = (Rsph @ self._sphere_local[..., None])[..., 0] + p_all.index_select(1, self._sphere_body)
+        return TorchFK(Ts_world_body=Tb, palm=sites[:, 0], tips=sites[:, 1:], spheres=spheres)
+
+    def _forward_levels(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, nbody, 3, 3] rotations and [B, nbody, 3] positions, level by level."""
+        assert self._levels is not None
+        B = q.shape[0]
+        th = torch.cat([q, q.new_zeros(B, 1)], 1) - self._jq0  # [B, J + 1]
+        s, c = torch.sin(th)[..., None, None], torch.cos(th)[..., None, None]
+        eye3 = torch.eye(3, dtype=self.dtype, device=self.device)
+        Rj = eye3 + s * self._jK + (1.0 - c) * self._jK2  # [B, J + 1, 3, 3], Rodrigues
+        uj = self._janchor - (Rj @ self._janchor[..., None])[..., 0]  # anchor kept fixed
+        R = eye3.expand(B, 1, 3, 3)
+        p = q.new_zeros(B, 1, 3)
+        Rs, ps = [R], [p]
+        for _bodies, parent, Rl, pl, cols in self._levels:
+            Rp, pp = R.index_select(1, parent), p.index_select(1, parent)
+            p = pp + (Rp @ pl[..., None])[..., 0]
+            R = Rp @ Rl
+            p = p + (R @ uj.index_select(1, cols)[..., None])[..., 0]
+            R = R @ Rj.index_select(1, cols)
+            Rs.append(R)
+            ps.append(p)
+        R_all = torch.cat([Rs[0], torch.cat(Rs[1:], 1).index_select(1, self._level_order)], 1)
+        p_all = torch.cat([ps[0], torch.cat(ps[1:], 1).index_select(1, self._level_order)], 1)
+        return R_all, p_all
+
+    def _forward_bodies(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The same, body by body and joint by joint (any number of hinges per body)."""
+        B = q.shape[0]
         eye3 = torch.eye(3, dtype=self.dtype, device=self.device)
         Rs: list[torch.Tensor] = [eye3.expand(B, 3, 3)]
         ps: list[torch.Tensor] = [torch.zeros(B, 3, dtype=self.dtype, device=self.device)]
@@ -141,15 +233,4 @@ class TorchKinematics:
                 R = R @ Rj
             Rs.append(R)
             ps.append(p)
-        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=self.dtype, device=self.device)
-        Tb = torch.cat(
-            [
-                torch.cat([torch.stack(Rs, 1), torch.stack(ps, 1)[..., None]], 3),
-                bottom.expand(B, self.n_bodies, 1, 4),
-            ],
-            2,
-        )
-        sites = Tb.index_select(1, self._site_body) @ self._site_T
-        Tsph = Tb.index_select(1, self._sphere_body)
-        spheres = (Tsph[..., :3, :3] @ self._sphere_local[..., None])[..., 0] + Tsph[..., :3, 3]
-        return TorchFK(Ts_world_body=Tb, palm=sites[:, 0], tips=sites[:, 1:], spheres=spheres)
+        return torch.stack(Rs, 1), torch.stack(ps, 1)
