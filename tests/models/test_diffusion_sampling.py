@@ -50,7 +50,7 @@ def test_samples_follow_the_data_with_an_exact_noise_predictor(
 def test_ddim_is_deterministic_given_the_seed_and_ddpm_stays_available() -> None:
     model = make_model("diffusion", width=32, bps_blocks=1, blocks=1, n_bps=8)
     assert isinstance(model, DiffusionGenerator)
-    assert model.sampling == DiffusionSampling("ddim", 8, 2)  # the default: few steps
+    assert model.sampling == DiffusionSampling("ddim", 32, 2)  # the default: few steps
     bps = torch.linspace(0.0, 1.0, 8)[None]
 
     def draw(seed: int) -> np.ndarray:

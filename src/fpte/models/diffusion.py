@@ -4,13 +4,16 @@ eps(x_t, t, BPS) trained on standardized grasp vectors.
 Two samplers (`DiffusionSampling`, an attribute of the model, not part of its config, so the
 weights file format is unchanged):
 
-* ``"ddim"`` (default, ``steps=8``): deterministic (DDIM's eta = 0) steps on a subsequence of
+* ``"ddim"`` (default, ``steps=32``): deterministic (DDIM's eta = 0) steps on a subsequence of
   the trained steps spaced quadratically (denser near t = 0, where a step changes the sample
   most), each predicted x_0 clipped as below. ``order=2`` (default) corrects each step after
   the first with the previous x_0 prediction, the second-order multistep update of
   DPM-Solver++(2M) in log-SNR; ``order=1`` is plain DDIM. Only the starting noise is random.
   With an exact noise predictor for Gaussian data, 8 steps give the data's standard deviation
-  within ~1 % at order 2 and ~16 % too small at order 1 (see the tests).
+  within ~1 % at order 2 and ~16 % too small at order 1 (see the tests). On a small trained
+  two-mode model (tests/models/test_learning.py) 8 steps lost most samples between the modes
+  (near-mode shares 0.07 each, DDPM 0.17-0.24), 16 steps were borderline (0.12-0.17) and 32
+  steps kept them (0.15-0.22): hence 32 by default, 8 for speed where the model allows it.
 * ``"ddpm"``: the original ancestral reverse chain over all ``DiffusionConfig.steps`` steps from
   N(0, I) with the posterior variance, predicted x_0 clipped to a plausible range.
 """
@@ -51,7 +54,7 @@ class DiffusionSampling:
     (every trained step; ``steps`` is ignored)."""
 
     method: Literal["ddim", "ddpm"] = "ddim"
-    steps: int = 8
+    steps: int = 32
     order: int = 2  # ddim only: 1 plain DDIM, 2 with the multistep correction
 
     def __post_init__(self) -> None:
