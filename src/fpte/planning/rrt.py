@@ -32,6 +32,11 @@ Determinism: the OMPL seed is reset before every query from ``seed`` and the tar
 so a query that finishes within its time limit is reproducible (a query that times out
 depends on the machine's speed).
 
+Length (over ~500 lines): the state checker, one query, the process pool and the two planners
+share private types (`_Query`, `_Answer`, `CheckerSpec`, `_Worker`) that the pool pickles;
+splitting them across modules would make those pickled types part of a wider internal surface.
+The state checker is the first piece to move once collision lives in one package.
+
 Process pools: with the default ``forkserver`` start method, a script that plans with
 ``workers > 1`` must guard its entry point with ``if __name__ == "__main__":`` (as for any
 multiprocessing code that does not fork).
