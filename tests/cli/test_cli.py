@@ -29,8 +29,13 @@ def test_demo_runs_both_pipelines_on_the_same_proposals(
     gen, ev = small_models
     out = tmp_path / "demo.json"
     args = ["demo", "--generator", gen, "--evaluator", ev, "--k", "8", "--planner", "teleport"]
-    assert main([*args, "--out", str(tmp_path / "pics"), "--json", str(out)]) == 0
+    saved = tmp_path / "decision.npz"
+    assert main([*args, "--out", str(tmp_path / "pics"), "--json", str(out), "--save", str(saved)]) == 0
     res = json.loads(out.read_text())
+    from fpte.pipeline.decision_file import load_decision_file
+
+    f = load_decision_file(saved)
+    assert set(f.strategies) == {"fpte", "traditional"}
     assert res["same_proposals"] is True
     for name in ("fpte", "traditional"):
         o = res[name]

@@ -90,10 +90,18 @@ def test_cli_eval_writes_the_json(models: dict[str, Path], tmp_path: Path) -> No
     strategies = ["fpte", "traditional", "plan-all-reached"]
     argv = ["eval", "--objects", "box_01", "--scenes", "1", "--generator", str(models["gen"]),
             "--evaluator", str(models["ev"]), "--planner", "teleport", "--strategies", ",".join(strategies),
-            "--k", "4", "--no-progress", "--json", str(out)]  # fmt: skip
+            "--k", "4", "--no-progress", "--json", str(out),
+            "--save-decisions", str(tmp_path / "dec")]  # fmt: skip
     assert main(argv) == 0
     rep = json.loads(out.read_text())
     _check_report(rep, strategies, 1)
+    from fpte.pipeline.decision_file import load_decision_file
+
+    saved = load_decision_file(tmp_path / "dec" / "scene_00000.npz")
+    assert set(saved.strategies) == set(strategies)
+    for r in rep["rows"]:  # the file holds what the rows say
+        rec = saved.strategies[r["strategy"]]
+        assert (rec.index is not None) == r["executed"]
     assert {r["object"] for r in rep["rows"]} == {"box_01"}
     assert all(r["plan_calls"] == 1 for r in rep["rows"] if r["strategy"] != "traditional")
     assert len(rep["mcnemar"]) == 3

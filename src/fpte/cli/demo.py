@@ -33,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="fpte-demo", help="folder for the pictures and the animation")
     p.add_argument("--no-render", action="store_true", help="skip the pictures")
     p.add_argument("--json", default=None, help="also write both outcomes as JSON (keys: the strategies)")
+    p.add_argument(
+        "--save", default=None, metavar="FILE", help="save the decisions for `fpte view decision FILE` (.npz)"
+    )
     p.set_defaults(func=run)
 
 
@@ -144,6 +147,20 @@ def run(args: argparse.Namespace) -> int:
             if a is not None:
                 pictures["fpte_trajectory"] = str(a)
         print(f"pictures: {', '.join(sorted(Path(p).name for p in pictures.values()))} in {out}/")
+    if args.save:
+        from fpte.pipeline.decision_file import save_decision_file, scene_description
+
+        saved = save_decision_file(
+            args.save,
+            {name: res.decision for name, res in sbs.results.items()},
+            sbs.observation,
+            scene_description(scene),
+            T_world_base=scene.T_world_base,
+            q_start=robot.q_home,
+            outcomes={n: (r.success if r.executed else None) for n, r in sbs.results.items()},
+            meta={"command": "demo", "object": obj_name, "seed": args.seed, "planner": args.planner},
+        )
+        print(f"decisions saved: {saved} (fpte view decision {saved})")
     print(f"done in {time.perf_counter() - t0:.1f} s")
     write_json(
         args.json,

@@ -31,6 +31,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--no-progress", action="store_true")
     e.add_argument("--json", default=None, metavar="FILE")
+    e.add_argument(
+        "--save-decisions",
+        default=None,
+        metavar="DIR",
+        help="write each scene's decisions here (scene_NNNNN.npz, for `fpte view decision`)",
+    )
     e.set_defaults(func=run_eval_cmd)
 
 
@@ -47,7 +53,12 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         k=args.k,
         max_plans=args.max_plans,
         seed=args.seed,
+        save_decisions=args.save_decisions,
     )
+    if args.save_decisions:
+        from pathlib import Path
+
+        Path(args.save_decisions).mkdir(parents=True, exist_ok=True)
     rep = run_eval(cfg, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
     print(format_eval(rep))
     print(f"{len(rep.rows)} episodes in {rep.seconds:.1f} s")

@@ -17,6 +17,7 @@ import numpy as np
 
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError
+from fpte.pipeline.episode import EpisodeResult
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,11 @@ def episode_row(
     from fpte.pipeline import run_episode
 
     res = run_episode(scene, strategy, basis, n_points=n_points, seed=scene_seed)  # type: ignore[arg-type]
+    return book_row(res, scene_index, object_name, scene_seed)
+
+
+def book_row(res: EpisodeResult, scene_index: int, object_name: str, scene_seed: int) -> EpisodeRow:
+    """An executed (or unexecuted) episode as a row."""
     d = res.decision
     return EpisodeRow(
         scene=scene_index,

@@ -25,7 +25,7 @@ import numpy as np
 
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError, SceneError
-from fpte.experiments.compare import EpisodeRow, _object_names, episode_row, wilson
+from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
 
 
 @dataclass(frozen=True)
@@ -102,6 +102,7 @@ class EvalConfig:
     n_cloud_points: int = 1024
     environment: Environment = field(default_factory=Environment)
     reach_position_m: float = 0.005  # the planner's reach threshold (rotation: 14 deg per axis)
+    save_decisions: str | None = None  # directory: one decision file per scene (fpte view decision)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.reach_position_m <= 0.5:
@@ -257,18 +258,39 @@ class SceneRunner:
 
     def run(self, i: int) -> list[EpisodeRow]:
         from fpte.data.generate import scene_seed
+        from fpte.pipeline.side_by_side import run_side_by_side
         from fpte.scene.scene import build_scene
 
         name = self.names[i % len(self.names)]
         seed = int(np.random.default_rng(scene_seed(self.cfg.seed, i)).integers(2**31))
+        try:  # one scene and one observation for every strategy
+            scfg = self.cfg.environment.scene_config(self.names, name, seed)
+            scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
+            sbs = run_side_by_side(scene, self.strategies, self.basis, self.cfg.n_cloud_points, seed)
+        except FpteError as exc:
+            why = f"{type(exc).__name__}: {exc}"
+            return [EpisodeRow.failed(i, name, seed, st.name, why) for st in self.strategies]
         rows = []
         for st in self.strategies:
-            try:
-                scfg = self.cfg.environment.scene_config(self.names, name, seed)
-                scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
-                rows.append(episode_row(scene, st, self.basis, i, name, seed, self.cfg.n_cloud_points))
-            except FpteError as exc:
-                rows.append(EpisodeRow.failed(i, name, seed, st.name, f"{type(exc).__name__}: {exc}"))
+            if st.name in sbs.results:
+                rows.append(book_row(sbs.results[st.name], i, name, seed))
+            else:
+                rows.append(EpisodeRow.failed(i, name, seed, st.name, sbs.errors[st.name]))
+        if self.cfg.save_decisions and sbs.results:
+            from pathlib import Path
+
+            from fpte.pipeline.decision_file import save_decision_file, scene_description
+
+            save_decision_file(
+                Path(self.cfg.save_decisions) / f"scene_{i:05d}.npz",
+                {n: r.decision for n, r in sbs.results.items()},
+                sbs.observation,
+                scene_description(scene),
+                T_world_base=scene.T_world_base,
+                q_start=self.robot.q_home,
+                outcomes={n: (r.success if r.executed else None) for n, r in sbs.results.items()},
+                meta={"command": "eval", "scene": i, "object": name, "seed": seed},
+            )
         return rows
 
 

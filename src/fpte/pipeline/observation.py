@@ -16,6 +16,9 @@ from fpte.bps import BasisPointSet
 from fpte.errors import PerceptionError
 from fpte.grasp.frames import invert_transform
 from fpte.scene.pointcloud import object_frame_from_cloud
+from fpte.scene.randomization import CameraNoise
+
+DEFAULT_NOISE = CameraNoise()  # what the evaluation pipelines see
 
 
 @dataclass(frozen=True)
@@ -47,9 +50,12 @@ def observe_scene(
     basis: BasisPointSet,
     n_points: int = 1024,
     rng: np.random.Generator | None = None,
+    noise: CameraNoise | None = DEFAULT_NOISE,
 ) -> Observation:
-    """The scene's fixed depth camera -> `Observation` (as the data generator sees it)."""
+    """The scene's fixed depth camera -> `Observation` (as the data generator sees it), with
+    the camera noise model of `fpte.scene.randomization` (range noise and point dropout;
+    ``None`` uses the scene's camera config alone)."""
     from fpte.scene.camera import DepthCamera
 
-    obs = DepthCamera(scene).observe(data, n_points=n_points, rng=rng)  # type: ignore[arg-type]
+    obs = DepthCamera(scene).observe(data, n_points=n_points, rng=rng, noise=noise)  # type: ignore[arg-type]
     return observation_from_cloud(obs.points_world, basis, float(scene.table_top_z))  # type: ignore[attr-defined]

@@ -20,6 +20,7 @@ class SideBySide:
     observation: Observation
     world: object  # the planner's world (table, obstacles, observed cloud)
     results: dict[str, EpisodeResult]  # by strategy name, in the order given
+    errors: dict[str, str]  # strategies whose decision or execution raised an FpteError
     wall_s: float
     same_proposals: bool  # every strategy planned from identical proposals
     timings: dict[str, float] = field(default_factory=dict)
@@ -33,7 +34,9 @@ def run_side_by_side(
     seed: int = 0,
     execution_overrides: dict[str, object] | None = None,
 ) -> SideBySide:
-    """Observe ``scene`` once, let every strategy decide on that observation, execute each."""
+    """Observe ``scene`` once, let every strategy decide on that observation, execute each. An
+    `FpteError` of one strategy is booked in ``errors`` and does not stop the others."""
+    from fpte.errors import FpteError
     from fpte.planning.world_model import WorldModel
 
     t0 = time.perf_counter()
@@ -41,10 +44,14 @@ def run_side_by_side(
     obs = observe_scene(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))  # type: ignore[arg-type]
     world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)  # type: ignore[arg-type]
     results: dict[str, EpisodeResult] = {}
+    errors: dict[str, str] = {}
     for st in strategies:
         t_st = time.perf_counter()
-        decision = st.decide(obs, world, st.robot.q_home, scene.T_world_base, seed=seed)  # type: ignore[attr-defined]
-        results[st.name] = execute_decision(scene, decision, execution_overrides, t_st)
+        try:
+            decision = st.decide(obs, world, st.robot.q_home, scene.T_world_base, seed=seed)  # type: ignore[attr-defined]
+            results[st.name] = execute_decision(scene, decision, execution_overrides, t_st)
+        except FpteError as exc:
+            errors[st.name] = f"{type(exc).__name__}: {exc}"
     vecs = [r.decision.proposals.to_vector() for r in results.values()]
     same = all(v.shape == vecs[0].shape and np.array_equal(v, vecs[0]) for v in vecs)
-    return SideBySide(obs, world, results, time.perf_counter() - t0, same)
+    return SideBySide(obs, world, results, errors, time.perf_counter() - t0, same)
