@@ -7,13 +7,14 @@ set -euo pipefail
 DATA=${DATA:?set DATA to the training split}
 TEST=${TEST:?set TEST to the test split}
 STATUS=${STATUS:-}
-EPOCHS=${EPOCHS:-30}
+# epochs per model: the generators learn from the successes only, a third to a half of the rows
+declare -A EPOCHS=([evaluator]=${EPOCHS_EVALUATOR:-40} [cvae]=${EPOCHS_CVAE:-150} [mdn]=${EPOCHS_MDN:-100} [diffusion]=${EPOCHS_DIFFUSION:-200})
 OUT=${OUT:-src/fpte/assets/models}
 LOGS=${LOGS:-docs/bench/models}
 mkdir -p "$OUT" "$LOGS"
 common=(--data "$DATA" --val-objects 0.15 --augment 2 --half --no-progress --seed 0 --status "$STATUS")
 for m in ${MODELS:-evaluator cvae mdn diffusion}; do
-  fpte train "$m" "${common[@]}" --epochs "$EPOCHS" --out "$OUT/$m.safetensors" \
+  fpte train "$m" "${common[@]}" --epochs "${EPOCHS[$m]}" --out "$OUT/$m.safetensors" \
     --json "$LOGS/train_$m.json" 2>&1 | tee "$LOGS/train_$m.log"
 done
 fpte models test "$OUT/evaluator.safetensors" --data "$TEST" --write-card \
