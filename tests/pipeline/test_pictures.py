@@ -79,7 +79,7 @@ def test_markers_are_drawn() -> None:
 
     scene = build_scene()
     d = scene.new_data()
-    p = scene.object_pose(d)[:3]
+    p = scene.object_pose(d)[:3, 3]
     ov = Overlay(p[None] + [0, 0, 0.1], np.array([0.03]), np.array([[1.0, 0.0, 1.0, 1.0]]))
     try:
         plain = render_rgb(scene, d, 160, 120, lookat=tuple(p), view=(0.6, 150, -30))

@@ -23,7 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="scene placement, camera noise and sampling seed")
     p.add_argument("--k", type=int, default=64, help="grasp targets proposed")
     p.add_argument(
-        "--generator", default="cvae", help="shipped generator name, .safetensors file, or 'heuristic'"
+        "--generator", default="diffusion", help="shipped generator name, .safetensors file, or 'heuristic'"
     )
     p.add_argument("--evaluator", default="evaluator", help="shipped evaluator name or .safetensors file")
     p.add_argument("--planner", default="fabrics")

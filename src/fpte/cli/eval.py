@@ -17,7 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--scenes", type=int, required=True)
     e.add_argument(
-        "--generator", default="cvae", help="shipped model name, .safetensors file, or 'heuristic'"
+        "--generator", default="diffusion", help="shipped model name, .safetensors file, or 'heuristic'"
     )
     e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     e.add_argument("--planner", default="fabrics")

@@ -92,7 +92,7 @@ class Environment:
 class EvalConfig:
     objects: str = "test"  # object set (train, test, all), comma-separated names, or a mesh directory
     n_scenes: int = 20
-    generator: str = "cvae"  # shipped model name, .safetensors file, or 'heuristic'
+    generator: str = "diffusion"  # shipped model name, .safetensors file, or 'heuristic'
     evaluator: str = "evaluator"  # shipped model name or .safetensors file
     planner: str = "fabrics"
     strategies: tuple[str, ...] = ("fpte", "traditional")
