@@ -200,7 +200,7 @@ def test_workers_and_ray_give_the_same_rows(models: dict[str, Path], backend: st
 
 
 def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
-    """The defaults (cvae, evaluator) load from the shipped-weights folder once files are there."""
+    """The defaults (diffusion, evaluator) load from the shipped-weights folder."""
     import shutil
 
     import fpte.models.pretrained as pretrained
@@ -211,16 +211,17 @@ def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: 
 
     shipped = models["ev"].parent / "shipped"
     shipped.mkdir(exist_ok=True)
-    shutil.copy(models["gen"], shipped / "cvae.safetensors")
+    shutil.copy(models["gen"], shipped / f"{EvalConfig().generator}.safetensors")
     shutil.copy(models["ev"], shipped / "evaluator.safetensors")
     monkeypatch.setattr(pretrained, "PRETRAINED_DIR", shipped)
     prop = make_proposer(EvalConfig().generator, RobotModel.lbr4_allegro())
     ev = load_evaluator(EvalConfig().evaluator)
-    assert isinstance(prop, GeneratorProposer) and prop.name == "cvae" and isinstance(ev, GraspEvaluator)
+    assert isinstance(prop, GeneratorProposer) and prop.name == "cvae"  # the file copied there
+    assert isinstance(ev, GraspEvaluator)
     from fpte.models import load_model
 
     ref = load_model(models["ev"])
     for (k, a), (_, b) in zip(ev.state_dict().items(), ref.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
-    with pytest.raises(ModelError, match="shipped: cvae, evaluator"):
-        make_proposer("diffusion", RobotModel.lbr4_allegro())
+    with pytest.raises(ModelError, match="shipped: diffusion, evaluator"):
+        make_proposer("mdn", RobotModel.lbr4_allegro())

@@ -132,7 +132,8 @@ def test_grasp_from_files(files: dict) -> None:
     ("over", "error", "match"),
     [
         ({"generator": "cvea"}, ModelError, "not a shipped model"),
-        ({"evaluator": "diffusion"}, ModelError, "not a shipped model"),
+        ({"evaluator": "evaluater"}, ModelError, "not a shipped model"),
+        ({"evaluator": "diffusion"}, ModelError, "a evaluator was asked for"),
         ({"planner": "rtt"}, ConfigError, "unknown planner"),
         ({"cloud": "FEW"}, PerceptionError, "finite points"),
         ({"obstacles": "NAN"}, NonFiniteError, "NaN"),
