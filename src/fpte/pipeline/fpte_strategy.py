@@ -5,7 +5,6 @@ theta_g from its target), execute the best."""
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -30,7 +29,7 @@ class FpteStrategy(Strategy):
     def _decide(
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
-        c, t = self.config, dict[str, float]()
+        t = dict[str, float]()
         grasps = self._propose(obs, seed, t)
         t0 = time.perf_counter()
         plan = self.planner_for(T_world_base).plan(q_start, self.targets(obs, grasps), world)
@@ -39,7 +38,6 @@ class FpteStrategy(Strategy):
         result = terminal_grasps(obs, plan.Ts_world_palm_terminal, plan.q_terminal, grasps, self.robot.n_arm)
         scores = self.evaluator.score(obs.bps, result)
         t["evaluate_s"] = time.perf_counter() - t0
-        eligible = np.where(plan.collision_free, scores, -np.inf)
         none = Decision(
             strategy=self.name,
             index=None,
@@ -58,19 +56,4 @@ class FpteStrategy(Strategy):
             plan_calls=1,
             timings=t,
         )
-        if not plan.collision_free.any():
-            return none
-        i = int(np.argmax(eligible))
-        best = float(scores[i])
-        if self._abstains(best):
-            return replace(
-                none, score=best, abstained=True, reason=f"best score {best:.3f} below {c.abstain_below}"
-            )
-        return replace(
-            none,
-            index=i,
-            trajectory=plan.trajectories[i].copy(),
-            theta_grasp=grasps.thetas_grasp[i].copy(),
-            score=best,
-            reason="",
-        )
+        return self._choose(none, plan.collision_free, plan, grasps)

@@ -10,7 +10,6 @@ stops short is discarded, never evaluated where it ends.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 
@@ -24,7 +23,7 @@ class PlanAllReachedStrategy(Strategy):
     def _decide(
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
-        c, t = self.config, dict[str, float]()
+        t = dict[str, float]()
         grasps = self._propose(obs, seed, t)
         t0 = time.perf_counter()
         scores = self.evaluator.score(obs.bps, grasps)
@@ -51,19 +50,4 @@ class PlanAllReachedStrategy(Strategy):
             plan_calls=1,
             timings=t,
         )
-        if not ok.any():
-            return none
-        i = int(np.argmax(np.where(ok, scores, -np.inf)))
-        best = float(scores[i])
-        if self._abstains(best):
-            return replace(
-                none, score=best, abstained=True, reason=f"best score {best:.3f} below {c.abstain_below}"
-            )
-        return replace(
-            none,
-            index=i,
-            trajectory=plan.trajectories[i].copy(),
-            theta_grasp=grasps.thetas_grasp[i].copy(),
-            score=best,
-            reason="",
-        )
+        return self._choose(none, ok, plan, grasps)

@@ -105,6 +105,27 @@ class Strategy(ABC):
         a = self.config.abstain_below
         return a is not None and score < a
 
+    def _choose(self, none: Decision, eligible: np.ndarray, plan: Any, grasps: Grasps) -> Decision:
+        """Of one plan to all K: the best-scored eligible candidate's trajectory (``none``
+        carries the scores and what to say when nothing is eligible), or an abstention."""
+        from dataclasses import replace
+
+        if not eligible.any():
+            return none
+        i = int(np.argmax(np.where(eligible, none.scores, -np.inf)))
+        best = float(none.scores[i])
+        if self._abstains(best):
+            reason = f"best score {best:.3f} below {self.config.abstain_below}"
+            return replace(none, score=best, abstained=True, reason=reason)
+        return replace(
+            none,
+            index=i,
+            trajectory=plan.trajectories[i].copy(),
+            theta_grasp=grasps.thetas_grasp[i].copy(),
+            score=best,
+            reason="",
+        )
+
 
 _REGISTRY: Registry[type[Strategy]] = Registry("strategy")
 
