@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # Trains the weights shipped in src/fpte/assets/models/ and writes their model cards.
-#   DATA: the training split (its objects are split 85/15 into train and validation objects),
+#   DATA: the training split,
+#   VAL:  the validation split (the `val` objects: model selection, early stopping, the
+#         evaluator's temperature); unset, DATA's objects are split 85/15 instead (v1 data),
 #   TEST: the test split (the `test` objects), used for the cards' metrics only.
-# Usage: DATA=/work/data/train TEST=/work/data/test STATUS="..." bash scripts/train_shipped.sh
+# Usage: DATA=/work/data/v2/train VAL=/work/data/v2/val TEST=/work/data/v2/test STATUS="..." \
+#        bash scripts/train_shipped.sh
 set -euo pipefail
 DATA=${DATA:?set DATA to the training split}
 TEST=${TEST:?set TEST to the test split}
@@ -12,7 +15,8 @@ declare -A EPOCHS=([evaluator]=${EPOCHS_EVALUATOR:-40} [cvae]=${EPOCHS_CVAE:-150
 OUT=${OUT:-src/fpte/assets/models}
 LOGS=${LOGS:-docs/bench/models}
 mkdir -p "$OUT" "$LOGS"
-common=(--data "$DATA" --val-objects 0.15 --augment 2 --half --no-progress --seed 0 --status "$STATUS")
+if [[ -n "${VAL:-}" ]]; then split=(--val "$VAL"); else split=(--val-objects 0.15); fi
+common=(--data "$DATA" "${split[@]}" --augment 2 --half --no-progress --seed 0 --status "$STATUS")
 for m in ${MODELS:-evaluator cvae mdn diffusion}; do
   fpte train "$m" "${common[@]}" --epochs "${EPOCHS[$m]}" --out "$OUT/$m.safetensors" \
     --json "$LOGS/train_$m.json" 2>&1 | tee "$LOGS/train_$m.log"

@@ -161,3 +161,34 @@ def test_observation_from_cloud_errors(setup: dict) -> None:
         observation_from_cloud(np.zeros((50, 2)), basis)
     obs = observation_from_cloud(setup["obs"].points_world, basis)
     np.testing.assert_array_equal(obs.bps, setup["obs"].bps)
+
+
+def test_evaluator_guided_proposer_keeps_the_k_best_of_the_oversampled(setup: dict) -> None:
+    """Oversampling x3 then keeping the K best by the evaluator's target score: the kept K are
+    exactly the top K of the 3K proposals, best first, and no kept grasp scores below any
+    dropped one."""
+    from fpte.pipeline import EvaluatorGuidedProposer
+
+    obs, robot, ev = setup["obs"], setup["robot"], setup["ev"]
+    inner = HeuristicProposer(robot, setup["scene"].table_top_z)
+    pool = inner.propose(obs, 3 * K, seed=5)
+    pool_scores = ev.score(obs.bps, pool)
+    guided = EvaluatorGuidedProposer(inner, ev, oversample=3)
+    kept = guided.propose(obs, K, seed=5)
+    assert len(kept) == min(K, len(pool)) and guided.name == "heuristicx3"
+    kept_scores = ev.score(obs.bps, kept)
+    assert np.all(np.diff(kept_scores) <= 1e-6)  # best first (float32 batches differ by ~1e-7)
+    np.testing.assert_allclose(np.sort(kept_scores)[::-1], np.sort(pool_scores)[::-1][: len(kept)], atol=1e-6)
+    assert kept_scores.min() >= np.sort(pool_scores)[::-1][len(kept) :].max(initial=-np.inf) - 1e-6
+    # every kept grasp is one of the pool's
+    flat_pool = pool.Ts_object_hand.reshape(len(pool), -1)
+    for T in kept.Ts_object_hand.reshape(len(kept), -1):
+        assert np.any(np.all(np.isclose(flat_pool, T), axis=1))
+    # oversample 1 is the inner proposer itself; bad values are ConfigErrors
+    np.testing.assert_array_equal(
+        EvaluatorGuidedProposer(inner, ev, 1).propose(obs, K, seed=5).Ts_object_hand,
+        inner.propose(obs, K, seed=5).Ts_object_hand,
+    )
+    for bad in (0, 1.5, True):
+        with pytest.raises(ConfigError, match="oversample"):
+            EvaluatorGuidedProposer(inner, ev, bad)  # type: ignore[arg-type]

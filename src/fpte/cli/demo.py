@@ -28,6 +28,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--evaluator", default="evaluator", help="shipped evaluator name or .safetensors file")
     p.add_argument("--planner", default="fabrics")
     p.add_argument(
+        "--oversample",
+        type=int,
+        default=1,
+        help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K the evaluator ranks best",
+    )
+    p.add_argument(
         "--strategies", default=",".join(STRATEGIES), help="comma-separated strategies (fpte strategies)"
     )
     p.add_argument("--out", default="fpte-demo", help="folder for the pictures and the animation")
@@ -85,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
     names = check_strategies(tuple(s.strip() for s in args.strategies.split(",") if s.strip()))
     check_planner(args.planner)
     robot = RobotModel.lbr4_allegro()
-    proposer = make_proposer(args.generator, robot)
     ev = load_evaluator(args.evaluator)
+    proposer = make_proposer(args.generator, robot, ev, args.oversample)
     user: dict[str, Any] = {}
     if args.mesh:
         from fpte.scene.objects.mesh_import import load_mesh_object

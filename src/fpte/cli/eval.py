@@ -24,6 +24,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--strategies", default="fpte,traditional", help="comma-separated strategy names")
     e.add_argument("--k", type=int, default=64, help="grasp targets per decision")
     e.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
+    e.add_argument(
+        "--oversample",
+        type=int,
+        default=1,
+        help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K best",
+    )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -54,6 +60,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         max_plans=args.max_plans,
         seed=args.seed,
         save_decisions=args.save_decisions,
+        oversample=args.oversample,
     )
     if args.save_decisions:
         from pathlib import Path

@@ -23,6 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--planner", default="fabrics")
     g.add_argument("--strategy", default="fpte")
     g.add_argument("--k", type=int, default=64, help="grasp targets")
+    g.add_argument(
+        "--oversample",
+        type=int,
+        default=1,
+        help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K best",
+    )
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--abstain-below", type=float, default=None, help="execute nothing below this score")
     g.set_defaults(func=run_grasp_cmd)
@@ -38,7 +44,8 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     robot = RobotModel.lbr4_allegro()
     check_planner(args.planner)
     check_strategies((args.strategy,))
-    proposer, ev = make_proposer(args.generator, robot), load_evaluator(args.evaluator)
+    ev = load_evaluator(args.evaluator)
+    proposer = make_proposer(args.generator, robot, ev, args.oversample)
     cloud, obstacles, q = (
         read_cloud(args.cloud),
         read_obstacles(args.obstacles),

@@ -103,8 +103,11 @@ class EvalConfig:
     environment: Environment = field(default_factory=Environment)
     reach_position_m: float = 0.005  # the planner's reach threshold (rotation: 14 deg per axis)
     save_decisions: str | None = None  # directory: one decision file per scene (fpte view decision)
+    oversample: int = 1  # evaluator-guided sampling: propose oversample * k, plan to the k best
 
     def __post_init__(self) -> None:
+        if self.oversample < 1:
+            raise ConfigError(f"EvalConfig.oversample must be >= 1, got {self.oversample}")
         if not 0.0 < self.reach_position_m <= 0.5:
             raise ConfigError(
                 f"EvalConfig.reach_position_m must be in (0, 0.5] m, got {self.reach_position_m}"
@@ -246,7 +249,8 @@ class SceneRunner:
         self.cfg, self.user_objects, self.names = cfg, user_objects, list(names)
         self.robot = RobotModel.lbr4_allegro()
         self.basis = BasisPointSet.from_config(BpsConfig())
-        proposer, ev = make_proposer(cfg.generator, self.robot), load_evaluator(cfg.evaluator)
+        ev = load_evaluator(cfg.evaluator)
+        proposer = make_proposer(cfg.generator, self.robot, ev, cfg.oversample)
         from fpte.planning.planner import ReachThreshold
 
         scfg = StrategyConfig(k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed)

@@ -8,7 +8,7 @@ from fpte.pipeline.episode import EpisodeResult, run_episode
 from fpte.pipeline.fpte_strategy import FpteStrategy, terminal_grasps
 from fpte.pipeline.observation import Observation, observation_from_cloud, observe_scene
 from fpte.pipeline.plan_all_reached import PlanAllReachedStrategy
-from fpte.pipeline.proposers import GeneratorProposer, HeuristicProposer, Proposer
+from fpte.pipeline.proposers import EvaluatorGuidedProposer, GeneratorProposer, HeuristicProposer, Proposer
 from fpte.pipeline.robot_interface import GraspCommand, GraspRequest, plan_grasp
 from fpte.pipeline.strategy import (
     Strategy,
@@ -23,6 +23,7 @@ __all__ = [
     "Decision",
     "EpisodeResult",
     "FpteStrategy",
+    "EvaluatorGuidedProposer",
     "GeneratorProposer",
     "GraspCommand",
     "GraspRequest",

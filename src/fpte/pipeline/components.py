@@ -10,7 +10,7 @@ from fpte.errors import ConfigError, ModelError
 from fpte.models.base import GraspModel, ModelKind
 from fpte.models.evaluator import GraspEvaluator
 from fpte.models.generator import GraspGenerator
-from fpte.pipeline.proposers import GeneratorProposer, HeuristicProposer, Proposer
+from fpte.pipeline.proposers import EvaluatorGuidedProposer, GeneratorProposer, HeuristicProposer, Proposer
 from fpte.robot import RobotModel
 
 HEURISTIC = "heuristic"
@@ -36,14 +36,23 @@ def load_model_spec(spec: str, kind: ModelKind) -> GraspModel:
     return load_pretrained(spec, kind=kind)
 
 
-def make_proposer(spec: str, robot: RobotModel) -> Proposer:
+def make_proposer(
+    spec: str, robot: RobotModel, evaluator: GraspEvaluator | None = None, oversample: int = 1
+) -> Proposer:
     """A generator's proposer from ``spec`` (see `load_model_spec`), or the heuristic's for
-    ``'heuristic'``."""
+    ``'heuristic'``; with ``oversample`` > 1, evaluator-guided (`EvaluatorGuidedProposer`)."""
+    inner: Proposer
     if spec == HEURISTIC:
-        return HeuristicProposer(robot)
-    gen = load_model_spec(spec, "generator")
-    assert isinstance(gen, GraspGenerator)
-    return GeneratorProposer(gen, robot)
+        inner = HeuristicProposer(robot)
+    else:
+        gen = load_model_spec(spec, "generator")
+        assert isinstance(gen, GraspGenerator)
+        inner = GeneratorProposer(gen, robot)
+    if oversample == 1:
+        return inner
+    if evaluator is None:
+        raise ConfigError("oversample > 1 needs an evaluator to rank the proposals")
+    return EvaluatorGuidedProposer(inner, evaluator, oversample)
 
 
 def load_evaluator(spec: str) -> GraspEvaluator:

@@ -9,7 +9,11 @@ from __future__ import annotations
 
 from typing import Protocol
 
+import numpy as np
+
+from fpte.errors import ConfigError
 from fpte.grasp import Grasps
+from fpte.models.evaluator import GraspEvaluator
 from fpte.models.generator import GraspGenerator
 from fpte.pipeline.observation import Observation
 from fpte.robot import RobotModel
@@ -32,6 +36,29 @@ class GeneratorProposer:
 
     def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
         return self.generator.propose(obs.bps, k, seed=seed, hand_limits=self._limits)
+
+
+class EvaluatorGuidedProposer:
+    """Evaluator-guided sampling: ``oversample * k`` proposals from ``inner``, scored by the
+    evaluator as targets (the grasp as proposed, before any planning), the ``k`` best kept,
+    best first. Planning stays at K; only the K that are planned to are better ones.
+
+    With fewer than ``oversample * k`` proposals (the heuristic may find fewer) the best
+    ``min(k, found)`` are kept."""
+
+    def __init__(self, inner: Proposer, evaluator: GraspEvaluator, oversample: int) -> None:
+        if isinstance(oversample, bool) or not isinstance(oversample, int) or oversample < 1:
+            raise ConfigError(f"oversample must be an int >= 1, got {oversample!r}")
+        self.inner, self.evaluator, self.oversample = inner, evaluator, oversample
+        self.name = inner.name if oversample == 1 else f"{inner.name}x{oversample}"
+
+    def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
+        grasps = self.inner.propose(obs, k * self.oversample, seed)
+        if self.oversample == 1:
+            return grasps
+        scores = self.evaluator.score(obs.bps, grasps)  # [k * oversample]
+        order = np.argsort(-scores, kind="stable")[:k]
+        return grasps[order]
 
 
 class HeuristicProposer:

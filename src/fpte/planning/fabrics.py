@@ -193,6 +193,29 @@ def rotvec_from_matrix(R: torch.Tensor) -> torch.Tensor:
     return v * scale[..., None]
 
 
+def _boxes_near(checker: CollisionChecker, x: torch.Tensor, reach: float | None) -> torch.Tensor | None:
+    """Box indices [S, m] to compare each robot sphere column of x [K, S, 3] with: the m boxes
+    nearest to the box around that sphere's K positions, m the most boxes any column comes
+    within ``reach`` of (every box, in order, when ``reach`` is None; None without boxes).
+
+    Conservative, O(K S + S Nb): a box left out of a column is >= ``reach`` from all its spheres."""
+    nb = checker.world.n_boxes
+    if not nb:
+        return None
+    S = x.shape[1]
+    if reach is None:
+        return torch.arange(nb, device=x.device).expand(S, nb)
+    r = checker.sphere_radii[:, None]
+    lo, hi = x.amin(0) - r, x.amax(0) + r  # [S, 3]
+    ext = (checker.box_rotations.abs() @ checker.box_half_sizes[..., None])[..., 0]  # [Nb, 3]
+    c = checker.box_centers
+    gap = torch.maximum(c - ext - hi[:, None], lo[:, None] - c - ext).clamp(min=0.0).norm(dim=-1)
+    m = max(1, int((gap < reach + checker.margin).sum(1).amax()))
+    if m == nb:
+        return torch.arange(nb, device=x.device).expand(S, nb)
+    return gap.topk(m, dim=1, largest=False).indices
+
+
 def world_distances(
     checker: CollisionChecker, x: torch.Tensor, reach: float | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -202,21 +225,23 @@ def world_distances(
 
     Agrees with ``CollisionChecker.signed_distances(x).sphere_world`` (tested); the normals are
     what autograd through it would give, without a graph. With ``reach`` only robot spheres
-    within ``reach`` of the object's bounding sphere are compared with every object sphere;
-    the others get the distance to that bounding sphere (a lower bound, >= reach)."""
+    within ``reach`` of the object's bounding sphere are compared with every object sphere
+    (the others get the distance to that bounding sphere, a lower bound >= reach), and boxes
+    that no sphere comes within ``reach`` of are left out: distances below ``reach`` are exact,
+    larger ones are only known to be >= reach."""
     K, S, _ = x.shape
     r = checker.sphere_radii
     d = torch.full((K, S), 1e3, dtype=x.dtype, device=x.device)
     n = torch.zeros_like(x)
     n[..., 2] = 1.0
-    if checker.world.n_boxes:
-        R = checker.box_rotations  # [Nb, 3, 3]
-        Nb = R.shape[0]
-        # box frames in one matmul: local_b = (x - c_b) R_b = x R_b - c_b R_b
-        R_cat = R.permute(1, 0, 2).reshape(3, 3 * Nb)
-        c_loc = torch.einsum("bi,bij->bj", checker.box_centers, R)
-        local = (x @ R_cat).view(K, S, Nb, 3) - c_loc
-        q = local.abs() - checker.box_half_sizes
+    boxes = _boxes_near(checker, x, reach)  # [S, m]
+    if boxes is not None:
+        R = checker.box_rotations[boxes]  # [S, m, 3, 3]
+        # the m box frames of each sphere: local = (x - c) R
+        local = torch.einsum("ksi,smij->ksmj", x, R) - torch.einsum(
+            "smi,smij->smj", checker.box_centers[boxes], R
+        )
+        q = local.abs() - checker.box_half_sizes[boxes]
         outside = q.clamp(min=0.0).norm(dim=-1)
         db = outside + q.amax(-1).clamp(max=0.0)  # [K, S, Nb]
         d_box, ib = db.min(-1)
@@ -228,7 +253,7 @@ def world_distances(
         qn = qbp.norm(dim=-1, keepdim=True)
         face = torch.nn.functional.one_hot(qb.argmax(-1), 3).to(x.dtype)
         n_loc = sign * torch.where(qn > 1e-9, qbp / qn.clamp(min=1e-9), face)
-        n = (R[ib] @ n_loc[..., None])[..., 0]
+        n = (R[torch.arange(S, device=x.device), ib] @ n_loc[..., None])[..., 0]
         d = d_box - r
     if checker.world.n_object_spheres:
         oc, orad = checker.obj_centers, checker.obj_radii
@@ -465,9 +490,14 @@ class FabricsPlanner(Planner):
         JtW = Jp.transpose(1, 2) * self._task_w
         M = JtW @ Jp  # [K, J, J]
         f = (JtW @ a_att[..., None])[..., 0]  # [K, J]
-        # --- world obstacles: one leaf per robot sphere
-        Jd = self.jac.along(axes, a_x_p, spheres, normal, self.jac.sphere_mask)
-        x_all, J_all = d_w - c.obstacle_margin, Jd
+        # --- world obstacles: one leaf per robot sphere; a leaf beyond both the push and the
+        # brake range adds exactly nothing, so only spheres some copy has within range are built
+        x_w = d_w - c.obstacle_margin
+        near = ((x_w < max(c.brake_range, c.push_range)).any(0)).nonzero()[:, 0]
+        Jd = self.jac.along(axes, a_x_p, spheres[:, near], normal[:, near], self.jac.sphere_mask[near])
+        x_all, J_all = x_w[:, near], Jd
+        S = spheres.shape[1]
+        inv_range = torch.cat([ep.inv_push_range[near], ep.inv_push_range[S:]])
         # --- self collision: each arm sphere and its nearest allowed partner
         if ep.self_pairs is not None:
             sp = ep.self_pairs
@@ -481,7 +511,7 @@ class FabricsPlanner(Planner):
             )
             x_all = torch.cat([x_all, d_self - c.self_margin], 1)
             J_all = torch.cat([J_all, Js], 1)
-        M, f = self._distance_leaves(M, f, x_all, J_all, qd, ep.inv_push_range)
+        M, f = self._distance_leaves(M, f, x_all, J_all, qd, inv_range)
         # --- joint limits: leaves x = q - lo and x = hi - q (Jacobians +-1)
         x_lo = (q - self._lo).clamp(min=1e-3)
         x_hi = (self._hi - q).clamp(min=1e-3)
