@@ -145,3 +145,26 @@ def test_heldout_metrics_and_fingerprint(tmp_path: Path) -> None:
     bins = reliability_bins(np.linspace(0, 1, 50), np.arange(50) % 2 == 0)
     png = plot_reliability({"test": bins}, tmp_path / "rel.png")
     assert png.stat().st_size > 1000
+
+
+def test_choice_calibration_reads_the_top_of_each_scene() -> None:
+    """Three scenes; the top of each is found whatever the order of the rows, and coverage and
+    precision at the threshold count only those tops (hand-computed)."""
+    from fpte.models.calibration import choice_calibration
+
+    p = np.array([0.2, 0.95, 0.5, 0.91, 0.3, 0.6, 0.7, 0.1])
+    y = np.array([1, 0, 1, 1, 0, 1, 0, 1])
+    scene = np.array([7, 7, 3, 3, 3, 9, 9, 9])
+    c = choice_calibration(p, y, scene, threshold=0.9)
+    # tops: scene 7 -> 0.95 (fail), scene 3 -> 0.91 (success), scene 9 -> 0.7 (fail)
+    assert c.scenes == 3
+    assert c.top_mean_score == pytest.approx((0.95 + 0.91 + 0.7) / 3)
+    assert c.top_success_rate == pytest.approx(1 / 3)
+    assert c.coverage == pytest.approx(2 / 3) and c.precision == pytest.approx(0.5)
+    perm = np.random.default_rng(0).permutation(len(p))
+    assert choice_calibration(p[perm], y[perm], scene[perm], 0.9) == c
+    assert np.isnan(choice_calibration(p, y, scene, threshold=1.0).precision)
+    with pytest.raises(DataError):
+        choice_calibration(p, y, scene[:-1])
+    with pytest.raises(ConfigError):
+        choice_calibration(p, y, scene, threshold=1.5)

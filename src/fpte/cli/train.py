@@ -286,6 +286,13 @@ def run_test(args: argparse.Namespace) -> int:
         f"{path.name} on {args.data}: "
         + ", ".join(f"{k} {m[k]:.4f}" for k in shown if isinstance(m.get(k), float))
     )
+    if "choice" in m:
+        c = m["choice"]
+        print(
+            f"  at the choice (best attempt of each of {c['scenes']:.0f} scenes): mean score "
+            f"{c['top_mean_score']:.3f}, success {c['top_success_rate']:.3f}; score >= "
+            f"{c['threshold']:.2f}: coverage {c['coverage']:.3f}, precision {c['precision']:.3f}"
+        )
     if args.reliability and "reliability" in m:
         import numpy as np
 

@@ -74,6 +74,54 @@ def expected_calibration_error(probs: npt.ArrayLike, labels: npt.ArrayLike, n_bi
     return reliability_bins(probs, labels, n_bins).ece
 
 
+@dataclass(frozen=True)
+class ChoiceCalibration:
+    """How the evaluator's score reads at the grasp a strategy would choose: per scene, the
+    attempt with the highest probability (what FPTE executes when every attempt is a terminal
+    grasp). The mean top score against the top's success rate shows the winner's curse that a
+    split-wide ECE hides; ``coverage``/``precision`` are the abstention trade-off at
+    ``threshold`` (scenes whose top score reaches it, and their success rate)."""
+
+    scenes: int
+    top_mean_score: float
+    top_success_rate: float
+    threshold: float
+    coverage: float
+    precision: float  # NaN when no scene reaches the threshold
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in self.__dict__.items()}
+
+
+def choice_calibration(
+    probs: npt.ArrayLike, labels: npt.ArrayLike, scene: npt.ArrayLike, threshold: float = 0.9
+) -> ChoiceCalibration:
+    """`ChoiceCalibration` of probabilities and labels [A] grouped by ``scene`` [A] (any ids);
+    ties within a scene go to the first attempt."""
+    p, y = _check(probs, labels)
+    sc = np.asarray(scene)
+    if sc.shape != p.shape:
+        raise DataError(f"choice calibration: scene ids {sc.shape} do not match probabilities {p.shape}")
+    if not 0.0 <= threshold <= 1.0:
+        raise ConfigError(f"threshold must lie in [0, 1], got {threshold}")
+    if not len(p):
+        raise DataError("choice calibration: no attempts")
+    order = np.lexsort((-p, sc))  # by scene, best first within a scene
+    first = np.ones(len(order), bool)
+    first[1:] = sc[order][1:] != sc[order][:-1]
+    top = order[first]
+    p_top, y_top = p[top], y[top].astype(float)
+    hit = p_top >= threshold
+    return ChoiceCalibration(
+        scenes=len(top),
+        top_mean_score=float(p_top.mean()),
+        top_success_rate=float(y_top.mean()),
+        threshold=float(threshold),
+        coverage=float(hit.mean()),
+        precision=float(y_top[hit].mean()) if hit.any() else float("nan"),
+    )
+
+
 @torch.no_grad()
 def raw_logits(evaluator: GraspEvaluator, data: TrainingData, batch_size: int = 4096) -> np.ndarray:
     """[N] the evaluator's logits before temperature scaling, one per row of ``data``."""

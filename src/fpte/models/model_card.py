@@ -61,7 +61,7 @@ def heldout_metrics(
     """Metrics of a model file on a held-out split: the evaluator's AP / AUC / accuracy /
     Brier / ECE (and its reliability bins); a generator's validation loss on the positives and
     its sample precision and coverage against the split's successes."""
-    from fpte.models.calibration import expected_calibration_error
+    from fpte.models.calibration import choice_calibration, expected_calibration_error
     from fpte.models.quality import sample_quality
     from fpte.models.train import evaluate
 
@@ -80,6 +80,7 @@ def heldout_metrics(
         out["ece"] = expected_calibration_error(p, y)
         out["reliability"] = reliability_bins(p, y).to_dict()
         out["temperature"] = float(model.temperature)
+        out["choice"] = choice_calibration(p, y, data.scene_row.numpy()).to_dict()
     elif isinstance(model, GraspGenerator):
         q = sample_quality(model, data, k, scenes, None, 0.02, 20.0, seed)
         out |= {"precision": q.precision, "coverage": q.coverage, "k": k, "scenes": q.scenes}
