@@ -2,9 +2,9 @@
 
 Conventions (every other module follows these):
 
-* **Quaternions are scalar-first, ``wxyz``**, as in MuJoCo (``data.xquat``, ``model.body_quat``).
-  :func:`matrix_to_quat_wxyz` returns the canonical sign: ``w >= 0``; where ``w == 0`` exactly
-  (180-degree rotations) the first non-zero of ``x, y, z`` is made positive.
+* **Quaternions are scalar-first, ``wxyz``**, as in MuJoCo; the quaternion and rotation
+  formulas live in :mod:`fpte.robot.rotations` (re-exported here: ``quat_wxyz_to_matrix``,
+  ``matrix_to_quat_wxyz``, ``is_rotation``, ``as_rotation``).
 * A transform ``T_a_b`` is a homogeneous ``4x4`` matrix that maps points expressed in frame ``b``
   to frame ``a``: ``p_a = T_a_b @ p_b``. Hence ``compose(T_a_b, T_b_c) = T_a_c``.
 * Rotation matrices act on column vectors; their columns are the axes of the child frame
@@ -18,12 +18,19 @@ validate their inputs and raise :mod:`fpte.errors` exceptions with a message.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 import numpy.typing as npt
 
-from fpte.errors import NonFiniteError, ShapeError
+from fpte.errors import ShapeError
+from fpte.robot.rotations import (
+    ROTATION_ATOL,
+    as_rotation,
+    is_rotation,
+    matrix_to_quat_unchecked,
+    matrix_to_quat_wxyz,
+    quat_wxyz_to_matrix,
+)
+from fpte.robot.rotations import as_trailing as _as_trailing
 
 __all__ = [
     "ROTATION_ATOL",
@@ -42,73 +49,7 @@ __all__ = [
     "transform_points",
 ]
 
-ROTATION_ATOL: float = 1e-5
-"""Default tolerance on ``|R^T R - I|`` and ``|det R - 1|`` (loose enough for float32 inputs)."""
-
-_QUAT_NORM_ATOL: float = 1e-5
 _DEGENERATE_NORM: float = 1e-9
-
-
-def _as_trailing(x: npt.ArrayLike, tail: Sequence[int], name: str) -> np.ndarray:
-    """Return ``x`` as a finite float64 array of shape ``[..., *tail]`` or raise."""
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name}: cannot convert to a float64 array ({exc})") from exc
-    k = len(tail)
-    if arr.ndim < k or tuple(arr.shape[arr.ndim - k :]) != tuple(tail):
-        want = "(..., " + ", ".join(str(t) for t in tail) + ")"
-        raise ShapeError(f"{name}: expected shape {want}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = int(arr.size - np.count_nonzero(np.isfinite(arr)))
-        raise NonFiniteError(f"{name}: {bad} of {arr.size} values are NaN or infinite")
-    return arr
-
-
-def _rotation_defects(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-matrix ``max|R^T R - I|`` and ``|det R - 1|`` over the leading dims."""
-    gram = np.swapaxes(R, -1, -2) @ R
-    ortho = np.max(np.abs(gram - np.eye(3)), axis=(-2, -1))
-    det = np.abs(np.linalg.det(R) - 1.0)
-    return ortho, det
-
-
-def is_rotation(R: npt.ArrayLike, atol: float = ROTATION_ATOL) -> np.ndarray:
-    """Whether each ``R[..., 3, 3]`` is a proper rotation: ``R^T R = I`` and ``det R = +1``.
-
-    Returns a bool array of shape ``[...]`` (a 0-d array for a single matrix). Entries that are
-    not finite are reported as not rotations. Raises :class:`ShapeError` on a wrong shape.
-    """
-    try:
-        arr = np.asarray(R, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"R: cannot convert to a float64 array ({exc})") from exc
-    if arr.ndim < 2 or arr.shape[-2:] != (3, 3):
-        raise ShapeError(f"R: expected shape (..., 3, 3), got {arr.shape}")
-    finite = np.all(np.isfinite(arr), axis=(-2, -1))
-    safe = np.where(finite[..., None, None], arr, np.eye(3))
-    ortho, det = _rotation_defects(safe)
-    return np.asarray(finite & (ortho <= atol) & (det <= atol))
-
-
-def as_rotation(R: npt.ArrayLike, name: str = "R", atol: float = ROTATION_ATOL) -> np.ndarray:
-    """Return ``R[..., 3, 3]`` as float64 after checking it is finite and a proper rotation.
-
-    Raises :class:`ShapeError` for a wrong shape or a matrix that is not orthonormal with
-    determinant +1 (the message gives the worst defect), :class:`NonFiniteError` for NaN/inf.
-    """
-    arr = _as_trailing(R, (3, 3), name)
-    ortho, det = _rotation_defects(arr)
-    bad = (ortho > atol) | (det > atol)
-    if np.any(bad):
-        n_bad = int(np.count_nonzero(bad))
-        raise ShapeError(
-            f"{name}: {n_bad} of {bad.size} matrices are not proper rotations "
-            f"(max |R^T R - I| = {float(np.max(ortho)):.3g}, max |det R - 1| = "
-            f"{float(np.max(det)):.3g}, tolerance {atol:g}); re-orthonormalize them "
-            "(e.g. matrix_from_rotation_6d) or check the frame convention"
-        )
-    return arr
 
 
 def as_transform(T: npt.ArrayLike, name: str = "T", atol: float = ROTATION_ATOL) -> np.ndarray:
@@ -190,100 +131,6 @@ def transform_points(T_a_b: npt.ArrayLike, pts_b: npt.ArrayLike) -> np.ndarray:
         ) from exc
 
 
-def quat_wxyz_to_matrix(quat_wxyz: npt.ArrayLike, atol: float = _QUAT_NORM_ATOL) -> np.ndarray:
-    """Rotation matrices ``[..., 3, 3]`` from unit quaternions ``[..., 4]`` ordered ``w, x, y, z``.
-
-    A quaternion whose norm differs from 1 by more than ``atol`` is rejected
-    (:class:`ShapeError`); within tolerance it is normalized first.
-    """
-    q = _as_trailing(quat_wxyz, (4,), "quat_wxyz")
-    norm = np.linalg.norm(q, axis=-1)
-    if np.any(np.abs(norm - 1.0) > atol):
-        raise ShapeError(
-            f"quat_wxyz: expected unit quaternions (wxyz), norms range "
-            f"[{float(np.min(norm)):.6g}, {float(np.max(norm)):.6g}]; normalize them first"
-        )
-    q = q / norm[..., None]
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty((*q.shape[:-1], 3, 3))
-    R[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[..., 0, 1] = 2.0 * (x * y - w * z)
-    R[..., 0, 2] = 2.0 * (x * z + w * y)
-    R[..., 1, 0] = 2.0 * (x * y + w * z)
-    R[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[..., 1, 2] = 2.0 * (y * z - w * x)
-    R[..., 2, 0] = 2.0 * (x * z - w * y)
-    R[..., 2, 1] = 2.0 * (y * z + w * x)
-    R[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return R
-
-
-def _canonical_sign(q: np.ndarray) -> np.ndarray:
-    """Flip ``q[..., 4]`` so its first component above a tiny tolerance is positive."""
-    sign = np.zeros(q.shape[:-1])
-    for i in range(4):
-        undecided = sign == 0.0
-        decide = undecided & (np.abs(q[..., i]) > 1e-12)
-        sign = np.where(decide, np.sign(q[..., i]), sign)
-    sign = np.where(sign == 0.0, 1.0, sign)
-    return q * sign[..., None]
-
-
-def _matrix_to_quat_unchecked(R: np.ndarray) -> np.ndarray:
-    """Shepperd's method: pick, per matrix, the largest of ``4w^2, 4x^2, 4y^2, 4z^2``."""
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    trace = m00 + m11 + m22
-    cand = np.stack([trace, m00, m11, m22], axis=-1)
-    choice = np.argmax(cand, axis=-1)
-
-    # Each case computes 4*c*q with c the chosen (largest) component; then divide by its norm.
-    q_w = np.stack(
-        [
-            1.0 + trace,
-            R[..., 2, 1] - R[..., 1, 2],
-            R[..., 0, 2] - R[..., 2, 0],
-            R[..., 1, 0] - R[..., 0, 1],
-        ],
-        axis=-1,
-    )
-    q_x = np.stack(
-        [
-            R[..., 2, 1] - R[..., 1, 2],
-            1.0 + m00 - m11 - m22,
-            R[..., 0, 1] + R[..., 1, 0],
-            R[..., 0, 2] + R[..., 2, 0],
-        ],
-        axis=-1,
-    )
-    q_y = np.stack(
-        [
-            R[..., 0, 2] - R[..., 2, 0],
-            R[..., 0, 1] + R[..., 1, 0],
-            1.0 - m00 + m11 - m22,
-            R[..., 1, 2] + R[..., 2, 1],
-        ],
-        axis=-1,
-    )
-    q_z = np.stack(
-        [
-            R[..., 1, 0] - R[..., 0, 1],
-            R[..., 0, 2] + R[..., 2, 0],
-            R[..., 1, 2] + R[..., 2, 1],
-            1.0 - m00 - m11 + m22,
-        ],
-        axis=-1,
-    )
-    all_q = np.stack([q_w, q_x, q_y, q_z], axis=-2)  # [..., 4 cases, 4 comps]
-    q = np.take_along_axis(all_q, choice[..., None, None], axis=-2)[..., 0, :]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return _canonical_sign(q)
-
-
-def matrix_to_quat_wxyz(R: npt.ArrayLike, atol: float = ROTATION_ATOL) -> np.ndarray:
-    """Unit quaternions ``[..., 4]`` (``w, x, y, z``, canonical ``w >= 0``) from rotations."""
-    return _matrix_to_quat_unchecked(as_rotation(R, "R", atol=atol))
-
-
 def rotation_6d_from_matrix(R: npt.ArrayLike, atol: float = ROTATION_ATOL) -> np.ndarray:
     """6D representation ``[..., 6]``: the first two columns of ``R``, column after column."""
     arr = as_rotation(R, "R", atol=atol)
@@ -332,7 +179,7 @@ def rotation_error_per_axis_deg(R_a: npt.ArrayLike, R_b: npt.ArrayLike) -> np.nd
         R_rel = np.swapaxes(A, -1, -2) @ B
     except ValueError as exc:
         raise ShapeError(f"R_a {A.shape} and R_b {B.shape} have leading dims that do not broadcast") from exc
-    q = _matrix_to_quat_unchecked(R_rel)
+    q = matrix_to_quat_unchecked(R_rel)
     # Using |w| picks the shorter of q, -q (angle <= 180); the final abs() makes the sign of
     # the vector part irrelevant.
     w = np.abs(q[..., 0])

@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from fpte.robot.rotations import quat_from_axis_angle, quat_from_rpy
 
 ARM_JOINTS: tuple[str, ...] = tuple(f"arm_j{i}" for i in range(1, 8))
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "thumb")
@@ -143,17 +144,6 @@ def _v(vs: tuple[float, ...] | np.ndarray | list[float]) -> str:
     return " ".join(_f(float(v)) for v in vs)
 
 
-def _quat_wxyz_from_rpy(rpy: tuple[float, float, float]) -> np.ndarray:
-    """URDF-style fixed-axis roll-pitch-yaw -> quaternion wxyz."""
-    x, y, z, w = Rotation.from_euler("xyz", rpy).as_quat()
-    return np.array([w, x, y, z])
-
-
-def _quat_wxyz_about_x(deg: float) -> np.ndarray:
-    a = np.deg2rad(deg) / 2
-    return np.array([np.cos(a), np.sin(a), 0.0, 0.0])
-
-
 def _arm_xml(p: Lbr4Params, g: Gains) -> tuple[str, str]:
     """Return (body xml opening tags, closing tags) of the arm chain down to the flange."""
     # joint positions along the (straight, zero-configuration) arm, relative to the previous body
@@ -258,7 +248,7 @@ def _hand_xml(h: AllegroParams, roll_deg: float, flange: float) -> str:
         xml += _finger_xml(
             fname,
             (0.0, h.finger_base_y[i], h.finger_base_z[i]),
-            _quat_wxyz_about_x(h.finger_roll_deg[i]),
+            quat_from_axis_angle((1.0, 0.0, 0.0), np.deg2rad(h.finger_roll_deg[i])),
             ((0, 0, 1), (0, 1, 0), (0, 1, 0), (0, 1, 0)),
             ((0, 0, fl[0]), (0, 0, fl[1]), (0, 0, fl[2])),
             h.finger_limits,
@@ -269,7 +259,7 @@ def _hand_xml(h: AllegroParams, roll_deg: float, flange: float) -> str:
     xml += _finger_xml(
         "thumb",
         h.thumb_base,
-        _quat_wxyz_from_rpy(h.thumb_base_rpy),
+        quat_from_rpy(h.thumb_base_rpy),
         ((-1, 0, 0), (0, 0, 1), (0, 1, 0), (0, 1, 0)),
         (h.thumb_offset, (0, 0, tl[0]), (0, 0, tl[1])),
         h.thumb_limits,

@@ -16,6 +16,7 @@ import numpy as np
 from fpte.errors import SceneError
 from fpte.robot.lbr4_allegro import FINGERS
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.rotations import quat_from_axis_angle, quat_wxyz_to_matrix
 from fpte.scene.objects import ObjectSpec, get_object
 from fpte.scene.scene_config import CameraConfig, SceneConfig
 
@@ -90,10 +91,6 @@ class Scene:
         T[:3, 3] = d.xpos[self.object_body_ids[i]]
         T[:3, :3] = d.xmat[self.object_body_ids[i]].reshape(3, 3)
         return T
-
-
-def _yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
 def _look_at_quat(pos: np.ndarray, lookat: np.ndarray) -> np.ndarray:
@@ -241,7 +238,7 @@ def _build_once(
             name=f"obstacle_{ob.name}",
             type=mujoco.mjtGeom.mjGEOM_BOX,
             pos=list(ob.center),
-            quat=_yaw_quat(ob.yaw),
+            quat=quat_from_axis_angle((0.0, 0.0, 1.0), ob.yaw),
             size=list(ob.half_size),
             rgba=[0.4, 0.55, 0.7, 1],
         )
@@ -287,7 +284,9 @@ def _build_once(
             else (float(rng.uniform(-np.pi, np.pi)) if cfg.placement.random_yaw else 0.0)
         )
         z = t.height + float(ospec.resting_height()) + 1e-3
-        ospec.add_to_spec(spec, object_body(i), np.array([xy[0], xy[1], z]), _yaw_quat(yaw))
+        ospec.add_to_spec(
+            spec, object_body(i), np.array([xy[0], xy[1], z]), quat_from_axis_angle((0.0, 0.0, 1.0), yaw)
+        )
         for g in spec.body(object_body(i)).geoms:
             g.priority = OBJECT_PRIORITY
         specs.append(ospec)
@@ -364,8 +363,9 @@ def _finish(
         raise SceneError("the scene diverged while its objects settled; check object sizes and masses")
     tilt, drift, speed = [], [], []
     for a, dof, q0 in zip(obj_qadr, model.jnt_dofadr[model.body_jntadr[obj_ids]], placed, strict=True):
-        z0 = _quat_z_axis(q0[3:7])
-        z1 = _quat_z_axis(d.qpos[a + 3 : a + 7])
+        q1 = d.qpos[a + 3 : a + 7]
+        z0 = quat_wxyz_to_matrix(q0[3:7] / np.linalg.norm(q0[3:7]))[:, 2]  # body z in the world
+        z1 = quat_wxyz_to_matrix(q1 / np.linalg.norm(q1))[:, 2]
         tilt.append(float(np.degrees(np.arccos(np.clip(z0 @ z1, -1.0, 1.0)))))
         drift.append(float(np.linalg.norm(d.qpos[a : a + 2] - q0[:2])))
         v = d.qvel[dof : dof + 6]
@@ -394,10 +394,3 @@ def _finish(
         rest_drift=tuple(drift),
         rest_speed=tuple(speed),
     )
-
-
-def _quat_z_axis(q: np.ndarray) -> np.ndarray:
-    """The body z axis in the world of a wxyz quaternion."""
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, q / np.linalg.norm(q))
-    return m.reshape(3, 3)[:, 2]

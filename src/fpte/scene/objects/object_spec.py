@@ -24,6 +24,7 @@ import numpy.typing as npt
 
 from fpte._validate import as_array
 from fpte.errors import ConfigError, MeshError, SceneError
+from fpte.robot.rotations import quat_wxyz_to_matrix
 
 PartKind = Literal["box", "cylinder", "sphere", "ellipsoid", "capsule", "mesh"]
 
@@ -53,22 +54,6 @@ _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
 # Directions in the horizontal plane used by footprint_radius(); the support function is exact,
 # only the direction set is discrete, and the result is inflated to stay an upper bound.
 _N_FOOTPRINT_DIRS = 720
-
-
-def quat_wxyz_to_matrix(quat_wxyz: npt.ArrayLike) -> np.ndarray:
-    """Rotation matrix [3,3] of a (normalised here) wxyz quaternion."""
-    q = as_array(quat_wxyz, (4,), "quat_wxyz")
-    n = float(np.linalg.norm(q))
-    if n < 1e-12:
-        raise ConfigError("quat_wxyz: zero quaternion; use (1, 0, 0, 0) for no rotation")
-    w, x, y, z = q / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def _frozen(arr: np.ndarray) -> np.ndarray:
@@ -240,7 +225,8 @@ class ObjectPart:
     # ----------------------------------------------------------------- geometry
     def rotation(self) -> np.ndarray:
         """R_body_part [3,3]."""
-        return quat_wxyz_to_matrix(self.quat_wxyz)
+        q = np.asarray(self.quat_wxyz, dtype=np.float64)  # a unit quaternion (checked on construction)
+        return quat_wxyz_to_matrix(q / float(np.linalg.norm(q)), atol=1e-4, normalize=False)
 
     def vertices_local(self) -> np.ndarray:
         """Mesh vertices in the body frame [V,3] (mesh parts only)."""

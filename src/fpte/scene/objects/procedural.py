@@ -10,13 +10,13 @@ with the table at ``z = 0`` and recentred at the end.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from fpte._validate import as_array
 from fpte.errors import ConfigError
+from fpte.robot.rotations import quat_from_axis_angle, quat_mul
 from fpte.scene.objects.object_spec import ObjectPart, ObjectSpec
 
 Rgba = tuple[float, float, float, float]
@@ -35,26 +35,6 @@ def _positive(**values: float) -> None:
 def _three(x: npt.ArrayLike, name: str) -> tuple[float, float, float]:
     a = as_array(x, (3,), name)
     return float(a[0]), float(a[1]), float(a[2])
-
-
-def _quat_axis_angle(axis: Sequence[float], angle: float) -> tuple[float, float, float, float]:
-    a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    s = math.sin(angle / 2.0)
-    return (math.cos(angle / 2.0), float(a[0] * s), float(a[1] * s), float(a[2] * s))
-
-
-def _quat_mul(
-    a: tuple[float, float, float, float], b: tuple[float, float, float, float]
-) -> tuple[float, float, float, float]:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return (
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    )
 
 
 def _finish(
@@ -91,7 +71,7 @@ def _wall_ring(
     parts = []
     for k in range(n):
         phi = 2.0 * math.pi * k / n
-        q = _quat_mul(_quat_axis_angle((0, 0, 1), phi), _quat_axis_angle((0, 1, 0), tilt))
+        q = quat_mul(quat_from_axis_angle((0, 0, 1), phi), quat_from_axis_angle((0, 1, 0), tilt))
         pos = (r_mid * math.cos(phi), r_mid * math.sin(phi), z0 + lift + height / 2.0)
         parts.append(ObjectPart.box((wall / 2.0, half_w, slant / 2.0), pos, q))
     return parts
