@@ -10,7 +10,7 @@ from planning_worlds import OBJECT, _T_base, bad_targets, table_world  # noqa: E
 from fpte.errors import ConfigError, FpteError, NonFiniteError, PlanningError, ShapeError
 from fpte.grasp.frames import rotation_error_per_axis_deg
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.goal_ik import GoalIkConfig, PalmChain, first_free, solve_goal_ik
+from fpte.planning.goal_ik import GoalIkConfig, first_free, solve_goal_ik
 from fpte.planning.problems import palm_targets_around
 from fpte.robot import BatchKinematics, RobotModel
 
@@ -33,20 +33,6 @@ def checker(robot: RobotModel) -> CollisionChecker:
 def _goals(robot: RobotModel, K: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     T = palm_targets_around(OBJECT, K, np.random.default_rng(seed))
     return T, np.tile(robot.theta_open, (K, 1))
-
-
-def test_palm_chain_matches_mujoco_fk_and_jacobian(robot: RobotModel) -> None:
-    T_base = np.eye(4)
-    c, s = np.cos(0.4), np.sin(0.4)
-    T_base[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-    T_base[:3, 3] = [0.1, -0.2, 0.7]
-    kin = BatchKinematics(robot, T_base)
-    q = np.random.default_rng(1).uniform(*robot.joint_limits, size=(32, robot.n_joints))
-    T, jac = PalmChain(kin).forward(q)
-    ref = kin.jacobians(q)
-    np.testing.assert_allclose(T, ref.Ts_world_palm, atol=1e-10)
-    assert jac is not None
-    np.testing.assert_allclose(jac, ref.jac_palm[:, :, : robot.n_arm], atol=1e-10)
 
 
 def test_solutions_are_consistent_and_collision_free(

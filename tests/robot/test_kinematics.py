@@ -112,3 +112,15 @@ def test_bad_input(robot: RobotModel) -> None:
     q[1, 3] = np.nan
     with pytest.raises(NonFiniteError):
         kin.forward(q)
+
+
+def test_palm_jacobian_is_the_palm_rows_of_jacobians(robot: RobotModel) -> None:
+    """The lift's differential IK asks for the palm only: the same numbers as `jacobians`."""
+    qs = _random_q(robot, 40, seed=5)
+    kin = BatchKinematics(robot, T_world_base=_T_base(), nthread=1)
+    ref = BatchKinematics(robot, T_world_base=_T_base(), nthread=1).jacobians(qs).jac_palm
+    for n in (40, 3, 1):  # the first call on a fresh batch too
+        np.testing.assert_array_equal(
+            BatchKinematics(robot, _T_base(), nthread=1).palm_jacobian(qs[:n]), ref[:n]
+        )
+        np.testing.assert_array_equal(kin.palm_jacobian(qs[:n]), ref[:n])

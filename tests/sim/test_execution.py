@@ -13,7 +13,7 @@ from fpte.grasp.scripted import scripted_top_down
 from fpte.robot import BatchKinematics
 from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig
-from fpte.sim.execution import ExecutionConfig, GraspExecutor, _PalmJacobian, smoothstep_cubic
+from fpte.sim.execution import ExecutionConfig, GraspExecutor, smoothstep_cubic
 
 
 @pytest.fixture(scope="module")
@@ -257,12 +257,3 @@ def test_sim_steps_count(scene: Scene) -> None:
     # early stop: the hand touches nothing after stiffening, so no lift and no hold
     on = GraspExecutor(scene, dataclasses.replace(cfg, early_stop=True))
     assert on.execute(qs, 0.04, th, start_index=start).sim_steps.tolist() == [650, 570, 450]
-
-
-def test_palm_jacobian_matches_kinematics(scene: Scene, kin: BatchKinematics) -> None:
-    lo, hi = scene.robot.joint_limits
-    qs = np.random.default_rng(0).uniform(lo, hi, (40, scene.robot.n_joints))
-    pj = _PalmJacobian(BatchKinematics(scene.robot, scene.T_world_base))
-    A = scene.robot.n_arm
-    for n in (40, 3, 1):  # the first call on a fresh batch too
-        np.testing.assert_array_equal(pj(qs[:n]), kin.jacobians(qs[:n]).jac_palm[:, :, :A])

@@ -45,15 +45,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import mujoco
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from fpte._validate import as_array
-from fpte.errors import ConfigError, PerceptionError, PlanningError, RobotModelError, ShapeError
+from fpte.errors import ConfigError, PerceptionError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform, invert_transform
 from fpte.grasp.grasp import Grasps
+from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
 from fpte.scene.pointcloud import drop_invalid, validate_cloud
 
@@ -338,169 +338,6 @@ def _frames_from_normals(n: np.ndarray, roll: np.ndarray) -> np.ndarray:
     z = np.cos(roll)[:, None] * e1 + np.sin(roll)[:, None] * e2
     y = np.cross(z, x)
     return np.stack([x, y, z], axis=2)
-
-
-# ================================================================== hand kinematics
-class HandKinematics:
-    """Hand-only forward kinematics and fingertip Jacobians in the palm-site frame, in numpy.
-
-    Reads the hand's kinematic tree (the bodies below ``robot.hand_root_body``, their offsets
-    and hinge joints) from the robot's compiled MuJoCo model and evaluates it for B hand
-    configurations at once. It agrees with `BatchKinematics` (which needs the whole arm) to
-    machine precision, and is much faster for the many small solves of the fingertip IK.
-    Only hinge joints are supported in the hand.
-    """
-
-    def __init__(self, robot: RobotModel) -> None:
-        self.robot = robot
-        m = robot.mj_model
-        obj = mujoco.mjtObj
-        root = mujoco.mj_name2id(m, obj.mjOBJ_BODY, robot.hand_root_body)
-        parent = m.body_parentid
-        in_hand = np.zeros(m.nbody, bool)
-        for bid in range(m.nbody):
-            p = bid
-            while p > 0 and p != root:
-                p = int(parent[p])
-            in_hand[bid] = p == root
-        self._bodies = np.flatnonzero(in_hand)  # parents come before children in MuJoCo
-        slot = {int(bid): i for i, bid in enumerate(self._bodies)}
-        self._parent_slot = np.array([slot.get(int(parent[b]), -1) for b in self._bodies])
-        self._body_pos = m.body_pos[self._bodies].copy()
-        self._body_R = np.stack([_quat_wxyz_matrix(q) for q in m.body_quat[self._bodies]])
-        hand_joint = {mujoco.mj_name2id(m, obj.mjOBJ_JOINT, j): h for h, j in enumerate(robot.hand_joints)}
-        self._joints: list[list[tuple[int, np.ndarray, np.ndarray, float]]] = []
-        for b in self._bodies:
-            js = []
-            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
-                if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or j not in hand_joint:
-                    raise RobotModelError(
-                        f"robot {robot.name!r}: joint {mujoco.mj_id2name(m, obj.mjOBJ_JOINT, j)!r} "
-                        "below the hand root must be a hinge listed in hand_joints"
-                    )
-                js.append(
-                    (
-                        hand_joint[j],
-                        m.jnt_pos[j].copy(),
-                        m.jnt_axis[j].copy(),
-                        float(m.qpos0[m.jnt_qposadr[j]]),
-                    )
-                )
-            self._joints.append(js)
-        # skew matrices of the hinge axes (body frames) for Rodrigues' formula, [H, 3, 3]
-        self._K = np.zeros((robot.n_hand, 3, 3))
-        self._q0 = np.zeros(robot.n_hand)
-        for js in self._joints:
-            for h, _, (x, y, z), q0 in js:
-                self._K[h] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
-                self._q0[h] = q0
-        self._K2 = self._K @ self._K
-        # joints that move each body (ancestry), [n_bodies, H]
-        H = robot.n_hand
-        moves = np.zeros((len(self._bodies), H), bool)
-        for i, js in enumerate(self._joints):
-            if self._parent_slot[i] >= 0:
-                moves[i] = moves[self._parent_slot[i]]
-            for h, *_ in js:
-                moves[i, h] = True
-        palm = mujoco.mj_name2id(m, obj.mjOBJ_SITE, robot.palm_site)
-        pb = int(m.site_bodyid[palm])
-        if pb not in slot or moves[slot[pb]].any():
-            raise RobotModelError(
-                f"robot {robot.name!r}: the palm site must be on the hand root or a body welded to it"
-            )
-        self._palm = (slot[pb], m.site_pos[palm].copy(), _quat_wxyz_matrix(m.site_quat[palm]))
-        tips = [mujoco.mj_name2id(m, obj.mjOBJ_SITE, t) for t in robot.fingertip_sites]
-        self._tip_slot = np.array([slot[int(m.site_bodyid[t])] for t in tips])
-        self._tip_pos = m.site_pos[tips].copy()
-        self.n_tips = len(tips)
-        self.tip_joint_mask = moves[self._tip_slot]  # [F, H] the joints that move each tip
-        cs = robot.collision_spheres
-        body_ids = np.array([mujoco.mj_name2id(m, obj.mjOBJ_BODY, b) for b in cs.bodies])
-        self.sphere_index = np.flatnonzero(in_hand[body_ids])
-        self._sphere_slot = np.array([slot[int(b)] for b in body_ids[self.sphere_index]])
-        self._sphere_local = cs.centers_body[self.sphere_index].copy()
-        self.sphere_radii = cs.radii[self.sphere_index].copy()
-        tip_bodies = {int(m.site_bodyid[t]) for t in tips}
-        radii = [
-            m.geom_size[g, 0]
-            for g in range(m.ngeom)
-            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE and int(m.geom_bodyid[g]) in tip_bodies
-        ]
-        self.tip_radius = float(max(radii, default=0.0))
-        # the collision spheres of the fingertips (the spheres centred on a fingertip site)
-        tip_sites = np.array([[slot[int(m.site_bodyid[t])], *m.site_pos[t]] for t in tips])
-        sph = np.column_stack([self._sphere_slot, self._sphere_local])
-        self.tip_sphere_index = np.array(
-            [i for i, row in enumerate(sph) if np.any(np.all(np.abs(tip_sites - row) < 1e-9, axis=1))],
-            dtype=int,
-        )
-
-    def _frames(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Body rotations/positions [B, nb, 3, 3]/[B, nb, 3] and joint axes/anchors [B, H, 3],
-        all in the palm-site frame."""
-        B, nb, H = th.shape[0], len(self._bodies), self.robot.n_hand
-        # every hinge's rotation in its body's frame at once (Rodrigues about the fixed axis)
-        ang = th - self._q0
-        s, c = np.sin(ang)[..., None, None], np.cos(ang)[..., None, None]
-        R_joint = np.eye(3) + s * self._K + (1 - c) * self._K2  # [B, H, 3, 3]
-        R = np.empty((B, nb, 3, 3))
-        p = np.empty((B, nb, 3))
-        axes = np.zeros((B, H, 3))
-        anchors = np.zeros((B, H, 3))
-        for i in range(nb):
-            ps = self._parent_slot[i]
-            if ps < 0:
-                Ri = np.broadcast_to(self._body_R[i], (B, 3, 3))
-                pi = np.broadcast_to(self._body_pos[i], (B, 3))
-            else:
-                Ri = R[:, ps] @ self._body_R[i]
-                pi = p[:, ps] + R[:, ps] @ self._body_pos[i]
-            for h, jpos, jaxis, _ in self._joints[i]:
-                # rotation about the axis through jpos: x -> jpos + Rj (x - jpos), body frame
-                axes[:, h] = Ri @ jaxis
-                anchors[:, h] = pi + Ri @ jpos
-                pi = anchors[:, h] - np.einsum("bij,bjk,k->bi", Ri, R_joint[:, h], jpos)
-                Ri = Ri @ R_joint[:, h]
-            R[:, i], p[:, i] = Ri, pi
-        # re-express in the palm-site frame (the root's frame is arbitrary here)
-        ps, spos, sR = self._palm
-        R_palm = R[:, ps] @ sR
-        p_palm = p[:, ps] + R[:, ps] @ spos
-        Rt = np.swapaxes(R_palm, 1, 2)
-        R = Rt[:, None] @ R
-        p = np.einsum("bij,bnj->bni", Rt, p - p_palm[:, None])
-        axes = np.einsum("bij,bhj->bhi", Rt, axes)
-        anchors = np.einsum("bij,bhj->bhi", Rt, anchors - p_palm[:, None])
-        return R, p, axes, anchors
-
-    def _tips(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-        return p[:, self._tip_slot] + np.einsum("bfij,fj->bfi", R[:, self._tip_slot], self._tip_pos)
-
-    def forward(self, thetas: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """thetas [B, H] -> (fingertip sites [B, F, 3], hand collision-sphere centres [B, S, 3])
-        in the palm frame."""
-        th = as_array(thetas, (None, self.robot.n_hand), "thetas")
-        R, p, _, _ = self._frames(th)
-        spheres = p[:, self._sphere_slot] + np.einsum(
-            "bsij,sj->bsi", R[:, self._sphere_slot], self._sphere_local
-        )
-        return self._tips(R, p), spheres
-
-    def jacobians(self, thetas: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """thetas [B, H] -> (fingertips [B, F, 3], position Jacobians [B, F, 3, H]), palm frame."""
-        th = as_array(thetas, (None, self.robot.n_hand), "thetas")
-        R, p, axes, anchors = self._frames(th)
-        tips = self._tips(R, p)
-        jac = np.cross(axes[:, None], tips[:, :, None] - anchors[:, None])  # [B, F, H, 3]
-        jac *= self.tip_joint_mask[None, :, :, None]
-        return tips, np.swapaxes(jac, 2, 3)
-
-
-def _quat_wxyz_matrix(q: np.ndarray) -> np.ndarray:
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, np.asarray(q, dtype=float))
-    return out.reshape(3, 3)
 
 
 def fingertip_ik(

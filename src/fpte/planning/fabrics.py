@@ -42,7 +42,6 @@ import math
 import time
 from dataclasses import dataclass, replace
 
-import mujoco
 import numpy as np
 import torch
 
@@ -57,6 +56,7 @@ from fpte.planning.planner import (
     register_planner,
 )
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.torch_kinematics import HingeJacobians as HingeJacobians
 from fpte.robot.torch_kinematics import TorchKinematics
 
 
@@ -299,64 +299,6 @@ class SelfPairs:
         n_ab = xa - xb
         n_ab = n_ab / n_ab.norm(dim=-1, keepdim=True).clamp(min=1e-9)
         return d.clamp(max=1e3), partner, n_ab
-
-
-class HingeJacobians:
-    """Analytic world-frame Jacobians of a hinge-jointed robot from `TorchKinematics` frames.
-
-    For hinge j with world axis a_j and anchor p_j, a point c on a body it moves has velocity
-    ``a_j x (c - p_j)`` per unit joint speed, and the body rotates with ``a_j``. Along a unit
-    direction n that is ``a_j . (c x n) - n . (a_j x p_j)``: two batched matrix products."""
-
-    def __init__(self, robot: RobotModel, kin: TorchKinematics) -> None:
-        m = robot.mj_model
-        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.joint_names]
-        jb = np.array([m.jnt_bodyid[j] for j in jid], dtype=np.int64)
-        axes = np.array([m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j]) for j in jid])
-        t = kin._t
-        self.joint_body = torch.as_tensor(jb, device=kin.device)
-        self.axis_local = t(axes)
-        self.anchor_local = t(np.array([m.jnt_pos[j] for j in jid]))
-
-        def moved_by(body: int) -> np.ndarray:  # [J] joints between the world and `body`
-            chain = {body}
-            while body > 0:
-                body = int(m.body_parentid[body])
-                chain.add(body)
-            return np.isin(jb, list(chain))
-
-        palm_body = int(m.site_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.palm_site)])
-        sbodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in robot.collision_spheres.bodies]
-        self.palm_mask = t(moved_by(palm_body).astype(float))  # [J]
-        self.sphere_mask = t(np.stack([moved_by(b) for b in sbodies]).astype(float))  # [S, J]
-
-    def joint_frames(self, Ts_world_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """World axes a [B, J, 3] and a x p [B, J, 3] (p the anchors) of every joint."""
-        T = Ts_world_body.index_select(1, self.joint_body)  # [B, J, 4, 4]
-        R, p = T[..., :3, :3], T[..., :3, 3]
-        axes = (R @ self.axis_local[..., None])[..., 0]
-        anchors = p + (R @ self.anchor_local[..., None])[..., 0]
-        return axes, torch.linalg.cross(axes, anchors)
-
-    def palm(self, axes: torch.Tensor, a_x_p: torch.Tensor, p_palm: torch.Tensor) -> torch.Tensor:
-        """[B, 6, J]: rows 0-2 linear, 3-5 angular velocity of the palm."""
-        lin = (torch.linalg.cross(axes, p_palm[:, None].expand_as(axes)) - a_x_p) * self.palm_mask[:, None]
-        ang = axes * self.palm_mask[:, None]
-        return torch.cat([lin, ang], -1).transpose(1, 2)
-
-    def along(
-        self,
-        axes: torch.Tensor,
-        a_x_p: torch.Tensor,
-        centers: torch.Tensor,
-        normals: torch.Tensor,
-        mask: torch.Tensor,
-    ) -> torch.Tensor:
-        """[B, n, J]: d(n . c)/dq for points c [B, n, 3] along unit directions n [B, n, 3];
-        ``mask`` [n, J] or [B, n, J] says which joints move each point."""
-        c_x_n = torch.linalg.cross(centers, normals)
-        rows = c_x_n @ axes.transpose(1, 2) - normals @ a_x_p.transpose(1, 2)
-        return rows * mask
 
 
 @dataclass(frozen=True)

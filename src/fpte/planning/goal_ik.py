@@ -28,10 +28,10 @@ Then one solution per goal is chosen, in this order of preference, with collisio
 Goals still without a converged collision-free solution get ``restarts`` more rounds with
 fresh random seeds. Unreachable goals come back ``converged=False``; they never raise.
 
-Kinematics: the palm pose depends only on the joints of its kinematic chain, so this module
-replays that chain (MuJoCo's hinge recursion, read from the compiled model of a
-`BatchKinematics`) in numpy with an analytic Jacobian. That is ~30x faster than the full-tree
-`BatchKinematics.jacobians` and agrees with it to round-off (tested).
+The descent is the one IK of fpte, `fpte.robot.ik.PoseIk`, on the palm view of the robot's
+kinematic tree (``kin.chain.palm()``: only the bodies on the palm's chain, analytic Jacobian,
+~30x faster than the full-tree `BatchKinematics.jacobians`); this module adds the seeding, the
+collision-aware choice and the fallbacks.
 """
 
 from __future__ import annotations
@@ -39,13 +39,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from fpte._validate import as_array
-from fpte.errors import ConfigError, PlanningError, RobotModelError, ShapeError
+from fpte.errors import ConfigError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform
+from fpte.robot.ik import PoseIk
 from fpte.robot.kinematics import BatchKinematics
 
 
@@ -120,107 +119,6 @@ class GoalIkResult:
     def ok(self) -> np.ndarray:
         """[K] bool: converged and collision-free (a goal a planner can aim at exactly)."""
         return self.converged & self.collision_free
-
-
-# ------------------------------------------------------------------------------ palm chain
-class PalmChain:
-    """Forward kinematics and the analytic 6 x n_arm Jacobian of the palm site, in numpy.
-
-    Built from the compiled model of a `BatchKinematics` (robot base already placed at
-    ``T_world_base``). Only hinge joints on the path world -> palm body are replayed; joints of
-    the robot's joint vector that are on the chain but are not arm joints are held at their
-    given values (no Jacobian column).
-    """
-
-    def __init__(self, kin: BatchKinematics) -> None:
-        m = kin.model
-        robot = kin.robot
-        self.n_arm = robot.n_arm
-        self.n_joints = robot.n_joints
-        site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, robot.palm_site)
-        col = {
-            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
-            for k, j in enumerate(robot.joint_names)
-        }
-        chain: list[int] = []
-        b = int(m.site_bodyid[site])
-        while b != 0:
-            chain.append(b)
-            b = int(m.body_parentid[b])
-        chain.reverse()
-        self._bodies: list[
-            tuple[np.ndarray, np.ndarray, list[tuple[int, float, np.ndarray, np.ndarray]]]
-        ] = []
-        for b in chain:
-            R = np.empty(9)
-            mujoco.mju_quat2Mat(R, m.body_quat[b])
-            hinges: list[tuple[int, float, np.ndarray, np.ndarray]] = []
-            for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b] + m.body_jntnum[b])):
-                if int(m.jnt_type[j]) != int(mujoco.mjtJoint.mjJNT_HINGE):
-                    raise RobotModelError(
-                        f"robot {robot.name!r}: joint {j} on the palm chain is not a hinge; "
-                        "goal IK supports hinge joints only"
-                    )
-                adr = int(m.jnt_qposadr[j])
-                if adr not in col:
-                    raise RobotModelError(
-                        f"robot {robot.name!r}: joint {j} on the palm chain is not in joint_names"
-                    )
-                a = m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j])
-                hinges.append((col[adr], float(m.qpos0[adr]), a.copy(), m.jnt_pos[j].copy()))
-            self._bodies.append((m.body_pos[b].copy(), R.reshape(3, 3), hinges))
-        cols = [c for _, _, hs in self._bodies for c, *_ in hs]
-        missing = sorted(set(range(self.n_arm)) - set(cols))
-        if missing:
-            raise RobotModelError(
-                f"robot {robot.name!r}: arm joints {missing} do not move the palm site; "
-                "goal IK needs every arm joint on the palm chain"
-            )
-        self._site_pos = m.site_pos[site].copy()
-        Rs = np.empty(9)
-        mujoco.mju_quat2Mat(Rs, m.site_quat[site])
-        self._site_R = Rs.reshape(3, 3)
-
-    def forward(self, q: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-        """q [N, J] -> (T_world_palm [N, 4, 4], jac [N, 6, n_arm] (translation; rotation) or None)."""
-        N = q.shape[0]
-        R = np.broadcast_to(np.eye(3), (N, 3, 3))
-        p = np.zeros((N, 3))
-        axes: list[tuple[int, np.ndarray, np.ndarray]] = []
-        for pos, Rl, hinges in self._bodies:
-            p = p + R @ pos
-            R = R @ Rl
-            for c, q0, a, anchor in hinges:
-                th = q[:, c] - q0
-                s, cth = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
-                K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-                Rj = np.eye(3) + s * K + (1.0 - cth) * (K @ K)
-                anchor_w = p + R @ anchor
-                if c < self.n_arm:
-                    axes.append((c, R @ a, anchor_w))
-                if np.any(anchor):
-                    p = anchor_w - (R @ Rj) @ anchor
-                R = R @ Rj
-        p_site = p + R @ self._site_pos
-        T = np.zeros((N, 4, 4))
-        T[:, :3, :3] = R @ self._site_R
-        T[:, :3, 3] = p_site
-        T[:, 3, 3] = 1.0
-        if not jacobian:
-            return T, None
-        jac = np.zeros((N, 6, self.n_arm))
-        for c, a_w, anchor_w in axes:
-            jac[:, :3, c] += np.cross(a_w, p_site - anchor_w)
-            jac[:, 3:, c] += a_w
-        return T, jac
-
-
-def pose_error(Ts_cur: np.ndarray, Ts_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World-frame position error [N, 3] and rotation vector [N, 3] of R_goal R_cur^T."""
-    dp = Ts_goal[:, :3, 3] - Ts_cur[:, :3, 3]
-    R_err = Ts_goal[:, :3, :3] @ np.swapaxes(Ts_cur[:, :3, :3], 1, 2)
-    rv = Rotation.from_matrix(R_err).as_rotvec()
-    return dp, rv
 
 
 # ------------------------------------------------------------------------------ the solver
@@ -313,7 +211,6 @@ def solve_goal_ik(
     q_start: np.ndarray,
     checker: SupportsInCollision,
     cfg: GoalIkConfig | None = None,
-    chain: PalmChain | None = None,
 ) -> GoalIkResult:
     """Collision-free arm configurations putting the palm at each of K goals (see module doc).
 
@@ -325,7 +222,6 @@ def solve_goal_ik(
             the joint-distance tie break.
         checker: anything with ``in_collision(q [B, J]) -> bool [B]`` (a `CollisionChecker`).
         cfg: solver knobs.
-        chain: a prebuilt `PalmChain` of ``kin`` (built here when None).
     """
     cfg = cfg or GoalIkConfig()
     robot = kin.robot
@@ -335,8 +231,20 @@ def solve_goal_ik(
     K = Tg.shape[0]
     lo, hi = robot.joint_limits
     th = np.clip(th, lo[A:], hi[A:])
-    chain = chain or PalmChain(kin)
-    solver = _Solver(chain, Tg, q0, cfg, lo, hi)
+    solver = PoseIk(
+        kin.chain.palm(),
+        Tg,
+        lo,
+        hi,
+        iterations=cfg.iterations,
+        damping=cfg.damping,
+        step_limit=cfg.step_limit,
+        rotation_weight=cfg.rotation_weight,
+        position_tolerance=cfg.ik_tolerance,
+        rotation_tolerance=np.deg2rad(cfg.rotation_tolerance_deg),
+        stop_at_tolerance=cfg.stop_at_tolerance,
+        checkpoint_every=cfg.checkpoint_every,
+    )
     partial = _Pool([], [], [])  # not converged: keyed by weighted error
     q_ok = np.zeros((K, J))
     ok = np.zeros(K, dtype=bool)
@@ -456,99 +364,3 @@ def _seeds(
         q[:, 0, :A] = q0[:A]
     q[:, :, A:] = th[goals][:, None, :]
     return q.reshape(Kp * S, -1), np.repeat(goals, S)
-
-
-class _Solver:
-    """LM descent and candidate bookkeeping for one `solve_goal_ik` call."""
-
-    _LAMBDA_MIN = 1e-8
-    _LAMBDA_STUCK = 1e2  # a seed whose damping grows past this has stalled
-    _STALL = 0.98  # error ratio over one checkpoint interval below which a seed goes on
-
-    def __init__(
-        self,
-        chain: PalmChain,
-        Tg: np.ndarray,
-        q0: np.ndarray,
-        cfg: GoalIkConfig,
-        lo: np.ndarray,
-        hi: np.ndarray,
-    ) -> None:
-        self.chain, self.Tg, self.q0, self.cfg = chain, Tg, q0, cfg
-        self.A = chain.n_arm
-        self.lo, self.hi = lo[: self.A], hi[: self.A]
-        rw = cfg.rotation_weight
-        self.w = np.array([1.0, 1.0, 1.0, rw, rw, rw])
-        self.pos_tol = float(cfg.ik_tolerance)
-        self.rot_tol = np.deg2rad(cfg.rotation_tolerance_deg)
-        if cfg.stop_at_tolerance:
-            self.stop_pos, self.stop_rot = self.pos_tol, self.rot_tol
-        else:
-            self.stop_pos, self.stop_rot = min(self.pos_tol, 1e-6), min(self.rot_tol, 1e-5)
-
-    def errors(
-        self, q: np.ndarray, goal: np.ndarray, jacobian: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position error [N], rotation error [N], weighted 6-D error [N, 6]) and caches the
-        Jacobian of the last call in ``self.jac``."""
-        T, jac = self.chain.forward(q, jacobian=jacobian)
-        self.jac = jac
-        dp, rv = pose_error(T, self.Tg[goal])
-        return np.linalg.norm(dp, axis=1), np.linalg.norm(rv, axis=1), np.concatenate([dp, rv], 1) * self.w
-
-    def converged_of(self, pe: np.ndarray, re: np.ndarray) -> np.ndarray:
-        return (pe <= self.pos_tol) & (re <= self.rot_tol)
-
-    def descend(self, q: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Levenberg-Marquardt from seeds q [N, J] toward goals goal [N].
-
-        Returns the final q [N, J] and snapshots (goal [M], q [M, J]) of the seeds still
-        descending every ``checkpoint_every`` iterations: partial solutions on the way."""
-        cfg, A = self.cfg, self.A
-        q = q.copy()
-        N = q.shape[0]
-        pe, re, e = self.errors(q, goal, jacobian=True)
-        assert self.jac is not None
-        jac = self.jac * self.w[None, :, None]
-        err = np.linalg.norm(e, axis=1)
-        lam = np.full(N, cfg.damping)
-        active = ~((pe <= self.stop_pos) & (re <= self.stop_rot))
-        eye6 = np.eye(6)
-        err_mark = err.copy()
-        snaps_g: list[np.ndarray] = []
-        snaps_q: list[np.ndarray] = []
-        for it in range(cfg.iterations):
-            a = np.flatnonzero(active)
-            if a.size == 0:
-                break
-            Ja = jac[a]
-            JJt = Ja @ np.swapaxes(Ja, 1, 2) + lam[a, None, None] * eye6
-            dq = np.einsum("bji,bj->bi", Ja, np.linalg.solve(JJt, e[a][..., None])[..., 0])
-            big = np.abs(dq).max(axis=1)
-            dq *= np.minimum(1.0, cfg.step_limit / np.maximum(big, 1e-12))[:, None]
-            q_try = q[a].copy()
-            q_try[:, :A] = np.clip(q_try[:, :A] + dq, self.lo, self.hi)
-            pe_t, re_t, e_t = self.errors(q_try, goal[a], jacobian=True)
-            assert self.jac is not None
-            err_t = np.linalg.norm(e_t, axis=1)
-            better = err_t < err[a]
-            b = a[better]
-            q[b], e[b], err[b] = q_try[better], e_t[better], err_t[better]
-            jac[b] = self.jac[better] * self.w[None, :, None]
-            lam[b] = np.maximum(lam[b] / 3.0, self._LAMBDA_MIN)
-            worse = a[~better]
-            lam[worse] *= 4.0
-            done = (pe_t[better] <= self.stop_pos) & (re_t[better] <= self.stop_rot)
-            active[b[done]] = False
-            active[worse[lam[worse] > self._LAMBDA_STUCK]] = False
-            if (it + 1) % cfg.checkpoint_every == 0:
-                # a seed that gained less than 2 % in a checkpoint interval has stalled
-                active &= err < self._STALL * err_mark
-                err_mark = err.copy()
-                s = np.flatnonzero(active)
-                snaps_g.append(goal[s])
-                snaps_q.append(q[s].copy())
-        J = q.shape[1]
-        sg = np.concatenate(snaps_g) if snaps_g else np.zeros(0, int)
-        sq = np.concatenate(snaps_q) if snaps_q else np.zeros((0, J))
-        return q, sg, sq

@@ -58,7 +58,7 @@ import numpy as np
 
 from fpte.errors import ConfigError, PlanningError
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.goal_ik import GoalIkConfig, PalmChain, solve_goal_ik
+from fpte.planning.goal_ik import GoalIkConfig, solve_goal_ik
 from fpte.planning.planner import (
     Planner,
     PlanTargets,
@@ -494,7 +494,6 @@ class RrtPlanner(Planner):
     ) -> None:
         super().__init__(robot, T_world_base, threshold, world_margin)
         self.config = config or RrtConfig()
-        self._chain = PalmChain(self.kin)
         self._local = _Worker(robot, self.T_world_base)
         _quiet_ompl()
 
@@ -506,9 +505,7 @@ class RrtPlanner(Planner):
             raise ConfigError(f"the rrt planner needs a WorldModel, got {type(world).__name__}")
         cfg = self.config
         t0 = time.perf_counter()
-        ik = solve_goal_ik(
-            self.kin, targets.Ts_world_palm, targets.thetas_pre, q_start, checker, cfg.ik, self._chain
-        )
+        ik = solve_goal_ik(self.kin, targets.Ts_world_palm, targets.thetas_pre, q_start, checker, cfg.ik)
         t1 = time.perf_counter()
         answers = self._solve_all(q_start, ik.qs, world, checker)
         t2 = time.perf_counter()
@@ -614,7 +611,6 @@ class OmplOneByOnePlanner(RrtPlanner):
                 q_start,
                 checker,
                 replace(cfg.ik, seed=cfg.ik.seed + k),
-                self._chain,
             )
             ik_s += time.perf_counter() - ti
             query = _Query(key, world, spec, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)

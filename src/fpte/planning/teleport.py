@@ -16,7 +16,7 @@ import numpy as np
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.goal_ik import GoalIkConfig, PalmChain, solve_goal_ik
+from fpte.planning.goal_ik import GoalIkConfig, solve_goal_ik
 from fpte.planning.planner import Planner, PlanTargets, ReachThreshold, register_planner, retime
 from fpte.robot.robot_model import RobotModel
 
@@ -59,7 +59,6 @@ class TeleportPlanner(Planner):
     ) -> None:
         super().__init__(robot, T_world_base, threshold)
         self.config = config or TeleportConfig()
-        self._chain = PalmChain(self.kin)
 
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
@@ -74,7 +73,6 @@ class TeleportPlanner(Planner):
             q_start,
             checker,
             cfg.ik_config(),
-            chain=self._chain,
         )
         t1 = time.perf_counter()
         s = np.linspace(0.0, 1.0, cfg.n_waypoints)[None, :, None]

@@ -8,12 +8,14 @@ vector (arm joints then hand joints), and agree with ``mj_jacSite`` on the same 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
 from fpte._validate import as_array
+from fpte.robot.chain import KinematicTree
 from fpte.robot.robot_model import RobotModel
 
 
@@ -90,6 +92,12 @@ class BatchKinematics:
     def n_joints(self) -> int:
         return self.robot.n_joints
 
+    @cached_property
+    def chain(self) -> KinematicTree:
+        """The numpy kinematic tree of this model (base placed): palm-only, hand-only and other
+        restrictions of it are its views (`KinematicTree.palm`, `.hand`, `.view`)."""
+        return KinematicTree(self.robot, model=self.model)
+
     def _ensure(self, B: int) -> Batch:
         if self._batch is None or B > self._capacity:
             self._capacity = max(B, 2 * self._capacity, 16)
@@ -122,18 +130,29 @@ class BatchKinematics:
             spheres_world=spheres,
         )
 
+    def _site_jacobians(self, batch: Batch, ids: np.ndarray, sx: np.ndarray, sites: np.ndarray) -> np.ndarray:
+        """[B, len(sites), 6, J] Jacobians of the given sites (positions sx [B, nsite, 3])."""
+        m = self.model
+        jac = np.empty((len(ids), len(sites), 6, self.n_joints))
+        for k, s in enumerate(sites):
+            jp, jr = batch.jac(int(m.site_bodyid[s]), sx[:, s], ids=ids)
+            jac[:, k, :3] = jp[:, :, self._dofadr]
+            jac[:, k, 3:] = jr[:, :, self._dofadr]
+        return jac
+
+    def palm_jacobian(self, qs: np.ndarray) -> np.ndarray:
+        """qs [B, J] -> the palm site's 6 x J Jacobian [B, 6, J] only: `jacobians` restricted
+        to the palm (the same numbers), for callers that need nothing else (the lift)."""
+        batch, ids = self._run(qs)
+        sx = batch.bind("site_xpos")[: len(ids)]
+        return self._site_jacobians(batch, ids, sx, np.array([self._palm]))[:, 0]
+
     def jacobians(self, qs: np.ndarray) -> JacobianResult:
         """qs [B, J] -> frames and 6 x J site Jacobians of the palm and fingertips."""
         batch, ids = self._run(qs)
         B = len(ids)
         sx, sm = batch.bind("site_xpos")[:B].copy(), batch.bind("site_xmat")[:B].copy()
-        m = self.model
-        sites = np.concatenate([[self._palm], self._tips])
-        jac = np.empty((B, len(sites), 6, self.n_joints))
-        for k, s in enumerate(sites):
-            jp, jr = batch.jac(int(m.site_bodyid[s]), sx[:, s], ids=ids)
-            jac[:, k, :3] = jp[:, :, self._dofadr]
-            jac[:, k, 3:] = jr[:, :, self._dofadr]
+        jac = self._site_jacobians(batch, ids, sx, np.concatenate([[self._palm], self._tips]))
         return JacobianResult(
             Ts_world_palm=_homogeneous(sx[:, self._palm], sm[:, self._palm]),
             Ts_world_tip=_homogeneous(sx[:, self._tips], sm[:, self._tips]),

@@ -25,13 +25,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 import torch
 
 from fpte._validate import as_array
-from fpte.errors import NonFiniteError, RobotModelError, ShapeError
+from fpte.errors import NonFiniteError, ShapeError
+from fpte.robot.chain import KinematicTree
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.rotations import skew
 
 
 @dataclass(frozen=True)
@@ -42,15 +43,6 @@ class TorchFK:
     palm: torch.Tensor  # [B, 4, 4] T_world_palm (site robot.palm_site)
     tips: torch.Tensor  # [B, F, 4, 4] T_world_tip (sites robot.fingertip_sites)
     spheres: torch.Tensor  # [B, S, 3] centres of robot.collision_spheres
-
-
-def _local_T(pos: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    m9 = np.empty(9)
-    mujoco.mju_quat2Mat(m9, np.asarray(quat_wxyz, dtype=np.float64))
-    T[:3, :3] = m9.reshape(3, 3)
-    T[:3, 3] = pos
-    return T
 
 
 class TorchKinematics:
@@ -68,32 +60,22 @@ class TorchKinematics:
         self.T_world_base = (
             np.eye(4) if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base")
         )
+        tree = KinematicTree(robot, T_world_base=self.T_world_base)
+        self.tree = tree
         m = robot.mj_model
-        base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.base_body)
-        col = {
-            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]): k
-            for k, j in enumerate(robot.joint_names)
-        }
-        local: list[np.ndarray] = [np.eye(4)]  # world body first
-        parents: list[int] = [0]
-        hinges: list[list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]] = [[]]
-        for b in range(1, m.nbody):
-            parent = int(m.body_parentid[b])
-            local.append(self.T_world_base if b == base else _local_T(m.body_pos[b], m.body_quat[b]))
-            parents.append(parent)
+        local: list[np.ndarray] = []
+        for b in range(tree.n_bodies):
+            T = np.eye(4)
+            if b > 0:  # the world body stays the identity
+                T[:3, :3], T[:3, 3] = tree.body_R[b], tree.body_p[b]
+            local.append(T)
+        parents: list[int] = [0] + [int(p) for p in tree.parents[1:]]
+        hinges: list[list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]] = []
+        for hs in tree.hinges:
             js = []
-            for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b] + m.body_jntnum[b])):
-                if int(m.jnt_type[j]) != int(mujoco.mjtJoint.mjJNT_HINGE):
-                    raise RobotModelError(
-                        f"robot {robot.name!r}: joint {j} is not a hinge; TorchKinematics "
-                        "supports hinge joints only"
-                    )
-                adr = int(m.jnt_qposadr[j])
-                if adr not in col:
-                    raise RobotModelError(f"robot {robot.name!r}: joint {j} is not in joint_names")
-                a = m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j])
-                K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-                js.append((col[adr], float(m.qpos0[adr]), K, K @ K, m.jnt_pos[j].copy()))
+            for h in hs:
+                K = skew(h.axis)
+                js.append((h.col, h.q0, K, K @ K, h.anchor))
             hinges.append(js)
         self._parents, self._hinges = parents, hinges
         t = self._t
@@ -102,14 +84,14 @@ class TorchKinematics:
             [(c, q0, t(K), t(K2), None if not p.any() else t(p)) for c, q0, K, K2, p in js] for js in hinges
         ]
         self._identity_rot = [bool(np.array_equal(T[:3, :3], np.eye(3))) for T in local]
-        sites = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
-            for s in (robot.palm_site, *robot.fingertip_sites)
-        ]
-        self._site_body = torch.as_tensor(m.site_bodyid[sites], device=self.device)
-        self._site_T = t(np.stack([_local_T(m.site_pos[s], m.site_quat[s]) for s in sites]))
+        sites = [tree.site(s) for s in (robot.palm_site, *robot.fingertip_sites)]
+        self._site_body = torch.as_tensor(np.array([b for b, _, _ in sites]), device=self.device)
+        site_T = np.tile(np.eye(4), (len(sites), 1, 1))
+        for k, (_, p, R) in enumerate(sites):
+            site_T[k, :3, :3], site_T[k, :3, 3] = R, p
+        self._site_T = t(site_T)
         cs = robot.collision_spheres
-        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in cs.bodies]
+        ids = [tree.body_id(b) for b in cs.bodies]
         self._sphere_body = torch.as_tensor(np.array(ids, dtype=np.int64), device=self.device)
         self._sphere_local = t(cs.centers_body)
         self.sphere_radii = t(cs.radii)
@@ -234,3 +216,59 @@ class TorchKinematics:
             Rs.append(R)
             ps.append(p)
         return torch.stack(Rs, 1), torch.stack(ps, 1)
+
+
+class HingeJacobians:
+    """Analytic world-frame Jacobians of a hinge-jointed robot from `TorchKinematics` frames.
+
+    For hinge j with world axis a_j and anchor p_j, a point c on a body it moves has velocity
+    ``a_j x (c - p_j)`` per unit joint speed, and the body rotates with ``a_j``. Along a unit
+    direction n that is ``a_j . (c x n) - n . (a_j x p_j)``: two batched matrix products.
+    The joints' bodies, axes and anchors and which joints move which body come from the same
+    `KinematicTree` as the forward kinematics (``kin.tree``)."""
+
+    def __init__(self, robot: RobotModel, kin: TorchKinematics) -> None:
+        tree = kin.tree
+        J = robot.n_joints
+        jb = np.zeros(J, dtype=np.int64)
+        axes = np.zeros((J, 3))
+        anchors = np.zeros((J, 3))
+        for b, hs in enumerate(tree.hinges):
+            for h in hs:
+                jb[h.col], axes[h.col], anchors[h.col] = b, h.axis, h.anchor
+        t = kin.as_tensor
+        self.joint_body = torch.as_tensor(jb, device=kin.device)
+        self.axis_local = t(axes)
+        self.anchor_local = t(anchors)
+        palm_body = tree.site(robot.palm_site)[0]
+        sbodies = [tree.body_id(b) for b in robot.collision_spheres.bodies]
+        self.palm_mask = t(tree.moved_by(palm_body).astype(float))  # [J]
+        self.sphere_mask = t(np.stack([tree.moved_by(b) for b in sbodies]).astype(float))  # [S, J]
+
+    def joint_frames(self, Ts_world_body: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """World axes a [B, J, 3] and a x p [B, J, 3] (p the anchors) of every joint."""
+        T = Ts_world_body.index_select(1, self.joint_body)  # [B, J, 4, 4]
+        R, p = T[..., :3, :3], T[..., :3, 3]
+        axes = (R @ self.axis_local[..., None])[..., 0]
+        anchors = p + (R @ self.anchor_local[..., None])[..., 0]
+        return axes, torch.linalg.cross(axes, anchors)
+
+    def palm(self, axes: torch.Tensor, a_x_p: torch.Tensor, p_palm: torch.Tensor) -> torch.Tensor:
+        """[B, 6, J]: rows 0-2 linear, 3-5 angular velocity of the palm."""
+        lin = (torch.linalg.cross(axes, p_palm[:, None].expand_as(axes)) - a_x_p) * self.palm_mask[:, None]
+        ang = axes * self.palm_mask[:, None]
+        return torch.cat([lin, ang], -1).transpose(1, 2)
+
+    def along(
+        self,
+        axes: torch.Tensor,
+        a_x_p: torch.Tensor,
+        centers: torch.Tensor,
+        normals: torch.Tensor,
+        mask: torch.Tensor,
+    ) -> torch.Tensor:
+        """[B, n, J]: d(n . c)/dq for points c [B, n, 3] along unit directions n [B, n, 3];
+        ``mask`` [n, J] or [B, n, J] says which joints move each point."""
+        c_x_n = torch.linalg.cross(centers, normals)
+        rows = c_x_n @ axes.transpose(1, 2) - normals @ a_x_p.transpose(1, 2)
+        return rows * mask

@@ -29,7 +29,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
@@ -217,36 +216,6 @@ class PhaseSchedule:
         return self.bounds[:, p + 1] == t + 1
 
 
-class _PalmJacobian:
-    """The palm site's Jacobian w.r.t. the arm joints at commanded joints, [n, J] -> [n, 6, A]:
-    ``BatchKinematics.jacobians(qs).jac_palm[:, :, :A]`` without the fingertips, for the lift's
-    differential IK, which asks for a few copies at a time."""
-
-    def __init__(self, kin: BatchKinematics) -> None:
-        m, r = kin.model, kin.robot
-        self._model = m
-        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in r.joint_names])
-        self._dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in r.joint_names])
-        self._n_arm = r.n_arm
-        self._site = m.site(r.palm_site).id
-        self._body = int(m.site_bodyid[self._site])
-        self._batch: Batch | None = None
-
-    def __call__(self, qs: np.ndarray) -> np.ndarray:
-        n = len(qs)
-        if self._batch is None or self._batch.nsim < n:
-            self._batch = Batch(self._model, nsim=max(n, 16), nthread=1)
-            self._batch.bind("site_xpos")  # an output is filled from the call after its binding
-        b, ids = self._batch, np.arange(n)
-        b.bind("qpos")[:n, self._qadr] = qs
-        b.forward(ids=ids, stage=int(mujoco.mjtStage.mjSTAGE_POS))
-        jp, jr = b.jac(self._body, b.bind("site_xpos")[:n, self._site], ids=ids)
-        # laid out as BatchKinematics lays it out, so that the IK's products round the same
-        jac = np.empty((n, 6, len(self._dofadr)))
-        jac[:, :3], jac[:, 3:] = jp[:, :, self._dofadr], jr[:, :, self._dofadr]
-        return jac[:, :, : self._n_arm]
-
-
 class GraspExecutor:
     """Runs grasp attempts in K physics copies of one scene."""
 
@@ -258,7 +227,6 @@ class GraspExecutor:
         self.dt = float(m.opt.timestep)
         self.substeps = max(1, int(round(self.cfg.control_dt / self.dt)))
         self._kin = BatchKinematics(scene.robot, scene.T_world_base, nthread=1)
-        self._palm_jac = _PalmJacobian(self._kin)
         self._batch: Batch | None = None
         self._nsim = 0
         r = scene.robot
@@ -516,7 +484,7 @@ class GraspExecutor:
             # 4. lift the palm straight up with differential IK on the commanded arm joints
             if (m := phase == LIFT).any():
                 k = np.flatnonzero(m)
-                jac = self._palm_jac(q_cmd[k])  # [n, 6, A]
+                jac = self._kin.palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
                 JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
                 y = np.linalg.solve(JJt, lift_step[k][..., None])[..., 0]
                 dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)

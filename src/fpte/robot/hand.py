@@ -1,0 +1,63 @@
+"""`HandKinematics`: the hand view of the kinematic tree, with the fingertip bookkeeping that
+the grasp heuristic asks for (which joints move which fingertip, the fingertip spheres and
+radius). Forward kinematics and Jacobians are `KinematicTree.hand`'s (no arm, palm frame).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from fpte._validate import as_array
+from fpte.robot.chain import KinematicTree
+from fpte.robot.robot_model import RobotModel
+
+
+class HandKinematics:
+    """Hand-only forward kinematics and fingertip Jacobians in the palm-site frame, in numpy.
+
+    The restriction of the robot's `KinematicTree` to the bodies below
+    ``robot.hand_root_body`` and the hand joints (`KinematicTree.hand`), evaluated for B hand
+    configurations at once; it agrees with `BatchKinematics` (which needs the whole arm) to
+    machine precision and is much faster for the many small solves of the fingertip IK.
+    Only hinge joints are supported.
+    """
+
+    def __init__(self, robot: RobotModel) -> None:
+        self.robot = robot
+        self.view = KinematicTree(robot).hand()
+        v = self.view
+        m = robot.mj_model
+        self.n_tips = v.n_sites
+        self.tip_joint_mask = v.joint_mask  # [F, H] the joints that move each tip
+        self.sphere_index = v.sphere_index  # the hand's spheres among robot.collision_spheres
+        self.sphere_radii = v.sphere_radii
+        tip_bodies = {int(v.bodies[s]) for s in v.site_slot}
+        radii = [
+            m.geom_size[g, 0]
+            for g in range(m.ngeom)
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE and int(m.geom_bodyid[g]) in tip_bodies
+        ]
+        self.tip_radius = float(max(radii, default=0.0))
+        # the collision spheres of the fingertips (the spheres centred on a fingertip site)
+        tip_sites = np.column_stack([v.site_slot, v.site_pos])
+        sph = np.column_stack([v.sphere_slot, v.sphere_local])
+        self.tip_sphere_index = np.array(
+            [i for i, row in enumerate(sph) if np.any(np.all(np.abs(tip_sites - row) < 1e-9, axis=1))],
+            dtype=int,
+        )
+
+    def forward(self, thetas: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """thetas [B, H] -> (fingertip sites [B, F, 3], hand collision-sphere centres [B, S, 3])
+        in the palm frame."""
+        th = as_array(thetas, (None, self.robot.n_hand), "thetas")
+        R, p, _, _ = self.view.frames(th)
+        return self.view.site_positions(R, p), self.view.sphere_centres(R, p)
+
+    def jacobians(self, thetas: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """thetas [B, H] -> (fingertips [B, F, 3], position Jacobians [B, F, 3, H]), palm frame."""
+        th = as_array(thetas, (None, self.robot.n_hand), "thetas")
+        R, p, axes, anchors = self.view.frames(th)
+        tips = self.view.site_positions(R, p)
+        return tips, self.view.jacobian_of(tips, axes, anchors, rotation=False)
