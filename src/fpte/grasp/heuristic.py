@@ -55,6 +55,7 @@ from fpte.grasp.frames import as_transform, invert_transform
 from fpte.grasp.grasp import Grasps
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.rotations import geodesic_angle
 from fpte.scene.pointcloud import drop_invalid, validate_cloud
 
 __all__ = [
@@ -741,8 +742,7 @@ def _distinct(Ts: np.ndarray, thetas: np.ndarray, order: np.ndarray, K: int) -> 
         if picked:
             j = np.array(picked)
             dp = np.linalg.norm(Ts[j, :3, 3] - Ts[i, :3, 3], axis=1)
-            cos = (np.einsum("kab,ab->k", Ts[j, :3, :3], Ts[i, :3, :3]) - 1.0) / 2.0
-            dr = np.arccos(np.clip(cos, -1.0, 1.0))
+            dr = geodesic_angle(Ts[j, :3, :3], Ts[i, :3, :3])
             dj = np.abs(thetas[j] - thetas[i]).max(axis=1)
             if np.any((dp <= tp) & (dr <= tr) & (dj <= tj)):
                 continue

@@ -40,15 +40,7 @@ import numpy.typing as npt
 from fpte._validate import as_array
 from fpte.errors import RobotModelError, ShapeError
 from fpte.robot.robot_model import RobotModel
-from fpte.robot.rotations import skew
-
-
-def mj_quat_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
-    """A model quaternion (wxyz) as MuJoCo itself turns it into a matrix (``mju_quat2Mat``),
-    so that the replayed kinematics round like ``mj_kinematics``."""
-    out = np.empty(9)
-    mujoco.mju_quat2Mat(out, np.asarray(quat_wxyz, dtype=np.float64))
-    return out.reshape(3, 3)
+from fpte.robot.rotations import mj_quat_matrix, skew
 
 
 @dataclass(frozen=True)

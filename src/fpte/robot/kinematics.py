@@ -17,6 +17,7 @@ from mujoco.batch import Batch
 from fpte._validate import as_array
 from fpte.robot.chain import KinematicTree
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.rotations import mj_matrix_quat
 
 
 @dataclass(frozen=True)
@@ -63,9 +64,7 @@ class BatchKinematics:
         spec = robot.spec()
         base = spec.body(robot.base_body)
         base.pos = self.T_world_base[:3, 3]
-        q = np.empty(4)
-        mujoco.mju_mat2Quat(q, self.T_world_base[:3, :3].flatten())
-        base.quat = q
+        base.quat = mj_matrix_quat(self.T_world_base[:3, :3])
         self.model = spec.compile()
         m = self.model
         self._nthread = nthread

@@ -22,6 +22,7 @@ from fpte.robot.lbr4_allegro import (
     Lbr4AllegroConfig,
     lbr4_allegro_mjcf,
 )
+from fpte.robot.rotations import mj_quat_matrix
 from fpte.robot.self_collision import structural_contact_pairs
 
 
@@ -168,9 +169,7 @@ class RobotModel:
                 continue  # the fixed base never moves; the world model handles it
             bname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)
             pos = m.geom_pos[g]
-            rot9 = np.empty(9)
-            mujoco.mju_quat2Mat(rot9, m.geom_quat[g])
-            rot = rot9.reshape(3, 3)
+            rot = mj_quat_matrix(m.geom_quat[g])
             size = m.geom_size[g]
             t = int(m.geom_type[g])
             local: list[tuple[np.ndarray, float]] = []

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import mujoco
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
@@ -30,8 +31,11 @@ __all__ = [
     "QUAT_NORM_ATOL",
     "as_rotation",
     "as_trailing",
+    "geodesic_angle",
     "is_rotation",
     "matrix_to_quat_wxyz",
+    "mj_matrix_quat",
+    "mj_quat_matrix",
     "pose_error",
     "quat_from_axis_angle",
     "quat_from_rpy",
@@ -243,6 +247,22 @@ def quat_from_rpy(rpy: npt.ArrayLike) -> np.ndarray:
     return np.roll(xyzw, 1, axis=-1).reshape(*r.shape[:-1], 4)
 
 
+def mj_quat_matrix(quat_wxyz: npt.ArrayLike) -> np.ndarray:
+    """One wxyz quaternion [4] as MuJoCo itself turns it into a matrix [3, 3] (``mju_quat2Mat``,
+    normalizing), for code that must round exactly like ``mj_kinematics`` (model quaternions)."""
+    out = np.empty(9)
+    mujoco.mju_quat2Mat(out, np.asarray(quat_wxyz, dtype=np.float64))
+    return out.reshape(3, 3)
+
+
+def mj_matrix_quat(R: npt.ArrayLike) -> np.ndarray:
+    """One rotation matrix [3, 3] as MuJoCo turns it into a wxyz quaternion [4]
+    (``mju_mat2Quat``), for poses written into a MuJoCo model (a camera, the robot base)."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.asarray(R, dtype=np.float64).flatten())
+    return q
+
+
 # ---------------------------------------------------------------------------- SO(3)
 def skew(v: npt.ArrayLike) -> np.ndarray:
     """Cross-product matrices ``[..., 3, 3]`` of ``v [..., 3]``: ``skew(v) @ x = v x x``."""
@@ -261,6 +281,14 @@ def rotation_vector(R: npt.ArrayLike) -> np.ndarray:
     arr = np.asarray(R, dtype=np.float64)
     rv = Rotation.from_matrix(arr.reshape(-1, 3, 3)).as_rotvec()
     return np.asarray(rv.reshape(*arr.shape[:-2], 3))
+
+
+def geodesic_angle(R_a: npt.ArrayLike, R_b: npt.ArrayLike) -> np.ndarray:
+    """The angle [...] (rad, in [0, pi]) of the rotation between ``R_a`` and ``R_b`` [..., 3, 3]
+    (not validated; broadcast), from the trace: ``arccos((tr(R_a^T R_b) - 1) / 2)``."""
+    A, B = np.asarray(R_a, dtype=np.float64), np.asarray(R_b, dtype=np.float64)
+    cos = (np.einsum("...ab,...ab->...", A, B) - 1.0) / 2.0
+    return np.asarray(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def pose_error(Ts_cur: np.ndarray, Ts_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

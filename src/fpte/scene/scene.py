@@ -16,7 +16,7 @@ import numpy as np
 from fpte.errors import SceneError
 from fpte.robot.lbr4_allegro import FINGERS
 from fpte.robot.robot_model import RobotModel
-from fpte.robot.rotations import quat_from_axis_angle, quat_wxyz_to_matrix
+from fpte.robot.rotations import mj_matrix_quat, quat_from_axis_angle, quat_wxyz_to_matrix
 from fpte.scene.objects import ObjectSpec, get_object
 from fpte.scene.scene_config import CameraConfig, SceneConfig
 
@@ -104,9 +104,7 @@ def _look_at_quat(pos: np.ndarray, lookat: np.ndarray) -> np.ndarray:
         x = np.array([1.0, 0.0, 0.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.stack([x, y, z], axis=1).flatten())
-    return q
+    return mj_matrix_quat(np.stack([x, y, z], axis=1))
 
 
 def _add_contact_sensor(spec: mujoco.MjSpec, name: str, subtree: str, body: str, with_dist: bool) -> None:
