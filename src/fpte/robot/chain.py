@@ -227,11 +227,13 @@ class ChainView:
         if spheres:
             cs = robot.collision_spheres
             sb = np.array([tree.body_id(b) for b in cs.bodies], dtype=int)
-            below = np.array([root_id == 0 or _below(tree, int(b), root_id) for b in sb], bool)
+            below = np.array([_below(tree, int(b), root_id) for b in sb], bool)
             sphere_index = np.flatnonzero(below)
             targets.extend(int(b) for b in sb[sphere_index])
         bodies: set[int] = set()
         for b in targets:
+            if not _below(tree, b, root_id):
+                raise RobotModelError(f"robot {robot.name!r}: body {b} is not below the view's root {root!r}")
             bodies.update(tree.path(b, root=int(tree.parents[root_id]) if root_id else 0))
         self.bodies = np.array(sorted(bodies), dtype=int)  # MuJoCo numbers parents first
         slot = {int(b): i for i, b in enumerate(self.bodies)}
@@ -373,6 +375,9 @@ class ChainView:
 
 
 def _below(tree: KinematicTree, body: int, root: int) -> bool:
+    """Whether ``body`` is ``root`` or in its subtree (every body is below the world, 0)."""
+    if root == 0:
+        return True
     b = body
     while b > 0:
         if b == root:
