@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from fpte.errors import RobotModelError, ShapeError
-from fpte.robot import BatchKinematics, RobotModel
+from fpte.robot import BatchKinematics, Lbr4AllegroConfig, RobotModel
 from fpte.robot.chain import ChainView, KinematicTree
 from fpte.robot.hand import HandKinematics
 from fpte.robot.torch_kinematics import HingeJacobians, TorchKinematics
@@ -108,7 +108,10 @@ def test_palm_view_is_the_arm_chain(robot: RobotModel, kin: BatchKinematics) -> 
     np.testing.assert_array_equal(palm.forward(qs[:, : robot.n_arm]).Ts, fr.Ts)
 
 
-def test_hand_view_matches_mj_forward_in_the_palm_frame(robot: RobotModel, kin: BatchKinematics) -> None:
+@pytest.mark.parametrize("hand_roll_deg", [0.0, 30.0])  # a rolled hand: palm axes != root axes
+def test_hand_view_matches_mj_forward_in_the_palm_frame(hand_roll_deg: float) -> None:
+    robot = RobotModel.lbr4_allegro(Lbr4AllegroConfig(hand_roll_deg=hand_roll_deg))
+    kin = BatchKinematics(robot, _T_base(), nthread=1)
     hand = KinematicTree(robot).hand()  # no arm, no base: frames relative to the palm
     A = robot.n_arm
     np.testing.assert_array_equal(hand.joints, np.arange(A, robot.n_joints))
