@@ -1,5 +1,8 @@
-"""The arm + hand: description, batched kinematics, collision spheres."""
+"""The arm + hand: description, kinematics (one tree: `chain`, its torch backend
+`torch_kinematics`, the MuJoCo-batched `BatchKinematics`), IK, rotations, collision spheres."""
 
+from fpte.robot.chain import ChainView as ChainView
+from fpte.robot.chain import KinematicTree as KinematicTree
 from fpte.robot.kinematics import BatchKinematics as BatchKinematics
 from fpte.robot.kinematics import JacobianResult as JacobianResult
 from fpte.robot.kinematics import KinematicsResult as KinematicsResult

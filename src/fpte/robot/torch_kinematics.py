@@ -1,18 +1,21 @@
-"""Differentiable forward kinematics of a `RobotModel` in PyTorch.
+"""Differentiable forward kinematics of a `RobotModel` in PyTorch: the tensor backend of the
+robot's one kinematic tree.
 
 Why this exists: the planners that optimise trajectories (trajopt, geometric fabrics) need
 poses and collision-sphere centres as torch tensors with gradients through ``q``, batched and
-on the GPU when there is one. `BatchKinematics` (mujoco.batch) is exact and fast but numpy-only,
-and pytorch-kinematics' MJCF loader breaks on mujoco 4 (``KeyError: np.int32(3)`` in its joint
-map). So this module rebuilds the kinematic tree from the *compiled* MuJoCo model
-(``body_parentid``, ``body_pos``, ``body_quat`` (wxyz), ``jnt_pos`` (anchor), ``jnt_axis``,
-``qpos0``) and replays MuJoCo's own recursion, hinge joints only:
+on the GPU when there is one. `BatchKinematics` (mujoco.batch) and the numpy views of
+`fpte.robot.chain` are numpy-only, and pytorch-kinematics' MJCF loader breaks on mujoco 4
+(``KeyError: np.int32(3)`` in its joint map). So `TorchKinematics` takes the tree that
+`fpte.robot.chain.KinematicTree` reads from the compiled MuJoCo model (parents, body offsets,
+hinge axes and anchors, ``qpos0``) and replays MuJoCo's own recursion on tensors, hinge
+joints only:
 
     T_world_body = T_world_parent @ [R(body_quat), body_pos]
     for each hinge of the body:  T = T @ Trans(anchor) @ Rot(axis, q - qpos0) @ Trans(-anchor)
 
 The base body is placed at ``T_world_base`` (its own ``pos``/``quat`` replaced, as
-`BatchKinematics` does), so both agree to float64 round-off.
+`BatchKinematics` does), so both agree to float64 round-off. `HingeJacobians` gives the
+analytic Jacobians on these frames (the fabrics planner's), from the same tree.
 
 Speed: every joint's rotation (Rodrigues) and anchor offset is computed for all joints in one
 batched op, and the recursion runs over the tree's *levels* (all bodies at the same depth at
@@ -62,7 +65,6 @@ class TorchKinematics:
         )
         tree = KinematicTree(robot, T_world_base=self.T_world_base)
         self.tree = tree
-        m = robot.mj_model
         local: list[np.ndarray] = []
         for b in range(tree.n_bodies):
             T = np.eye(4)
@@ -95,7 +97,7 @@ class TorchKinematics:
         self._sphere_body = torch.as_tensor(np.array(ids, dtype=np.int64), device=self.device)
         self._sphere_local = t(cs.centers_body)
         self.sphere_radii = t(cs.radii)
-        self.n_bodies = m.nbody
+        self.n_bodies = tree.n_bodies
         self._levels = (
             self._build_levels(parents, hinges, local) if all(len(h) <= 1 for h in hinges) else None
         )
