@@ -337,6 +337,9 @@ class ChainView:
 
     def site_positions(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
         """[B, n_sites, 3] from the body frames of `frames`."""
+        if self.n_sites == 1:  # one matrix-vector product (the palm view, in every IK step)
+            s = int(self.site_slot[0])
+            return (p[:, s] + R[:, s] @ self.site_pos[0])[:, None]
         return p[:, self.site_slot] + np.einsum("bfij,fj->bfi", R[:, self.site_slot], self.site_pos)
 
     def sphere_centres(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -354,8 +357,9 @@ class ChainView:
         mask = self.joint_mask[None, :, :, None]
         jac = np.cross(axes[:, None], points[:, :, None] - anchors[:, None])  # [B, F, V, 3]
         jac *= mask
-        if rotation:
+        if rotation:  # C-contiguous [B, F, 6, V], like MuJoCo's
             jac = np.concatenate([jac, np.broadcast_to(axes[:, None], jac.shape) * mask], axis=3)
+            return np.ascontiguousarray(np.swapaxes(jac, 2, 3))
         return np.swapaxes(jac, 2, 3)
 
     def forward(self, q: npt.ArrayLike, jacobian: bool = False) -> ChainFrames:
