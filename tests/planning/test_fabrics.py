@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 from planning_worlds import bad_targets
-from scipy.spatial.transform import Rotation
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
@@ -20,7 +19,6 @@ from fpte.planning.fabrics import (
     HingeJacobians,
     SelfPairs,
     hold_before_first_collision,
-    rotvec_from_matrix,
     world_distances,
 )
 from fpte.planning.goal_ik import solve_goal_ik
@@ -171,19 +169,6 @@ def test_hinge_jacobians_match_mujoco_and_finite_differences(robot: RobotModel) 
         xm = tk.forward(torch.as_tensor(q - dq)).spheres
         fd = ((xp - xm) * n).sum(-1).numpy() / (2 * eps)
         np.testing.assert_allclose(J_along[:, :, j], fd, atol=1e-6)
-
-
-def test_rotvec_from_matrix_matches_scipy_near_zero_and_pi() -> None:
-    rng = np.random.default_rng(3)
-    rv = Rotation.random(200, random_state=4).as_rotvec()
-    axis = rng.normal(size=(6, 3))
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    rv = np.concatenate([rv, axis * (np.pi - 1e-4), axis * 1e-6, np.zeros((1, 3))])
-    R = Rotation.from_rotvec(rv).as_matrix()
-    got = rotvec_from_matrix(torch.as_tensor(R)).numpy()
-    # near pi the sign of the axis is ambiguous: compare the rotations
-    np.testing.assert_allclose(Rotation.from_rotvec(got).as_matrix(), R, atol=1e-6)
-    np.testing.assert_allclose(np.linalg.norm(got, axis=1), np.linalg.norm(rv, axis=1), atol=1e-6)
 
 
 def test_self_pairs_nearest_matches_checker(robot: RobotModel, checker: CollisionChecker) -> None:

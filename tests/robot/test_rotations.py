@@ -5,6 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation
 
 from fpte.errors import ShapeError
@@ -110,3 +111,16 @@ def test_pose_error_zero_at_identity_and_a_known_small_rotation() -> None:
     dp, rv = rot.pose_error(np.broadcast_to(T, (2, 3, 4, 4)), np.broadcast_to(G, (2, 3, 4, 4)))
     assert dp.shape == rv.shape == (2, 3, 3)
     np.testing.assert_allclose(rv[1, 2], [0.0, 0.0, 0.01], atol=1e-14)
+
+
+def test_torch_rotation_vector_matches_scipy_near_zero_and_pi() -> None:
+    rng = np.random.default_rng(3)
+    rv = Rotation.random(200, random_state=4).as_rotvec()
+    axis = rng.normal(size=(6, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    rv = np.concatenate([rv, axis * (np.pi - 1e-4), axis * 1e-6, np.zeros((1, 3))])
+    R = Rotation.from_rotvec(rv).as_matrix()
+    got = rot.rotation_vector_torch(torch.as_tensor(R)).numpy()
+    # near pi the sign of the axis is ambiguous: compare the rotations
+    np.testing.assert_allclose(Rotation.from_rotvec(got).as_matrix(), R, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), np.linalg.norm(rv, axis=1), atol=1e-6)

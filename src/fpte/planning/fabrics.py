@@ -56,6 +56,7 @@ from fpte.planning.planner import (
     register_planner,
 )
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.rotations import rotation_vector_torch
 from fpte.robot.torch_kinematics import HingeJacobians as HingeJacobians
 from fpte.robot.torch_kinematics import TorchKinematics
 
@@ -161,36 +162,6 @@ def planning_checker(
         dtype=dtype,
         device=device,
     )
-
-
-def rotvec_from_matrix(R: torch.Tensor) -> torch.Tensor:
-    """Rotation vectors [..., 3] (angle * axis, angle in [0, pi]) of rotations R [..., 3, 3].
-
-    Through the quaternion (Shepperd's choice of the largest component), so it is accurate
-    near 0 and near pi."""
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    tr = m00 + m11 + m22
-    r21, r12 = R[..., 2, 1], R[..., 1, 2]
-    r02, r20 = R[..., 0, 2], R[..., 2, 0]
-    r10, r01 = R[..., 1, 0], R[..., 0, 1]
-    cands = torch.stack(
-        [
-            torch.stack([1 + tr, r21 - r12, r02 - r20, r10 - r01], -1),
-            torch.stack([r21 - r12, 1 + m00 - m11 - m22, r01 + r10, r02 + r20], -1),
-            torch.stack([r02 - r20, r01 + r10, 1 - m00 + m11 - m22, r12 + r21], -1),
-            torch.stack([r10 - r01, r02 + r20, r12 + r21, 1 - m00 - m11 + m22], -1),
-        ],
-        -2,
-    )  # [..., 4 cases, 4 components], each case = 4 c q for its largest component c
-    choice = torch.stack([tr, m00, m11, m22], -1).argmax(-1)
-    quat = torch.gather(cands, -2, choice[..., None, None].expand(*choice.shape, 1, 4))[..., 0, :]
-    quat = quat / quat.norm(dim=-1, keepdim=True)
-    quat = torch.where(quat[..., :1] < 0, -quat, quat)
-    w, v = quat[..., 0], quat[..., 1:]
-    s = v.norm(dim=-1)
-    angle = 2 * torch.atan2(s, w)
-    scale = torch.where(s > 1e-7, angle / s.clamp(min=1e-7), 2.0 / w.clamp(min=1e-7))
-    return v * scale[..., None]
 
 
 def world_distances(
@@ -397,7 +368,7 @@ class FabricsPlanner(Planner):
         clearance = d_w.amin(-1)
         # --- palm attractor
         e_pos = ep.target_p - p
-        e_rot = rotvec_from_matrix(ep.target_R @ fk.palm[:, :3, :3].transpose(1, 2))
+        e_rot = rotation_vector_torch(ep.target_R @ fk.palm[:, :3, :3].transpose(1, 2))
         n_pos = e_pos.norm(dim=-1, keepdim=True)
         n_rot = e_rot.norm(dim=-1, keepdim=True)
         sat_p = c.position_saturation / n_pos.clamp(min=c.position_saturation)
@@ -515,7 +486,7 @@ class FabricsPlanner(Planner):
                     # the palm has stopped (null-space drift of the arm does not change the grasp)
                     moved = (palm[:, :3, 3] - prev[:, :3, 3]).norm(dim=-1)
                     dR = palm[:, :3, :3] @ prev[:, :3, :3].transpose(1, 2)
-                    turned = rotvec_from_matrix(dR).norm(dim=-1)
+                    turned = rotation_vector_torch(dR).norm(dim=-1)
                     parked = moved < c.rest_palm_speed * window
                     parked &= turned < c.rest_palm_angular_speed * window
                     parked &= qda[:, A:].abs().amax(-1) < c.rest_hand_velocity

@@ -10,14 +10,15 @@
 * :func:`pose_error` is the error every IK in fpte minimises: the world-frame position
   difference and the rotation vector of ``R_goal R_cur^T``.
 
-Every function here is pure numpy and batched over leading dimensions ``...`` unless it says
-otherwise. `fpte.grasp.frames` (transforms) builds on this module and re-exports its
-quaternion functions.
+Every function here is numpy (`rotation_vector_torch`: torch, imported on first use) and
+batched over leading dimensions ``...`` unless it says otherwise. `fpte.grasp.frames`
+(transforms) builds on this module and re-exports its quaternion functions.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -25,6 +26,9 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from fpte.errors import NonFiniteError, ShapeError
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
     "ROTATION_ATOL",
@@ -42,6 +46,7 @@ __all__ = [
     "quat_mul",
     "quat_wxyz_to_matrix",
     "rotation_vector",
+    "rotation_vector_torch",
     "skew",
 ]
 
@@ -281,6 +286,39 @@ def rotation_vector(R: npt.ArrayLike) -> np.ndarray:
     arr = np.asarray(R, dtype=np.float64)
     rv = Rotation.from_matrix(arr.reshape(-1, 3, 3)).as_rotvec()
     return np.asarray(rv.reshape(*arr.shape[:-2], 3))
+
+
+def rotation_vector_torch(R: torch.Tensor) -> torch.Tensor:
+    """`rotation_vector` on tensors (differentiable; the fabrics planner's task error):
+    rotation vectors [..., 3] (angle * axis, angle in [0, pi]) of rotations R [..., 3, 3].
+
+    Through the quaternion (Shepperd's choice of the largest component), so it is accurate
+    near 0 and near pi."""
+    import torch
+
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = m00 + m11 + m22
+    r21, r12 = R[..., 2, 1], R[..., 1, 2]
+    r02, r20 = R[..., 0, 2], R[..., 2, 0]
+    r10, r01 = R[..., 1, 0], R[..., 0, 1]
+    cands = torch.stack(
+        [
+            torch.stack([1 + tr, r21 - r12, r02 - r20, r10 - r01], -1),
+            torch.stack([r21 - r12, 1 + m00 - m11 - m22, r01 + r10, r02 + r20], -1),
+            torch.stack([r02 - r20, r01 + r10, 1 - m00 + m11 - m22, r12 + r21], -1),
+            torch.stack([r10 - r01, r02 + r20, r12 + r21, 1 - m00 - m11 + m22], -1),
+        ],
+        -2,
+    )  # [..., 4 cases, 4 components], each case = 4 c q for its largest component c
+    choice = torch.stack([tr, m00, m11, m22], -1).argmax(-1)
+    quat = torch.gather(cands, -2, choice[..., None, None].expand(*choice.shape, 1, 4))[..., 0, :]
+    quat = quat / quat.norm(dim=-1, keepdim=True)
+    quat = torch.where(quat[..., :1] < 0, -quat, quat)
+    w, v = quat[..., 0], quat[..., 1:]
+    s = v.norm(dim=-1)
+    angle = 2 * torch.atan2(s, w)
+    scale = torch.where(s > 1e-7, angle / s.clamp(min=1e-7), 2.0 / w.clamp(min=1e-7))
+    return v * scale[..., None]
 
 
 def geodesic_angle(R_a: npt.ArrayLike, R_b: npt.ArrayLike) -> np.ndarray:
