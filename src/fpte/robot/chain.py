@@ -245,7 +245,7 @@ class ChainView:
         self.joints = np.array(cols, dtype=int)
         self.n_vars = len(cols)
         var = {c: k for k, c in enumerate(cols)}
-        # per body: (robot column, variable index or -1, skew K, K @ K, axis, anchor or None)
+        # per body and hinge: (robot column, variable index or -1, skew K, K @ K, axis, anchor)
         self._hinges = [
             [
                 (h.col, var.get(h.col, -1), skew(h.axis), skew(h.axis) @ skew(h.axis), h.axis, h.anchor)
@@ -272,12 +272,11 @@ class ChainView:
                     f"robot {robot.name!r}: frame site {frame!r} moves with the view's joints"
                 )
             self._frame = (slot[fb], fp, fR)
-        self.sphere_index = sphere_index
-        if spheres:
-            cs = robot.collision_spheres
-            self.sphere_slot = np.array([slot[tree.body_id(cs.bodies[i])] for i in sphere_index], dtype=int)
-            self.sphere_local = cs.centers_body[sphere_index].copy()
-            self.sphere_radii = cs.radii[sphere_index].copy()
+        cs = robot.collision_spheres
+        self.sphere_index = sphere_index  # [S_view] into robot.collision_spheres (empty: none)
+        self.sphere_slot = np.array([slot[tree.body_id(cs.bodies[i])] for i in sphere_index], dtype=int)
+        self.sphere_local = cs.centers_body[sphere_index].copy()
+        self.sphere_radii = cs.radii[sphere_index].copy()
         self._spheres = spheres
 
     @property
