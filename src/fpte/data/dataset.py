@@ -10,6 +10,9 @@ The grasp vector follows :meth:`fpte.grasp.Grasps.to_vector`: palm position (3),
 ``grasp="result"`` (default; FPTE evaluates the grasp at the terminal configuration) it is built
 from ``result_T_object_hand``, ``result_theta_pre`` and ``target_theta_grasp``; with
 ``grasp="target"`` from the three target fields.
+
+Size: over 500 lines because reading, integrity checks, statistics and the torch views of one
+dataset share the reader's index arrays.
 """
 
 from __future__ import annotations

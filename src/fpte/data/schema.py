@@ -14,6 +14,9 @@ Records (:class:`SceneRecord`, :class:`AttemptRecord`) are what a generator hand
 :class:`fpte.data.ShardWriter`; :func:`scene_columns` / :func:`attempt_columns` validate them
 against a :class:`DatasetMeta` and turn them into rows, :func:`scene_from_row` /
 :func:`attempt_from_row` turn rows back into records.
+
+Size: over 500 lines because the one statement of the on-disk layout (every field, v1 and v2,
+and the row converters) is kept in one file so that a reader sees the whole record.
 """
 
 from __future__ import annotations

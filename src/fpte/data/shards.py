@@ -15,6 +15,9 @@ Commit protocol (why a SIGKILL loses nothing committed and duplicates nothing):
 Readers and a resuming writer use only rows below the committed counts; rows beyond them are
 leftovers of an interrupted write and are overwritten by the next append. :meth:`ShardWriter.close`
 trims the arrays to the committed length.
+
+Size: over 500 lines because the shard writer and reader must agree on the commit protocol
+(resume, SIGKILL safety), so they live together.
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ Accuracy: box and sphere distances are exact for the spheres; the spheres themse
 approximation. Sphere chains along a capsule dip inside it between centres (up to ~9 mm on
 the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; use ``margin``
 (e.g. 0.01) where a planner must never graze.
+
+Size: over 500 lines because one collision core: the yes/no checks, signed distances and the
+certified path check share the sphere tables and lever arms.
 """
 
 from __future__ import annotations

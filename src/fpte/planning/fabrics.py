@@ -34,6 +34,9 @@ trajectories are executable.
 Jacobians are analytic (hinge axes and anchors from the differentiable FK) and contracted with
 the surface normals by two batched matrix products, so nothing of size K x S x J x 3 is formed
 and nothing loops over K.
+
+Size: over 500 lines because one planner: its config, distance leaves, the rollout and the
+closed-form world distances it shares with trajopt.
 """
 
 from __future__ import annotations

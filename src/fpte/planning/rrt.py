@@ -40,6 +40,9 @@ The state checker is the first piece to move once collision lives in one package
 Process pools: with the default ``forkserver`` start method, a script that plans with
 ``workers > 1`` must guard its entry point with ``if __name__ == "__main__":`` (as for any
 multiprocessing code that does not fork).
+
+Size: over 500 lines because two planners (rrt, ompl-one-by-one) over one OMPL state checker and
+one worker pool.
 """
 
 from __future__ import annotations

@@ -22,6 +22,9 @@ Every copy runs on its own clock: its approach ends at its own last moving waypo
 pad short trajectories by repeating the last one), and its remaining phases follow at once. At
 each control tick only the copies that still have work are stepped, so a copy costs the
 physics steps of its own script (``ExecutionResult.sim_steps``), whatever the other copies do.
+
+Size: over 500 lines because one batched execution: the closing script, stiffening, lift, hold,
+disturbance and the label read the same per-copy state.
 """
 
 from __future__ import annotations
