@@ -44,14 +44,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import ConvexHull, QhullError, cKDTree
+from scipy.spatial import cKDTree
 
 from fpte._validate import as_array
 from fpte.errors import ConfigError, PerceptionError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform, invert_transform
+from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.grasp.grasp import Grasps
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
@@ -199,125 +201,7 @@ class HeuristicConfig:
             raise ConfigError("HeuristicConfig.approach_sweep distances must be >= 0")
 
 
-# ================================================================== geometry (pure functions)
-def estimate_normals(points: npt.ArrayLike, k: int, center: npt.ArrayLike | None = None) -> np.ndarray:
-    """Unit normals [N, 3] of a cloud [N, 3]: smallest PCA axis of the k nearest neighbours,
-    oriented away from ``center`` (default: the cloud's centroid)."""
-    pts = as_array(points, (None, 3), "points")
-    n = pts.shape[0]
-    if n < 3:
-        raise PerceptionError(f"points: need at least 3 points to estimate normals, got {n}")
-    k = int(min(k, n))
-    _, idx = cKDTree(pts).query(pts, k=k)
-    nb = pts[idx]  # [N, k, 3]
-    d = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", d, d)
-    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
-    normals = vecs[:, :, 0]
-    c = pts.mean(axis=0) if center is None else as_array(center, (3,), "center")
-    flip = np.einsum("ni,ni->n", normals, pts - c) < 0
-    normals[flip] *= -1.0
-    return normals
-
-
-@dataclass(frozen=True, eq=False)
-class ConvexRegion:
-    """A convex polytope ``{x : A x + b <= 0}`` (unit outward normals ``A`` [M, 3]) and points
-    sampled on its surface (for distances outside it)."""
-
-    A: np.ndarray  # [M, 3]
-    b: np.ndarray  # [M]
-    center: np.ndarray  # [3] centre of the bounding box
-    upper: np.ndarray  # [3] the bounding box's upper corner
-    surface: np.ndarray  # [P, 3] samples of the boundary, about ``spacing`` apart
-    spacing: float
-
-    @classmethod
-    def from_points(cls, points: npt.ArrayLike, spacing: float = 0.003) -> ConvexRegion:
-        pts = as_array(points, (None, 3), "points")
-        try:
-            hull = ConvexHull(pts)
-        except QhullError:
-            try:
-                hull = ConvexHull(pts, qhull_options="QJ")
-            except QhullError as exc:
-                raise PerceptionError(
-                    f"the object cloud ({len(pts)} points) spans no volume; it cannot bound the object"
-                ) from exc
-        eq = hull.equations
-        tri = pts[hull.simplices]  # [M, 3, 3]
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        counts = np.ceil(area / spacing**2).astype(int) + 1
-        rng = np.random.default_rng(0)  # fixed: the region is a function of the points
-        u = rng.uniform(size=(int(counts.sum()), 2))
-        flip = u.sum(axis=1) > 1
-        u[flip] = 1 - u[flip]
-        t = np.repeat(tri, counts, axis=0)
-        surf = t[:, 0] + u[:, :1] * (t[:, 1] - t[:, 0]) + u[:, 1:] * (t[:, 2] - t[:, 0])
-        surf = np.concatenate([surf, pts[hull.vertices]])
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        return cls(
-            A=eq[:, :3].copy(),
-            b=eq[:, 3].copy(),
-            center=0.5 * (lo + hi),
-            upper=hi,
-            surface=surf,
-            spacing=float(spacing),
-        )
-
-    @cached_property
-    def _tree(self) -> cKDTree:
-        return cKDTree(self.surface)
-
-    def signed_distance(self, x: np.ndarray) -> np.ndarray:
-        """Signed distance of x [..., 3] to the boundary (< 0 inside): exact inside; outside,
-        the distance to the nearest surface sample less half the sampling spacing (within
-        about one spacing of the true distance, and never below the facet-plane bound)."""
-        plane = np.max(x @ self.A.T + self.b, axis=-1)
-        outside = plane > 0
-        out = plane.copy()
-        if np.any(outside):
-            dist, _ = self._tree.query(x[outside])
-            out[outside] = np.maximum(dist - 0.5 * self.spacing, plane[outside])
-        return out
-
-    @cached_property
-    def _radius(self) -> float:
-        return float(np.max(np.linalg.norm(self.surface - self.center, axis=1)))
-
-    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
-        """Whether spheres at x [..., 3] of radius r (broadcasting to ``x[..., 0]``) are clear
-        of the region (``signed_distance > r``); points far from it are not looked at closely."""
-        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        out = np.ones(x.shape[:-1], bool)
-        near = np.linalg.norm(x - self.center, axis=-1) <= self._radius + r
-        if np.any(near):
-            out[near] = self.signed_distance(x[near]) > r[near]
-        return out
-
-    def clip_lines(self, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Lines ``a + t d`` (a, d [..., 3]) against the polytope.
-
-        Returns (hit [...], t_in [...], t_out [...], normal_in [..., 3], normal_out [..., 3]):
-        the parameters where each line enters and leaves and the facet normals there.
-        """
-        num = -(a @ self.A.T + self.b)  # [..., M]: A(a + t d) + b <= 0  <=>  t (A d) <= num
-        den = d @ self.A.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = num / den
-        enter = den < -1e-12
-        leave = den > 1e-12
-        parallel_out = (~enter & ~leave) & (num < 0)
-        t_in_all = np.where(enter, t, -np.inf)
-        t_out_all = np.where(leave, t, np.inf)
-        i_in = np.argmax(t_in_all, axis=-1)
-        i_out = np.argmin(t_out_all, axis=-1)
-        t_in = np.take_along_axis(t_in_all, i_in[..., None], -1)[..., 0]
-        t_out = np.take_along_axis(t_out_all, i_out[..., None], -1)[..., 0]
-        hit = (t_in <= t_out) & ~np.any(parallel_out, axis=-1) & np.isfinite(t_in) & np.isfinite(t_out)
-        return hit, t_in, t_out, self.A[i_in], self.A[i_out]
-
-
+# ================================================================== geometry
 def _complete_cloud(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The cloud plus its copy turned 180 degrees about the vertical axis through the centre
     of its horizontal bounding box (the unseen back of a centrally symmetric object)."""
@@ -564,6 +448,20 @@ def _contact_lines(
     return centre[:, None, :] + y_lines[:, :, None] * y_h[:, None, :], active
 
 
+def _digits(
+    hand: HandKinematics, theta0: np.ndarray, cfg: HeuristicConfig
+) -> tuple[int, list[int], np.ndarray]:
+    """(the thumb's tip index, the other fingers in lateral order, +y (index side) first, as
+    they sit in the preshape, the open hand within the joint limits)."""
+    F = hand.n_tips
+    thumb = cfg.thumb_site % F
+    tips0, _ = hand.forward(theta0[None])
+    lo, hi = (lim[hand.robot.n_arm :] for lim in hand.robot.joint_limits)
+    theta_open = np.clip(hand.robot.theta_open, lo, hi)
+    fingers = sorted((f for f in range(F) if f != thumb), key=lambda f: -tips0[0, f, 1])
+    return thumb, fingers, theta_open
+
+
 def _candidates(
     shape: _Shape,
     hand: HandKinematics,
@@ -577,20 +475,8 @@ def _candidates(
     ``valid`` mask, rejections per check, each candidate counted at the first check it fails)."""
     reg = shape.region
     F = hand.n_tips
-    thumb = cfg.thumb_site % F
-    # the other fingers in lateral order, +y (index side) first, as they sit in the preshape
-    tips0, _ = hand.forward(theta0[None])
-    lo, hi = (lim[hand.robot.n_arm :] for lim in hand.robot.joint_limits)
-    theta_open = np.clip(hand.robot.theta_open, lo, hi)
-    fingers = sorted((f for f in range(F) if f != thumb), key=lambda f: -tips0[0, f, 1])
-    valid = np.ones(M, bool)
-    rejected: dict[str, int] = {}
-
-    def check(stage: str, ok: npt.ArrayLike) -> None:
-        ok = np.asarray(ok, bool)
-        rejected[stage] = rejected.get(stage, 0) + int(np.count_nonzero(valid & ~ok))
-        valid[:] &= ok
-
+    thumb, fingers, theta_open = _digits(hand, theta0, cfg)
+    check = _Checks(M)
     # 1. palm poses
     poses = _palm_poses(shape, cfg, M, rng, table_z, hand.tip_radius)
     check("axis misses the object", poses.hit)
@@ -599,10 +485,9 @@ def _candidates(
     a, active = _contact_lines(reg, poses, fingers, F, thumb, cfg)
     check("object too narrow for a finger", active[:, fingers].any(axis=1))
     # the expensive stages only see the candidates still in the running
-    keep = np.flatnonzero(valid)
+    keep = check.keep()
     R, p_palm, n, top = poses.R[keep], poses.p[keep], poses.n[keep], poses.top[keep]
     a, active = a[keep], active[keep]
-    valid = np.ones(len(keep), bool)
     z_h = R[:, :, 2]
     d = np.broadcast_to(z_h[:, None, :], a.shape)
     hit, t_in, t_out, n_in, n_out = reg.clip_lines(a, d)
@@ -619,6 +504,70 @@ def _candidates(
     )
     active &= hit | from_cloud
     check("contact line misses the object", active[:, thumb] & active[:, fingers].any(axis=1))
+    return _evaluate(
+        hand,
+        theta0,
+        theta_open,
+        cfg,
+        table_z,
+        R,
+        p_palm,
+        n,
+        top,
+        contacts,
+        c_normals,
+        active,
+        reg,
+        shape.tree,
+        check,
+    )
+
+
+class _Checks:
+    """The candidates still valid and, per check, how many it rejected (each candidate counted
+    at the first check it fails)."""
+
+    def __init__(self, M: int) -> None:
+        self.valid = np.ones(M, bool)
+        self.rejected: dict[str, int] = {}
+
+    def __call__(self, stage: str, ok: npt.ArrayLike) -> None:
+        ok = np.asarray(ok, bool)
+        self.rejected[stage] = self.rejected.get(stage, 0) + int(np.count_nonzero(self.valid & ~ok))
+        self.valid &= ok
+
+    def keep(self) -> np.ndarray:
+        """Indices of the valid candidates; from here on, only they are checked."""
+        keep = np.flatnonzero(self.valid)
+        self.valid = np.ones(len(keep), bool)
+        return keep
+
+
+class _Occupancy(Protocol):
+    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray: ...
+
+
+def _evaluate(
+    hand: HandKinematics,
+    theta0: np.ndarray,
+    theta_open: np.ndarray,
+    cfg: HeuristicConfig,
+    table_z: float | None,
+    R: np.ndarray,
+    p_palm: np.ndarray,
+    n: np.ndarray,
+    top: np.ndarray,
+    contacts: np.ndarray,
+    c_normals: np.ndarray,
+    active: np.ndarray,
+    occupancy: _Occupancy,
+    tree: cKDTree,
+    check: _Checks,
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """The stages every family shares, for palm poses (R [M, 3, 3], p_palm [M, 3], approach
+    normals n [M, 3]) with their contacts and contact normals [M, F, 3] (world), ``active``
+    [M, F]: fingertip IK, the buried-fingertip check against the cloud ``tree`` and the
+    collision checks against ``occupancy`` and the table. Returns what `_candidates` returns."""
     # 3. fingertip IK in the palm frame: touching, backed off (theta_p), pushed in (theta_g)
     Rt = np.swapaxes(R, 1, 2)
     c_palm = np.einsum("mij,mfj->mfi", Rt, contacts - p_palm[:, None, :])
@@ -637,14 +586,13 @@ def _candidates(
     _, sph_t = hand.forward(th_touch)
     which = hand.tip_sphere_index
     sph_tw = np.einsum("mij,msj->msi", R, sph_t[:, which]) + p_palm[:, None, :]
-    dist, _ = shape.tree.query(sph_tw.reshape(-1, 3))
+    dist, _ = tree.query(sph_tw.reshape(-1, 3))
     buried = dist.reshape(len(R), -1) < hand.sphere_radii[which] - cfg.touch_penetration
     check("fingers buried in the object when touching", ~buried.any(axis=1))
-    keep = np.flatnonzero(valid)
+    keep = check.keep()
     R, p_palm, n, top, active = R[keep], p_palm[keep], n[keep], top[keep], active[keep]
     contacts, touch, n_palm = contacts[keep], touch[keep], n_palm[keep]
     th_touch, resid = th_touch[keep], resid[keep]
-    valid = np.ones(len(keep), bool)
     th_pre, _ = ik(th_touch, touch + cfg.pre_clearance * n_palm, active)
     th_grasp, _ = ik(th_touch, touch - cfg.squeeze * n_palm, active)
     # 4. theta_p clears the object and the table at the pose and backed off along the axis
@@ -653,7 +601,7 @@ def _candidates(
     sph_w = np.einsum("mij,msj->msi", R, sph) + p_palm[:, None, :]
     for off in (0.0, *cfg.approach_sweep):
         pts = sph_w + off * n[:, None, :]
-        check("theta_p hits the object", reg.clear_of(pts, radii + cfg.collision_margin).all(axis=1))
+        check("theta_p hits the object", occupancy.clear_of(pts, radii + cfg.collision_margin).all(axis=1))
         if table_z is not None:
             check("theta_p hits the table", np.all(pts[..., 2] - radii > table_z + cfg.table_clearance, 1))
     if table_z is not None:  # closing must not drive the hand into the table either
@@ -665,7 +613,7 @@ def _candidates(
     T[:, :3, 3] = p_palm
     T[:, 3, 3] = 1.0
     out = dict(
-        valid=valid,
+        valid=check.valid,
         T=T,
         th_pre=th_pre,
         th_grasp=th_grasp,
@@ -675,7 +623,7 @@ def _candidates(
         resid=resid,
         top=top,
     )
-    return out, rejected
+    return out, check.rejected
 
 
 def _cloud_contacts(

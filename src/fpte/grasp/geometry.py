@@ -1,0 +1,135 @@
+"""Geometry of an observed object cloud: PCA normals and a convex region (polytope) with line
+clipping and signed distances; used by the grasp heuristics (:mod:`fpte.grasp.heuristic`,
+:mod:`fpte.grasp.rim`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from fpte._validate import as_array
+from fpte.errors import PerceptionError
+
+__all__ = ["ConvexRegion", "estimate_normals"]
+
+
+def estimate_normals(points: npt.ArrayLike, k: int, center: npt.ArrayLike | None = None) -> np.ndarray:
+    """Unit normals [N, 3] of a cloud [N, 3]: smallest PCA axis of the k nearest neighbours,
+    oriented away from ``center`` (default: the cloud's centroid)."""
+    pts = as_array(points, (None, 3), "points")
+    n = pts.shape[0]
+    if n < 3:
+        raise PerceptionError(f"points: need at least 3 points to estimate normals, got {n}")
+    k = int(min(k, n))
+    _, idx = cKDTree(pts).query(pts, k=k)
+    nb = pts[idx]  # [N, k, 3]
+    d = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", d, d)
+    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
+    normals = vecs[:, :, 0]
+    c = pts.mean(axis=0) if center is None else as_array(center, (3,), "center")
+    flip = np.einsum("ni,ni->n", normals, pts - c) < 0
+    normals[flip] *= -1.0
+    return normals
+
+
+@dataclass(frozen=True, eq=False)
+class ConvexRegion:
+    """A convex polytope ``{x : A x + b <= 0}`` (unit outward normals ``A`` [M, 3]) and points
+    sampled on its surface (for distances outside it)."""
+
+    A: np.ndarray  # [M, 3]
+    b: np.ndarray  # [M]
+    center: np.ndarray  # [3] centre of the bounding box
+    upper: np.ndarray  # [3] the bounding box's upper corner
+    surface: np.ndarray  # [P, 3] samples of the boundary, about ``spacing`` apart
+    spacing: float
+
+    @classmethod
+    def from_points(cls, points: npt.ArrayLike, spacing: float = 0.003) -> ConvexRegion:
+        pts = as_array(points, (None, 3), "points")
+        try:
+            hull = ConvexHull(pts)
+        except QhullError:
+            try:
+                hull = ConvexHull(pts, qhull_options="QJ")
+            except QhullError as exc:
+                raise PerceptionError(
+                    f"the object cloud ({len(pts)} points) spans no volume; it cannot bound the object"
+                ) from exc
+        eq = hull.equations
+        tri = pts[hull.simplices]  # [M, 3, 3]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        counts = np.ceil(area / spacing**2).astype(int) + 1
+        rng = np.random.default_rng(0)  # fixed: the region is a function of the points
+        u = rng.uniform(size=(int(counts.sum()), 2))
+        flip = u.sum(axis=1) > 1
+        u[flip] = 1 - u[flip]
+        t = np.repeat(tri, counts, axis=0)
+        surf = t[:, 0] + u[:, :1] * (t[:, 1] - t[:, 0]) + u[:, 1:] * (t[:, 2] - t[:, 0])
+        surf = np.concatenate([surf, pts[hull.vertices]])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return cls(
+            A=eq[:, :3].copy(),
+            b=eq[:, 3].copy(),
+            center=0.5 * (lo + hi),
+            upper=hi,
+            surface=surf,
+            spacing=float(spacing),
+        )
+
+    @cached_property
+    def _tree(self) -> cKDTree:
+        return cKDTree(self.surface)
+
+    def signed_distance(self, x: np.ndarray) -> np.ndarray:
+        """Signed distance of x [..., 3] to the boundary (< 0 inside): exact inside; outside,
+        the distance to the nearest surface sample less half the sampling spacing (within
+        about one spacing of the true distance, and never below the facet-plane bound)."""
+        plane = np.max(x @ self.A.T + self.b, axis=-1)
+        outside = plane > 0
+        out = plane.copy()
+        if np.any(outside):
+            dist, _ = self._tree.query(x[outside])
+            out[outside] = np.maximum(dist - 0.5 * self.spacing, plane[outside])
+        return out
+
+    @cached_property
+    def _radius(self) -> float:
+        return float(np.max(np.linalg.norm(self.surface - self.center, axis=1)))
+
+    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """Whether spheres at x [..., 3] of radius r (broadcasting to ``x[..., 0]``) are clear
+        of the region (``signed_distance > r``); points far from it are not looked at closely."""
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        out = np.ones(x.shape[:-1], bool)
+        near = np.linalg.norm(x - self.center, axis=-1) <= self._radius + r
+        if np.any(near):
+            out[near] = self.signed_distance(x[near]) > r[near]
+        return out
+
+    def clip_lines(self, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Lines ``a + t d`` (a, d [..., 3]) against the polytope.
+
+        Returns (hit [...], t_in [...], t_out [...], normal_in [..., 3], normal_out [..., 3]):
+        the parameters where each line enters and leaves and the facet normals there.
+        """
+        num = -(a @ self.A.T + self.b)  # [..., M]: A(a + t d) + b <= 0  <=>  t (A d) <= num
+        den = d @ self.A.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / den
+        enter = den < -1e-12
+        leave = den > 1e-12
+        parallel_out = (~enter & ~leave) & (num < 0)
+        t_in_all = np.where(enter, t, -np.inf)
+        t_out_all = np.where(leave, t, np.inf)
+        i_in = np.argmax(t_in_all, axis=-1)
+        i_out = np.argmin(t_out_all, axis=-1)
+        t_in = np.take_along_axis(t_in_all, i_in[..., None], -1)[..., 0]
+        t_out = np.take_along_axis(t_out_all, i_out[..., None], -1)[..., 0]
+        hit = (t_in <= t_out) & ~np.any(parallel_out, axis=-1) & np.isfinite(t_in) & np.isfinite(t_out)
+        return hit, t_in, t_out, self.A[i_in], self.A[i_out]
