@@ -113,6 +113,7 @@ class HeuristicConfig:
         preshape: nominal open hand [H] where the fingertip IK starts; None: the Allegro
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
         thumb_site: index of the thumb in ``RobotModel.fingertip_sites`` (-1: the last).
+        rim_grasps: add the rim family (:mod:`fpte.grasp.rim`) where the cloud shows an open top.
         seed: the random generator's seed (the proposals are a function of the inputs and it).
     """
 
@@ -146,6 +147,7 @@ class HeuristicConfig:
     ik_step_limit: float = 0.25
     preshape: tuple[float, ...] | None = None
     thumb_site: int = -1
+    rim_grasps: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -288,6 +290,7 @@ class HeuristicProposals:
         thetas_touch: [K, H] fingertips touching the contacts.
         touch_residual: [K, F] fingertip-to-touching-position IK residual (m).
         is_top_down: [K] the approach family.
+        is_rim: [K] rim (wall-pinch) grasps of an open top (:mod:`fpte.grasp.rim`).
         n_candidates, n_valid: how many candidates were drawn and passed every check.
         n_distinct: how many proposals are returned: distinct valid ones (`DISTINCT_TOL`),
             at most K; fewer than K when the heuristic found fewer (never repeated).
@@ -301,6 +304,7 @@ class HeuristicProposals:
     thetas_touch: np.ndarray
     touch_residual: np.ndarray
     is_top_down: np.ndarray
+    is_rim: np.ndarray
     n_candidates: int
     n_distinct: int
     n_valid: int
@@ -729,6 +733,12 @@ def propose_grasps_detailed(
         raise ConfigError("hand: HandKinematics was built for another RobotModel")
     rng = np.random.default_rng(cfg.seed)
     shape = _estimate_shape(pts, cfg, table_z)
+    open_top = None
+    if cfg.rim_grasps:  # bowls, cups: the rim family, on a generator of its own
+        from fpte.grasp import rim
+
+        open_top = rim.detect_open_top(shape, len(pts))
+        rim_rng = np.random.default_rng([cfg.seed, 1])
     theta0 = _preshape(robot, cfg)
     K = cfg.n_grasps
     M = K * cfg.oversample
@@ -737,6 +747,13 @@ def propose_grasps_detailed(
     rejected: dict[str, int] = {}
     for _ in range(cfg.max_rounds):
         c, rej = _candidates(shape, hand, theta0, cfg, table_z, M, rng)
+        c["rim"] = np.zeros(len(c["valid"]), bool)
+        if open_top is not None:
+            c2, rej2 = rim.rim_candidates(open_top, shape, hand, theta0, cfg, table_z, M, rim_rng)
+            c2["rim"] = np.ones(len(c2["valid"]), bool)
+            c = {k: np.concatenate([c[k], c2[k]]) for k in c}
+            rej = {**rej, **rej2}
+            n_cand += M
         for k_, v_ in rej.items():
             rejected[k_] = rejected.get(k_, 0) + v_
         n_cand += M
@@ -766,6 +783,7 @@ def propose_grasps_detailed(
         thetas_touch=sel["th_touch"],
         touch_residual=sel["resid"],
         is_top_down=sel["top"],
+        is_rim=sel["rim"],
         n_candidates=n_cand,
         n_distinct=len(pick),
         n_valid=n_valid,

@@ -1,0 +1,336 @@
+"""Rim (wall-pinch) grasps of objects with an open, concave top: bowls, cups, mugs.
+
+The convex hull that :mod:`fpte.grasp.heuristic` takes for the occupied region fills a bowl's
+hollow, so its pinches across the whole object find no room on a bowl. This family pinches the
+wall instead, at a point of the rim:
+
+1. *Detection* (:func:`detect_open_top`). The camera looks down at the table from above-front,
+   so it sees into an open top: observed points that lie well below the top (``z_top``), inside
+   the horizontal outline of the top band (the rim, the points within `BAND` of the top) and
+   deeper than `INNER_DEPTH` inside the hull are the *inner surface*. Enough of them
+   (`MIN_CAVITY_POINTS`, `MIN_CAVITY_FRACTION`, `DETECT_DEPTH` below the top) make an open
+   top; none of this runs for other objects, whose proposals stay those of the convex families.
+2. *Occupancy* (`ConcaveOccupancy`): the hull of the completed cloud (cloud plus its
+   180-degree copy, not extruded to the table) less the *cavity*, the space above the inner
+   surface within the inner points' horizontal outline. A sphere is clear if it is outside the
+   hull, or if its centre is in the cavity and it keeps its radius from every cloud point: a
+   thumb inside the bowl is allowed, a finger in the wall is not (the wall is thinner than the
+   hand's spheres and both its faces are in the completed cloud).
+3. *Poses*: a rim point of the top band, the pinch axis (palm ``z``) across the wall there,
+   radial and tilted down outward by up to `AXIS_TILT_DEG` (along the wall's normal), the
+   pinch centre `DEPTH_RANGE` below the top, the palm normal roughly down (rolled about the
+   axis by up to `ROLL_DEG`). Half the candidates put the thumb inside the wall and the fingers
+   outside (the palm over the opening), half the other way round (the palm outside the rim).
+4. *Contacts* on the cloud's points of the wall: along each digit's line, the points of its
+   side's surface (inner or outer) within `WINDOW` of the pinch centre whose normal faces the
+   digit; the outer digits take the outermost, the inner ones the point nearest the wall.
+   Normals of inner points are turned toward the centre of the opening.
+5. The shared stages of :func:`fpte.grasp.heuristic._evaluate` (fingertip IK, buried-fingertip
+   and collision checks), the collision checks against the concave occupancy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from fpte.grasp.geometry import ConvexRegion
+
+if TYPE_CHECKING:
+    from fpte.grasp.heuristic import HeuristicConfig, _Shape
+    from fpte.robot.hand import HandKinematics
+
+__all__ = ["ConcaveOccupancy", "OpenTop", "detect_open_top", "rim_candidates"]
+
+BAND = 0.006  # the top band (rim): points within this of the top
+INNER_DEPTH = 0.0025  # inner-surface points lie at least this deep inside the hull, ...
+INNER_BELOW_TOP = 0.003  # ... this far below the top and ...
+INNER_MARGIN = 0.002  # ... this far inside the top band's horizontal outline
+DETECT_DEPTH = 0.01  # an open top needs inner points this far below the top, ...
+DETECT_SD = 0.005  # ... this deep in the hull, ...
+MIN_CAVITY_POINTS = 30  # ... at least this many of them ...
+MIN_CAVITY_FRACTION = 0.03  # ... and this share of the observed cloud
+MIN_OPEN_DEPTH = 0.015  # and the deepest of them this far below the top
+DEPTH_RANGE = (0.008, 0.022)  # pinch centre below the top
+AXIS_TILT_DEG = (-10.0, 25.0)  # pinch axis below the horizontal, outward
+ROLL_DEG = 30.0  # palm normal's roll about the pinch axis, off straight down
+X_RANGE = (0.05, 0.09)  # contacts' depth from the palm face along the palm normal
+WINDOW = 0.03  # contacts within this of the pinch centre along the axis
+FLOOR_RADIUS = 0.008  # the cavity's floor under x: the highest inner point this close in xy
+MIN_FACING = 0.5
+WALL_RANGE = (0.003, 0.012)  # the estimated wall thickness is kept within this
+TOUCH_PENETRATION = 0.008  # touch_penetration of the rim family (at least)
+
+
+class _Polygon:
+    """A convex polygon ``{x : A x + b <= 0}`` from 2D points (None if they span no area)."""
+
+    def __init__(self, A: np.ndarray, b: np.ndarray) -> None:
+        self.A, self.b = A, b
+
+    @classmethod
+    def hull_of(cls, xy: np.ndarray) -> _Polygon | None:
+        if len(xy) < 3:
+            return None
+        try:
+            eq = ConvexHull(xy).equations
+        except QhullError:
+            return None
+        return cls(eq[:, :2].copy(), eq[:, 2].copy())
+
+    def inside(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        return np.asarray(np.max(xy @ self.A.T + self.b, axis=-1) <= -margin)
+
+
+@dataclass(frozen=True, eq=False)
+class ConcaveOccupancy:
+    """The object as the hull of its completed cloud less the open cavity (see the module doc)."""
+
+    hull: ConvexRegion
+    opening: _Polygon  # horizontal outline of the inner surface
+    inner_points: np.ndarray  # [C, 3]
+    points: np.ndarray  # [N, 3] the completed cloud with the estimated outer face
+
+    @cached_property
+    def _inner_xy(self) -> cKDTree:
+        return cKDTree(self.inner_points[:, :2])
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        return cKDTree(self.points)
+
+    def floor(self, xy: np.ndarray) -> np.ndarray:
+        """Height of the inner surface under xy [..., 2]: the highest inner point within
+        `FLOOR_RADIUS` (inf where there is none: not in the cavity)."""
+        k = min(16, len(self.inner_points))
+        flat = xy.reshape(-1, 2)
+        d, idx = self._inner_xy.query(flat, k=k, distance_upper_bound=FLOOR_RADIUS)
+        d, idx = d.reshape(len(flat), k), idx.reshape(len(flat), k)
+        z = np.where(
+            np.isfinite(d), self.inner_points[np.minimum(idx, len(self.inner_points) - 1), 2], -np.inf
+        )
+        h = z.max(axis=1)
+        return np.where(np.isfinite(h), h, np.inf).reshape(xy.shape[:-1])
+
+    def in_cavity(self, x: np.ndarray) -> np.ndarray:
+        """Whether the points x [..., 3] lie in the open cavity (above the inner surface)."""
+        out = self.opening.inside(x[..., :2])
+        if np.any(out):
+            out[out] = x[out][:, 2] > self.floor(x[out][:, :2])
+        return out
+
+    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """Whether spheres at x [..., 3] of radius r are clear of the object: outside the hull,
+        or centred in the cavity and at least r from every cloud point."""
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        out = self.hull.clear_of(x, r)
+        rest = ~out
+        if np.any(rest):
+            xs, rs = x[rest], r[rest]
+            ok = self.in_cavity(xs)
+            if np.any(ok):
+                dist, _ = self.tree.query(xs[ok])
+                ok[ok] = dist > rs[ok]
+            out[rest] = ok
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class OpenTop:
+    """An open, concave top found in the cloud (world frame)."""
+
+    axis_xy: np.ndarray  # [2] the vertical axis through the completed cloud's centre
+    z_top: float
+    depth: float  # of the deepest inner point below the top
+    wall: float  # estimated wall thickness
+    points: np.ndarray  # [N, 3] the completed cloud and the estimated outer face of the wall
+    normals: np.ndarray  # [N, 3] outward on the outer surface, into the cavity on the inner one
+    inner: np.ndarray  # [N] inner-surface points
+    rim: np.ndarray  # [R, 3] points of the top band
+    occupancy: ConcaveOccupancy
+
+
+def detect_open_top(shape: _Shape, n_observed: int) -> OpenTop | None:
+    """The open top of ``shape`` (from :func:`fpte.grasp.heuristic._estimate_shape`; its first
+    ``n_observed`` points are the observed ones, the rest their turned copy), or None."""
+    pts, nrm = shape.points, shape.normals
+    obs = pts[:n_observed]
+    z_top = float(np.quantile(obs[:, 2], 0.99))
+    band = pts[pts[:, 2] >= z_top - BAND]
+    outline = _Polygon.hull_of(band[:, :2])
+    if outline is None:
+        return None
+    sd = shape.region.signed_distance(obs)
+    below = z_top - obs[:, 2]
+    within = outline.inside(obs[:, :2], INNER_MARGIN)
+    deep = within & (below >= DETECT_DEPTH) & (sd < -DETECT_SD)
+    if deep.sum() < max(MIN_CAVITY_POINTS, MIN_CAVITY_FRACTION * n_observed):
+        return None
+    if below[deep].max() < MIN_OPEN_DEPTH:
+        return None
+    inner_obs = within & (below >= INNER_BELOW_TOP) & (sd < -INNER_DEPTH)
+    inner = np.concatenate([inner_obs, inner_obs])  # the turned copy keeps the order
+    opening = _Polygon.hull_of(pts[inner, :2])
+    if opening is None:
+        return None
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    axis_xy = 0.5 * (lo + hi)
+    normals = nrm.copy()
+    toward = np.concatenate([np.broadcast_to(axis_xy, (len(pts), 2)), np.full((len(pts), 1), z_top)], 1) - pts
+    flip = inner & (np.einsum("ni,ni->n", normals, toward) < 0)
+    normals[flip] *= -1.0
+    # the outer face of the wall is mostly unseen from above (a flared bowl hides it entirely):
+    # the inner surface moved out by the wall's thickness stands in, the rim band's width
+    d_in, _ = cKDTree(pts[inner, :2]).query(band[:, :2])
+    wall = float(np.clip(np.quantile(d_in, 0.95), *WALL_RANGE))
+    outer_pts = pts[inner] - wall * normals[inner]
+    all_pts = np.concatenate([pts, outer_pts])
+    all_n = np.concatenate([normals, -normals[inner]])
+    all_inner = np.concatenate([inner, np.zeros(len(outer_pts), bool)])
+    occupancy = ConcaveOccupancy(ConvexRegion.from_points(all_pts), opening, pts[inner], all_pts)
+    return OpenTop(
+        axis_xy=axis_xy,
+        z_top=z_top,
+        depth=float(below[deep].max()),
+        wall=wall,
+        points=all_pts,
+        normals=all_n,
+        inner=all_inner,
+        rim=band,
+        occupancy=occupancy,
+    )
+
+
+def _wall_contacts(
+    top: OpenTop,
+    a: np.ndarray,
+    z_dir: np.ndarray,
+    score_sign: np.ndarray,
+    side: np.ndarray,
+    digit_inner: np.ndarray,
+    radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Contacts on the wall along lines ``a[m, f] + t z_dir[m]`` (t = 0 at the pinch centre):
+    cloud points within ``radius`` of the line and `WINDOW` of t = 0, of the digit's surface
+    (inner where ``digit_inner[m, f]``), whose normal faces the digit (``side[f] n . z >
+    MIN_FACING``); the one with the largest ``score_sign[m] * t``. Returns (contacts,
+    normals [M, F, 3], found [M, F])."""
+    pts, nrm, inner = top.points, top.normals, top.inner
+    M, F = a.shape[:2]
+    contacts = np.zeros((M, F, 3))
+    normals = np.zeros((M, F, 3))
+    found = np.zeros((M, F), bool)
+    pp = np.einsum("ni,ni->n", pts, pts)
+    chunk = max(1, 4_000_000 // max(len(pts) * F, 1))
+    for s0 in range(0, M, chunk):
+        sl = slice(s0, s0 + chunk)
+        am, zm = a[sl], z_dir[sl]
+        m = am.shape[0]
+        pa = (am.reshape(-1, 3) @ pts.T).reshape(m, F, -1)
+        az = np.einsum("mfi,mi->mf", am, zm)
+        t = (zm @ pts.T)[:, None, :] - az[..., None]
+        perp2 = pp - 2 * pa + np.einsum("mfi,mfi->mf", am, am)[..., None] - t * t
+        facing = side[None, :, None] * (zm @ nrm.T)[:, None, :]
+        same = inner[None, None, :] == digit_inner[sl][..., None]
+        near = (perp2 < radius**2) & (np.abs(t) < WINDOW) & (facing > MIN_FACING) & same
+        score = np.where(near, score_sign[sl, None, None] * t, -np.inf)
+        best = np.argmax(score, axis=-1)
+        ok = np.isfinite(np.take_along_axis(score, best[..., None], -1)[..., 0])
+        contacts[sl] = pts[best]
+        normals[sl] = nrm[best]
+        found[sl] = ok
+    return contacts, normals, found
+
+
+def rim_candidates(
+    top: OpenTop,
+    shape: _Shape,
+    hand: HandKinematics,
+    theta0: np.ndarray,
+    cfg: HeuristicConfig,
+    table_z: float | None,
+    M: int,
+    rng: np.random.Generator,
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """M rim-pinch candidates through every stage (as `fpte.grasp.heuristic._candidates`)."""
+    from fpte.grasp.heuristic import _central_fingers, _Checks, _digits, _evaluate, _finger_offsets
+
+    F = hand.n_tips
+    thumb, fingers, theta_open = _digits(hand, theta0, cfg)
+    check = _Checks(M)
+    rp = top.rim[rng.integers(len(top.rim), size=M)]
+    radial = rp[:, :2] - top.axis_xy
+    rn = np.linalg.norm(radial, axis=1)
+    check("rim: rim point on the axis", rn > 1e-3)
+    r3 = np.zeros((M, 3))
+    r3[:, :2] = radial / np.maximum(rn, 1e-9)[:, None]
+    up = np.array([0.0, 0.0, 1.0])
+    thumb_in = rng.random(M) < 0.5  # the thumb inside the wall, the fingers outside
+    s = np.where(thumb_in, 1.0, -1.0)  # palm z outward (thumb inside) or inward
+    beta = np.deg2rad(rng.uniform(*AXIS_TILT_DEG, size=M))[:, None]
+    alpha = np.deg2rad(rng.uniform(-ROLL_DEG, ROLL_DEG, size=M))[:, None]
+    depth = rng.uniform(*DEPTH_RANGE, size=M)
+    x_c = rng.uniform(*X_RANGE, size=M)
+    count = rng.integers(1, len(fingers) + 1, size=M)
+    spacing = rng.uniform(cfg.min_finger_spacing, cfg.finger_spacing, size=M)
+    depth = np.minimum(depth, top.depth - 0.005)
+    check("rim: too shallow", depth > 0.004)
+    w = np.cos(beta) * r3 - np.sin(beta) * up  # across the wall, outward and down
+    z_h = s[:, None] * w
+    x0 = -(np.cos(beta) * up + np.sin(beta) * r3)  # down, normal to the axis
+    tang = np.cross(up, r3)
+    x_h = np.cos(alpha) * x0 + np.sin(alpha) * tang
+    y_h = np.cross(z_h, x_h)
+    R = np.stack([x_h, y_h, z_h], axis=2)
+    c = rp - depth[:, None] * up  # the pinch centre
+    p = c - x_c[:, None] * x_h - cfg.pinch_offset * z_h - cfg.thumb_lateral * y_h
+    # contact lines along z: the thumb's through the pinch centre, the fingers' beside it
+    y_lines = np.zeros((M, F))
+    active = np.zeros((M, F), bool)
+    active[:, thumb] = True
+    for k in range(1, len(fingers) + 1):
+        sel = count == k
+        unit = _finger_offsets(k, 1.0)
+        for j, f in enumerate(_central_fingers(fingers, k)):
+            y_lines[sel, f] = unit[j] * spacing[sel]
+            active[sel, f] = True
+    keep = check.keep()
+    R, p, c, z_h, y_h = R[keep], p[keep], c[keep], z_h[keep], y_h[keep]
+    s, thumb_in, active, y_lines = s[keep], thumb_in[keep], active[keep], y_lines[keep]
+    a = c[:, None, :] + y_lines[:, :, None] * y_h[:, None, :]
+    is_thumb = np.arange(F) == thumb
+    digit_inner = is_thumb[None, :] == thumb_in[:, None]
+    side = np.where(is_thumb, -1.0, 1.0)
+    contacts, c_normals, found = _wall_contacts(top, a, z_h, s, side, digit_inner, cfg.contact_tube_radius)
+    active &= found
+    check("rim: no wall contact", active[:, thumb] & active[:, fingers].any(axis=1))
+    # the digits back off and squeeze along the pinch axis, across the wall
+    c_normals = side[None, :, None] * z_h[:, None, :]
+    n = -R[:, :, 0]
+    flags = np.zeros(len(R), bool)
+    # the segmented walls of the library's bowls have ridges inside; a fingertip touching the
+    # inner face between them comes closer to the ridge next to it than to a convex face
+    cfg_rim = replace(cfg, touch_penetration=max(cfg.touch_penetration, TOUCH_PENETRATION))
+    out, rejected = _evaluate(
+        hand,
+        theta0,
+        theta_open,
+        cfg_rim,
+        table_z,
+        R,
+        p,
+        n,
+        flags,
+        contacts,
+        c_normals,
+        active,
+        top.occupancy,
+        top.occupancy.tree,
+        check,
+    )
+    return out, {f"rim: {k}" if not k.startswith("rim: ") else k: v for k, v in rejected.items()}
