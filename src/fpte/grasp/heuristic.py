@@ -114,6 +114,8 @@ class HeuristicConfig:
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
         thumb_site: index of the thumb in ``RobotModel.fingertip_sites`` (-1: the last).
         rim_grasps: add the rim family (:mod:`fpte.grasp.rim`) where the cloud shows an open top.
+        view_point: the camera's position (world), which the rim family needs to tell the inner
+            face of a wall from the outer; None: the scene's fixed camera (`CameraConfig`).
         seed: the random generator's seed (the proposals are a function of the inputs and it).
     """
 
@@ -148,6 +150,7 @@ class HeuristicConfig:
     preshape: tuple[float, ...] | None = None
     thumb_site: int = -1
     rim_grasps: bool = True
+    view_point: tuple[float, float, float] | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -198,6 +201,12 @@ class HeuristicConfig:
         if not 0.0 < self.contact_depth_fraction <= 1.0:
             raise ConfigError(
                 f"HeuristicConfig.contact_depth_fraction must be in (0, 1], got {self.contact_depth_fraction}"
+            )
+        if self.view_point is not None and not (
+            len(self.view_point) == 3 and np.all(np.isfinite(np.asarray(self.view_point, dtype=float)))
+        ):
+            raise ConfigError(
+                f"HeuristicConfig.view_point must be 3 finite numbers or None, got {self.view_point}"
             )
         if any(d < 0 for d in self.approach_sweep):
             raise ConfigError("HeuristicConfig.approach_sweep distances must be >= 0")
@@ -736,8 +745,10 @@ def propose_grasps_detailed(
     open_top = None
     if cfg.rim_grasps:  # bowls, cups: the rim family, on a generator of its own
         from fpte.grasp import rim
+        from fpte.scene.scene_config import CameraConfig
 
-        open_top = rim.detect_open_top(shape, len(pts))
+        view = cfg.view_point if cfg.view_point is not None else CameraConfig().pos
+        open_top = rim.detect_open_top(shape, len(pts), view)
         rim_rng = np.random.default_rng([cfg.seed, 1])
     theta0 = _preshape(robot, cfg)
     K = cfg.n_grasps

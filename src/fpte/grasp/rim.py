@@ -7,7 +7,8 @@ wall instead, at a point of the rim:
 1. *Detection* (:func:`detect_open_top`). The camera looks down at the table from above-front,
    so it sees into an open top: observed points that lie well below the top (``z_top``), inside
    the horizontal outline of the top band (the rim, the points within `BAND` of the top) and
-   deeper than `INNER_DEPTH` inside the hull are the *inner surface*. Enough of them
+   deeper than `INNER_DEPTH` inside the hull of the observed points (extruded to their lowest)
+   are the *inner surface*. Enough of them
    (`MIN_CAVITY_POINTS`, `MIN_CAVITY_FRACTION`, `DETECT_DEPTH` below the top) make an open
    top; none of this runs for other objects, whose proposals stay those of the convex families.
 2. *Occupancy* (`ConcaveOccupancy`): the hull of the completed cloud (cloud plus its
@@ -24,7 +25,8 @@ wall instead, at a point of the rim:
 4. *Contacts* on the cloud's points of the wall: along each digit's line, the points of its
    side's surface (inner or outer) within `WINDOW` of the pinch centre whose normal faces the
    digit; the outer digits take the outermost, the inner ones the point nearest the wall.
-   Normals of inner points are turned toward the centre of the opening.
+   Normals are turned toward the camera (``view_point``): that tells the inner face (looking
+   at the axis) from a flared wall's outside seen under the rim (looking away from it).
 5. The shared stages of :func:`fpte.grasp.heuristic._evaluate` (fingertip IK, buried-fingertip
    and collision checks), the collision checks against the concave occupancy.
 """
@@ -64,6 +66,11 @@ WINDOW = 0.03  # contacts within this of the pinch centre along the axis
 FLOOR_RADIUS = 0.008  # the cavity's floor under x: the highest inner point this close in xy
 MIN_FACING = 0.5
 WALL_RANGE = (0.003, 0.012)  # the estimated wall thickness is kept within this
+FACE_COS = (
+    0.8  # normals: inner face < FACE_COS - 1 toward the axis (or > FACE_COS up), outer > 1 - FACE_COS away
+)
+GRAZING_COS = 0.2  # points seen closer to edge-on than this belong to neither face
+CLEAN_FRACTION = 0.4  # contacts at least this share of the wall from the other face
 TOUCH_PENETRATION = 0.008  # touch_penetration of the rim family (at least)
 
 
@@ -150,22 +157,32 @@ class OpenTop:
     wall: float  # estimated wall thickness
     points: np.ndarray  # [N, 3] the completed cloud and the estimated outer face of the wall
     normals: np.ndarray  # [N, 3] outward on the outer surface, into the cavity on the inner one
-    inner: np.ndarray  # [N] inner-surface points
+    inner: np.ndarray  # [N] inner-surface points where contacts may be
+    outer: np.ndarray  # [N] outer-surface points where contacts may be (neither: the rim's top)
     rim: np.ndarray  # [R, 3] points of the top band
     occupancy: ConcaveOccupancy
 
 
-def detect_open_top(shape: _Shape, n_observed: int) -> OpenTop | None:
+def detect_open_top(shape: _Shape, n_observed: int, view_point: npt.ArrayLike) -> OpenTop | None:
     """The open top of ``shape`` (from :func:`fpte.grasp.heuristic._estimate_shape`; its first
-    ``n_observed`` points are the observed ones, the rest their turned copy), or None."""
+    ``n_observed`` points are the observed ones, the rest their turned copy), seen from the
+    camera at ``view_point`` [3] (world), or None."""
     pts, nrm = shape.points, shape.normals
     obs = pts[:n_observed]
     z_top = float(np.quantile(obs[:, 2], 0.99))
     band = pts[pts[:, 2] >= z_top - BAND]
-    outline = _Polygon.hull_of(band[:, :2])
+    outline = _Polygon.hull_of(obs[obs[:, 2] >= z_top - BAND, :2])
     if outline is None:
         return None
-    sd = shape.region.signed_distance(obs)
+    # depth inside the hull of the observed points alone, extruded down: a convex object's
+    # visible surface lies on it (the turned copy need not fit an object that is not symmetric)
+    floor = obs.copy()
+    floor[:, 2] = obs[:, 2].min()
+    try:
+        eq = ConvexHull(np.concatenate([obs, floor])).equations
+    except QhullError:
+        return None
+    sd = np.max(obs @ eq[:, :3].T + eq[:, 3], axis=1)
     below = z_top - obs[:, 2]
     within = outline.inside(obs[:, :2], INNER_MARGIN)
     deep = within & (below >= DETECT_DEPTH) & (sd < -DETECT_SD)
@@ -173,26 +190,57 @@ def detect_open_top(shape: _Shape, n_observed: int) -> OpenTop | None:
         return None
     if below[deep].max() < MIN_OPEN_DEPTH:
         return None
-    inner_obs = within & (below >= INNER_BELOW_TOP) & (sd < -INNER_DEPTH)
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    axis_xy = 0.5 * (lo + hi)
+    # inner or outer face: every observed point faces the camera, so its normal turned toward
+    # the camera says which side is air; the inner face looks at the axis (or up: the bottom),
+    # the outer one away from it (a flared wall's outside, seen under the rim, is as deep
+    # inside the extruded hull as the inner face is)
+    n_obs = nrm[:n_observed].copy()
+    ray = np.asarray(view_point, dtype=float) - obs
+    cos_view = np.einsum("ni,ni->n", n_obs, ray) / np.maximum(np.linalg.norm(ray, axis=1), 1e-9)
+    n_obs[cos_view < 0] *= -1.0
+    seen = np.abs(cos_view) > GRAZING_COS  # a surface seen edge-on has a normal of either sign
+    radial = obs[:, :2] - axis_xy
+    radial /= np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-9)
+    n_rad = np.einsum("ni,ni->n", n_obs[:, :2], radial)
+    bottom = n_obs[:, 2] > FACE_COS
+    outer_obs = (n_rad > 1.0 - FACE_COS) & ~bottom & seen
+    facing_in = (n_rad < FACE_COS - 1.0) | bottom
+    inner_obs = within & (below >= INNER_BELOW_TOP) & (sd < -INNER_DEPTH) & facing_in & seen
     inner = np.concatenate([inner_obs, inner_obs])  # the turned copy keeps the order
     opening = _Polygon.hull_of(pts[inner, :2])
     if opening is None:
         return None
-    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
-    axis_xy = 0.5 * (lo + hi)
-    normals = nrm.copy()
-    toward = np.concatenate([np.broadcast_to(axis_xy, (len(pts), 2)), np.full((len(pts), 1), z_top)], 1) - pts
-    flip = inner & (np.einsum("ni,ni->n", normals, toward) < 0)
-    normals[flip] *= -1.0
-    # the outer face of the wall is mostly unseen from above (a flared bowl hides it entirely):
-    # the inner surface moved out by the wall's thickness stands in, the rim band's width
+    n_back = n_obs.copy()
+    n_back[:, :2] *= -1.0
+    normals = np.concatenate([n_obs, n_back])
+    # the outer face of the wall is mostly unseen from above (a flared bowl hides it nearly
+    # entirely): the inner surface moved out by the wall's thickness stands in, the rim band's
+    # width (horizontal, hence times the normal's horizontal part for a flared wall)
     d_in, _ = cKDTree(pts[inner, :2]).query(band[:, :2])
     wall = float(np.clip(np.quantile(d_in, 0.95), *WALL_RANGE))
-    outer_pts = pts[inner] - wall * normals[inner]
+    n_in = normals[inner]
+    offset = np.maximum(wall * np.linalg.norm(n_in[:, :2], axis=1), WALL_RANGE[0])
+    outer_pts = pts[inner] - offset[:, None] * n_in
     all_pts = np.concatenate([pts, outer_pts])
     all_n = np.concatenate([normals, -normals[inner]])
     all_inner = np.concatenate([inner, np.zeros(len(outer_pts), bool)])
+    # the outer face: the estimate and the points outside the opening (not the inner face
+    # just under the rim, too shallow to count as inner)
+    away = ~inner & (np.concatenate([outer_obs, outer_obs]) | ~opening.inside(pts[:, :2], -0.5 * wall))
+    all_outer = np.concatenate([away, np.ones(len(outer_pts), bool)])
     occupancy = ConcaveOccupancy(ConvexRegion.from_points(all_pts), opening, pts[inner], all_pts)
+    # contacts only where the two faces are apart: a point with a point of the other face
+    # within part of the wall's thickness has a normal of both (PCA across a thin rim)
+    near_other = []
+    for mine, other in ((all_inner, all_outer), (all_outer, all_inner)):
+        d_other = np.full(len(all_pts), np.inf)
+        if np.any(other) and np.any(mine):
+            d_other[mine], _ = cKDTree(all_pts[other]).query(all_pts[mine])
+        near_other.append(d_other < CLEAN_FRACTION * wall)
+    all_inner &= ~near_other[0]
+    all_outer &= ~near_other[1]
     return OpenTop(
         axis_xy=axis_xy,
         z_top=z_top,
@@ -201,6 +249,7 @@ def detect_open_top(shape: _Shape, n_observed: int) -> OpenTop | None:
         points=all_pts,
         normals=all_n,
         inner=all_inner,
+        outer=all_outer,
         rim=band,
         occupancy=occupancy,
     )
@@ -217,10 +266,10 @@ def _wall_contacts(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Contacts on the wall along lines ``a[m, f] + t z_dir[m]`` (t = 0 at the pinch centre):
     cloud points within ``radius`` of the line and `WINDOW` of t = 0, of the digit's surface
-    (inner where ``digit_inner[m, f]``), whose normal faces the digit (``side[f] n . z >
+    (inner where ``digit_inner[m, f]``, else outer), whose normal faces the digit (``side[f] n . z >
     MIN_FACING``); the one with the largest ``score_sign[m] * t``. Returns (contacts,
     normals [M, F, 3], found [M, F])."""
-    pts, nrm, inner = top.points, top.normals, top.inner
+    pts, nrm, inner, outer = top.points, top.normals, top.inner, top.outer
     M, F = a.shape[:2]
     contacts = np.zeros((M, F, 3))
     normals = np.zeros((M, F, 3))
@@ -236,7 +285,7 @@ def _wall_contacts(
         t = (zm @ pts.T)[:, None, :] - az[..., None]
         perp2 = pp - 2 * pa + np.einsum("mfi,mfi->mf", am, am)[..., None] - t * t
         facing = side[None, :, None] * (zm @ nrm.T)[:, None, :]
-        same = inner[None, None, :] == digit_inner[sl][..., None]
+        same = np.where(digit_inner[sl][..., None], inner[None, None, :], outer[None, None, :])
         near = (perp2 < radius**2) & (np.abs(t) < WINDOW) & (facing > MIN_FACING) & same
         score = np.where(near, score_sign[sl, None, None] * t, -np.inf)
         best = np.argmax(score, axis=-1)
