@@ -179,6 +179,25 @@ def test_bowl_rim_grasp_lifts_in_physics(bowls) -> None:
     assert np.nanmin(res.object_rise[ok]) >= 0.10
 
 
+@pytest.mark.parametrize("name", BOWLS)
+def test_bowl_rim_grasps_lift_from_a_hover_approach(name: str, bowls) -> None:
+    """The grasps themselves, without the planner: straight in along the approach axis from
+    12 cm back (as the box's physics test of the heuristic)."""
+    from test_heuristic import _approach_trajectories
+
+    scene, T_wo, p = bowls[name]
+    g = p.grasps
+    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_wo), g.thetas_pre)
+    res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
+    ok = res.success & reachable & p.is_rim
+    rate = ok.sum() / max(reachable.sum(), 1)
+    print(f"{name}: {ok.sum()}/{reachable.sum()} reachable rim grasps lifted ({rate:.0%})")
+    assert reachable.sum() >= 4
+    assert ok.sum() >= 3
+    assert rate >= 0.5
+    assert not res.diverged.any()
+
+
 # ---------------------------------------------------------------------------- convex objects
 def test_convex_proposals_are_those_of_main(robot: RobotModel) -> None:
     """box_01, can_03, cylinder_05: the proposals of the code before the rim family (stored)."""

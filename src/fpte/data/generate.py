@@ -186,8 +186,8 @@ class SceneGenerator:
         t = {"t0": time.perf_counter()}
         seed = scene_seed(cfg.seed, scene_id)
         rng = np.random.default_rng(seed)
-        # an object the heuristic finds no grasp on (e.g. a bowl: no rim grasps yet), or one not
-        # at rest where placed, is replaced by another draw from the same rng, so the choice
+        # an object the heuristic finds no grasp on (rare since bowls have rim grasps), or one
+        # not at rest where placed, is replaced by another draw from the same rng, so the choice
         # stays a function of the seed
         last_error: Exception | None = None
         for _ in range(8):
@@ -211,11 +211,16 @@ class SceneGenerator:
                 T_ow = invert_transform(T_wo)
                 cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
                 t["perceive"] = time.perf_counter()
+                cam = [float(v) for v in obs.T_world_camera[:3, 3]]  # the rim family needs it
                 proposals = propose_grasps_detailed(
                     obs.points_world,
                     T_wo,
                     self.robot,
-                    HeuristicConfig(n_grasps=K, seed=int(rng.integers(2**31))),
+                    HeuristicConfig(
+                        n_grasps=K,
+                        seed=int(rng.integers(2**31)),
+                        view_point=(cam[0], cam[1], cam[2]),
+                    ),
                     table_z=scene.table_top_z,
                 )
                 grasps = proposals.grasps  # distinct grasps only: possibly fewer than K

@@ -36,6 +36,19 @@ Pipeline of :func:`propose_grasps` (world frame inside, object frame out):
    the hull and above ``table_z + table_clearance``; at ``theta_g`` above the table.
 6. *Selection.* K of the valid candidates at random (oversampled in rounds).
 
+*Rim family* (:mod:`fpte.grasp.rim`; ``rim_grasps``). The hull fills a bowl's hollow, so the
+pinches above find no room on bowls (nor on much of a cup). Where the cloud shows an open,
+concave top (observed points well below the top, inside the rim's outline and deep in the
+hull, their normals turned toward the camera ``view_point`` facing the axis), rim pinches are
+drawn as well, from a generator of their own: the pinch axis across the wall at a rim point,
+the palm roughly top-down over the opening (thumb inside, fingers outside) or outside the rim
+(fingers inside), contacts on the wall's points (the inner face observed, the outer face
+mostly unseen and estimated as the inner one moved out by the rim's width), and collision
+checks against a concave occupancy: the hull less the cavity above the inner face, so a digit
+may be in the bowl but not in its wall. Both families' valid candidates go into the one
+selection. Where no open top is detected nothing of this runs and the proposals are
+bit-identical to those without it.
+
 Hand-frame convention (see :mod:`fpte.grasp.grasp`): the palm site frame, ``x`` = palm normal
 (the fingers curl toward ``+x``), ``z`` = finger direction, ``y`` toward the index finger.
 """
