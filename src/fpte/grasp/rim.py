@@ -6,29 +6,37 @@ wall instead, at a point of the rim:
 
 1. *Detection* (:func:`detect_open_top`). The camera looks down at the table from above-front,
    so it sees into an open top: observed points that lie well below the top (``z_top``), inside
-   the horizontal outline of the top band (the rim, the points within `BAND` of the top) and
-   deeper than `INNER_DEPTH` inside the hull of the observed points (extruded to their lowest)
-   are the *inner surface*. Enough of them
-   (`MIN_CAVITY_POINTS`, `MIN_CAVITY_FRACTION`, `DETECT_DEPTH` below the top) make an open
-   top; none of this runs for other objects, whose proposals stay those of the convex families.
-2. *Occupancy* (`ConcaveOccupancy`): the hull of the completed cloud (cloud plus its
-   180-degree copy, not extruded to the table) less the *cavity*, the space above the inner
-   surface within the inner points' horizontal outline. A sphere is clear if it is outside the
-   hull, or if its centre is in the cavity and it keeps its radius from every cloud point: a
-   thumb inside the bowl is allowed, a finger in the wall is not (the wall is thinner than the
-   hand's spheres and both its faces are in the completed cloud).
-3. *Poses*: a rim point of the top band, the pinch axis (palm ``z``) across the wall there,
-   radial and tilted down outward by up to `AXIS_TILT_DEG` (along the wall's normal), the
-   pinch centre `DEPTH_RANGE` below the top, the palm normal roughly down (rolled about the
-   axis by up to `ROLL_DEG`). Half the candidates put the thumb inside the wall and the fingers
-   outside (the palm over the opening), half the other way round (the palm outside the rim).
-4. *Contacts* on the cloud's points of the wall: along each digit's line, the points of its
-   side's surface (inner or outer) within `WINDOW` of the pinch centre whose normal faces the
-   digit; the outer digits take the outermost, the inner ones the point nearest the wall.
-   Normals are turned toward the camera (``view_point``): that tells the inner face (looking
-   at the axis) from a flared wall's outside seen under the rim (looking away from it).
-5. The shared stages of :func:`fpte.grasp.heuristic._evaluate` (fingertip IK, buried-fingertip
-   and collision checks), the collision checks against the concave occupancy.
+   the horizontal outline of the top band (the rim: the points within `BAND` of the top) and
+   deep inside the hull of the observed points (extruded to their lowest; a convex object's
+   visible surface lies on it). Enough of them (`MIN_CAVITY_POINTS`, `MIN_CAVITY_FRACTION`,
+   `DETECT_DEPTH`, `DETECT_SD`, `MIN_OPEN_DEPTH`) make an open top; without one nothing here
+   runs and the proposals are those of the convex families, bit for bit.
+2. *Faces.* The normals are turned toward the camera (``view_point``): every observed point
+   faces it, so this says which side of the surface is air. Points of the hollow whose normal
+   looks at the axis (or up) are the *inner face*; those looking away from it the *outer face*
+   (a flared wall's outside, seen under the rim, lies as deep in the extruded hull as the
+   inner face does); points seen edge-on (`GRAZING_COS`) are neither. The outer face is mostly
+   unseen from above (a flared bowl's entirely): the inner face moved out by the wall's
+   thickness, estimated from the rim band's width, stands in. Both faces are completed by the
+   cloud's 180-degree copy, as for the convex families.
+3. *Occupancy* (`ConcaveOccupancy`): the hull of all these points (not extruded to the table)
+   less the *cavity*, the space above the inner face within its horizontal outline. A sphere
+   is clear if it is outside the hull, or if its centre is in the cavity and it keeps its
+   radius from every point: a thumb inside the bowl is allowed, a finger in the wall is not
+   (the wall is thinner than the hand's spheres and both its faces are points).
+4. *Poses*: a rim point of the top band, the pinch axis (palm ``z``) across the wall there,
+   radial and tilted down outward by `AXIS_TILT_DEG` (toward the wall's normal), the pinch
+   centre `DEPTH_RANGE` below the top, the palm normal roughly down (rolled about the axis by
+   up to `ROLL_DEG`). Half the candidates put the thumb inside the wall and the fingers outside
+   (the palm over the opening), half the other way round (the palm outside the rim); 1 to 3
+   fingers.
+5. *Contacts* on the wall's points: along each digit's line, the points of its side's face
+   within `WINDOW` of the pinch centre whose normal faces the digit, away from the other face
+   (`CLEAN_FRACTION` of the wall: a normal estimated across a thin rim mixes both); the outer
+   digits take the outermost, the inner ones the point nearest the wall. The digits back off
+   (``theta_p``) and squeeze (``theta_g``) along the pinch axis.
+6. The shared stages of :func:`fpte.grasp.heuristic._evaluate` (fingertip IK, buried-fingertip
+   and collision checks), with the concave occupancy and `TOUCH_PENETRATION`.
 """
 
 from __future__ import annotations
@@ -64,11 +72,9 @@ ROLL_DEG = 30.0  # palm normal's roll about the pinch axis, off straight down
 X_RANGE = (0.05, 0.09)  # contacts' depth from the palm face along the palm normal
 WINDOW = 0.03  # contacts within this of the pinch centre along the axis
 FLOOR_RADIUS = 0.008  # the cavity's floor under x: the highest inner point this close in xy
-MIN_FACING = 0.5
+MIN_FACING = 0.5  # a contact's normal . the digit's line direction (signed)
 WALL_RANGE = (0.003, 0.012)  # the estimated wall thickness is kept within this
-FACE_COS = (
-    0.8  # normals: inner face < FACE_COS - 1 toward the axis (or > FACE_COS up), outer > 1 - FACE_COS away
-)
+FACE_COS = 0.8  # inner: normal . radial < FACE_COS - 1 (or n_z > FACE_COS); outer: > 1 - FACE_COS
 GRAZING_COS = 0.2  # points seen closer to edge-on than this belong to neither face
 CLEAN_FRACTION = 0.4  # contacts at least this share of the wall from the other face
 TOUCH_PENETRATION = 0.008  # touch_penetration of the rim family (at least)
