@@ -133,8 +133,11 @@ def test_open_top_of_bowls(name: str, robot: RobotModel) -> None:
 @pytest.mark.parametrize("name", BOWLS)
 def test_rim_grasps_on_bowls(name: str, bowls, hand: HandKinematics) -> None:
     scene, T_wo, p = bowls[name]
+    from test_heuristic import _pairwise_same
+
     K = len(p.grasps)
     assert p.n_distinct == K >= 6
+    assert _pairwise_same(p.grasps) == 0  # distinct, never copies
     assert p.is_rim.sum() >= 6
     rim = np.flatnonzero(p.is_rim)
     Tw = p.Ts_world_hand[rim]
