@@ -78,6 +78,8 @@ def _box_signed_distance(x: np.ndarray, T_world_box: np.ndarray, half: np.ndarra
         dict(squeeze=-0.01),
         dict(contact_depth_fraction=0.0),
         dict(approach_sweep=(-0.1,)),
+        dict(view_point=(0.0, 1.0)),
+        dict(view_point=(0.0, 1.0, float("nan"))),
     ],
 )
 def test_config_rejects_bad_values(bad: dict) -> None:
