@@ -36,6 +36,19 @@ Pipeline of :func:`propose_grasps` (world frame inside, object frame out):
    the hull and above ``table_z + table_clearance``; at ``theta_g`` above the table.
 6. *Selection.* K of the valid candidates at random (oversampled in rounds).
 
+*Rim family* (:mod:`fpte.grasp.rim`; ``rim_grasps``). The hull fills a bowl's hollow, so the
+pinches above find no room on bowls (nor on much of a cup). Where the cloud shows an open,
+concave top (observed points well below the top, inside the rim's outline and deep in the
+hull, their normals turned toward the camera ``view_point`` facing the axis), rim pinches are
+drawn as well, from a generator of their own: the pinch axis across the wall at a rim point,
+the palm roughly top-down over the opening (thumb inside, fingers outside) or outside the rim
+(fingers inside), contacts on the wall's points (the inner face observed, the outer face
+mostly unseen and estimated as the inner one moved out by the rim's width), and collision
+checks against a concave occupancy: the hull less the cavity above the inner face, so a digit
+may be in the bowl but not in its wall. Both families' valid candidates go into the one
+selection. Where no open top is detected nothing of this runs and the proposals are
+bit-identical to those without it.
+
 Hand-frame convention (see :mod:`fpte.grasp.grasp`): the palm site frame, ``x`` = palm normal
 (the fingers curl toward ``+x``), ``z`` = finger direction, ``y`` toward the index finger.
 """
@@ -44,14 +57,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import ConvexHull, QhullError, cKDTree
+from scipy.spatial import cKDTree
 
 from fpte._validate import as_array
 from fpte.errors import ConfigError, PerceptionError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform, invert_transform
+from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.grasp.grasp import Grasps
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
@@ -111,6 +126,9 @@ class HeuristicConfig:
         preshape: nominal open hand [H] where the fingertip IK starts; None: the Allegro
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
         thumb_site: index of the thumb in ``RobotModel.fingertip_sites`` (-1: the last).
+        rim_grasps: add the rim family (:mod:`fpte.grasp.rim`) where the cloud shows an open top.
+        view_point: the camera's position (world), which the rim family needs to tell the inner
+            face of a wall from the outer; None: the scene's fixed camera (`CameraConfig`).
         seed: the random generator's seed (the proposals are a function of the inputs and it).
     """
 
@@ -144,6 +162,8 @@ class HeuristicConfig:
     ik_step_limit: float = 0.25
     preshape: tuple[float, ...] | None = None
     thumb_site: int = -1
+    rim_grasps: bool = True
+    view_point: tuple[float, float, float] | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -195,129 +215,17 @@ class HeuristicConfig:
             raise ConfigError(
                 f"HeuristicConfig.contact_depth_fraction must be in (0, 1], got {self.contact_depth_fraction}"
             )
+        if self.view_point is not None and not (
+            len(self.view_point) == 3 and np.all(np.isfinite(np.asarray(self.view_point, dtype=float)))
+        ):
+            raise ConfigError(
+                f"HeuristicConfig.view_point must be 3 finite numbers or None, got {self.view_point}"
+            )
         if any(d < 0 for d in self.approach_sweep):
             raise ConfigError("HeuristicConfig.approach_sweep distances must be >= 0")
 
 
-# ================================================================== geometry (pure functions)
-def estimate_normals(points: npt.ArrayLike, k: int, center: npt.ArrayLike | None = None) -> np.ndarray:
-    """Unit normals [N, 3] of a cloud [N, 3]: smallest PCA axis of the k nearest neighbours,
-    oriented away from ``center`` (default: the cloud's centroid)."""
-    pts = as_array(points, (None, 3), "points")
-    n = pts.shape[0]
-    if n < 3:
-        raise PerceptionError(f"points: need at least 3 points to estimate normals, got {n}")
-    k = int(min(k, n))
-    _, idx = cKDTree(pts).query(pts, k=k)
-    nb = pts[idx]  # [N, k, 3]
-    d = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", d, d)
-    _, vecs = np.linalg.eigh(cov)  # ascending eigenvalues
-    normals = vecs[:, :, 0]
-    c = pts.mean(axis=0) if center is None else as_array(center, (3,), "center")
-    flip = np.einsum("ni,ni->n", normals, pts - c) < 0
-    normals[flip] *= -1.0
-    return normals
-
-
-@dataclass(frozen=True, eq=False)
-class ConvexRegion:
-    """A convex polytope ``{x : A x + b <= 0}`` (unit outward normals ``A`` [M, 3]) and points
-    sampled on its surface (for distances outside it)."""
-
-    A: np.ndarray  # [M, 3]
-    b: np.ndarray  # [M]
-    center: np.ndarray  # [3] centre of the bounding box
-    upper: np.ndarray  # [3] the bounding box's upper corner
-    surface: np.ndarray  # [P, 3] samples of the boundary, about ``spacing`` apart
-    spacing: float
-
-    @classmethod
-    def from_points(cls, points: npt.ArrayLike, spacing: float = 0.003) -> ConvexRegion:
-        pts = as_array(points, (None, 3), "points")
-        try:
-            hull = ConvexHull(pts)
-        except QhullError:
-            try:
-                hull = ConvexHull(pts, qhull_options="QJ")
-            except QhullError as exc:
-                raise PerceptionError(
-                    f"the object cloud ({len(pts)} points) spans no volume; it cannot bound the object"
-                ) from exc
-        eq = hull.equations
-        tri = pts[hull.simplices]  # [M, 3, 3]
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        counts = np.ceil(area / spacing**2).astype(int) + 1
-        rng = np.random.default_rng(0)  # fixed: the region is a function of the points
-        u = rng.uniform(size=(int(counts.sum()), 2))
-        flip = u.sum(axis=1) > 1
-        u[flip] = 1 - u[flip]
-        t = np.repeat(tri, counts, axis=0)
-        surf = t[:, 0] + u[:, :1] * (t[:, 1] - t[:, 0]) + u[:, 1:] * (t[:, 2] - t[:, 0])
-        surf = np.concatenate([surf, pts[hull.vertices]])
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        return cls(
-            A=eq[:, :3].copy(),
-            b=eq[:, 3].copy(),
-            center=0.5 * (lo + hi),
-            upper=hi,
-            surface=surf,
-            spacing=float(spacing),
-        )
-
-    @cached_property
-    def _tree(self) -> cKDTree:
-        return cKDTree(self.surface)
-
-    def signed_distance(self, x: np.ndarray) -> np.ndarray:
-        """Signed distance of x [..., 3] to the boundary (< 0 inside): exact inside; outside,
-        the distance to the nearest surface sample less half the sampling spacing (within
-        about one spacing of the true distance, and never below the facet-plane bound)."""
-        plane = np.max(x @ self.A.T + self.b, axis=-1)
-        outside = plane > 0
-        out = plane.copy()
-        if np.any(outside):
-            dist, _ = self._tree.query(x[outside])
-            out[outside] = np.maximum(dist - 0.5 * self.spacing, plane[outside])
-        return out
-
-    @cached_property
-    def _radius(self) -> float:
-        return float(np.max(np.linalg.norm(self.surface - self.center, axis=1)))
-
-    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
-        """Whether spheres at x [..., 3] of radius r (broadcasting to ``x[..., 0]``) are clear
-        of the region (``signed_distance > r``); points far from it are not looked at closely."""
-        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        out = np.ones(x.shape[:-1], bool)
-        near = np.linalg.norm(x - self.center, axis=-1) <= self._radius + r
-        if np.any(near):
-            out[near] = self.signed_distance(x[near]) > r[near]
-        return out
-
-    def clip_lines(self, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Lines ``a + t d`` (a, d [..., 3]) against the polytope.
-
-        Returns (hit [...], t_in [...], t_out [...], normal_in [..., 3], normal_out [..., 3]):
-        the parameters where each line enters and leaves and the facet normals there.
-        """
-        num = -(a @ self.A.T + self.b)  # [..., M]: A(a + t d) + b <= 0  <=>  t (A d) <= num
-        den = d @ self.A.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = num / den
-        enter = den < -1e-12
-        leave = den > 1e-12
-        parallel_out = (~enter & ~leave) & (num < 0)
-        t_in_all = np.where(enter, t, -np.inf)
-        t_out_all = np.where(leave, t, np.inf)
-        i_in = np.argmax(t_in_all, axis=-1)
-        i_out = np.argmin(t_out_all, axis=-1)
-        t_in = np.take_along_axis(t_in_all, i_in[..., None], -1)[..., 0]
-        t_out = np.take_along_axis(t_out_all, i_out[..., None], -1)[..., 0]
-        hit = (t_in <= t_out) & ~np.any(parallel_out, axis=-1) & np.isfinite(t_in) & np.isfinite(t_out)
-        return hit, t_in, t_out, self.A[i_in], self.A[i_out]
-
-
+# ================================================================== geometry
 def _complete_cloud(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The cloud plus its copy turned 180 degrees about the vertical axis through the centre
     of its horizontal bounding box (the unseen back of a centrally symmetric object)."""
@@ -404,6 +312,7 @@ class HeuristicProposals:
         thetas_touch: [K, H] fingertips touching the contacts.
         touch_residual: [K, F] fingertip-to-touching-position IK residual (m).
         is_top_down: [K] the approach family.
+        is_rim: [K] rim (wall-pinch) grasps of an open top (:mod:`fpte.grasp.rim`).
         n_candidates, n_valid: how many candidates were drawn and passed every check.
         n_distinct: how many proposals are returned: distinct valid ones (`DISTINCT_TOL`),
             at most K; fewer than K when the heuristic found fewer (never repeated).
@@ -417,6 +326,7 @@ class HeuristicProposals:
     thetas_touch: np.ndarray
     touch_residual: np.ndarray
     is_top_down: np.ndarray
+    is_rim: np.ndarray
     n_candidates: int
     n_distinct: int
     n_valid: int
@@ -564,6 +474,20 @@ def _contact_lines(
     return centre[:, None, :] + y_lines[:, :, None] * y_h[:, None, :], active
 
 
+def _digits(
+    hand: HandKinematics, theta0: np.ndarray, cfg: HeuristicConfig
+) -> tuple[int, list[int], np.ndarray]:
+    """(the thumb's tip index, the other fingers in lateral order, +y (index side) first, as
+    they sit in the preshape, the open hand within the joint limits)."""
+    F = hand.n_tips
+    thumb = cfg.thumb_site % F
+    tips0, _ = hand.forward(theta0[None])
+    lo, hi = (lim[hand.robot.n_arm :] for lim in hand.robot.joint_limits)
+    theta_open = np.clip(hand.robot.theta_open, lo, hi)
+    fingers = sorted((f for f in range(F) if f != thumb), key=lambda f: -tips0[0, f, 1])
+    return thumb, fingers, theta_open
+
+
 def _candidates(
     shape: _Shape,
     hand: HandKinematics,
@@ -577,20 +501,8 @@ def _candidates(
     ``valid`` mask, rejections per check, each candidate counted at the first check it fails)."""
     reg = shape.region
     F = hand.n_tips
-    thumb = cfg.thumb_site % F
-    # the other fingers in lateral order, +y (index side) first, as they sit in the preshape
-    tips0, _ = hand.forward(theta0[None])
-    lo, hi = (lim[hand.robot.n_arm :] for lim in hand.robot.joint_limits)
-    theta_open = np.clip(hand.robot.theta_open, lo, hi)
-    fingers = sorted((f for f in range(F) if f != thumb), key=lambda f: -tips0[0, f, 1])
-    valid = np.ones(M, bool)
-    rejected: dict[str, int] = {}
-
-    def check(stage: str, ok: npt.ArrayLike) -> None:
-        ok = np.asarray(ok, bool)
-        rejected[stage] = rejected.get(stage, 0) + int(np.count_nonzero(valid & ~ok))
-        valid[:] &= ok
-
+    thumb, fingers, theta_open = _digits(hand, theta0, cfg)
+    check = _Checks(M)
     # 1. palm poses
     poses = _palm_poses(shape, cfg, M, rng, table_z, hand.tip_radius)
     check("axis misses the object", poses.hit)
@@ -599,10 +511,9 @@ def _candidates(
     a, active = _contact_lines(reg, poses, fingers, F, thumb, cfg)
     check("object too narrow for a finger", active[:, fingers].any(axis=1))
     # the expensive stages only see the candidates still in the running
-    keep = np.flatnonzero(valid)
+    keep = check.keep()
     R, p_palm, n, top = poses.R[keep], poses.p[keep], poses.n[keep], poses.top[keep]
     a, active = a[keep], active[keep]
-    valid = np.ones(len(keep), bool)
     z_h = R[:, :, 2]
     d = np.broadcast_to(z_h[:, None, :], a.shape)
     hit, t_in, t_out, n_in, n_out = reg.clip_lines(a, d)
@@ -619,6 +530,70 @@ def _candidates(
     )
     active &= hit | from_cloud
     check("contact line misses the object", active[:, thumb] & active[:, fingers].any(axis=1))
+    return _evaluate(
+        hand,
+        theta0,
+        theta_open,
+        cfg,
+        table_z,
+        R,
+        p_palm,
+        n,
+        top,
+        contacts,
+        c_normals,
+        active,
+        reg,
+        shape.tree,
+        check,
+    )
+
+
+class _Checks:
+    """The candidates still valid and, per check, how many it rejected (each candidate counted
+    at the first check it fails)."""
+
+    def __init__(self, M: int) -> None:
+        self.valid = np.ones(M, bool)
+        self.rejected: dict[str, int] = {}
+
+    def __call__(self, stage: str, ok: npt.ArrayLike) -> None:
+        ok = np.asarray(ok, bool)
+        self.rejected[stage] = self.rejected.get(stage, 0) + int(np.count_nonzero(self.valid & ~ok))
+        self.valid &= ok
+
+    def keep(self) -> np.ndarray:
+        """Indices of the valid candidates; from here on, only they are checked."""
+        keep = np.flatnonzero(self.valid)
+        self.valid = np.ones(len(keep), bool)
+        return keep
+
+
+class _Occupancy(Protocol):
+    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray: ...
+
+
+def _evaluate(
+    hand: HandKinematics,
+    theta0: np.ndarray,
+    theta_open: np.ndarray,
+    cfg: HeuristicConfig,
+    table_z: float | None,
+    R: np.ndarray,
+    p_palm: np.ndarray,
+    n: np.ndarray,
+    top: np.ndarray,
+    contacts: np.ndarray,
+    c_normals: np.ndarray,
+    active: np.ndarray,
+    occupancy: _Occupancy,
+    tree: cKDTree,
+    check: _Checks,
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """The stages every family shares, for palm poses (R [M, 3, 3], p_palm [M, 3], approach
+    normals n [M, 3]) with their contacts and contact normals [M, F, 3] (world), ``active``
+    [M, F]: fingertip IK, the buried-fingertip check against the cloud ``tree`` and the
+    collision checks against ``occupancy`` and the table. Returns what `_candidates` returns."""
     # 3. fingertip IK in the palm frame: touching, backed off (theta_p), pushed in (theta_g)
     Rt = np.swapaxes(R, 1, 2)
     c_palm = np.einsum("mij,mfj->mfi", Rt, contacts - p_palm[:, None, :])
@@ -637,14 +612,13 @@ def _candidates(
     _, sph_t = hand.forward(th_touch)
     which = hand.tip_sphere_index
     sph_tw = np.einsum("mij,msj->msi", R, sph_t[:, which]) + p_palm[:, None, :]
-    dist, _ = shape.tree.query(sph_tw.reshape(-1, 3))
+    dist, _ = tree.query(sph_tw.reshape(-1, 3))
     buried = dist.reshape(len(R), -1) < hand.sphere_radii[which] - cfg.touch_penetration
     check("fingers buried in the object when touching", ~buried.any(axis=1))
-    keep = np.flatnonzero(valid)
+    keep = check.keep()
     R, p_palm, n, top, active = R[keep], p_palm[keep], n[keep], top[keep], active[keep]
     contacts, touch, n_palm = contacts[keep], touch[keep], n_palm[keep]
     th_touch, resid = th_touch[keep], resid[keep]
-    valid = np.ones(len(keep), bool)
     th_pre, _ = ik(th_touch, touch + cfg.pre_clearance * n_palm, active)
     th_grasp, _ = ik(th_touch, touch - cfg.squeeze * n_palm, active)
     # 4. theta_p clears the object and the table at the pose and backed off along the axis
@@ -653,7 +627,7 @@ def _candidates(
     sph_w = np.einsum("mij,msj->msi", R, sph) + p_palm[:, None, :]
     for off in (0.0, *cfg.approach_sweep):
         pts = sph_w + off * n[:, None, :]
-        check("theta_p hits the object", reg.clear_of(pts, radii + cfg.collision_margin).all(axis=1))
+        check("theta_p hits the object", occupancy.clear_of(pts, radii + cfg.collision_margin).all(axis=1))
         if table_z is not None:
             check("theta_p hits the table", np.all(pts[..., 2] - radii > table_z + cfg.table_clearance, 1))
     if table_z is not None:  # closing must not drive the hand into the table either
@@ -665,7 +639,7 @@ def _candidates(
     T[:, :3, 3] = p_palm
     T[:, 3, 3] = 1.0
     out = dict(
-        valid=valid,
+        valid=check.valid,
         T=T,
         th_pre=th_pre,
         th_grasp=th_grasp,
@@ -675,7 +649,7 @@ def _candidates(
         resid=resid,
         top=top,
     )
-    return out, rejected
+    return out, check.rejected
 
 
 def _cloud_contacts(
@@ -781,6 +755,14 @@ def propose_grasps_detailed(
         raise ConfigError("hand: HandKinematics was built for another RobotModel")
     rng = np.random.default_rng(cfg.seed)
     shape = _estimate_shape(pts, cfg, table_z)
+    open_top = None
+    if cfg.rim_grasps:  # bowls, cups: the rim family, on a generator of its own
+        from fpte.grasp import rim
+        from fpte.scene.scene_config import CameraConfig
+
+        view = cfg.view_point if cfg.view_point is not None else CameraConfig().pos
+        open_top = rim.detect_open_top(shape, len(pts), view)
+        rim_rng = np.random.default_rng([cfg.seed, 1])
     theta0 = _preshape(robot, cfg)
     K = cfg.n_grasps
     M = K * cfg.oversample
@@ -789,6 +771,13 @@ def propose_grasps_detailed(
     rejected: dict[str, int] = {}
     for _ in range(cfg.max_rounds):
         c, rej = _candidates(shape, hand, theta0, cfg, table_z, M, rng)
+        c["rim"] = np.zeros(len(c["valid"]), bool)
+        if open_top is not None:
+            c2, rej2 = rim.rim_candidates(open_top, shape, hand, theta0, cfg, table_z, M, rim_rng)
+            c2["rim"] = np.ones(len(c2["valid"]), bool)
+            c = {k: np.concatenate([c[k], c2[k]]) for k in c}
+            rej = {**rej, **rej2}
+            n_cand += M
         for k_, v_ in rej.items():
             rejected[k_] = rejected.get(k_, 0) + v_
         n_cand += M
@@ -818,6 +807,7 @@ def propose_grasps_detailed(
         thetas_touch=sel["th_touch"],
         touch_residual=sel["resid"],
         is_top_down=sel["top"],
+        is_rim=sel["rim"],
         n_candidates=n_cand,
         n_distinct=len(pick),
         n_valid=n_valid,
