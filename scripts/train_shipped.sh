@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Trains the weights shipped in src/fpte/assets/models/ and writes their model cards.
-#   DATA: the training split,
+#   DATA: the training split (several directories, space-separated, are concatenated),
 #   VAL:  the validation split (the `val` objects: model selection, early stopping, the
 #         evaluator's temperature); unset, DATA's objects are split 85/15 instead (v1 data),
 #   TEST: the test split (the `test` objects), used for the cards' metrics only.
@@ -16,7 +16,8 @@ OUT=${OUT:-src/fpte/assets/models}
 LOGS=${LOGS:-docs/bench/models}
 mkdir -p "$OUT" "$LOGS"
 if [[ -n "${VAL:-}" ]]; then split=(--val "$VAL"); else split=(--val-objects 0.15); fi
-common=(--data "$DATA" "${split[@]}" --augment 2 --half --no-progress --seed 0 --status "$STATUS")
+data=(); for d in $DATA; do data+=(--data "$d"); done
+common=("${data[@]}" "${split[@]}" --augment 2 --half --no-progress --seed 0 --status "$STATUS")
 for m in ${MODELS:-evaluator cvae mdn diffusion}; do
   fpte train "$m" "${common[@]}" --epochs "${EPOCHS[$m]}" --out "$OUT/$m.safetensors" \
     --json "$LOGS/train_$m.json" 2>&1 | tee "$LOGS/train_$m.log"

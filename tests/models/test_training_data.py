@@ -59,6 +59,23 @@ def test_augmented_variants_are_perturbed_encodings_of_the_stored_cloud(dataset:
     assert torch.equal(again.bps, td.bps)  # seeded
 
 
+def test_concat_appends_scenes_and_keeps_every_attempt_on_its_own_scene(
+    dataset: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    other = write_dataset(tmp_path_factory.mktemp("train_ds2"), 5, 7, p_label=0.3)
+    a, b = TrainingData.from_dataset(dataset), TrainingData.from_dataset(other)
+    both = TrainingData.concat([a, b])
+    assert both.n_scenes == 13 and len(both) == len(a) + len(b)
+    for i in (0, len(a) - 1, len(a), len(both) - 1):
+        part, j = (a, i) if i < len(a) else (b, i - len(a))
+        got, want = both.batch(torch.tensor([i])), part.batch(torch.tensor([j]))
+        assert all(torch.equal(x, y) for x, y in zip(got, want, strict=True))
+    with pytest.raises(DataError, match="parts differ"):
+        TrainingData.concat([a, TrainingData(b.bps[:, :, :5], b.scene_row, b.grasps, b.labels)])
+    with pytest.raises(DataError, match="no parts"):
+        TrainingData.concat([])
+
+
 def test_bad_training_data(dataset: Path, tmp_path: Path) -> None:
     with pytest.raises(DataError):
         TrainingData.from_dataset(tmp_path / "nothing")
@@ -76,6 +93,8 @@ def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: P
         "train",
         name,
         "--data",
+        str(dataset),
+        "--data",  # twice: the two parts are concatenated
         str(dataset),
         "--val",
         str(dataset),
@@ -104,7 +123,7 @@ def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: P
         assert dataclasses.asdict(m.config)["components"] == 3
     report = json.loads(rep.read_text())
     assert len(report["history"]) == 2 and report["best_epoch"] in (0, 1)
-    assert model_info(out)["info"]["train_scenes"] == report["train_scenes"]
+    assert model_info(out)["info"]["train_scenes"] == report["train_scenes"] == 16
     if name == "evaluator":
         assert 0.0 <= report["best_val"]["ap"] <= 1.0
     else:

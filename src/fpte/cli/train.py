@@ -17,7 +17,12 @@ from fpte.cli._common import write_json
 def add_parser(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("train", help="train a grasp generator or the evaluator on a dataset")
     t.add_argument("model", help="registered model: cvae, diffusion, mdn or evaluator (fpte models list)")
-    t.add_argument("--data", required=True, help="training dataset directory")
+    t.add_argument(
+        "--data",
+        required=True,
+        action="append",
+        help="training dataset directory; repeat it to train on several (e.g. two jobs' splits)",
+    )
     t.add_argument("--val", default=None, help="validation dataset directory (best epoch kept)")
     t.add_argument(
         "--val-objects",
@@ -153,7 +158,9 @@ def run_train(args: argparse.Namespace) -> int:
 
         if args.val:
             raise ConfigError("give --val or --val-objects, not both")
-        reader = open_dataset(args.data)
+        if len(args.data) > 1:
+            raise ConfigError("--val-objects holds objects out of one --data; give --val with several")
+        reader = open_dataset(args.data[0])
         train_ids, val_ids = reader.split_scene_ids(args.val_objects, seed=args.seed, by="object")
         if not train_ids or not val_ids:
             raise ConfigError(f"--val-objects {args.val_objects} leaves an empty train or validation part")
@@ -165,11 +172,13 @@ def run_train(args: argparse.Namespace) -> int:
                 if int(s) in val_ids
             }
         )
-        train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug, scene_ids=train_ids)
-        val = TrainingData.from_dataset(args.data, grasp=args.grasp, scene_ids=val_ids)
-        print(f"validation objects held out of {args.data}: {', '.join(val_objects)}")
+        train = TrainingData.from_dataset(args.data[0], grasp=args.grasp, augment=aug, scene_ids=train_ids)
+        val = TrainingData.from_dataset(args.data[0], grasp=args.grasp, scene_ids=val_ids)
+        print(f"validation objects held out of {args.data[0]}: {', '.join(val_objects)}")
     else:
-        train = TrainingData.from_dataset(args.data, grasp=args.grasp, augment=aug)
+        train = TrainingData.concat(
+            [TrainingData.from_dataset(d, grasp=args.grasp, augment=aug) for d in args.data]
+        )
         val = TrainingData.from_dataset(args.val, grasp=args.grasp) if args.val else None
     # the model's input sizes come from the data
     overrides: dict[str, Any] = {
@@ -216,7 +225,7 @@ def run_train(args: argparse.Namespace) -> int:
         "val_data": data_fingerprint(val) if val is not None else None,
         "epochs": args.epochs,
         "calibration": calibration.to_dict() if calibration is not None else None,
-        "data": str(args.data),
+        "data": args.data[0] if len(args.data) == 1 else list(args.data),
         "val": args.val,
         "val_objects": val_objects,
         "grasp": args.grasp,

@@ -85,6 +85,28 @@ class TrainingData:
         return self.bps[self.scene_row[idx], v], self.grasps[idx], self.labels[idx]
 
     @classmethod
+    def concat(cls, parts: Collection[TrainingData]) -> TrainingData:
+        """One data set of several (e.g. two jobs' directories): scenes and attempts appended
+        in order; every part must have the same BPS size, variant count and grasp width."""
+        parts = list(parts)
+        if not parts:
+            raise DataError("TrainingData.concat: no parts")
+        shape = (parts[0].bps.shape[1:], parts[0].grasps.shape[1])
+        for p in parts[1:]:
+            if (p.bps.shape[1:], p.grasps.shape[1]) != shape:
+                raise DataError(
+                    f"TrainingData.concat: parts differ: bps {tuple(p.bps.shape[1:])} and grasps "
+                    f"{p.grasps.shape[1]} vs bps {tuple(shape[0])} and grasps {shape[1]}"
+                )
+        offsets = np.cumsum([0] + [p.n_scenes for p in parts[:-1]])
+        return cls(
+            torch.cat([p.bps for p in parts]).contiguous(),
+            torch.cat([p.scene_row + int(o) for p, o in zip(parts, offsets, strict=True)]),
+            torch.cat([p.grasps for p in parts]),
+            torch.cat([p.labels for p in parts]),
+        )
+
+    @classmethod
     def from_dataset(
         cls,
         path: str | os.PathLike[str],

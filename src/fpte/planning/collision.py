@@ -41,6 +41,7 @@ import numpy as np
 import torch
 
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
+from fpte.planning.self_pairs import SelfPairTable
 from fpte.planning.world_model import WorldModel
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.torch_kinematics import TorchKinematics
@@ -56,7 +57,7 @@ def _no_autograd(numpy_caller: bool) -> torch.autograd.grad_mode.no_grad | torch
 _CHUNK_ROWS = 4096  # robot spheres per block of the nearest-object search
 _CHUNK_CONFIGS = 64  # configurations per block of the self-collision table
 _MM = "use_mm_for_euclid_dist"  # |a|^2 + |b|^2 - 2ab: fast, ~1e-5 m off near contact in float32
-_CDIST_SLACK = 1e-4  # m: what certified bounds allow for that error
+_BOUND_SLACK = 1e-5  # m: what the certified path bounds allow for float32 rounding
 
 
 @dataclass(frozen=True)
@@ -199,13 +200,20 @@ class CollisionChecker:
         self._self_offset = t(off)
         lever = _per_robot(robot, "lever_arms", lambda: sphere_lever_arms(robot))
         self._lever = t(lever)  # [J, S]
-        # a pair's distance changes only through the joints that move one sphere and not the
-        # other (the joints above both carry the pair rigidly): per-pair sweep levers [J, P]
-        moves = lever > 0
-        a, b = pairs[:, 0], pairs[:, 1]
-        only_a, only_b = moves[:, a] & ~moves[:, b], moves[:, b] & ~moves[:, a]
-        self._lever_pairs = t(np.where(only_a, lever[:, a], 0.0) + np.where(only_b, lever[:, b], 0.0))
-        self._pair_flat = torch.as_tensor(a * len(r) + b, device=self.device)  # into [S*S]
+        # the pairs grouped by body pair, for the verdicts and the path check (`self_pairs.py`);
+        # its per-pair sweep levers [J, P] count only the joints that move one sphere and not
+        # the other (the joints above both carry the pair rigidly)
+        spheres = robot.collision_spheres
+        self._pair_table = SelfPairTable(
+            pairs if self_collision else pairs[:0],
+            self.sphere_body_ids,
+            spheres.centers_body,
+            r,
+            lever,
+            self.dtype,
+            self.device,
+        )
+        self._lever_pairs = self._pair_table.lever
 
     def _t(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
@@ -273,27 +281,23 @@ class CollisionChecker:
             return torch.cdist(x.detach(), x.detach(), compute_mode=_MM) + self._self_offset
 
     def _self_min(self, x: torch.Tensor) -> torch.Tensor:
-        return self._self_min_and_pairs(x, pairs=False)[0]
-
-    def _self_min_and_pairs(self, x: torch.Tensor, pairs: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """x [B, S, 3] -> (min signed distance over the allowed self pairs [B], exact at the pair
-        the fast table finds closest; with ``pairs`` also that table's [B, P] allowed pairs, up
-        to `_CDIST_SLACK` too large), from one table per block."""
+        """x [B, S, 3] -> [B] min signed distance over the allowed self pairs, exact everywhere
+        (at the pair the fast table finds closest; +inf without pairs), one table per block."""
         B, S = x.shape[:2]
         if not (self.self_collision and len(self.self_pairs)):
-            inf = torch.full((B,), float("inf"), dtype=self.dtype, device=self.device)
-            return inf, (
-                torch.full((B, 0), float("inf"), dtype=self.dtype, device=self.device) if pairs else None
-            )
-        flat, rows = [], []
-        for k in range(0, B, _CHUNK_CONFIGS):
-            table = self._self_table(x[k : k + _CHUNK_CONFIGS]).flatten(1)
-            flat.append(table.min(-1).indices)
-            if pairs:
-                rows.append(table.index_select(1, self._pair_flat))
+            return torch.full((B,), float("inf"), dtype=self.dtype, device=self.device)
+        flat = [
+            self._self_table(x[k : k + _CHUNK_CONFIGS]).flatten(1).min(-1).indices
+            for k in range(0, B, _CHUNK_CONFIGS)
+        ]
         idx = torch.cat(flat)
         b = torch.arange(B, device=self.device)
-        return self._pair_distances(x, b, idx // S, idx % S), (torch.cat(rows) if pairs else None)
+        return self._pair_distances(x, b, idx // S, idx % S)
+
+    def _self_below(self, x: torch.Tensor, tau: float) -> torch.Tensor:
+        """[B] min over the allowed self pairs, exact where below ``tau`` (a lower bound >= tau
+        elsewhere), computed only for the body pairs whose bound says they may be that close."""
+        return self._pair_table.min_below(x, tau)
 
     def _self_active(self, x: torch.Tensor, eta: float) -> tuple[torch.Tensor, ...]:
         """(b, i, j) of the allowed pairs closer than eta (approximately; no gradient)."""
@@ -409,7 +413,7 @@ class CollisionChecker:
         for k in range(0, q.shape[0], chunk):
             x = self.kinematics.forward(q[k : k + chunk]).spheres
             world.append(self._sphere_world(x, prefilter=True).amin(-1))
-            self_.append(self._self_min(x))
+            self_.append(self._self_below(x, self.margin))
         if not world:
             empty = torch.zeros(0, dtype=self.dtype, device=self.device)
             return empty, empty
@@ -460,7 +464,7 @@ class CollisionChecker:
         src = torch.where(first, torch.arange(T, device=self.device), 0).cummax(-1).values
         row = row.gather(1, src)  # [b, T] row in x of every waypoint
         d_world = self._sphere_world(x, prefilter=True)[row]  # [b, T, S] lower bounds
-        d_self, pairs = self._self_min_and_pairs(x, pairs=T > 1 and substeps > 1)
+        d_self = self._self_below(x, 0.0)
         out = (d_world.amin(-1) < 0).any(-1) | (d_self[row] < 0).any(-1)
         if T == 1 or substeps == 1:
             return out
@@ -472,10 +476,7 @@ class CollisionChecker:
         # certified free: the end clearances add up to more than the most the sphere (pair)
         # can move along the segment; per sphere for the world, for all pairs at once for self
         world_ok = d_world[k, i] + d_world[k, i + 1] > self.sweep_bound(step[k, i])  # [n, S]
-        self_ok = torch.ones(len(k), dtype=torch.bool, device=self.device)
-        if pairs is not None and pairs.shape[1]:  # [unique waypoints, P]
-            sweep = step[k, i].abs().to(self.dtype) @ self._lever_pairs  # [n, P]
-            self_ok = (pairs[row[k, i]] + pairs[row[k, i + 1]] - 2 * _CDIST_SLACK > sweep).all(-1)
+        self_ok = self._pair_table.segments_free(x, row[k, i], row[k, i + 1], step[k, i], _BOUND_SLACK)
         need = ~world_ok.all(-1) | ~self_ok
         if not bool(need.any()):
             return out
@@ -493,7 +494,7 @@ class CollisionChecker:
             hit = hit.index_fill(0, sn[(d.view(-1, m) < 0).any(-1)], True)
         rs = (~self_ok).nonzero()[:, 0]
         if len(rs):
-            d = self._self_min(xs[rs].reshape(len(rs) * m, -1, 3)).view(-1, m)
+            d = self._self_below(xs[rs].reshape(len(rs) * m, -1, 3), 0.0).view(-1, m)
             hit = hit.index_fill(0, rs[(d < 0).any(-1)], True)
         return out.index_fill(0, k[hit], True)
 
@@ -558,7 +559,7 @@ class CollisionChecker:
         outs = []
         for k in range(0, q.shape[0], chunk):
             x = self.kinematics.forward(q[k : k + chunk]).spheres
-            outs.append((self._sphere_world(x, prefilter=True).amin(-1) < 0) | (self._self_min(x) < 0))
+            outs.append((self._sphere_world(x, prefilter=True).amin(-1) < 0) | (self._self_below(x, 0.0) < 0))
         if not outs:
             return torch.zeros(0, dtype=torch.bool, device=self.device)
         return torch.cat(outs)
