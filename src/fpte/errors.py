@@ -51,6 +51,11 @@ class PlanningError(FpteError):
     """A planning problem is malformed (bad targets, start state in collision, ...)."""
 
 
+class StartStateError(PlanningError):
+    """The robot's start state already touches the (observed) world: nothing can be planned
+    from it; a scene with such a placement is redrawn by the data engine and by `fpte eval`."""
+
+
 class DataError(FpteError):
     """A dataset or shard is missing, corrupt, or of another schema version."""
 

@@ -225,3 +225,39 @@ def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: 
         assert torch.equal(a, b), k
     with pytest.raises(ModelError, match="shipped: diffusion, evaluator"):
         make_proposer("mdn", RobotModel.lbr4_allegro())
+
+
+def test_a_start_state_touching_the_object_redraws_the_placement(
+    models: dict[str, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Like the data engine, `fpte eval` redraws a placement from which no strategy can plan
+    (the observed object touches the robot at its start); only when every redraw fails is the
+    scene a failed row, for every strategy."""
+    import fpte.pipeline.side_by_side as sbs_mod
+    from fpte.errors import StartStateError
+
+    real = sbs_mod.run_side_by_side
+    seeds: list[int] = []
+
+    def first_touches(scene, strategies, basis, n_points, seed, *a, **kw):  # type: ignore[no-untyped-def]
+        seeds.append(seed)
+        if len(seeds) == 1:
+            raise StartStateError("start state is in collision (simulated)")
+        return real(scene, strategies, basis, n_points, seed, *a, **kw)
+
+    cfg = EvalConfig(objects="box_01", n_scenes=1, generator="heuristic", evaluator=str(models["ev"]),
+                     planner="teleport", strategies=("fpte", "traditional"), k=4)  # fmt: skip
+    monkeypatch.setattr(sbs_mod, "run_side_by_side", first_touches)
+    rep = run_eval(cfg)
+    assert len(seeds) == 2 and seeds[0] != seeds[1]
+    assert [r.error for r in rep.rows] == ["", ""] and {r.scene_seed for r in rep.rows} == {seeds[1]}
+
+    def always_touches(*a, **kw):  # type: ignore[no-untyped-def]
+        seeds.append(0)
+        raise StartStateError("start state is in collision (simulated)")
+
+    seeds.clear()
+    monkeypatch.setattr(sbs_mod, "run_side_by_side", always_touches)
+    rep = run_eval(cfg)
+    assert len(seeds) == 5  # the first placement and four redraws
+    assert len(rep.rows) == 2 and all("StartStateError" in r.error and not r.success for r in rep.rows)

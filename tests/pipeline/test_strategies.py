@@ -192,3 +192,33 @@ def test_evaluator_guided_proposer_keeps_the_k_best_of_the_oversampled(setup: di
     for bad in (0, 1.5, True):
         with pytest.raises(ConfigError, match="oversample"):
             EvaluatorGuidedProposer(inner, ev, bad)  # type: ignore[arg-type]
+
+
+def test_a_start_state_in_collision_stops_every_strategy(setup: dict) -> None:
+    """A start state inside an obstacle is a `StartStateError` (a `PlanningError`) from the
+    planner, and `run_side_by_side` raises it rather than booking it against one strategy:
+    no strategy could plan from there, so the caller redraws the placement."""
+    from fpte.errors import PlanningError, StartStateError
+    from fpte.pipeline.side_by_side import run_side_by_side
+    from fpte.planning.planner import PlanTargets, make_planner
+
+    robot, scene = setup["robot"], setup["scene"]
+    T_palm = BatchKinematics(robot, scene.T_world_base).forward(robot.q_home[None]).Ts_world_palm
+    world = WorldModel.from_boxes([T_palm[0, :3, 3]], [[0.04, 0.04, 0.04]])  # around the hand
+    planner = make_planner("teleport", robot, scene.T_world_base)
+    targets = PlanTargets.create(T_palm, robot.q_home[None, robot.n_arm :], robot.n_hand)
+    with pytest.raises(StartStateError, match="start state is in collision") as err:
+        planner.plan(robot.q_home, targets, world)
+    assert isinstance(err.value, PlanningError)
+
+    class Touching:
+        name = "touching"
+
+        def __init__(self) -> None:
+            self.robot = robot
+
+        def decide(self, *args: object, **kwargs: object) -> None:
+            raise StartStateError("start state is in collision (simulated)")
+
+    with pytest.raises(StartStateError):
+        run_side_by_side(scene, [_strategy(setup, "traditional"), Touching()], setup["basis"], n_points=256)  # type: ignore[list-item]

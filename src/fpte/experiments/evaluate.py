@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from fpte._jsonsafe import finite_json
-from fpte.errors import ConfigError, FpteError, SceneError
+from fpte.errors import ConfigError, FpteError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
 
 
@@ -266,11 +266,21 @@ class SceneRunner:
         from fpte.scene.scene import build_scene
 
         name = self.names[i % len(self.names)]
-        seed = int(np.random.default_rng(scene_seed(self.cfg.seed, i)).integers(2**31))
+        rng = np.random.default_rng(scene_seed(self.cfg.seed, i))
+        seed = int(rng.integers(2**31))
         try:  # one scene and one observation for every strategy
-            scfg = self.cfg.environment.scene_config(self.names, name, seed)
-            scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
-            sbs = run_side_by_side(scene, self.strategies, self.basis, self.cfg.n_cloud_points, seed)
+            for redraw in range(_START_REDRAWS + 1):
+                # a placement whose observed object touches the robot's start state cannot be
+                # planned from by any strategy: redrawn, as the data engine does
+                scfg = self.cfg.environment.scene_config(self.names, name, seed)
+                scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
+                try:
+                    sbs = run_side_by_side(scene, self.strategies, self.basis, self.cfg.n_cloud_points, seed)
+                    break
+                except StartStateError:
+                    if redraw == _START_REDRAWS:
+                        raise
+                    seed = int(rng.integers(2**31))
         except FpteError as exc:
             why = f"{type(exc).__name__}: {exc}"
             return [EpisodeRow.failed(i, name, seed, st.name, why) for st in self.strategies]
@@ -298,6 +308,7 @@ class SceneRunner:
         return rows
 
 
+_START_REDRAWS = 4  # placements tried after the first when the start state touches the object
 _RUNNER: SceneRunner | None = None
 
 

@@ -35,8 +35,10 @@ def run_side_by_side(
     execution_overrides: dict[str, object] | None = None,
 ) -> SideBySide:
     """Observe ``scene`` once, let every strategy decide on that observation, execute each. An
-    `FpteError` of one strategy is booked in ``errors`` and does not stop the others."""
-    from fpte.errors import FpteError
+    `FpteError` of one strategy is booked in ``errors`` and does not stop the others, except a
+    `StartStateError`: the start state touches the observed world, so no strategy can plan, and
+    it is raised (the caller may redraw the placement)."""
+    from fpte.errors import FpteError, StartStateError
     from fpte.planning.world_model import WorldModel
 
     t0 = time.perf_counter()
@@ -50,6 +52,8 @@ def run_side_by_side(
         try:
             decision = st.decide(obs, world, st.robot.q_home, scene.T_world_base, seed=seed)  # type: ignore[attr-defined]
             results[st.name] = execute_decision(scene, decision, execution_overrides, t_st)
+        except StartStateError:
+            raise
         except FpteError as exc:
             errors[st.name] = f"{type(exc).__name__}: {exc}"
     vecs = [r.decision.proposals.to_vector() for r in results.values()]

@@ -18,7 +18,7 @@ import numpy as np
 
 from fpte._registry import Registry
 from fpte._validate import as_array
-from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError
+from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError, StartStateError
 from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.robot_model import RobotModel
@@ -130,7 +130,7 @@ class Planner(ABC):
             fk = checker.kinematics.forward(torch.as_tensor(q0[None], dtype=checker.dtype))
             sd = checker.signed_distances(fk.spheres)
         if float(sd.world_min[0]) + self.world_margin < 0 or float(sd.self_min[0]) < 0:
-            raise PlanningError(
+            raise StartStateError(
                 "start state is in collision with the world or itself "
                 f"(world {float(sd.world_min[0]) + self.world_margin:+.4f} m, self "
                 f"{float(sd.self_min[0]):+.4f} m); move the robot first"
