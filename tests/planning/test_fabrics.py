@@ -13,13 +13,12 @@ from planning_worlds import bad_targets
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
+from fpte.planning.distances import SelfPairs, world_distances
 from fpte.planning.fabrics import (
     FabricsConfig,
     FabricsPlanner,
     HingeJacobians,
-    SelfPairs,
     hold_before_first_collision,
-    world_distances,
 )
 from fpte.planning.goal_ik import solve_goal_ik
 from fpte.planning.planner import PlanResult, PlanTargets, make_planner

@@ -13,7 +13,7 @@ from planning_worlds import bad_targets
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.fabrics import SelfPairs
+from fpte.planning.distances import SelfPairs
 from fpte.planning.goal_ik import solve_goal_ik
 from fpte.planning.planner import PlanResult, PlanTargets, make_planner
 from fpte.planning.problems import palm_targets_around

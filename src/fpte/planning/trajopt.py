@@ -15,7 +15,7 @@
      midpoint of the sphere's motion between waypoints, ``d`` its signed distance to the world
      (boxes, object spheres) and, for arm spheres, to the nearest allowed self-collision
      partner. Distances and their gradients (the surface normals) come in closed form from
-     `fpte.planning.fabrics.world_distances` / `SelfPairs`, through a custom autograd function,
+     `fpte.planning.distances.world_distances` / `SelfPairs`, through a custom autograd function,
      so backpropagation runs through the differentiable FK only;
    * joint limits: squared excess beyond the limits shrunk by ``limit_margin`` (and the
      waypoints are projected onto the limits after every step).
@@ -47,12 +47,7 @@ import torch
 from fpte._validate import check_config_numbers
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
-from fpte.planning.fabrics import (
-    SelfPairs,
-    planning_checker,
-    resolve_device,
-    world_distances,
-)
+from fpte.planning.distances import SelfPairs, planning_checker, resolve_device, world_distances
 from fpte.planning.planner import (
     Planner,
     PlanTargets,
