@@ -4,6 +4,7 @@ curve against hand counts, the document and its figures."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -83,6 +84,20 @@ def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
     pngs = [f for f in files if f.suffix == ".png"]
     assert {p.name for p in pngs} == {"main.png", "abstain.png"}
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    # a job grows: more scenes per cell run only the new scenes; the document of the smaller
+    # count still reads only its own scenes
+    more: list[int] = []
+    grown = run_report(
+        replace(cfg, scenes_per_cell=2), res, on_scene=lambda key, rows: more.append(rows[0].scene)
+    )
+    assert more == [1] and len((res / "episodes.jsonl").read_text().splitlines()) == 6
+    write_document(cfg, grown, doc)
+    assert doc.read_text() == text
+    # the same file name with other weights is another job
+    torch.manual_seed(1)
+    save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), ev)
+    with pytest.raises(ConfigError, match="model_digests"):
+        run_report(replace(cfg, scenes_per_cell=3), res)
 
 
 @pytest.mark.slow

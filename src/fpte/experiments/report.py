@@ -16,6 +16,7 @@ finishes); a rerun skips the (cell, scene) pairs already there, so a killed job 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Callable, Sequence
@@ -120,20 +121,38 @@ def load_episodes(results: str | os.PathLike[str]) -> dict[str, list[EpisodeRow]
     return out
 
 
+def _job_identity(cfg: ReportConfig) -> dict[str, Any]:
+    """What the rows of a results directory depend on: the settings, less the number of scenes
+    per cell (scene i of a cell is the same scene at any count, so a job may grow), plus the
+    digests of the model files (a shipped name means other weights after a retraining)."""
+    from fpte.pipeline.components import model_spec_file
+
+    ident: dict[str, Any] = json.loads(json.dumps(asdict(cfg)))
+    ident.pop("scenes_per_cell")
+    digests = {}
+    for spec in (*cfg.generators, cfg.evaluator):
+        f = model_spec_file(spec)
+        digests[spec] = (
+            hashlib.sha256(f.read_bytes()).hexdigest()[:16] if f is not None and f.is_file() else None
+        )
+    ident["model_digests"] = digests
+    return ident
+
+
 def _check_same_job(results: Path, cfg: ReportConfig) -> None:
-    ident = json.loads(json.dumps(asdict(cfg)))
+    ident = _job_identity(cfg)
     f = results / "config.json"
     if f.exists():
         have = json.loads(f.read_text())
+        have.pop("scenes_per_cell", None)
         if have != ident:
             diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
             raise ConfigError(
                 f"{results} holds a report job with other settings ({', '.join(diff)}); use another "
-                "--results directory or the same settings"
+                "--results directory or the same settings (only --scenes-per-cell may change)"
             )
-        return
     results.mkdir(parents=True, exist_ok=True)
-    f.write_text(json.dumps(ident, indent=1))
+    f.write_text(json.dumps({**ident, "scenes_per_cell": cfg.scenes_per_cell}, indent=1))
 
 
 def run_report(
@@ -225,6 +244,8 @@ def write_document(
     img.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     cells = cfg.cells()
+    # the scenes of this count only (a results directory may hold a grown job)
+    episodes = {k: [r for r in v if r.scene < cfg.scenes_per_cell] for k, v in episodes.items()}
     md = [
         "# Results",
         "",

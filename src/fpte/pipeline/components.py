@@ -36,6 +36,16 @@ def load_model_spec(spec: str, kind: ModelKind) -> GraspModel:
     return load_pretrained(spec, kind=kind)
 
 
+def model_spec_file(spec: str) -> Path | None:
+    """The file a generator or evaluator ``spec`` names (None for 'heuristic'); not loaded."""
+    from fpte.models.pretrained import pretrained_path
+
+    if spec == HEURISTIC:
+        return None
+    p = Path(spec)
+    return p if p.suffix == ".safetensors" or p.is_file() else pretrained_path(spec)
+
+
 def make_proposer(
     spec: str, robot: RobotModel, evaluator: GraspEvaluator | None = None, oversample: int = 1
 ) -> Proposer:
