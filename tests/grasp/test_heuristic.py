@@ -28,16 +28,6 @@ from fpte.sim.execution import GraspExecutor
 
 
 @pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
-
-
-@pytest.fixture(scope="module")
-def hand(robot: RobotModel) -> HandKinematics:
-    return HandKinematics(robot)
-
-
-@pytest.fixture(scope="module")
 def box_scene() -> Scene:
     return build_scene(SceneConfig(objects=(ObjectPlacement("box_01", xy=(0.62, 0.0), yaw=0.0),)))
 

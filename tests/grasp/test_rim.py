@@ -27,16 +27,6 @@ VIEW = CameraConfig().pos
 REFERENCE = Path(__file__).parent / "data" / "heuristic_convex_main.npz"
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
-
-
-@pytest.fixture(scope="module")
-def hand(robot: RobotModel) -> HandKinematics:
-    return HandKinematics(robot)
-
-
 def _observed(name: str, robot: RobotModel, yaw: float = 0.0) -> tuple[Scene, np.ndarray, np.ndarray]:
     scene = build_scene(SceneConfig(objects=(ObjectPlacement(name, xy=(0.62, 0.0), yaw=yaw),)), robot=robot)
     pts = DepthCamera(scene).observe(scene.new_data()).points_world
