@@ -223,7 +223,9 @@ def test_replay_reproduces_a_dataset_and_reports_what_differs(reference: Path, t
     assert job_config(reference) == replace_n(CFG, 1)
     rep = replay_dataset(reference, n_scenes=2)
     assert rep.exact and rep.label_flips == 0
-    assert len(rep.scene_ids) == 2 and rep.n_attempts == 2 * CFG.grasps_per_scene
+    sc = open_dataset(reference).scenes(["scene_id", "n_attempts"])
+    in_ds = dict(zip(sc["scene_id"].tolist(), sc["n_attempts"].tolist(), strict=True))
+    assert len(rep.scene_ids) == 2 and rep.n_attempts == sum(in_ds[i] for i in rep.scene_ids) > 0
 
     other = tmp_path / "other"
     shutil.copytree(reference, other)
@@ -273,3 +275,24 @@ def test_datagen_from_a_mesh_directory_and_info_v2(tmp_path: Path) -> None:
     assert d["randomization_config"]["mass_range"] == [0.03, 0.5]
     with pytest.raises(ConfigError, match="mesh_dir"):
         GenerationConfig(objects="mesh").validate()
+
+
+def test_a_job_file_from_before_a_field_existed_keeps_its_meaning(tmp_path: Path) -> None:
+    """A generation.json without ``library_version`` / ``part_grasps`` (the v2 data's) reads
+    as the library and heuristic that wrote it, resumes with them, and refuses the new ones."""
+    import dataclasses
+
+    from fpte.data.generate import JOB_FILE, LEGACY_FIELDS, _check_same_job, _job_identity
+    from fpte.data.replay import job_config
+    from fpte.errors import ConfigError
+
+    legacy = replace_n(dataclasses.replace(CFG, **LEGACY_FIELDS), 1)
+    d = _job_identity(legacy)
+    for k in LEGACY_FIELDS:
+        d.pop(k)
+    (tmp_path / JOB_FILE).write_text(json.dumps(d))
+    assert job_config(tmp_path) == legacy
+    assert legacy.library_version == 2 and not legacy.part_grasps
+    _check_same_job(tmp_path, legacy)  # the same job: accepted
+    with pytest.raises(ConfigError, match="library_version"):
+        _check_same_job(tmp_path, replace_n(CFG, 1))

@@ -347,3 +347,17 @@ def test_drift_measure_detects_a_fall() -> None:
     # The check above must be able to fail: the same object released 2 cm too high drifts.
     (drift, dz, _tilt) = settle_on_table([get_object("box_01")], lift=0.021)["box_01"]
     assert drift > 0.015 and abs(dz) < 0.0015
+
+
+def test_library_versions_differ_only_by_the_families_they_add() -> None:
+    from fpte.errors import SceneError
+    from fpte.scene.objects.library import object_library
+
+    v2, v3 = object_library("all", 2), object_library("all", 3)
+    assert set(v2) < set(v3)
+    assert {n.rsplit("_", 1)[0] for n in set(v3) - set(v2)} == {"mallet"}
+    assert all(v2[n] == v3[n] for n in v2)  # every older object unchanged
+    assert len(object_library("train", 2)) == 120 and len(object_library("train", 3)) == 128
+    assert not any(n.startswith("mallet") for n in object_library("test", 3))
+    with pytest.raises(SceneError, match="library version"):
+        object_library("train", 1)

@@ -30,6 +30,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="keep object masses and frictions, the table's friction, a noiseless camera",
     )
+    g.add_argument(
+        "--library-version",
+        type=int,
+        default=None,
+        help="built-in object library version (default: the newest; a resumed job: its own)",
+    )
+    g.add_argument(
+        "--part-grasps",
+        choices=("on", "off"),
+        default=None,
+        help="the heuristic's part family (default on; a resumed job: its own)",
+    )
     g.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster ('local' starts one)")
     g.add_argument("--no-progress", action="store_true")
     g.add_argument("--json", default=None)
@@ -59,7 +71,16 @@ def run_datagen(args: argparse.Namespace) -> int:
 
     if args.mesh_dir and args.objects not in (None, "mesh"):
         raise ConfigError(f"--mesh-dir draws from the meshes; drop --objects {args.objects}")
+    # what the flags leave open follows a job already in --out (so a resume needs no new flags)
+    from pathlib import Path
+
+    from fpte.data.generate import JOB_FILE
+    from fpte.data.replay import job_config
+
+    base = job_config(args.out) if (Path(args.out) / JOB_FILE).exists() else GenerationConfig()
     cfg = GenerationConfig(
+        library_version=base.library_version if args.library_version is None else args.library_version,
+        part_grasps=base.part_grasps if args.part_grasps is None else args.part_grasps == "on",
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
         randomization=RandomizationConfig(enabled=not args.no_randomization),

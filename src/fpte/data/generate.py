@@ -46,9 +46,17 @@ class GenerationConfig:
     # the leading part of an approach that stays this far (m) from the table, obstacles and the
     # true object is not simulated: physics starts at its last waypoint (0: simulate it all)
     free_space_clearance: float = 0.03
+    library_version: int = 3  # the built-in object library (fpte.scene.objects.library)
+    part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
+        from fpte.scene.objects.library import LIBRARY_VERSIONS
+
+        if self.library_version not in LIBRARY_VERSIONS:
+            raise ConfigError(
+                f"unknown object library version {self.library_version!r}; known: {LIBRARY_VERSIONS}"
+            )
 
         if self.objects == "mesh":
             if not self.mesh_dir:
@@ -85,9 +93,14 @@ class JobReport:
         return self.positives / self.attempts if self.attempts else 0.0
 
 
+# what a job file written before a field existed meant by its absence
+LEGACY_FIELDS: dict[str, Any] = {"library_version": 2, "part_grasps": False}
+
+
 def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
-    """The :class:`GenerationConfig` of a ``generation.json`` dict (lists back to tuples)."""
-    d = dict(d)
+    """The :class:`GenerationConfig` of a ``generation.json`` dict (lists back to tuples;
+    fields the file predates take their `LEGACY_FIELDS` value)."""
+    d = {**LEGACY_FIELDS, **d}
     d["scale_range"] = tuple(d["scale_range"])
     d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
     r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
@@ -147,7 +160,7 @@ class SceneGenerator:
             self.object_names = sorted(meshes)
             self._get_object: Callable[[str], Any] = meshes.__getitem__
         else:
-            self.object_names = list_objects(cfg.objects)
+            self.object_names = list_objects(cfg.objects, cfg.library_version)
             self._get_object = get_object
         self._planner_name = cfg.planner
         self._planners: dict[tuple[float, ...], object] = {}
@@ -220,6 +233,7 @@ class SceneGenerator:
                         n_grasps=K,
                         seed=int(rng.integers(2**31)),
                         view_point=(cam[0], cam[1], cam[2]),
+                        part_grasps=cfg.part_grasps,
                     ),
                     table_z=scene.table_top_z,
                 )
@@ -430,7 +444,7 @@ def _check_same_job(out: Path, cfg: GenerationConfig) -> None:
     ident = _job_identity(cfg)
     if path.exists():
         try:
-            old = json.loads(path.read_text())
+            old = {**LEGACY_FIELDS, **json.loads(path.read_text())}
         except (OSError, ValueError) as exc:
             raise DataError(f"{path} is unreadable ({exc}); it records how {out} was generated") from exc
         if old != ident:

@@ -127,6 +127,8 @@ class HeuristicConfig:
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
         thumb_site: index of the thumb in ``RobotModel.fingertip_sites`` (-1: the last).
         rim_grasps: add the rim family (:mod:`fpte.grasp.rim`) where the cloud shows an open top.
+        part_grasps: add the part family (:mod:`fpte.grasp.parts`) where the cloud cuts into
+            convex parts side by side (a hammer's head and handle).
         view_point: the camera's position (world), which the rim family needs to tell the inner
             face of a wall from the outer; None: the scene's fixed camera (`CameraConfig`).
         seed: the random generator's seed (the proposals are a function of the inputs and it).
@@ -163,6 +165,7 @@ class HeuristicConfig:
     preshape: tuple[float, ...] | None = None
     thumb_site: int = -1
     rim_grasps: bool = True
+    part_grasps: bool = True
     view_point: tuple[float, float, float] | None = None
     seed: int = 0
 
@@ -313,6 +316,7 @@ class HeuristicProposals:
         touch_residual: [K, F] fingertip-to-touching-position IK residual (m).
         is_top_down: [K] the approach family.
         is_rim: [K] rim (wall-pinch) grasps of an open top (:mod:`fpte.grasp.rim`).
+        is_part: [K] pinches of one part of an object cut into parts (:mod:`fpte.grasp.parts`).
         n_candidates, n_valid: how many candidates were drawn and passed every check.
         n_distinct: how many proposals are returned: distinct valid ones (`DISTINCT_TOL`),
             at most K; fewer than K when the heuristic found fewer (never repeated).
@@ -327,6 +331,7 @@ class HeuristicProposals:
     touch_residual: np.ndarray
     is_top_down: np.ndarray
     is_rim: np.ndarray
+    is_part: np.ndarray
     n_candidates: int
     n_distinct: int
     n_valid: int
@@ -496,9 +501,14 @@ def _candidates(
     table_z: float | None,
     M: int,
     rng: np.random.Generator,
+    occupancy: _Occupancy | None = None,
+    tree: cKDTree | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """Draw M candidates and run every stage: (arrays of the last stage's candidates with their
-    ``valid`` mask, rejections per check, each candidate counted at the first check it fails)."""
+    ``valid`` mask, rejections per check, each candidate counted at the first check it fails).
+    Contacts come from ``shape``; the collision checks run against ``occupancy`` and the
+    buried-fingertip check against ``tree`` (default: the shape's own hull and points; the
+    part family passes every part's)."""
     reg = shape.region
     F = hand.n_tips
     thumb, fingers, theta_open = _digits(hand, theta0, cfg)
@@ -543,8 +553,8 @@ def _candidates(
         contacts,
         c_normals,
         active,
-        reg,
-        shape.tree,
+        reg if occupancy is None else occupancy,
+        shape.tree if tree is None else tree,
         check,
     )
 
@@ -763,6 +773,12 @@ def propose_grasps_detailed(
         view = cfg.view_point if cfg.view_point is not None else CameraConfig().pos
         open_top = rim.detect_open_top(shape, len(pts), view)
         rim_rng = np.random.default_rng([cfg.seed, 1])
+    parts = None
+    if cfg.part_grasps:  # hammers, dumbbells, L-shapes: pinches of one part at a time
+        from fpte.grasp import parts as part_family
+
+        parts = part_family.split_parts(pts, cfg, table_z)
+        part_rng = np.random.default_rng([cfg.seed, 2])
     theta0 = _preshape(robot, cfg)
     K = cfg.n_grasps
     M = K * cfg.oversample
@@ -772,12 +788,21 @@ def propose_grasps_detailed(
     for _ in range(cfg.max_rounds):
         c, rej = _candidates(shape, hand, theta0, cfg, table_z, M, rng)
         c["rim"] = np.zeros(len(c["valid"]), bool)
+        c["part"] = np.zeros(len(c["valid"]), bool)
         if open_top is not None:
             c2, rej2 = rim.rim_candidates(open_top, shape, hand, theta0, cfg, table_z, M, rim_rng)
             c2["rim"] = np.ones(len(c2["valid"]), bool)
+            c2["part"] = np.zeros(len(c2["valid"]), bool)
             c = {k: np.concatenate([c[k], c2[k]]) for k in c}
             rej = {**rej, **rej2}
             n_cand += M
+        if parts is not None:
+            c3, rej3 = part_family.part_candidates(parts, hand, theta0, cfg, table_z, M, part_rng)
+            c3["rim"] = np.zeros(len(c3["valid"]), bool)
+            c3["part"] = np.ones(len(c3["valid"]), bool)
+            c = {k: np.concatenate([c[k], c3[k]]) for k in c}
+            rej = {**rej, **rej3}
+            n_cand += len(c3["valid"])
         for k_, v_ in rej.items():
             rejected[k_] = rejected.get(k_, 0) + v_
         n_cand += M
@@ -808,6 +833,7 @@ def propose_grasps_detailed(
         touch_residual=sel["resid"],
         is_top_down=sel["top"],
         is_rim=sel["rim"],
+        is_part=sel["part"],
         n_candidates=n_cand,
         n_distinct=len(pick),
         n_valid=n_valid,

@@ -3,9 +3,10 @@
 Each family draws its parameters from its own seeded generator, so the library is identical on
 every machine and every call. Three splits:
 
-* ``train`` (120 objects, 16 families): boxes, cylinders, spheres, ellipsoids, capsules,
+* ``train`` (128 objects, 17 families): boxes, cylinders, spheres, ellipsoids, capsules,
   superquadrics, mugs, bottles, cans, cups, bowls, dumbbells, T-handles, L-shapes, thin flat
-  plates and thin upright books. The first 35 (``box_01`` ...) are the objects of library v1,
+  plates, thin upright books and (library version 3) mallets; version 2, the library of the
+  v2 data, is the same less the mallets. The first 35 (``box_01`` ...) are the objects of library v1,
   unchanged; the others continue each family's numbering from a second seeded stream.
 * ``val`` (``<family>_vNN``, 2 per train family): new draws from the train ranges, for model
   selection, so that the test objects are never used to choose a model.
@@ -31,6 +32,10 @@ from fpte.scene.objects.object_spec import ObjectSpec
 SPLITS: tuple[str, ...] = ("train", "val", "test", "all")
 
 LIBRARY_SEED = 20_24
+# 2: the v2 data's library (120 train objects); 3: adds the mallets (128 train, 34 val). A
+# family's draws do not depend on the others, so every object of version 2 is the same in 3.
+LIBRARY_VERSION = 3
+LIBRARY_VERSIONS: tuple[int, ...] = (2, 3)
 
 # (rng, name, split) -> object; split is "train" or "test"
 _Maker = Callable[[np.random.Generator, str, str], ObjectSpec]
@@ -131,6 +136,14 @@ def _hammer(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
     return P.hammer(name, _u(rng, 0.13, 0.17), _u(rng, 0.011, 0.0145), head)
 
 
+def _mallet(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """A tool with a head and a handle, lying down (library v3): the train set's relative of
+    the test hammers, with a round head instead of a box."""
+    return P.mallet(
+        name, _u(rng, 0.12, 0.18), _u(rng, 0.01, 0.014), _u(rng, 0.018, 0.025), _u(rng, 0.07, 0.10)
+    )
+
+
 def _l_stack(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
     by = _u(rng, 0.045, 0.06)
     if split == "train":
@@ -160,6 +173,7 @@ class _Family:
     make: _Maker
     n_extra_train: int = 0  # train objects from the second stream
     n_val: int = 0  # val objects from the third stream (train ranges)
+    since: int = 2  # the library version that added the family
 
 
 _FAMILIES: tuple[_Family, ...] = (
@@ -180,13 +194,16 @@ _FAMILIES: tuple[_Family, ...] = (
     _Family("l_stack", 2, 1, _l_stack, 4, 2),
     _Family("plate", 0, 0, _plate, 6, 2),
     _Family("book", 0, 0, _book, 6, 2),
+    _Family("mallet", 0, 0, _mallet, 8, 2, since=3),
 )
 
 
 @cache
-def _build() -> dict[str, dict[str, ObjectSpec]]:
+def _build(version: int = LIBRARY_VERSION) -> dict[str, dict[str, ObjectSpec]]:
     out: dict[str, dict[str, ObjectSpec]] = {"train": {}, "val": {}, "test": {}}
     for fam in _FAMILIES:
+        if fam.since > version:
+            continue
         crc = zlib.crc32(fam.name.encode())
         rng = np.random.default_rng([LIBRARY_SEED, crc])
         index = 0
@@ -212,18 +229,20 @@ def _check_split(split: str) -> None:
         raise SceneError(f"unknown object split {split!r}; valid splits are {', '.join(SPLITS)}")
 
 
-def object_library(split: str = "all") -> dict[str, ObjectSpec]:
-    """The built-in objects of ``split`` ('train', 'val', 'test' or 'all'), keyed and sorted by
-    name."""
+def object_library(split: str = "all", version: int = LIBRARY_VERSION) -> dict[str, ObjectSpec]:
+    """The built-in objects of ``split`` ('train', 'val', 'test' or 'all') in library
+    ``version`` (`LIBRARY_VERSIONS`), keyed and sorted by name."""
     _check_split(split)
-    built = _build()
+    if version not in LIBRARY_VERSIONS:
+        raise SceneError(f"unknown object library version {version!r}; known: {LIBRARY_VERSIONS}")
+    built = _build(version)
     chosen = {**built["train"], **built["val"], **built["test"]} if split == "all" else built[split]
     return {name: chosen[name] for name in sorted(chosen)}
 
 
-def list_objects(split: str = "all") -> list[str]:
-    """Sorted names of the built-in objects of ``split``."""
-    return list(object_library(split))
+def list_objects(split: str = "all", version: int = LIBRARY_VERSION) -> list[str]:
+    """Sorted names of the built-in objects of ``split`` (in library ``version``)."""
+    return list(object_library(split, version))
 
 
 def get_object(name: str) -> ObjectSpec:

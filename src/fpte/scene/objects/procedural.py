@@ -24,6 +24,8 @@ Rgba = tuple[float, float, float, float]
 _IDENTITY = (1.0, 0.0, 0.0, 0.0)
 # Rotation taking the part z axis onto the body x axis (90 degrees about y).
 _Z_TO_X = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)
+# Rotation taking the part z axis onto the body y axis (-90 degrees about x).
+_Z_TO_Y = (math.cos(math.pi / 4), -math.sin(math.pi / 4), 0.0, 0.0)
 
 
 def _positive(**values: float) -> None:
@@ -411,6 +413,38 @@ def hammer(
     half = total / 2 - handle_radius
     cx = total / 2
     handle = ObjectPart.capsule(handle_radius, half, (cx, 0.0, handle_radius), _Z_TO_X)
+    return _finish(name, [head, handle], density, rgba)
+
+
+def mallet(
+    name: str,
+    handle_length: float = 0.15,
+    handle_radius: float = 0.012,
+    head_radius: float = 0.022,
+    head_length: float = 0.09,
+    *,
+    density: float = 550.0,
+    rgba: Rgba = (0.6, 0.45, 0.3, 1.0),
+) -> ObjectSpec:
+    """A mallet lying on the table: a capsule handle along x and a cylinder head along y.
+
+    The handle's lowest line and the head's lowest line are level, so it rests on both.
+    """
+    _positive(
+        handle_length=handle_length,
+        handle_radius=handle_radius,
+        head_radius=head_radius,
+        head_length=head_length,
+    )
+    if handle_radius >= head_radius:
+        raise ConfigError(f"mallet {name!r}: the handle is thicker than the head")
+    if handle_length <= 2 * handle_radius:
+        raise ConfigError(f"mallet {name!r}: handle_length must exceed the handle diameter")
+    head = ObjectPart.cylinder(head_radius, head_length / 2, (0.0, 0.0, head_radius), _Z_TO_Y)
+    total = head_radius + handle_length
+    handle = ObjectPart.capsule(
+        handle_radius, total / 2 - handle_radius, (total / 2, 0.0, handle_radius), _Z_TO_X
+    )
     return _finish(name, [head, handle], density, rgba)
 
 

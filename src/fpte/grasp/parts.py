@@ -1,0 +1,171 @@
+"""The part family of the grasp heuristic: pinches of one convex part of a non-convex object.
+
+The heuristic's shape estimate (:mod:`fpte.grasp.heuristic`) is one convex hull of the cloud
+and its copy turned about the vertical axis. On an object made of parts side by side, a
+hammer's head and handle, a dumbbell's weights and bar, an L-shaped stack, that estimate fails
+twice: the turned copy puts a second head at the handle's end, and the hull bridges the space
+between the parts, so every pinch either closes on air or is refused for hitting the bridge.
+
+Here the *observed* cloud is first cut into parts by vertical planes (the objects stand on a
+table): a set is cut where the two halves' hulls, each extruded down to the table, fill
+clearly less volume than the set's hull (`SplitConfig.gain`), and the halves are cut again,
+up to `SplitConfig.max_parts` parts. Each part is completed and hulled on its own (the turned
+copy about the part's own centre), and the heuristic's pinches are drawn on it, as on a whole
+object, with the collision checks against the union of all the parts' hulls and the
+buried-fingertip check against all the parts' points. Where no cut pays (boxes, cylinders, a
+mug, whose handle adds little to its hull) nothing of this runs, and the proposals are
+bit-identical to those without it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from fpte.errors import FpteError
+
+if TYPE_CHECKING:
+    from fpte.grasp.heuristic import HeuristicConfig, _Shape
+    from fpte.robot.hand import HandKinematics
+
+__all__ = ["SplitConfig", "Parts", "split_parts", "part_candidates"]
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """How the observed cloud is cut into parts.
+
+    Attributes:
+        gain: a cut is made when the two parts' extruded hulls fill at most this fraction of
+            the volume of the hull of their union.
+        max_parts: at most this many parts.
+        min_points: each part keeps at least this many observed points.
+        cuts: candidate cut positions per axis (quantiles of the points along it).
+    """
+
+    gain: float = 0.7
+    max_parts: int = 3
+    min_points: int = 40
+    cuts: int = 15
+
+
+def _extruded_volume(points: np.ndarray, floor_z: float) -> float:
+    """Volume of the hull of the points and their shadow on the plane z = floor_z."""
+    floor = points.copy()
+    floor[:, 2] = floor_z
+    try:
+        return float(ConvexHull(np.concatenate([points, floor])).volume)
+    except QhullError:
+        return 0.0
+
+
+def _best_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.ndarray, float] | None:
+    """The vertical cut of ``points`` whose halves' extruded hulls fill the least volume:
+    (mask of one half, volume ratio to the whole's hull), or None if no cut keeps
+    ``min_points`` on both sides."""
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    _, vecs = np.linalg.eigh(xy.T @ xy)
+    whole = _extruded_volume(points, floor_z)
+    if whole <= 0:
+        return None
+    best: tuple[np.ndarray, float] | None = None
+    for axis in vecs.T:  # the minor and the major horizontal axis
+        s = xy @ axis
+        for c in np.quantile(s, np.linspace(0.1, 0.9, cfg.cuts)):
+            left = s < c
+            n_left = int(left.sum())
+            if min(n_left, len(s) - n_left) < cfg.min_points:
+                continue
+            ratio = (
+                _extruded_volume(points[left], floor_z) + _extruded_volume(points[~left], floor_z)
+            ) / whole
+            if best is None or ratio < best[1]:
+                best = (left, ratio)
+    return best
+
+
+@dataclass(frozen=True, eq=False)
+class Parts:
+    """The observed cloud cut into parts (each an index array into the observed points) and
+    the completed shape of each part; the union of their hulls is the occupancy."""
+
+    indices: tuple[np.ndarray, ...]
+    shapes: tuple[_Shape, ...]
+
+    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """Spheres at x [..., 3] of radius r clear of every part's hull."""
+        out = np.ones(x.shape[:-1], bool)
+        for s in self.shapes:
+            out &= s.region.clear_of(x, r)
+        return out
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        """Every part's completed points."""
+        return cKDTree(np.concatenate([s.points for s in self.shapes]))
+
+
+def split_parts(
+    points: np.ndarray,
+    heuristic: HeuristicConfig,
+    table_z: float | None,
+    cfg: SplitConfig | None = None,
+) -> Parts | None:
+    """Cut the observed cloud ``points`` [N, 3] (world) into parts, or None where no cut pays."""
+    from fpte.grasp.heuristic import _estimate_shape
+
+    cfg = cfg or SplitConfig()
+    floor_z = float(points[:, 2].min() if table_z is None else min(table_z, points[:, 2].min()))
+    pieces = [np.arange(len(points))]
+    while len(pieces) < cfg.max_parts:
+        found = []
+        for i, idx in enumerate(pieces):
+            cut = _best_cut(points[idx], floor_z, cfg)
+            if cut is not None and cut[1] <= cfg.gain:
+                found.append((cut[1], i, cut[0]))
+        if not found:
+            break
+        _, i, left = min(found, key=lambda f: f[0])
+        idx = pieces.pop(i)
+        pieces[i:i] = [idx[left], idx[~left]]
+    if len(pieces) == 1:
+        return None
+    shapes = []
+    for idx in pieces:
+        try:
+            shapes.append(_estimate_shape(points[idx], heuristic, table_z))
+        except FpteError:  # a part too flat to bound: the cut is not trusted
+            return None
+    return Parts(indices=tuple(pieces), shapes=tuple(shapes))
+
+
+def part_candidates(
+    parts: Parts,
+    hand: HandKinematics,
+    theta0: np.ndarray,
+    cfg: HeuristicConfig,
+    table_z: float | None,
+    M: int,
+    rng: np.random.Generator,
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """About M candidates (shared among the parts, by their number of points) through every
+    stage of `fpte.grasp.heuristic._candidates`, each part's pinches against all the parts."""
+    from fpte.grasp.heuristic import _candidates
+
+    sizes = np.array([len(i) for i in parts.indices], float)
+    counts = np.maximum(np.round(M * sizes / sizes.sum()).astype(int), 1)
+    outs: list[dict[str, np.ndarray]] = []
+    rejected: dict[str, int] = {}
+    for shape, m in zip(parts.shapes, counts, strict=True):
+        c, rej = _candidates(shape, hand, theta0, cfg, table_z, int(m), rng, parts, parts.tree)
+        outs.append(c)
+        for k, v in rej.items():
+            key = f"part: {k}"
+            rejected[key] = rejected.get(key, 0) + v
+    merged = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+    return merged, rejected
