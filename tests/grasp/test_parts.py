@@ -13,6 +13,7 @@ from fpte.errors import PlanningError
 from fpte.grasp import HandKinematics, HeuristicConfig, propose_grasps, propose_grasps_detailed
 from fpte.grasp.heuristic import HeuristicProposals
 from fpte.grasp.parts import split_parts
+from fpte.planning.sdf import geom_signed_distance_world
 from fpte.robot import RobotModel
 from fpte.scene.camera import DepthCamera
 from fpte.scene.pointcloud import object_frame_from_cloud
@@ -44,28 +45,10 @@ def tools(
 
 
 def _geom_distances(scene: Scene, x: np.ndarray) -> np.ndarray:
-    """Exact signed distances [G, N] of points x [N, 3] to each of the object's MuJoCo geoms
-    (boxes, cylinders, capsules, in each geom's frame; < 0 inside)."""
+    """Exact signed distances [G, N] of points x [N, 3] to each of the object's geoms."""
     d = scene.new_data()
     mujoco.mj_forward(scene.model, d)
-    out = []
-    for g in scene.object_geoms[0]:
-        size = scene.model.geom_size[g]
-        local = (x - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)
-        kind = scene.model.geom_type[g]
-        if kind == mujoco.mjtGeom.mjGEOM_BOX:
-            q = np.abs(local) - size
-            sd = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
-        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            q = np.stack([np.linalg.norm(local[:, :2], axis=-1) - size[0], np.abs(local[:, 2]) - size[1]], -1)
-            sd = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
-        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-            z = np.clip(local[:, 2], -size[1], size[1])
-            sd = np.linalg.norm(local - np.stack([0 * z, 0 * z, z], -1), axis=-1) - size[0]
-        else:
-            raise AssertionError(f"geom type {kind} not handled")
-        out.append(sd)
-    return np.array(out)
+    return np.array([geom_signed_distance_world(scene.model, d, g, x) for g in scene.object_geoms[0]])
 
 
 def _geom_distance(scene: Scene, x: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ from fpte.grasp import HandKinematics, HeuristicConfig, propose_grasps, propose_
 from fpte.grasp.heuristic import HeuristicProposals, _estimate_shape
 from fpte.grasp.rim import detect_open_top
 from fpte.planning import PlanTargets, make_planner
+from fpte.planning.sdf import geom_signed_distance_world
 from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 from fpte.scene.camera import DepthCamera
@@ -45,26 +46,14 @@ def bowls(robot: RobotModel, hand: HandKinematics) -> dict[str, tuple[Scene, np.
 
 
 def _true_signed_distance(scene: Scene, x: np.ndarray) -> np.ndarray:
-    """Exact signed distance of points x [..., 3] to the object's MuJoCo geoms (boxes and
-    cylinders; < 0 inside one)."""
+    """Exact signed distance of points x [..., 3] to the object's MuJoCo geoms (< 0 inside)."""
     d = scene.new_data()
     mujoco.mj_forward(scene.model, d)
-    best = np.full(x.shape[:-1], np.inf)
-    for g in scene.object_geoms[0]:
-        size = scene.model.geom_size[g]
-        local = (x - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)
-        kind = scene.model.geom_type[g]
-        if kind == mujoco.mjtGeom.mjGEOM_BOX:
-            q = np.abs(local) - size
-        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            q = np.stack(
-                [np.linalg.norm(local[..., :2], axis=-1) - size[0], np.abs(local[..., 2]) - size[1]], -1
-            )
-        else:
-            raise AssertionError(f"geom type {kind} not handled")
-        sd = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
-        best = np.minimum(best, sd)
-    return best
+    flat = x.reshape(-1, 3)
+    best = np.min(
+        [geom_signed_distance_world(scene.model, d, g, flat) for g in scene.object_geoms[0]], axis=0
+    )
+    return best.reshape(x.shape[:-1])
 
 
 def _outer_face(scene: Scene, x: np.ndarray) -> np.ndarray:

@@ -70,6 +70,7 @@ from fpte.planning.planner import (
     register_planner,
     retime,
 )
+from fpte.planning.sdf import box_signed_distance_np
 from fpte.planning.world_model import WorldModel
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.robot_model import RobotModel
@@ -151,9 +152,7 @@ class StateChecker:
         B = x.shape[0]
         hit = np.zeros(B, dtype=bool)
         if len(self.box_c):
-            local = np.einsum("bski,kij->bskj", x[:, :, None, :] - self.box_c, self.box_R)
-            d = np.abs(local) - self.box_h
-            out = np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(-1), 0.0)
+            out = box_signed_distance_np(x, self.box_c, self.box_R, self.box_h)  # [B, S, Nb]
             hit |= np.any(out.min(-1) - self.r < self.margin, axis=1)
         if self.tree is not None:
             xs = x[:, self.obj_checked].reshape(-1, 3)

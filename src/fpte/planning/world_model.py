@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import ConvexHull
 
 from fpte._validate import as_array
 from fpte.errors import ConfigError, PerceptionError, ShapeError
+from fpte.planning.sdf import geom_signed_distance
 
 if TYPE_CHECKING:
     from fpte.scene.scene import Scene
@@ -211,31 +211,6 @@ class WorldModel:
 
 
 # ----------------------------------------------------------------- geoms as spheres
-def _local_sdf(m: mujoco.MjModel, g: int, x: np.ndarray) -> np.ndarray:
-    """Signed distance (exact, or a lower bound outside / exact-or-lower inside) of points x
-    [N,3] in the frame of geom g."""
-    t, s = int(m.geom_type[g]), m.geom_size[g]
-    if t == int(_G.mjGEOM_SPHERE):
-        return np.linalg.norm(x, axis=1) - s[0]
-    if t == int(_G.mjGEOM_BOX):
-        q = np.abs(x) - s
-        return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
-    if t == int(_G.mjGEOM_CAPSULE):
-        z = np.clip(x[:, 2], -s[1], s[1])
-        return np.linalg.norm(x - np.stack([0 * z, 0 * z, z], 1), axis=1) - s[0]
-    if t == int(_G.mjGEOM_CYLINDER):
-        d = np.stack([np.hypot(x[:, 0], x[:, 1]) - s[0], np.abs(x[:, 2]) - s[1]], 1)
-        return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
-    if t == int(_G.mjGEOM_ELLIPSOID):  # lower bound: the map x -> x/s contracts by 1/min(s)
-        return (np.linalg.norm(x / s[:3], axis=1) - 1.0) * float(np.min(s[:3]))
-    if t == int(_G.mjGEOM_MESH):  # MuJoCo collides a mesh by its convex hull
-        mid = int(m.geom_dataid[g])
-        a, n = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
-        eq = ConvexHull(m.mesh_vert[a : a + n].astype(np.float64)).equations
-        return (x @ eq[:, :3].T + eq[:, 3]).max(axis=1)
-    raise ConfigError(f"geom {g}: type {t} has no sphere approximation")
-
-
 def geom_spheres(
     m: mujoco.MjModel, data: mujoco.MjData, g: int, voxel: float = 0.01
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -257,7 +232,7 @@ def geom_spheres(
     cell = 2 * aabb[3:] / n
     axes = [aabb[i] - aabb[3 + i] + cell[i] * (np.arange(n[i]) + 0.5) for i in range(3)]
     x = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    x = x[_local_sdf(m, g, x) <= 0]
+    x = x[geom_signed_distance(m, g, x) <= 0]
     if x.shape[0] == 0:  # degenerate: one sphere around the bounding box
         return (p + R @ aabb[:3])[None], np.array([float(np.linalg.norm(aabb[3:]))])
     return x @ R.T + p, np.full(x.shape[0], 0.5 * float(np.linalg.norm(cell)))
