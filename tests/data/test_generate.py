@@ -17,7 +17,7 @@ from fpte.data import open_dataset
 from fpte.data.generate import GenerationConfig, SceneGenerator, run_job, scene_seed
 from fpte.errors import ConfigError, DataError, SchemaVersionError
 
-CFG = GenerationConfig(objects="train", n_scenes=3, grasps_per_scene=6, planner="teleport", seed=5)
+CFG = GenerationConfig(objects="train", n_scenes=3, grasps_per_scene=6, planner="teleport", seed=6)
 FIELDS = ("scene_id", "attempt_index", "label", "position_error", "target_T_object_hand", "object_rise")
 
 
@@ -154,7 +154,7 @@ def test_resume_with_other_settings_is_refused(reference: Path, tmp_path: Path) 
     out = tmp_path / "ds"
     shutil.copytree(reference, out)
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    for change in ({"seed": 6}, {"grasps_per_scene": 8}, {"planner": "fabrics"}):
+    for change in ({"seed": 7}, {"grasps_per_scene": 8}, {"planner": "fabrics"}):
         with pytest.raises(ConfigError, match=next(iter(change))):
             run_job(replace(CFG, **change), out, progress=False)
     assert before == {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
@@ -230,7 +230,7 @@ def test_replay_reproduces_a_dataset_and_reports_what_differs(reference: Path, t
     other = tmp_path / "other"
     shutil.copytree(reference, other)
     job = other / "generation.json"
-    job.write_text(job.read_text().replace('"seed": 5', '"seed": 6'))
+    job.write_text(job.read_text().replace('"seed": 6', '"seed": 7'))
     rep = replay_dataset(other, scene_ids=[0])
     assert not rep.exact
     assert {("scenes", "seed"), ("attempts", "seed")} <= {(m.table, m.field) for m in rep.mismatches}

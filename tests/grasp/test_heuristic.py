@@ -399,3 +399,31 @@ def test_repeated_candidates_are_dropped() -> None:
     Ts2, th2 = np.concatenate([Ts, Ts[[1, 3]]]), np.concatenate([th, th[[1, 3]] + 1e-4])  # 2 copies
     pick = _distinct(Ts2, th2, np.arange(7)[::-1], K=7)
     assert len(pick) == 5 and len({i % 5 if i < 5 else [1, 3][i - 5] for i in pick}) == 5
+
+
+def test_no_proposal_has_fingers_touching_each_other(robot: RobotModel, hand: HandKinematics) -> None:
+    """theta_p of every proposal is clear of the hand's own self-collision pairs (those the
+    planners' checker uses): a pre-grasp whose fingers touch can end no collision-free
+    trajectory. Without the check, some proposals on this box do self-collide."""
+    import torch
+
+    from fpte.planning.collision import CollisionChecker
+    from fpte.planning.world_model import WorldModel
+
+    scene = build_scene(
+        SceneConfig(objects=(ObjectPlacement("box_01", xy=(0.62, 0.0), yaw=0.3),)), robot=robot
+    )
+    pts = DepthCamera(scene).observe(scene.new_data()).points_world
+    T_wo = object_frame_from_cloud(pts)
+    checker = CollisionChecker(robot, WorldModel.from_scene(scene, include_objects=False), margin=0.0)
+    cfg = HeuristicConfig(n_grasps=32, seed=1)
+
+    def self_gap(c: HeuristicConfig) -> np.ndarray:
+        g = propose_grasps(pts, T_wo, robot, c, scene.table_top_z)
+        q = np.tile(robot.q_home, (len(g), 1))
+        q[:, robot.n_arm :] = g.thetas_pre
+        x = checker.kinematics.forward(torch.as_tensor(q, dtype=checker.dtype)).spheres
+        return checker.signed_distances(x).self_min.numpy()
+
+    assert np.all(self_gap(cfg) > 0)
+    assert np.any(self_gap(dataclasses.replace(cfg, hand_self_check=False)) <= 0)

@@ -182,11 +182,12 @@ def test_bowl_rim_grasps_lift_from_a_hover_approach(name: str, bowls) -> None:
 
 # ---------------------------------------------------------------------------- convex objects
 def test_convex_proposals_are_those_of_main(robot: RobotModel) -> None:
-    """box_01, can_03, cylinder_05: the proposals of the code before the rim family (stored)."""
+    """box_01, can_03, cylinder_05: the proposals of the code before the rim family (stored),
+    with the checks that came later (the hand's self-collision) off."""
     ref = np.load(REFERENCE)
     for name in ("box_01", "can_03", "cylinder_05"):
         scene, pts, T_wo = _observed(name, robot, yaw=0.3)
-        cfg = HeuristicConfig(n_grasps=8, seed=1, oversample=4)
+        cfg = HeuristicConfig(n_grasps=8, seed=1, oversample=4, hand_self_check=False)
         g = propose_grasps(pts, T_wo, robot, cfg, scene.table_top_z)
         np.testing.assert_allclose(g.to_vector(), ref[name], rtol=0, atol=1e-9, err_msg=name)
         off = propose_grasps(pts, T_wo, robot, dataclasses.replace(cfg, rim_grasps=False), scene.table_top_z)

@@ -48,6 +48,7 @@ class GenerationConfig:
     free_space_clearance: float = 0.03
     library_version: int = 3  # the built-in object library (fpte.scene.objects.library)
     part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
+    hand_self_check: bool = True  # the heuristic rejects theta_p whose fingers touch
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -94,7 +95,7 @@ class JobReport:
 
 
 # what a job file written before a field existed meant by its absence
-LEGACY_FIELDS: dict[str, Any] = {"library_version": 2, "part_grasps": False}
+LEGACY_FIELDS: dict[str, Any] = {"library_version": 2, "part_grasps": False, "hand_self_check": False}
 
 
 def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
@@ -234,6 +235,7 @@ class SceneGenerator:
                         seed=int(rng.integers(2**31)),
                         view_point=(cam[0], cam[1], cam[2]),
                         part_grasps=cfg.part_grasps,
+                        hand_self_check=cfg.hand_self_check,
                     ),
                     table_z=scene.table_top_z,
                 )

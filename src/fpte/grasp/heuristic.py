@@ -127,6 +127,9 @@ class HeuristicConfig:
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
         thumb_site: index of the thumb in ``RobotModel.fingertip_sites`` (-1: the last).
         rim_grasps: add the rim family (:mod:`fpte.grasp.rim`) where the cloud shows an open top.
+        hand_self_check: reject a ``theta_p`` whose fingers touch one another (the planners'
+            self-collision pairs of the hand, at `HAND_SELF_MARGIN`): no collision-free
+            trajectory can end there.
         part_grasps: add the part family (:mod:`fpte.grasp.parts`) where the cloud cuts into
             convex parts side by side (a hammer's head and handle).
         view_point: the camera's position (world), which the rim family needs to tell the inner
@@ -166,6 +169,7 @@ class HeuristicConfig:
     thumb_site: int = -1
     rim_grasps: bool = True
     part_grasps: bool = True
+    hand_self_check: bool = True
     view_point: tuple[float, float, float] | None = None
     seed: int = 0
 
@@ -634,6 +638,10 @@ def _evaluate(
     # 4. theta_p clears the object and the table at the pose and backed off along the axis
     radii = hand.sphere_radii[None]
     _, sph = hand.forward(th_pre)
+    if cfg.hand_self_check:  # and the fingers clear one another
+        i, j = _hand_self_pairs(hand)
+        gap = np.linalg.norm(sph[:, i] - sph[:, j], axis=-1) - hand.sphere_radii[i] - hand.sphere_radii[j]
+        check("theta_p self-collides", np.all(gap > HAND_SELF_MARGIN, axis=1))
     sph_w = np.einsum("mij,msj->msi", R, sph) + p_palm[:, None, :]
     for off in (0.0, *cfg.approach_sweep):
         pts = sph_w + off * n[:, None, :]
@@ -660,6 +668,22 @@ def _evaluate(
         top=top,
     )
     return out, check.rejected
+
+
+HAND_SELF_MARGIN = 0.001  # m between the hand's own spheres (the fabrics planner's self_margin)
+
+
+def _hand_self_pairs(hand: HandKinematics) -> tuple[np.ndarray, np.ndarray]:
+    """The planners' self-collision pairs among the hand's spheres, as indices into
+    ``hand.forward``'s spheres."""
+    from fpte.planning.collision import allowed_self_pairs
+
+    pairs = allowed_self_pairs(hand.robot)
+    local = np.full(len(hand.robot.collision_spheres), -1)
+    local[hand.sphere_index] = np.arange(len(hand.sphere_index))
+    li, lj = local[pairs[:, 0]], local[pairs[:, 1]]
+    both = (li >= 0) & (lj >= 0)
+    return li[both], lj[both]
 
 
 def _cloud_contacts(

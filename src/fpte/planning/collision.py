@@ -112,6 +112,39 @@ def _per_robot(robot: RobotModel, key: str, make: Callable[[], np.ndarray]) -> n
     return cache[key]
 
 
+def allowed_self_pairs(robot: RobotModel) -> np.ndarray:
+    """The robot's self-collision sphere pairs [P, 2] (indices into its collision spheres,
+    i < j), computed once per robot: spheres of bodies that are not welded together, not
+    parent and child, not in ``robot.excluded_pairs``, and apart at the home configuration
+    and at zero joints (pairs that touch by construction are not collisions)."""
+
+    def make() -> np.ndarray:
+        m = robot.mj_model
+        weld, parent = m.body_weldid, m.body_parentid
+        b = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot.collision_spheres.bodies],
+            dtype=np.int64,
+        )
+        name = {int(x): n for x, n in zip(b, robot.collision_spheres.bodies, strict=True)}
+        excluded = {frozenset(p) for p in robot.excluded_pairs}
+        i, j = np.triu_indices(len(b), k=1)
+        wi, wj = weld[b[i]], weld[b[j]]
+        keep = (wi != wj) & (wi != weld[parent[wj]]) & (wj != weld[parent[wi]])
+        keep &= np.array(
+            [frozenset((name[x], name[y])) not in excluded for x, y in zip(b[i], b[j], strict=True)]
+        )
+        lo, hi = robot.joint_limits
+        qs = np.stack([robot.q_home, np.clip(np.zeros(robot.n_joints), lo, hi)])
+        kin = TorchKinematics(robot, dtype=torch.float64)
+        c = kin.forward(torch.as_tensor(qs)).spheres.numpy()  # [2, S, 3]
+        r = robot.collision_spheres.radii
+        d = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - r[i] - r[j]
+        keep &= np.all(d > 0, axis=0)
+        return np.stack([i[keep], j[keep]], 1).astype(np.int64)
+
+    return _per_robot(robot, "self_pairs", make)
+
+
 PATH_RESOLUTION_RAD = 0.002  # segments moving less than this are checked at their endpoints
 
 
@@ -190,7 +223,7 @@ class CollisionChecker:
         self._obj_bound_radius = float(np.max(np.linalg.norm(oc - mid, axis=1) + orad)) if len(oc) else 0.0
         equal = len(orad) > 0 and bool(np.all(orad == orad[0]))
         self._obj_aug = t(np.vstack([-2.0 * oc.T, (oc * oc).sum(1)])) if equal else None  # [4, No]
-        pairs = _per_robot(robot, "self_pairs", self._allowed_pairs)
+        pairs = allowed_self_pairs(robot)
         self.self_pairs = torch.as_tensor(pairs.copy(), device=self.device)  # [P, 2] sphere indices
         # [S, S] offset added to centre distances: -(r_a + r_b) on allowed pairs, +inf elsewhere
         # (one dense cdist is ~8x faster on CPU than gathering the P pairs)
@@ -217,29 +250,6 @@ class CollisionChecker:
 
     def _t(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
-
-    def _allowed_pairs(self) -> np.ndarray:
-        m, robot = self.robot.mj_model, self.robot
-        weld, parent = m.body_weldid, m.body_parentid
-        name = {
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b): b for b in set(robot.collision_spheres.bodies)
-        }
-        excluded = {frozenset(p) for p in robot.excluded_pairs}
-        b = self.sphere_body_ids
-        i, j = np.triu_indices(len(b), k=1)
-        wi, wj = weld[b[i]], weld[b[j]]
-        keep = (wi != wj) & (wi != weld[parent[wj]]) & (wj != weld[parent[wi]])
-        keep &= np.array(
-            [frozenset((name[x], name[y])) not in excluded for x, y in zip(b[i], b[j], strict=True)]
-        )
-        lo, hi = robot.joint_limits
-        qs = np.stack([robot.q_home, np.clip(np.zeros(robot.n_joints), lo, hi)])
-        kin = TorchKinematics(robot, dtype=torch.float64)
-        c = kin.forward(torch.as_tensor(qs)).spheres.numpy()  # [2, S, 3]
-        r = robot.collision_spheres.radii
-        d = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - r[i] - r[j]
-        keep &= np.all(d > 0, axis=0)
-        return np.stack([i[keep], j[keep]], 1).astype(np.int64)
 
     # ----------------------------------------------------------------- distances
     def signed_distances(self, spheres: torch.Tensor) -> SignedDistances:
