@@ -30,7 +30,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from fpte.errors import FpteError
 
 if TYPE_CHECKING:
-    from fpte.grasp.heuristic import HeuristicConfig, _Shape
+    from fpte.grasp.heuristic import HeuristicConfig
+    from fpte.grasp.stages import _Shape
     from fpte.robot.hand import HandKinematics
 
 __all__ = ["SplitConfig", "Parts", "split_parts", "part_candidates"]
@@ -117,7 +118,7 @@ def split_parts(
     cfg: SplitConfig | None = None,
 ) -> Parts | None:
     """Cut the observed cloud ``points`` [N, 3] (world) into parts, or None where no cut pays."""
-    from fpte.grasp.heuristic import _estimate_shape
+    from fpte.grasp.stages import _estimate_shape
 
     cfg = cfg or SplitConfig()
     floor_z = float(points[:, 2].min() if table_z is None else min(table_z, points[:, 2].min()))
@@ -155,7 +156,7 @@ def part_candidates(
 ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """About M candidates (shared among the parts, by their number of points) through every
     stage of `fpte.grasp.heuristic._candidates`, each part's pinches against all the parts."""
-    from fpte.grasp.heuristic import _candidates
+    from fpte.grasp.stages import _candidates
 
     sizes = np.array([len(i) for i in parts.indices], float)
     counts = np.maximum(np.round(M * sizes / sizes.sum()).astype(int), 1)

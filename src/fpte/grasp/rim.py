@@ -52,7 +52,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from fpte.grasp.geometry import ConvexRegion
 
 if TYPE_CHECKING:
-    from fpte.grasp.heuristic import HeuristicConfig, _Shape
+    from fpte.grasp.heuristic import HeuristicConfig
+    from fpte.grasp.stages import _Shape
     from fpte.robot.hand import HandKinematics
 
 __all__ = ["ConcaveOccupancy", "OpenTop", "detect_open_top", "rim_candidates"]
@@ -313,7 +314,7 @@ def rim_candidates(
     rng: np.random.Generator,
 ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """M rim-pinch candidates through every stage (as `fpte.grasp.heuristic._candidates`)."""
-    from fpte.grasp.heuristic import _central_fingers, _Checks, _digits, _evaluate, _finger_offsets
+    from fpte.grasp.stages import _central_fingers, _Checks, _digits, _evaluate, _finger_offsets
 
     F = hand.n_tips
     thumb, fingers, theta_open = _digits(hand, theta0, cfg)
