@@ -7,6 +7,10 @@ records. Workers compute scenes; the driver writes each finished scene to shard
 ``scene_id % workers`` and commits it atomically, so a job killed at any point (SIGKILL
 included) and started again with the same command resumes: scenes already committed are
 skipped, the rest are computed again, no attempt is lost and none is duplicated.
+
+Size: over 500 lines because the job's config (and the meaning of the fields older job files
+lack), the worker's scene (prepare, label) and the driver's scheduling (local pool or Ray) and
+commits are one contract: a scene's records depend on all three, and they are read together.
 """
 
 from __future__ import annotations
