@@ -129,3 +129,13 @@ def test_no_parts_no_change(robot: RobotModel) -> None:
     on = propose_grasps(pts, T_wo, robot, cfg, scene.table_top_z)
     off = propose_grasps(pts, T_wo, robot, dataclasses.replace(cfg, part_grasps=False), scene.table_top_z)
     np.testing.assert_array_equal(on.to_vector(), off.to_vector())
+
+
+def test_degenerate_clouds_are_not_cut() -> None:
+    """Points on a line or on the table plane span no volume: no part is cut off, no error."""
+    t = np.linspace(0, 0.2, 200)
+    line = np.stack([0.5 + t, 0.1 * t, 0.65 + 0 * t], 1)
+    assert split_parts(line, HeuristicConfig(), table_z=0.6) is None
+    rng = np.random.default_rng(0)
+    flat = np.column_stack([rng.uniform(0.4, 0.6, 300), rng.uniform(-0.1, 0.1, 300), np.full(300, 0.6)])
+    assert split_parts(flat, HeuristicConfig(), table_z=0.6) is None

@@ -56,13 +56,15 @@ class SplitConfig:
 
 
 def _extruded_volume(points: np.ndarray, floor_z: float) -> float:
-    """Volume of the hull of the points and their shadow on the plane z = floor_z."""
+    """Volume of the hull of the points and their shadow on the plane z = floor_z (inf where
+    the points span no volume: such a part is never cut off)."""
     floor = points.copy()
     floor[:, 2] = floor_z
     try:
-        return float(ConvexHull(np.concatenate([points, floor])).volume)
+        vol = float(ConvexHull(np.concatenate([points, floor])).volume)
     except QhullError:
-        return 0.0
+        return float("inf")
+    return vol if vol > 0 else float("inf")
 
 
 def _best_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.ndarray, float] | None:
@@ -72,7 +74,7 @@ def _best_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.
     xy = points[:, :2] - points[:, :2].mean(axis=0)
     _, vecs = np.linalg.eigh(xy.T @ xy)
     whole = _extruded_volume(points, floor_z)
-    if whole <= 0:
+    if not np.isfinite(whole):
         return None
     best: tuple[np.ndarray, float] | None = None
     for axis in vecs.T:  # the minor and the major horizontal axis
