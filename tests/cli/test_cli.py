@@ -126,3 +126,16 @@ def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
         assert abs(parts - r["decision_s"]) < 1e-9 and min(r["propose_s"], r["plan_s"], r["choose_s"]) >= 0
         assert 0.0 <= r["collision_free_rate"] <= 1.0
     assert rep["sample_ms"]["mdn"] > 0 and rep["evaluate_sample_ms"] > 0
+    # every model trained (the shipped files): the evaluator is still timed
+    import fpte
+
+    shipped = Path(fpte.__file__).parent / "assets" / "models"
+    w = [
+        "--weights",
+        f"mdn={shipped / 'mdn.safetensors'}",
+        "--weights",
+        f"evaluator={shipped / 'evaluator.safetensors'}",
+    ]
+    assert main([*args, "--k", "1", "--sample-k", "8", *w, "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert set(rep["weights"].values()) != {"fresh"} and rep["evaluate_sample_ms"] > 0

@@ -132,7 +132,10 @@ def run_decision_bench(
     given = dict(cfg.weights)
     learned = [p for p in cfg.proposers if p in LEARNED]
     fit_grasps: torch.Tensor | None = None
-    if any(m not in given for m in (*learned, "evaluator")):
+
+    def reference_grasps() -> torch.Tensor:
+        """64 heuristic grasps of the scene: the fresh models' normalizers, the evaluator's
+        timing input."""
         ref = propose_grasps(
             obs.points_world,
             obs.T_world_object,
@@ -140,7 +143,10 @@ def run_decision_bench(
             HeuristicConfig(n_grasps=64, seed=cfg.seed),
             obs.table_z,
         )
-        fit_grasps = torch.from_numpy(ref.to_vector().astype(np.float32))
+        return torch.from_numpy(ref.to_vector().astype(np.float32))
+
+    if any(m not in given for m in (*learned, "evaluator")):
+        fit_grasps = reference_grasps()
     bps_row = torch.from_numpy(np.asarray(obs.bps, dtype=np.float32))[None]
 
     def model(name: str, kind: str) -> object:
@@ -199,10 +205,9 @@ def run_decision_bench(
             report.rows.append(row)
             if progress is not None:
                 progress(row)
-    if cfg.sample_k and fit_grasps is not None:
-        g = fit_grasps[
-            torch.randint(len(fit_grasps), (cfg.sample_k,), generator=torch.Generator().manual_seed(0))
-        ]
+    if cfg.sample_k:  # with every model trained, the heuristic's grasps are drawn for this alone
+        pool = fit_grasps if fit_grasps is not None else reference_grasps()
+        g = pool[torch.randint(len(pool), (cfg.sample_k,), generator=torch.Generator().manual_seed(0))]
         report.evaluate_sample_ms = _time_ms(lambda: evaluator.predict(bps_row[0], g))
     return report
 
