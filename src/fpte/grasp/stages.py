@@ -20,6 +20,7 @@ from fpte.errors import ShapeError
 from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.self_collision import allowed_self_pairs
 
 if TYPE_CHECKING:
     from fpte.grasp.heuristic import HeuristicConfig
@@ -436,8 +437,6 @@ HAND_SELF_MARGIN = 0.001  # m between the hand's own spheres (the fabrics planne
 def _hand_self_pairs(hand: HandKinematics) -> tuple[np.ndarray, np.ndarray]:
     """The planners' self-collision pairs among the hand's spheres, as indices into
     ``hand.forward``'s spheres."""
-    from fpte.planning.collision import allowed_self_pairs
-
     pairs = allowed_self_pairs(hand.robot)
     local = np.full(len(hand.robot.collision_spheres), -1)
     local[hand.sphere_index] = np.arange(len(hand.sphere_index))

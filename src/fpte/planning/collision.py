@@ -44,6 +44,7 @@ from fpte.errors import ConfigError, NonFiniteError, ShapeError
 from fpte.planning.self_pairs import SelfPairTable
 from fpte.planning.world_model import WorldModel
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.self_collision import allowed_self_pairs
 from fpte.robot.torch_kinematics import TorchKinematics
 
 
@@ -110,39 +111,6 @@ def _per_robot(robot: RobotModel, key: str, make: Callable[[], np.ndarray]) -> n
         arr.flags.writeable = False
         cache[key] = arr
     return cache[key]
-
-
-def allowed_self_pairs(robot: RobotModel) -> np.ndarray:
-    """The robot's self-collision sphere pairs [P, 2] (indices into its collision spheres,
-    i < j), computed once per robot: spheres of bodies that are not welded together, not
-    parent and child, not in ``robot.excluded_pairs``, and apart at the home configuration
-    and at zero joints (pairs that touch by construction are not collisions)."""
-
-    def make() -> np.ndarray:
-        m = robot.mj_model
-        weld, parent = m.body_weldid, m.body_parentid
-        b = np.array(
-            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot.collision_spheres.bodies],
-            dtype=np.int64,
-        )
-        name = {int(x): n for x, n in zip(b, robot.collision_spheres.bodies, strict=True)}
-        excluded = {frozenset(p) for p in robot.excluded_pairs}
-        i, j = np.triu_indices(len(b), k=1)
-        wi, wj = weld[b[i]], weld[b[j]]
-        keep = (wi != wj) & (wi != weld[parent[wj]]) & (wj != weld[parent[wi]])
-        keep &= np.array(
-            [frozenset((name[x], name[y])) not in excluded for x, y in zip(b[i], b[j], strict=True)]
-        )
-        lo, hi = robot.joint_limits
-        qs = np.stack([robot.q_home, np.clip(np.zeros(robot.n_joints), lo, hi)])
-        kin = TorchKinematics(robot, dtype=torch.float64)
-        c = kin.forward(torch.as_tensor(qs)).spheres.numpy()  # [2, S, 3]
-        r = robot.collision_spheres.radii
-        d = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - r[i] - r[j]
-        keep &= np.all(d > 0, axis=0)
-        return np.stack([i[keep], j[keep]], 1).astype(np.int64)
-
-    return _per_robot(robot, "self_pairs", make)
 
 
 PATH_RESOLUTION_RAD = 0.002  # segments moving less than this are checked at their endpoints

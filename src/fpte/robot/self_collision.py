@@ -2,15 +2,23 @@
 
 A pair in contact in at least ``threshold`` of uniformly sampled configurations is treated as
 a structural overlap (like a thumb base inside the palm) rather than a real self-collision, the
-same rule a setup assistant uses to build an allowed-collision matrix.
+same rule a setup assistant uses to build an allowed-collision matrix; `allowed_self_pairs` is
+the sphere-pair list the collision checker and the grasp heuristic test.
 """
 
 from __future__ import annotations
 
+import weakref
 from collections import Counter
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from fpte.robot.robot_model import RobotModel
+
+_ALLOWED: weakref.WeakKeyDictionary[RobotModel, np.ndarray] = weakref.WeakKeyDictionary()
 
 
 def structural_contact_pairs(
@@ -43,3 +51,44 @@ def structural_contact_pairs(
                 )
             )
     return tuple(pairs)
+
+
+def allowed_self_pairs(robot: RobotModel) -> np.ndarray:
+    """The robot's self-collision sphere pairs [P, 2] (indices into its collision spheres,
+    i < j), computed once per robot: spheres of bodies that are not welded together, not
+    parent and child, not in ``robot.excluded_pairs``, and apart at the home configuration
+    and at zero joints (pairs that touch by construction are not collisions)."""
+
+    def make() -> np.ndarray:
+        import torch
+
+        from fpte.robot.torch_kinematics import TorchKinematics
+
+        m = robot.mj_model
+        weld, parent = m.body_weldid, m.body_parentid
+        b = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in robot.collision_spheres.bodies],
+            dtype=np.int64,
+        )
+        name = {int(x): n for x, n in zip(b, robot.collision_spheres.bodies, strict=True)}
+        excluded = {frozenset(p) for p in robot.excluded_pairs}
+        i, j = np.triu_indices(len(b), k=1)
+        wi, wj = weld[b[i]], weld[b[j]]
+        keep = (wi != wj) & (wi != weld[parent[wj]]) & (wj != weld[parent[wi]])
+        keep &= np.array(
+            [frozenset((name[x], name[y])) not in excluded for x, y in zip(b[i], b[j], strict=True)]
+        )
+        lo, hi = robot.joint_limits
+        qs = np.stack([robot.q_home, np.clip(np.zeros(robot.n_joints), lo, hi)])
+        kin = TorchKinematics(robot, dtype=torch.float64)
+        c = kin.forward(torch.as_tensor(qs)).spheres.numpy()  # [2, S, 3]
+        r = robot.collision_spheres.radii
+        d = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - r[i] - r[j]
+        keep &= np.all(d > 0, axis=0)
+        return np.stack([i[keep], j[keep]], 1).astype(np.int64)
+
+    if robot not in _ALLOWED:
+        pairs = make()
+        pairs.flags.writeable = False
+        _ALLOWED[robot] = pairs
+    return _ALLOWED[robot]
