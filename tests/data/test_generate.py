@@ -296,3 +296,20 @@ def test_a_job_file_from_before_a_field_existed_keeps_its_meaning(tmp_path: Path
     _check_same_job(tmp_path, legacy)  # the same job: accepted
     with pytest.raises(ConfigError, match="library_version"):
         _check_same_job(tmp_path, replace_n(CFG, 1))
+
+
+def test_the_job_fixes_the_fabrics_step_so_old_jobs_plan_as_they_did() -> None:
+    """The fabrics planner's dt changed (0.02 -> 0.03 s): a job's planner takes the job's dt,
+    and a job file without the field (written at 0.02) replays with 0.02."""
+    import dataclasses
+
+    from fpte.data.generate import LEGACY_FIELDS, SceneGenerator
+    from fpte.planning.fabrics import FabricsConfig
+
+    assert LEGACY_FIELDS["fabrics_dt"] == 0.02 != FabricsConfig().dt
+    for dt in (0.02, FabricsConfig().dt):
+        gen = SceneGenerator(dataclasses.replace(replace_n(CFG, 1), planner="fabrics", fabrics_dt=dt))
+        planner = gen.planner_for(np.eye(4))
+        assert planner.config.dt == dt  # type: ignore[attr-defined]
+    with pytest.raises(ConfigError):
+        dataclasses.replace(CFG, fabrics_dt=0.0).validate()

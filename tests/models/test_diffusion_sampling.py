@@ -19,12 +19,12 @@ MU, SIGMA = 0.8, 0.5  # standardized data: N(MU, SIGMA^2) per coordinate
 def _exact(model: DiffusionGenerator, calls: list[int]) -> None:
     ab_all = model.alpha_bar
 
-    def eps(features: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    def eps(ctx: object, x: torch.Tensor, t: int) -> torch.Tensor:
         calls.append(1)
-        ab = ab_all[t][:, None]
+        ab = ab_all[t]
         return (1 - ab).sqrt() * (x - ab.sqrt() * MU) / (ab * SIGMA**2 + 1 - ab)
 
-    model._eps = eps  # type: ignore[method-assign]
+    model._step_eps = eps  # type: ignore[method-assign]
 
 
 @pytest.mark.parametrize(
@@ -50,7 +50,7 @@ def test_samples_follow_the_data_with_an_exact_noise_predictor(
 def test_ddim_is_deterministic_given_the_seed_and_ddpm_stays_available() -> None:
     model = make_model("diffusion", width=32, bps_blocks=1, blocks=1, n_bps=8)
     assert isinstance(model, DiffusionGenerator)
-    assert model.sampling == DiffusionSampling("ddim", 32, 2)  # the default: few steps
+    assert model.sampling == DiffusionSampling("ddim", 32, 2, "auto")  # the default: few steps
     bps = torch.linspace(0.0, 1.0, 8)[None]
 
     def draw(seed: int) -> np.ndarray:
@@ -76,3 +76,36 @@ def test_ddim_timesteps_and_validation() -> None:
         DiffusionSampling("ddim", 0)
     with pytest.raises(ConfigError):
         DiffusionSampling("ddim", 8, 3)
+
+
+def test_a_sampling_step_equals_the_denoiser_on_the_concatenated_input() -> None:
+    """The per-step shortcut (features and time through the stem once) is the same function."""
+    torch.manual_seed(0)
+    model = make_model("diffusion", width=32, bps_blocks=1, blocks=2, n_bps=8)
+    assert isinstance(model, DiffusionGenerator)
+    features, x = torch.randn(3, 32), torch.randn(3 * 5, model.config.grasp_dim)
+    with torch.no_grad():
+        ctx = model._step_context(features, 5)
+        for t in (1, 37, 100):
+            f = features[:, None].expand(3, 5, 32).reshape(15, 32)
+            full = model._eps(f, x, torch.full((15,), t))
+            torch.testing.assert_close(model._step_eps(ctx, x, t), full, rtol=1e-5, atol=1e-5)
+
+
+def test_bfloat16_sampling_stays_close_to_float32() -> None:
+    """bf16 matrix products round to ~3 significant digits: the samples move, but little."""
+    torch.manual_seed(0)
+    model = make_model("diffusion", width=64, bps_blocks=1, blocks=2, n_bps=8)
+    assert isinstance(model, DiffusionGenerator)
+    bps = torch.linspace(0.0, 1.0, 8)[None]
+
+    def draw(precision: str) -> torch.Tensor:
+        model.sampling = DiffusionSampling(precision=precision)  # type: ignore[arg-type]
+        return model._sample_normalized(model.encode_bps(bps), 64, torch.Generator().manual_seed(1))
+
+    a, b = draw("float32"), draw("bfloat16")
+    assert a.dtype == b.dtype == torch.float32
+    assert not torch.equal(a, b)
+    assert (a - b).abs().mean() < 0.05 * a.abs().mean()
+    with pytest.raises(ConfigError):
+        DiffusionSampling(precision="half")  # type: ignore[arg-type]

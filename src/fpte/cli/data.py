@@ -82,6 +82,7 @@ def run_datagen(args: argparse.Namespace) -> int:
         library_version=base.library_version if args.library_version is None else args.library_version,
         part_grasps=base.part_grasps if args.part_grasps is None else args.part_grasps == "on",
         hand_self_check=base.hand_self_check,
+        fabrics_dt=base.fabrics_dt,
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
         randomization=RandomizationConfig(enabled=not args.no_randomization),

@@ -12,6 +12,7 @@ from typing import Any
 
 from fpte._jsonsafe import finite_json
 from fpte.cli._common import write_json
+from fpte.errors import ConfigError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -86,6 +87,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--max-distance", type=float, default=0.02, help="m, palm position tolerance")
     q.add_argument("--max-angle", type=float, default=20.0, help="degrees, palm rotation tolerance")
     q.add_argument("--seed", type=int, default=0)
+    q.add_argument(
+        "--diffusion-steps",
+        type=int,
+        default=None,
+        help="diffusion: DDIM steps to sample with (default: the model's)",
+    )
     q.add_argument("--json", default=None)
     q.set_defaults(func=run_quality)
     i = msub.add_parser("info", help="what a model file holds (model, config, training summary)")
@@ -338,6 +345,13 @@ def run_quality(args: argparse.Namespace) -> int:
     gen = load_model(args.file, kind="generator")
     ev = load_model(args.evaluator, kind="evaluator") if args.evaluator else None
     assert isinstance(gen, GraspGenerator) and (ev is None or isinstance(ev, GraspEvaluator))
+    sampling = None
+    if args.diffusion_steps is not None:
+        from fpte.models.diffusion import DiffusionGenerator, DiffusionSampling
+
+        if not isinstance(gen, DiffusionGenerator):
+            raise ConfigError(f"--diffusion-steps applies to a diffusion model, not {gen.name}")
+        gen.sampling = sampling = DiffusionSampling(steps=args.diffusion_steps)
     data = TrainingData.from_dataset(args.data)
     q = sample_quality(gen, data, args.k, args.scenes, ev, args.max_distance, args.max_angle, args.seed)
     ev_txt = f", evaluator mean {q.evaluator_mean:.3f}" if ev is not None else ""
@@ -346,5 +360,8 @@ def run_quality(args: argparse.Namespace) -> int:
         f"precision {q.precision:.3f}, coverage {q.coverage:.3f} "
         f"(within {q.max_distance * 100:.1f} cm / {q.max_angle_deg:.0f} deg){ev_txt}"
     )
-    write_json(args.json, {"model": gen.name, "file": args.file, "data": args.data, **dataclasses.asdict(q)})
+    extra = {"sampling": dataclasses.asdict(sampling)} if sampling is not None else {}
+    write_json(
+        args.json, {"model": gen.name, "file": args.file, "data": args.data, **extra, **dataclasses.asdict(q)}
+    )
     return 0

@@ -53,6 +53,7 @@ class GenerationConfig:
     library_version: int = 3  # the built-in object library (fpte.scene.objects.library)
     part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
     hand_self_check: bool = True  # the heuristic rejects theta_p whose fingers touch
+    fabrics_dt: float = 0.03  # planner "fabrics": its integration step (FabricsConfig.dt), s
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -74,6 +75,8 @@ class GenerationConfig:
             raise ConfigError("n_scenes and grasps_per_scene must be >= 1")
         if not (np.isfinite(self.free_space_clearance) and self.free_space_clearance >= 0):
             raise ConfigError(f"free_space_clearance must be >= 0 m, got {self.free_space_clearance}")
+        if not (np.isfinite(self.fabrics_dt) and self.fabrics_dt > 0):
+            raise ConfigError(f"fabrics_dt must be > 0 s, got {self.fabrics_dt}")
         lo, hi = self.scale_range
         if not (0 < lo <= hi):
             raise ConfigError(f"scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
@@ -99,7 +102,12 @@ class JobReport:
 
 
 # what a job file written before a field existed meant by its absence
-LEGACY_FIELDS: dict[str, Any] = {"library_version": 2, "part_grasps": False, "hand_self_check": False}
+LEGACY_FIELDS: dict[str, Any] = {
+    "library_version": 2,
+    "part_grasps": False,
+    "hand_self_check": False,
+    "fabrics_dt": 0.02,
+}
 
 
 def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
@@ -179,7 +187,12 @@ class SceneGenerator:
     def planner_for(self, T_world_base: np.ndarray) -> object:
         key = tuple(np.round(T_world_base[:3, 3], 6))
         if key not in self._planners:
-            self._planners[key] = self._make_planner(self._planner_name, self.robot, T_world_base)
+            kwargs: dict[str, Any] = {}
+            if self._planner_name == "fabrics":
+                from fpte.planning.fabrics import FabricsConfig
+
+                kwargs["config"] = FabricsConfig(dt=self.cfg.fabrics_dt)
+            self._planners[key] = self._make_planner(self._planner_name, self.robot, T_world_base, **kwargs)
         return self._planners[key]
 
     def run(self, scene_id: int) -> SceneResult:

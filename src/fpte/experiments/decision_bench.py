@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 
 import numpy as np
@@ -103,6 +103,7 @@ def run_decision_bench(
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
     from fpte.models import GraspEvaluator, GraspGenerator, load_model, make_model
+    from fpte.models.diffusion import DiffusionGenerator, sampling_in_bfloat16
     from fpte.pipeline import FpteStrategy, GeneratorProposer, HeuristicProposer, StrategyConfig
     from fpte.pipeline.observation import observation_from_cloud
     from fpte.pipeline.proposers import Proposer
@@ -178,6 +179,14 @@ def run_decision_bench(
             proposer = GeneratorProposer(gen, robot)
             if cfg.sample_k:
                 report.sample_ms[pname] = _time_ms(partial(proposer.propose, obs, cfg.sample_k, cfg.seed))
+                if isinstance(gen, DiffusionGenerator) and sampling_in_bfloat16(gen.sampling, gen.device):
+                    # the same sampler in float32 beside it, where the default is bfloat16
+                    default = gen.sampling
+                    gen.sampling = replace(default, precision="float32")
+                    report.sample_ms[f"{pname}@float32"] = _time_ms(
+                        partial(proposer.propose, obs, cfg.sample_k, cfg.seed)
+                    )
+                    gen.sampling = default
         for k in cfg.ks:
             strategy = FpteStrategy(
                 proposer, evaluator, robot, StrategyConfig(k=k, planner=cfg.planner, seed=cfg.seed)

@@ -56,14 +56,41 @@ class DiffusionSampling:
     method: Literal["ddim", "ddpm"] = "ddim"
     steps: int = 32
     order: int = 2  # ddim only: 1 plain DDIM, 2 with the multistep correction
+    # the denoiser's matrix products: "bfloat16" (CPU autocast), "float32", or "auto":
+    # bfloat16 on a CPU with native bf16 matrix units (AVX512-BF16 / AMX), float32 elsewhere
+    precision: Literal["auto", "float32", "bfloat16"] = "auto"
 
     def __post_init__(self) -> None:
+        if self.precision not in ("auto", "float32", "bfloat16"):
+            raise ConfigError(
+                f"DiffusionSampling.precision must be auto, float32 or bfloat16, got {self.precision!r}"
+            )
         if self.method not in ("ddim", "ddpm"):
             raise ConfigError(f"DiffusionSampling.method must be 'ddim' or 'ddpm', got {self.method!r}")
         if self.steps < 1:
             raise ConfigError(f"DiffusionSampling.steps must be >= 1, got {self.steps}")
         if self.order not in (1, 2):
             raise ConfigError(f"DiffusionSampling.order must be 1 or 2, got {self.order}")
+
+
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (oneDNN's own test)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def sampling_in_bfloat16(sampling: DiffusionSampling, device: torch.device) -> bool:
+    """Whether the denoiser's products run in bfloat16 (CPU only; CUDA samples in float32)."""
+    if device.type != "cpu":
+        return False
+    return sampling.precision == "bfloat16" or (sampling.precision == "auto" and cpu_has_native_bf16())
+
+
+def sampling_autocast(sampling: DiffusionSampling, device: torch.device) -> torch.autocast:
+    """The autocast context the denoiser runs in while sampling (disabled for float32)."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=sampling_in_bfloat16(sampling, device))
 
 
 def ddim_timesteps(trained_steps: int, steps: int) -> list[int]:
@@ -104,6 +131,31 @@ class DiffusionGenerator(GraspGenerator):
     def _eps(self, features: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         return self.denoiser(torch.cat([features, x, timestep_embedding(t, self.config.time_dim)], -1))
 
+    def _step_context(
+        self, features: torch.Tensor, k: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What every sampling step shares, for features [B, W] and K samples each: the
+        denoiser's stem on ``[features, x, emb(t)]`` taken apart by input block, i.e. the
+        features' part with the bias [B K, width], the x block's weight [grasp_dim, width] and
+        the time block's weight [time_dim, width]. Features and t do not change within a step
+        (t is the same for the whole batch), so per step only ``x`` meets a matrix."""
+        c = self.config
+        W, D, B = c.width, c.grasp_dim, features.shape[0]
+        w = self.denoiser.stem.weight  # [width, W + D + time_dim]
+        f_part = torch.addmm(self.denoiser.stem.bias, features, w[:, :W].t())
+        f_part = f_part[:, None].expand(B, k, c.width).reshape(B * k, c.width)
+        return f_part, w[:, W : W + D].t(), w[:, W + D :].t()
+
+    def _step_eps(
+        self, ctx: tuple[torch.Tensor, torch.Tensor, torch.Tensor], x: torch.Tensor, t: int
+    ) -> torch.Tensor:
+        """`_eps` at step t for the whole batch x [B K, D] (equal to it up to float rounding)."""
+        f_part, w_x, w_t = ctx
+        emb = timestep_embedding(torch.tensor([t], device=x.device), self.config.time_dim)
+        h = torch.addmm(f_part + emb @ w_t, x, w_x)
+        d = self.denoiser
+        return d.head(torch.nn.functional.silu(d.norm(d.blocks(h)))).float()
+
     def loss(
         self, bps: torch.Tensor, grasps: torch.Tensor, labels: torch.Tensor | None = None
     ) -> dict[str, torch.Tensor]:
@@ -120,23 +172,25 @@ class DiffusionGenerator(GraspGenerator):
     def _sample_normalized(
         self, features: torch.Tensor, k: int, generator: torch.Generator | None
     ) -> torch.Tensor:
-        if self.sampling.method == "ddim":
-            return self._sample_ddim(features, k, generator, self.sampling.steps, self.sampling.order)
-        return self._sample_ddpm(features, k, generator)
+        with sampling_autocast(self.sampling, features.device):
+            if self.sampling.method == "ddim":
+                x = self._sample_ddim(features, k, generator, self.sampling.steps, self.sampling.order)
+            else:
+                x = self._sample_ddpm(features, k, generator)
+        return x.float()
 
     def _sample_ddim(
         self, features: torch.Tensor, k: int, generator: torch.Generator | None, steps: int, order: int
     ) -> torch.Tensor:
         c = self.config
-        B, W = features.shape
-        f = features[:, None].expand(B, k, W).reshape(B * k, W)
+        B = features.shape[0]
+        ctx = self._step_context(features, k)
         x = randn((B * k, c.grasp_dim), generator, features.device)
         ab = self.alpha_bar
         ts = ddim_timesteps(c.steps, steps)
         x0_prev, h_prev = None, 0.0
         for t, t_next in zip(ts[:-1], ts[1:], strict=True):
-            tt = torch.full((B * k,), t, device=x.device, dtype=torch.long)
-            eps = self._eps(f, x, tt)
+            eps = self._step_eps(ctx, x, t)
             a, s = ab[t].sqrt(), (1 - ab[t]).sqrt()
             x0 = ((x - s * eps) / a).clamp(-c.clip_x0, c.clip_x0)
             if t_next == 0:
@@ -155,13 +209,12 @@ class DiffusionGenerator(GraspGenerator):
 
     def _sample_ddpm(self, features: torch.Tensor, k: int, generator: torch.Generator | None) -> torch.Tensor:
         c = self.config
-        B, W = features.shape
-        f = features[:, None].expand(B, k, W).reshape(B * k, W)
+        B = features.shape[0]
+        ctx = self._step_context(features, k)
         x = randn((B * k, c.grasp_dim), generator, features.device)
         ab = self.alpha_bar
         for t in range(c.steps, 0, -1):
-            tt = torch.full((B * k,), t, device=x.device, dtype=torch.long)
-            eps = self._eps(f, x, tt)
+            eps = self._step_eps(ctx, x, t)
             x0 = ((x - (1 - ab[t]).sqrt() * eps) / ab[t].sqrt()).clamp(-c.clip_x0, c.clip_x0)
             if t == 1:
                 x = x0

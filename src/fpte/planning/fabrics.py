@@ -66,7 +66,9 @@ from fpte.robot.torch_kinematics import TorchKinematics
 class FabricsConfig:
     """Gains of the reactive planner. Units: metres, radians, seconds."""
 
-    dt: float = 0.02  # integration step (s)
+    # integration step (s): 0.03 reached the same targets as 0.02 with every trajectory
+    # collision-free, in 2/3 of the steps; 0.04 cut trajectories short (docs/planning.md)
+    dt: float = 0.03
     horizon_s: float = 5.0  # longest rollout (s)
     # palm attractor (task space)
     position_gain: float = 40.0  # 1/s^2
