@@ -14,6 +14,13 @@ weights file format is unchanged):
   two-mode model (tests/models/test_learning.py) 8 steps lost most samples between the modes
   (near-mode shares 0.07 each, DDPM 0.17-0.24), 16 steps were borderline (0.12-0.17) and 32
   steps kept them (0.15-0.22): hence 32 by default, 8 for speed where the model allows it.
+* Per step only ``x`` goes through the stem's matrix: the features' and the time embedding's
+  parts of it are computed once (`_step_context`). ``precision="auto"`` (default) runs the
+  denoiser's products in bfloat16 on a CPU with native bf16 units (AVX512-BF16 / AMX), float32
+  elsewhere and on CUDA. On the shipped model (validation split, 147 scenes x 64 samples)
+  bf16 gave precision 0.339 / coverage 0.794 against float32's 0.341 / 0.795. Fewer steps are
+  not free on the trained model: precision 0.025 / 0.119 / 0.218 / 0.341 / 0.392 at 8 / 12 /
+  16 / 32 / 100 steps (``fpte models quality --diffusion-steps N``, docs/planning.md).
 * ``"ddpm"``: the original ancestral reverse chain over all ``DiffusionConfig.steps`` steps from
   N(0, I) with the posterior variance, predicted x_0 clipped to a plausible range.
 """
