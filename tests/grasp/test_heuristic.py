@@ -427,3 +427,27 @@ def test_no_proposal_has_fingers_touching_each_other(robot: RobotModel, hand: Ha
 
     assert np.all(self_gap(cfg) > 0)
     assert np.any(self_gap(dataclasses.replace(cfg, hand_self_check=False)) <= 0)
+
+
+def test_the_hand_self_check_by_body_bounds_equals_brute_force() -> None:
+    """`hand_self_clearance` skips body pairs whose anchor bound clears the margin: over random
+    hand configurations its verdict equals the brute-force minimum over every allowed pair,
+    its value is that minimum wherever it is below the margin and a lower bound elsewhere."""
+    from fpte.grasp.stages import HAND_SELF_MARGIN, _hand_self_pairs, hand_self_clearance
+    from fpte.robot.hand import HandKinematics
+
+    robot = RobotModel.lbr4_allegro()
+    hand = HandKinematics(robot)
+    lo, hi = robot.joint_limits
+    A = robot.n_arm
+    th = np.random.default_rng(0).uniform(lo[A:], hi[A:], size=(600, robot.n_hand))
+    _, sph = hand.forward(th)
+    i, j = _hand_self_pairs(hand)
+    r = hand.sphere_radii
+    brute = (np.linalg.norm(sph[:, i] - sph[:, j], axis=-1) - r[i] - r[j]).min(1)
+    got = hand_self_clearance(hand, sph)
+    below = brute < HAND_SELF_MARGIN
+    assert 0.05 < below.mean() < 0.95  # both verdicts occur
+    np.testing.assert_array_equal(got > HAND_SELF_MARGIN, brute > HAND_SELF_MARGIN)
+    np.testing.assert_allclose(got[below], brute[below], atol=1e-12)
+    assert np.all(got <= brute + 1e-12)

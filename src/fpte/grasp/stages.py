@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
+import torch
 from scipy.spatial import cKDTree
 
 from fpte._validate import as_array
@@ -21,6 +22,7 @@ from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_collision import allowed_self_pairs
+from fpte.robot.self_pairs import SelfPairTable
 
 if TYPE_CHECKING:
     from fpte.grasp.heuristic import HeuristicConfig
@@ -400,9 +402,7 @@ def _evaluate(
     radii = hand.sphere_radii[None]
     _, sph = hand.forward(th_pre)
     if cfg.hand_self_check:  # and the fingers clear one another
-        i, j = _hand_self_pairs(hand)
-        gap = np.linalg.norm(sph[:, i] - sph[:, j], axis=-1) - hand.sphere_radii[i] - hand.sphere_radii[j]
-        check("theta_p self-collides", np.all(gap > HAND_SELF_MARGIN, axis=1))
+        check("theta_p self-collides", hand_self_clearance(hand, sph) > HAND_SELF_MARGIN)
     sph_w = np.einsum("mij,msj->msi", R, sph) + p_palm[:, None, :]
     for off in (0.0, *cfg.approach_sweep):
         pts = sph_w + off * n[:, None, :]
@@ -443,6 +443,40 @@ def _hand_self_pairs(hand: HandKinematics) -> tuple[np.ndarray, np.ndarray]:
     li, lj = local[pairs[:, 0]], local[pairs[:, 1]]
     both = (li >= 0) & (lj >= 0)
     return li[both], lj[both]
+
+
+_HAND_TABLES: dict[int, tuple[HandKinematics, SelfPairTable]] = {}
+
+
+def _hand_pair_table(hand: HandKinematics) -> SelfPairTable:
+    """The hand's self pairs grouped by body pair (`SelfPairTable`, float64, CPU), cached."""
+    hit = _HAND_TABLES.get(id(hand))
+    if hit is not None and hit[0] is hand:
+        return hit[1]
+    i, j = _hand_self_pairs(hand)
+    spheres = hand.robot.collision_spheres
+    idx = hand.sphere_index
+    n = len(idx)
+    table = SelfPairTable(
+        np.stack([i, j], 1),
+        np.unique(np.asarray(spheres.bodies)[idx], return_inverse=True)[1],  # body ids
+        spheres.centers_body[idx],
+        hand.sphere_radii,
+        np.zeros((1, n)),  # no sweeps here: only `min_below` is used
+        torch.float64,
+        torch.device("cpu"),
+    )
+    _HAND_TABLES[id(hand)] = (hand, table)
+    return table
+
+
+def hand_self_clearance(hand: HandKinematics, spheres_palm: np.ndarray) -> np.ndarray:
+    """Hand sphere centres [M, S, 3] (``hand.forward``) -> [M]: the smallest gap between two
+    of the hand's spheres that may not touch, exact where it is below `HAND_SELF_MARGIN` and
+    a lower bound above it (body pairs whose anchor bound clears the margin are skipped)."""
+    x = torch.from_numpy(np.ascontiguousarray(spheres_palm, dtype=np.float64))
+    with torch.inference_mode():
+        return _hand_pair_table(hand).min_below(x, HAND_SELF_MARGIN).numpy()
 
 
 def _cloud_contacts(

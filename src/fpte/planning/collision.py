@@ -41,10 +41,10 @@ import numpy as np
 import torch
 
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
-from fpte.planning.self_pairs import SelfPairTable
 from fpte.planning.world_model import WorldModel
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_collision import allowed_self_pairs
+from fpte.robot.self_pairs import SelfPairTable
 from fpte.robot.torch_kinematics import TorchKinematics
 
 

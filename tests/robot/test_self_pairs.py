@@ -1,4 +1,4 @@
-"""The body-level pruning of self-collision pairs (`fpte.planning.self_pairs`) against brute force."""
+"""The body-level pruning of self-collision pairs (`fpte.robot.self_pairs`) against brute force."""
 
 from __future__ import annotations
 
