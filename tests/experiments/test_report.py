@@ -93,6 +93,14 @@ def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
     assert more == [1] and len((res / "episodes.jsonl").read_text().splitlines()) == 6
     write_document(cfg, grown, doc)
     assert doc.read_text() == text
+    # a job grows by appended planners or generators; reordering them changes the reach and
+    # env cells' meaning (they use the first of each) and is another job
+    from fpte.experiments.report import _check_same_job
+
+    _check_same_job(res, replace(cfg, planners=("teleport", "fabrics")))
+    assert json.loads((res / "config.json").read_text())["planners"] == ["teleport", "fabrics"]
+    with pytest.raises(ConfigError, match="planners"):
+        _check_same_job(res, replace(cfg, planners=("fabrics", "teleport")))
     # the same file name with other weights is another job
     torch.manual_seed(1)
     save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), ev)

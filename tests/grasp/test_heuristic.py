@@ -451,3 +451,4 @@ def test_the_hand_self_check_by_body_bounds_equals_brute_force() -> None:
     np.testing.assert_array_equal(got > HAND_SELF_MARGIN, brute > HAND_SELF_MARGIN)
     np.testing.assert_allclose(got[below], brute[below], atol=1e-12)
     assert np.all(got <= brute + 1e-12)
+    assert hand_self_clearance(hand, sph[:0]).shape == (0,)  # no candidates left: no pairs

@@ -139,17 +139,35 @@ def _job_identity(cfg: ReportConfig) -> dict[str, Any]:
     return ident
 
 
+GROWABLE = ("generators", "planners")  # a job may append to these (the first of each stays)
+
+
+def _extends(have: dict[str, Any], ident: dict[str, Any]) -> bool:
+    """Whether ``ident`` is ``have`` with generators or planners appended: every stored cell
+    keeps its meaning (the reach and env studies use the first of each) and its weights."""
+    for k in GROWABLE:
+        old, new = have.get(k, []), ident.get(k, [])
+        if new[: len(old)] != old:
+            return False
+    digests = ident.get("model_digests", {})
+    if any(digests.get(m) != d for m, d in have.get("model_digests", {}).items()):
+        return False
+    rest = lambda d: {k: v for k, v in d.items() if k not in (*GROWABLE, "model_digests")}  # noqa: E731
+    return rest(have) == rest(ident)
+
+
 def _check_same_job(results: Path, cfg: ReportConfig) -> None:
     ident = _job_identity(cfg)
     f = results / "config.json"
     if f.exists():
         have = json.loads(f.read_text())
         have.pop("scenes_per_cell", None)
-        if have != ident:
+        if have != ident and not _extends(have, ident):
             diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
             raise ConfigError(
                 f"{results} holds a report job with other settings ({', '.join(diff)}); use another "
-                "--results directory or the same settings (only --scenes-per-cell may change)"
+                "--results directory or the same settings (--scenes-per-cell may change, and "
+                "generators or planners may be appended)"
             )
     results.mkdir(parents=True, exist_ok=True)
     f.write_text(json.dumps({**ident, "scenes_per_cell": cfg.scenes_per_cell}, indent=1))

@@ -93,7 +93,7 @@ class SelfPairTable:
         """x [B, S, 3] -> [B] the minimum signed distance over the allowed pairs: exact where
         it is below ``tau``, a lower bound >= ``tau`` elsewhere (+inf without pairs)."""
         B = x.shape[0]
-        if not self.n_pairs:
+        if not self.n_pairs or not B:
             return torch.full((B,), float("inf"), dtype=x.dtype, device=x.device)
         out = []
         for k in range(0, B, _CHUNK):
