@@ -58,7 +58,8 @@ def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
     torch.manual_seed(0)
     ev = save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), tmp_path / "ev.safetensors")
     cfg = ReportConfig(scenes_per_cell=1, generators=("heuristic",), planners=("teleport",),
-                       evaluator=str(ev), objects="box_01", k=4, studies=("main", "abstain"))  # fmt: skip
+                       evaluator=str(ev), objects="box_01", k=4, studies=("main", "abstain"),
+                       oversample=1)  # fmt: skip
     res = tmp_path / "results"
     seen: list[str] = []
     run_report(cfg, res, on_scene=lambda key, rows: seen.append(key))
@@ -127,3 +128,21 @@ def test_cli_report_every_study(tmp_path: Path) -> None:
     assert text.count("| table ") == 4 and "| shelf |" in text and text.count("| clutter ") == 3
     rows = [json.loads(x) for x in (tmp_path / "r" / "episodes.jsonl").read_text().splitlines()]
     assert len(rows) == 3 + 2 * 3 + 8 * 2  # main, reach x 2, env x 8 (fpte, traditional)
+
+
+def test_a_report_job_from_before_oversampling_keeps_its_meaning(tmp_path: Path) -> None:
+    """Report jobs written before `ReportConfig.oversample` existed sampled K proposals (1);
+    they resume as that and refuse the new default."""
+    from fpte.experiments.report import _check_same_job, _job_identity, job_oversample
+
+    assert job_oversample(tmp_path) == ReportConfig().oversample == 4  # no job yet: the default
+    cfg = ReportConfig(scenes_per_cell=1, generators=("heuristic",), planners=("teleport",),
+                       objects="box_01", k=4, studies=("main",), oversample=1)  # fmt: skip
+    ident = _job_identity(cfg)
+    ident.pop("oversample")
+    (tmp_path / "config.json").write_text(json.dumps({**ident, "scenes_per_cell": 1}))
+    assert job_oversample(tmp_path) == 1
+    _check_same_job(tmp_path, cfg)
+    with pytest.raises(ConfigError, match="oversample"):
+        _check_same_job(tmp_path, replace(cfg, oversample=4))
+    assert all(c.oversample == 1 for c in cfg.cells().values())

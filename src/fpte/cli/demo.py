@@ -11,6 +11,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from fpte._defaults import DEFAULT_OVERSAMPLE
 from fpte.cli._common import write_json
 
 STRATEGIES = ("fpte", "traditional")
@@ -30,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--oversample",
         type=int,
-        default=1,
+        default=DEFAULT_OVERSAMPLE,
         help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K the evaluator ranks best",
     )
     p.add_argument(

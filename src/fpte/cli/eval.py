@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from fpte._defaults import DEFAULT_OVERSAMPLE
 from fpte.cli._common import write_json
 
 
@@ -27,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--oversample",
         type=int,
-        default=1,
+        default=DEFAULT_OVERSAMPLE,
         help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K best",
     )
     e.add_argument("--seed", type=int, default=0)

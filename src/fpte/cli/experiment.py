@@ -46,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--studies", default="main,reach,abstain,env", help="any of main, reach, abstain, env")
     r.add_argument("--reach-cm", default="0.5,1,2,3,5")
     r.add_argument("--k", type=int, default=64)
+    r.add_argument(
+        "--oversample", type=int, default=None, help="evaluator-guided sampling (default: 4, or the job's)"
+    )
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--ray", default=None, metavar="ADDRESS")
@@ -62,12 +65,15 @@ def _csv(text: str) -> tuple[str, ...]:
 
 def run_report_cmd(args: argparse.Namespace) -> int:
     from fpte.errors import ConfigError
-    from fpte.experiments.report import ReportConfig, run_report, write_document
+    from fpte.experiments.report import ReportConfig, job_oversample, run_report, write_document
 
     try:
         reach = tuple(float(x) for x in _csv(args.reach_cm))
     except ValueError as exc:
         raise ConfigError(f"--reach-cm: comma-separated numbers, got {args.reach_cm!r}") from exc
+    oversample = args.oversample
+    if oversample is None:  # a job already in --results keeps its own
+        oversample = job_oversample(args.results)
     cfg = ReportConfig(
         scenes_per_cell=args.scenes_per_cell,
         generators=_csv(args.generators),
@@ -76,6 +82,7 @@ def run_report_cmd(args: argparse.Namespace) -> int:
         objects=args.objects,
         k=args.k,
         seed=args.seed,
+        oversample=oversample,
         studies=_csv(args.studies),
         reach_cm=reach,
     )

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from fpte._defaults import DEFAULT_OVERSAMPLE
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
@@ -103,7 +104,7 @@ class EvalConfig:
     environment: Environment = field(default_factory=Environment)
     reach_position_m: float = 0.005  # the planner's reach threshold (rotation: 14 deg per axis)
     save_decisions: str | None = None  # directory: one decision file per scene (fpte view decision)
-    oversample: int = 1  # evaluator-guided sampling: propose oversample * k, plan to the k best
+    oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided: propose oversample * k, plan to the k best
 
     def __post_init__(self) -> None:
         if self.oversample < 1:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from fpte._defaults import DEFAULT_OVERSAMPLE
 from fpte.errors import ConfigError, DataError
 from fpte.experiments.compare import EpisodeRow, wilson
 from fpte.experiments.evaluate import Environment, EvalConfig, EvalReport, run_eval
@@ -51,6 +52,7 @@ class ReportConfig:
     objects: str = "test"
     k: int = 64
     seed: int = 0
+    oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided sampling of every cell
     studies: tuple[str, ...] = STUDIES
     reach_cm: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0, 5.0)
     abstain_thresholds: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
@@ -74,6 +76,7 @@ class ReportConfig:
             strategies=ALL_STRATEGIES,
             k=self.k,
             seed=self.seed,
+            oversample=self.oversample,
         )
         out: dict[str, EvalConfig] = {}
         if "main" in self.studies or "abstain" in self.studies:
@@ -140,6 +143,7 @@ def _job_identity(cfg: ReportConfig) -> dict[str, Any]:
 
 
 GROWABLE = ("generators", "planners")  # a job may append to these (the first of each stays)
+LEGACY_FIELDS = {"oversample": 1}  # what a job file written before a field existed meant
 
 
 def _extends(have: dict[str, Any], ident: dict[str, Any]) -> bool:
@@ -156,11 +160,19 @@ def _extends(have: dict[str, Any], ident: dict[str, Any]) -> bool:
     return rest(have) == rest(ident)
 
 
+def job_oversample(results: str | os.PathLike[str]) -> int:
+    """The oversampling of the report job in ``results`` (`DEFAULT_OVERSAMPLE` without one)."""
+    f = Path(results) / "config.json"
+    if not f.exists():
+        return DEFAULT_OVERSAMPLE
+    return int({**LEGACY_FIELDS, **json.loads(f.read_text())}["oversample"])
+
+
 def _check_same_job(results: Path, cfg: ReportConfig) -> None:
     ident = _job_identity(cfg)
     f = results / "config.json"
     if f.exists():
-        have = json.loads(f.read_text())
+        have = {**LEGACY_FIELDS, **json.loads(f.read_text())}
         have.pop("scenes_per_cell", None)
         if have != ident and not _extends(have, ident):
             diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
@@ -268,7 +280,8 @@ def write_document(
         "# Results",
         "",
         f"Written by `fpte experiment report` ({cfg.scenes_per_cell} scenes per cell, K = {cfg.k}, "
-        f"objects `{cfg.objects}`, evaluator `{_label(cfg.evaluator)}`, seed {cfg.seed}). Success with "
+        f"objects `{cfg.objects}`, evaluator `{_label(cfg.evaluator)}`, oversample {cfg.oversample}, "
+        f"seed {cfg.seed}). Success with "
         "Wilson 95 % intervals; an episode an error ended counts as a failure.",
         "",
     ]
