@@ -433,7 +433,7 @@ def test_the_hand_self_check_by_body_bounds_equals_brute_force() -> None:
     """`hand_self_clearance` skips body pairs whose anchor bound clears the margin: over random
     hand configurations its verdict equals the brute-force minimum over every allowed pair,
     its value is that minimum wherever it is below the margin and a lower bound elsewhere."""
-    from fpte.grasp.stages import HAND_SELF_MARGIN, _hand_self_pairs, hand_self_clearance
+    from fpte.grasp.stages import HAND_SELF_MARGIN, hand_self_clearance
     from fpte.robot.hand import HandKinematics
 
     robot = RobotModel.lbr4_allegro()
@@ -442,7 +442,7 @@ def test_the_hand_self_check_by_body_bounds_equals_brute_force() -> None:
     A = robot.n_arm
     th = np.random.default_rng(0).uniform(lo[A:], hi[A:], size=(600, robot.n_hand))
     _, sph = hand.forward(th)
-    i, j = _hand_self_pairs(hand)
+    i, j = hand.self_pairs
     r = hand.sphere_radii
     brute = (np.linalg.norm(sph[:, i] - sph[:, j], axis=-1) - r[i] - r[j]).min(1)
     got = hand_self_clearance(hand, sph)

@@ -21,8 +21,6 @@ from fpte.errors import ShapeError
 from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
-from fpte.robot.self_collision import allowed_self_pairs
-from fpte.robot.self_pairs import SelfPairTable
 
 if TYPE_CHECKING:
     from fpte.grasp.heuristic import HeuristicConfig
@@ -434,49 +432,13 @@ def _evaluate(
 HAND_SELF_MARGIN = 0.001  # m between the hand's own spheres (the fabrics planner's self_margin)
 
 
-def _hand_self_pairs(hand: HandKinematics) -> tuple[np.ndarray, np.ndarray]:
-    """The planners' self-collision pairs among the hand's spheres, as indices into
-    ``hand.forward``'s spheres."""
-    pairs = allowed_self_pairs(hand.robot)
-    local = np.full(len(hand.robot.collision_spheres), -1)
-    local[hand.sphere_index] = np.arange(len(hand.sphere_index))
-    li, lj = local[pairs[:, 0]], local[pairs[:, 1]]
-    both = (li >= 0) & (lj >= 0)
-    return li[both], lj[both]
-
-
-_HAND_TABLES: dict[int, tuple[HandKinematics, SelfPairTable]] = {}
-
-
-def _hand_pair_table(hand: HandKinematics) -> SelfPairTable:
-    """The hand's self pairs grouped by body pair (`SelfPairTable`, float64, CPU), cached."""
-    hit = _HAND_TABLES.get(id(hand))
-    if hit is not None and hit[0] is hand:
-        return hit[1]
-    i, j = _hand_self_pairs(hand)
-    spheres = hand.robot.collision_spheres
-    idx = hand.sphere_index
-    n = len(idx)
-    table = SelfPairTable(
-        np.stack([i, j], 1),
-        np.unique(np.asarray(spheres.bodies)[idx], return_inverse=True)[1],  # body ids
-        spheres.centers_body[idx],
-        hand.sphere_radii,
-        np.zeros((1, n)),  # no sweeps here: only `min_below` is used
-        torch.float64,
-        torch.device("cpu"),
-    )
-    _HAND_TABLES[id(hand)] = (hand, table)
-    return table
-
-
 def hand_self_clearance(hand: HandKinematics, spheres_palm: np.ndarray) -> np.ndarray:
     """Hand sphere centres [M, S, 3] (``hand.forward``) -> [M]: the smallest gap between two
     of the hand's spheres that may not touch, exact where it is below `HAND_SELF_MARGIN` and
     a lower bound above it (body pairs whose anchor bound clears the margin are skipped)."""
     x = torch.from_numpy(np.ascontiguousarray(spheres_palm, dtype=np.float64))
     with torch.inference_mode():
-        return _hand_pair_table(hand).min_below(x, HAND_SELF_MARGIN).numpy()
+        return hand.self_pair_table.min_below(x, HAND_SELF_MARGIN).numpy()
 
 
 def _cloud_contacts(

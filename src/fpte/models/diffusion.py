@@ -27,6 +27,7 @@ weights file format is unchanged):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -80,6 +81,7 @@ class DiffusionSampling:
             raise ConfigError(f"DiffusionSampling.order must be 1 or 2, got {self.order}")
 
 
+@functools.cache
 def cpu_has_native_bf16() -> bool:
     """Whether this CPU multiplies bfloat16 matrices in hardware (oneDNN's own test)."""
     try:

@@ -5,13 +5,18 @@ radius). Forward kinematics and Jacobians are `KinematicTree.hand`'s (no arm, pa
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import mujoco
 import numpy as np
 import numpy.typing as npt
+import torch
 
 from fpte._validate import as_array
 from fpte.robot.chain import KinematicTree
 from fpte.robot.robot_model import RobotModel
+from fpte.robot.self_collision import allowed_self_pairs
+from fpte.robot.self_pairs import SelfPairTable
 
 
 class HandKinematics:
@@ -61,3 +66,30 @@ class HandKinematics:
         R, p, axes, anchors = self.view.frames(th)
         tips = self.view.site_positions(R, p)
         return tips, self.view.jacobian_of(tips, axes, anchors, rotation=False)
+
+    @cached_property
+    def self_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The planners' self-collision pairs among the hand's spheres (i [P], j [P]), as
+        indices into `forward`'s spheres."""
+        pairs = allowed_self_pairs(self.robot)
+        local = np.full(len(self.robot.collision_spheres), -1)
+        local[self.sphere_index] = np.arange(len(self.sphere_index))
+        li, lj = local[pairs[:, 0]], local[pairs[:, 1]]
+        both = (li >= 0) & (lj >= 0)
+        return li[both], lj[both]
+
+    @cached_property
+    def self_pair_table(self) -> SelfPairTable:
+        """`self_pairs` grouped by body pair (`SelfPairTable`, float64, CPU)."""
+        i, j = self.self_pairs
+        spheres = self.robot.collision_spheres
+        idx = self.sphere_index
+        return SelfPairTable(
+            np.stack([i, j], 1),
+            np.unique(np.asarray(spheres.bodies)[idx], return_inverse=True)[1],  # body ids
+            spheres.centers_body[idx],
+            self.sphere_radii,
+            np.zeros((1, len(idx))),  # no sweeps here: only `min_below` is used
+            torch.float64,
+            torch.device("cpu"),
+        )
