@@ -83,6 +83,7 @@ def run_datagen(args: argparse.Namespace) -> int:
         part_grasps=base.part_grasps if args.part_grasps is None else args.part_grasps == "on",
         hand_self_check=base.hand_self_check,
         fabrics_dt=base.fabrics_dt,
+        compiled_core=base.compiled_core,
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
         randomization=RandomizationConfig(enabled=not args.no_randomization),

@@ -54,6 +54,9 @@ class GenerationConfig:
     part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
     hand_self_check: bool = True  # the heuristic rejects theta_p whose fingers touch
     fabrics_dt: float = 0.03  # planner "fabrics": its integration step (FabricsConfig.dt), s
+    # the compiled planning core (numba): fabrics' fused rollout and the compiled collision
+    # verdicts, float64; False: the tensor backends (float32), as jobs made before it
+    compiled_core: bool = True
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -107,6 +110,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "part_grasps": False,
     "hand_self_check": False,
     "fabrics_dt": 0.02,
+    "compiled_core": False,
 }
 
 
@@ -160,9 +164,11 @@ class SceneGenerator:
         from fpte.bps import BasisPointSet, BpsConfig
         from fpte.planning import make_planner
         from fpte.robot import RobotModel
+        from fpte.robot.numba_kinematics import set_kernel_threads
         from fpte.scene.objects import get_object, list_objects, open_mesh_directory
 
         torch.set_num_threads(1)
+        set_kernel_threads(1)
         cfg.validate()
         self.cfg = cfg
         self.robot = RobotModel.lbr4_allegro()
@@ -191,8 +197,11 @@ class SceneGenerator:
             if self._planner_name == "fabrics":
                 from fpte.planning.fabrics import FabricsConfig
 
-                kwargs["config"] = FabricsConfig(dt=self.cfg.fabrics_dt)
-            self._planners[key] = self._make_planner(self._planner_name, self.robot, T_world_base, **kwargs)
+                backend = "auto" if self.cfg.compiled_core else "torch"
+                kwargs["config"] = FabricsConfig(dt=self.cfg.fabrics_dt, backend=backend)
+            planner = self._make_planner(self._planner_name, self.robot, T_world_base, **kwargs)
+            planner.compiled_checks = self.cfg.compiled_core
+            self._planners[key] = planner
         return self._planners[key]
 
     def run(self, scene_id: int) -> SceneResult:
@@ -282,6 +291,7 @@ class SceneGenerator:
                 WorldModel.from_scene(scene, include_objects=True),
                 self_collision=False,
                 T_world_base=scene.T_world_base,
+                compiled=cfg.compiled_core,
             )
             start = truth.clear_prefix(plan.trajectories, cfg.free_space_clearance)
         return PreparedScene(

@@ -245,8 +245,10 @@ class SceneRunner:
         from fpte.pipeline import StrategyConfig, make_strategy
         from fpte.pipeline.components import load_evaluator, make_proposer
         from fpte.robot import RobotModel
+        from fpte.robot.numba_kinematics import set_kernel_threads
 
         torch.set_num_threads(1)
+        set_kernel_threads(1)
         self.cfg, self.user_objects, self.names = cfg, user_objects, list(names)
         self.robot = RobotModel.lbr4_allegro()
         self.basis = BasisPointSet.from_config(BpsConfig())

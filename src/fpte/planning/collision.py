@@ -25,12 +25,17 @@ approximation. Sphere chains along a capsule dip inside it between centres (up t
 the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; use ``margin``
 (e.g. 0.01) where a planner must never graze.
 
+Numpy callers on a CPU get the verdicts (`in_collision`, `in_collision_path`) from the compiled
+kernels of `collision_fused` (the same rules in float64, with exact body-level bounds), unless
+``compiled=False``; tensors stay here.
+
 Size: over 500 lines because one collision core: the yes/no checks, signed distances and the
 certified path check share the sphere tables and lever arms.
 """
 
 from __future__ import annotations
 
+import functools
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -41,7 +46,9 @@ import numpy as np
 import torch
 
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
+from fpte.planning.collision_fused import FusedChecker
 from fpte.planning.world_model import WorldModel
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_collision import allowed_self_pairs
 from fpte.robot.self_pairs import SelfPairTable
@@ -159,12 +166,14 @@ class CollisionChecker:
         T_world_base: np.ndarray | None = None,
         dtype: torch.dtype = torch.float32,
         device: str | torch.device = "cpu",
+        compiled: bool = True,
     ) -> None:
         if not np.isfinite(margin):
             raise ConfigError(f"margin must be finite, got {margin}")
         self.robot, self.world, self.margin = robot, world, float(margin)
         self.self_collision, self.ignore_object_for_hand = self_collision, ignore_object_for_hand
         self.dtype, self.device = dtype, torch.device(device)
+        self.compiled = compiled  # numpy verdicts through the compiled kernels where available
         self.kinematics = TorchKinematics(robot, T_world_base, dtype=dtype, device=device)
         t = self._t
         self.sphere_radii = t(robot.collision_spheres.radii)
@@ -218,6 +227,16 @@ class CollisionChecker:
 
     def _t(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.array(x, dtype=np.float64), device=self.device).to(self.dtype)
+
+    @functools.cached_property
+    def fused(self) -> FusedChecker | None:
+        """The compiled verdicts of this checker (`collision_fused`), used for numpy inputs
+        on a CPU when numba is installed and ``compiled`` allows it; None otherwise."""
+        if not (self.compiled and HAVE_NUMBA and self.device.type == "cpu"):
+            return None
+        if not PackedTree.supported(self.kinematics.tree):
+            return None
+        return FusedChecker.from_checker(self)
 
     # ----------------------------------------------------------------- distances
     def signed_distances(self, spheres: torch.Tensor) -> SignedDistances:
@@ -372,6 +391,8 @@ class CollisionChecker:
         Returns a numpy array for a numpy input, a tensor (on this device) for a tensor."""
         is_np = not isinstance(q, torch.Tensor)
         qt = self._as_q(q, 2)
+        if is_np and self.fused is not None:
+            return self.fused.in_collision(np.asarray(q, dtype=np.float64))
         with _no_autograd(is_np):
             out = self._verdict(qt)
         return out.cpu().numpy() if is_np else out
@@ -424,6 +445,9 @@ class CollisionChecker:
             raise ConfigError(f"substeps must be >= 1, got {substeps}")
         is_np = not isinstance(qs, torch.Tensor)
         qt = self._as_q(qs, 3)
+        if is_np and self.fused is not None:
+            qn = np.asarray(qs, dtype=np.float64)
+            return self.fused.in_collision_path(qn, substeps, PATH_RESOLUTION_RAD)
         B, T, J = qt.shape
         rows = max(1, 1024 // T)  # trajectories per block
         with _no_autograd(is_np):

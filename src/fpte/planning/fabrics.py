@@ -48,7 +48,9 @@ import torch
 from fpte._validate import check_config_numbers
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
+from fpte.planning.collision_fused import PackedWorld
 from fpte.planning.distances import SelfPairs, planning_checker, resolve_device, world_distances
+from fpte.planning.fabrics_fused import config_vector, rollout
 from fpte.planning.planner import (
     Planner,
     PlanTargets,
@@ -56,6 +58,7 @@ from fpte.planning.planner import (
     hold_before_first_collision,
     register_planner,
 )
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.rotations import rotation_vector_torch
 from fpte.robot.torch_kinematics import HingeJacobians as HingeJacobians
@@ -111,8 +114,12 @@ class FabricsConfig:
     check_every: int = 5  # steps between rest checks
     max_waypoints: int = 101  # output subsampled to at most this many states
     hold_before_collision: bool = True
-    dtype: str = "float32"  # "float32" | "float64"
+    dtype: str = "float32"  # "float32" | "float64" (the torch backend's; "fused" is float64)
     device: str = "cpu"  # "cpu" | "cuda" | "auto"
+    # "fused": the compiled CPU rollout (`fabrics_fused`, numba; every copy in a loop of its
+    # own, float64); "torch": the batched tensor rollout (CUDA, and bit-for-bit replays of
+    # data made with it); "auto": fused on a CPU where numba is installed, else torch
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
         positive = (
@@ -136,6 +143,8 @@ class FabricsConfig:
             raise ConfigError(f"FabricsConfig.dtype must be float32 or float64, got {self.dtype!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise ConfigError(f"FabricsConfig.device must be cpu, cuda or auto, got {self.device!r}")
+        if self.backend not in ("auto", "fused", "torch"):
+            raise ConfigError(f"FabricsConfig.backend must be auto, fused or torch, got {self.backend!r}")
 
 
 @dataclass(frozen=True)
@@ -191,6 +200,20 @@ class FabricsPlanner(Planner):
         w = [1.0, 1.0, 1.0] + [c.rotation_weight] * 3
         self._task_w = torch.tensor(w, dtype=self.dtype, device=self.device)
         self._reg = t(np.where(np.arange(robot.n_joints) < robot.n_arm, c.posture_metric, 1.0))
+        self.backend = self._resolve_backend()
+        self._packed = PackedTree.from_tree(self.tkin.tree) if self.backend == "fused" else None
+
+    def _resolve_backend(self) -> str:
+        c = self.config
+        can_fuse = HAVE_NUMBA and self.device.type == "cpu" and PackedTree.supported(self.tkin.tree)
+        if c.backend == "fused" and not can_fuse:
+            why = "numba is not installed" if not HAVE_NUMBA else "it runs on the CPU only"
+            if HAVE_NUMBA and self.device.type == "cpu":
+                why = "a body of this robot has more than one hinge"
+            raise ConfigError(f"FabricsConfig.backend='fused' is not available: {why}; use 'torch' or 'auto'")
+        if c.backend == "auto":
+            return "fused" if can_fuse else "torch"
+        return c.backend
 
     # ---------------------------------------------------------------- leaves
     def _distance_leaves(
@@ -297,9 +320,82 @@ class FabricsPlanner(Planner):
     ) -> tuple[np.ndarray, float, dict[str, float]]:
         c = self.config
         assert isinstance(checker, CollisionChecker)
+        if self.backend == "fused":
+            traj, touched_np, timings = self._rollout_fused(q_start, targets, checker)
+        else:
+            traj, touched_np, timings = self._rollout_torch(q_start, targets, world, checker)
+        K, J = len(targets), self.robot.n_joints
+        stride = max(1, int(math.ceil((traj.shape[1] - 1) / (c.max_waypoints - 1))))
+        idx = np.arange(0, traj.shape[1], stride)
+        if idx[-1] != traj.shape[1] - 1:  # keep the terminal state; a shorter last gap is
+            idx = np.append(idx, traj.shape[1] - 1)  # only a slower last segment
+        traj = traj[:, idx]
+        if c.hold_before_collision:
+            t1 = time.perf_counter()
+            # the costly dense check only where the rollout came close to something, or where
+            # the terminal state collides (finger-finger pairs are not watched during the rollout)
+            suspect = touched_np | np.asarray(checker.in_collision(traj[:, -1]))
+            traj, cut = hold_before_first_collision(traj, checker, candidates=suspect)
+            timings["hold_check_s"] = time.perf_counter() - t1
+            timings["n_cut"] = float(cut.sum())
+        assert traj.shape[0] == K and traj.shape[2] == J
+        return traj, c.dt * stride, timings
+
+    def _rollout_fused(
+        self, q_start: np.ndarray, targets: PlanTargets, checker: CollisionChecker
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        """The compiled rollout: (states [K, steps + 1, J], touched [K], timings)."""
+        c = self.config
+        assert self._packed is not None
+        t_setup = time.perf_counter()
+        tree = self._packed
+        K, J, A = len(targets), self.robot.n_joints, self.robot.n_arm
+        lo, hi = self.robot.joint_limits
+        pairs = SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
+        pw = PackedWorld.from_checker(checker, tree, pairs)
+        cfg = config_vector(c, reach=c.brake_range + c.obstacle_margin + 0.01, margin=checker.margin)
+        n_steps = int(math.ceil(c.horizon_s / c.dt))
+        min_steps = int(math.ceil(c.min_time_s / c.dt))
+        states = np.empty((K, n_steps + 1, J))
+        end = np.zeros(K, dtype=np.int64)
+        touched = np.zeros(K, dtype=np.bool_)
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        T = targets.Ts_world_palm
+        reg = np.where(np.arange(J) < A, c.posture_metric, 1.0)
+        task_w = np.array([1.0, 1.0, 1.0] + [c.rotation_weight] * 3)
+        t0 = time.perf_counter()
+        rollout(
+            f64(q_start), f64(T[:, :3, 3]), f64(T[:, :3, :3]),
+            f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
+            tree.parent, tree.R_local, tree.p_local, tree.joint_col, tree.q0, tree.axis, tree.anchor,
+            tree.moves, tree.n_moves, tree.palm_body, tree.palm_R, tree.palm_p,
+            tree.sphere_body, tree.sphere_local, tree.sphere_radius,
+            pw.box_c, pw.box_R, pw.box_h, pw.obj_c, pw.obj_r, pw.obj_bc, pw.obj_br, pw.obj_checked,
+            pw.body_center, pw.body_radius, pw.body_sph_start, pw.body_sph,
+            pw.arm, pw.arm_seg_start, pw.seg_body, pw.seg_start, pw.seg_sph, pw.seg_off,
+            f64(lo), f64(hi), f64(self.robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
+            n_steps, min_steps, c.check_every, states, end, touched,
+        )  # fmt: skip
+        t1 = time.perf_counter()
+        steps = int(end.max()) if K else 0
+        for k in range(K):  # a copy that came to rest holds its state
+            states[k, end[k] + 1 : steps + 1] = states[k, end[k]]
+        timings = {
+            "setup_s": t0 - t_setup,
+            "rollout_s": t1 - t0,
+            "steps": float(steps),
+            "copy_steps": float(end.sum()),
+        }
+        return states[:, : steps + 1], touched, timings
+
+    def _rollout_torch(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: CollisionChecker
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        """The batched tensor rollout: (states [K, steps + 1, J], touched [K], timings)."""
+        c = self.config
         timings: dict[str, float] = {}
         t_setup = time.perf_counter()
-        K, J, A = len(targets), self.robot.n_joints, self.robot.n_arm
+        K, A = len(targets), self.robot.n_arm
         world_chk = planning_checker(checker, world, self.device, self.dtype)
         t = self.tkin._t
         lo, hi = self.robot.joint_limits
@@ -373,18 +469,4 @@ class FabricsPlanner(Planner):
         timings["steps"] = float(steps)
         timings["copy_steps"] = float(copy_steps)
         traj = torch.stack(states, 1).cpu().numpy().astype(np.float64)  # [K, steps + 1, J]
-        stride = max(1, int(math.ceil((traj.shape[1] - 1) / (c.max_waypoints - 1))))
-        idx = np.arange(0, traj.shape[1], stride)
-        if idx[-1] != traj.shape[1] - 1:  # keep the terminal state; a shorter last gap is
-            idx = np.append(idx, traj.shape[1] - 1)  # only a slower last segment
-        traj = traj[:, idx]
-        if c.hold_before_collision:
-            t1 = time.perf_counter()
-            # the costly dense check only where the rollout came close to something, or where
-            # the terminal state collides (finger-finger pairs are not watched during the rollout)
-            suspect = touched.cpu().numpy() | np.asarray(checker.in_collision(traj[:, -1]))
-            traj, cut = hold_before_first_collision(traj, checker, candidates=suspect)
-            timings["hold_check_s"] = time.perf_counter() - t1
-            timings["n_cut"] = float(cut.sum())
-        assert traj.shape[0] == K and traj.shape[2] == J
-        return traj, c.dt * stride, timings
+        return traj, touched.cpu().numpy(), timings

@@ -73,6 +73,7 @@ from fpte.planning.planner import (
 from fpte.planning.sdf import box_signed_distance_np
 from fpte.planning.world_model import WorldModel
 from fpte.robot.kinematics import BatchKinematics
+from fpte.robot.numba_kinematics import set_kernel_threads
 from fpte.robot.robot_model import RobotModel
 
 _START_METHODS = ("forkserver", "fork", "spawn")
@@ -401,6 +402,7 @@ def _init_worker(robot: RobotModel, T_world_base: np.ndarray) -> None:
     import torch
 
     torch.set_num_threads(1)
+    set_kernel_threads(1)
     _quiet_ompl()
     global _WORKER
     _WORKER = _Worker(robot, T_world_base)

@@ -1,0 +1,388 @@
+"""The collision core's compiled CPU backend (numba): the planning world and the robot's
+self pairs as flat arrays with body-level bounds, the world distances the fabrics kernel steers
+by (`fpte.planning.fabrics_fused`), and the yes/no verdicts of `CollisionChecker` (configurations
+and dense paths) for numpy callers on a CPU.
+
+Same world, same rules as `CollisionChecker` (`fpte.planning.collision`): a robot sphere hits the
+world when its signed distance to a box or to an object sphere (only the spheres the checker
+compares with the object) is below the margin, and the robot hits itself when an allowed pair's
+spheres overlap. What the kernels skip is decided by exact bounds, so the verdicts are the
+checker's, in float64: a body's spheres lie within a radius of its bound centre, so one distance
+per (body, box), (body, object) and (body, body) pair decides whether its spheres need to be
+looked at. A path is the checker's dense path: the waypoints, and ``substeps - 1`` interpolated
+configurations on every segment that moves more than ``PATH_RESOLUTION_RAD``.
+`tests/planning/test_collision_fused.py` checks the verdicts against the tensor checker.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, body_frames, njit, sphere_centers
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
+
+
+@njit(cache=True)
+def box_point(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
+    """Signed distance of a point to an oriented box and the outward normal (world)."""
+    d0, d1, d2 = x0 - c[0], x1 - c[1], x2 - c[2]
+    l0 = d0 * R[0, 0] + d1 * R[1, 0] + d2 * R[2, 0]
+    l1 = d0 * R[0, 1] + d1 * R[1, 1] + d2 * R[2, 1]
+    l2 = d0 * R[0, 2] + d1 * R[1, 2] + d2 * R[2, 2]
+    q0, q1, q2 = abs(l0) - h[0], abs(l1) - h[1], abs(l2) - h[2]
+    p0, p1, p2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
+    qn = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    qmax = max(q0, max(q1, q2))
+    dist = qn + min(qmax, 0.0)
+    if qn > 1e-9:
+        n0, n1, n2 = p0 / qn, p1 / qn, p2 / qn
+    else:  # inside: the face of the largest q (first on ties, as argmax)
+        n0, n1, n2 = 0.0, 0.0, 0.0
+        if q0 >= q1 and q0 >= q2:
+            n0 = 1.0
+        elif q1 >= q2:
+            n1 = 1.0
+        else:
+            n2 = 1.0
+    if l0 < 0:
+        n0 = -n0
+    if l1 < 0:
+        n1 = -n1
+    if l2 < 0:
+        n2 = -n2
+    w0 = R[0, 0] * n0 + R[0, 1] * n1 + R[0, 2] * n2
+    w1 = R[1, 0] * n0 + R[1, 1] * n1 + R[1, 2] * n2
+    w2 = R[2, 0] * n0 + R[2, 1] * n1 + R[2, 2] * n2
+    return dist, w0, w1, w2
+
+
+@njit(cache=True)
+def box_signed(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
+    """Signed distance of a point to an oriented box (no normal)."""
+    d0, d1, d2 = x0 - c[0], x1 - c[1], x2 - c[2]
+    q0 = abs(d0 * R[0, 0] + d1 * R[1, 0] + d2 * R[2, 0]) - h[0]
+    q1 = abs(d0 * R[0, 1] + d1 * R[1, 1] + d2 * R[2, 1]) - h[1]
+    q2 = abs(d0 * R[0, 2] + d1 * R[1, 2] + d2 * R[2, 2]) - h[2]
+    p0, p1, p2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
+    return np.sqrt(p0 * p0 + p1 * p1 + p2 * p2) + min(max(q0, max(q1, q2)), 0.0)
+
+
+
+@dataclass(frozen=True)
+class PackedWorld:
+    """The planning world of a `CollisionChecker` as arrays, and the bounds the kernel culls
+    with: per body, a sphere around its collision spheres; per arm sphere, its allowed
+    partners grouped by body."""
+
+    box_c: np.ndarray  # [Nb, 3]
+    box_R: np.ndarray  # [Nb, 3, 3]
+    box_h: np.ndarray  # [Nb, 3]
+    obj_c: np.ndarray  # [No, 3]
+    obj_r: np.ndarray  # [No]
+    obj_bc: np.ndarray  # [3] a sphere around every object sphere
+    obj_br: float
+    obj_checked: np.ndarray  # [S] bool: the sphere is compared with the object
+    body_center: np.ndarray  # [nb, 3] bound centre (body frame)
+    body_radius: np.ndarray  # [nb] bound radius (< 0: the body has no sphere)
+    body_sph_start: np.ndarray  # [nb + 1] CSR into body_sph
+    body_sph: np.ndarray  # [S]
+    arm: np.ndarray  # [Sa] arm spheres with an allowed partner
+    arm_seg_start: np.ndarray  # [Sa + 1] CSR into the segments
+    seg_body: np.ndarray  # [G] partner body of each segment
+    seg_start: np.ndarray  # [G + 1] CSR into seg_sph / seg_off
+    seg_sph: np.ndarray  # [P'] partner spheres
+    seg_off: np.ndarray  # [P'] -(r_a + r_b)
+
+    @classmethod
+    def from_checker(cls, checker: object, tree: PackedTree, self_pairs: object | None) -> PackedWorld:
+        """From a `CollisionChecker` and the `SelfPairs` fabrics steers by (None: no self
+        leaves)."""
+        w = checker.world  # type: ignore[attr-defined]
+        oc = np.asarray(w.object_spheres_centers, dtype=np.float64).reshape(-1, 3)
+        orad = np.asarray(w.object_spheres_radii, dtype=np.float64).reshape(-1)
+        mid = oc.mean(0) if len(oc) else np.zeros(3)
+        br = float(np.max(np.linalg.norm(oc - mid, axis=1) + orad)) if len(oc) else 0.0
+        checked = np.ones(len(tree.sphere_body), dtype=bool)
+        if checker.ignore_object_for_hand:  # type: ignore[attr-defined]
+            checked = np.logical_not(checker.hand_sphere_mask)  # type: ignore[attr-defined]
+        nb = len(tree.parent)
+        centers = np.zeros((nb, 3))
+        radius = np.full(nb, -1.0)
+        start = np.zeros(nb + 1, dtype=np.int64)
+        order = np.argsort(tree.sphere_body, kind="stable")
+        counts = np.bincount(tree.sphere_body, minlength=nb)
+        start[1:] = np.cumsum(counts)
+        for b in np.flatnonzero(counts):
+            own = order[start[b] : start[b + 1]]
+            c = tree.sphere_local[own]
+            mid_b = 0.5 * (c.min(0) + c.max(0))
+            centers[b] = mid_b
+            radius[b] = float(np.max(np.linalg.norm(c - mid_b, axis=1) + tree.sphere_radius[own]))
+        arm = np.zeros(0, dtype=np.int64)
+        arm_seg = [0]
+        seg_body: list[int] = []
+        seg_start = [0]
+        seg_sph: list[int] = []
+        seg_off: list[float] = []
+        if self_pairs is not None:
+            arm = self_pairs.arm.cpu().numpy().astype(np.int64)  # type: ignore[attr-defined]
+            off = self_pairs.offset.cpu().numpy().astype(np.float64)  # type: ignore[attr-defined]
+            r = tree.sphere_radius
+            for i, a in enumerate(arm):
+                partners = np.flatnonzero(np.isfinite(off[i]))
+                for b in np.unique(tree.sphere_body[partners]):
+                    mine = partners[tree.sphere_body[partners] == b]
+                    seg_body.append(int(b))
+                    seg_sph.extend(int(s) for s in mine)
+                    seg_off.extend(float(-(r[a] + r[s])) for s in mine)
+                    seg_start.append(len(seg_sph))
+                arm_seg.append(len(seg_body))
+        return cls(
+            box_c=np.asarray(w.box_centers, dtype=np.float64).reshape(-1, 3),
+            box_R=np.asarray(w.box_rotations, dtype=np.float64).reshape(-1, 3, 3),
+            box_h=np.asarray(w.box_half_sizes, dtype=np.float64).reshape(-1, 3),
+            obj_c=oc,
+            obj_r=orad,
+            obj_bc=mid,
+            obj_br=br,
+            obj_checked=checked,
+            body_center=centers,
+            body_radius=radius,
+            body_sph_start=start,
+            body_sph=order.astype(np.int64),
+            arm=arm,
+            arm_seg_start=np.asarray(arm_seg, dtype=np.int64),
+            seg_body=np.asarray(seg_body, dtype=np.int64),
+            seg_start=np.asarray(seg_start, dtype=np.int64),
+            seg_sph=np.asarray(seg_sph, dtype=np.int64),
+            seg_off=np.asarray(seg_off, dtype=np.float64),
+        )
+
+
+
+
+@dataclass(frozen=True)
+class PackedPairs:
+    """A checker's allowed self pairs grouped by body pair (both orders folded)."""
+
+    body_a: np.ndarray  # [G] int64
+    body_b: np.ndarray  # [G]
+    start: np.ndarray  # [G + 1] CSR into i, j, off
+    i: np.ndarray  # [P]
+    j: np.ndarray  # [P]
+    off: np.ndarray  # [P] -(r_i + r_j)
+
+    @classmethod
+    def from_checker(cls, checker: object, tree: PackedTree) -> PackedPairs:
+        pairs = np.zeros((0, 2), dtype=np.int64)
+        if checker.self_collision:  # type: ignore[attr-defined]
+            pairs = checker.self_pairs.cpu().numpy().astype(np.int64).reshape(-1, 2)  # type: ignore[attr-defined]
+        bi, bj = tree.sphere_body[pairs[:, 0]], tree.sphere_body[pairs[:, 1]]
+        key = np.minimum(bi, bj) * len(tree.parent) + np.maximum(bi, bj)
+        order = np.argsort(key, kind="stable")
+        pairs, key = pairs[order], key[order]
+        uniq, first = np.unique(key, return_index=True)
+        start = np.append(first, len(key)).astype(np.int64)
+        r = tree.sphere_radius
+        return cls(
+            body_a=(uniq // len(tree.parent)).astype(np.int64),
+            body_b=(uniq % len(tree.parent)).astype(np.int64),
+            start=start,
+            i=pairs[:, 0].copy(),
+            j=pairs[:, 1].copy(),
+            off=-(r[pairs[:, 0]] + r[pairs[:, 1]]),
+        )
+
+
+@dataclass(frozen=True)
+class FusedChecker:
+    """The compiled verdicts of one `CollisionChecker` (its world, margin and rules)."""
+
+    tree: PackedTree
+    world: PackedWorld
+    pairs: PackedPairs
+    margin: float
+
+    @classmethod
+    def from_checker(cls, checker: object) -> FusedChecker:
+        tree = PackedTree.from_robot(checker.robot, checker.kinematics.T_world_base)  # type: ignore[attr-defined]
+        return cls(
+            tree,
+            PackedWorld.from_checker(checker, tree, None),
+            PackedPairs.from_checker(checker, tree),
+            float(checker.margin),  # type: ignore[attr-defined]
+        )
+
+    def _args(self) -> tuple:  # type: ignore[type-arg]
+        t, w, pr = self.tree, self.world, self.pairs
+        return (
+            t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor,
+            t.sphere_body, t.sphere_local, t.sphere_radius,
+            w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked,
+            w.body_center, w.body_radius, w.body_sph_start, w.body_sph,
+            pr.body_a, pr.body_b, pr.start, pr.i, pr.j, pr.off, self.margin,
+        )  # fmt: skip
+
+    def in_collision(self, q: np.ndarray) -> np.ndarray:
+        """q [B, J] -> bool [B]."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        out = np.zeros(q.shape[0], dtype=np.bool_)
+        if len(q):
+            verdicts(q, *self._args(), out)  # type: ignore[call-arg]
+        return out
+
+    def in_collision_path(self, qs: np.ndarray, substeps: int, resolution: float) -> np.ndarray:
+        """qs [B, T, J] -> bool [B] (the dense path of `CollisionChecker.in_collision_path`)."""
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        out = np.zeros(qs.shape[0], dtype=np.bool_)
+        if len(qs):
+            path_verdicts(qs, int(substeps), float(resolution), *self._args(), out)  # type: ignore[call-arg]
+        return out
+
+
+@njit(cache=True)
+def _collides(  # type: ignore[no-untyped-def]
+    q, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    body_center, body_radius, body_sph_start, body_sph,
+    pa, pb, pstart, pi, pj, poff, margin, R, p, x, cb,
+):  # fmt: skip
+    """Whether configuration q [J] hits the world or itself (R, p, x, cb: scratch)."""
+    body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+    sphere_centers(R, p, sphere_body, sphere_local, x)
+    nb, nbox, nobj = parent.shape[0], box_c.shape[0], obj_c.shape[0]
+    for b in range(nb):
+        if body_radius[b] < 0:
+            continue
+        for i in range(3):
+            cb[b, i] = p[b, i] + R[b, i, 0] * body_center[b, 0] + R[b, i, 1] * body_center[b, 1] + R[b, i, 2] * body_center[b, 2]
+    for b in range(nb):
+        rb = body_radius[b]
+        if rb < 0:
+            continue
+        for i in range(nbox):
+            if box_signed(cb[b, 0], cb[b, 1], cb[b, 2], box_c[i], box_R[i], box_h[i]) - rb >= margin:
+                continue
+            for k in range(body_sph_start[b], body_sph_start[b + 1]):
+                s = body_sph[k]
+                if box_signed(x[s, 0], x[s, 1], x[s, 2], box_c[i], box_R[i], box_h[i]) - sphere_radius[s] < margin:
+                    return True
+        if nobj == 0:
+            continue
+        dx, dy, dz = cb[b, 0] - obj_bc[0], cb[b, 1] - obj_bc[1], cb[b, 2] - obj_bc[2]
+        if np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rb >= margin:
+            continue
+        for k in range(body_sph_start[b], body_sph_start[b + 1]):
+            s = body_sph[k]
+            if not obj_checked[s]:
+                continue
+            rs = sphere_radius[s]
+            dx, dy, dz = x[s, 0] - obj_bc[0], x[s, 1] - obj_bc[1], x[s, 2] - obj_bc[2]
+            if np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs >= margin:
+                continue
+            for o in range(nobj):
+                ex, ey, ez = x[s, 0] - obj_c[o, 0], x[s, 1] - obj_c[o, 1], x[s, 2] - obj_c[o, 2]
+                if np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o] - rs < margin:
+                    return True
+    for g in range(pa.shape[0]):
+        a, b = pa[g], pb[g]
+        dx, dy, dz = cb[a, 0] - cb[b, 0], cb[a, 1] - cb[b, 1], cb[a, 2] - cb[b, 2]
+        if np.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[a] - body_radius[b] >= 0.0:
+            continue
+        for k in range(pstart[g], pstart[g + 1]):
+            i, j = pi[k], pj[k]
+            ex, ey, ez = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+            if np.sqrt(ex * ex + ey * ey + ez * ez) + poff[k] < 0.0:
+                return True
+    return False
+
+
+@njit(cache=True, parallel=True)
+def verdicts(  # type: ignore[no-untyped-def]
+    qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    body_center, body_radius, body_sph_start, body_sph,
+    pa, pb, pstart, pi, pj, poff, margin, out,
+):  # fmt: skip
+    """out [B] = whether each configuration qs [B, J] collides."""
+    nb, S = parent.shape[0], sphere_body.shape[0]
+    for k in prange(qs.shape[0]):
+        R = np.empty((nb, 3, 3))
+        p = np.empty((nb, 3))
+        x = np.empty((S, 3))
+        cb = np.empty((nb, 3))
+        out[k] = _collides(
+            qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+            body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
+            R, p, x, cb,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def path_verdicts(  # type: ignore[no-untyped-def]
+    qs, substeps, resolution,
+    parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    body_center, body_radius, body_sph_start, body_sph,
+    pa, pb, pstart, pi, pj, poff, margin, out,
+):  # fmt: skip
+    """out [B] = whether each path qs [B, T, J] collides at a waypoint (a repeated one is
+    checked once) or at one of the ``substeps - 1`` samples inside a segment that moves some
+    joint by more than ``resolution``."""
+    B, T, J = qs.shape
+    nb, S = parent.shape[0], sphere_body.shape[0]
+    for k in prange(B):
+        R = np.empty((nb, 3, 3))
+        p = np.empty((nb, 3))
+        x = np.empty((S, 3))
+        cb = np.empty((nb, 3))
+        qi = np.empty(J)
+        hit = False
+        for t in range(T):  # the waypoints first: most colliding paths hit at one
+            if t > 0:
+                same = True
+                for j in range(J):
+                    if abs(qs[k, t, j] - qs[k, t - 1, j]) > 1e-12:
+                        same = False
+                        break
+                if same:
+                    continue
+            if _collides(
+                qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+                sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+                body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
+                R, p, x, cb,
+            ):  # fmt: skip
+                hit = True
+                break
+        if not hit and substeps > 1:
+            for t in range(T - 1):
+                big = False
+                for j in range(J):
+                    if abs(qs[k, t + 1, j] - qs[k, t, j]) > resolution:
+                        big = True
+                        break
+                if not big:
+                    continue
+                for u in range(1, substeps):
+                    w = u / substeps
+                    for j in range(J):
+                        qi[j] = qs[k, t, j] + w * (qs[k, t + 1, j] - qs[k, t, j])
+                    if _collides(
+                        qi, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+                        sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+                        body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff,
+                        margin, R, p, x, cb,
+                    ):  # fmt: skip
+                        hit = True
+                        break
+                if hit:
+                    break
+        out[k] = hit

@@ -1,0 +1,477 @@
+"""The fabrics rollout as one compiled kernel (numba): every copy integrated to rest in a loop
+of its own, the copies spread over the CPU's cores.
+
+The same policy as `fpte.planning.fabrics` (its module docstring has the leaves); this is the
+CPU backend of `FabricsPlanner` (``FabricsConfig.backend``), float64. What differs from the
+tensor backend is only where work is skipped, never what a step computes:
+
+* a distance leaf beyond both the push and the brake range adds exactly nothing, so a copy
+  builds only its own near leaves (the tensor step builds those that *any* copy has near);
+* a body's spheres are compared with a box or with the object only when the body's bounding
+  sphere comes within ``reach`` of it, and an arm sphere with a partner body only when that
+  body's bound is nearer than both the leaf range and the nearest partner found so far: the
+  distances that steer (within ``reach``) are exact, the others are lower bounds that no leaf
+  reads (the clearance only asks whether a copy came within 1 mm);
+* a Jacobian row has entries only for the joints that move its body.
+
+The tensor backend (`FabricsConfig.backend="torch"`) stays for CUDA, and for the data jobs
+whose trajectories must replay bit for bit. The two agree step for step to float64 round-off
+(`tests/planning/test_fabrics_fused.py`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fpte.planning.collision_fused import box_point, box_signed
+from fpte.robot.numba_kinematics import (
+    HAVE_NUMBA,
+    body_frames,
+    joint_frames,
+    njit,
+    sphere_centers,
+)
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
+
+# indices into the kernel's config vector
+(
+    C_DT, C_PGAIN, C_RGAIN, C_PSAT, C_RSAT, C_TDAMP, C_OMARGIN, C_SMARGIN, C_PUSH, C_SPUSH, C_PUSHGAIN,
+    C_VAPP, C_BRANGE, C_BGAIN, C_DMET, C_LMARGIN, C_LGAIN, C_LMET, C_HGAIN, C_HDAMP, C_POSTGAIN,
+    C_DAMP, C_SPEEDFRAC, C_SPEEDDAMP, C_RESTV, C_RESTA, C_RESTPALM, C_RESTTURN, C_RESTHAND,
+    C_REACH, C_MARGIN,
+) = range(31)  # fmt: skip
+N_CFG = 31
+
+
+def config_vector(c: object, reach: float, margin: float) -> np.ndarray:
+    """A `FabricsConfig`'s gains in the kernel's order (``reach``: distances are exact below
+    it; ``margin``: the checker's)."""
+    v = np.zeros(N_CFG)
+    v[C_DT], v[C_PGAIN], v[C_RGAIN] = c.dt, c.position_gain, c.rotation_gain  # type: ignore[attr-defined]
+    v[C_PSAT], v[C_RSAT] = c.position_saturation, c.rotation_saturation  # type: ignore[attr-defined]
+    v[C_TDAMP], v[C_OMARGIN], v[C_SMARGIN] = c.task_damping, c.obstacle_margin, c.self_margin  # type: ignore[attr-defined]
+    v[C_PUSH], v[C_SPUSH], v[C_PUSHGAIN] = c.push_range, c.self_push_range, c.push_gain  # type: ignore[attr-defined]
+    v[C_VAPP], v[C_BRANGE], v[C_BGAIN] = c.approach_speed, c.brake_range, c.brake_gain  # type: ignore[attr-defined]
+    v[C_DMET], v[C_LMARGIN], v[C_LGAIN] = c.distance_metric, c.limit_margin, c.limit_gain  # type: ignore[attr-defined]
+    v[C_LMET], v[C_HGAIN], v[C_HDAMP] = c.limit_metric, c.hand_gain, c.hand_damping  # type: ignore[attr-defined]
+    v[C_POSTGAIN], v[C_DAMP] = c.posture_gain, c.damping  # type: ignore[attr-defined]
+    v[C_SPEEDFRAC], v[C_SPEEDDAMP] = c.speed_fraction, c.speed_damping  # type: ignore[attr-defined]
+    v[C_RESTV], v[C_RESTA] = c.rest_velocity, c.rest_acceleration  # type: ignore[attr-defined]
+    v[C_RESTPALM], v[C_RESTTURN] = c.rest_palm_speed, c.rest_palm_angular_speed  # type: ignore[attr-defined]
+    v[C_RESTHAND] = c.rest_hand_velocity  # type: ignore[attr-defined]
+    v[C_REACH], v[C_MARGIN] = reach, margin
+    return v
+
+
+# ---------------------------------------------------------------------- small kernels
+@njit(cache=True)
+def _rotvec(R):  # type: ignore[no-untyped-def]
+    """Rotation vector of R [3, 3] through the quaternion (Shepperd), as `rotation_vector_torch`."""
+    m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
+    tr = m00 + m11 + m22
+    r21, r12, r02, r20, r10, r01 = R[2, 1], R[1, 2], R[0, 2], R[2, 0], R[1, 0], R[0, 1]
+    best, choice = tr, 0
+    if m00 > best:
+        best, choice = m00, 1
+    if m11 > best:
+        best, choice = m11, 2
+    if m22 > best:
+        choice = 3
+    if choice == 0:
+        w, x, y, z = 1 + tr, r21 - r12, r02 - r20, r10 - r01
+    elif choice == 1:
+        w, x, y, z = r21 - r12, 1 + m00 - m11 - m22, r01 + r10, r02 + r20
+    elif choice == 2:
+        w, x, y, z = r02 - r20, r01 + r10, 1 - m00 + m11 - m22, r12 + r21
+    else:
+        w, x, y, z = r10 - r01, r02 + r20, r12 + r21, 1 - m00 - m11 + m22
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = np.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * np.arctan2(s, w)
+    scale = angle / max(s, 1e-7) if s > 1e-7 else 2.0 / max(w, 1e-7)
+    return x * scale, y * scale, z * scale
+
+
+@njit(cache=True)
+def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg):  # type: ignore[no-untyped-def]
+    """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]]) into M and f."""
+    xdot = 0.0
+    for a in range(nc):
+        xdot += row[cols[a]] * qd[cols[a]]
+    x = max(x, 1e-3)
+    va = cfg[C_VAPP]
+    approaching = 0.5 * (1.0 - np.tanh((xdot + va) / (0.5 * va)))
+    inv_push = max(1.0 / x - inv_range, 0.0)
+    inv_brake = max(1.0 / x - 1.0 / cfg[C_BRANGE], 0.0)
+    brake = approaching * xdot * xdot / x if x < cfg[C_BRANGE] else 0.0
+    accel = cfg[C_PUSHGAIN] * inv_push + cfg[C_BGAIN] * brake
+    g = min(cfg[C_DMET] * (inv_push + approaching * inv_brake), 1e3)
+    if g == 0.0:
+        return
+    for a in range(nc):
+        ca = cols[a]
+        ga = g * row[ca]
+        f[ca] += ga * accel
+        for b in range(nc):
+            M[ca, cols[b]] += ga * row[cols[b]]
+
+
+@njit(cache=True)
+def _point_row(row, cols, nc, ax_w, a_x_p, c0, c1, c2, n0, n1, n2, sign):  # type: ignore[no-untyped-def]
+    """row[cols] += sign * d(n . c)/dq for a point c moved by the joints cols[:nc]:
+    a . (c x n) - n . (a x p)."""
+    cx0, cx1, cx2 = c1 * n2 - c2 * n1, c2 * n0 - c0 * n2, c0 * n1 - c1 * n0
+    for a in range(nc):
+        j = cols[a]
+        v = ax_w[j, 0] * cx0 + ax_w[j, 1] * cx1 + ax_w[j, 2] * cx2
+        v -= n0 * a_x_p[j, 0] + n1 * a_x_p[j, 1] + n2 * a_x_p[j, 2]
+        row[j] += sign * v
+
+
+@njit(cache=True)
+def _cholesky_solve(M, f, L, out):  # type: ignore[no-untyped-def]
+    """out = M^-1 f for a symmetric positive definite M (L: scratch)."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = np.sqrt(max(s, 1e-300))
+            else:
+                L[i, j] = s / L[j, j]
+    for i in range(n):
+        s = f[i]
+        for k in range(i):
+            s -= L[i, k] * out[k]
+        out[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
+
+
+# ---------------------------------------------------------------------- one step
+@njit(cache=True)
+def _accel(  # type: ignore[no-untyped-def]
+    q, qd, tp, tR, theta_p, q_rest,
+    parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
+    sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    body_center, body_radius, body_sph_start, body_sph,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    lo, hi, vmax, reg, task_w, n_arm, cfg,
+    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok,
+):  # fmt: skip
+    """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
+    fills palm_out [4, 4] with the palm pose and x [S, 3] with the sphere centres. The array
+    arguments after cfg are scratch."""
+    J = q.shape[0]
+    nb = parent.shape[0]
+    body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+    sphere_centers(R, p, sphere_body, sphere_local, x)
+    joint_frames(R, p, joint_col, axis, anchor, J, ax_w, p_w)
+    for j in range(J):
+        a_x_p[j, 0] = ax_w[j, 1] * p_w[j, 2] - ax_w[j, 2] * p_w[j, 1]
+        a_x_p[j, 1] = ax_w[j, 2] * p_w[j, 0] - ax_w[j, 0] * p_w[j, 2]
+        a_x_p[j, 2] = ax_w[j, 0] * p_w[j, 1] - ax_w[j, 1] * p_w[j, 0]
+    for i in range(J):
+        f[i] = 0.0
+        for j in range(J):
+            M[i, j] = 0.0
+    # --- palm pose, its Jacobian (6 x J over the joints that move it), the attractor
+    pb = palm_body
+    for i in range(3):
+        palm_out[i, 3] = p[pb, i] + R[pb, i, 0] * palm_p[0] + R[pb, i, 1] * palm_p[1] + R[pb, i, 2] * palm_p[2]
+        for j in range(3):
+            palm_out[i, j] = R[pb, i, 0] * palm_R[0, j] + R[pb, i, 1] * palm_R[1, j] + R[pb, i, 2] * palm_R[2, j]
+    pp0, pp1, pp2 = palm_out[0, 3], palm_out[1, 3], palm_out[2, 3]
+    e0, e1, e2 = tp[0] - pp0, tp[1] - pp1, tp[2] - pp2
+    # R_err = tR @ R_palm^T
+    Rerr = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Rerr[i, j] = tR[i, 0] * palm_out[j, 0] + tR[i, 1] * palm_out[j, 1] + tR[i, 2] * palm_out[j, 2]
+    r0, r1, r2 = _rotvec(Rerr)
+    n_pos = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    n_rot = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    sat_p = cfg[C_PSAT] / max(n_pos, cfg[C_PSAT])
+    sat_r = cfg[C_RSAT] / max(n_rot, cfg[C_RSAT])
+    att = np.empty(6)
+    att[0], att[1], att[2] = cfg[C_PGAIN] * sat_p * e0, cfg[C_PGAIN] * sat_p * e1, cfg[C_PGAIN] * sat_p * e2
+    att[3], att[4], att[5] = cfg[C_RGAIN] * sat_r * r0, cfg[C_RGAIN] * sat_r * r1, cfg[C_RGAIN] * sat_r * r2
+    npc = n_moves[pb]
+    Jp = np.zeros((6, npc))
+    for a in range(npc):
+        j = moves[pb, a]
+        dx, dy, dz = pp0 - p_w[j, 0], pp1 - p_w[j, 1], pp2 - p_w[j, 2]
+        Jp[0, a] = ax_w[j, 1] * dz - ax_w[j, 2] * dy
+        Jp[1, a] = ax_w[j, 2] * dx - ax_w[j, 0] * dz
+        Jp[2, a] = ax_w[j, 0] * dy - ax_w[j, 1] * dx
+        Jp[3, a], Jp[4, a], Jp[5, a] = ax_w[j, 0], ax_w[j, 1], ax_w[j, 2]
+    for r in range(6):
+        v = 0.0
+        for a in range(npc):
+            v += Jp[r, a] * qd[moves[pb, a]]
+        att[r] -= cfg[C_TDAMP] * v
+    for a in range(npc):
+        ja = moves[pb, a]
+        s = 0.0
+        for r in range(6):
+            s += Jp[r, a] * task_w[r] * att[r]
+        f[ja] += s
+        for b in range(npc):
+            s = 0.0
+            for r in range(6):
+                s += Jp[r, a] * task_w[r] * Jp[r, b]
+            M[ja, moves[pb, b]] += s
+    # --- world leaves, body by body
+    reach, margin = cfg[C_REACH], cfg[C_MARGIN]
+    leaf_range = max(cfg[C_BRANGE], cfg[C_PUSH])
+    inv_push = 1.0 / cfg[C_PUSH]
+    clearance = 1e3
+    nbox, nobj = box_c.shape[0], obj_c.shape[0]
+    for b in range(nb):
+        if body_radius[b] < 0:
+            continue
+        cb0 = p[b, 0] + R[b, 0, 0] * body_center[b, 0] + R[b, 0, 1] * body_center[b, 1] + R[b, 0, 2] * body_center[b, 2]
+        cb1 = p[b, 1] + R[b, 1, 0] * body_center[b, 0] + R[b, 1, 1] * body_center[b, 1] + R[b, 1, 2] * body_center[b, 2]
+        cb2 = p[b, 2] + R[b, 2, 0] * body_center[b, 0] + R[b, 2, 1] * body_center[b, 1] + R[b, 2, 2] * body_center[b, 2]
+        any_near = False
+        for i in range(nbox):
+            box_ok[i] = box_signed(cb0, cb1, cb2, box_c[i], box_R[i], box_h[i]) - body_radius[b] < reach + margin
+            any_near = any_near or box_ok[i]
+        obj_near = False
+        if nobj > 0:
+            dx, dy, dz = cb0 - obj_bc[0], cb1 - obj_bc[1], cb2 - obj_bc[2]
+            obj_near = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - body_radius[b] < reach + margin
+        if not (any_near or obj_near):
+            continue  # every sphere of the body is farther than reach from everything
+        nc = n_moves[b]
+        for k in range(body_sph_start[b], body_sph_start[b + 1]):
+            s = body_sph[k]
+            rs = sphere_radius[s]
+            x0, x1, x2 = x[s, 0], x[s, 1], x[s, 2]
+            d, n0, n1, n2 = 1e3, 0.0, 0.0, 1.0
+            for i in range(nbox):
+                if box_ok[i]:
+                    db, w0, w1, w2 = box_point(x0, x1, x2, box_c[i], box_R[i], box_h[i])
+                    if db - rs < d:
+                        d, n0, n1, n2 = db - rs, w0, w1, w2
+            if obj_near and obj_checked[s]:
+                dx, dy, dz = x0 - obj_bc[0], x1 - obj_bc[1], x2 - obj_bc[2]
+                dist_b = max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-9)
+                d_obj = dist_b - obj_br - rs
+                o0, o1, o2 = dx / dist_b, dy / dist_b, dz / dist_b
+                if d_obj < reach:
+                    best, io = 1e30, 0
+                    for o in range(nobj):
+                        ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
+                        g = np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o]
+                        if g < best:
+                            best, io = g, o
+                    ex, ey, ez = x0 - obj_c[io, 0], x1 - obj_c[io, 1], x2 - obj_c[io, 2]
+                    dist = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
+                    d_obj = dist - obj_r[io] - rs
+                    o0, o1, o2 = ex / dist, ey / dist, ez / dist
+                if d_obj < d:
+                    d, n0, n1, n2 = d_obj, o0, o1, o2
+            d -= margin
+            clearance = min(clearance, d)
+            xw = d - cfg[C_OMARGIN]
+            if xw < leaf_range:
+                for a in range(nc):
+                    cols[a] = moves[b, a]
+                    row[cols[a]] = 0.0
+                _point_row(row, cols, nc, ax_w, a_x_p, x0, x1, x2, n0, n1, n2, 1.0)
+                _add_leaf(M, f, row, cols, nc, qd, xw, inv_push, cfg)
+    # --- self leaves: each arm sphere and its nearest allowed partner
+    self_range = max(cfg[C_BRANGE], cfg[C_SPUSH])
+    cut = self_range + cfg[C_SMARGIN]
+    inv_spush = 1.0 / cfg[C_SPUSH]
+    for i in range(arm.shape[0]):
+        sa = arm[i]
+        ra = sphere_radius[sa]
+        xa0, xa1, xa2 = x[sa, 0], x[sa, 1], x[sa, 2]
+        best, partner = np.inf, -1
+        for g in range(arm_seg_start[i], arm_seg_start[i + 1]):
+            bb = seg_body[g]
+            cb0 = p[bb, 0] + R[bb, 0, 0] * body_center[bb, 0] + R[bb, 0, 1] * body_center[bb, 1] + R[bb, 0, 2] * body_center[bb, 2]
+            cb1 = p[bb, 1] + R[bb, 1, 0] * body_center[bb, 0] + R[bb, 1, 1] * body_center[bb, 1] + R[bb, 1, 2] * body_center[bb, 2]
+            cb2 = p[bb, 2] + R[bb, 2, 0] * body_center[bb, 0] + R[bb, 2, 1] * body_center[bb, 1] + R[bb, 2, 2] * body_center[bb, 2]
+            dx, dy, dz = xa0 - cb0, xa1 - cb1, xa2 - cb2
+            bound = np.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[bb] - ra
+            if bound >= cut or bound >= best:
+                continue
+            for k in range(seg_start[g], seg_start[g + 1]):
+                sb = seg_sph[k]
+                ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
+                v = np.sqrt(ex * ex + ey * ey + ez * ez) + seg_off[k]
+                if v < best:
+                    best, partner = v, sb
+        dself = min(best, 1e3)
+        clearance = min(clearance, dself)
+        xs = dself - cfg[C_SMARGIN]
+        if partner < 0 or xs >= self_range:
+            continue
+        sb = partner
+        ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
+        nn = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
+        n0, n1, n2 = ex / nn, ey / nn, ez / nn
+        for j in range(J):
+            row[j] = 0.0
+        ba, bb = sphere_body[sa], sphere_body[sb]
+        nc = n_moves[ba]
+        for a in range(nc):
+            cols[a] = moves[ba, a]
+        _point_row(row, cols, nc, ax_w, a_x_p, xa0, xa1, xa2, n0, n1, n2, 1.0)
+        for a in range(n_moves[bb]):
+            cols[a] = moves[bb, a]
+        _point_row(row, cols, n_moves[bb], ax_w, a_x_p, x[sb, 0], x[sb, 1], x[sb, 2], n0, n1, n2, -1.0)
+        nc = 0
+        for j in range(J):
+            if row[j] != 0.0:
+                cols[nc] = j
+                nc += 1
+        _add_leaf(M, f, row, cols, nc, qd, xs, inv_spush, cfg)
+    # --- joint limits, hand spring, arm posture, the solve, speed damping
+    inv_m = 1.0 / cfg[C_LMARGIN]
+    c2 = 2.0 * np.sqrt(cfg[C_POSTGAIN])
+    for j in range(J):
+        x_lo = max(q[j] - lo[j], 1e-3)
+        x_hi = max(hi[j] - q[j], 1e-3)
+        b_lo = max(1.0 / x_lo - inv_m, 0.0)
+        b_hi = max(1.0 / x_hi - inv_m, 0.0)
+        th = np.tanh(qd[j] / 0.05)
+        g_lo = cfg[C_LMET] * b_lo * (1.5 - 0.5 * th)
+        g_hi = cfg[C_LMET] * b_hi * (1.5 + 0.5 * th)
+        a_lo = cfg[C_LGAIN] * b_lo + min(qd[j], 0.0) ** 2 / x_lo
+        a_hi = cfg[C_LGAIN] * b_hi + max(qd[j], 0.0) ** 2 / x_hi
+        f[j] += g_lo * a_lo - g_hi * a_hi
+        if j < n_arm:
+            a_j = cfg[C_POSTGAIN] * (q_rest[j] - q[j]) - c2 * qd[j]
+        else:
+            a_j = cfg[C_HGAIN] * (theta_p[j - n_arm] - q[j]) - cfg[C_HDAMP] * qd[j]
+        f[j] += reg[j] * a_j
+        M[j, j] += g_lo + g_hi + reg[j]
+    _cholesky_solve(M, f, L, qdd)
+    excess = 0.0
+    for j in range(J):
+        excess = max(excess, abs(qd[j]) / vmax[j])
+    beta = cfg[C_DAMP] + cfg[C_SPEEDDAMP] * max(excess - cfg[C_SPEEDFRAC], 0.0)
+    for j in range(n_arm):
+        qdd[j] -= beta * qd[j]
+    return clearance
+
+
+# ---------------------------------------------------------------------- the rollout
+@njit(cache=True, parallel=True)
+def rollout(  # type: ignore[no-untyped-def]
+    q_start, tps, tRs, theta_ps,
+    parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
+    sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    body_center, body_radius, body_sph_start, body_sph,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    lo, hi, vmax, reg, task_w, n_arm, cfg, n_steps, min_steps, check_every,
+    states, end_step, touched,
+):  # fmt: skip
+    """Integrate every copy k (targets tps [K, 3], tRs [K, 3, 3], theta_ps [K, H]) from
+    q_start [J] until it rests or n_steps pass. Fills states [K, n_steps + 1, J] up to each
+    copy's end_step [K] (the rest is left to the caller), touched [K] (came within 1 mm)."""
+    K, J = tps.shape[0], q_start.shape[0]
+    nb, S, nbox = parent.shape[0], sphere_body.shape[0], box_c.shape[0]
+    dt = cfg[C_DT]
+    window = check_every * dt
+    for k in prange(K):
+        R = np.empty((nb, 3, 3))
+        p = np.empty((nb, 3))
+        x = np.empty((S, 3))
+        ax_w = np.zeros((J, 3))
+        p_w = np.zeros((J, 3))
+        a_x_p = np.empty((J, 3))
+        M = np.empty((J, J))
+        f = np.empty(J)
+        row = np.zeros(J)
+        cols = np.empty(J, dtype=np.int64)
+        L = np.zeros((J, J))
+        qdd = np.empty(J)
+        palm = np.zeros((4, 4))
+        prev = np.zeros((4, 4))
+        box_ok = np.zeros(max(nbox, 1), dtype=np.bool_)
+        q = q_start.copy()
+        qd = np.zeros(J)
+        for j in range(J):
+            states[k, 0, j] = q[j]
+        # the palm at the start
+        body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+        for i in range(3):
+            prev[i, 3] = p[palm_body, i] + R[palm_body, i, 0] * palm_p[0] + R[palm_body, i, 1] * palm_p[1] + R[palm_body, i, 2] * palm_p[2]
+            for j in range(3):
+                prev[i, j] = R[palm_body, i, 0] * palm_R[0, j] + R[palm_body, i, 1] * palm_R[1, j] + R[palm_body, i, 2] * palm_R[2, j]
+        hit = False
+        end = n_steps
+        for step in range(1, n_steps + 1):
+            clearance = _accel(
+                q, qd, tps[k], tRs[k], theta_ps[k], q_start,
+                parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
+                sphere_body, sphere_local, sphere_radius,
+                box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+                body_center, body_radius, body_sph_start, body_sph,
+                arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+                lo, hi, vmax, reg, task_w, n_arm, cfg,
+                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok,
+            )  # fmt: skip
+            if clearance < 1e-3:
+                hit = True
+            over = 1.0
+            for j in range(J):
+                qd[j] += qdd[j] * dt
+                over = max(over, abs(qd[j]) / vmax[j])
+            vmax_seen, hand_v = 0.0, 0.0
+            for j in range(J):
+                qd[j] /= over
+                qn = q[j] + qd[j] * dt
+                qc = min(max(qn, lo[j]), hi[j])
+                if qc != qn:
+                    qd[j] = 0.0
+                q[j] = qc
+                states[k, step, j] = qc
+                vmax_seen = max(vmax_seen, abs(qd[j]))
+                if j >= n_arm:
+                    hand_v = max(hand_v, abs(qd[j]))
+            if step % check_every == 0:
+                moved2 = 0.0
+                for i in range(3):
+                    moved2 += (palm[i, 3] - prev[i, 3]) ** 2
+                Rd = np.empty((3, 3))
+                for i in range(3):
+                    for j in range(3):
+                        Rd[i, j] = palm[i, 0] * prev[j, 0] + palm[i, 1] * prev[j, 1] + palm[i, 2] * prev[j, 2]
+                for i in range(4):
+                    for j in range(4):
+                        prev[i, j] = palm[i, j]
+                if step < min_steps:
+                    continue
+                amax = 0.0
+                for j in range(J):
+                    amax = max(amax, abs(qdd[j]))
+                still = vmax_seen < cfg[C_RESTV] and amax < cfg[C_RESTA]
+                t0, t1, t2 = _rotvec(Rd)
+                parked = np.sqrt(moved2) < cfg[C_RESTPALM] * window
+                parked = parked and np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) < cfg[C_RESTTURN] * window
+                parked = parked and hand_v < cfg[C_RESTHAND]
+                if still or parked:
+                    end = step
+                    break
+        end_step[k] = end
+        touched[k] = hit

@@ -1,0 +1,210 @@
+"""The robot's kinematic tree as flat arrays, and its forward kinematics compiled with numba:
+the compiled (per-configuration, loop-level) backend of the one tree.
+
+Why this exists: the reactive planner integrates ~100 copies of the robot for ~170 steps. In
+PyTorch every step is some 200 small tensor ops, and on a CPU their dispatch costs more than
+their arithmetic (`docs/planning.md`, sessions 8-10). Compiled loops over one configuration
+at a time pay no dispatch, skip whatever is far (only the joints that move a body enter its
+Jacobian row), and run the copies on all cores. `PackedTree` holds what
+`fpte.robot.chain.KinematicTree` reads from the compiled MuJoCo model (parents, body offsets,
+hinge axes and anchors, ``qpos0``) and the same recursion as `TorchKinematics`, hinge joints
+only, at most one hinge per body (every fpte robot; `PackedTree.supported` says so):
+
+    T_world_body = T_world_parent @ [R(body_quat), body_pos]
+    for the body's hinge:  T = T @ Trans(anchor) @ Rot(axis, q - qpos0) @ Trans(-anchor)
+
+Everything is float64. The kernels take the arrays of a `PackedTree` as arguments (numba
+compiles functions, not objects) and are compiled once per machine (``cache=True``: the
+first call in a fresh install compiles for a few seconds, later processes load the cache).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fpte.robot.chain import KinematicTree
+from fpte.robot.robot_model import RobotModel
+
+try:  # numba is a dependency; the torch backends keep working without it
+    import numba
+    from numba import njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    numba = None  # type: ignore[assignment]
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-untyped-def,no-redef]
+        def wrap(f):  # type: ignore[no-untyped-def]
+            return f
+
+        return wrap(args[0]) if args and callable(args[0]) else wrap
+
+
+def set_kernel_threads(n: int) -> None:
+    """Threads the compiled kernels spread their copies over (as ``torch.set_num_threads``;
+    one per worker process where several run)."""
+    if HAVE_NUMBA:
+        numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True)
+class PackedTree:
+    """A `KinematicTree` as arrays (bodies in MuJoCo order, parents first; body 0 = world).
+
+    ``joint_col[b]`` is the column in the joint vector of body b's hinge (-1: none);
+    ``moves[b]`` lists the joint columns that move body b (``n_moves[b]`` of them, ascending);
+    the palm site and the collision spheres are given by body and offset."""
+
+    parent: np.ndarray  # [nb] int64
+    R_local: np.ndarray  # [nb, 3, 3]
+    p_local: np.ndarray  # [nb, 3]
+    joint_col: np.ndarray  # [nb] int64
+    q0: np.ndarray  # [nb] qpos0 of the body's hinge
+    axis: np.ndarray  # [nb, 3] hinge axis (body frame)
+    anchor: np.ndarray  # [nb, 3] hinge anchor (body frame)
+    moves: np.ndarray  # [nb, J] int64, padded with -1
+    n_moves: np.ndarray  # [nb] int64
+    palm_body: int
+    palm_R: np.ndarray  # [3, 3] palm site in its body
+    palm_p: np.ndarray  # [3]
+    sphere_body: np.ndarray  # [S] int64
+    sphere_local: np.ndarray  # [S, 3]
+    sphere_radius: np.ndarray  # [S]
+
+    @staticmethod
+    def supported(tree: KinematicTree) -> bool:
+        """Whether every body has at most one hinge (what the compiled recursion handles)."""
+        return all(len(h) <= 1 for h in tree.hinges)
+
+    @classmethod
+    def from_robot(cls, robot: RobotModel, T_world_base: np.ndarray | None = None) -> PackedTree:
+        return cls.from_tree(KinematicTree(robot, T_world_base=T_world_base))
+
+    @classmethod
+    def from_tree(cls, tree: KinematicTree) -> PackedTree:
+        if not cls.supported(tree):
+            raise ValueError("PackedTree: a body has more than one hinge")
+        robot = tree.robot
+        nb, J = tree.n_bodies, robot.n_joints
+        R_local = tree.body_R.copy()
+        p_local = tree.body_p.copy()
+        R_local[0], p_local[0] = np.eye(3), 0.0  # the world body stays the identity
+        joint_col = np.full(nb, -1, dtype=np.int64)
+        q0 = np.zeros(nb)
+        axis = np.zeros((nb, 3))
+        anchor = np.zeros((nb, 3))
+        for b, hs in enumerate(tree.hinges):
+            for h in hs:
+                joint_col[b], q0[b], axis[b], anchor[b] = h.col, h.q0, h.axis, h.anchor
+        moves = np.full((nb, J), -1, dtype=np.int64)
+        n_moves = np.zeros(nb, dtype=np.int64)
+        for b in range(nb):
+            cols = np.flatnonzero(tree.moved_by(b)) if b > 0 else np.zeros(0, dtype=np.int64)
+            moves[b, : len(cols)] = cols
+            n_moves[b] = len(cols)
+        palm_body, palm_p, palm_R = tree.site(robot.palm_site)
+        cs = robot.collision_spheres
+        return cls(
+            parent=np.asarray(tree.parents, dtype=np.int64).copy(),
+            R_local=R_local,
+            p_local=p_local,
+            joint_col=joint_col,
+            q0=q0,
+            axis=axis,
+            anchor=anchor,
+            moves=moves,
+            n_moves=n_moves,
+            palm_body=int(palm_body),
+            palm_R=np.asarray(palm_R, dtype=np.float64),
+            palm_p=np.asarray(palm_p, dtype=np.float64),
+            sphere_body=np.array([tree.body_id(b) for b in cs.bodies], dtype=np.int64),
+            sphere_local=np.asarray(cs.centers_body, dtype=np.float64).copy(),
+            sphere_radius=np.asarray(cs.radii, dtype=np.float64).copy(),
+        )
+
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q [B, J] -> (body rotations [B, nb, 3, 3], positions [B, nb, 3], sphere centres
+        [B, S, 3]), world frame (for tests and callers outside the kernels)."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        B, nb, S = q.shape[0], len(self.parent), len(self.sphere_body)
+        R = np.empty((B, nb, 3, 3))
+        p = np.empty((B, nb, 3))
+        x = np.empty((B, S, 3))
+        for i in range(B):
+            body_frames(q[i], self.parent, self.R_local, self.p_local, self.joint_col, self.q0, self.axis,
+                        self.anchor, R[i], p[i])  # fmt: skip
+            sphere_centers(R[i], p[i], self.sphere_body, self.sphere_local, x[i])
+        return R, p, x
+
+
+@njit(cache=True)
+def body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
+    """Fill R [nb, 3, 3] and p [nb, 3] with the world frames of every body at q [J]."""
+    nb = parent.shape[0]
+    for i in range(3):
+        p[0, i] = 0.0
+        for j in range(3):
+            R[0, i, j] = 1.0 if i == j else 0.0
+    Rb = np.empty((3, 3))
+    Rj = np.empty((3, 3))
+    for b in range(1, nb):
+        a = parent[b]
+        for i in range(3):
+            p[b, i] = p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
+            for j in range(3):
+                Rb[i, j] = R[a, i, 0] * R_local[b, 0, j] + R[a, i, 1] * R_local[b, 1, j] + R[a, i, 2] * R_local[b, 2, j]
+        c = joint_col[b]
+        if c < 0:
+            for i in range(3):
+                for j in range(3):
+                    R[b, i, j] = Rb[i, j]
+            continue
+        th = q[c] - q0[b]
+        s, co = np.sin(th), np.cos(th)
+        kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
+        v = 1.0 - co
+        # Rodrigues: I + s K + (1 - c) K^2, K = [axis]x
+        Rj[0, 0] = 1.0 + v * (-ky * ky - kz * kz)
+        Rj[0, 1] = -s * kz + v * kx * ky
+        Rj[0, 2] = s * ky + v * kx * kz
+        Rj[1, 0] = s * kz + v * kx * ky
+        Rj[1, 1] = 1.0 + v * (-kx * kx - kz * kz)
+        Rj[1, 2] = -s * kx + v * ky * kz
+        Rj[2, 0] = -s * ky + v * kx * kz
+        Rj[2, 1] = s * kx + v * ky * kz
+        Rj[2, 2] = 1.0 + v * (-kx * kx - ky * ky)
+        # the anchor stays fixed: p += Rb (anchor - Rj anchor)
+        ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
+        if ax != 0.0 or ay != 0.0 or az != 0.0:
+            u0 = ax - (Rj[0, 0] * ax + Rj[0, 1] * ay + Rj[0, 2] * az)
+            u1 = ay - (Rj[1, 0] * ax + Rj[1, 1] * ay + Rj[1, 2] * az)
+            u2 = az - (Rj[2, 0] * ax + Rj[2, 1] * ay + Rj[2, 2] * az)
+            for i in range(3):
+                p[b, i] += Rb[i, 0] * u0 + Rb[i, 1] * u1 + Rb[i, 2] * u2
+        for i in range(3):
+            for j in range(3):
+                R[b, i, j] = Rb[i, 0] * Rj[0, j] + Rb[i, 1] * Rj[1, j] + Rb[i, 2] * Rj[2, j]
+
+
+@njit(cache=True)
+def sphere_centers(R, p, sphere_body, sphere_local, x):  # type: ignore[no-untyped-def]
+    """Fill x [S, 3] with the world centres of the collision spheres."""
+    for s in range(sphere_body.shape[0]):
+        b = sphere_body[s]
+        for i in range(3):
+            x[s, i] = p[b, i] + R[b, i, 0] * sphere_local[s, 0] + R[b, i, 1] * sphere_local[s, 1] + R[b, i, 2] * sphere_local[s, 2]
+
+
+@njit(cache=True)
+def joint_frames(R, p, joint_col, axis, anchor, n_joints, ax_w, p_w):  # type: ignore[no-untyped-def]
+    """Fill ax_w [J, 3] and p_w [J, 3] with every hinge's world axis and anchor."""
+    for b in range(joint_col.shape[0]):
+        c = joint_col[b]
+        if c < 0:
+            continue
+        for i in range(3):
+            ax_w[c, i] = R[b, i, 0] * axis[b, 0] + R[b, i, 1] * axis[b, 1] + R[b, i, 2] * axis[b, 2]
+            p_w[c, i] = p[b, i] + R[b, i, 0] * anchor[b, 0] + R[b, i, 1] * anchor[b, 1] + R[b, i, 2] * anchor[b, 2]

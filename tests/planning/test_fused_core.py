@@ -1,0 +1,164 @@
+"""The compiled core (numba): its forward kinematics against MuJoCo, its collision verdicts
+against the tensor checker, and its fabrics rollout against the tensor rollout."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+from test_fabrics import OBJECT, T_base, scene_world, targets_for
+
+from fpte.errors import ConfigError
+from fpte.planning.collision import CollisionChecker
+from fpte.planning.fabrics import FabricsConfig, FabricsPlanner
+from fpte.planning.problems import palm_targets_around
+from fpte.planning.world_model import WorldModel
+from fpte.robot import RobotModel
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
+from fpte.robot.torch_kinematics import TorchKinematics
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel.lbr4_allegro()
+
+
+@pytest.fixture(scope="module")
+def world() -> WorldModel:
+    return scene_world([([0.45, 0.25, 0.75], [0.05, 0.05, 0.15])])
+
+
+def _random_q(robot: RobotModel, n: int, seed: int) -> np.ndarray:
+    lo, hi = robot.joint_limits
+    return np.random.default_rng(seed).uniform(lo, hi, size=(n, robot.n_joints))
+
+
+def test_packed_tree_matches_mujoco_and_the_tensor_tree(robot: RobotModel) -> None:
+    """Body frames equal MuJoCo's ``mj_kinematics`` (base at the origin) and the sphere centres
+    equal `TorchKinematics` in float64, to round-off."""
+    tree = PackedTree.from_robot(robot)
+    q = _random_q(robot, 16, 0)
+    R, p, x = tree.forward(q)
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    cols = [int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in robot.joint_names]
+    base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.base_body)
+    for i in range(len(q)):
+        d.qpos[:] = m.qpos0
+        d.qpos[cols] = q[i]
+        mujoco.mj_kinematics(m, d)
+        # the tree places the base at T_world_base (identity here), MuJoCo at its body_pos
+        T0 = np.eye(4)
+        T0[:3, :3], T0[:3, 3] = d.xmat[base].reshape(3, 3), d.xpos[base]
+        Tinv = np.linalg.inv(T0)
+        for b in range(1, m.nbody):
+            if b < base:
+                continue
+            Tb = Tinv @ np.block([[d.xmat[b].reshape(3, 3), d.xpos[b][:, None]], [np.zeros((1, 3)), 1.0]])
+            np.testing.assert_allclose(R[i, b], Tb[:3, :3], atol=1e-9)
+            np.testing.assert_allclose(p[i, b], Tb[:3, 3], atol=1e-9)
+    tk = TorchKinematics(robot, dtype=torch.float64)
+    with torch.no_grad():
+        ref = tk.forward(torch.as_tensor(q)).spheres.numpy()
+    np.testing.assert_allclose(x, ref, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "rules",
+    [
+        {},
+        {"ignore_object_for_hand": True},
+        {"self_collision": False, "margin": 0.01},
+    ],
+)
+def test_compiled_verdicts_equal_the_tensor_checker(robot: RobotModel, world: WorldModel, rules: dict) -> None:
+    """On random configurations (most hit the table or fold into themselves) and on paths
+    around the object, the compiled verdicts are the float64 tensor checker's, one for one."""
+    kw = {"margin": 0.005, **rules}
+    fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, **kw)
+    slow = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, compiled=False, **kw)
+    assert fast.fused is not None and slow.fused is None
+    q = _random_q(robot, 3000, 1)
+    # and configurations near the object: the home pose moved toward it a little at a time
+    near = robot.q_home + np.random.default_rng(2).normal(0.0, 0.35, size=(1500, robot.n_joints))
+    q = np.clip(np.concatenate([q, near]), *robot.joint_limits)
+    a, b = fast.in_collision(q), slow.in_collision(q)
+    assert 0.05 < a.mean() < 0.95  # both outcomes are exercised
+    np.testing.assert_array_equal(a, b)
+    # paths: straight lines between random pairs, 12 waypoints each
+    rng = np.random.default_rng(3)
+    ends = np.clip(robot.q_home + rng.normal(0.0, 0.5, size=(2, 200, robot.n_joints)), *robot.joint_limits)
+    s = np.linspace(0.0, 1.0, 12)[None, :, None]
+    paths = ends[0][:, None] + s * (ends[1] - ends[0])[:, None]
+    paths[:20, 6:] = paths[:20, 6:7]  # held terminal states are checked once
+    pa, pb = fast.in_collision_path(paths, substeps=4), slow.in_collision_path(paths, substeps=4)
+    assert 0.05 < pa.mean() < 0.95
+    np.testing.assert_array_equal(pa, pb)
+
+
+def test_compiled_path_check_finds_a_hit_between_waypoints(robot: RobotModel, world: WorldModel) -> None:
+    """Segments whose two ends are free but whose midpoint collides are paths in collision
+    with two substeps and free with one (waypoints only)."""
+    chk = CollisionChecker(robot, world, T_world_base=T_base())
+    rng = np.random.default_rng(7)
+    a = np.clip(robot.q_home + rng.normal(0.0, 0.6, size=(4000, robot.n_joints)), *robot.joint_limits)
+    b = np.clip(robot.q_home + rng.normal(0.0, 0.6, size=(4000, robot.n_joints)), *robot.joint_limits)
+    mid = 0.5 * (a + b)
+    pick = ~chk.in_collision(a) & ~chk.in_collision(b) & chk.in_collision(mid)
+    assert pick.sum() >= 5
+    paths = np.stack([a[pick], b[pick]], 1)
+    assert chk.in_collision_path(paths, substeps=2).all()
+    assert not chk.in_collision_path(paths, substeps=1).any()
+
+
+@pytest.fixture(scope="module")
+def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
+    Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
+    targets = targets_for(robot, Ts)
+    out = {}
+    for backend in ("fused", "torch"):
+        cfg = FabricsConfig(backend=backend, dtype="float64")
+        out[backend] = FabricsPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
+    return out
+
+
+def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
+    """Step for step the same policy: the same number of steps and copy steps, trajectories
+    equal to float64 round-off, the same verdicts."""
+    a, b = plans["fused"], plans["torch"]
+    assert a.timings["steps"] == b.timings["steps"]
+    assert a.timings["copy_steps"] == b.timings["copy_steps"]
+    assert a.trajectories.shape == b.trajectories.shape
+    np.testing.assert_allclose(a.trajectories, b.trajectories, atol=1e-8)
+    np.testing.assert_array_equal(a.reached, b.reached)
+    np.testing.assert_array_equal(a.collision_free, b.collision_free)
+    assert a.reached.sum() >= 3  # the comparison covers targets that are reached
+
+
+def test_backend_is_validated_and_resolved(robot: RobotModel) -> None:
+    with pytest.raises(ConfigError, match="backend"):
+        FabricsConfig(backend="jax")
+    assert FabricsPlanner(robot, T_base()).backend == "fused"
+    assert FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="torch")).backend == "torch"
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError):
+            FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="fused", device="cuda"))
+
+
+def test_data_jobs_made_before_the_compiled_core_replay_with_the_tensor_backends() -> None:
+    """A job file without ``compiled_core`` reads as False, and such a job plans with the
+    tensor rollout and the tensor verdicts (its trajectories replay bit for bit)."""
+    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator
+
+    assert LEGACY_FIELDS["compiled_core"] is False and GenerationConfig().compiled_core is True
+    cfg = dataclasses.replace(GenerationConfig(n_scenes=1, grasps_per_scene=2), compiled_core=False)
+    gen = SceneGenerator(cfg)
+    p = gen.planner_for(T_base())
+    assert isinstance(p, FabricsPlanner) and p.backend == "torch" and not p.compiled_checks
+    p2 = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
+    assert isinstance(p2, FabricsPlanner) and p2.backend == "fused" and p2.compiled_checks
