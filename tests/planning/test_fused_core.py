@@ -76,7 +76,9 @@ def test_packed_tree_matches_mujoco_and_the_tensor_tree(robot: RobotModel) -> No
         {"self_collision": False, "margin": 0.01},
     ],
 )
-def test_compiled_verdicts_equal_the_tensor_checker(robot: RobotModel, world: WorldModel, rules: dict) -> None:
+def test_compiled_verdicts_equal_the_tensor_checker(
+    robot: RobotModel, world: WorldModel, rules: dict
+) -> None:
     """On random configurations (most hit the table or fold into themselves) and on paths
     around the object, the compiled verdicts are the float64 tensor checker's, one for one."""
     kw = {"margin": 0.005, **rules}

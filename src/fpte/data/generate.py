@@ -262,6 +262,7 @@ class SceneGenerator:
                         view_point=(cam[0], cam[1], cam[2]),
                         part_grasps=cfg.part_grasps,
                         hand_self_check=cfg.hand_self_check,
+                        compiled=cfg.compiled_core,
                     ),
                     table_z=scene.table_top_z,
                 )

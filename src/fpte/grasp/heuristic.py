@@ -178,6 +178,9 @@ class HeuristicConfig:
     hand_self_check: bool = True
     view_point: tuple[float, float, float] | None = None
     seed: int = 0
+    # the compiled kernels of `fpte.grasp.fused` where numba is installed (False: the numpy
+    # stages, as data jobs made before them)
+    compiled: bool = True
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:

@@ -18,8 +18,10 @@ from scipy.spatial import cKDTree
 
 from fpte._validate import as_array
 from fpte.errors import ShapeError
+from fpte.grasp.fused import cloud_contacts
 from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics
+from fpte.robot.numba_kinematics import HAVE_NUMBA
 from fpte.robot.robot_model import RobotModel
 
 if TYPE_CHECKING:
@@ -63,6 +65,7 @@ def fingertip_ik(
     step_limit: float = 0.25,
     theta_rest: npt.ArrayLike | None = None,
     rest_gain: float = 0.2,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Damped-least-squares fingertip IK, every finger on its own joints, B problems at once.
 
@@ -71,6 +74,7 @@ def fingertip_ik(
     joints than its tip has coordinates: ``theta_rest`` ([H] or [B, H]) picks the posture, by
     pulling the joints toward it (``rest_gain`` per iteration) in the Jacobian's null space.
     Returns (thetas [B, H] within the joint limits, residual [B, F] m; 0 where inactive).
+    ``compiled``: the same iteration in `fpte.grasp.fused` (where numba is installed).
     """
     robot = hand.robot
     th = as_array(thetas_start, (None, robot.n_hand), "thetas_start").copy()
@@ -86,6 +90,10 @@ def fingertip_ik(
     if theta_rest is not None:
         rest = np.broadcast_to(np.asarray(theta_rest, dtype=float), th.shape)
     moving = mask.any(axis=1)  # [B, H] joints of active fingers
+    if compiled and HAVE_NUMBA and B:
+        return hand.compiled.ik(  # type: ignore[attr-defined, no-any-return]
+            th, tg, act, iterations, damping, step_limit, rest, rest_gain, lo, hi
+        )
     for it in range(iterations):
         tips, jac = hand.jacobians(th)
         e = np.where(act[..., None], tg - tips, 0.0)
@@ -300,9 +308,14 @@ def _candidates(
     # the contact: the hull bridges concavities (a bottle's neck) and would leave the fingers
     # closing on air; the hull stays the fallback where the cloud has no points (unseen faces)
     side = np.where(is_thumb, -1.0, 1.0)
-    contacts, c_normals, from_cloud = _cloud_contacts(
-        shape, a, z_h, side, cfg.contact_tube_radius, contacts, c_normals
-    )
+    if cfg.compiled and HAVE_NUMBA:
+        contacts, c_normals, from_cloud = cloud_contacts(
+            shape.points, shape.normals, a, z_h, side, cfg.contact_tube_radius, contacts, c_normals
+        )
+    else:
+        contacts, c_normals, from_cloud = _cloud_contacts(
+            shape, a, z_h, side, cfg.contact_tube_radius, contacts, c_normals
+        )
     active &= hit | from_cloud
     check("contact line misses the object", active[:, thumb] & active[:, fingers].any(axis=1))
     return _evaluate(
@@ -376,7 +389,10 @@ def _evaluate(
     touch = c_palm + hand.tip_radius * n_palm
 
     def ik(start: np.ndarray, targets: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return fingertip_ik(hand, start, targets, act, cfg.ik_iterations, cfg.ik_damping, cfg.ik_step_limit)
+        return fingertip_ik(
+            hand, start, targets, act, cfg.ik_iterations, cfg.ik_damping, cfg.ik_step_limit,
+            compiled=cfg.compiled,
+        )
 
     # fingers out of contact stay open, out of the way (the preshape curls them toward the table)
     idle = (hand.tip_joint_mask[None] & ~active[:, :, None]).any(axis=1)  # [M, H]

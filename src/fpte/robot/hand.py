@@ -68,6 +68,13 @@ class HandKinematics:
         return tips, self.view.jacobian_of(tips, axes, anchors, rotation=False)
 
     @cached_property
+    def compiled(self) -> object:
+        """The compiled fingertip IK's view of this hand (`fpte.grasp.fused.HandChain`)."""
+        from fpte.grasp.fused import HandChain
+
+        return HandChain.from_hand(self)
+
+    @cached_property
     def self_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """The planners' self-collision pairs among the hand's spheres (i [P], j [P]), as
         indices into `forward`'s spheres."""
