@@ -164,3 +164,20 @@ def test_data_jobs_made_before_the_compiled_core_replay_with_the_tensor_backends
     assert isinstance(p, FabricsPlanner) and p.backend == "torch" and not p.compiled_checks
     p2 = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
     assert isinstance(p2, FabricsPlanner) and p2.backend == "fused" and p2.compiled_checks
+
+
+def test_rrt_state_checker_answers_through_the_compiled_verdicts(
+    robot: RobotModel, world: WorldModel
+) -> None:
+    """The sampling planners' one-state-at-a-time checker gives the numpy replay's verdicts."""
+    from fpte.planning.rrt import StateChecker
+
+    fast = StateChecker(CollisionChecker(robot, world, margin=0.005, T_world_base=T_base()), T_base())
+    slow = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), compiled=False)
+    ref = StateChecker(slow, T_base())
+    assert fast.fused is not None and ref.fused is None
+    q = _random_q(robot, 400, 11)
+    single = np.array([fast.in_collision(qi[None])[0] for qi in q])
+    np.testing.assert_array_equal(single, ref.in_collision(q))
+    np.testing.assert_array_equal(fast.in_collision(q), ref.in_collision(q))
+    assert 0.05 < single.mean() < 0.95

@@ -207,3 +207,15 @@ def test_worker_rejects_a_mismatched_checker(robot: RobotModel) -> None:
     q = _Query(world_key(world), world, other, robot.q_home, robot.q_home, 1, RrtConfig())
     with pytest.raises(PlanningError):
         _Worker(robot, _T_base()).answer(q, checker)
+
+
+def test_retime_holds_a_single_vertex_path() -> None:
+    """A path of one vertex (an RRT that never left its start) is held there, with or without
+    stops at the vertices (it used to index an empty segment list)."""
+    from fpte.planning.planner import retime
+
+    q = np.linspace(-0.5, 0.5, 23)[None, None, :]
+    for stop in (False, True):
+        out = retime(q, np.ones(23), dt=0.02, min_steps=3, stop_at_vertices=stop)
+        assert out.shape == (1, 3, 23)
+        np.testing.assert_array_equal(out, np.repeat(q, 3, axis=1))

@@ -167,6 +167,9 @@ class PackedWorld:
 
 
 
+_SERIAL_BELOW = 16  # configurations: fewer are checked in the calling thread
+
+
 @dataclass(frozen=True)
 class PackedPairs:
     """A checker's allowed self pairs grouped by body pair (both orders folded)."""
@@ -233,8 +236,10 @@ class FusedChecker:
         """q [B, J] -> bool [B]."""
         q = np.ascontiguousarray(q, dtype=np.float64)
         out = np.zeros(q.shape[0], dtype=np.bool_)
-        if len(q):
+        if len(q) > _SERIAL_BELOW:
             verdicts(q, *self._args(), out)  # type: ignore[call-arg]
+        elif len(q):  # a thread pool's start costs more than a few states
+            verdicts_serial(q, *self._args(), out)  # type: ignore[call-arg]
         return out
 
     def in_collision_path(self, qs: np.ndarray, substeps: int, resolution: float) -> np.ndarray:
@@ -317,6 +322,28 @@ def verdicts(  # type: ignore[no-untyped-def]
         p = np.empty((nb, 3))
         x = np.empty((S, 3))
         cb = np.empty((nb, 3))
+        out[k] = _collides(
+            qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+            body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
+            R, p, x, cb,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def verdicts_serial(  # type: ignore[no-untyped-def]
+    qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    body_center, body_radius, body_sph_start, body_sph,
+    pa, pb, pstart, pi, pj, poff, margin, out,
+):  # fmt: skip
+    """`verdicts` in the calling thread: for a sampling planner's one state at a time."""
+    nb, S = parent.shape[0], sphere_body.shape[0]
+    R = np.empty((nb, 3, 3))
+    p = np.empty((nb, 3))
+    x = np.empty((S, 3))
+    cb = np.empty((nb, 3))
+    for k in range(qs.shape[0]):
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
             sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,

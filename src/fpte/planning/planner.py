@@ -181,6 +181,8 @@ def retime(
     K, N, J = paths.shape
     if not 0 < speed_scale <= 1:
         raise ConfigError(f"speed_scale must be in (0, 1], got {speed_scale}")
+    if N < 2:  # a single vertex: the robot stays there
+        return np.repeat(np.asarray(paths, dtype=np.float64), min_steps, axis=1)
     seg = np.abs(np.diff(paths, axis=1)) / velocity_limits  # [K, N-1, J] seconds per joint
     seg_t = seg.max(axis=2) if N > 1 else np.zeros((K, 0))  # time per segment at full speed
     cum = np.concatenate([np.zeros((K, 1)), np.cumsum(seg_t, axis=1)], axis=1)  # [K, N]

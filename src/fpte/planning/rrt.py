@@ -122,14 +122,17 @@ class StateChecker:
     A sampling planner asks about one state at a time, where the torch checker pays ~1 ms of
     per-call overhead. This replays the same test (same robot spheres, world boxes, object
     spheres, margin, allowed self-collision pairs, ``ignore_object_for_hand``) in float64
-    numpy with MuJoCo FK, ~10x faster per state. The planners use it only while searching;
-    every returned path is re-checked with the `CollisionChecker` itself.
+    numpy with MuJoCo FK, ~10x faster per state, or, where numba is installed, hands the
+    question to the checker's compiled verdicts (`collision_fused`). The planners use it only
+    while searching; every returned path is re-checked with the `CollisionChecker` itself.
     """
 
     def __init__(self, checker: CollisionChecker, T_world_base: np.ndarray) -> None:
         from scipy.spatial import cKDTree
 
         robot = checker.robot
+        # the compiled verdicts where numba is installed (the same test, one kernel call)
+        self.fused = checker.fused
         self.kin = BatchKinematics(robot, T_world_base)
         w = checker.world
         self.margin = float(checker.margin)
@@ -149,6 +152,8 @@ class StateChecker:
 
     def in_collision(self, q: np.ndarray) -> np.ndarray:
         """q [B, J] -> bool [B] (B small; no input validation: internal use)."""
+        if self.fused is not None:
+            return self.fused.in_collision(q)
         x = self.kin.forward(q).spheres_world  # [B, S, 3]
         B = x.shape[0]
         hit = np.zeros(B, dtype=bool)
