@@ -181,3 +181,83 @@ def test_rrt_state_checker_answers_through_the_compiled_verdicts(
     np.testing.assert_array_equal(single, ref.in_collision(q))
     np.testing.assert_array_equal(fast.in_collision(q), ref.in_collision(q))
     assert 0.05 < single.mean() < 0.95
+
+
+def test_fused_trajopt_equals_the_autograd_loop(robot: RobotModel, world: WorldModel) -> None:
+    """One seed per goal (several seeds share a terminal state, so their float ties may break
+    either way): the same iterations and path evaluations, the same reached and collision-free
+    verdicts, and trajectories equal to round-off on most goals (Adam's normalised steps can
+    grow a round-off difference over many iterations)."""
+    from fpte.planning.trajopt import TrajOptConfig, TrajOptPlanner
+
+    Ts = palm_targets_around(OBJECT, 8, np.random.default_rng(5))
+    targets = targets_for(robot, Ts)
+    res = {}
+    for backend in ("fused", "torch"):
+        cfg = TrajOptConfig(backend=backend, dtype="float64", device="cpu", seeds=1)
+        res[backend] = TrajOptPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
+    a, b = res["fused"], res["torch"]
+    assert a.timings["iterations"] == b.timings["iterations"]
+    assert a.timings["trajectory_evaluations"] == b.timings["trajectory_evaluations"]
+    np.testing.assert_array_equal(a.reached, b.reached)
+    np.testing.assert_array_equal(a.collision_free, b.collision_free)
+    assert a.trajectories.shape == b.trajectories.shape
+    close = np.abs(a.trajectories - b.trajectories).max(axis=(1, 2)) < 1e-9
+    assert close.sum() >= 6
+    assert a.reached.sum() >= 3
+
+
+def test_fused_trajopt_gradient_equals_autograd(robot: RobotModel, world: WorldModel) -> None:
+    """The closed-form gradient of one path's cost (collision hinges active) equals autograd's
+    through the tensor cost."""
+    import math
+
+    from fpte.planning.collision_fused import PackedWorld
+    from fpte.planning.distances import SelfPairs
+    from fpte.planning.trajopt import TrajOptConfig, TrajOptPlanner
+    from fpte.planning.trajopt_fused import _path_cost, trajopt_config_vector
+
+    c = TrajOptConfig(backend="torch", dtype="float64", device="cpu")
+    p = TrajOptPlanner(robot, T_base(), config=c)
+    chk = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), dtype=torch.float64)
+    T1, J, A = c.n_waypoints - 1, robot.n_joints, robot.n_arm
+    rng = np.random.default_rng(0)
+    Ts = palm_targets_around(OBJECT, 1, rng)
+    goal_q = robot.q_home + rng.normal(0, 0.3, J)
+    line = np.linspace(0, 1, T1 + 1)[1:, None] * (goal_q - robot.q_home)
+    x = robot.q_home + line + rng.normal(0, 0.02, (T1, J))
+    x = np.clip(x, *robot.joint_limits)
+    pairs = SelfPairs.from_checker(chk, torch.float64, torch.device("cpu"))
+    xt = torch.tensor(x[None], requires_grad=True)
+    q0 = torch.tensor(robot.q_home)
+    with torch.no_grad():
+        sph0 = p.tkin.forward(q0[None]).spheres[0]
+    th = torch.tensor(robot.theta_open[None])
+    gp, gR = torch.tensor(Ts[:, :3, 3]), torch.tensor(Ts[:, :3, :3])
+    total, clear, pe, re = p._costs(xt, q0, sph0, gp, gR, th, chk, pairs, c.activation_distance + 0.02)
+    (g,) = torch.autograd.grad(total.sum(), xt)
+    assert float(clear.detach()[0]) < c.activation_distance  # some hinge is active
+    tree = PackedTree.from_tree(p.tkin.tree)
+    pw = PackedWorld.from_checker(chk, tree, pairs)
+    cfg = trajopt_config_vector(c, 0.005, math.radians(14.0), c.activation_distance + 0.02, chk.margin)
+    scale = p._activation_profile(T1, torch.float64, torch.device("cpu")).numpy()
+    S, nb = len(tree.sphere_body), len(tree.parent)
+    grad = np.zeros((T1, J))
+    lo, hi = robot.joint_limits
+    out = _path_cost(
+        x, robot.q_home.astype(float), Ts[0, :3, 3].copy(), Ts[0, :3, :3].copy(),
+        robot.theta_open.astype(float), scale,
+        tree.parent, tree.R_local, tree.p_local, tree.joint_col, tree.q0, tree.axis, tree.anchor,
+        tree.moves, tree.n_moves, tree.palm_body, tree.palm_R, tree.palm_p,
+        tree.sphere_body, tree.sphere_local, tree.sphere_radius,
+        pw.box_c, pw.box_R, pw.box_h, pw.obj_c, pw.obj_r, pw.obj_bc, pw.obj_br, pw.obj_checked,
+        pw.body_center, pw.body_radius, pw.body_sph_start, pw.body_sph,
+        pw.arm, pw.arm_seg_start, pw.seg_body, pw.seg_start, pw.seg_sph, pw.seg_off,
+        lo.astype(float), hi.astype(float), A, cfg,
+        np.empty((nb, 3, 3)), np.empty((nb, 3)), np.empty((T1 + 1, S, 3)), np.zeros((T1 + 1, nb, 3)),
+        np.zeros((T1 + 1, J, 3)), np.zeros((T1 + 1, J, 3)), np.empty((S, 3)), np.zeros((nb, 3)),
+        np.zeros(len(pw.box_c), dtype=bool), grad,
+    )  # fmt: skip
+    np.testing.assert_allclose(out[0], float(total.detach()[0]), rtol=1e-12)
+    np.testing.assert_allclose(out[2:], [float(pe[0]), float(re[0])], rtol=1e-12)
+    np.testing.assert_allclose(grad, g[0].numpy(), atol=1e-9 * float(g.abs().max()))

@@ -413,3 +413,85 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                 if hit:
                     break
         out[k] = hit
+
+
+# ---------------------------------------------------------------------- shared distance pieces
+@njit(cache=True)
+def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped-def]
+    """Fill cb [nb, 3] with the world centres of the bodies' bounding spheres."""
+    for b in range(body_radius.shape[0]):
+        if body_radius[b] < 0:
+            continue
+        for i in range(3):
+            cb[b, i] = p[b, i] + R[b, i, 0] * body_center[b, 0] + R[b, i, 1] * body_center[b, 1] + R[b, i, 2] * body_center[b, 2]
+
+
+@njit(cache=True)
+def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, cutoff, box_ok):  # type: ignore[no-untyped-def]
+    """Which boxes (box_ok [Nb]) and whether the object come within ``cutoff`` of a body's
+    bounding sphere (centre c, radius rb): returns (any box near, object near)."""
+    any_near = False
+    for i in range(box_c.shape[0]):
+        box_ok[i] = box_signed(c0, c1, c2, box_c[i], box_R[i], box_h[i]) - rb < cutoff
+        any_near = any_near or box_ok[i]
+    obj_near = False
+    if n_obj > 0:
+        dx, dy, dz = c0 - obj_bc[0], c1 - obj_bc[1], c2 - obj_bc[2]
+        obj_near = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rb < cutoff
+    return any_near, obj_near
+
+
+@njit(cache=True)
+def sphere_world(x0, x1, x2, rs, checked, box_c, box_R, box_h, box_ok, obj_c, obj_r, obj_bc, obj_br, obj_near, reach):  # type: ignore[no-untyped-def]
+    """Signed distance (no margin) of one robot sphere (centre x, radius rs) to the nearest
+    near box or object sphere, and the outward normal: exact below ``reach``; 1e3 and +z
+    where nothing was near (`world_distances` semantics)."""
+    d, n0, n1, n2 = 1e3, 0.0, 0.0, 1.0
+    for i in range(box_c.shape[0]):
+        if box_ok[i]:
+            db, w0, w1, w2 = box_point(x0, x1, x2, box_c[i], box_R[i], box_h[i])
+            if db - rs < d:
+                d, n0, n1, n2 = db - rs, w0, w1, w2
+    if obj_near and checked:
+        dx, dy, dz = x0 - obj_bc[0], x1 - obj_bc[1], x2 - obj_bc[2]
+        dist_b = max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-9)
+        d_obj = dist_b - obj_br - rs
+        o0, o1, o2 = dx / dist_b, dy / dist_b, dz / dist_b
+        if d_obj < reach:
+            best, io = 1e30, 0
+            for o in range(obj_c.shape[0]):
+                ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
+                g = np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o]
+                if g < best:
+                    best, io = g, o
+            ex, ey, ez = x0 - obj_c[io, 0], x1 - obj_c[io, 1], x2 - obj_c[io, 2]
+            dist = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
+            d_obj = dist - obj_r[io] - rs
+            o0, o1, o2 = ex / dist, ey / dist, ez / dist
+        if d_obj < d:
+            d, n0, n1, n2 = d_obj, o0, o1, o2
+    return d, n0, n1, n2
+
+
+@njit(cache=True)
+def nearest_partner(i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut):  # type: ignore[no-untyped-def]
+    """Arm sphere ``arm[i]``'s nearest allowed partner at sphere centres x [S, 3]: (signed
+    distance, partner index or -1). Exact below ``cut``; partner bodies whose bound is
+    beyond ``cut`` or beyond the nearest found so far are skipped."""
+    sa = arm[i]
+    ra = sphere_radius[sa]
+    xa0, xa1, xa2 = x[sa, 0], x[sa, 1], x[sa, 2]
+    best, partner = np.inf, -1
+    for g in range(arm_seg_start[i], arm_seg_start[i + 1]):
+        bb = seg_body[g]
+        dx, dy, dz = xa0 - cb[bb, 0], xa1 - cb[bb, 1], xa2 - cb[bb, 2]
+        bound = np.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[bb] - ra
+        if bound >= cut or bound >= best:
+            continue
+        for k in range(seg_start[g], seg_start[g + 1]):
+            sb = seg_sph[k]
+            ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
+            v = np.sqrt(ex * ex + ey * ey + ez * ez) + seg_off[k]
+            if v < best:
+                best, partner = v, sb
+    return best, partner

@@ -47,6 +47,7 @@ import torch
 from fpte._validate import check_config_numbers
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
+from fpte.planning.collision_fused import PackedWorld
 from fpte.planning.distances import SelfPairs, planning_checker, resolve_device, world_distances
 from fpte.planning.planner import (
     Planner,
@@ -56,6 +57,8 @@ from fpte.planning.planner import (
     register_planner,
     retime,
 )
+from fpte.planning.trajopt_fused import optimize, trajopt_config_vector
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.torch_kinematics import TorchKinematics
 
@@ -97,8 +100,11 @@ class TrajOptConfig:
     speed_scale: float = 0.5  # retime: peak joint speed as a fraction of the velocity limits
     hold_before_collision: bool = True
     seed: int = 0
-    dtype: str = "float32"  # "float32" | "float64"
+    dtype: str = "float32"  # "float32" | "float64" (the torch backend's; "fused" is float64)
     device: str = "auto"  # "auto" (cuda if available) | "cpu" | "cuda"
+    # "fused": the compiled CPU loop (`trajopt_fused`, numba, float64, gradients in closed
+    # form); "torch": the batched autograd loop (CUDA); "auto": fused on a CPU with numba
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
         ints = {
@@ -128,6 +134,8 @@ class TrajOptConfig:
             raise ConfigError(f"TrajOptConfig.dtype must be float32 or float64, got {self.dtype!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise ConfigError(f"TrajOptConfig.device must be cpu, cuda or auto, got {self.device!r}")
+        if self.backend not in ("auto", "fused", "torch"):
+            raise ConfigError(f"TrajOptConfig.backend must be auto, fused or torch, got {self.backend!r}")
 
 
 class _Clearance(torch.autograd.Function):
@@ -185,6 +193,15 @@ class TrajOptPlanner(Planner):
         self.tkin = TorchKinematics(robot, self.T_world_base, dtype=self.dtype, device=self.device)
         lo, hi = robot.joint_limits
         self._lo, self._hi = self.tkin._t(lo), self.tkin._t(hi)
+        can_fuse = HAVE_NUMBA and self.device.type == "cpu" and PackedTree.supported(self.tkin.tree)
+        if self.config.backend == "fused" and not can_fuse:
+            raise ConfigError(
+                "TrajOptConfig.backend='fused' needs numba and the CPU (and hinge-per-body robots); "
+                "use 'torch' or 'auto'"
+            )
+        auto = "fused" if can_fuse else "torch"
+        self.backend = auto if self.config.backend == "auto" else self.config.backend
+        self._packed = PackedTree.from_tree(self.tkin.tree) if self.backend == "fused" else None
 
     # ---------------------------------------------------------------- seeds
     def _goal_configurations(
@@ -315,6 +332,14 @@ class TrajOptPlanner(Planner):
         paths = self._seed_paths(q_start, q_goal)  # [K, S, T, J]
 
         t1 = time.perf_counter()
+        if self.backend == "fused":
+            best_x_np, best_key_np, clear_np, it, evaluated = self._optimize_fused(
+                q_start, targets, paths, ik_converged, checker
+            )
+            timings["optimize_s"] = time.perf_counter() - t1
+            timings["iterations"] = float(it)
+            timings["trajectory_evaluations"] = float(evaluated)
+            return self._finish(q_start, best_x_np, best_key_np, clear_np, checker, timings)
         chk = planning_checker(checker, world, self.device, self.dtype)
         pairs = SelfPairs.from_checker(chk, self.dtype, self.device)
         reach = c.activation_distance + 0.02
@@ -383,11 +408,79 @@ class TrajOptPlanner(Planner):
         timings["iterations"] = float(it)
         timings["trajectory_evaluations"] = float(evaluated)
 
-        # best seed per goal
-        pick = best_key.view(K, S).argmin(-1)
-        rows = torch.arange(K, device=self.device) * S + pick
-        x_best = best_x[rows].detach().cpu().numpy().astype(np.float64)
-        clear_best = best_clear[rows].cpu().numpy()
+        return self._finish(
+            q_start,
+            best_x.detach().cpu().numpy().astype(np.float64),
+            best_key.cpu().numpy().astype(np.float64),
+            best_clear.cpu().numpy().astype(np.float64),
+            checker,
+            timings,
+        )
+
+    def _optimize_fused(
+        self,
+        q_start: np.ndarray,
+        targets: PlanTargets,
+        paths: np.ndarray,
+        ik_converged: np.ndarray,
+        checker: CollisionChecker,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+        """The compiled loop: (best waypoints [B, T-1, J], their keys [B], clearances [B],
+        the last iteration, path evaluations)."""
+        c = self.config
+        assert self._packed is not None
+        tree = self._packed
+        K, J, A = len(targets), self.robot.n_joints, self.robot.n_arm
+        S, T = c.seeds, c.n_waypoints
+        lo, hi = self.robot.joint_limits
+        pairs = SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
+        pw = PackedWorld.from_checker(checker, tree, pairs)
+        th = self.threshold
+        cfg = trajopt_config_vector(
+            c, th.position_m, math.radians(th.rotation_deg_per_axis), c.activation_distance + 0.02,
+            checker.margin,
+        )
+        scale = self._activation_profile(T - 1, torch.float64, torch.device("cpu")).numpy()
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        x = f64(paths.reshape(K * S, T, J)[:, 1:])
+        best_x = np.empty_like(x)
+        best_key = np.empty(K * S)
+        best_clear = np.empty(K * S)
+        it_end = np.zeros(K, dtype=np.int64)
+        evaluated = np.zeros(K, dtype=np.int64)
+        Tw = targets.Ts_world_palm
+        optimize(
+            x, f64(q_start), f64(Tw[:, :3, 3]), f64(Tw[:, :3, :3]),
+            f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
+            np.ascontiguousarray(ik_converged, dtype=np.bool_), scale, S, c.iterations, c.check_every,
+            c.min_iterations,
+            tree.parent, tree.R_local, tree.p_local, tree.joint_col, tree.q0, tree.axis, tree.anchor,
+            tree.moves, tree.n_moves, tree.palm_body, tree.palm_R, tree.palm_p,
+            tree.sphere_body, tree.sphere_local, tree.sphere_radius,
+            pw.box_c, pw.box_R, pw.box_h, pw.obj_c, pw.obj_r, pw.obj_bc, pw.obj_br, pw.obj_checked,
+            pw.body_center, pw.body_radius, pw.body_sph_start, pw.body_sph,
+            pw.arm, pw.arm_seg_start, pw.seg_body, pw.seg_start, pw.seg_sph, pw.seg_off,
+            f64(lo), f64(hi), A, cfg, best_x, best_key, best_clear, it_end, evaluated,
+        )  # fmt: skip
+        return best_x, best_key, best_clear, int(it_end.max()) if K else 0, int(evaluated.sum())
+
+    def _finish(
+        self,
+        q_start: np.ndarray,
+        best_x: np.ndarray,
+        best_key: np.ndarray,
+        best_clear: np.ndarray,
+        checker: CollisionChecker,
+        timings: dict[str, float],
+    ) -> tuple[np.ndarray, float, dict[str, float]]:
+        """Best seed per goal, retimed, cut before a collision."""
+        c = self.config
+        S = c.seeds
+        K = len(best_key) // S
+        pick = best_key.reshape(K, S).argmin(-1)
+        rows = np.arange(K) * S + pick
+        x_best = best_x[rows]
+        clear_best = best_clear[rows]
         wp = np.concatenate([np.repeat(q_start[None, None], K, axis=0), x_best], 1)  # [K, T, J]
         traj = retime(wp, self.robot.velocity_limits, c.dt, speed_scale=c.speed_scale)
         timings["retime_T"] = float(traj.shape[1])
