@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpte.planning.collision_fused import box_point, box_signed
+from fpte.planning.collision_fused import body_centers, body_near_world, nearest_partner, sphere_world
 from fpte.robot.numba_kinematics import (
     HAVE_NUMBA,
     body_frames,
@@ -170,7 +170,7 @@ def _accel(  # type: ignore[no-untyped-def]
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
-    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok,
+    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb,
 ):  # fmt: skip
     """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
     fills palm_out [4, 4] with the palm pose and x [S, 3] with the sphere centres. The array
@@ -239,52 +239,24 @@ def _accel(  # type: ignore[no-untyped-def]
     leaf_range = max(cfg[C_BRANGE], cfg[C_PUSH])
     inv_push = 1.0 / cfg[C_PUSH]
     clearance = 1e3
-    nbox, nobj = box_c.shape[0], obj_c.shape[0]
+    nobj = obj_c.shape[0]
+    body_centers(R, p, body_center, body_radius, cb)
     for b in range(nb):
         if body_radius[b] < 0:
             continue
-        cb0 = p[b, 0] + R[b, 0, 0] * body_center[b, 0] + R[b, 0, 1] * body_center[b, 1] + R[b, 0, 2] * body_center[b, 2]
-        cb1 = p[b, 1] + R[b, 1, 0] * body_center[b, 0] + R[b, 1, 1] * body_center[b, 1] + R[b, 1, 2] * body_center[b, 2]
-        cb2 = p[b, 2] + R[b, 2, 0] * body_center[b, 0] + R[b, 2, 1] * body_center[b, 1] + R[b, 2, 2] * body_center[b, 2]
-        any_near = False
-        for i in range(nbox):
-            box_ok[i] = box_signed(cb0, cb1, cb2, box_c[i], box_R[i], box_h[i]) - body_radius[b] < reach + margin
-            any_near = any_near or box_ok[i]
-        obj_near = False
-        if nobj > 0:
-            dx, dy, dz = cb0 - obj_bc[0], cb1 - obj_bc[1], cb2 - obj_bc[2]
-            obj_near = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - body_radius[b] < reach + margin
+        any_near, obj_near = body_near_world(
+            cb[b, 0], cb[b, 1], cb[b, 2], body_radius[b], box_c, box_R, box_h, obj_bc, obj_br, nobj, reach + margin, box_ok
+        )
         if not (any_near or obj_near):
             continue  # every sphere of the body is farther than reach from everything
         nc = n_moves[b]
         for k in range(body_sph_start[b], body_sph_start[b + 1]):
             s = body_sph[k]
-            rs = sphere_radius[s]
             x0, x1, x2 = x[s, 0], x[s, 1], x[s, 2]
-            d, n0, n1, n2 = 1e3, 0.0, 0.0, 1.0
-            for i in range(nbox):
-                if box_ok[i]:
-                    db, w0, w1, w2 = box_point(x0, x1, x2, box_c[i], box_R[i], box_h[i])
-                    if db - rs < d:
-                        d, n0, n1, n2 = db - rs, w0, w1, w2
-            if obj_near and obj_checked[s]:
-                dx, dy, dz = x0 - obj_bc[0], x1 - obj_bc[1], x2 - obj_bc[2]
-                dist_b = max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-9)
-                d_obj = dist_b - obj_br - rs
-                o0, o1, o2 = dx / dist_b, dy / dist_b, dz / dist_b
-                if d_obj < reach:
-                    best, io = 1e30, 0
-                    for o in range(nobj):
-                        ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
-                        g = np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o]
-                        if g < best:
-                            best, io = g, o
-                    ex, ey, ez = x0 - obj_c[io, 0], x1 - obj_c[io, 1], x2 - obj_c[io, 2]
-                    dist = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
-                    d_obj = dist - obj_r[io] - rs
-                    o0, o1, o2 = ex / dist, ey / dist, ez / dist
-                if d_obj < d:
-                    d, n0, n1, n2 = d_obj, o0, o1, o2
+            d, n0, n1, n2 = sphere_world(
+                x0, x1, x2, sphere_radius[s], obj_checked[s], box_c, box_R, box_h, box_ok,
+                obj_c, obj_r, obj_bc, obj_br, obj_near, reach,
+            )  # fmt: skip
             d -= margin
             clearance = min(clearance, d)
             xw = d - cfg[C_OMARGIN]
@@ -300,30 +272,16 @@ def _accel(  # type: ignore[no-untyped-def]
     inv_spush = 1.0 / cfg[C_SPUSH]
     for i in range(arm.shape[0]):
         sa = arm[i]
-        ra = sphere_radius[sa]
-        xa0, xa1, xa2 = x[sa, 0], x[sa, 1], x[sa, 2]
-        best, partner = np.inf, -1
-        for g in range(arm_seg_start[i], arm_seg_start[i + 1]):
-            bb = seg_body[g]
-            cb0 = p[bb, 0] + R[bb, 0, 0] * body_center[bb, 0] + R[bb, 0, 1] * body_center[bb, 1] + R[bb, 0, 2] * body_center[bb, 2]
-            cb1 = p[bb, 1] + R[bb, 1, 0] * body_center[bb, 0] + R[bb, 1, 1] * body_center[bb, 1] + R[bb, 1, 2] * body_center[bb, 2]
-            cb2 = p[bb, 2] + R[bb, 2, 0] * body_center[bb, 0] + R[bb, 2, 1] * body_center[bb, 1] + R[bb, 2, 2] * body_center[bb, 2]
-            dx, dy, dz = xa0 - cb0, xa1 - cb1, xa2 - cb2
-            bound = np.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[bb] - ra
-            if bound >= cut or bound >= best:
-                continue
-            for k in range(seg_start[g], seg_start[g + 1]):
-                sb = seg_sph[k]
-                ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
-                v = np.sqrt(ex * ex + ey * ey + ez * ez) + seg_off[k]
-                if v < best:
-                    best, partner = v, sb
+        best, partner = nearest_partner(
+            i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut
+        )
         dself = min(best, 1e3)
         clearance = min(clearance, dself)
         xs = dself - cfg[C_SMARGIN]
         if partner < 0 or xs >= self_range:
             continue
         sb = partner
+        xa0, xa1, xa2 = x[sa, 0], x[sa, 1], x[sa, 2]
         ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
         nn = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
         n0, n1, n2 = ex / nn, ey / nn, ez / nn
@@ -408,6 +366,7 @@ def rollout(  # type: ignore[no-untyped-def]
         palm = np.zeros((4, 4))
         prev = np.zeros((4, 4))
         box_ok = np.zeros(max(nbox, 1), dtype=np.bool_)
+        cb = np.zeros((nb, 3))
         q = q_start.copy()
         qd = np.zeros(J)
         for j in range(J):
@@ -429,7 +388,7 @@ def rollout(  # type: ignore[no-untyped-def]
                 body_center, body_radius, body_sph_start, body_sph,
                 arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,
-                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok,
+                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb,
             )  # fmt: skip
             if clearance < 1e-3:
                 hit = True
