@@ -99,6 +99,15 @@ class PackedWorld:
     seg_sph: np.ndarray  # [P'] partner spheres
     seg_off: np.ndarray  # [P'] -(r_a + r_b)
 
+    @property
+    def kernel_args(self) -> tuple:  # type: ignore[type-arg]
+        """The arrays in the order the planners' kernels take them (box_c .. seg_off)."""
+        return (
+            self.box_c, self.box_R, self.box_h, self.obj_c, self.obj_r, self.obj_bc, self.obj_br, self.obj_checked,
+            self.body_center, self.body_radius, self.body_sph_start, self.body_sph,
+            self.arm, self.arm_seg_start, self.seg_body, self.seg_start, self.seg_sph, self.seg_off,
+        )  # fmt: skip
+
     @classmethod
     def from_checker(cls, checker: object, tree: PackedTree, self_pairs: object | None) -> PackedWorld:
         """From a `CollisionChecker` and the `SelfPairs` fabrics steers by (None: no self

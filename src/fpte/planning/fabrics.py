@@ -364,15 +364,11 @@ class FabricsPlanner(Planner):
         reg = np.where(np.arange(J) < A, c.posture_metric, 1.0)
         task_w = np.array([1.0, 1.0, 1.0] + [c.rotation_weight] * 3)
         t0 = time.perf_counter()
-        rollout(
+        rollout(  # type: ignore[call-arg]
             f64(q_start), f64(T[:, :3, 3]), f64(T[:, :3, :3]),
             f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
-            tree.parent, tree.R_local, tree.p_local, tree.joint_col, tree.q0, tree.axis, tree.anchor,
-            tree.moves, tree.n_moves, tree.palm_body, tree.palm_R, tree.palm_p,
-            tree.sphere_body, tree.sphere_local, tree.sphere_radius,
-            pw.box_c, pw.box_R, pw.box_h, pw.obj_c, pw.obj_r, pw.obj_bc, pw.obj_br, pw.obj_checked,
-            pw.body_center, pw.body_radius, pw.body_sph_start, pw.body_sph,
-            pw.arm, pw.arm_seg_start, pw.seg_body, pw.seg_start, pw.seg_sph, pw.seg_off,
+            *tree.kernel_args,
+            *pw.kernel_args,
             f64(lo), f64(hi), f64(self.robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
             n_steps, min_steps, c.check_every, states, end, touched,
         )  # fmt: skip

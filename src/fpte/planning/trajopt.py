@@ -449,17 +449,13 @@ class TrajOptPlanner(Planner):
         it_end = np.zeros(K, dtype=np.int64)
         evaluated = np.zeros(K, dtype=np.int64)
         Tw = targets.Ts_world_palm
-        optimize(
+        optimize(  # type: ignore[call-arg]
             x, f64(q_start), f64(Tw[:, :3, 3]), f64(Tw[:, :3, :3]),
             f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
             np.ascontiguousarray(ik_converged, dtype=np.bool_), scale, S, c.iterations, c.check_every,
             c.min_iterations,
-            tree.parent, tree.R_local, tree.p_local, tree.joint_col, tree.q0, tree.axis, tree.anchor,
-            tree.moves, tree.n_moves, tree.palm_body, tree.palm_R, tree.palm_p,
-            tree.sphere_body, tree.sphere_local, tree.sphere_radius,
-            pw.box_c, pw.box_R, pw.box_h, pw.obj_c, pw.obj_r, pw.obj_bc, pw.obj_br, pw.obj_checked,
-            pw.body_center, pw.body_radius, pw.body_sph_start, pw.body_sph,
-            pw.arm, pw.arm_seg_start, pw.seg_body, pw.seg_start, pw.seg_sph, pw.seg_off,
+            *tree.kernel_args,
+            *pw.kernel_args,
             f64(lo), f64(hi), A, cfg, best_x, best_key, best_clear, it_end, evaluated,
         )  # fmt: skip
         return best_x, best_key, best_clear, int(it_end.max()) if K else 0, int(evaluated.sum())

@@ -74,6 +74,15 @@ class PackedTree:
     sphere_local: np.ndarray  # [S, 3]
     sphere_radius: np.ndarray  # [S]
 
+    @property
+    def kernel_args(self) -> tuple:  # type: ignore[type-arg]
+        """The arrays in the order the planners' kernels take them (parent .. sphere_radius)."""
+        return (
+            self.parent, self.R_local, self.p_local, self.joint_col, self.q0, self.axis, self.anchor,
+            self.moves, self.n_moves, self.palm_body, self.palm_R, self.palm_p,
+            self.sphere_body, self.sphere_local, self.sphere_radius,
+        )  # fmt: skip
+
     @staticmethod
     def supported(tree: KinematicTree) -> bool:
         """Whether every body has at most one hinge (what the compiled recursion handles)."""
