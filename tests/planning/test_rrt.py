@@ -219,3 +219,28 @@ def test_retime_holds_a_single_vertex_path() -> None:
         out = retime(q, np.ones(23), dt=0.02, min_steps=3, stop_at_vertices=stop)
         assert out.shape == (1, 3, 23)
         np.testing.assert_array_equal(out, np.repeat(q, 3, axis=1))
+
+
+def _plan_in_a_worker(k: int) -> int:
+    """What a worker of `fpte eval` does with the rrt planner: plan with its own pool."""
+    robot = RobotModel.lbr4_allegro()
+    planner = RrtPlanner(robot, _T_base(), config=RrtConfig(workers=2, dt=0.2))
+    res = planner.plan(robot.q_home, _targets(robot, k), world_with())
+    return int(res.collision_free.sum())
+
+
+def test_a_worker_process_that_used_a_pool_exits() -> None:
+    """A multiprocessing worker skips atexit handlers and joins its children before it exits;
+    the rrt pool it started must stop first, or the worker (and whoever waits for it, e.g.
+    `fpte eval`) hangs for ever. The join below times out only on such a hang."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("forkserver")
+    proc = ctx.Process(target=_plan_in_a_worker, args=(2,))
+    proc.start()
+    proc.join(timeout=600)
+    hung = proc.is_alive()
+    if hung:
+        proc.kill()
+    assert not hung, "the worker did not exit: its rrt pool was left running"
+    assert proc.exitcode == 0

@@ -50,6 +50,7 @@ from __future__ import annotations
 import atexit
 import hashlib
 import multiprocessing
+import multiprocessing.util
 import os
 import time
 from collections import OrderedDict
@@ -450,7 +451,22 @@ def get_pool(
             initargs=(robot, np.asarray(T_world_base, float)),
         )
         _POOLS[key] = pool
+        _stop_pools_at_exit()
     return pool
+
+
+_FINALIZED_IN: set[int] = set()  # pids whose exit already stops their pools
+
+
+def _stop_pools_at_exit() -> None:
+    """Stop this process's pools when it exits, also where it is itself a multiprocessing
+    worker (e.g. one of `fpte eval`'s): such a process skips atexit handlers and, before it
+    exits, joins its live children, which a persistent pool's idle workers never stop being.
+    A finalizer with an exit priority runs before that join."""
+    pid = os.getpid()
+    if pid not in _FINALIZED_IN:
+        _FINALIZED_IN.add(pid)
+        multiprocessing.util.Finalize(None, shutdown_pools, exitpriority=100)
 
 
 def _drop_pool(pool: ProcessPoolExecutor) -> None:
