@@ -257,3 +257,23 @@ def test_fused_trajopt_gradient_equals_autograd(robot: RobotModel, world: WorldM
     np.testing.assert_allclose(out[0], float(total.detach()[0]), rtol=1e-12)
     np.testing.assert_allclose(out[2:], [float(pe[0]), float(re[0])], rtol=1e-12)
     np.testing.assert_allclose(grad, g[0].numpy(), atol=1e-9 * float(g.abs().max()))
+
+
+def test_compiled_verdicts_with_object_spheres_of_several_radii(robot: RobotModel) -> None:
+    """The nearest object sphere by squared distance holds only for one radius; with several
+    the kernels take the exact surface distance: verdicts still equal the tensor checker's."""
+    w = scene_world()
+    r = np.random.default_rng(4).uniform(0.008, 0.025, size=len(w.object_spheres_radii))
+    c = w.object_spheres_centers
+    w = WorldModel.from_boxes(
+        w.box_centers, w.box_half_sizes, object_spheres_centers=c, object_spheres_radii=r
+    )
+    kw = dict(margin=0.005, T_world_base=T_base(), dtype=torch.float64)
+    fast = CollisionChecker(robot, w, **kw)
+    slow = CollisionChecker(robot, w, compiled=False, **kw)
+    assert fast.fused is not None and not fast.fused.world.obj_equal
+    near = robot.q_home + np.random.default_rng(5).normal(0.0, 0.35, size=(3000, robot.n_joints))
+    q = np.clip(near, *robot.joint_limits)
+    a = fast.in_collision(q)
+    np.testing.assert_array_equal(a, slow.in_collision(q))
+    assert 0.05 < a.mean() < 0.95

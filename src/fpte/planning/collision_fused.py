@@ -88,6 +88,7 @@ class PackedWorld:
     obj_bc: np.ndarray  # [3] a sphere around every object sphere
     obj_br: float
     obj_checked: np.ndarray  # [S] bool: the sphere is compared with the object
+    obj_equal: bool  # every object sphere has the same radius (nearest by squared distance)
     body_center: np.ndarray  # [nb, 3] bound centre (body frame)
     body_radius: np.ndarray  # [nb] bound radius (< 0: the body has no sphere)
     body_sph_start: np.ndarray  # [nb + 1] CSR into body_sph
@@ -104,6 +105,7 @@ class PackedWorld:
         """The arrays in the order the planners' kernels take them (box_c .. seg_off)."""
         return (
             self.box_c, self.box_R, self.box_h, self.obj_c, self.obj_r, self.obj_bc, self.obj_br, self.obj_checked,
+            self.obj_equal,
             self.body_center, self.body_radius, self.body_sph_start, self.body_sph,
             self.arm, self.arm_seg_start, self.seg_body, self.seg_start, self.seg_sph, self.seg_off,
         )  # fmt: skip
@@ -161,6 +163,7 @@ class PackedWorld:
             obj_bc=mid,
             obj_br=br,
             obj_checked=checked,
+            obj_equal=bool(len(orad) > 0 and np.all(orad == orad[0])),
             body_center=centers,
             body_radius=radius,
             body_sph_start=start,
@@ -236,7 +239,7 @@ class FusedChecker:
         return (
             t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor,
             t.sphere_body, t.sphere_local, t.sphere_radius,
-            w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked,
+            w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked, w.obj_equal,
             w.body_center, w.body_radius, w.body_sph_start, w.body_sph,
             pr.body_a, pr.body_b, pr.start, pr.i, pr.j, pr.off, self.margin,
         )  # fmt: skip
@@ -263,7 +266,7 @@ class FusedChecker:
 @njit(cache=True)
 def _collides(  # type: ignore[no-untyped-def]
     q, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, pstart, pi, pj, poff, margin, R, p, x, cb,
 ):  # fmt: skip
@@ -300,6 +303,14 @@ def _collides(  # type: ignore[no-untyped-def]
             dx, dy, dz = x[s, 0] - obj_bc[0], x[s, 1] - obj_bc[1], x[s, 2] - obj_bc[2]
             if np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs >= margin:
                 continue
+            if obj_equal:  # hit iff |x - c|^2 < (r_o + r_s + margin)^2 (when that sum is > 0)
+                lim = obj_r[0] + rs + margin
+                lim2 = lim * lim if lim > 0.0 else -1.0
+                for o in range(nobj):
+                    ex, ey, ez = x[s, 0] - obj_c[o, 0], x[s, 1] - obj_c[o, 1], x[s, 2] - obj_c[o, 2]
+                    if ex * ex + ey * ey + ez * ez < lim2:
+                        return True
+                continue
             for o in range(nobj):
                 ex, ey, ez = x[s, 0] - obj_c[o, 0], x[s, 1] - obj_c[o, 1], x[s, 2] - obj_c[o, 2]
                 if np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o] - rs < margin:
@@ -320,7 +331,7 @@ def _collides(  # type: ignore[no-untyped-def]
 @njit(cache=True, parallel=True)
 def verdicts(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, pstart, pi, pj, poff, margin, out,
 ):  # fmt: skip
@@ -333,7 +344,7 @@ def verdicts(  # type: ignore[no-untyped-def]
         cb = np.empty((nb, 3))
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
             body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
             R, p, x, cb,
         )  # fmt: skip
@@ -342,7 +353,7 @@ def verdicts(  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def verdicts_serial(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, pstart, pi, pj, poff, margin, out,
 ):  # fmt: skip
@@ -355,7 +366,7 @@ def verdicts_serial(  # type: ignore[no-untyped-def]
     for k in range(qs.shape[0]):
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
             body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
             R, p, x, cb,
         )  # fmt: skip
@@ -365,7 +376,7 @@ def verdicts_serial(  # type: ignore[no-untyped-def]
 def path_verdicts(  # type: ignore[no-untyped-def]
     qs, substeps, resolution,
     parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, pstart, pi, pj, poff, margin, out,
 ):  # fmt: skip
@@ -392,7 +403,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                     continue
             if _collides(
                 qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-                sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+                sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
                 body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
                 R, p, x, cb,
             ):  # fmt: skip
@@ -413,7 +424,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                         qi[j] = qs[k, t, j] + w * (qs[k, t + 1, j] - qs[k, t, j])
                     if _collides(
                         qi, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-                        sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+                        sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
                         body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff,
                         margin, R, p, x, cb,
                     ):  # fmt: skip
@@ -451,7 +462,7 @@ def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, 
 
 
 @njit(cache=True)
-def sphere_world(x0, x1, x2, rs, checked, box_c, box_R, box_h, box_ok, obj_c, obj_r, obj_bc, obj_br, obj_near, reach):  # type: ignore[no-untyped-def]
+def sphere_world(x0, x1, x2, rs, checked, box_c, box_R, box_h, box_ok, obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal):  # type: ignore[no-untyped-def]
     """Signed distance (no margin) of one robot sphere (centre x, radius rs) to the nearest
     near box or object sphere, and the outward normal: exact below ``reach``; 1e3 and +z
     where nothing was near (`world_distances` semantics)."""
@@ -468,11 +479,18 @@ def sphere_world(x0, x1, x2, rs, checked, box_c, box_R, box_h, box_ok, obj_c, ob
         o0, o1, o2 = dx / dist_b, dy / dist_b, dz / dist_b
         if d_obj < reach:
             best, io = 1e30, 0
-            for o in range(obj_c.shape[0]):
-                ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
-                g = np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o]
-                if g < best:
-                    best, io = g, o
+            if obj_equal:  # one radius: the nearest centre, without a square root per sphere
+                for o in range(obj_c.shape[0]):
+                    ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
+                    g = ex * ex + ey * ey + ez * ez
+                    if g < best:
+                        best, io = g, o
+            else:
+                for o in range(obj_c.shape[0]):
+                    ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
+                    g = np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o]
+                    if g < best:
+                        best, io = g, o
             ex, ey, ez = x0 - obj_c[io, 0], x1 - obj_c[io, 1], x2 - obj_c[io, 2]
             dist = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
             d_obj = dist - obj_r[io] - rs

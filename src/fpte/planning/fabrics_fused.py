@@ -166,7 +166,7 @@ def _accel(  # type: ignore[no-untyped-def]
     q, qd, tp, tR, theta_p, q_rest,
     parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
@@ -255,7 +255,7 @@ def _accel(  # type: ignore[no-untyped-def]
             x0, x1, x2 = x[s, 0], x[s, 1], x[s, 2]
             d, n0, n1, n2 = sphere_world(
                 x0, x1, x2, sphere_radius[s], obj_checked[s], box_c, box_R, box_h, box_ok,
-                obj_c, obj_r, obj_bc, obj_br, obj_near, reach,
+                obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal,
             )  # fmt: skip
             d -= margin
             clearance = min(clearance, d)
@@ -337,7 +337,7 @@ def rollout(  # type: ignore[no-untyped-def]
     q_start, tps, tRs, theta_ps,
     parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg, n_steps, min_steps, check_every,
@@ -384,7 +384,7 @@ def rollout(  # type: ignore[no-untyped-def]
                 q, qd, tps[k], tRs[k], theta_ps[k], q_start,
                 parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
                 sphere_body, sphere_local, sphere_radius,
-                box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
+                box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
                 body_center, body_radius, body_sph_start, body_sph,
                 arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,
