@@ -34,6 +34,11 @@ trajectories are executable.
 Jacobians are analytic (hinge axes and anchors from the differentiable FK) and contracted with
 the surface normals by two batched matrix products, so nothing of size K x S x J x 3 is formed
 and nothing loops over K.
+
+Two backends run this policy (``FabricsConfig.backend``): the batched tensor rollout below
+(CUDA, and the data jobs made before the compiled core) and, on a CPU with numba, the compiled
+rollout of `fpte.planning.fabrics_fused` (each copy in a loop of its own, float64), which
+equals it step for step to round-off.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ tensor backend is only where work is skipped, never what a step computes:
 
 The tensor backend (`FabricsConfig.backend="torch"`) stays for CUDA, and for the data jobs
 whose trajectories must replay bit for bit. The two agree step for step to float64 round-off
-(`tests/planning/test_fabrics_fused.py`).
+(`tests/planning/test_fused_core.py`).
 """
 
 from __future__ import annotations
