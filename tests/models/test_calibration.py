@@ -168,3 +168,54 @@ def test_choice_calibration_reads_the_top_of_each_scene() -> None:
         choice_calibration(p, y, scene[:-1])
     with pytest.raises(ConfigError):
         choice_calibration(p, y, scene, threshold=1.5)
+
+
+def test_fit_choice_temperature_recovers_a_known_underconfidence() -> None:
+    """Chosen grasps whose true success odds are the scores' log-odds times 2 (an
+    under-confident evaluator at the choice): the fitted choice temperature is near 0.5."""
+    from fpte.models.calibration import fit_choice_temperature
+
+    rng = np.random.default_rng(0)
+    z = rng.normal(1.0, 1.5, size=4000)
+    scores = 1 / (1 + np.exp(-z))
+    y = rng.random(4000) < 1 / (1 + np.exp(-2.0 * z))
+    t = fit_choice_temperature(scores, y)
+    assert 0.44 < t < 0.57
+    with pytest.raises(DataError, match="both outcomes"):
+        fit_choice_temperature(scores[:50], np.ones(50, bool))
+
+
+def test_choice_temperature_maps_scores_monotonically_and_round_trips(tmp_path: Path) -> None:
+    """`score` is predict's probability at logit / choice temperature: the same ranking, the
+    chosen scores moved; saved and loaded with the file; a file without it loads with 1."""
+    from fpte.grasp import Grasps
+
+    torch.manual_seed(0)
+    ev = make_model("evaluator", **SMALL)
+    assert isinstance(ev, GraspEvaluator)
+    data = _data()
+    ev.fit_normalizers(data.bps[:, 0], data.grasps)
+    bps = data.bps[0, 0].numpy()
+    g = Grasps.from_vector(data.grasps[:32].numpy(), ev.config.n_hand)
+    base = ev.score(bps, g)
+    ev.set_choice_temperature(0.5)
+    sharp = ev.score(bps, g)
+    np.testing.assert_array_equal(np.argsort(base), np.argsort(sharp))
+    z = np.log(base / (1 - base))
+    np.testing.assert_allclose(sharp, 1 / (1 + np.exp(-z / 0.5)), rtol=1e-9)
+    path = save_model(ev, tmp_path / "ev.safetensors")
+    back = load_model(path)
+    assert isinstance(back, GraspEvaluator) and float(back.choice_temperature) == 0.5
+    # a file written before the buffer existed: the buffer is left out, the default is 1
+    from safetensors.torch import load_file, save_file
+
+    from fpte.models.weights import read_header
+
+    tensors = load_file(str(path))
+    del tensors["choice_temperature"]
+    old = tmp_path / "old.safetensors"
+    save_file(tensors, str(old), metadata=read_header(path))
+    legacy = load_model(old)
+    assert isinstance(legacy, GraspEvaluator) and float(legacy.choice_temperature) == 1.0
+    with pytest.raises(ConfigError):
+        ev.set_choice_temperature(float("nan"))

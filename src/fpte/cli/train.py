@@ -112,6 +112,68 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     te.add_argument("--write-card", action="store_true", help="store the metrics in the file's card")
     te.add_argument("--json", default=None)
     te.set_defaults(func=run_test)
+    add_choice_parser(msub)
+
+
+def add_choice_parser(msub: argparse._SubParsersAction) -> None:
+    ct = msub.add_parser(
+        "choice-temperature",
+        help="fit the evaluator's choice temperature on the executed grasps of an `fpte eval` JSON (val)",
+    )
+    ct.add_argument("file", help="evaluator model file")
+    ct.add_argument("--eval-json", required=True, help="`fpte eval --json` output on the validation objects")
+    ct.add_argument("--strategy", default="fpte")
+    ct.add_argument("--write", action="store_true", help="store the temperature in the file (and its card)")
+    ct.set_defaults(func=run_choice_temperature)
+
+
+def run_choice_temperature(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from fpte.errors import DataError
+    from fpte.models.calibration import fit_choice_temperature
+    from fpte.models.evaluator import GraspEvaluator
+    from fpte.models.weights import load_model, model_info, save_model
+
+    try:
+        doc = json.loads(Path(args.eval_json).read_text())
+        rows = [r for r in doc["rows"] if r["strategy"] == args.strategy and r["executed"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{args.eval_json}: not an `fpte eval --json` file ({exc})") from exc
+    objects = (doc.get("config") or {}).get("objects")
+    if objects == "test":
+        raise DataError(f"{args.eval_json}: evaluated on the test objects; fit on the validation objects")
+    model = load_model(args.file, kind="evaluator")
+    assert isinstance(model, GraspEvaluator)
+    if float(model.choice_temperature) != 1.0:
+        raise DataError(f"{args.file}: already has a choice temperature; fit from the file without one")
+    p = np.array([r["score"] for r in rows], dtype=float)
+    y = np.array([bool(r["success"]) for r in rows])
+    t = fit_choice_temperature(p, y)
+    z = np.log(np.clip(p, 1e-12, 1)) - np.log(np.clip(1 - p, 1e-12, 1))
+    q = 1 / (1 + np.exp(-z / t))
+    src = f"{args.eval_json} (objects {objects})"
+    print(f"{len(rows)} executed {args.strategy} grasps from {src}: choice temperature {t:.4f}")
+    for th in (0.5, 0.8, 0.9, 0.95):
+        for name, v in (("before", p), ("after", q)):
+            m = v >= th
+            rate = f"{y[m].mean():.3f}" if m.any() else "-"
+            print(f"  score >= {th:.2f} {name:6s}: coverage {m.mean():.2f}, success {rate}")
+    if args.write:
+        model.set_choice_temperature(t)
+        info = model_info(args.file)
+        card = dict(info["info"]) | {
+            "choice_calibration": {"temperature": t, "eval_json": str(args.eval_json), "executed": len(rows),
+                                   "objects": objects, "strategy": args.strategy}  # fmt: skip
+        }
+        from fpte.models.model_card import _storage
+
+        save_model(model, args.file, info=card, half=_storage(args.file) == "float16-matrices")
+        print(f"wrote choice temperature {t:.4f} into {args.file}")
+    return 0
 
 
 def config_overrides(config_cls: type, items: list[str]) -> dict[str, Any]:

@@ -220,3 +220,24 @@ def plot_reliability(
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
+
+
+def fit_choice_temperature(scores: npt.ArrayLike, successes: npt.ArrayLike) -> float:
+    """The temperature that makes chosen grasps' scores calibrated: scores [N] of the grasps
+    a strategy executed (probabilities, as `GraspEvaluator.score` gave them with a choice
+    temperature of 1) and their outcomes [N] -> the T minimising the NLL of
+    sigmoid(logit(score) / T). Fit it on validation scenes (`fpte eval --objects val`)."""
+    p, yb = _check(scores, successes)
+    y = yb.astype(np.float64)
+    if len(p) < 10 or yb.all() or not yb.any():
+        raise DataError("fit_choice_temperature needs >= 10 executed grasps with both outcomes")
+    z = np.log(np.clip(p, 1e-9, 1.0)) - np.log(np.clip(1.0 - p, 1e-9, 1.0))
+
+    def nll(log_t: float) -> float:
+        q = 1.0 / (1.0 + np.exp(-z / math.exp(log_t)))
+        q = np.clip(q, 1e-12, 1.0 - 1e-12)
+        return float(-np.mean(y * np.log(q) + (1.0 - y) * np.log(1.0 - q)))
+
+    lo, hi = (math.log(v) for v in TEMPERATURE_RANGE)
+    res = minimize_scalar(nll, bounds=(lo, hi), method="bounded")
+    return float(math.exp(res.x))

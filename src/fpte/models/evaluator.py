@@ -47,8 +47,17 @@ class GraspEvaluator(GraspModel):
         c = self.config
         self.head = ResMLP(c.width + c.grasp_dim, 1, c.width, c.blocks, c.dropout)
         self.register_buffer("temperature", torch.ones(1))
+        # the decision's confidence: `score` divides the calibrated logit by this too, fitted
+        # on the val scenes' *chosen* grasps (`fit_choice_temperature`); 1 until fitted
+        self.register_buffer("choice_temperature", torch.ones(1))
 
     temperature: torch.Tensor
+    choice_temperature: torch.Tensor
+
+    def set_choice_temperature(self, value: float) -> None:
+        if not (np.isfinite(value) and value > 0):
+            raise ConfigError(f"evaluator choice temperature must be a positive number, got {value}")
+        self.choice_temperature.fill_(float(value))
 
     def set_temperature(self, value: float) -> None:
         if not (np.isfinite(value) and value > 0):
@@ -101,7 +110,10 @@ class GraspEvaluator(GraspModel):
             self.train(was_training)
 
     def score(self, bps: npt.ArrayLike, grasps: Grasps) -> np.ndarray:
-        """One scene: bps [P] and K `Grasps` (object frame) -> [K] success probabilities."""
+        """One scene: bps [P] and K `Grasps` (object frame) -> [K] success probabilities, as
+        the pipelines rank, report and abstain by them: `predict`'s calibrated logit further
+        divided by ``choice_temperature`` (a monotone map, so no ranking changes; it makes the
+        chosen grasp's score mean what it says, where selecting the best of many shifts it)."""
         arr = np.asarray(bps, dtype=np.float32)
         if arr.ndim != 1:
             raise ShapeError(
@@ -110,4 +122,9 @@ class GraspEvaluator(GraspModel):
         if not isinstance(grasps, Grasps):
             raise ShapeError(f"grasps: expected a fpte.grasp.Grasps, got {type(grasps).__name__}")
         v = torch.from_numpy(grasps.to_vector().astype(np.float32))
-        return self.predict(torch.from_numpy(arr), v).cpu().numpy().astype(np.float64)
+        p = self.predict(torch.from_numpy(arr), v).cpu().numpy().astype(np.float64)
+        tc = float(self.choice_temperature)
+        if tc == 1.0:
+            return p
+        z = np.log(np.clip(p, 1e-12, 1.0)) - np.log(np.clip(1.0 - p, 1e-12, 1.0))
+        return np.asarray(1.0 / (1.0 + np.exp(-z / tc)))

@@ -103,6 +103,11 @@ def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ModelError(f"{path}: corrupt model header ({exc})") from exc
 
 
+# buffers a model gained after files of it were shipped: absent from such a file, they take
+# their default (the evaluator's choice temperature: 1, i.e. none)
+OPTIONAL_BUFFERS = ("choice_temperature",)
+
+
 def load_model(
     path: str | os.PathLike[str], kind: ModelKind | None = None, device: str | torch.device = "cpu"
 ) -> GraspModel:
@@ -123,6 +128,9 @@ def load_model(
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise ModelError(f"{p}: corrupt tensor data ({exc})") from exc
     expected = model.state_dict()
+    for k in OPTIONAL_BUFFERS:  # buffers added after a file was written keep their defaults
+        if k in expected and k not in state:
+            state[k] = expected[k].clone()
     missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
     if missing or extra:
         raise ModelError(
