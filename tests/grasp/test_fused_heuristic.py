@@ -79,3 +79,20 @@ def test_compiled_proposals_equal_the_numpy_proposals(robot: RobotModel, name: s
     np.testing.assert_allclose(out[0].Ts_object_hand, out[1].Ts_object_hand, atol=1e-9)
     np.testing.assert_allclose(out[0].thetas_pre, out[1].thetas_pre, atol=1e-9)
     np.testing.assert_allclose(out[0].thetas_grasp, out[1].thetas_grasp, atol=1e-9)
+
+
+def test_compiled_clip_lines_equal_the_numpy_tables() -> None:
+    """Random lines against a random convex hull, in any batch shape: the same hits, entry
+    and exit parameters and facet normals."""
+    rng = np.random.default_rng(3)
+    region = ConvexRegion.from_points(rng.normal(0.0, 0.03, size=(300, 3)))
+    a = rng.uniform(-0.08, 0.08, size=(40, 5, 3))
+    d = rng.normal(size=(40, 5, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    ref = region.clip_lines(a, d)
+    got = region.clip_lines(a, d, compiled=True)
+    assert 0.1 < ref[0].mean() < 0.9
+    np.testing.assert_array_equal(got[0], ref[0])
+    for g, r in zip(got[1:], ref[1:], strict=True):
+        assert g.shape == r.shape
+        np.testing.assert_allclose(g[ref[0]], r[ref[0]], atol=1e-12)

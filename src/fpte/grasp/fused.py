@@ -264,3 +264,51 @@ class HandChain:
             self.tip_body, self.tip_local, self.tip_mask, resid,
         )  # fmt: skip
         return th, resid
+
+
+# ---------------------------------------------------------------------- convex region
+@njit(cache=True, parallel=True)
+def _clip_kernel(a, d, A, b, hit, t_in, t_out, i_in, i_out):  # type: ignore[no-untyped-def]
+    N, M = a.shape[0], A.shape[0]
+    for n in prange(N):
+        best_in, best_out, ki, ko = -np.inf, np.inf, 0, 0
+        par_out = False
+        for m in range(M):
+            num = -(a[n, 0] * A[m, 0] + a[n, 1] * A[m, 1] + a[n, 2] * A[m, 2] + b[m])
+            den = d[n, 0] * A[m, 0] + d[n, 1] * A[m, 1] + d[n, 2] * A[m, 2]
+            if den < -1e-12:
+                t = num / den
+                if t > best_in:
+                    best_in, ki = t, m
+            elif den > 1e-12:
+                t = num / den
+                if t < best_out:
+                    best_out, ko = t, m
+            elif num < 0:
+                par_out = True
+        t_in[n], t_out[n], i_in[n], i_out[n] = best_in, best_out, ki, ko
+        hit[n] = best_in <= best_out and not par_out and np.isfinite(best_in) and np.isfinite(best_out)
+
+
+def clip_lines(A: np.ndarray, b: np.ndarray, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`ConvexRegion.clip_lines` compiled: lines ``a + t d`` (a, d [..., 3]) against the
+    polytope ``A x + b <= 0`` -> (hit, t_in, t_out, normal_in, normal_out), one loop over the
+    facets per line instead of [lines x facets] tables."""
+    a, d = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(d, dtype=np.float64))
+    shape = a.shape[:-1]
+    af = np.ascontiguousarray(a.reshape(-1, 3))
+    df = np.ascontiguousarray(d.reshape(-1, 3))
+    N = af.shape[0]
+    hit = np.zeros(N, dtype=np.bool_)
+    t_in, t_out = np.empty(N), np.empty(N)
+    i_in, i_out = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    if N:
+        _clip_kernel(af, df, np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64),
+                     hit, t_in, t_out, i_in, i_out)  # fmt: skip
+    return (
+        hit.reshape(shape),
+        t_in.reshape(shape),
+        t_out.reshape(shape),
+        A[i_in].reshape(*shape, 3),
+        A[i_out].reshape(*shape, 3),
+    )

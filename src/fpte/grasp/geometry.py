@@ -112,12 +112,19 @@ class ConvexRegion:
             out[near] = self.signed_distance(x[near]) > r[near]
         return out
 
-    def clip_lines(self, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+    def clip_lines(self, a: np.ndarray, d: np.ndarray, compiled: bool = False) -> tuple[np.ndarray, ...]:
         """Lines ``a + t d`` (a, d [..., 3]) against the polytope.
 
         Returns (hit [...], t_in [...], t_out [...], normal_in [..., 3], normal_out [..., 3]):
         the parameters where each line enters and leaves and the facet normals there.
+        ``compiled``: the same test in `fpte.grasp.fused` (where numba is installed).
         """
+        if compiled:
+            from fpte.grasp.fused import clip_lines
+            from fpte.robot.numba_kinematics import HAVE_NUMBA
+
+            if HAVE_NUMBA:
+                return clip_lines(self.A, self.b, a, d)
         num = -(a @ self.A.T + self.b)  # [..., M]: A(a + t d) + b <= 0  <=>  t (A d) <= num
         den = d @ self.A.T
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -205,7 +205,7 @@ def _palm_poses(
     room = max(float(reg.upper[2] - reg.center[2]) - cfg.side_top_margin, 0.0)
     q += np.where(top, 0.0, rng.uniform(0.0, room, size=M))[:, None] * up
     far = 1.0  # start the axis outside the object
-    hit, t_in, t_out, _, _ = reg.clip_lines(q + far * n, -n)
+    hit, t_in, t_out, _, _ = reg.clip_lines(q + far * n, -n, compiled=cfg.compiled)
     thickness = np.where(hit, t_out - t_in, 0.0)
     surface = q + (far - np.where(hit, t_in, 0.0))[:, None] * n  # where the axis meets it
     standoff = rng.uniform(*cfg.standoff_range, size=M)
@@ -230,7 +230,7 @@ def _contact_lines(
     M = len(poses.p)
     x_h, y_h, z_h = poses.R[:, :, 0], poses.R[:, :, 1], poses.R[:, :, 2]
     centre = poses.p + poses.x_c[:, None] * x_h + cfg.thumb_lateral * y_h + cfg.pinch_offset * z_h
-    lhit, l_in, l_out, _, _ = reg.clip_lines(centre, y_h)
+    lhit, l_in, l_out, _, _ = reg.clip_lines(centre, y_h, compiled=cfg.compiled)
     half = np.where(lhit, np.minimum(-l_in, l_out), 0.0)  # to the nearer lateral side
     y_lines = np.zeros((M, F))
     active = np.zeros((M, F), bool)
@@ -299,7 +299,7 @@ def _candidates(
     a, active = a[keep], active[keep]
     z_h = R[:, :, 2]
     d = np.broadcast_to(z_h[:, None, :], a.shape)
-    hit, t_in, t_out, n_in, n_out = reg.clip_lines(a, d)
+    hit, t_in, t_out, n_in, n_out = reg.clip_lines(a, d, compiled=cfg.compiled)
     is_thumb = np.arange(F) == thumb
     t_c = np.where(hit, np.where(is_thumb[None], t_in, t_out), 0.0)
     contacts = a + t_c[..., None] * d
