@@ -3,6 +3,10 @@ family `fpte.grasp.rim`, the part family `fpte.grasp.parts`): the shape estimate
 palm poses and contact lines of the pinch families, fingertip IK, and the checks (reach,
 buried fingertips, the hand's self-collision, the object and the table) that every candidate
 passes. `fpte.grasp.heuristic` holds the configuration and the selection of the proposals.
+The hot stages have compiled twins in `fpte.grasp.fused` (``HeuristicConfig.compiled``).
+
+Size: just over 500 lines because the stages share private types (`_Shape`, `_PalmPoses`,
+`_Checks`) and each keeps its numpy form beside the switch to its compiled twin.
 """
 
 from __future__ import annotations

@@ -11,7 +11,11 @@ checker's, in float64: a body's spheres lie within a radius of its bound centre,
 per (body, box), (body, object) and (body, body) pair decides whether its spheres need to be
 looked at. A path is the checker's dense path: the waypoints, and ``substeps - 1`` interpolated
 configurations on every segment that moves more than ``PATH_RESOLUTION_RAD``.
-`tests/planning/test_collision_fused.py` checks the verdicts against the tensor checker.
+`tests/planning/test_fused_core.py` checks the verdicts against the tensor checker.
+
+Size: over 500 lines because one compiled collision core: the packed world, the verdict
+kernels and the distance pieces the planners' kernels share take the same flat arrays, and
+numba compiles functions, not objects, so each kernel spells its arguments out.
 """
 
 from __future__ import annotations
