@@ -83,6 +83,7 @@ def test_a_sampling_step_equals_the_denoiser_on_the_concatenated_input() -> None
     torch.manual_seed(0)
     model = make_model("diffusion", width=32, bps_blocks=1, blocks=2, n_bps=8)
     assert isinstance(model, DiffusionGenerator)
+    model.sampling = DiffusionSampling(precision="float32")
     features, x = torch.randn(3, 32), torch.randn(3 * 5, model.config.grasp_dim)
     with torch.no_grad():
         ctx = model._step_context(features, 5)
@@ -109,3 +110,26 @@ def test_bfloat16_sampling_stays_close_to_float32() -> None:
     assert (a - b).abs().mean() < 0.05 * a.abs().mean()
     with pytest.raises(ConfigError):
         DiffusionSampling(precision="half")  # type: ignore[arg-type]
+
+
+def test_the_mixed_precision_trunk_is_the_denoiser_after_its_stem() -> None:
+    """`MixedTrunk` re-arranges the denoiser (pre-cast, transposed weights; float32 sums): in
+    float32 it is the same function, in bfloat16 it differs by the products' rounding only, and
+    it refuses a training-mode model whose dropout would change the function."""
+    torch.manual_seed(0)
+    model = make_model("diffusion", width=64, bps_blocks=1, blocks=3, n_bps=8)
+    assert isinstance(model, DiffusionGenerator)
+    d = model.denoiser
+    h = torch.randn(40, 64)
+    with torch.no_grad():
+        ref = d.trunk(h)
+        torch.testing.assert_close(d.mixed_trunk(torch.float32)(h), ref, rtol=1e-5, atol=1e-5)
+        bf = d.mixed_trunk(torch.bfloat16)(h)
+    assert bf.dtype == torch.float32
+    assert 0 < (bf - ref).abs().max() < 0.05 * ref.abs().max()
+    dropped = make_model("diffusion", width=64, bps_blocks=1, blocks=1, n_bps=8, dropout=0.1)
+    assert isinstance(dropped, DiffusionGenerator)
+    with pytest.raises(ValueError, match="eval mode"):
+        dropped.denoiser.mixed_trunk(torch.bfloat16)
+    dropped.eval()
+    dropped.denoiser.mixed_trunk(torch.bfloat16)  # eval mode: dropout is the identity

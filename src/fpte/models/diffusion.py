@@ -17,10 +17,11 @@ weights file format is unchanged):
 * Per step only ``x`` goes through the stem's matrix: the features' and the time embedding's
   parts of it are computed once (`_step_context`). ``precision="auto"`` (default) runs the
   denoiser's products in bfloat16 on a CPU with native bf16 units (AVX512-BF16 / AMX), float32
-  elsewhere and on CUDA. On the shipped model (validation split, 147 scenes x 64 samples)
-  bf16 gave precision 0.339 / coverage 0.794 against float32's 0.341 / 0.795. Fewer steps are
-  not free on the trained model: precision 0.025 / 0.119 / 0.218 / 0.341 / 0.392 at 8 / 12 /
-  16 / 32 / 100 steps (``fpte models quality --diffusion-steps N``, docs/planning.md).
+  elsewhere and on CUDA; the sums, norms and activations stay float32 (`MixedTrunk`). On the
+  shipped model (validation split, 147 scenes x 64 samples) bf16 (under autocast) gave
+  precision 0.339 / coverage 0.794 against float32's 0.341 / 0.795. Fewer steps are not free on
+  the trained model: precision 0.025 / 0.119 / 0.218 / 0.341 / 0.392 at 8 / 12 / 16 / 32 / 100
+  steps (``fpte models quality --diffusion-steps N``, docs/planning.md).
 * ``"ddpm"``: the original ancestral reverse chain over all ``DiffusionConfig.steps`` steps from
   N(0, I) with the posterior variance, predicted x_0 clipped to a plausible range.
 """
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -37,7 +39,7 @@ import torch
 from fpte.errors import ConfigError
 from fpte.models.base import ModelConfig, register_model
 from fpte.models.generator import GraspGenerator, randn
-from fpte.models.layers import ResMLP, timestep_embedding
+from fpte.models.layers import MixedTrunk, ResMLP, timestep_embedding
 
 
 @dataclass(frozen=True)
@@ -97,9 +99,15 @@ def sampling_in_bfloat16(sampling: DiffusionSampling, device: torch.device) -> b
     return sampling.precision == "bfloat16" or (sampling.precision == "auto" and cpu_has_native_bf16())
 
 
-def sampling_autocast(sampling: DiffusionSampling, device: torch.device) -> torch.autocast:
-    """The autocast context the denoiser runs in while sampling (disabled for float32)."""
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=sampling_in_bfloat16(sampling, device))
+@dataclass
+class StepContext:
+    """What `DiffusionGenerator._step_context` prepares once per sampling call."""
+
+    f_part: torch.Tensor  # [B K, width] the features' part of the stem, with its bias
+    w_x: torch.Tensor  # [grasp_dim, width] the stem's x block
+    w_t: torch.Tensor  # [time_dim, width] the stem's time block
+    trunk: Callable[[torch.Tensor], torch.Tensor]  # the denoiser after its stem
+    time_part: dict[int, torch.Tensor]  # step -> [width], filled as steps are first met
 
 
 def ddim_timesteps(trained_steps: int, steps: int) -> list[int]:
@@ -140,30 +148,34 @@ class DiffusionGenerator(GraspGenerator):
     def _eps(self, features: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         return self.denoiser(torch.cat([features, x, timestep_embedding(t, self.config.time_dim)], -1))
 
-    def _step_context(
-        self, features: torch.Tensor, k: int
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _step_context(self, features: torch.Tensor, k: int) -> StepContext:
         """What every sampling step shares, for features [B, W] and K samples each: the
         denoiser's stem on ``[features, x, emb(t)]`` taken apart by input block, i.e. the
         features' part with the bias [B K, width], the x block's weight [grasp_dim, width] and
         the time block's weight [time_dim, width]. Features and t do not change within a step
-        (t is the same for the whole batch), so per step only ``x`` meets a matrix."""
+        (t is the same for the whole batch), so per step only ``x`` meets a matrix. The rest of
+        the denoiser runs as `MixedTrunk` where sampling is in bfloat16."""
         c = self.config
         W, D, B = c.width, c.grasp_dim, features.shape[0]
         w = self.denoiser.stem.weight  # [width, W + D + time_dim]
         f_part = torch.addmm(self.denoiser.stem.bias, features, w[:, :W].t())
         f_part = f_part[:, None].expand(B, k, c.width).reshape(B * k, c.width)
-        return f_part, w[:, W : W + D].t(), w[:, W + D :].t()
+        bf16 = sampling_in_bfloat16(self.sampling, features.device) and MixedTrunk.applies(self.denoiser)
+        trunk = self.denoiser.mixed_trunk(torch.bfloat16) if bf16 else self.denoiser.trunk
+        return StepContext(f_part, w[:, W : W + D].t(), w[:, W + D :].t(), trunk, {})
 
-    def _step_eps(
-        self, ctx: tuple[torch.Tensor, torch.Tensor, torch.Tensor], x: torch.Tensor, t: int
-    ) -> torch.Tensor:
+    def _time_parts(self, ctx: StepContext, ts: list[int]) -> None:
+        """Fill ``ctx.time_part`` for the steps ts in one product."""
+        emb = timestep_embedding(torch.tensor(ts, device=ctx.f_part.device), self.config.time_dim)
+        for t, row in zip(ts, emb @ ctx.w_t, strict=True):
+            ctx.time_part[t] = row
+
+    def _step_eps(self, ctx: StepContext, x: torch.Tensor, t: int) -> torch.Tensor:
         """`_eps` at step t for the whole batch x [B K, D] (equal to it up to float rounding)."""
-        f_part, w_x, w_t = ctx
-        emb = timestep_embedding(torch.tensor([t], device=x.device), self.config.time_dim)
-        h = torch.addmm(f_part + emb @ w_t, x, w_x)
-        d = self.denoiser
-        return d.head(torch.nn.functional.silu(d.norm(d.blocks(h)))).float()
+        if t not in ctx.time_part:
+            self._time_parts(ctx, [t])
+        h = torch.addmm(ctx.f_part + ctx.time_part[t], x, ctx.w_x)
+        return ctx.trunk(h).float()
 
     def loss(
         self, bps: torch.Tensor, grasps: torch.Tensor, labels: torch.Tensor | None = None
@@ -181,11 +193,10 @@ class DiffusionGenerator(GraspGenerator):
     def _sample_normalized(
         self, features: torch.Tensor, k: int, generator: torch.Generator | None
     ) -> torch.Tensor:
-        with sampling_autocast(self.sampling, features.device):
-            if self.sampling.method == "ddim":
-                x = self._sample_ddim(features, k, generator, self.sampling.steps, self.sampling.order)
-            else:
-                x = self._sample_ddpm(features, k, generator)
+        if self.sampling.method == "ddim":
+            x = self._sample_ddim(features, k, generator, self.sampling.steps, self.sampling.order)
+        else:
+            x = self._sample_ddpm(features, k, generator)
         return x.float()
 
     def _sample_ddim(
@@ -195,24 +206,25 @@ class DiffusionGenerator(GraspGenerator):
         B = features.shape[0]
         ctx = self._step_context(features, k)
         x = randn((B * k, c.grasp_dim), generator, features.device)
-        ab = self.alpha_bar
+        ab = self.alpha_bar.double().tolist()  # the step coefficients as Python floats
         ts = ddim_timesteps(c.steps, steps)
+        self._time_parts(ctx, ts[:-1])
         x0_prev, h_prev = None, 0.0
         for t, t_next in zip(ts[:-1], ts[1:], strict=True):
             eps = self._step_eps(ctx, x, t)
-            a, s = ab[t].sqrt(), (1 - ab[t]).sqrt()
-            x0 = ((x - s * eps) / a).clamp(-c.clip_x0, c.clip_x0)
+            a, s = math.sqrt(ab[t]), math.sqrt(1 - ab[t])
+            x0 = (x - s * eps).div_(a).clamp_(-c.clip_x0, c.clip_x0)
             if t_next == 0:
                 x = x0
                 break
-            a_n, s_n = ab[t_next].sqrt(), (1 - ab[t_next]).sqrt()
-            h = float(torch.log(a_n / s_n) - torch.log(a / s))  # log-SNR step (> 0)
+            a_n, s_n = math.sqrt(ab[t_next]), math.sqrt(1 - ab[t_next])
+            h = math.log(a_n / s_n) - math.log(a / s)  # log-SNR step (> 0)
             d = x0
             if order == 2 and x0_prev is not None:
                 w = h_prev / h
-                d = ((1 + 0.5 / w) * x0 - (0.5 / w) * x0_prev).clamp(-c.clip_x0, c.clip_x0)
+                d = ((1 + 0.5 / w) * x0 - (0.5 / w) * x0_prev).clamp_(-c.clip_x0, c.clip_x0)
             # x_next = a_n x0 + s_n eps(x0): the DDIM update, written in x_0 and log-SNR
-            x = (s_n / s) * x + a_n * (1 - math.exp(-h)) * d
+            x = (s_n / s) * x + (a_n * (1 - math.exp(-h))) * d
             x0_prev, h_prev = x0, h
         return x.reshape(B, k, c.grasp_dim)
 

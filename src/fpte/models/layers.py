@@ -7,6 +7,7 @@ refined by residual blocks; each model then concatenates what it conditions on.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -40,7 +41,65 @@ class ResMLP(nn.Module):
         self.head = nn.Linear(width, n_out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(torch.nn.functional.silu(self.norm(self.blocks(self.stem(x)))))
+        return self.trunk(self.stem(x))
+
+    def trunk(self, h: torch.Tensor) -> torch.Tensor:
+        """Everything after the stem: ``[..., width] -> [..., n_out]``."""
+        return self.head(torch.nn.functional.silu(self.norm(self.blocks(h))))
+
+    def mixed_trunk(self, dtype: torch.dtype) -> MixedTrunk:
+        """`trunk` for inference with its matrix products in ``dtype`` (e.g. bfloat16 on a CPU
+        with bf16 matrix units) and the rest in float32 (see `MixedTrunk`)."""
+        return MixedTrunk(self, dtype)
+
+
+def _parts(block: nn.Module) -> tuple[nn.LayerNorm, nn.Linear, nn.Dropout, nn.Linear]:
+    """A `ResBlock`'s layers: norm, first linear, dropout, second linear."""
+    net = cast(ResBlock, block).net
+    return (
+        cast(nn.LayerNorm, net[0]), cast(nn.Linear, net[1]), cast(nn.Dropout, net[3]), cast(nn.Linear, net[4])
+    )  # fmt: skip
+
+
+class MixedTrunk:
+    """`ResMLP.trunk` for inference, its weights cast once: the products in ``dtype`` from
+    pre-transposed copies, the LayerNorms, activations, biases and residual sums in float32.
+
+    Why not ``torch.autocast``: autocast re-casts every weight on every call and runs each
+    layer as a separate bf16 op with a bf16 bias; on the shipped denoiser (width 256, 512 rows)
+    a sampling step took 1.30 ms under autocast and 1.16 ms this way, and the float32 one 1.91
+    ms (``python benchmarks/bench_diffusion_step.py``). It is also closer to float32 (max
+    deviation 0.025 vs autocast's 0.034 there), the sums being exact in float32. Dropout is
+    left out: inference only, so the module must be in eval mode or have no dropout."""
+
+    @staticmethod
+    def applies(mlp: ResMLP) -> bool:
+        """Whether ``mlp`` computes what this does: in eval mode, or with no dropout."""
+        return not mlp.training or all(_parts(b)[2].p == 0 for b in mlp.blocks)
+
+    def __init__(self, mlp: ResMLP, dtype: torch.dtype) -> None:
+        if not self.applies(mlp):
+            raise ValueError("MixedTrunk is for inference: put the model in eval mode first")
+        self.dtype = dtype
+        self.blocks = []
+        for b in mlp.blocks:
+            ln, l1, _, l2 = _parts(b)
+            w1, w2 = (lin.weight.detach().t().to(dtype).contiguous() for lin in (l1, l2))
+            self.blocks.append((ln, w1, l1.bias.detach().float(), w2, l2.bias.detach().float()))
+        self.norm = mlp.norm
+        self.w_head = mlp.head.weight.detach().t().to(dtype).contiguous()
+        self.b_head = mlp.head.bias.detach().float()
+
+    def __call__(self, h: torch.Tensor) -> torch.Tensor:
+        """h [N, width] float32 -> [N, n_out] float32."""
+        F, dt = torch.nn.functional, self.dtype
+        for ln, w1, b1, w2, b2 in self.blocks:
+            y = F.layer_norm(h, ln.normalized_shape, ln.weight, ln.bias, ln.eps).to(dt)
+            y = torch.mm(y, w1).float().add_(b1)
+            F.silu(y, inplace=True)
+            h = torch.mm(y.to(dt), w2).float().add_(b2).add_(h)
+        y = F.silu(self.norm(h)).to(dt)
+        return torch.mm(y, self.w_head).float().add_(self.b_head)
 
 
 class Standardizer(nn.Module):
