@@ -103,6 +103,66 @@ def test_compiled_verdicts_equal_the_tensor_checker(
     np.testing.assert_array_equal(pa, pb)
 
 
+@pytest.mark.parametrize("clearance", [0.0, 0.02])
+def test_compiled_clear_prefix_equals_the_tensor_one(
+    robot: RobotModel, world: WorldModel, clearance: float
+) -> None:
+    """The data engine's free-space prefix (which waypoints need no physics) from the compiled
+    kernel and from the float64 tensors: the same index for every path, paths that run from
+    home toward the object and the table (so the prefix ends at every depth), the hand also
+    ignoring the object."""
+    rng = np.random.default_rng(7)
+    lo, hi = robot.joint_limits
+    ends = np.clip(robot.q_home + rng.normal(0.0, 0.7, size=(60, robot.n_joints)), lo, hi)
+    s = np.linspace(0.0, 1.0, 60)[None, :, None]
+    paths = robot.q_home + s * (ends - robot.q_home)[:, None]
+    for rules in ({}, {"ignore_object_for_hand": True}):
+        kw = {"margin": 0.005, "self_collision": False, **rules}
+        fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, **kw)
+        a = fast.clear_prefix(paths, clearance)
+        b = fast.clear_prefix(paths, clearance, compiled=False)
+        assert a.dtype.kind == "i" and a.shape == (60,)
+        np.testing.assert_array_equal(a, b)
+        assert len(np.unique(a)) > 5 and (a == 59).any() and (a < 59).any()
+
+
+@pytest.mark.parametrize("clearance", [0.0, 0.02])
+def test_a_prefix_certified_in_pieces_is_clear_at_dense_samples_and_longer(
+    robot: RobotModel, world: WorldModel, clearance: float
+) -> None:
+    """``max_split``: segments the whole-segment bound cannot certify are cut into pieces. The
+    prefix it certifies is never shorter than the whole-segment one, is longer on fast paths
+    (few waypoints), and every configuration densely sampled along it (20 per segment) keeps
+    each sphere at least min(its start distance, clearance) beyond the margin from the world."""
+    rng = np.random.default_rng(8)
+    lo, hi = robot.joint_limits
+    ends = np.clip(robot.q_home + rng.normal(0.0, 0.7, size=(80, robot.n_joints)), lo, hi)
+    s = np.linspace(0.0, 1.0, 30)[None, :, None]
+    paths = robot.q_home + s * (ends - robot.q_home)[:, None]
+    chk = CollisionChecker(
+        robot, world, T_world_base=T_base(), dtype=torch.float64, margin=0.005, self_collision=False
+    )
+    whole = chk.clear_prefix(paths, clearance)
+    split = chk.clear_prefix(paths, clearance, max_split=16)
+    assert np.all(split >= whole) and (split > whole).sum() >= 20
+    u = np.linspace(0.0, 1.0, 21)[None, :, None]
+    starts, dense, owner = [], [], []
+    for k in np.flatnonzero(split > whole)[:25]:  # the prefixes the pieces added to
+        n = int(split[k])
+        seg = paths[k, :n, None] + u * (paths[k, 1 : n + 1, None] - paths[k, :n, None])
+        starts.append(paths[k, 0])
+        dense.append(seg.reshape(-1, robot.n_joints))
+        owner.append(np.full(len(dense[-1]), len(starts) - 1))
+    with torch.no_grad():
+        sph = chk.kinematics.forward
+        d0 = chk._sphere_world(sph(torch.as_tensor(np.stack(starts))).spheres, prefilter=True).numpy()
+        d = chk._sphere_world(sph(torch.as_tensor(np.concatenate(dense))).spheres, prefilter=True).numpy()
+    held = np.minimum(d0, clearance)[np.concatenate(owner)]
+    assert len(starts) >= 20 and np.all(d - held >= -1e-12)
+    with pytest.raises(ConfigError):
+        chk.clear_prefix(torch.as_tensor(paths), clearance, max_split=4)
+
+
 def test_compiled_path_check_finds_a_hit_between_waypoints(robot: RobotModel, world: WorldModel) -> None:
     """Segments whose two ends are free but whose midpoint collides are paths in collision
     with two substeps and free with one (waypoints only)."""
@@ -164,6 +224,29 @@ def test_data_jobs_made_before_the_compiled_core_replay_with_the_tensor_backends
     assert isinstance(p, FabricsPlanner) and p.backend == "torch" and not p.compiled_checks
     p2 = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
     assert isinstance(p2, FabricsPlanner) and p2.backend == "fused" and p2.compiled_checks
+
+
+def test_data_jobs_made_before_the_compiled_execution_keep_mujocos_lift_jacobian() -> None:
+    """A job file without ``compiled_execution`` (v2b-v2e) reads as False and executes with
+    MuJoCo's palm Jacobian, also on resume through `fpte datagen`; a new job compiles it."""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from fpte.data.generate import JOB_FILE, LEGACY_FIELDS, GenerationConfig, SceneGenerator, config_from_json
+
+    assert LEGACY_FIELDS["compiled_execution"] is False and GenerationConfig().compiled_execution
+    old = dataclasses.asdict(GenerationConfig(n_scenes=1, grasps_per_scene=2))
+    del old["compiled_execution"], old["n_scenes"]  # a job file does not record n_scenes
+    cfg = config_from_json(json.loads(json.dumps(old)))
+    assert cfg.compiled_execution is False
+    assert SceneGenerator(cfg).execution_config().compiled_lift is False
+    assert SceneGenerator(GenerationConfig(n_scenes=1)).execution_config().compiled_lift is True
+    from fpte.data.replay import job_config
+
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / JOB_FILE).write_text(json.dumps(old))
+        assert job_config(d).compiled_execution is False
 
 
 def test_rrt_state_checker_answers_through_the_compiled_verdicts(

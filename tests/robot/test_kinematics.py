@@ -124,3 +124,30 @@ def test_palm_jacobian_is_the_palm_rows_of_jacobians(robot: RobotModel) -> None:
             BatchKinematics(robot, _T_base(), nthread=1).palm_jacobian(qs[:n]), ref[:n]
         )
         np.testing.assert_array_equal(kin.palm_jacobian(qs[:n]), ref[:n])
+
+
+def test_the_compiled_palm_jacobian_is_mujocos() -> None:
+    """`PackedTree.palm_jacobian` (the lift's, compiled) against `BatchKinematics.palm_jacobian`
+    (``mj_jac``) with a rotated, shifted base, and against finite differences of the compiled
+    forward kinematics: the same function of the same tree."""
+    pytest.importorskip("numba")
+    from fpte.robot.numba_kinematics import PackedTree
+
+    robot = RobotModel.lbr4_allegro()
+    qs = _random_q(robot, 25, seed=11)
+    packed = PackedTree.from_robot(robot, _T_base())
+    jac = packed.palm_jacobian(qs)
+    ref = BatchKinematics(robot, T_world_base=_T_base(), nthread=1).palm_jacobian(qs)
+    np.testing.assert_allclose(jac, ref, atol=1e-12)
+    assert np.abs(jac[:, :, robot.n_arm :]).max() == 0.0  # the hand does not move the palm
+
+    def palm(q: np.ndarray) -> np.ndarray:
+        R, p, _ = packed.forward(q[None])
+        return p[0, packed.palm_body] + R[0, packed.palm_body] @ packed.palm_p
+
+    eps = 1e-7
+    for j in range(robot.n_arm):
+        dq = np.zeros(robot.n_joints)
+        dq[j] = eps
+        fd = (palm(qs[0] + dq) - palm(qs[0] - dq)) / (2 * eps)
+        np.testing.assert_allclose(jac[0, :3, j], fd, atol=1e-7)

@@ -57,6 +57,9 @@ class GenerationConfig:
     # the compiled planning core (numba): fabrics' fused rollout and the compiled collision
     # verdicts, float64; False: the tensor backends (float32), as jobs made before it
     compiled_core: bool = True
+    # the compiled stages added after v2e began (session 12): the execution's lift Jacobian
+    # (ExecutionConfig.compiled_lift) and the heuristic's compiled_stages2; False: as before
+    compiled_execution: bool = True
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -111,6 +114,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "hand_self_check": False,
     "fabrics_dt": 0.02,
     "compiled_core": False,
+    "compiled_execution": False,
 }
 
 
@@ -188,7 +192,8 @@ class SceneGenerator:
     def execution_config(self) -> Any:
         from fpte.sim.execution import ExecutionConfig
 
-        return replace(ExecutionConfig(nthread=1), **dict(self.cfg.execution_overrides))  # type: ignore[arg-type]
+        base = ExecutionConfig(nthread=1, compiled_lift=self.cfg.compiled_execution)
+        return replace(base, **dict(self.cfg.execution_overrides))  # type: ignore[arg-type]
 
     def planner_for(self, T_world_base: np.ndarray) -> object:
         key = tuple(np.round(T_world_base[:3, 3], 6))
@@ -294,7 +299,12 @@ class SceneGenerator:
                 T_world_base=scene.T_world_base,
                 compiled=cfg.compiled_core,
             )
-            start = truth.clear_prefix(plan.trajectories, cfg.free_space_clearance)
+            # the compiled test certifies a segment in up to 16 pieces where the whole-segment
+            # bound is too loose (a longer prefix, the same guarantee); older jobs: the tensors
+            split = 16 if cfg.compiled_execution else 1
+            start = truth.clear_prefix(
+                plan.trajectories, cfg.free_space_clearance, compiled=cfg.compiled_execution, max_split=split
+            )
         return PreparedScene(
             scene_id,
             seed,

@@ -210,6 +210,7 @@ class CollisionChecker:
         self._self_offset = t(off)
         lever = _per_robot(robot, "lever_arms", lambda: sphere_lever_arms(robot))
         self._lever = t(lever)  # [J, S]
+        self._lever_np = np.ascontiguousarray(lever, dtype=np.float64)
         # the pairs grouped by body pair, for the verdicts and the path check (`self_pairs.py`);
         # its per-pair sweep levers [J, P] count only the joints that move one sphere and not
         # the other (the joints above both carry the pair rigidly)
@@ -518,15 +519,33 @@ class CollisionChecker:
             d = torch.where(checked, torch.minimum(d, obj), d)
         return d - self.margin
 
-    def clear_prefix(self, qs: np.ndarray, clearance: float) -> np.ndarray:
+    def clear_prefix(
+        self, qs: np.ndarray, clearance: float, compiled: bool | None = None, max_split: int = 1
+    ) -> np.ndarray:
         """qs [B, T, J] -> [B] ints: the last waypoint index up to which each path stays at
         least ``clearance`` (beyond the margin) from the world (self collision not counted),
         waypoints and the segments between them (certified by `sweep_bound`); 0 when even
         the first segment comes closer. A sphere that starts closer than ``clearance`` (the
-        arm's base on its pedestal) is held to its starting distance instead."""
+        arm's base on its pedestal) is held to its starting distance instead.
+
+        ``compiled`` (default: where `fused` exists) answers with the compiled kernel, the same
+        test in float64 that stops at a path's first failing waypoint; False: the tensors
+        (what data jobs before session 12 used). ``max_split`` > 1 (compiled only): a segment
+        the whole-segment bound does not certify is cut into up to that many pieces, each
+        certified the same way (`collision_fused.clear_prefix_kernel`): the same guarantee, a
+        longer prefix. The bound alone is loose for the fast first segments of a plan
+        (~12 cm for a fingertip that moves 0.6 cm), so without pieces the data engine's
+        prefixes ended after 0-5 of ~85 waypoints."""
         if not np.isfinite(clearance) or clearance < 0:
             raise ConfigError(f"clearance must be a finite number >= 0, got {clearance}")
         qt = self._as_q(qs, 3)
+        if (compiled is None or compiled) and self.fused is not None and not isinstance(qs, torch.Tensor):
+            qn = np.asarray(qs, dtype=np.float64)
+            return self.fused.clear_prefix(qn, clearance, self._lever_np, max_split)
+        if max_split != 1:
+            raise ConfigError(
+                "clear_prefix: max_split > 1 needs the compiled kernel (numba, numpy input, CPU)"
+            )
         B, T, J = qt.shape
         rows = max(1, 1024 // T)
         out = []

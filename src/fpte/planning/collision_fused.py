@@ -77,7 +77,6 @@ def box_signed(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
     return np.sqrt(p0 * p0 + p1 * p1 + p2 * p2) + min(max(q0, max(q1, q2)), 0.0)
 
 
-
 @dataclass(frozen=True)
 class PackedWorld:
     """The planning world of a `CollisionChecker` as arrays, and the bounds the kernel culls
@@ -181,8 +180,6 @@ class PackedWorld:
         )
 
 
-
-
 _SERIAL_BELOW = 16  # configurations: fewer are checked in the calling thread
 
 
@@ -258,6 +255,24 @@ class FusedChecker:
             verdicts_serial(q, *self._args(), out)  # type: ignore[call-arg]
         return out
 
+    def clear_prefix(
+        self, qs: np.ndarray, clearance: float, lever: np.ndarray, max_split: int = 1
+    ) -> np.ndarray:
+        """qs [B, T, J] -> int [B] (`CollisionChecker.clear_prefix`; lever [J, S] its arms;
+        ``max_split``: see `clear_prefix_kernel`)."""
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        out = np.zeros(qs.shape[0], dtype=np.int64)
+        t, w = self.tree, self.world
+        if len(qs):
+            clear_prefix_kernel(
+                qs, float(clearance), np.ascontiguousarray(lever, dtype=np.float64), int(max_split),
+                t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor,
+                t.sphere_body, t.sphere_local, t.sphere_radius,
+                w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked,
+                self.margin, out,
+            )  # fmt: skip
+        return out
+
     def in_collision_path(self, qs: np.ndarray, substeps: int, resolution: float) -> np.ndarray:
         """qs [B, T, J] -> bool [B] (the dense path of `CollisionChecker.in_collision_path`)."""
         qs = np.ascontiguousarray(qs, dtype=np.float64)
@@ -282,7 +297,12 @@ def _collides(  # type: ignore[no-untyped-def]
         if body_radius[b] < 0:
             continue
         for i in range(3):
-            cb[b, i] = p[b, i] + R[b, i, 0] * body_center[b, 0] + R[b, i, 1] * body_center[b, 1] + R[b, i, 2] * body_center[b, 2]
+            cb[b, i] = (
+                p[b, i]
+                + R[b, i, 0] * body_center[b, 0]
+                + R[b, i, 1] * body_center[b, 1]
+                + R[b, i, 2] * body_center[b, 2]
+            )
     for b in range(nb):
         rb = body_radius[b]
         if rb < 0:
@@ -292,7 +312,10 @@ def _collides(  # type: ignore[no-untyped-def]
                 continue
             for k in range(body_sph_start[b], body_sph_start[b + 1]):
                 s = body_sph[k]
-                if box_signed(x[s, 0], x[s, 1], x[s, 2], box_c[i], box_R[i], box_h[i]) - sphere_radius[s] < margin:
+                if (
+                    box_signed(x[s, 0], x[s, 1], x[s, 2], box_c[i], box_R[i], box_h[i]) - sphere_radius[s]
+                    < margin
+                ):
                     return True
         if nobj == 0:
             continue
@@ -447,7 +470,12 @@ def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped
         if body_radius[b] < 0:
             continue
         for i in range(3):
-            cb[b, i] = p[b, i] + R[b, i, 0] * body_center[b, 0] + R[b, i, 1] * body_center[b, 1] + R[b, i, 2] * body_center[b, 2]
+            cb[b, i] = (
+                p[b, i]
+                + R[b, i, 0] * body_center[b, 0]
+                + R[b, i, 1] * body_center[b, 1]
+                + R[b, i, 2] * body_center[b, 2]
+            )
 
 
 @njit(cache=True)
@@ -466,7 +494,24 @@ def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, 
 
 
 @njit(cache=True)
-def sphere_world(x0, x1, x2, rs, checked, box_c, box_R, box_h, box_ok, obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal):  # type: ignore[no-untyped-def]
+def sphere_world(
+    x0,
+    x1,
+    x2,
+    rs,
+    checked,
+    box_c,
+    box_R,
+    box_h,
+    box_ok,
+    obj_c,
+    obj_r,
+    obj_bc,
+    obj_br,
+    obj_near,
+    reach,
+    obj_equal,
+):  # type: ignore[no-untyped-def]
     """Signed distance (no margin) of one robot sphere (centre x, radius rs) to the nearest
     near box or object sphere, and the outward normal: exact below ``reach``; 1e3 and +z
     where nothing was near (`world_distances` semantics)."""
@@ -505,7 +550,9 @@ def sphere_world(x0, x1, x2, rs, checked, box_c, box_R, box_h, box_ok, obj_c, ob
 
 
 @njit(cache=True)
-def nearest_partner(i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut):  # type: ignore[no-untyped-def]
+def nearest_partner(
+    i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut
+):  # type: ignore[no-untyped-def]
     """Arm sphere ``arm[i]``'s nearest allowed partner at sphere centres x [S, 3]: (signed
     distance, partner index or -1). Exact below ``cut``; partner bodies whose bound is
     beyond ``cut`` or beyond the nearest found so far are skipped."""
@@ -526,3 +573,132 @@ def nearest_partner(i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, se
             if v < best:
                 best, partner = v, sb
     return best, partner
+
+
+@njit(cache=True)
+def _held_clearances(  # type: ignore[no-untyped-def]
+    q, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, margin, hold, R, p, x, out,
+):  # fmt: skip
+    """out [S] = each sphere's prefiltered world distance at q, margin included, minus ``hold``
+    [S] (its clearance, or its start distance where that is smaller); returns min over S."""
+    body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+    sphere_centers(R, p, sphere_body, sphere_local, x)
+    lo = np.inf
+    for s in range(sphere_body.shape[0]):
+        rs = sphere_radius[s]
+        v = np.inf
+        for i in range(box_c.shape[0]):
+            v = min(v, box_signed(x[s, 0], x[s, 1], x[s, 2], box_c[i], box_R[i], box_h[i]) - rs)
+        if obj_c.shape[0] > 0 and obj_checked[s]:
+            dx, dy, dz = x[s, 0] - obj_bc[0], x[s, 1] - obj_bc[1], x[s, 2] - obj_bc[2]
+            ob = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs
+            if ob < margin:
+                best = np.inf
+                for o in range(obj_c.shape[0]):
+                    ex, ey, ez = x[s, 0] - obj_c[o, 0], x[s, 1] - obj_c[o, 1], x[s, 2] - obj_c[o, 2]
+                    best = min(best, np.sqrt(max(ex * ex + ey * ey + ez * ez, 1e-18)) - obj_r[o])
+                ob = best - rs
+            v = min(v, ob)
+        out[s] = v - margin - hold[s]
+        lo = min(lo, out[s])
+    return lo
+
+
+@njit(cache=True)
+def clear_prefix_kernel(  # type: ignore[no-untyped-def]
+    qs, clearance, lever, max_split,
+    parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, margin, out,
+):  # fmt: skip
+    """out [B] = `CollisionChecker.clear_prefix` of paths qs [B, T, J]: the last waypoint of the
+    leading run that keeps ``clearance`` beyond the margin from the world (a sphere that starts
+    closer is held to its start), waypoints and the segments between them. Distances as the
+    checker's prefiltered ones: the object's exact only where a sphere comes within the margin
+    of its bounding sphere, the bound elsewhere. Waypoints past the first failing one are not
+    computed.
+
+    A segment is certified when no sphere can move farther along it than its two end
+    clearances add up to (``sum_j |dq_j| lever[j, s]``, the checker's rule). With ``max_split``
+    > 1 a segment that this does not certify is cut into n <= max_split equal pieces (the
+    fewest that could be: n >= the bound over the clearances), each piece's ends computed and
+    each piece certified the same way (a piece sweeps at most 1/n of the bound): the same
+    guarantee, met by the many segments the whole-segment bound is too loose for; and a sphere
+    that does not move along a segment (bound 0) keeps its end clearance, so it passes too."""
+    B, T, J = qs.shape
+    nb, S = parent.shape[0], sphere_body.shape[0]
+    R = np.empty((nb, 3, 3))
+    p = np.empty((nb, 3))
+    x = np.empty((S, 3))
+    hold = np.empty(S)
+    zero = np.zeros(S)
+    prev = np.empty(S)
+    cur = np.empty(S)
+    a = np.empty(S)
+    b = np.empty(S)
+    sweep = np.empty(S)
+    qi = np.empty(J)
+    for k in range(B):
+        _held_clearances(
+            qs[k, 0], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, margin, zero,
+            R, p, x, hold,
+        )  # fmt: skip
+        for s in range(S):
+            d0 = hold[s]
+            hold[s] = min(d0, clearance)
+            prev[s] = d0 - hold[s]  # >= 0: the first waypoint always passes
+        run = 1
+        for t in range(1, T):
+            lo = _held_clearances(
+                qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+                sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, margin, hold,
+                R, p, x, cur,
+            )  # fmt: skip
+            if lo < 0:
+                break
+            need = 1.0  # pieces the segment needs: max over spheres of bound / (end sum)
+            for s in range(S):
+                sw = 0.0
+                for j in range(J):
+                    sw += abs(qs[k, t, j] - qs[k, t - 1, j]) * lever[j, s]
+                sweep[s] = sw
+                if not (prev[s] + cur[s] > sw or (max_split > 1 and sw == 0.0)):  # a still sphere
+                    tot = prev[s] + cur[s]
+                    need = np.inf if tot <= 0 else max(need, np.floor(sw / tot) + 1.0)
+            ok = need == 1.0
+            if not ok and need <= max_split:
+                n = int(need)
+                ok = True
+                for s in range(S):
+                    a[s] = prev[s]
+                for u in range(1, n + 1):
+                    if u < n:
+                        w = u / n
+                        for j in range(J):
+                            qi[j] = qs[k, t - 1, j] + w * (qs[k, t, j] - qs[k, t - 1, j])
+                        lo = _held_clearances(
+                            qi, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body,
+                            sphere_local, sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br,
+                            obj_checked, margin, hold, R, p, x, b,
+                        )  # fmt: skip
+                        if lo < 0:
+                            ok = False
+                            break
+                    else:
+                        for s in range(S):
+                            b[s] = cur[s]
+                    for s in range(S):
+                        if not (a[s] + b[s] > sweep[s] / n or sweep[s] == 0.0):
+                            ok = False
+                            break
+                    if not ok:
+                        break
+                    for s in range(S):
+                        a[s] = b[s]
+            if not ok:
+                break
+            run += 1
+            for s in range(S):
+                prev[s] = cur[s]
+        out[k] = run - 1

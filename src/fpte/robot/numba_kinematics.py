@@ -134,6 +134,16 @@ class PackedTree:
             sphere_radius=np.asarray(cs.radii, dtype=np.float64).copy(),
         )
 
+    def palm_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """q [B, J] -> the palm site's 6 x J Jacobian [B, 6, J], world frame, stacked
+        ``[translational; rotational]`` (`fpte.robot.kinematics.BatchKinematics.palm_jacobian`'s
+        numbers, compiled: one call costs microseconds, not a MuJoCo forward pass)."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        jac = np.empty((q.shape[0], 6, q.shape[1]))
+        palm_jacobians(q, self.parent, self.R_local, self.p_local, self.joint_col, self.q0, self.axis,
+                       self.anchor, self.moves, self.n_moves, self.palm_body, self.palm_p, jac)  # fmt: skip
+        return jac
+
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q [B, J] -> (body rotations [B, nb, 3, 3], positions [B, nb, 3], sphere centres
         [B, S, 3]), world frame (for tests and callers outside the kernels)."""
@@ -217,3 +227,36 @@ def joint_frames(R, p, joint_col, axis, anchor, n_joints, ax_w, p_w):  # type: i
         for i in range(3):
             ax_w[c, i] = R[b, i, 0] * axis[b, 0] + R[b, i, 1] * axis[b, 1] + R[b, i, 2] * axis[b, 2]
             p_w[c, i] = p[b, i] + R[b, i, 0] * anchor[b, 0] + R[b, i, 1] * anchor[b, 1] + R[b, i, 2] * anchor[b, 2]
+
+
+@njit(cache=True)
+def palm_jacobians(qs, parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_p, jac):  # type: ignore[no-untyped-def]  # noqa: E501
+    """Fill jac [B, 6, J] with the palm site's Jacobian ``[translational; rotational]`` at each
+    of qs [B, J]: for every hinge c that moves the palm, ``axis_c x (x_palm - anchor_c)`` and
+    ``axis_c`` (what ``mj_jacSite`` gives for hinge joints); zero elsewhere."""
+    B, nJ = qs.shape
+    nb = parent.shape[0]
+    R = np.empty((nb, 3, 3))
+    p = np.empty((nb, 3))
+    ax_w = np.empty((nJ, 3))
+    p_w = np.empty((nJ, 3))
+    b = palm_body
+    for k in range(B):
+        body_frames(qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+        joint_frames(R, p, joint_col, axis, anchor, nJ, ax_w, p_w)
+        x0 = p[b, 0] + R[b, 0, 0] * palm_p[0] + R[b, 0, 1] * palm_p[1] + R[b, 0, 2] * palm_p[2]
+        x1 = p[b, 1] + R[b, 1, 0] * palm_p[0] + R[b, 1, 1] * palm_p[1] + R[b, 1, 2] * palm_p[2]
+        x2 = p[b, 2] + R[b, 2, 0] * palm_p[0] + R[b, 2, 1] * palm_p[1] + R[b, 2, 2] * palm_p[2]
+        for i in range(6):
+            for c in range(nJ):
+                jac[k, i, c] = 0.0
+        for m in range(n_moves[b]):
+            c = moves[b, m]
+            a0, a1, a2 = ax_w[c, 0], ax_w[c, 1], ax_w[c, 2]
+            r0, r1, r2 = x0 - p_w[c, 0], x1 - p_w[c, 1], x2 - p_w[c, 2]
+            jac[k, 0, c] = a1 * r2 - a2 * r1
+            jac[k, 1, c] = a2 * r0 - a0 * r2
+            jac[k, 2, c] = a0 * r1 - a1 * r0
+            jac[k, 3, c] = a0
+            jac[k, 4, c] = a1
+            jac[k, 5, c] = a2

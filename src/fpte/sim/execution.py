@@ -30,6 +30,7 @@ disturbance and the label read the same per-copy state.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,7 @@ from mujoco.batch import Batch
 from fpte.errors import ConfigError, JointLimitError, ShapeError, TrajectoryError
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.lbr4_allegro import FINGERS
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
 from fpte.scene.scene import Scene
 
 # the phases of a copy's script, in order
@@ -77,6 +79,10 @@ class ExecutionConfig:
     max_speed: float = 50.0  # |qvel| above this (rad/s or m/s) counts as a blow-up
     lift_damping: float = 0.02  # damped least squares lambda of the lift's differential IK
     nthread: int = 0  # threads of the batch (0: all CPUs)
+    # the lift's palm Jacobian from the compiled tree (fpte.robot.numba_kinematics, where numba
+    # is installed; the same numbers to ~1e-15), not a MuJoCo forward pass per control tick.
+    # False: MuJoCo's, as data jobs made before it (their labels replay bit for bit)
+    compiled_lift: bool = True
     # stop stepping a copy once its label is decided (diverged, or no hand-object contact
     # before or after the lift): see GraspExecutor.execute
     early_stop: bool = True
@@ -230,6 +236,9 @@ class GraspExecutor:
         self.dt = float(m.opt.timestep)
         self.substeps = max(1, int(round(self.cfg.control_dt / self.dt)))
         self._kin = BatchKinematics(scene.robot, scene.T_world_base, nthread=1)
+        self._palm_jacobian: Callable[[np.ndarray], np.ndarray] = self._kin.palm_jacobian
+        if self.cfg.compiled_lift and HAVE_NUMBA:
+            self._palm_jacobian = PackedTree.from_robot(scene.robot, scene.T_world_base).palm_jacobian
         self._batch: Batch | None = None
         self._nsim = 0
         r = scene.robot
@@ -487,7 +496,7 @@ class GraspExecutor:
             # 4. lift the palm straight up with differential IK on the commanded arm joints
             if (m := phase == LIFT).any():
                 k = np.flatnonzero(m)
-                jac = self._kin.palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
+                jac = self._palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
                 JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
                 y = np.linalg.solve(JJt, lift_step[k][..., None])[..., 0]
                 dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
