@@ -427,17 +427,18 @@ class GraspExecutor:
         # contact sensors: "found" flags and (where kept) the distance after each
         found_cols = np.array([i_robj, i_rtab, i_htab, i_robs, i_hobj])
 
-        def observe(stepped: np.ndarray, pre_close: np.ndarray) -> None:
+        def observe(stepped: np.ndarray, pre_close: np.ndarray) -> bool:
             """Divergence and contacts of the copies just stepped (stepped [K] bool; pre_close [K]:
             the copy has not started closing). The others' derived fields are stale (unchanged
-            since their last step) and masked out."""
+            since their last step) and masked out. Returns whether a copy newly diverged."""
             # sensors and contacts come from the last substep's forward pass (as in mj_step)
             # divergence: NaN, blow-up, or MuJoCo's automatic reset (time goes back)
             bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
             bad |= np.abs(qvel).max(axis=1) > cfg.max_speed
             bad |= time_ < last_time - 1e-9
             bad &= stepped
-            for k in np.flatnonzero(bad & ~diverged).tolist():
+            new = np.flatnonzero(bad & ~diverged).tolist()
+            for k in new:
                 reasons[k] = b.error(k) or "non-finite or exploding state"
             diverged[:] |= bad
             np.copyto(last_time, time_, where=stepped)
@@ -450,6 +451,7 @@ class GraspExecutor:
             f[:, 0] &= pre_close  # object penetration only before closing
             pen = np.where(f[:, [0, 1, 3]], -sens[:, [i_robj + 1, i_rtab + 1, i_robs + 1]], 0.0)
             np.maximum(max_pen, pen.max(axis=1), out=max_pen)
+            return bool(new)
 
         theta_p = qs[:, -1, r.n_arm :]
         q_cmd = qs[:, -1].copy()  # the lift's commanded joints
@@ -462,14 +464,28 @@ class GraspExecutor:
         A = r.n_arm
         robot_acts, arm_acts, hand_acts = sc.robot_actuators, self._arm_acts, self._hand_acts
 
-        for t in range(int(sched.end.max(initial=0))):
-            run = ~stopped & (t < sched.end)
-            if not run.any():
-                break
-            phase = np.where(run, sched.phase(t), -1)  # -1: not stepped at this tick
+        # Which copies run and in which phase changes only at a tick in the phase table (a
+        # bound) or when a copy stops: the masks are recomputed then and reused in between.
+        # ``starts(t, p)`` can hold only at a bound t and ``ends_after(t, p)`` only where t + 1
+        # is one, so those tests run only there (the same per-tick numbers, fewer numpy calls).
+        n_ticks = int(sched.end.max(initial=0))
+        at_bound = np.zeros(n_ticks + 2, bool)
+        at_bound[np.clip(sched.bounds.ravel(), 0, n_ticks + 1)] = True
+        stale = True
+        run = ids = pre_close = k_app = k_close = k_lift = k_dist = np.zeros(0, int)
+        for t in range(n_ticks):
+            if stale or at_bound[t]:
+                run = ~stopped & (t < sched.end)
+                if not run.any():
+                    break
+                phase = np.where(run, sched.phase(t), -1)  # -1: not stepped at this tick
+                ids = np.flatnonzero(run)
+                pre_close = phase <= SETTLE
+                k_app, k_close = np.flatnonzero(phase == APPROACH), np.flatnonzero(phase == CLOSE)
+                k_lift, k_dist = np.flatnonzero(phase == LIFT), np.flatnonzero(phase == DISTURB)
+                stale = False
             # 1. approach: linear interpolation of the waypoints at the control rate
-            if (m := phase == APPROACH).any():
-                k = np.flatnonzero(m)
+            if len(k := k_app):
                 c = t + 1
                 u = np.minimum(s0[k] + c * cdt / traj_dt, E[k] - 1e-12)
                 i0 = np.floor(u).astype(int)
@@ -479,23 +495,21 @@ class GraspExecutor:
                 v_ref = np.where(last, 0.0, vel[k, np.minimum(i0, T - 2)])
                 ctrl[k[:, None], robot_acts] = q_ref + self._ff * v_ref
             # then hold the final waypoint
-            if (m := run & sched.starts(t, SETTLE)).any():
+            if at_bound[t] and (m := run & sched.starts(t, SETTLE)).any():
                 k = np.flatnonzero(m)
                 ctrl[k[:, None], robot_acts] = qs[k, -1]
             # 2. close along a cubic spline theta_p -> theta_g
-            if (m := phase == CLOSE).any():
-                k = np.flatnonzero(m)
+            if len(k := k_close):
                 sp = smoothstep_cubic((t - sched.bounds[k, CLOSE] + 1) / n_close[k])[:, None]
                 ctrl[k[:, None], hand_acts] = theta_p[k] + sp * (thetas_grasp[k] - theta_p[k])
             # 3. raise the finger stiffness
-            if (m := run & sched.starts(t, STIFFEN)).any():
-                k = np.flatnonzero(m)[:, None]
-                gain[k, hand_acts, 0] *= cfg.stiffness_gain
-                bias[k, hand_acts, 1] *= cfg.stiffness_gain
-                bias[k, hand_acts, 2] *= np.sqrt(cfg.stiffness_gain)
+            if at_bound[t] and (m := run & sched.starts(t, STIFFEN)).any():
+                k2 = np.flatnonzero(m)[:, None]
+                gain[k2, hand_acts, 0] *= cfg.stiffness_gain
+                bias[k2, hand_acts, 1] *= cfg.stiffness_gain
+                bias[k2, hand_acts, 2] *= np.sqrt(cfg.stiffness_gain)
             # 4. lift the palm straight up with differential IK on the commanded arm joints
-            if (m := phase == LIFT).any():
-                k = np.flatnonzero(m)
+            if len(k := k_lift):
                 jac = self._palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
                 JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
                 y = np.linalg.solve(JJt, lift_step[k][..., None])[..., 0]
@@ -503,35 +517,36 @@ class GraspExecutor:
                 q_cmd[k, :A] = np.clip(q_cmd[k, :A] + dq, lo[:A], hi[:A])
                 ctrl[k[:, None], arm_acts] = q_cmd[k, :A] + self._ff[:A] * dq / cdt
             # 5. hold
-            if (m := run & sched.starts(t, HOLD)).any():
+            if at_bound[t] and (m := run & sched.starts(t, HOLD)).any():
                 k = np.flatnonzero(m)
                 ctrl[k[:, None], arm_acts] = q_cmd[k, :A]
             # 6. disturb: push the object along each direction in turn
             qfrc[:, odof : odof + 3] = 0.0
-            if (m := phase == DISTURB).any():
-                k = np.flatnonzero(m)
+            if len(k := k_dist):
                 j = np.minimum((t - sched.bounds[k, DISTURB]) // n_push, len(DISTURB_DIRECTIONS) - 1)
                 qfrc[k, odof : odof + 3] = push * DISTURB_DIRECTIONS[j]
 
-            ids = np.flatnonzero(run)
             t_step = time.perf_counter()
             b.step(ids=ids, nstep=self.substeps)
             physics_s += time.perf_counter() - t_step
             sim_steps[ids] += self.substeps
-            observe(run, phase <= SETTLE)
-            done = run & sched.ends_after(t, SETTLE)  # the end of the approach + settle
-            q_terminal[done] = qpos[done][:, sc.robot_qadr]
-            at_terminal |= done
-            if (held := run & sched.ends_after(t, HOLD)).any():  # the disturbance starts
-                held_before[held] = criteria()[0][held]
-                rel_start[held] = object_in_palm()[held]
+            newly_diverged = observe(run, pre_close)
+            if at_bound[t + 1]:  # some copy ends a phase after this tick
+                done = run & sched.ends_after(t, SETTLE)  # the end of the approach + settle
+                q_terminal[done] = qpos[done][:, sc.robot_qadr]
+                at_terminal |= done
+                if (held := run & sched.ends_after(t, HOLD)).any():  # the disturbance starts
+                    held_before[held] = criteria()[0][held]
+                    rel_start[held] = object_in_palm()[held]
             if cfg.early_stop:
-                stopped |= diverged
-                if not approach_only:
-                    no_touch = run & ~touching
-                    stopped |= no_touch & (
-                        sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT) | sched.ends_after(t, HOLD)
-                    )
+                if newly_diverged:
+                    stopped |= diverged
+                    stale = True
+                if not approach_only and at_bound[t + 1]:
+                    ends = sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT)
+                    if (stop := run & ~touching & (ends | sched.ends_after(t, HOLD))).any():
+                        stopped |= stop
+                        stale = True
 
         # a copy that stopped before the end of its settle: its state where it stopped
         q_terminal[~at_terminal] = qpos[~at_terminal][:, sc.robot_qadr]
