@@ -101,7 +101,11 @@ def test_bench_datagen_reports_throughput_beside_the_step_bound(tmp_path: Path) 
     assert row["attempts"] == 2 and row["steps_per_attempt"] > 0
     assert 0 < row["fraction_of_bound"] < 1  # nothing beats the physics it runs
     assert 0 < row["physics_share_of_scene_time"] < 1
-    assert row["mj_step_us_in_attempts"] > 0
+    assert row["mj_step_us_in_attempts"] > 0 and row["compiled_execution"] is True
+    assert main([*args, "--planner", "teleport", "--also-legacy", "--json", str(out)]) == 0
+    old, new = json.loads(out.read_text())["rows"]
+    assert old["compiled_execution"] is False and new["compiled_execution"] is True
+    assert old["attempts"] == new["attempts"] == 2
 
 
 def test_bench_decision_config_rejects_bad_values() -> None:
