@@ -1,6 +1,7 @@
 """Geometry of an observed object cloud: PCA normals and a convex region (polytope) with line
 clipping and signed distances; used by the grasp heuristics (:mod:`fpte.grasp.heuristic`,
-:mod:`fpte.grasp.rim`)."""
+:mod:`fpte.grasp.rim`). The clipping and the sphere checks have compiled forms
+(`fpte.grasp.fused`, `fpte.grasp.fused_stages`)."""
 
 from __future__ import annotations
 
@@ -110,6 +111,39 @@ class ConvexRegion:
         near = np.linalg.norm(x - self.center, axis=-1) <= self._radius + r
         if np.any(near):
             out[near] = self.signed_distance(x[near]) > r[near]
+        return out
+
+    def sphere_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """`clear_of` for spheres x [M, S, 3] (r broadcasting to [M, S]), compiled
+        (`fpte.grasp.fused_stages.region_status`): the facet planes first, stopping at the
+        first facet that clears a sphere; only spheres outside the planes by less than their
+        radius look up the surface samples."""
+        from fpte.grasp.fused_stages import region_status
+
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        status, plane, _ = region_status(self.A, self.b, self.center, self._radius, x, r, stop_rows=False)
+        out = status == 1
+        ask = status == 2
+        if np.any(ask):
+            dist, _ = self._tree.query(x[ask])
+            out[ask] = np.maximum(dist - 0.5 * self.spacing, plane[ask]) > r[ask]
+        return out
+
+    def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """``clear_of(x, r).all(axis=-1)`` for rows of spheres x [M, S, 3] (r broadcasting to
+        [M, S]), compiled as `sphere_clear`, and a row stops at its first sphere inside."""
+        from fpte.grasp.fused_stages import region_status
+
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        status, plane, row = region_status(self.A, self.b, self.center, self._radius, x, r)
+        out = row == 1
+        ask = (status == 2) & (row == 2)[:, None]
+        if np.any(ask):
+            dist, _ = self._tree.query(x[ask])
+            ok = np.maximum(dist - 0.5 * self.spacing, plane[ask]) > r[ask]
+            fail = np.zeros(len(out), bool)
+            fail[np.nonzero(ask)[0][~ok]] = True
+            out |= (row == 2) & ~fail
         return out
 
     def clip_lines(self, a: np.ndarray, d: np.ndarray, compiled: bool = False) -> tuple[np.ndarray, ...]:

@@ -181,6 +181,10 @@ class HeuristicConfig:
     # the compiled kernels of `fpte.grasp.fused` where numba is installed (False: the numpy
     # stages, as data jobs made before them)
     compiled: bool = True
+    # with `compiled`, also the second round (`fpte.grasp.fused_stages`: compiled checks and
+    # contacts, candidates dropped at their first failed check, bounded part cuts); the same
+    # proposals up to float64 round-off at a threshold (False: as data jobs made before it)
+    compiled_stages2: bool = True
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -301,6 +305,18 @@ def _distinct(Ts: np.ndarray, thetas: np.ndarray, order: np.ndarray, K: int) -> 
     return np.array(picked, dtype=int)
 
 
+_LAST_HAND: list[HandKinematics] = []  # the last robot's (a hand refers to its robot: not weak)
+
+
+def _hand_of(robot: RobotModel) -> HandKinematics:
+    """A `HandKinematics` of ``robot``, the last one's again when it is the same robot (callers
+    that pass none, e.g. one proposer call per decision, pay for the hand and its kernels' tables
+    once, not every call)."""
+    if not _LAST_HAND or _LAST_HAND[0].robot is not robot:
+        _LAST_HAND[:] = [HandKinematics(robot)]
+    return _LAST_HAND[0]
+
+
 def propose_grasps_detailed(
     points_world: npt.ArrayLike,
     T_world_object: npt.ArrayLike,
@@ -325,7 +341,7 @@ def propose_grasps_detailed(
         raise ShapeError(f"T_world_object: expected shape (4, 4), got {T_wo.shape}")
     if table_z is not None and not np.isfinite(table_z):
         raise ConfigError(f"table_z must be finite or None, got {table_z}")
-    hand = hand if hand is not None else HandKinematics(robot)
+    hand = hand if hand is not None else _hand_of(robot)
     if hand.robot is not robot and hand.robot.mjcf != robot.mjcf:
         raise ConfigError("hand: HandKinematics was built for another RobotModel")
     rng = np.random.default_rng(cfg.seed)

@@ -14,7 +14,9 @@ copy about the part's own centre), and the heuristic's pinches are drawn on it, 
 object, with the collision checks against the union of all the parts' hulls and the
 buried-fingertip check against all the parts' points. Where no cut pays (boxes, cylinders, a
 mug, whose handle adds little to its hull) nothing of this runs, and the proposals are
-bit-identical to those without it.
+bit-identical to those without it. (``HeuristicConfig.compiled_stages2``: `_paying_cut` bounds
+each cut's volumes from below first and builds its two hulls only where the bound pays; the
+same cuts.)
 """
 
 from __future__ import annotations
@@ -92,6 +94,51 @@ def _best_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.
     return best
 
 
+def _directions() -> np.ndarray:
+    """Up, and 12 directions each around the horizon and 45 degrees above it [25, 3]."""
+    a = np.arange(12) * (np.pi / 6)
+    ring = np.stack([np.cos(a), np.sin(a), np.zeros(12)], axis=1)
+    up = np.sqrt(0.5) * (ring + np.array([0.0, 0.0, 1.0]))
+    return np.concatenate([[[0.0, 0.0, 1.0]], ring, up])
+
+
+# the points of a side of a cut extreme in these bound its extruded hull from below (`_paying_cut`)
+_BOUND_DIRECTIONS = _directions()
+
+
+def _paying_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.ndarray, float] | None:
+    """`_best_cut` where it pays (volume ratio at most ``cfg.gain``), else None: what
+    `split_parts` takes of `_best_cut`, with less work. A cut is first bounded from below by
+    the hulls of each side's points extreme in `_BOUND_DIRECTIONS` (a subset's hull lies
+    inside the side's; on the library's objects within some 15 % of it), and the exact
+    volumes, computed as there, are only built where that bound is at most ``cfg.gain``."""
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    _, vecs = np.linalg.eigh(xy.T @ xy)
+    whole = _extruded_volume(points, floor_z)
+    if not np.isfinite(whole):
+        return None
+    best: tuple[np.ndarray, float] | None = None
+    for axis in vecs.T:
+        s = xy @ axis
+        for c in np.quantile(s, np.linspace(0.1, 0.9, cfg.cuts)):
+            left = s < c
+            n_left = int(left.sum())
+            if min(n_left, len(s) - n_left) < cfg.min_points:
+                continue
+            bound = 0.0
+            for side in (points[left], points[~left]):
+                v = _extruded_volume(side[np.unique(np.argmax(side @ _BOUND_DIRECTIONS.T, axis=0))], floor_z)
+                bound += v if np.isfinite(v) else 0.0  # a flat subset bounds nothing
+            if bound / whole > cfg.gain * (1.0 + 1e-9):  # (the margin: the hulls' round-off)
+                continue
+            ratio = (
+                _extruded_volume(points[left], floor_z) + _extruded_volume(points[~left], floor_z)
+            ) / whole
+            if ratio <= cfg.gain and (best is None or ratio < best[1]):
+                best = (left, ratio)
+    return best
+
+
 @dataclass(frozen=True, eq=False)
 class Parts:
     """The observed cloud cut into parts (each an index array into the observed points) and
@@ -107,6 +154,20 @@ class Parts:
             out &= s.region.clear_of(x, r)
         return out
 
+    def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """``clear_of(x, r).all(axis=-1)`` for rows of spheres x [M, S, 3], compiled
+        (`ConvexRegion.all_clear`); a row that hits one part is not tested against the next."""
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        out = np.ones(len(x), bool)
+        rows = np.arange(len(x))
+        for s in self.shapes:
+            if not len(rows):
+                break
+            ok = s.region.all_clear(x[rows], r[rows])
+            out[rows[~ok]] = False
+            rows = rows[ok]
+        return out
+
     @cached_property
     def tree(self) -> cKDTree:
         """Every part's completed points."""
@@ -120,15 +181,17 @@ def split_parts(
     cfg: SplitConfig | None = None,
 ) -> Parts | None:
     """Cut the observed cloud ``points`` [N, 3] (world) into parts, or None where no cut pays."""
+    from fpte.grasp import fused_stages
     from fpte.grasp.stages import _estimate_shape
 
     cfg = cfg or SplitConfig()
+    bounded = fused_stages.enabled(heuristic)  # fewer hulls, the same parts
     floor_z = float(points[:, 2].min() if table_z is None else min(table_z, points[:, 2].min()))
     pieces = [np.arange(len(points))]
     while len(pieces) < cfg.max_parts:
         found = []
         for i, idx in enumerate(pieces):
-            cut = _best_cut(points[idx], floor_z, cfg)
+            cut = _paying_cut(points[idx], floor_z, cfg) if bounded else _best_cut(points[idx], floor_z, cfg)
             if cut is not None and cut[1] <= cfg.gain:
                 found.append((cut[1], i, cut[0]))
         if not found:

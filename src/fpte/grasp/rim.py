@@ -33,7 +33,8 @@ wall instead, at a point of the rim:
 5. *Contacts* on the wall's points: along each digit's line, the points of its side's face
    within `WINDOW` of the pinch centre whose normal faces the digit, away from the other face
    (`CLEAN_FRACTION` of the wall: a normal estimated across a thin rim mixes both); the outer
-   digits take the outermost, the inner ones the point nearest the wall. The digits back off
+   digits take the outermost, the inner ones the point nearest the wall (compiled:
+   `fpte.grasp.fused_stages.wall_contacts`). The digits back off
    (``theta_p``) and squeeze (``theta_g``) along the pinch axis.
 6. The shared stages of :func:`fpte.grasp.heuristic._evaluate` (fingertip IK, buried-fingertip
    and collision checks), with the concave occupancy and `TOUCH_PENETRATION`.
@@ -137,6 +138,28 @@ class ConcaveOccupancy:
         if np.any(out):
             out[out] = x[out][:, 2] > self.floor(x[out][:, :2])
         return out
+
+    def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
+        """``clear_of(x, r).all(axis=-1)`` for rows of spheres x [M, S, 3], the hull test
+        compiled (`ConvexRegion.sphere_clear`); a row with a sphere in the hull and outside
+        the opening's outline fails without the cavity's floor and the cloud looked at."""
+        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
+        rest = ~self.hull.sphere_clear(x, r)
+        fail = np.zeros(len(x), bool)
+        if np.any(rest):
+            row = np.nonzero(rest)[0]
+            xs, rs = x[rest], r[rest]
+            inside = self.opening.inside(xs[:, :2])
+            fail[row[~inside]] = True
+            look = inside & ~fail[row]
+            if np.any(look):
+                xl = xs[look]
+                ok = xl[:, 2] > self.floor(xl[:, :2])
+                if np.any(ok):
+                    dist, _ = self.tree.query(xl[ok])
+                    ok[ok] = dist > rs[look][ok]
+                fail[row[look][~ok]] = True
+        return ~fail
 
     def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
         """Whether spheres at x [..., 3] of radius r are clear of the object: outside the hull,
@@ -314,6 +337,7 @@ def rim_candidates(
     rng: np.random.Generator,
 ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """M rim-pinch candidates through every stage (as `fpte.grasp.heuristic._candidates`)."""
+    from fpte.grasp import fused_stages
     from fpte.grasp.stages import _central_fingers, _Checks, _digits, _evaluate, _finger_offsets
 
     F = hand.n_tips
@@ -362,7 +386,15 @@ def rim_candidates(
     is_thumb = np.arange(F) == thumb
     digit_inner = is_thumb[None, :] == thumb_in[:, None]
     side = np.where(is_thumb, -1.0, 1.0)
-    contacts, c_normals, found = _wall_contacts(top, a, z_h, s, side, digit_inner, cfg.contact_tube_radius)
+    if fused_stages.enabled(cfg):
+        contacts, c_normals, found = fused_stages.wall_contacts(
+            top.points, top.normals, top.inner, top.outer, a, z_h, s, side, digit_inner,
+            cfg.contact_tube_radius, WINDOW, MIN_FACING,
+        )  # fmt: skip
+    else:
+        contacts, c_normals, found = _wall_contacts(
+            top, a, z_h, s, side, digit_inner, cfg.contact_tube_radius
+        )
     active &= found
     check("rim: no wall contact", active[:, thumb] & active[:, fingers].any(axis=1))
     # the digits back off and squeeze along the pinch axis, across the wall

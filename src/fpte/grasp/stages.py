@@ -3,10 +3,11 @@ family `fpte.grasp.rim`, the part family `fpte.grasp.parts`): the shape estimate
 palm poses and contact lines of the pinch families, fingertip IK, and the checks (reach,
 buried fingertips, the hand's self-collision, the object and the table) that every candidate
 passes. `fpte.grasp.heuristic` holds the configuration and the selection of the proposals.
-The hot stages have compiled twins in `fpte.grasp.fused` (``HeuristicConfig.compiled``).
+The hot stages have compiled twins in `fpte.grasp.fused` (``HeuristicConfig.compiled``) and a
+second round in `fpte.grasp.fused_stages` (``HeuristicConfig.compiled_stages2``).
 
-Size: just over 500 lines because the stages share private types (`_Shape`, `_PalmPoses`,
-`_Checks`) and each keeps its numpy form beside the switch to its compiled twin.
+Size: over 500 lines because the stages share private types (`_Shape`, `_PalmPoses`,
+`_Checks`) and each keeps its numpy form beside the switches to its compiled twins.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from fpte._validate import as_array
 from fpte.errors import ShapeError
+from fpte.grasp import fused_stages
 from fpte.grasp.fused import cloud_contacts
 from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics
@@ -313,7 +315,8 @@ def _candidates(
     # closing on air; the hull stays the fallback where the cloud has no points (unseen faces)
     side = np.where(is_thumb, -1.0, 1.0)
     if cfg.compiled and HAVE_NUMBA:
-        contacts, c_normals, from_cloud = cloud_contacts(
+        compiled = fused_stages.cloud_contacts if fused_stages.enabled(cfg) else cloud_contacts
+        contacts, c_normals, from_cloud = compiled(
             shape.points, shape.normals, a, z_h, side, cfg.contact_tube_radius, contacts, c_normals
         )
     else:
@@ -364,6 +367,8 @@ class _Checks:
 class _Occupancy(Protocol):
     def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray: ...
 
+    def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray: ...  # compiled, per row
+
 
 def _evaluate(
     hand: HandKinematics,
@@ -392,21 +397,31 @@ def _evaluate(
     n_palm = np.einsum("mij,mfj->mfi", Rt, c_normals)
     touch = c_palm + hand.tip_radius * n_palm
 
-    def ik(start: np.ndarray, targets: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return fingertip_ik(
-            hand, start, targets, act, cfg.ik_iterations, cfg.ik_damping, cfg.ik_step_limit,
-            compiled=cfg.compiled,
+    kern = fused_stages.kernels_of(hand) if fused_stages.enabled(cfg) else None
+    lo, hi = (lim[hand.robot.n_arm :] for lim in hand.robot.joint_limits)
+
+    def ik(start: np.ndarray, targets: np.ndarray, act: np.ndarray, spheres: bool = True) -> tuple:  # type: ignore[type-arg]
+        """(thetas, residuals, with ``spheres`` the hand's spheres there in the palm frame)"""
+        it, lam, step = cfg.ik_iterations, cfg.ik_damping, cfg.ik_step_limit
+        if kern is not None:
+            return kern.ik(start, targets, act, it, lam, step, None, 0.2, lo, hi, spheres)
+        th, res = fingertip_ik(hand, start, targets, act, it, lam, step, compiled=cfg.compiled)
+        return th, res, hand.forward(th)[1] if spheres else None
+
+    def world(R: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """points x [M, S, 3] of palm frames (R, p) [M] in the world"""
+        return (
+            np.einsum("mij,msj->msi", R, x) + p[:, None, :] if kern is None else fused_stages.rigid(R, p, x)
         )
 
     # fingers out of contact stay open, out of the way (the preshape curls them toward the table)
     idle = (hand.tip_joint_mask[None] & ~active[:, :, None]).any(axis=1)  # [M, H]
     start = np.where(idle, theta_open[None], theta0[None])
-    th_touch, resid = ik(start, touch, active)
+    th_touch, resid, sph_t = ik(start, touch, active)
     check("contact out of the fingers' reach", np.all(resid <= cfg.contact_tolerance, axis=1))
     # touching its contact, a fingertip must not be buried in another part of the object
-    _, sph_t = hand.forward(th_touch)
     which = hand.tip_sphere_index
-    sph_tw = np.einsum("mij,msj->msi", R, sph_t[:, which]) + p_palm[:, None, :]
+    sph_tw = world(R, p_palm, sph_t[:, which])
     dist, _ = tree.query(sph_tw.reshape(-1, 3))
     buried = dist.reshape(len(R), -1) < hand.sphere_radii[which] - cfg.touch_penetration
     check("fingers buried in the object when touching", ~buried.any(axis=1))
@@ -414,23 +429,39 @@ def _evaluate(
     R, p_palm, n, top, active = R[keep], p_palm[keep], n[keep], top[keep], active[keep]
     contacts, touch, n_palm = contacts[keep], touch[keep], n_palm[keep]
     th_touch, resid = th_touch[keep], resid[keep]
-    th_pre, _ = ik(th_touch, touch + cfg.pre_clearance * n_palm, active)
-    th_grasp, _ = ik(th_touch, touch - cfg.squeeze * n_palm, active)
+    th_pre, _, sph = ik(th_touch, touch + cfg.pre_clearance * n_palm, active)
+    # compiled: the object checked only for the candidates still in the running, theta_g solved
+    # only for those that pass theta_p's checks (the others keep theta_touch: never picked)
+    g: slice | np.ndarray = slice(None)
+    if kern is None:
+        th_grasp, _, sph_g = ik(th_touch, touch - cfg.squeeze * n_palm, active, table_z is not None)
     # 4. theta_p clears the object and the table at the pose and backed off along the axis
     radii = hand.sphere_radii[None]
-    _, sph = hand.forward(th_pre)
     if cfg.hand_self_check:  # and the fingers clear one another
-        check("theta_p self-collides", hand_self_clearance(hand, sph) > HAND_SELF_MARGIN)
-    sph_w = np.einsum("mij,msj->msi", R, sph) + p_palm[:, None, :]
+        gap = hand_self_clearance(hand, sph) if kern is None else kern.self_clearance(sph, HAND_SELF_MARGIN)
+        check("theta_p self-collides", gap > HAND_SELF_MARGIN)
+    sph_w = world(R, p_palm, sph)
     for off in (0.0, *cfg.approach_sweep):
         pts = sph_w + off * n[:, None, :]
-        check("theta_p hits the object", occupancy.clear_of(pts, radii + cfg.collision_margin).all(axis=1))
+        if kern is None:
+            clear = occupancy.clear_of(pts, radii + cfg.collision_margin).all(axis=1)
+        else:
+            clear = check.valid.copy()
+            clear[clear] = occupancy.all_clear(pts[clear], radii + cfg.collision_margin)
+        check("theta_p hits the object", clear)
         if table_z is not None:
             check("theta_p hits the table", np.all(pts[..., 2] - radii > table_z + cfg.table_clearance, 1))
+    if kern is not None:
+        g = np.flatnonzero(check.valid)
+        th_grasp = th_touch.copy()
+        th_grasp[g], _, sph_g = ik(
+            th_touch[g], (touch - cfg.squeeze * n_palm)[g], active[g], table_z is not None
+        )
     if table_z is not None:  # closing must not drive the hand into the table either
-        _, sph_g = hand.forward(th_grasp)
-        sph_gw = np.einsum("mij,msj->msi", R, sph_g) + p_palm[:, None, :]
-        check("theta_g goes below the table", np.all(sph_gw[..., 2] - radii > table_z, axis=1))
+        sph_gw = world(R[g], p_palm[g], sph_g)
+        above = np.zeros(len(R), bool)
+        above[g] = np.all(sph_gw[..., 2] - radii > table_z, axis=1)
+        check("theta_g goes below the table", above)
     T = np.zeros((len(R), 4, 4))
     T[:, :3, :3] = R
     T[:, :3, 3] = p_palm

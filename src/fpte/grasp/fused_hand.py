@@ -1,0 +1,413 @@
+"""Compiled kernels of the hand in the heuristic's second round
+(``HeuristicConfig.compiled_stages2``, see `fpte.grasp.fused_stages`): the fingertip IK and the
+hand's self clearance.
+
+- `HandKernels.ik` is `fpte.grasp.fused.HandChain.ik` doing less work per iteration for the
+  same numbers, bit for bit: the bodies no hand joint moves (the arm at zero, the palm, the
+  fingers' fixed bases) are placed once instead of every iteration, a finger out of contact is
+  not moved through its chain at all, each finger's 3 x H least-squares step runs over its
+  own joints only (the other columns of its Jacobian are exact zeros, which add nothing to a
+  sum), and the body steps are inlined with their products in scalars (the same expressions).
+  It also returns the hand's collision spheres at the solution (palm frame), which
+  `HandKinematics.forward` computes in numpy (they agree to round-off).
+- `HandKernels.self_clearance` is `fpte.grasp.stages.hand_self_clearance` (the planners'
+  `SelfPairTable.min_below`) one configuration at a time: the body-pair bounds, and the exact
+  sphere-pair distances of the body pairs whose bound is below the margin. Exact where the
+  clearance is below ``tau``, a lower bound at or above it, as there; the bounds above ``tau``
+  differ (the table decides per block of configurations), so only ``> tau`` compares.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from fpte.errors import RobotModelError
+from fpte.grasp.fused import HandChain
+from fpte.robot.numba_kinematics import HAVE_NUMBA, body_frames, njit
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
+
+if TYPE_CHECKING:
+    from fpte.robot.hand import HandKinematics
+
+__all__ = ["HandKernels", "kernels_of"]
+
+_BOUND_SLACK = 1e-6  # m: the self-pair bounds' slack (as `fpte.robot.self_pairs`)
+
+
+# ---------------------------------------------------------------------- fingertip IK
+@njit(cache=True, inline="always")  # a call with a dozen arrays costs more than the step
+def _body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
+    """Body b's world frame from its parent's: one step of `body_frames`, the same expressions
+    (the products with the parent's frame and the joint's rotation held in scalars)."""
+    a = parent[b]
+    for i in range(3):
+        p[b, i] = (
+            p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
+        )
+    c = joint_col[b]
+    if c < 0:
+        for i in range(3):
+            for j in range(3):
+                R[b, i, j] = (
+                    R[a, i, 0] * R_local[b, 0, j]
+                    + R[a, i, 1] * R_local[b, 1, j]
+                    + R[a, i, 2] * R_local[b, 2, j]
+                )
+        return
+    th = q[c] - q0[b]
+    s, co = np.sin(th), np.cos(th)
+    kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
+    v = 1.0 - co
+    # Rodrigues: I + s K + (1 - c) K^2, K = [axis]x
+    j00 = 1.0 + v * (-ky * ky - kz * kz)
+    j01 = -s * kz + v * kx * ky
+    j02 = s * ky + v * kx * kz
+    j10 = s * kz + v * kx * ky
+    j11 = 1.0 + v * (-kx * kx - kz * kz)
+    j12 = -s * kx + v * ky * kz
+    j20 = -s * ky + v * kx * kz
+    j21 = s * kx + v * ky * kz
+    j22 = 1.0 + v * (-kx * kx - ky * ky)
+    # the anchor stays fixed: p += Rb (anchor - Rj anchor), Rb = R_parent R_local
+    ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
+    off = ax != 0.0 or ay != 0.0 or az != 0.0
+    u0 = ax - (j00 * ax + j01 * ay + j02 * az)
+    u1 = ay - (j10 * ax + j11 * ay + j12 * az)
+    u2 = az - (j20 * ax + j21 * ay + j22 * az)
+    for i in range(3):
+        b0 = R[a, i, 0] * R_local[b, 0, 0] + R[a, i, 1] * R_local[b, 1, 0] + R[a, i, 2] * R_local[b, 2, 0]
+        b1 = R[a, i, 0] * R_local[b, 0, 1] + R[a, i, 1] * R_local[b, 1, 1] + R[a, i, 2] * R_local[b, 2, 1]
+        b2 = R[a, i, 0] * R_local[b, 0, 2] + R[a, i, 1] * R_local[b, 1, 2] + R[a, i, 2] * R_local[b, 2, 2]
+        if off:
+            p[b, i] += b0 * u0 + b1 * u1 + b2 * u2
+        R[b, i, 0] = b0 * j00 + b1 * j10 + b2 * j20
+        R[b, i, 1] = b0 * j01 + b1 * j11 + b2 * j21
+        R[b, i, 2] = b0 * j02 + b1 * j12 + b2 * j22
+
+
+@njit(cache=True, inline="always")  # a call with a dozen arrays costs more than the step
+def _to_palm(R, p, b, local, Rp, pp, w, out):  # type: ignore[no-untyped-def]
+    """out [3] = the point ``local`` of body b in the palm frame (w [3]: its world position)."""
+    for i in range(3):
+        w[i] = p[b, i] + R[b, i, 0] * local[0] + R[b, i, 1] * local[1] + R[b, i, 2] * local[2]
+    for i in range(3):
+        out[i] = Rp[0, i] * (w[0] - pp[0]) + Rp[1, i] * (w[1] - pp[1]) + Rp[2, i] * (w[2] - pp[2])
+
+
+@njit(cache=True, parallel=True)
+def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, step_limit, rest_gain, lo, hi,
+               n_arm, parent, R_local, p_local, joint_col, q0, axis, anchor, palm_body, palm_R, palm_p,
+               tip_body, tip_local, varies, chain, j_h, j_body, n_j, want_spheres, sph_body, sph_local,
+               resid_all, sph_all):  # fmt: skip  # type: ignore[no-untyped-def]
+    B, H = th_all.shape
+    F = tip_body.shape[0]
+    nb = parent.shape[0]
+    S = sph_body.shape[0]
+    n_q = n_arm + H
+    # the bodies no hand joint moves, once (the arm at zero, as `fused._ik_kernel` holds it)
+    R0 = np.empty((nb, 3, 3))
+    p0 = np.empty((nb, 3))
+    body_frames(np.zeros(n_q), parent, R_local, p_local, joint_col, q0, axis, anchor, R0, p0)
+    Rp = np.empty((3, 3))
+    pp = np.empty(3)
+    for i in range(3):
+        pp[i] = (
+            p0[palm_body, i]
+            + R0[palm_body, i, 0] * palm_p[0]
+            + R0[palm_body, i, 1] * palm_p[1]
+            + R0[palm_body, i, 2] * palm_p[2]
+        )
+        for j in range(3):
+            Rp[i, j] = (
+                R0[palm_body, i, 0] * palm_R[0, j]
+                + R0[palm_body, i, 1] * palm_R[1, j]
+                + R0[palm_body, i, 2] * palm_R[2, j]
+            )
+    for b in prange(B):
+        R = R0.copy()
+        p = p0.copy()
+        qfull = np.zeros(n_q)
+        tips = np.empty((F, 3))
+        w = np.empty(3)
+        Jf = np.zeros((3, H))
+        W = np.zeros((3, H))
+        A = np.empty((3, 3))
+        e = np.empty(3)
+        dq = np.empty(H)
+        r = np.empty(H)
+        th = th_all[b].copy()
+        need = np.zeros(nb, dtype=np.bool_)  # the moving bodies of the fingers in contact
+        moving = np.zeros(H, dtype=np.bool_)
+        for f in range(F):
+            if act_all[b, f]:
+                for k in range(nb):
+                    need[k] = need[k] or chain[f, k]
+                for k in range(n_j[f]):
+                    moving[j_h[f, k]] = True
+        n_rest = iterations - iterations // 4
+        for it in range(iterations):
+            for h in range(H):
+                qfull[n_arm + h] = th[h]
+            for k in range(nb):
+                if need[k]:
+                    _body_frame(k, qfull, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+            rest_on = use_rest and it < n_rest
+            for h in range(H):
+                dq[h] = 0.0
+                r[h] = (rest_all[b, h] - th[h]) * rest_gain if (rest_on and moving[h]) else 0.0
+            for f in range(F):
+                if not act_all[b, f]:  # no error, no Jacobian: it adds exact zeros in fused._ik_kernel
+                    continue
+                _to_palm(R, p, tip_body[f], tip_local[f], Rp, pp, w, tips[f])
+                nj = n_j[f]
+                for k in range(nj):  # the finger's Jacobian columns, ascending joints
+                    bb = j_body[f, k]
+                    a0 = R[bb, 0, 0] * axis[bb, 0] + R[bb, 0, 1] * axis[bb, 1] + R[bb, 0, 2] * axis[bb, 2]
+                    a1 = R[bb, 1, 0] * axis[bb, 0] + R[bb, 1, 1] * axis[bb, 1] + R[bb, 1, 2] * axis[bb, 2]
+                    a2 = R[bb, 2, 0] * axis[bb, 0] + R[bb, 2, 1] * axis[bb, 1] + R[bb, 2, 2] * axis[bb, 2]
+                    d0 = w[0] - (
+                        p[bb, 0]
+                        + R[bb, 0, 0] * anchor[bb, 0]
+                        + R[bb, 0, 1] * anchor[bb, 1]
+                        + R[bb, 0, 2] * anchor[bb, 2]
+                    )
+                    d1 = w[1] - (
+                        p[bb, 1]
+                        + R[bb, 1, 0] * anchor[bb, 0]
+                        + R[bb, 1, 1] * anchor[bb, 1]
+                        + R[bb, 1, 2] * anchor[bb, 2]
+                    )
+                    d2 = w[2] - (
+                        p[bb, 2]
+                        + R[bb, 2, 0] * anchor[bb, 0]
+                        + R[bb, 2, 1] * anchor[bb, 1]
+                        + R[bb, 2, 2] * anchor[bb, 2]
+                    )
+                    v0, v1, v2 = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
+                    for i in range(3):
+                        Jf[i, k] = Rp[0, i] * v0 + Rp[1, i] * v1 + Rp[2, i] * v2
+                for i in range(3):
+                    e[i] = tg_all[b, f, i] - tips[f, i]
+                for i in range(3):
+                    for j in range(3):
+                        s = 0.0
+                        for k in range(nj):
+                            s += Jf[i, k] * Jf[j, k]
+                        A[i, j] = s + (lam2 if i == j else 0.0)
+                c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+                c01 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+                c02 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+                c10 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+                c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+                c12 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+                c20 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+                c21 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+                c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+                det = A[0, 0] * c00 + A[0, 1] * c10 + A[0, 2] * c20
+                for k in range(nj):
+                    j0, j1, j2 = Jf[0, k], Jf[1, k], Jf[2, k]
+                    W[0, k] = (c00 * j0 + c01 * j1 + c02 * j2) / det
+                    W[1, k] = (c10 * j0 + c11 * j1 + c12 * j2) / det
+                    W[2, k] = (c20 * j0 + c21 * j1 + c22 * j2) / det
+                for k in range(nj):
+                    dq[j_h[f, k]] += W[0, k] * e[0] + W[1, k] * e[1] + W[2, k] * e[2]
+                if rest_on:
+                    for i in range(3):
+                        v = 0.0
+                        for k in range(nj):
+                            v += W[i, k] * r[j_h[f, k]]
+                        for k in range(nj):
+                            dq[j_h[f, k]] -= Jf[i, k] * v
+            for h in range(H):
+                step = dq[h] + r[h]
+                step = min(max(step, -step_limit), step_limit)
+                th[h] = min(max(th[h] + step, lo[h]), hi[h])
+        for h in range(H):
+            qfull[n_arm + h] = th[h]
+        for k in range(nb):
+            if varies[k] and (want_spheres or need[k]):
+                _body_frame(k, qfull, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+        for f in range(F):
+            if act_all[b, f]:
+                _to_palm(R, p, tip_body[f], tip_local[f], Rp, pp, w, tips[f])
+                resid_all[b, f] = np.sqrt(
+                    (tg_all[b, f, 0] - tips[f, 0]) ** 2
+                    + (tg_all[b, f, 1] - tips[f, 1]) ** 2
+                    + (tg_all[b, f, 2] - tips[f, 2]) ** 2
+                )
+            else:
+                resid_all[b, f] = 0.0
+        if want_spheres:
+            for s_ in range(S):
+                _to_palm(R, p, sph_body[s_], sph_local[s_], Rp, pp, w, sph_all[b, s_])
+        for h in range(H):
+            th_all[b, h] = th[h]
+
+
+# ---------------------------------------------------------------------- self clearance
+@njit(cache=True, parallel=True)
+def _self_kernel(x, ai, aj, reach, start, pi, pj, rsum, tau, out):  # type: ignore[no-untyped-def]
+    M = x.shape[0]
+    BP = ai.shape[0]
+    for m in prange(M):
+        best = np.inf
+        for k in range(BP):
+            d0 = x[m, ai[k], 0] - x[m, aj[k], 0]
+            d1 = x[m, ai[k], 1] - x[m, aj[k], 1]
+            d2 = x[m, ai[k], 2] - x[m, aj[k], 2]
+            lb = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - reach[k]
+            if lb >= tau + _BOUND_SLACK:
+                best = min(best, lb)
+                continue
+            for q in range(start[k], start[k + 1]):
+                e0 = x[m, pi[q], 0] - x[m, pj[q], 0]
+                e1 = x[m, pi[q], 1] - x[m, pj[q], 1]
+                e2 = x[m, pi[q], 2] - x[m, pj[q], 2]
+                best = min(best, np.sqrt(max(e0 * e0 + e1 * e1 + e2 * e2, 1e-18)) - rsum[q])
+        out[m] = best
+
+
+@dataclass(frozen=True, eq=False)
+class HandKernels:
+    """What the kernels of this module need of a hand: its `HandChain` (the packed tree and
+    the fingertip sites), which bodies the hand joints move, each fingertip's chain and joints,
+    the hand's collision spheres, and its self pairs sorted by body pair."""
+
+    chain: HandChain
+    varies: np.ndarray  # [nb] bool: some hand joint moves the body
+    finger_chain: np.ndarray  # [F, nb] bool: the moving bodies carrying fingertip f
+    j_h: np.ndarray  # [F, H] each fingertip's joints, ascending (padded with 0)
+    j_body: np.ndarray  # [F, H] the bodies of those joints
+    n_j: np.ndarray  # [F]
+    sph_body: np.ndarray  # [S] the hand's spheres (`HandKinematics.forward`'s order)
+    sph_local: np.ndarray  # [S, 3]
+    anchor_i: np.ndarray  # [BP] body pairs' anchor spheres
+    anchor_j: np.ndarray  # [BP]
+    reach: np.ndarray  # [BP]
+    pair_start: np.ndarray  # [BP + 1] each body pair's sphere pairs in pair_i / pair_j
+    pair_i: np.ndarray  # [P]
+    pair_j: np.ndarray  # [P]
+    radius_sum: np.ndarray  # [P]
+
+    @classmethod
+    def from_hand(cls, hand: HandKinematics) -> HandKernels:
+        hc: HandChain = hand.compiled  # type: ignore[assignment]
+        t = hc.tree
+        nb, n_arm = len(t.parent), hc.n_arm
+        varies = np.zeros(nb, bool)
+        for b in range(1, nb):
+            varies[b] = t.joint_col[b] >= n_arm or varies[t.parent[b]]
+        if varies[t.palm_body]:
+            raise RobotModelError(
+                "HandKernels: a hand joint moves the palm; use HeuristicConfig(compiled_stages2=False)"
+            )
+        F, H = hc.tip_mask.shape
+        chain = np.zeros((F, nb), bool)
+        j_h = np.zeros((F, H), np.int64)
+        j_body = np.zeros((F, H), np.int64)
+        n_j = np.zeros(F, np.int64)
+        body_of_col = {int(c): b for b, c in enumerate(t.joint_col) if c >= 0}
+        for f in range(F):
+            b = int(hc.tip_body[f])
+            while b > 0 and varies[b]:
+                chain[f, b] = True
+                b = int(t.parent[b])
+            cols = np.flatnonzero(hc.tip_mask[f])
+            n_j[f] = len(cols)
+            j_h[f, : len(cols)] = cols
+            j_body[f, : len(cols)] = [body_of_col[n_arm + int(h)] for h in cols]
+            if not all(chain[f, bb] for bb in j_body[f, : len(cols)]):
+                raise RobotModelError(
+                    "HandKernels: a fingertip's joint is not on its chain; "
+                    "use HeuristicConfig(compiled_stages2=False)"
+                )
+        table = hand.self_pair_table
+        bp = table.pair_body_pair.numpy()
+        order = np.argsort(bp, kind="stable")
+        n_bp = table.n_body_pairs
+        start = np.zeros(n_bp + 1, np.int64)
+        start[1:] = np.cumsum(np.bincount(bp, minlength=n_bp))
+        i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+        return cls(
+            chain=hc,
+            varies=varies,
+            finger_chain=chain,
+            j_h=j_h,
+            j_body=j_body,
+            n_j=n_j,
+            sph_body=i64(t.sphere_body[hand.sphere_index]),
+            sph_local=f64(t.sphere_local[hand.sphere_index]),
+            anchor_i=i64(table._ai.numpy()),
+            anchor_j=i64(table._aj.numpy()),
+            reach=f64(table._reach.numpy()),
+            pair_start=start,
+            pair_i=i64(table.i.numpy()[order]),
+            pair_j=i64(table.j.numpy()[order]),
+            radius_sum=f64(table.radius_sum.numpy()[order]),
+        )
+
+    def ik(
+        self,
+        thetas_start: np.ndarray,
+        targets_palm: np.ndarray,
+        active: np.ndarray,
+        iterations: int,
+        damping: float,
+        step_limit: float,
+        theta_rest: np.ndarray | None,
+        rest_gain: float,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        spheres: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """`HandChain.ik` (its numbers, bit for bit) -> (thetas [B, H], residual [B, F], and
+        with ``spheres`` the hand's sphere centres [B, S, 3] in the palm frame at the thetas)."""
+        hc, t = self.chain, self.chain.tree
+        th = np.array(thetas_start, dtype=np.float64, order="C")
+        B, H = th.shape
+        rest = np.zeros_like(th)
+        if theta_rest is not None:
+            rest = np.ascontiguousarray(np.broadcast_to(theta_rest, th.shape), dtype=np.float64)
+        resid = np.zeros((B, len(hc.tip_body)))
+        sph = np.zeros((B if spheres else 0, len(self.sph_body), 3))
+        if B:
+            _ik_kernel(
+                th, np.ascontiguousarray(targets_palm, dtype=np.float64),
+                np.ascontiguousarray(active, dtype=np.bool_), rest, theta_rest is not None, int(iterations),
+                float(damping) ** 2, float(step_limit), float(rest_gain),
+                np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
+                hc.n_arm, t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor, t.palm_body,
+                t.palm_R, t.palm_p, hc.tip_body, hc.tip_local, self.varies, self.finger_chain, self.j_h,
+                self.j_body, self.n_j, spheres, self.sph_body, self.sph_local, resid, sph,
+            )  # fmt: skip
+        return th, resid, (sph if spheres else None)
+
+    def self_clearance(self, spheres_palm: np.ndarray, tau: float) -> np.ndarray:
+        """Hand sphere centres [M, S, 3] -> [M]: the smallest gap between two spheres of a
+        self pair, exact where it is below ``tau`` and a lower bound (>= tau) above it."""
+        x = np.ascontiguousarray(spheres_palm, dtype=np.float64)
+        out = np.full(len(x), np.inf)
+        if len(x) and len(self.pair_i):
+            _self_kernel(x, self.anchor_i, self.anchor_j, self.reach, self.pair_start, self.pair_i,
+                         self.pair_j, self.radius_sum, float(tau), out)  # fmt: skip
+        return out
+
+
+_KERNELS: weakref.WeakKeyDictionary[HandKinematics, HandKernels] = weakref.WeakKeyDictionary()
+
+
+def kernels_of(hand: HandKinematics) -> HandKernels:
+    """The `HandKernels` of ``hand``, built once per hand."""
+    k = _KERNELS.get(hand)
+    if k is None:
+        k = _KERNELS[hand] = HandKernels.from_hand(hand)
+    return k
