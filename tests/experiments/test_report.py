@@ -82,6 +82,15 @@ def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
     files = write_document(cfg, episodes, doc)
     text = doc.read_text()
     assert "| heuristic | teleport |" in text and "## Abstention" in text
+    # the paired comparison with plan-all-reached, from the episodes themselves
+    from fpte.experiments.evaluate import mcnemar_exact
+
+    row = next(x for x in text.splitlines() if x.startswith("| heuristic | teleport |"))
+    by = {r.strategy: bool(r.success) for r in episodes["main/heuristic/teleport"]}
+    a_only = int(by["fpte"] and not by["plan-all-reached"])
+    b_only = int(by["plan-all-reached"] and not by["fpte"])
+    assert row.count("|") == 8
+    assert row.endswith(f"| {a_only} / {b_only}, {mcnemar_exact(a_only, b_only):.3f} |")
     pngs = [f for f in files if f.suffix == ".png"]
     assert {p.name for p in pngs} == {"main.png", "abstain.png"}
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)

@@ -306,17 +306,21 @@ def write_document(
     if "main" in cfg.studies and main_keys:
         md += ["## Strategies for every generator x planner", ""]
         md += [
-            "| generator | planner | " + " | ".join(ALL_STRATEGIES) + " | McNemar p (fpte vs traditional) |"
+            "| generator | planner | "
+            + " | ".join(ALL_STRATEGIES)
+            + " | McNemar p (fpte vs traditional) | fpte vs plan-all-reached: only fpte / only p-a-r, p |"
         ]
-        md += ["|---" * (3 + len(ALL_STRATEGIES)) + "|"]
+        md += ["|---" * (4 + len(ALL_STRATEGIES)) + "|"]
         labels: list[str] = []
         rates: dict[str, list[float]] = {s: [] for s in ALL_STRATEGIES}
         for k in main_keys:
             _, g, p = k.split("/", 2)
             rep = _report(cfg, k, episodes.get(k, []))
-            pt = {(t.a, t.b): t.p_value for t in rep.pair_tests()}
-            p_ft = pt.get(("fpte", "traditional"), float("nan"))
-            md.append(f"| {g} | {p} | {cell_line(k, ALL_STRATEGIES)} | {p_ft:.3f} |")
+            pt = {(t.a, t.b): t for t in rep.pair_tests()}
+            ft, fa = pt.get(("fpte", "traditional")), pt.get(("fpte", "plan-all-reached"))
+            p_ft = f"{ft.p_value:.3f}" if ft else "–"
+            p_fa = f"{fa.a_only} / {fa.b_only}, {fa.p_value:.3f}" if fa else "–"
+            md.append(f"| {g} | {p} | {cell_line(k, ALL_STRATEGIES)} | {p_ft} | {p_fa} |")
             labels.append(f"{g}\n{p}")
             for s in ALL_STRATEGIES:
                 ok, n, _ = _rate(episodes.get(k, []), s)
