@@ -53,7 +53,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--ray", default=None, metavar="ADDRESS")
     r.add_argument(
-        "--doc", default="docs/results.md", help="the markdown written (figures in img/results/ beside it)"
+        "--doc", default="docs/results.md", help="the markdown written (figures in img/<its stem>/ beside it)"
     )
     r.add_argument("--no-progress", action="store_true")
     r.set_defaults(func=run_report_cmd)

@@ -262,7 +262,7 @@ def _rate(rows: Sequence[EpisodeRow], strategy: str) -> tuple[int, int, tuple[fl
 def write_document(
     cfg: ReportConfig, episodes: dict[str, list[EpisodeRow]], doc: str | os.PathLike[str]
 ) -> list[Path]:
-    """``doc`` (markdown) with a table per study and PNG figures beside it in ``img/results/``;
+    """``doc`` (markdown) with a table per study and PNG figures beside it in ``img/<doc's stem>/``;
     returns the files written."""
     import matplotlib
 
@@ -270,7 +270,7 @@ def write_document(
     import matplotlib.pyplot as plt
 
     doc_p = Path(doc)
-    img = doc_p.parent / "img" / "results"
+    img = doc_p.parent / "img" / doc_p.stem  # results.md -> img/results/: one folder per document
     img.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     cells = cfg.cells()
