@@ -4,6 +4,8 @@
 #   VAL:  the validation split (the `val` objects: model selection, early stopping, the
 #         evaluator's temperature); unset, DATA's objects are split 85/15 instead (v1 data),
 #   TEST: the test split (the `test` objects), used for the cards' metrics only.
+#   INIT_DIR + INIT_MODELS (optional): warm-start these models from INIT_DIR/<model>.safetensors
+#         (`fpte train --init`), at learning rate INIT_LR (default 3e-4).
 # Usage: DATA=/work/data/v2/train VAL=/work/data/v2/val TEST=/work/data/v2/test STATUS="..." \
 #        bash scripts/train_shipped.sh
 set -euo pipefail
@@ -19,7 +21,15 @@ if [[ -n "${VAL:-}" ]]; then split=(--val "$VAL"); else split=(--val-objects 0.1
 data=(); for d in $DATA; do data+=(--data "$d"); done
 common=("${data[@]}" "${split[@]}" --augment 2 --half --no-progress --seed 0 --status "$STATUS")
 for m in ${MODELS:-evaluator cvae mdn diffusion}; do
-  fpte train "$m" "${common[@]}" --epochs "${EPOCHS[$m]}" --out "$OUT/$m.safetensors" \
+  init=()
+  if [[ " ${INIT_MODELS:-} " == *" $m "* ]]; then
+    # a copy: OUT may be INIT_DIR (the card keeps the source's status and data fingerprint)
+    src="${INIT_DIR:?set INIT_DIR with INIT_MODELS}/$m.safetensors"
+    mkdir -p "${TMPDIR:-/tmp}/fpte_init"
+    cp "$src" "${TMPDIR:-/tmp}/fpte_init/$m.safetensors"
+    init=(--init "${TMPDIR:-/tmp}/fpte_init/$m.safetensors" --lr "${INIT_LR:-3e-4}")
+  fi
+  fpte train "$m" "${common[@]}" "${init[@]}" --epochs "${EPOCHS[$m]}" --out "$OUT/$m.safetensors" \
     --json "$LOGS/train_$m.json" 2>&1 | tee "$LOGS/train_$m.log"
 done
 fpte models test "$OUT/evaluator.safetensors" --data "$TEST" --write-card \

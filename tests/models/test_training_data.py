@@ -138,3 +138,38 @@ def test_cli_train_writes_a_loadable_model_and_report(dataset: Path, tmp_path: P
         x = tmp_path / "bad.safetensors"
         assert main(["train", name, "--data", str(dataset), "--out", str(x), "--set", bad]) == 2
         assert not x.exists()
+
+
+@pytest.mark.parametrize("name", ["evaluator", "cvae"])
+def test_cli_train_init_warm_starts_from_a_model_file(dataset: Path, tmp_path: Path, name: str) -> None:
+    """`--init` continues from a file: the input statistics are the file's (not refitted), the
+    architecture is the file's, training moves the weights, and the card names the source.
+    A file of another model, or an architecture flag beside it, is refused and writes nothing."""
+    first, second = tmp_path / "first.safetensors", tmp_path / "second.safetensors"
+    base = ["--data", str(dataset), "--val", str(dataset), "--batch-size", "16", "--no-progress"]
+    arch = ["--width", "16", "--blocks", "1"]
+    assert main(["train", name, *base, *arch, "--epochs", "1", "--out", str(first)]) == 0
+    m0 = load_model(first)
+    # a marker in the input statistics: refitting on the data would overwrite it
+    mean = m0.bps_norm.mean.clone()
+    m0.bps_norm.mean.add_(0.125)
+    from fpte.models import save_model
+
+    save_model(m0, first, info=model_info(first)["info"])
+    assert main(["train", name, *base, "--epochs", "1", "--init", str(first), "--out", str(second)]) == 0
+    m1 = load_model(second)
+    assert m1.config == m0.config
+    assert torch.allclose(m1.bps_norm.mean, mean + 0.125)
+    moved = [
+        k
+        for k, v in m0.state_dict().items()
+        if v.dtype.is_floating_point and not torch.equal(v, m1.state_dict()[k])
+    ]
+    assert any(k.endswith("weight") for k in moved)
+    card = model_info(second)["info"]
+    assert card["init"]["file"] == str(first) and card["init"]["epochs"] == 1
+    other = "mdn" if name == "cvae" else "cvae"
+    bad = tmp_path / "bad.safetensors"
+    assert main(["train", other, *base, "--epochs", "1", "--init", str(first), "--out", str(bad)]) == 2
+    assert main(["train", name, *base, *arch, "--epochs", "1", "--init", str(first), "--out", str(bad)]) == 2
+    assert not bad.exists()

@@ -65,6 +65,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="evaluator: skip temperature scaling on --val (done by default when --val is given)",
     )
+    t.add_argument(
+        "--init",
+        default=None,
+        metavar="FILE|NAME",
+        help="warm start: begin from this model file's (or shipped model's) weights and input "
+        "statistics; the architecture is the file's (no --width/--blocks/--set)",
+    )
     t.add_argument("--half", action="store_true", help="store the weight matrices as float16 (shipped files)")
     t.add_argument("--status", default="", help="a line for the model card (e.g. 'interim: v1 data')")
     t.add_argument("--seed", type=int, default=0)
@@ -256,7 +263,11 @@ def run_train(args: argparse.Namespace) -> int:
     }
     overrides |= {k: v for k, v in (("width", args.width), ("blocks", args.blocks)) if v is not None}
     overrides |= user_config
-    model = make_model(args.model, None, **overrides)
+    init_info: dict[str, Any] | None = None
+    if args.init:
+        model, init_info = warm_start_model(args, overrides)
+    else:
+        model = make_model(args.model, None, **overrides)
     cfg = TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,
@@ -266,6 +277,7 @@ def run_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         device=args.device,
         progress=not args.no_progress,
+        fit_normalizers=init_info is None,
     )
 
     def show(e: EpochStats) -> None:
@@ -293,6 +305,7 @@ def run_train(args: argparse.Namespace) -> int:
         "train_data": data_fingerprint(train),
         "val_data": data_fingerprint(val) if val is not None else None,
         "epochs": args.epochs,
+        "init": init_info,
         "calibration": calibration.to_dict() if calibration is not None else None,
         "data": args.data[0] if len(args.data) == 1 else list(args.data),
         "val": args.val,
@@ -322,6 +335,39 @@ def run_train(args: argparse.Namespace) -> int:
     if args.json:
         write_json(args.json, json.loads(report.to_json()))
     return 0
+
+
+def warm_start_model(args: argparse.Namespace, overrides: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """The model of ``--init`` (a file or a shipped name), checked against ``args.model`` and the
+    data's sizes, with its calibration reset; and what the card records of it."""
+    from pathlib import Path
+
+    from fpte.errors import ModelError
+    from fpte.models import GraspEvaluator
+    from fpte.models.pretrained import pretrained_path
+    from fpte.models.weights import load_model, model_info
+
+    if args.width is not None or args.blocks is not None or args.set:
+        raise ConfigError("--init takes the architecture of its file: drop --width, --blocks and --set")
+    path = Path(args.init) if Path(args.init).is_file() else pretrained_path(args.init)
+    head = model_info(path)
+    if head["model"] != args.model:
+        raise ModelError(f"--init {args.init}: holds a {head['model']!r} model, not {args.model!r}")
+    model = load_model(path)
+    for key in ("n_bps", "n_hand"):
+        have, want = getattr(model.config, key), overrides[key]
+        if have != want:
+            raise ModelError(f"--init {args.init}: the model has {key} = {have}, the data {want}")
+    if isinstance(model, GraspEvaluator):  # refitted after this training
+        model.set_temperature(1.0)
+        model.set_choice_temperature(1.0)
+    card = head.get("info", {})
+    return model, {
+        "file": str(path),
+        "status": card.get("status", ""),
+        "train_data": card.get("train_data"),
+        "epochs": card.get("epochs"),
+    }
 
 
 def run_list(args: argparse.Namespace) -> int:

@@ -41,6 +41,9 @@ class TrainConfig:
     max_steps_per_epoch: int | None = None  # cap for quick runs
     eval_batch_size: int = 4096
     progress: bool = False
+    # False for a warm start (`fpte train --init`): the model keeps the input statistics it
+    # was trained with, which its weights assume
+    fit_normalizers: bool = True
 
     def __post_init__(self) -> None:
         for f in ("epochs", "batch_size", "eval_batch_size"):
@@ -150,7 +153,8 @@ def train_model(
     dev = torch.device(cfg.device)
     model.to(dev)
     used = torch.unique(rows.scene_row)
-    model.fit_normalizers(rows.bps[used, 0].to(dev), rows.grasps.to(dev))
+    if cfg.fit_normalizers:
+        model.fit_normalizers(rows.bps[used, 0].to(dev), rows.grasps.to(dev))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps_per_epoch = math.ceil(len(rows) / cfg.batch_size)
     if cfg.max_steps_per_epoch:
