@@ -313,3 +313,27 @@ def test_the_job_fixes_the_fabrics_step_so_old_jobs_plan_as_they_did() -> None:
         assert planner.config.dt == dt  # type: ignore[attr-defined]
     with pytest.raises(ConfigError):
         dataclasses.replace(CFG, fabrics_dt=0.0).validate()
+
+
+def test_teleport_jobs_place_the_robot_at_the_goal_and_old_ones_replay_the_line() -> None:
+    """A teleport job starts physics at each plan's last waypoint (the robot is placed at its
+    IK goal); a job file without ``teleport_direct`` (made before session 13) reads as False,
+    and its planner moves along the straight line as it did, so its labels replay."""
+    import dataclasses
+
+    from fpte.data.generate import LEGACY_FIELDS, config_from_json
+
+    gen = SceneGenerator(dataclasses.replace(CFG, n_scenes=1, grasps_per_scene=4))
+    prep = gen.prepare(0)
+    assert prep.plan.teleported and prep.start is not None
+    np.testing.assert_array_equal(prep.start, np.full(len(prep.plan), prep.plan.trajectories.shape[1] - 1))
+    assert LEGACY_FIELDS["teleport_direct"] is False
+    old = dataclasses.asdict(CFG)
+    del old["teleport_direct"], old["n_scenes"]
+    cfg = config_from_json(json.loads(json.dumps(old)))
+    assert cfg.teleport_direct is False
+    legacy = SceneGenerator(dataclasses.replace(cfg, n_scenes=1, grasps_per_scene=4))
+    lp = legacy.prepare(0)
+    assert not lp.plan.teleported and (
+        lp.start is None or (lp.start < lp.plan.trajectories.shape[1] - 1).any()
+    )

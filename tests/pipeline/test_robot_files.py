@@ -106,7 +106,7 @@ def _argv(files: dict, **over: str) -> list[str]:
     a = {"cloud": str(d / "cloud.npy"), "obstacles": str(d / "obstacles.json"),
          "joints": str(d / "joints.json"), "out": str(d / "cmd.json"), "generator": "heuristic",
          "evaluator": str(files["ev"]),
-         "planner": "teleport", "k": "8"}  # fmt: skip
+         "planner": "fabrics", "k": "8"}  # fmt: skip
     a.update(over)
     return ["grasp"] + [x for k, v in a.items() for x in (f"--{k}", v)]
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from fpte.bps import BasisPointSet, BpsConfig
-from fpte.errors import PerceptionError, PlanningError, ShapeError
+from fpte.errors import ConfigError, PerceptionError, PlanningError, ShapeError
 from fpte.models import make_model
 from fpte.pipeline import GraspRequest, HeuristicProposer, StrategyConfig, make_strategy, plan_grasp
 from fpte.planning.world_model import WorldModel
@@ -60,7 +60,7 @@ def _strategy(p: dict, **cfg: object):  # type: ignore[no-untyped-def]
         HeuristicProposer(p["robot"]),
         p["ev"],
         p["robot"],
-        config=StrategyConfig(k=8, planner="teleport", **cfg),
+        config=StrategyConfig(k=8, planner="fabrics", **cfg),
     )  # type: ignore[arg-type]
 
 
@@ -89,3 +89,10 @@ def test_bad_requests(parts: dict) -> None:
         _request(parts, box_half_sizes=np.ones((1, 3)))
     with pytest.raises(PlanningError, match="below"):
         plan_grasp(_request(parts), _strategy(parts, abstain_below=1.0), parts["basis"])
+    # teleport places the robot at its goal: a simulator can, a real arm cannot
+    tele = make_strategy(
+        "fpte", HeuristicProposer(parts["robot"]), parts["ev"], parts["robot"],
+        config=StrategyConfig(k=8, planner="teleport"),
+    )  # fmt: skip
+    with pytest.raises(ConfigError, match="only a simulator"):
+        plan_grasp(_request(parts), tele, parts["basis"])

@@ -151,6 +151,37 @@ def test_episode_executes_in_physics(setup: dict) -> None:
     assert res.decision.timings["total_s"] <= res.wall_s
 
 
+def test_a_teleported_decision_is_executed_from_its_goal(
+    setup: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Teleport places the robot at its goal (the paper's "directly teleported to the IK
+    solution"): the episode starts physics at the trajectory's last waypoint, at rest, so the
+    measured joints at the end of the approach are the goal's, not the end of a tracked line."""
+    from dataclasses import replace
+
+    from fpte.pipeline.episode import execute_decision
+    from fpte.sim.execution import GraspExecutor
+
+    obs, robot, scene = setup["obs"], setup["robot"], setup["scene"]
+    d = _strategy(setup, "fpte").decide(obs, setup["world"], robot.q_home, scene.T_world_base)
+    assert d.executes and d.teleported and d.trajectory is not None
+    seen: list[object] = []
+    results: list[object] = []
+    run = GraspExecutor.execute
+
+    def spy(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(kwargs.get("start_index"))
+        results.append(run(self, *args, **kwargs))
+        return results[-1]
+
+    monkeypatch.setattr(GraspExecutor, "execute", spy)
+    execute_decision(scene, d)
+    execute_decision(scene, replace(d, teleported=False))
+    assert list(np.asarray(seen[0])) == [len(d.trajectory) - 1] and seen[1] is None
+    placed = results[0].q_terminal[0, : robot.n_arm]  # type: ignore[attr-defined]
+    np.testing.assert_allclose(placed, d.trajectory[-1, : robot.n_arm], atol=0.02)
+
+
 def test_observation_from_cloud_errors(setup: dict) -> None:
     basis = setup["basis"]
     with pytest.raises(PerceptionError):

@@ -63,4 +63,8 @@ def check_result(
     free = np.flatnonzero(res.collision_free)[:6]
     if free.size:
         dense = CollisionChecker(robot, world, T_world_base=_T_base())
-        assert not dense.in_collision_path(res.trajectories[free], substeps=16).any()
+        # a teleported robot is only ever where it is placed: its terminal state
+        checked = (
+            res.trajectories[free][:, -1:].repeat(2, axis=1) if res.teleported else res.trajectories[free]
+        )
+        assert not dense.in_collision_path(checked, substeps=16).any()

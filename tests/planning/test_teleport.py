@@ -121,3 +121,46 @@ def test_bad_input(robot: RobotModel, planner: TeleportPlanner) -> None:
 def test_config_validation(kwargs: dict[str, float]) -> None:
     with pytest.raises(ConfigError):
         TeleportConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_direct_teleport_checks_only_where_the_robot_is_placed(robot: RobotModel) -> None:
+    """Teleported, the robot never travels its straight line: an obstacle on the line but clear
+    of the goal leaves the plan collision-free, while the line planner (direct=False, fpte's
+    teleport before session 13) calls the same target in collision. Both verdicts are the
+    checker's on what each executes."""
+    from fpte.planning.collision import CollisionChecker
+    from fpte.robot.kinematics import BatchKinematics
+
+    T_b = _T_base()
+    cfg = dict(dt=0.15, seed=3)
+    direct = TeleportPlanner(robot, T_b, config=TeleportConfig(**cfg))
+    line = TeleportPlanner(robot, T_b, config=TeleportConfig(direct=False, **cfg))
+    assert direct.teleports and not line.teleports
+    targets = _targets(robot, 16, seed=21)
+    first = direct.plan(robot.q_home, targets, table_world())
+    assert first.teleported and first.collision_free.any()
+    # a box around the palm halfway along the line of a free target, far from its goal
+    kin = BatchKinematics(robot, T_b)
+    for k in np.flatnonzero(first.collision_free):
+        mid = first.trajectories[k, first.trajectories.shape[1] // 2]
+        p_mid = kin.forward(mid[None]).Ts_world_palm[0, :3, 3]
+        p_goal = first.Ts_world_palm_terminal[k, :3, 3]
+        if np.linalg.norm(p_mid - p_goal) > 0.25 and p_mid[2] > 0.15:
+            break
+    else:
+        pytest.fail("no free target whose line passes far from its goal")
+    base = table_world()
+    world = WorldModel.from_boxes(
+        np.vstack([base.box_centers, p_mid]),
+        np.vstack([base.box_half_sizes, [0.05, 0.05, 0.05]]),
+        np.concatenate([base.box_rotations, np.eye(3)[None]]),
+    )
+    one = PlanTargets.create(targets.Ts_world_palm[k : k + 1], targets.thetas_pre[k : k + 1], robot.n_hand)
+    a, b = direct.plan(robot.q_home, one, world), line.plan(robot.q_home, one, world)
+    np.testing.assert_array_equal(a.trajectories, b.trajectories)  # the same goal, the same line
+    assert a.teleported and not b.teleported
+    check = CollisionChecker(robot, world, margin=direct.world_margin, T_world_base=T_b)
+    goal_free = not check.in_collision_path(a.trajectories[:, -1:].repeat(2, axis=1))[0]
+    line_free = not check.in_collision_path(a.trajectories)[0]
+    assert bool(a.collision_free[0]) == goal_free and bool(b.collision_free[0]) == line_free
+    assert goal_free and not line_free

@@ -85,6 +85,7 @@ def run_datagen(args: argparse.Namespace) -> int:
         fabrics_dt=base.fabrics_dt,
         compiled_core=base.compiled_core,
         compiled_execution=base.compiled_execution,
+        teleport_direct=base.teleport_direct,
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
         randomization=RandomizationConfig(enabled=not args.no_randomization),

@@ -173,8 +173,13 @@ def run_choice_temperature(args: argparse.Namespace) -> int:
         model.set_choice_temperature(t)
         info = model_info(args.file)
         card = dict(info["info"]) | {
-            "choice_calibration": {"temperature": t, "eval_json": str(args.eval_json), "executed": len(rows),
-                                   "objects": objects, "strategy": args.strategy}  # fmt: skip
+            "choice_calibration": {
+                "temperature": t,
+                "eval_json": str(args.eval_json),
+                "executed": len(rows),
+                "objects": objects,
+                "strategy": args.strategy,
+            }  # fmt: skip
         }
         from fpte.models.model_card import _storage
 

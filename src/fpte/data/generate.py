@@ -60,6 +60,9 @@ class GenerationConfig:
     # the compiled stages added after v2e began (session 12): the execution's lift Jacobian
     # (ExecutionConfig.compiled_lift) and the heuristic's compiled_stages2; False: as before
     compiled_execution: bool = True
+    # planner "teleport": place the robot at the IK goal (TeleportConfig.direct, session 13);
+    # False: move along the straight joint-space line, as jobs made before it
+    teleport_direct: bool = True
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -115,6 +118,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "fabrics_dt": 0.02,
     "compiled_core": False,
     "compiled_execution": False,
+    "teleport_direct": False,
 }
 
 
@@ -204,6 +208,10 @@ class SceneGenerator:
 
                 backend = "auto" if self.cfg.compiled_core else "torch"
                 kwargs["config"] = FabricsConfig(dt=self.cfg.fabrics_dt, backend=backend)
+            elif self._planner_name == "teleport":
+                from fpte.planning.teleport import TeleportConfig
+
+                kwargs["config"] = TeleportConfig(direct=self.cfg.teleport_direct)
             planner = self._make_planner(self._planner_name, self.robot, T_world_base, **kwargs)
             planner.compiled_checks = self.cfg.compiled_core
             self._planners[key] = planner
@@ -292,7 +300,9 @@ class SceneGenerator:
             )
         t["plan"] = time.perf_counter()
         start = None
-        if cfg.free_space_clearance > 0:  # against the true scene, not the partial cloud
+        if plan.teleported:  # the robot is placed at each goal: physics starts there
+            start = np.full(len(plan), plan.trajectories.shape[1] - 1)
+        elif cfg.free_space_clearance > 0:  # against the true scene, not the partial cloud
             truth = CollisionChecker(
                 self.robot,
                 WorldModel.from_scene(scene, include_objects=True),

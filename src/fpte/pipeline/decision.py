@@ -34,6 +34,9 @@ class Decision:
     collision_free: np.ndarray  # [K] bool
     plan_calls: int  # planner invocations (FPTE: 1; traditional: one per tried target)
     timings: dict[str, float] = field(default_factory=dict)  # propose_s, plan_s, evaluate_s, total_s
+    # the planner places the robot at the trajectory's end (`PlanResult.teleported`): execution
+    # in simulation starts there
+    teleported: bool = False
 
     @property
     def executes(self) -> bool:

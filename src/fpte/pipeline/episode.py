@@ -63,8 +63,10 @@ def execute_decision(
         return EpisodeResult(decision, False, False, False, float("nan"), False, time.perf_counter() - t0)
     assert decision.trajectory is not None and decision.theta_grasp is not None
     cfg = replace(ExecutionConfig(), **dict(execution_overrides or {}))  # type: ignore[arg-type]
+    # a teleported robot starts at rest at the trajectory's end
+    start = np.array([len(decision.trajectory) - 1]) if decision.teleported else None
     res = GraspExecutor(scene, cfg).execute(  # type: ignore[arg-type]
-        decision.trajectory[None], decision.dt, decision.theta_grasp[None]
+        decision.trajectory[None], decision.dt, decision.theta_grasp[None], start_index=start
     )
     return EpisodeResult(
         decision,

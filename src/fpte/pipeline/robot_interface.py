@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from fpte._validate import as_array
 from fpte.bps import BasisPointSet
-from fpte.errors import PlanningError
+from fpte.errors import ConfigError, PlanningError
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import observation_from_cloud
 from fpte.pipeline.strategy import Strategy
@@ -99,6 +99,11 @@ def plan_grasp(
     obs = observation_from_cloud(request.points_world, basis, request.table_z)
     world = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
     world = world.with_object_cloud(obs.points_world)
+    if strategy.planner_for(T_wb).teleports:
+        raise ConfigError(
+            f"planner {strategy.config.planner!r} places the robot at its goal, which only a simulator "
+            "can do; a real robot needs a planner that moves it there (fabrics, trajopt, rrt)"
+        )
     d = strategy.decide(obs, world, request.q_current, T_wb)
     if d.trajectory is None or d.theta_grasp is None:
         raise PlanningError(f"no grasp to execute: {d.reason}")

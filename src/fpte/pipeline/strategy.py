@@ -124,6 +124,7 @@ class Strategy(ABC):
             theta_grasp=grasps.thetas_grasp[i].copy(),
             score=best,
             reason="",
+            teleported=bool(plan.teleported),
         )
 
 

@@ -73,6 +73,7 @@ class TraditionalStrategy(Strategy):
                     theta_grasp=grasps.thetas_grasp[i].copy(),
                     score=float(scores[i]),
                     plan_calls=calls,
+                    teleported=bool(plan.teleported),
                 )
         t["plan_s"] = time.perf_counter() - t0
         return replace(

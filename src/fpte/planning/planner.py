@@ -74,6 +74,10 @@ class PlanResult:
     threshold: ReachThreshold
     wall_s: float  # total planning time
     timings: dict[str, float] = field(default_factory=dict)
+    # the robot is placed at the terminal state instead of moving there (planner "teleport",
+    # simulation only): execution starts at the last waypoint, and collision_free is the
+    # terminal state's verdict; the trajectory shows the straight line for pictures only
+    teleported: bool = False
 
     def __len__(self) -> int:
         return self.trajectories.shape[0]
@@ -92,6 +96,8 @@ class Planner(ABC):
     """Base class: subclasses implement `_plan`; `plan` validates input and finishes results."""
 
     name: str = ""
+    # True: the robot is placed at each trajectory's end in simulation (`PlanResult.teleported`)
+    teleports: bool = False
 
     def __init__(
         self,
@@ -243,7 +249,10 @@ def finish_result(
     th = planner.threshold
     reached = (pos_err <= th.position_m) & np.all(rot_err <= th.rotation_deg_per_axis, axis=1)
     t0 = time.perf_counter()
-    collision_free = ~checker.in_collision_path(trajectories)  # type: ignore[attr-defined]
+    teleported = bool(planner.teleports)
+    # a teleported robot never travels its line: only where it is placed has to be free
+    checked = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
+    collision_free = ~checker.in_collision_path(checked)  # type: ignore[attr-defined]
     timings = dict(timings)
     timings["final_check_s"] = time.perf_counter() - t0
     return PlanResult(
@@ -259,6 +268,7 @@ def finish_result(
         threshold=th,
         wall_s=wall_s,
         timings=timings,
+        teleported=teleported,
     )
 
 

@@ -1,10 +1,15 @@
-"""``teleport``: go straight (in joint space) to each target's collision-aware IK solution.
+"""``teleport``: place the robot at each target's collision-aware IK solution.
 
-The paper's simplest planner "teleports" the robot to the collision-free IK solution. Here the
-motion is a straight joint-space line from ``q_start`` to the goal configuration of
-:func:`fpte.planning.goal_ik.solve_goal_ik` (the best partial solution when IK did not
-converge), retimed under the robot's velocity limits. The line itself is not collision-checked
-while planning: `PlanResult.collision_free` reports whether it happens to be free.
+The paper's simplest planner: "the robot is directly teleported to the collision-free IK
+solution". The goal is the configuration of :func:`fpte.planning.goal_ik.solve_goal_ik` (the
+best partial solution when IK did not converge). With ``direct`` (the default) the plan is
+`PlanResult.teleported`: execution in simulation starts with the robot at rest at the goal, and
+`PlanResult.collision_free` is the goal's verdict alone. The trajectory is still the straight
+joint-space line from ``q_start`` to the goal, retimed under the velocity limits, for pictures;
+nothing moves along it, and a real robot cannot be teleported (`plan_grasp` refuses this
+planner). ``direct=False`` executes that line instead, not collision-checked while planning
+(`collision_free` says whether it happens to be free): teleport as fpte had it before session
+13, kept so that data jobs made with it replay.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ class TeleportConfig:
     n_waypoints: int = 16  # points on the joint-space line before retiming
     dt: float = 0.05  # s between trajectory samples
     seed: int = 0
+    direct: bool = True  # place the robot at the goal (False: move along the straight line)
 
     def __post_init__(self) -> None:
         if self.n_waypoints < 2:
@@ -59,6 +65,7 @@ class TeleportPlanner(Planner):
     ) -> None:
         super().__init__(robot, T_world_base, threshold)
         self.config = config or TeleportConfig()
+        self.teleports = bool(self.config.direct)
 
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
