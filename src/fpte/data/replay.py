@@ -100,7 +100,8 @@ def _compare(sid: int, table: str, stored: dict[str, Any], fresh: dict[str, Any]
         rows = diff.reshape(len(a), -1).any(axis=1)
         if rows.any():
             num = a.dtype.kind in "fiub"
-            d = np.abs(a.astype(float) - b.astype(float))[rows].max() if num else float("nan")
+            with np.errstate(invalid="ignore"):  # inf - inf where one side is not finite: NaN
+                d = np.abs(a.astype(float) - b.astype(float))[rows].max() if num else float("nan")
             bad.append(FieldMismatch(sid, table, name, int(rows.sum()), float(d)))
     return bad
 
