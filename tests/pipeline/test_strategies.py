@@ -253,3 +253,44 @@ def test_a_start_state_in_collision_stops_every_strategy(setup: dict) -> None:
 
     with pytest.raises(StartStateError):
         run_side_by_side(scene, [_strategy(setup, "traditional"), Touching()], setup["basis"], n_points=256)  # type: ignore[list-item]
+
+
+def test_evaluator_refinement_raises_scores_inside_its_trust_region(setup: dict) -> None:
+    """Refinement is gradient ascent on the evaluator's logit: no grasp ends lower than it
+    started (each keeps its best iterate), some end higher, every refined grasp stays within
+    its trust region (palm shift, palm rotation, each joint) with a proper rotation and joints
+    in the hand's limits, and a grasp no step improved is returned exactly as proposed."""
+    from fpte.pipeline.components import make_proposer
+    from fpte.pipeline.proposers import EvaluatorRefinedProposer, RefineConfig, refine_grasps
+
+    obs, robot, ev = setup["obs"], setup["robot"], setup["ev"]
+    grasps = HeuristicProposer(robot, setup["scene"].table_top_z).propose(obs, K, seed=3)
+    lo, hi = robot.joint_limits
+    lim = (lo[robot.n_arm :], hi[robot.n_arm :])
+    cfg = RefineConfig(steps=8)
+    out, before, after = refine_grasps(ev, obs.bps, grasps, lim, cfg)
+    assert len(out) == len(grasps) and np.all(after >= before) and np.any(after > before)
+    shift = np.linalg.norm(out.Ts_object_hand[:, :3, 3] - grasps.Ts_object_hand[:, :3, 3], axis=1)
+    assert shift.max() <= cfg.max_shift_m + 1e-6
+    R0, R1 = grasps.Ts_object_hand[:, :3, :3], out.Ts_object_hand[:, :3, :3]
+    cos = (np.einsum("kij,kij->k", R0, R1) - 1.0) / 2.0
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() <= cfg.max_angle_deg + 1e-3
+    np.testing.assert_allclose(np.einsum("kji,kjl->kil", R1, R1), np.tile(np.eye(3), (K, 1, 1)), atol=1e-9)
+    for new, old in ((out.thetas_pre, grasps.thetas_pre), (out.thetas_grasp, grasps.thetas_grasp)):
+        assert np.all(np.abs(new - old) <= cfg.max_joint + 1e-6)
+        assert np.all(new >= lim[0] - 1e-6) and np.all(new <= lim[1] + 1e-6)
+    # the scores the pipeline reads agree with the refinement's own (calibrated logits)
+    p_after = ev.score(obs.bps, out)
+    np.testing.assert_allclose(p_after, 1 / (1 + np.exp(-after)), atol=1e-5)
+    same = after == before
+    np.testing.assert_array_equal(out.Ts_object_hand[same], grasps.Ts_object_hand[same])
+    # through the components: the refined proposer, and bad settings
+    prop = make_proposer("heuristic", robot, ev, refine_steps=8)
+    assert isinstance(prop, EvaluatorRefinedProposer) and prop.name == "heuristic+refine8"
+    with pytest.raises(ConfigError, match="evaluator"):
+        make_proposer("heuristic", robot, None, refine_steps=2)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ConfigError, match="steps"):
+            RefineConfig(steps=bad)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        RefineConfig(steps=2, max_shift_m=0.0)

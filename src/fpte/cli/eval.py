@@ -31,6 +31,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=DEFAULT_OVERSAMPLE,
         help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K best",
     )
+    e.add_argument(
+        "--refine-steps",
+        type=int,
+        default=0,
+        help="evaluator-guided refinement: gradient steps on each kept proposal (0: none)",
+    )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -62,6 +68,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         seed=args.seed,
         save_decisions=args.save_decisions,
         oversample=args.oversample,
+        refine_steps=args.refine_steps,
     )
     if args.save_decisions:
         from pathlib import Path

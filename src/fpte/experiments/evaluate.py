@@ -105,8 +105,11 @@ class EvalConfig:
     reach_position_m: float = 0.005  # the planner's reach threshold (rotation: 14 deg per axis)
     save_decisions: str | None = None  # directory: one decision file per scene (fpte view decision)
     oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided: propose oversample * k, plan to the k best
+    refine_steps: int = 0  # evaluator-guided refinement of the k kept (`RefineConfig`); 0: none
 
     def __post_init__(self) -> None:
+        if self.refine_steps < 0:
+            raise ConfigError(f"EvalConfig.refine_steps must be >= 0, got {self.refine_steps}")
         if self.oversample < 1:
             raise ConfigError(f"EvalConfig.oversample must be >= 1, got {self.oversample}")
         if not 0.0 < self.reach_position_m <= 0.5:
@@ -253,7 +256,7 @@ class SceneRunner:
         self.robot = RobotModel.lbr4_allegro()
         self.basis = BasisPointSet.from_config(BpsConfig())
         ev = load_evaluator(cfg.evaluator)
-        proposer = make_proposer(cfg.generator, self.robot, ev, cfg.oversample)
+        proposer = make_proposer(cfg.generator, self.robot, ev, cfg.oversample, cfg.refine_steps)
         from fpte.planning.planner import ReachThreshold
 
         scfg = StrategyConfig(k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed)

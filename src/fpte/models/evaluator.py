@@ -8,6 +8,7 @@ weights (1 until fitted)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -74,6 +75,19 @@ class GraspEvaluator(GraspModel):
         bps = self.check_bps(bps)
         g = self.grasp_norm(self.check_grasps(grasps, len(bps)))
         return self.head(torch.cat([self.encode_bps(bps), g], -1))[:, 0]
+
+    def scene_logits(self, bps: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        """One scene's scorer: bps [P] is encoded once; the returned function maps grasps
+        [B, D] to [B] calibrated logits, differentiable in the grasps (evaluator-guided
+        refinement). Use it in eval mode."""
+        with torch.no_grad():
+            enc = self.encode_bps(self.check_bps(bps.reshape(1, -1)))
+
+        def logits(grasps: torch.Tensor) -> torch.Tensor:
+            g = self.grasp_norm(self.check_grasps(grasps, len(grasps)))
+            return self.head(torch.cat([enc.expand(len(g), -1), g], -1))[:, 0] / self.temperature
+
+        return logits
 
     def loss(
         self, bps: torch.Tensor, grasps: torch.Tensor, labels: torch.Tensor | None = None

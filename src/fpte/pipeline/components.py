@@ -10,7 +10,14 @@ from fpte.errors import ConfigError, ModelError
 from fpte.models.base import GraspModel, ModelKind
 from fpte.models.evaluator import GraspEvaluator
 from fpte.models.generator import GraspGenerator
-from fpte.pipeline.proposers import EvaluatorGuidedProposer, GeneratorProposer, HeuristicProposer, Proposer
+from fpte.pipeline.proposers import (
+    EvaluatorGuidedProposer,
+    EvaluatorRefinedProposer,
+    GeneratorProposer,
+    HeuristicProposer,
+    Proposer,
+    RefineConfig,
+)
 from fpte.robot import RobotModel
 
 HEURISTIC = "heuristic"
@@ -47,10 +54,27 @@ def model_spec_file(spec: str) -> Path | None:
 
 
 def make_proposer(
-    spec: str, robot: RobotModel, evaluator: GraspEvaluator | None = None, oversample: int = 1
+    spec: str,
+    robot: RobotModel,
+    evaluator: GraspEvaluator | None = None,
+    oversample: int = 1,
+    refine_steps: int = 0,
 ) -> Proposer:
     """A generator's proposer from ``spec`` (see `load_model_spec`), or the heuristic's for
-    ``'heuristic'``; with ``oversample`` > 1, evaluator-guided (`EvaluatorGuidedProposer`)."""
+    ``'heuristic'``; with ``oversample`` > 1, evaluator-guided (`EvaluatorGuidedProposer`);
+    with ``refine_steps`` > 0 the kept proposals are then refined by the evaluator
+    (`EvaluatorRefinedProposer`)."""
+    inner = _sampling_proposer(spec, robot, evaluator, oversample)
+    if refine_steps == 0:
+        return inner
+    if evaluator is None:
+        raise ConfigError("refinement needs an evaluator")
+    return EvaluatorRefinedProposer(inner, evaluator, robot, RefineConfig(steps=refine_steps))
+
+
+def _sampling_proposer(
+    spec: str, robot: RobotModel, evaluator: GraspEvaluator | None, oversample: int
+) -> Proposer:
     inner: Proposer
     if spec == HEURISTIC:
         inner = HeuristicProposer(robot)

@@ -7,6 +7,7 @@ needed).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -59,6 +60,114 @@ class EvaluatorGuidedProposer:
         scores = self.evaluator.score(obs.bps, grasps)  # [k * oversample]
         order = np.argsort(-scores, kind="stable")[:k]
         return grasps[order]
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Evaluator-guided refinement of each proposal as a target (the refinement of 6-DOF
+    GraspNet, on fpte's evaluator): ``steps`` of normalized gradient ascent on the evaluator's
+    logit, each part of the grasp vector moving at most its step per iteration and staying
+    within its trust region of the proposal; each grasp keeps the best-scored iterate (the
+    proposal itself when no step improves it)."""
+
+    steps: int = 0  # 0: no refinement
+    step_m: float = 0.002  # palm position, per step
+    step_rot: float = 0.02  # 6D rotation entries, per step (~1 degree)
+    step_joint: float = 0.02  # rad, hand joints, per step
+    max_shift_m: float = 0.01  # trust region: palm position
+    max_angle_deg: float = 10.0  # trust region: palm rotation
+    max_joint: float = 0.15  # rad, trust region: each hand joint
+
+    def __post_init__(self) -> None:
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 0:
+            raise ConfigError(f"refine steps must be an int >= 0, got {self.steps!r}")
+        for f in ("step_m", "step_rot", "step_joint", "max_shift_m", "max_angle_deg", "max_joint"):
+            v = getattr(self, f)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"RefineConfig.{f} must be > 0, got {v}")
+
+
+def refine_grasps(
+    evaluator: GraspEvaluator,
+    bps: np.ndarray,
+    grasps: Grasps,
+    hand_limits: tuple[np.ndarray, np.ndarray],
+    cfg: RefineConfig,
+) -> tuple[Grasps, np.ndarray, np.ndarray]:
+    """(refined grasps, [K] logit before, [K] logit after) of one scene's grasps (object frame);
+    see `RefineConfig`. Rotations stay proper (Gram-Schmidt each step); joints stay in limits."""
+    import torch
+
+    from fpte.grasp.frames import matrix_from_rotation_6d, rotation_6d_from_matrix
+
+    H = grasps.thetas_pre.shape[1]
+    v0 = torch.from_numpy(grasps.to_vector().astype(np.float32))
+    b = torch.from_numpy(np.asarray(bps, dtype=np.float32))
+    lo = torch.from_numpy(np.tile(hand_limits[0], 2).astype(np.float32))
+    hi = torch.from_numpy(np.tile(hand_limits[1], 2).astype(np.float32))
+    parts = (slice(0, 3), slice(3, 9), slice(9, 9 + 2 * H))
+    steps = (cfg.step_m, cfg.step_rot, cfg.step_joint)
+    R0 = matrix_from_rotation_6d(v0[:, 3:9].numpy().astype(np.float64))
+    was = evaluator.training
+    evaluator.eval()
+    try:
+        scorer = evaluator.scene_logits(b)
+        with torch.no_grad():
+            first = scorer(v0)
+        best_v, best = v0.clone(), first.clone()
+        v = v0.clone()
+        for _ in range(cfg.steps):
+            v.requires_grad_(True)
+            logit = scorer(v)
+            (g,) = torch.autograd.grad(logit.sum(), v)
+            with torch.no_grad():
+                v = v.detach()
+                for sl, st in zip(parts, steps, strict=True):
+                    gs = g[:, sl]
+                    v[:, sl] += st * gs / gs.norm(dim=1, keepdim=True).clamp_min(1e-12)
+                # trust region and limits
+                d = v[:, :3] - v0[:, :3]
+                n = d.norm(dim=1, keepdim=True)
+                v[:, :3] = v0[:, :3] + d * torch.clamp(cfg.max_shift_m / n.clamp_min(1e-12), max=1.0)
+                R = matrix_from_rotation_6d(v[:, 3:9].numpy().astype(np.float64))
+                v[:, 3:9] = torch.from_numpy(rotation_6d_from_matrix(R).astype(np.float32))
+                j = v[:, 9:]
+                j = torch.minimum(torch.maximum(j, v0[:, 9:] - cfg.max_joint), v0[:, 9:] + cfg.max_joint)
+                v[:, 9:] = torch.minimum(torch.maximum(j, lo), hi)
+                now = scorer(v)
+                cos = (np.einsum("kij,kij->k", R0, R) - 1.0) / 2.0
+                inside = torch.from_numpy(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))) <= cfg.max_angle_deg)
+                better = inside & (now > best)
+                best_v[better], best[better] = v[better], now[better]
+    finally:
+        evaluator.train(was)
+    out = Grasps.from_vector(best_v.numpy().astype(np.float64), H)
+    kept = (best > first).numpy()
+    # unrefined rows stay bit-identical to the proposals (no float32 round trip)
+    Ts = np.where(kept[:, None, None], out.Ts_object_hand, grasps.Ts_object_hand)
+    tp = np.where(kept[:, None], out.thetas_pre, grasps.thetas_pre)
+    tg = np.where(kept[:, None], out.thetas_grasp, grasps.thetas_grasp)
+    return Grasps.create(Ts, tp, tg), first.numpy().astype(np.float64), best.numpy().astype(np.float64)
+
+
+class EvaluatorRefinedProposer:
+    """``inner``'s proposals refined by the evaluator (`refine_grasps`), in the order given."""
+
+    def __init__(
+        self, inner: Proposer, evaluator: GraspEvaluator, robot: RobotModel, cfg: RefineConfig
+    ) -> None:
+        if cfg.steps < 1:
+            raise ConfigError("EvaluatorRefinedProposer needs RefineConfig.steps >= 1")
+        self.inner, self.evaluator, self.cfg = inner, evaluator, cfg
+        lo, hi = robot.joint_limits
+        self._limits = (lo[robot.n_arm :], hi[robot.n_arm :])
+        self.name = f"{inner.name}+refine{cfg.steps}"
+
+    def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
+        grasps = self.inner.propose(obs, k, seed)
+        if len(grasps) == 0:
+            return grasps
+        return refine_grasps(self.evaluator, obs.bps, grasps, self._limits, self.cfg)[0]
 
 
 class HeuristicProposer:
