@@ -153,7 +153,9 @@ def test_bowl_rim_grasp_lifts_in_physics(bowls) -> None:
     )
     targets = PlanTargets.create(g.to_world(T_wo), g.thetas_pre, scene.robot.n_hand)
     plan = make_planner("teleport", scene.robot, scene.T_world_base).plan(scene.robot.q_home, targets, world)
-    res = GraspExecutor(scene).execute(plan.trajectories, plan.dt, g.thetas_grasp)
+    res = GraspExecutor(scene).execute(
+        plan.trajectories, plan.dt, g.thetas_grasp, start_index=plan.execution_start()
+    )
     ok = res.success & p.is_rim
     print(f"bowl_01: {ok.sum()}/{p.is_rim.sum()} rim grasps lifted ({plan.reached.sum()} reached)")
     assert not res.diverged.any()

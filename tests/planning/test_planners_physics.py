@@ -32,7 +32,11 @@ def _check_planner_in_physics(name: str, n_scenes: int) -> dict[str, float]:
         res = planner.plan(prob.q_start, prob.targets, prob.world)
         assert res.trajectories.shape[0] == K
         ex = GraspExecutor(prob.scene).execute(
-            res.trajectories, res.dt, res.trajectories[:, -1, prob.scene.robot.n_arm :], approach_only=True
+            res.trajectories,
+            res.dt,
+            res.trajectories[:, -1, prob.scene.robot.n_arm :],
+            approach_only=True,
+            start_index=res.execution_start(),  # teleport: the robot is placed at the end
         )
         assert not ex.diverged.any()
         gap = np.linalg.norm(

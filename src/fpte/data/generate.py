@@ -301,7 +301,7 @@ class SceneGenerator:
         t["plan"] = time.perf_counter()
         start = None
         if plan.teleported:  # the robot is placed at each goal: physics starts there
-            start = np.full(len(plan), plan.trajectories.shape[1] - 1)
+            start = plan.execution_start()
         elif cfg.free_space_clearance > 0:  # against the true scene, not the partial cloud
             truth = CollisionChecker(
                 self.robot,

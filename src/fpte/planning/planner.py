@@ -91,6 +91,13 @@ class PlanResult:
     def duration(self) -> float:
         return (self.trajectories.shape[1] - 1) * self.dt
 
+    def execution_start(self) -> np.ndarray | None:
+        """`GraspExecutor.execute`'s ``start_index`` for these trajectories: the last waypoint
+        of each when the robot is teleported there, else None (from the start)."""
+        if not self.teleported:
+            return None
+        return np.full(len(self), self.trajectories.shape[1] - 1)
+
 
 class Planner(ABC):
     """Base class: subclasses implement `_plan`; `plan` validates input and finishes results."""
