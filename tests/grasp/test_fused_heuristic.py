@@ -351,3 +351,24 @@ def test_second_round_proposals_equal_the_first(
     np.testing.assert_allclose(a.grasps.thetas_pre, b.grasps.thetas_pre, atol=1e-12)
     np.testing.assert_allclose(a.grasps.thetas_grasp, b.grasps.thetas_grasp, atol=1e-12)
     assert a.is_rim.any() == (name == "bowl_03") and a.is_part.any() == (name == "mallet_01")
+
+
+@pytest.mark.parametrize("stages2", [False, True])
+def test_a_stage_entered_with_no_candidates_returns_none(
+    robot: RobotModel, hand: HandKinematics, stages2: bool
+) -> None:
+    """A part can be allotted candidates that all fail the first checks (a data job hit it
+    after 113k attempts: "cannot reshape array of size 0"); every later stage must take an
+    empty batch and return no candidates, not raise."""
+    from fpte.grasp.heuristic import _preshape
+    from fpte.grasp.stages import _candidates
+
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(400, 3))
+    pts = 0.04 * pts / np.linalg.norm(pts, axis=1, keepdims=True) + np.array([0.6, 0.0, 0.7])
+    cfg = HeuristicConfig(n_grasps=4, seed=0, compiled_stages2=stages2)
+    shape = _estimate_shape(pts, cfg, 0.6)
+    theta0 = _preshape(robot, cfg)
+    for m in (0, 3):
+        c, rejected = _candidates(shape, hand, theta0, cfg, 0.6, m, np.random.default_rng(1))
+        assert len(c["valid"]) == m and sum(rejected.values()) + int(c["valid"].sum()) == m

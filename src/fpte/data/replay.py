@@ -97,7 +97,7 @@ def _compare(sid: int, table: str, stored: dict[str, Any], fresh: dict[str, Any]
             bad.append(FieldMismatch(sid, table, name, len(a), float("nan")))
             continue
         diff = ~((a == b) | (np.isnan(a) & np.isnan(b)) if a.dtype.kind == "f" else (a == b))
-        rows = diff.reshape(len(a), -1).any(axis=1)
+        rows = diff.reshape(len(a), int(np.prod(a.shape[1:]))).any(axis=1)
         if rows.any():
             num = a.dtype.kind in "fiub"
             with np.errstate(invalid="ignore"):  # inf - inf where one side is not finite: NaN

@@ -423,7 +423,7 @@ def _evaluate(
     which = hand.tip_sphere_index
     sph_tw = world(R, p_palm, sph_t[:, which])
     dist, _ = tree.query(sph_tw.reshape(-1, 3))
-    buried = dist.reshape(len(R), -1) < hand.sphere_radii[which] - cfg.touch_penetration
+    buried = dist.reshape(sph_tw.shape[:2]) < hand.sphere_radii[which] - cfg.touch_penetration
     check("fingers buried in the object when touching", ~buried.any(axis=1))
     keep = check.keep()
     R, p_palm, n, top, active = R[keep], p_palm[keep], n[keep], top[keep], active[keep]
