@@ -150,6 +150,9 @@ class StateChecker:
         pairs = checker.self_pairs.cpu().numpy() if checker.self_collision else np.zeros((0, 2), int)
         self.pi, self.pj = pairs[:, 0], pairs[:, 1]
         self.pr = self.r[self.pi] + self.r[self.pj]
+        # Compile (or load from numba's cache) the kernels now: the first verdict otherwise
+        # lands inside the planner's timed search and can use up a query's whole time limit.
+        self.in_collision(np.asarray(robot.q_home, dtype=np.float64)[None])
 
     def in_collision(self, q: np.ndarray) -> np.ndarray:
         """q [B, J] -> bool [B] (B small; no input validation: internal use)."""
