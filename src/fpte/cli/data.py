@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from fpte.cli._common import write_json
+from fpte.cli._common import add_mesh_pose_argument, write_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,6 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--mesh-dir", default=None, help="draw objects from the OBJ/STL/PLY meshes in this directory"
     )
+    add_mesh_pose_argument(g, default=None)
     g.add_argument("--scenes", type=int, default=10, help="number of scenes N")
     g.add_argument("--grasps-per-scene", type=int, default=32, help="grasp attempts per scene K")
     g.add_argument("--out", required=True, help="dataset directory (created; resumed if it exists)")
@@ -86,6 +87,7 @@ def run_datagen(args: argparse.Namespace) -> int:
         compiled_core=base.compiled_core,
         compiled_execution=base.compiled_execution,
         teleport_direct=base.teleport_direct,
+        mesh_rest_pose=base.mesh_rest_pose if args.mesh_pose is None else args.mesh_pose,
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
         randomization=RandomizationConfig(enabled=not args.no_randomization),

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from fpte._defaults import DEFAULT_OVERSAMPLE
-from fpte.cli._common import write_json
+from fpte.cli._common import add_mesh_pose_argument, write_json
 
 STRATEGIES = ("fpte", "traditional")
 
@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="FPTE vs the traditional pipeline on one scene, in physics")
     p.add_argument("--object", default="box_01", help="built-in object name (see `fpte scene --list`)")
     p.add_argument("--mesh", default=None, help="an OBJ/STL/PLY mesh file (metres) instead of --object")
+    add_mesh_pose_argument(p)
     p.add_argument("--seed", type=int, default=0, help="scene placement, camera noise and sampling seed")
     p.add_argument("--k", type=int, default=64, help="grasp targets proposed")
     p.add_argument(
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     if args.mesh:
         from fpte.scene.objects.mesh_import import load_mesh_object
 
-        obj = load_mesh_object(args.mesh)
+        obj = load_mesh_object(args.mesh, rest_pose=args.mesh_pose)
         user[obj.name] = obj
         placement = ObjectPlacement(obj.name)
     else:

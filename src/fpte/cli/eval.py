@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from fpte._defaults import DEFAULT_OVERSAMPLE
-from fpte.cli._common import write_json
+from fpte.cli._common import add_mesh_pose_argument, write_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -37,6 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0,
         help="evaluator-guided refinement: gradient steps on each kept proposal (0: none)",
     )
+    add_mesh_pose_argument(e)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -69,6 +70,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         save_decisions=args.save_decisions,
         oversample=args.oversample,
         refine_steps=args.refine_steps,
+        mesh_rest_pose=args.mesh_pose,
     )
     if args.save_decisions:
         from pathlib import Path

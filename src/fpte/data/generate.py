@@ -63,6 +63,9 @@ class GenerationConfig:
     # planner "teleport": place the robot at the IK goal (TeleportConfig.direct, session 13);
     # False: move along the straight joint-space line, as jobs made before it
     teleport_direct: bool = True
+    # how a mesh of mesh_dir stands on the table (load_mesh_object's rest_pose, session 14):
+    # 'auto' turns a mesh that does not stand as given onto a stable face; 'as_given': as before
+    mesh_rest_pose: str = "auto"
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -80,6 +83,10 @@ class GenerationConfig:
             raise ConfigError(
                 f"unknown object set {self.objects!r}; choose one of {', '.join(SPLITS)} or 'mesh'"
             )
+        from fpte.scene.objects.rest_pose import REST_POSES
+
+        if self.mesh_rest_pose not in REST_POSES:
+            raise ConfigError(f"mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
         if self.n_scenes < 1 or self.grasps_per_scene < 1:
             raise ConfigError("n_scenes and grasps_per_scene must be >= 1")
         if not (np.isfinite(self.free_space_clearance) and self.free_space_clearance >= 0):
@@ -119,6 +126,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "compiled_core": False,
     "compiled_execution": False,
     "teleport_direct": False,
+    "mesh_rest_pose": "as_given",
 }
 
 
@@ -183,7 +191,9 @@ class SceneGenerator:
         self.bps = BasisPointSet.from_config(BpsConfig())
         if cfg.objects == "mesh":
             assert cfg.mesh_dir is not None
-            meshes = open_mesh_directory(cfg.mesh_dir)  # lazy: a mesh is loaded when drawn
+            meshes = open_mesh_directory(
+                cfg.mesh_dir, rest_pose=cfg.mesh_rest_pose
+            )  # lazy: a mesh is loaded when drawn
             self.object_names = sorted(meshes)
             self._get_object: Callable[[str], Any] = meshes.__getitem__
         else:

@@ -106,8 +106,13 @@ class EvalConfig:
     save_decisions: str | None = None  # directory: one decision file per scene (fpte view decision)
     oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided: propose oversample * k, plan to the k best
     refine_steps: int = 0  # evaluator-guided refinement of the k kept (`RefineConfig`); 0: none
+    mesh_rest_pose: str = "auto"  # a mesh directory's meshes: load_mesh_object's rest_pose
 
     def __post_init__(self) -> None:
+        from fpte.scene.objects.rest_pose import REST_POSES
+
+        if self.mesh_rest_pose not in REST_POSES:
+            raise ConfigError(f"EvalConfig.mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
         if self.refine_steps < 0:
             raise ConfigError(f"EvalConfig.refine_steps must be >= 0, got {self.refine_steps}")
         if self.oversample < 1:
@@ -222,13 +227,14 @@ def mcnemar_exact(a_only: int, b_only: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def resolve_objects(objects: str) -> tuple[list[str], dict[str, Any] | None]:
-    """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name."""
+def resolve_objects(objects: str, rest_pose: str = "auto") -> tuple[list[str], dict[str, Any] | None]:
+    """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name (each
+    mesh stood on the table by ``rest_pose``, see `load_mesh_object`)."""
     p = Path(objects).expanduser()
     if p.is_dir():
         from fpte.scene.objects.mesh_import import load_mesh_directory
 
-        specs = load_mesh_directory(p)
+        specs = load_mesh_directory(p, rest_pose=rest_pose)
         return sorted(specs), specs
     if os.sep in objects or objects.startswith("."):
         raise SceneError(
@@ -434,7 +440,7 @@ def run_eval(
     check_planner(cfg.planner)
     make_proposer(cfg.generator, RobotModel.lbr4_allegro())  # fail here, not in every worker
     load_evaluator(cfg.evaluator)
-    names, user_objects = resolve_objects(cfg.objects)
+    names, user_objects = resolve_objects(cfg.objects, cfg.mesh_rest_pose)
     report = EvalReport(config=cfg, objects=names)
     todo = list(range(cfg.n_scenes) if scenes is None else scenes)
     bar = _Progress(len(todo), cfg.strategies, progress)

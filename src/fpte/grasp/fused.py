@@ -70,7 +70,15 @@ def cloud_contacts(
     t = np.empty((M, F))
     f64 = lambda x: np.ascontiguousarray(x, dtype=np.float64)  # noqa: E731
     _contacts_kernel(
-        f64(a), f64(z_dir), f64(side), f64(points), f64(normals_cloud), float(radius), float(min_facing), idx, t
+        f64(a),
+        f64(z_dir),
+        f64(side),
+        f64(points),
+        f64(normals_cloud),
+        float(radius),
+        float(min_facing),
+        idx,
+        t,
     )
     found = idx >= 0
     c = a + t[..., None] * z_dir[:, None, :]
@@ -92,14 +100,28 @@ def _tips_palm(th, qfull, n_arm, parent, R_local, p_local, joint_col, q0, axis, 
     Rp = np.empty((3, 3))
     pp = np.empty(3)
     for i in range(3):
-        pp[i] = p[palm_body, i] + R[palm_body, i, 0] * palm_p[0] + R[palm_body, i, 1] * palm_p[1] + R[palm_body, i, 2] * palm_p[2]
+        pp[i] = (
+            p[palm_body, i]
+            + R[palm_body, i, 0] * palm_p[0]
+            + R[palm_body, i, 1] * palm_p[1]
+            + R[palm_body, i, 2] * palm_p[2]
+        )
         for j in range(3):
-            Rp[i, j] = R[palm_body, i, 0] * palm_R[0, j] + R[palm_body, i, 1] * palm_R[1, j] + R[palm_body, i, 2] * palm_R[2, j]
+            Rp[i, j] = (
+                R[palm_body, i, 0] * palm_R[0, j]
+                + R[palm_body, i, 1] * palm_R[1, j]
+                + R[palm_body, i, 2] * palm_R[2, j]
+            )
     w = np.empty(3)
     for f in range(tip_body.shape[0]):
         b = tip_body[f]
         for i in range(3):
-            w[i] = p[b, i] + R[b, i, 0] * tip_local[f, 0] + R[b, i, 1] * tip_local[f, 1] + R[b, i, 2] * tip_local[f, 2]
+            w[i] = (
+                p[b, i]
+                + R[b, i, 0] * tip_local[f, 0]
+                + R[b, i, 1] * tip_local[f, 1]
+                + R[b, i, 2] * tip_local[f, 2]
+            )
         for i in range(3):  # palm frame: Rp^T (w - pp)
             tips[f, i] = Rp[0, i] * (w[0] - pp[0]) + Rp[1, i] * (w[1] - pp[1]) + Rp[2, i] * (w[2] - pp[2])
         if not want_jac:
@@ -113,9 +135,24 @@ def _tips_palm(th, qfull, n_arm, parent, R_local, p_local, joint_col, q0, axis, 
             a0 = R[bb, 0, 0] * axis[bb, 0] + R[bb, 0, 1] * axis[bb, 1] + R[bb, 0, 2] * axis[bb, 2]
             a1 = R[bb, 1, 0] * axis[bb, 0] + R[bb, 1, 1] * axis[bb, 1] + R[bb, 1, 2] * axis[bb, 2]
             a2 = R[bb, 2, 0] * axis[bb, 0] + R[bb, 2, 1] * axis[bb, 1] + R[bb, 2, 2] * axis[bb, 2]
-            d0 = w[0] - (p[bb, 0] + R[bb, 0, 0] * anchor[bb, 0] + R[bb, 0, 1] * anchor[bb, 1] + R[bb, 0, 2] * anchor[bb, 2])
-            d1 = w[1] - (p[bb, 1] + R[bb, 1, 0] * anchor[bb, 0] + R[bb, 1, 1] * anchor[bb, 1] + R[bb, 1, 2] * anchor[bb, 2])
-            d2 = w[2] - (p[bb, 2] + R[bb, 2, 0] * anchor[bb, 0] + R[bb, 2, 1] * anchor[bb, 1] + R[bb, 2, 2] * anchor[bb, 2])
+            d0 = w[0] - (
+                p[bb, 0]
+                + R[bb, 0, 0] * anchor[bb, 0]
+                + R[bb, 0, 1] * anchor[bb, 1]
+                + R[bb, 0, 2] * anchor[bb, 2]
+            )
+            d1 = w[1] - (
+                p[bb, 1]
+                + R[bb, 1, 0] * anchor[bb, 0]
+                + R[bb, 1, 1] * anchor[bb, 1]
+                + R[bb, 1, 2] * anchor[bb, 2]
+            )
+            d2 = w[2] - (
+                p[bb, 2]
+                + R[bb, 2, 0] * anchor[bb, 0]
+                + R[bb, 2, 1] * anchor[bb, 1]
+                + R[bb, 2, 2] * anchor[bb, 2]
+            )
             v0, v1, v2 = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
             h = c - n_arm
             for i in range(3):
@@ -202,7 +239,9 @@ def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, st
         for f in range(F):
             if act_all[b, f]:
                 resid_all[b, f] = np.sqrt(
-                    (tg_all[b, f, 0] - tips[f, 0]) ** 2 + (tg_all[b, f, 1] - tips[f, 1]) ** 2 + (tg_all[b, f, 2] - tips[f, 2]) ** 2
+                    (tg_all[b, f, 0] - tips[f, 0]) ** 2
+                    + (tg_all[b, f, 1] - tips[f, 1]) ** 2
+                    + (tg_all[b, f, 2] - tips[f, 2]) ** 2
                 )
             else:
                 resid_all[b, f] = 0.0

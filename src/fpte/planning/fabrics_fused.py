@@ -191,9 +191,13 @@ def _accel(  # type: ignore[no-untyped-def]
     # --- palm pose, its Jacobian (6 x J over the joints that move it), the attractor
     pb = palm_body
     for i in range(3):
-        palm_out[i, 3] = p[pb, i] + R[pb, i, 0] * palm_p[0] + R[pb, i, 1] * palm_p[1] + R[pb, i, 2] * palm_p[2]
+        palm_out[i, 3] = (
+            p[pb, i] + R[pb, i, 0] * palm_p[0] + R[pb, i, 1] * palm_p[1] + R[pb, i, 2] * palm_p[2]
+        )
         for j in range(3):
-            palm_out[i, j] = R[pb, i, 0] * palm_R[0, j] + R[pb, i, 1] * palm_R[1, j] + R[pb, i, 2] * palm_R[2, j]
+            palm_out[i, j] = (
+                R[pb, i, 0] * palm_R[0, j] + R[pb, i, 1] * palm_R[1, j] + R[pb, i, 2] * palm_R[2, j]
+            )
     pp0, pp1, pp2 = palm_out[0, 3], palm_out[1, 3], palm_out[2, 3]
     e0, e1, e2 = tp[0] - pp0, tp[1] - pp1, tp[2] - pp2
     # R_err = tR @ R_palm^T
@@ -245,7 +249,18 @@ def _accel(  # type: ignore[no-untyped-def]
         if body_radius[b] < 0:
             continue
         any_near, obj_near = body_near_world(
-            cb[b, 0], cb[b, 1], cb[b, 2], body_radius[b], box_c, box_R, box_h, obj_bc, obj_br, nobj, reach + margin, box_ok
+            cb[b, 0],
+            cb[b, 1],
+            cb[b, 2],
+            body_radius[b],
+            box_c,
+            box_R,
+            box_h,
+            obj_bc,
+            obj_br,
+            nobj,
+            reach + margin,
+            box_ok,
         )
         if not (any_near or obj_near):
             continue  # every sphere of the body is farther than reach from everything
@@ -273,7 +288,18 @@ def _accel(  # type: ignore[no-untyped-def]
     for i in range(arm.shape[0]):
         sa = arm[i]
         best, partner = nearest_partner(
-            i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut
+            i,
+            x,
+            cb,
+            body_radius,
+            sphere_radius,
+            arm,
+            arm_seg_start,
+            seg_body,
+            seg_start,
+            seg_sph,
+            seg_off,
+            cut,
         )
         dself = min(best, 1e3)
         clearance = min(clearance, dself)
@@ -374,9 +400,18 @@ def rollout(  # type: ignore[no-untyped-def]
         # the palm at the start
         body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
         for i in range(3):
-            prev[i, 3] = p[palm_body, i] + R[palm_body, i, 0] * palm_p[0] + R[palm_body, i, 1] * palm_p[1] + R[palm_body, i, 2] * palm_p[2]
+            prev[i, 3] = (
+                p[palm_body, i]
+                + R[palm_body, i, 0] * palm_p[0]
+                + R[palm_body, i, 1] * palm_p[1]
+                + R[palm_body, i, 2] * palm_p[2]
+            )
             for j in range(3):
-                prev[i, j] = R[palm_body, i, 0] * palm_R[0, j] + R[palm_body, i, 1] * palm_R[1, j] + R[palm_body, i, 2] * palm_R[2, j]
+                prev[i, j] = (
+                    R[palm_body, i, 0] * palm_R[0, j]
+                    + R[palm_body, i, 1] * palm_R[1, j]
+                    + R[palm_body, i, 2] * palm_R[2, j]
+                )
         hit = False
         end = n_steps
         for step in range(1, n_steps + 1):

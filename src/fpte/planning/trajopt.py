@@ -437,7 +437,10 @@ class TrajOptPlanner(Planner):
         pw = PackedWorld.from_checker(checker, tree, pairs)
         th = self.threshold
         cfg = trajopt_config_vector(
-            c, th.position_m, math.radians(th.rotation_deg_per_axis), c.activation_distance + 0.02,
+            c,
+            th.position_m,
+            math.radians(th.rotation_deg_per_axis),
+            c.activation_distance + 0.02,
             checker.margin,
         )
         scale = self._activation_profile(T - 1, torch.float64, torch.device("cpu")).numpy()

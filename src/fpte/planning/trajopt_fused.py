@@ -88,9 +88,15 @@ def _path_cost(  # type: ignore[no-untyped-def]
         if t == T1:
             pb = palm_body
             for i in range(3):
-                palmp[i] = p[pb, i] + R[pb, i, 0] * palm_p[0] + R[pb, i, 1] * palm_p[1] + R[pb, i, 2] * palm_p[2]
+                palmp[i] = (
+                    p[pb, i] + R[pb, i, 0] * palm_p[0] + R[pb, i, 1] * palm_p[1] + R[pb, i, 2] * palm_p[2]
+                )
                 for jj in range(3):
-                    palmR[i, jj] = R[pb, i, 0] * palm_R[0, jj] + R[pb, i, 1] * palm_R[1, jj] + R[pb, i, 2] * palm_R[2, jj]
+                    palmR[i, jj] = (
+                        R[pb, i, 0] * palm_R[0, jj]
+                        + R[pb, i, 1] * palm_R[1, jj]
+                        + R[pb, i, 2] * palm_R[2, jj]
+                    )
     reach, margin = cfg[T_REACH], cfg[T_MARGIN]
     wc = cfg[T_WCOLL]
     coll = 0.0
@@ -122,7 +128,18 @@ def _path_cost(  # type: ignore[no-untyped-def]
             if rb < 0:
                 continue
             any_near, obj_near = body_near_world(
-                cbs[b, 0], cbs[b, 1], cbs[b, 2], rb, box_c, box_R, box_h, obj_bc, obj_br, nobj, reach + margin, box_ok
+                cbs[b, 0],
+                cbs[b, 1],
+                cbs[b, 2],
+                rb,
+                box_c,
+                box_R,
+                box_h,
+                obj_bc,
+                obj_br,
+                nobj,
+                reach + margin,
+                box_ok,
             )
             if not (any_near or obj_near):
                 continue
@@ -140,12 +157,25 @@ def _path_cost(  # type: ignore[no-untyped-def]
                     f = -2.0 * wc * h
                     _add_point_grad(grad, t, b, f * n0, f * n1, f * n2, moves, n_moves, AX, PW, X, s, w_half)
                     if mid and t - 1 >= 1:
-                        _add_point_grad(grad, t - 1, b, f * n0, f * n1, f * n2, moves, n_moves, AX, PW, X, s, 0.5)
+                        _add_point_grad(
+                            grad, t - 1, b, f * n0, f * n1, f * n2, moves, n_moves, AX, PW, X, s, 0.5
+                        )
         # self: each arm sphere and its nearest allowed partner
         cut = max(eta_s, cfg[T_SUSPECT]) + 1e-9
         for i in range(arm.shape[0]):
             best, sb = nearest_partner(
-                i, xs, cbs, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut
+                i,
+                xs,
+                cbs,
+                body_radius,
+                sphere_radius,
+                arm,
+                arm_seg_start,
+                seg_body,
+                seg_start,
+                seg_sph,
+                seg_off,
+                cut,
             )
             ds = min(best, 1e3)
             clear = min(clear, ds)
@@ -185,7 +215,11 @@ def _path_cost(  # type: ignore[no-untyped-def]
         grot = 0.0
         for k in range(3):  # d tr / dq_j = sum_k G[:, k] . (a x R[:, k])
             r0, r1, r2 = palmR[0, k], palmR[1, k], palmR[2, k]
-            grot += goal_R[0, k] * (ax1 * r2 - ax2 * r1) + goal_R[1, k] * (ax2 * r0 - ax0 * r2) + goal_R[2, k] * (ax0 * r1 - ax1 * r0)
+            grot += (
+                goal_R[0, k] * (ax1 * r2 - ax2 * r1)
+                + goal_R[1, k] * (ax2 * r0 - ax0 * r2)
+                + goal_R[2, k] * (ax0 * r1 - ax1 * r0)
+            )
         grad[T1 - 1, j] += gpos - wr * grot
     pos_err = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     rot_err = np.arccos(min(max(1.0 - 0.5 * cos_term, -1.0), 1.0))

@@ -172,9 +172,15 @@ def body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):
     for b in range(1, nb):
         a = parent[b]
         for i in range(3):
-            p[b, i] = p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
+            p[b, i] = (
+                p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
+            )
             for j in range(3):
-                Rb[i, j] = R[a, i, 0] * R_local[b, 0, j] + R[a, i, 1] * R_local[b, 1, j] + R[a, i, 2] * R_local[b, 2, j]
+                Rb[i, j] = (
+                    R[a, i, 0] * R_local[b, 0, j]
+                    + R[a, i, 1] * R_local[b, 1, j]
+                    + R[a, i, 2] * R_local[b, 2, j]
+                )
         c = joint_col[b]
         if c < 0:
             for i in range(3):
@@ -214,7 +220,12 @@ def sphere_centers(R, p, sphere_body, sphere_local, x):  # type: ignore[no-untyp
     for s in range(sphere_body.shape[0]):
         b = sphere_body[s]
         for i in range(3):
-            x[s, i] = p[b, i] + R[b, i, 0] * sphere_local[s, 0] + R[b, i, 1] * sphere_local[s, 1] + R[b, i, 2] * sphere_local[s, 2]
+            x[s, i] = (
+                p[b, i]
+                + R[b, i, 0] * sphere_local[s, 0]
+                + R[b, i, 1] * sphere_local[s, 1]
+                + R[b, i, 2] * sphere_local[s, 2]
+            )
 
 
 @njit(cache=True)
@@ -226,11 +237,15 @@ def joint_frames(R, p, joint_col, axis, anchor, n_joints, ax_w, p_w):  # type: i
             continue
         for i in range(3):
             ax_w[c, i] = R[b, i, 0] * axis[b, 0] + R[b, i, 1] * axis[b, 1] + R[b, i, 2] * axis[b, 2]
-            p_w[c, i] = p[b, i] + R[b, i, 0] * anchor[b, 0] + R[b, i, 1] * anchor[b, 1] + R[b, i, 2] * anchor[b, 2]
+            p_w[c, i] = (
+                p[b, i] + R[b, i, 0] * anchor[b, 0] + R[b, i, 1] * anchor[b, 1] + R[b, i, 2] * anchor[b, 2]
+            )
 
 
 @njit(cache=True)
-def palm_jacobians(qs, parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_p, jac):  # type: ignore[no-untyped-def]  # noqa: E501
+def palm_jacobians(
+    qs, parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_p, jac
+):  # type: ignore[no-untyped-def]  # noqa: E501
     """Fill jac [B, 6, J] with the palm site's Jacobian ``[translational; rotational]`` at each
     of qs [B, J]: for every hinge c that moves the palm, ``axis_c x (x_palm - anchor_c)`` and
     ``axis_c`` (what ``mj_jacSite`` gives for hinge joints); zero elsewhere."""

@@ -32,6 +32,7 @@ import trimesh
 
 from fpte.errors import ConfigError, MeshError
 from fpte.scene.objects.object_spec import ObjectPart, ObjectSpec
+from fpte.scene.objects.rest_pose import REST_POSES, RestPose, rest_rotation
 
 MESH_EXTENSIONS: tuple[str, ...] = (".obj", ".stl", ".ply")
 
@@ -223,6 +224,7 @@ def load_mesh_object(
     coacd_time_cap_s: float = 60.0,
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001),
     rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0),
+    rest_pose: RestPose = "auto",
 ) -> ObjectSpec:
     """Load an OBJ/STL/PLY file as an object (metres; body origin at the bounding-box centre).
 
@@ -233,7 +235,12 @@ def load_mesh_object(
     more than 95% of it, else coacd). A mesh that is not watertight falls back to its convex hull
     with a warning, and its mass is then taken from the hull. coacd results are cached (module
     doc); a decomposition running past ``coacd_time_cap_s`` seconds falls back to the hull.
+    ``rest_pose`` says how the mesh stands on the table (:mod:`~fpte.scene.objects.rest_pose`):
+    'auto' keeps the file's orientation when the mesh stands on it and otherwise turns it onto
+    its most probable stable face, 'as_given' never turns it, 'stable' always does.
     """
+    if rest_pose not in REST_POSES:
+        raise ConfigError(f"rest_pose {rest_pose!r} is not one of {REST_POSES}")
     if not (math.isfinite(coacd_time_cap_s) and coacd_time_cap_s > 0.0):
         raise ConfigError(f"coacd_time_cap_s must be > 0 s, got {coacd_time_cap_s}")
     if convex_decomposition not in _DECOMPOSITIONS:
@@ -277,6 +284,17 @@ def load_mesh_object(
         )
         volume = float(hull.volume)
         mode = "hull"
+
+    center_mass = np.asarray(mesh.center_mass if mesh.is_watertight else hull.center_mass, dtype=np.float64)
+    R_new_old = rest_rotation(hull, center_mass, rest_pose)
+    if not np.allclose(R_new_old, np.eye(3)):
+        T = np.eye(4)
+        T[:3, :3] = R_new_old
+        for m in (mesh, hull):
+            m.apply_transform(T)
+        lo, hi = mesh.bounds
+        for m in (mesh, hull):
+            m.apply_translation(-(lo + hi) / 2.0)
 
     if mode == "auto":
         mode = "hull" if volume / float(hull.volume) > CONVEX_VOLUME_RATIO else "coacd"
