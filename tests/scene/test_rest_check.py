@@ -38,3 +38,19 @@ def test_stable_object_is_accepted_at_rest() -> None:
     s = build_scene(SceneConfig(objects=(ObjectPlacement("box_01"),)))
     assert s.placement_redraws == 0
     assert s.rest_tilt_deg[0] < 1.0 and s.rest_speed[0] < 0.01
+
+
+def test_small_flat_object_is_accepted() -> None:
+    """A 2 cm chip, 8 mm thick: its contact jitter turns it at ~0.1 rad/s, which at its own 1 cm
+    reach is 1 mm/s (at rest); counted at 10 cm, as before, it read as rolling and was refused."""
+    import trimesh
+
+    hull = trimesh.creation.icosphere(subdivisions=1)
+    hull.apply_scale([0.01, 0.01, 0.004])
+    chip = ObjectSpec(name="chip", parts=(ObjectPart.convex_mesh(hull.convex_hull.vertices),), density=500.0)
+    for seed in range(3):
+        s = build_scene(
+            SceneConfig(objects=(ObjectPlacement("chip"),), seed=seed), user_objects={"chip": chip}
+        )
+        assert s.placement_redraws == 0 and s.rest_drift[0] < 0.002
+        assert s.rest_speed[0] < 0.01

@@ -360,14 +360,19 @@ def _finish(
     if not np.all(np.isfinite(d.qpos)):
         raise SceneError("the scene diverged while its objects settled; check object sizes and masses")
     tilt, drift, speed = [], [], []
-    for a, dof, q0 in zip(obj_qadr, model.jnt_dofadr[model.body_jntadr[obj_ids]], placed, strict=True):
+    # the angular speed counts at the object's own reach (half its largest extent, at most
+    # 0.1 m): the surface speed, so the contact jitter of a 2 cm object is not read as rolling
+    reach = [min(0.1, 0.5 * float(np.max(s.extents()))) for s in specs]
+    for a, dof, q0, r in zip(
+        obj_qadr, model.jnt_dofadr[model.body_jntadr[obj_ids]], placed, reach, strict=True
+    ):
         q1 = d.qpos[a + 3 : a + 7]
         z0 = quat_wxyz_to_matrix(q0[3:7] / np.linalg.norm(q0[3:7]))[:, 2]  # body z in the world
         z1 = quat_wxyz_to_matrix(q1 / np.linalg.norm(q1))[:, 2]
         tilt.append(float(np.degrees(np.arccos(np.clip(z0 @ z1, -1.0, 1.0)))))
         drift.append(float(np.linalg.norm(d.qpos[a : a + 2] - q0[:2])))
         v = d.qvel[dof : dof + 6]
-        speed.append(float(max(np.linalg.norm(v[:3]), 0.1 * np.linalg.norm(v[3:]))))
+        speed.append(float(max(np.linalg.norm(v[:3]), r * np.linalg.norm(v[3:]))))
     qpos_init = d.qpos.copy()
     qpos_init[qadr] = robot.q_home
     return Scene(

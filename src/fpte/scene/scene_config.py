@@ -37,7 +37,8 @@ class PlacementConfig:
     # a placement is accepted only once every object is at rest: after the settle, another
     # rest_check_time of physics, then the object must have tilted less than max_tilt_deg and
     # slid less than max_drift since it was placed, and move slower than max_speed (m/s, and
-    # rad/s x 0.1 m). A sampled placement that fails is redrawn up to max_redraws times.
+    # rad/s x the object's reach: half its largest extent, at most 0.1 m).
+    # A sampled placement that fails is redrawn up to max_redraws times.
     rest_check_time: float = 0.3
     max_tilt_deg: float = 10.0
     max_drift: float = 0.015
