@@ -253,7 +253,9 @@ def replace_n(cfg: GenerationConfig, n: int) -> GenerationConfig:
     return replace(cfg, n_scenes=n)
 
 
-def test_datagen_from_a_mesh_directory_and_info_v2(tmp_path: Path) -> None:
+def test_datagen_from_a_mesh_directory_and_info_v2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """`fpte datagen --mesh-dir` draws the directory's meshes (loaded lazily); `fpte data info
     --json` reports schema 2, the mesh split and family, and the stored randomization ranges."""
     import trimesh
@@ -265,7 +267,13 @@ def test_datagen_from_a_mesh_directory_and_info_v2(tmp_path: Path) -> None:
     trimesh.creation.box((0.05, 0.06, 0.09)).export(meshes / "carton.obj")
     out, info = tmp_path / "ds", tmp_path / "info.json"
     args = ["datagen", "--mesh-dir", str(meshes), "--scenes", "1", "--grasps-per-scene", "3"]
+    assert main([*args, "--scale-range", "0.5", "--out", str(out)]) != 0
+    assert "--scale-range takes LO,HI" in capsys.readouterr().err
+    args += ["--scale-range", "0.5,0.5"]
     assert main([*args, "--planner", "teleport", "--out", str(out), "--no-progress"]) == 0
+    from fpte.data.dataset import open_dataset
+
+    np.testing.assert_allclose(open_dataset(out).scenes(["object_scale"])["object_scale"], [0.5])
     assert main(["data", "info", str(out), "--json", str(info)]) == 0
     d = json.loads(info.read_text())
     assert d["schema_version"] == 2 and d["scenes"] == 1

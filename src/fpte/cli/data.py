@@ -6,6 +6,7 @@ import argparse
 import json
 
 from fpte.cli._common import add_mesh_pose_argument, write_json
+from fpte.errors import ConfigError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -19,6 +20,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--mesh-dir", default=None, help="draw objects from the OBJ/STL/PLY meshes in this directory"
     )
     add_mesh_pose_argument(g, default=None)
+    g.add_argument(
+        "--scale-range",
+        default=None,
+        metavar="LO,HI",
+        help="rescale each scene's object uniformly by a factor drawn from [LO, HI] (density kept; "
+        "default: the job's, else 1,1)",
+    )
     g.add_argument("--scenes", type=int, default=10, help="number of scenes N")
     g.add_argument("--grasps-per-scene", type=int, default=32, help="grasp attempts per scene K")
     g.add_argument("--out", required=True, help="dataset directory (created; resumed if it exists)")
@@ -88,6 +96,7 @@ def run_datagen(args: argparse.Namespace) -> int:
         compiled_execution=base.compiled_execution,
         teleport_direct=base.teleport_direct,
         mesh_rest_pose=base.mesh_rest_pose if args.mesh_pose is None else args.mesh_pose,
+        scale_range=base.scale_range if args.scale_range is None else _scale_range(args.scale_range),
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
         randomization=RandomizationConfig(enabled=not args.no_randomization),
@@ -164,3 +173,11 @@ def run_replay(args: argparse.Namespace) -> int:
         )
     write_json(args.json, rep.to_json())
     return 0 if rep.exact else 1
+
+
+def _scale_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise ConfigError(f"--scale-range takes LO,HI (e.g. 0.3,1.3), got {text!r}") from exc
+    return lo, hi
