@@ -140,7 +140,7 @@ def test_eval_on_a_directory_of_meshes(models: dict[str, Path], tmp_path: Path) 
 def test_a_failing_scene_is_a_failed_row_for_every_strategy(models: dict[str, Path], tmp_path: Path) -> None:
     d = tmp_path / "big"
     d.mkdir()
-    trimesh.creation.box(extents=(1.5, 1.5, 0.3)).export(d / "slab.stl")  # larger than the table
+    trimesh.creation.box(extents=(0.95, 0.95, 0.1)).export(d / "slab.stl")  # larger than the table
     cfg = EvalConfig(objects=str(d), n_scenes=2, generator="heuristic", evaluator=str(models["ev"]),
                      planner="teleport", strategies=("fpte", "traditional"), k=4)  # fmt: skip
     rep = run_eval(cfg)
@@ -148,6 +148,25 @@ def test_a_failing_scene_is_a_failed_row_for_every_strategy(models: dict[str, Pa
     s = rep.summary()
     assert s["fpte"].episodes == s["traditional"].episodes == 2 and s["fpte"].successes == 0
     _check_report(rep.to_dict(), ["fpte", "traditional"], 2)
+
+
+def test_a_broken_mesh_fails_its_scenes_and_the_others_run(models: dict[str, Path], tmp_path: Path) -> None:
+    d = tmp_path / "mixed"
+    d.mkdir()
+    trimesh.creation.box(extents=(0.05, 0.06, 0.08)).export(d / "brick.obj")
+    (d / "broken.ply").write_text("ply\nformat nonsense\n")
+    cfg = EvalConfig(objects=str(d), n_scenes=2, generator="heuristic", evaluator=str(models["ev"]),
+                     planner="teleport", strategies=("fpte", "traditional"), k=4)  # fmt: skip
+    with pytest.warns(UserWarning, match="broken.ply"):
+        rep = run_eval(cfg)
+    rows = {(r.object_name, r.strategy): r for r in rep.rows}
+    assert len(rows) == 4 and rep.objects == ["brick", "broken"]
+    assert all(rows[("broken", s)].error.startswith("MeshError") for s in ("fpte", "traditional"))
+    assert rows[("brick", "fpte")].error == "" and rows[("brick", "fpte")].plan_calls == 1
+    assert rep.summary()["fpte"].episodes == 2  # the failed scene counts, it is not dropped
+    (d / "brick.obj").unlink()
+    with pytest.raises(MeshError, match="no mesh in .* could be loaded"):
+        run_eval(cfg)
 
 
 def test_bad_names_fail_before_any_scene(models: dict[str, Path], tmp_path: Path) -> None:

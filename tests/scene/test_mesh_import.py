@@ -250,3 +250,11 @@ def test_open_mesh_directory_loads_only_what_is_used(mesh_dir: Path) -> None:
     assert meshes.loaded == ()
     assert meshes["torus"].name == "torus"
     assert meshes.loaded == ("torus",)
+
+
+def test_a_mesh_in_other_units_is_refused_with_a_hint(tmp_path: Path) -> None:
+    trimesh.creation.box((50.0, 60.0, 90.0)).export(tmp_path / "carton_mm.obj")  # millimetres
+    with pytest.raises(MeshError, match="90 m across.*millimetres"):
+        load_mesh_object(tmp_path / "carton_mm.obj")
+    obj = load_mesh_object(tmp_path / "carton_mm.obj", target_size=0.09)  # rescaled: accepted
+    np.testing.assert_allclose(np.sort(obj.extents()), [0.05, 0.06, 0.09], atol=1e-9)

@@ -25,7 +25,7 @@ import numpy as np
 
 from fpte._defaults import DEFAULT_OVERSAMPLE
 from fpte._jsonsafe import finite_json
-from fpte.errors import ConfigError, FpteError, SceneError, StartStateError
+from fpte.errors import ConfigError, FpteError, MeshError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
 
 
@@ -227,14 +227,30 @@ def mcnemar_exact(a_only: int, b_only: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def resolve_objects(objects: str, rest_pose: str = "auto") -> tuple[list[str], dict[str, Any] | None]:
+def resolve_objects(objects: str, rest_pose: str = "auto") -> tuple[list[str], Mapping[str, Any] | None]:
     """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name (each
-    mesh stood on the table by ``rest_pose``, see `load_mesh_object`)."""
+    mesh stood on the table by ``rest_pose``, see `load_mesh_object`).
+
+    Every mesh is loaded here once (the workers receive them loaded). A file that does not load
+    keeps its name, with a warning: its scenes fail with its `MeshError`, for every strategy,
+    and the others run. A directory in which no mesh loads raises that error."""
     p = Path(objects).expanduser()
     if p.is_dir():
-        from fpte.scene.objects.mesh_import import load_mesh_directory
+        import warnings
 
-        specs = load_mesh_directory(p, rest_pose=rest_pose)
+        from fpte.scene.objects.mesh_import import open_mesh_directory
+
+        specs = open_mesh_directory(p, rest_pose=rest_pose)
+        bad: dict[str, MeshError] = {}
+        for name in specs:
+            try:
+                specs[name]
+            except MeshError as exc:
+                bad[name] = exc
+        if len(bad) == len(specs):
+            raise MeshError(f"no mesh in {str(p)!r} could be loaded; the first: {next(iter(bad.values()))}")
+        for err in bad.values():
+            warnings.warn(f"{err}; its scenes count as failed episodes", UserWarning, stacklevel=2)
         return sorted(specs), specs
     if os.sep in objects or objects.startswith("."):
         raise SceneError(
@@ -400,7 +416,7 @@ def _ray_results(
             ray.init(address=address, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1)(_ray_scene)
-        objs = ray.put(dict(user_objects) if user_objects is not None else None)
+        objs = ray.put(user_objects)  # a mesh directory's loaded specs travel with it
         limit = 2 * max(1, int(ray.cluster_resources().get("CPU", workers)))
         it = iter(todo)
         pending = []

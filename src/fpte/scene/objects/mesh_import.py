@@ -43,6 +43,10 @@ _DECOMPOSITIONS: tuple[str, ...] = ("auto", "coacd", "hull", "none")
 CONVEX_VOLUME_RATIO = 0.95
 # Convex pieces smaller than this share of the mesh volume are dropped (slivers upset MuJoCo).
 _MIN_PIECE_FRACTION = 1e-4
+# The sizes an object may have (largest extent, metres) unless target_size rescales it: a file
+# outside them is taken to be in other units.
+MIN_EXTENT_M = 0.005
+MAX_EXTENT_M = 1.0
 # Below this volume (m^3) a mesh is treated as degenerate (flat, a line, a point).
 _MIN_VOLUME = 1e-10
 
@@ -263,6 +267,13 @@ def load_mesh_object(
         raise MeshError(f"mesh {str(file)!r} is degenerate: all vertices coincide")
     if target_size is not None:
         mesh.apply_scale(float(target_size) / extent)
+    elif not MIN_EXTENT_M <= extent <= MAX_EXTENT_M:
+        unit = "millimetres" if extent > MAX_EXTENT_M else "kilometres"
+        raise MeshError(
+            f"mesh {str(file)!r} is {extent:.4g} m across; fpte reads metres and takes objects of "
+            f"{100 * MIN_EXTENT_M:g} cm to {MAX_EXTENT_M:g} m. Is it in {unit}? Rescale the file "
+            "or pass target_size"
+        )
 
     hull = _hull(mesh, file)
     mode = convex_decomposition
