@@ -208,6 +208,13 @@ def test_degenerate_flat_mesh(tmp_path: Path) -> None:
 def test_empty_directory_and_bad_options(tmp_path: Path, mesh_dir: Path) -> None:
     with pytest.raises(MeshError, match="holds no"):
         load_mesh_directory(tmp_path)
+    nested = tmp_path / "can" / "google_16k"
+    nested.mkdir(parents=True)
+    (nested / "textured.obj").write_bytes((mesh_dir / "block.obj").read_bytes())
+    with pytest.raises(MeshError, match="1 lie in its subfolders"):
+        load_mesh_directory(tmp_path)
+    (tmp_path / "can.obj").symlink_to(nested / "textured.obj")  # a link per object will do
+    assert list(load_mesh_directory(tmp_path)) == ["can"]
     with pytest.raises(ConfigError):
         load_mesh_object(mesh_dir / "block.obj", convex_decomposition="vhacd")  # type: ignore[arg-type]
     with pytest.raises(ConfigError):

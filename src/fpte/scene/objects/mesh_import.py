@@ -380,7 +380,14 @@ def open_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> Mes
         raise MeshError(f"mesh directory {str(folder)!r} does not exist or is not a directory")
     files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
     if not files:
-        raise MeshError(f"mesh directory {str(folder)!r} holds no {', '.join(MESH_EXTENSIONS)} files")
+        deeper = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
+        hint = (
+            f"; {len(deeper)} lie in its subfolders (e.g. {str(deeper[0].relative_to(folder))!r}): "
+            "put one mesh per object directly in one folder (links will do)"
+            if deeper
+            else ""
+        )
+        raise MeshError(f"mesh directory {str(folder)!r} holds no {', '.join(MESH_EXTENSIONS)} files{hint}")
     stems = [_name_from_path(p) for p in files]
     out: dict[str, Path] = {}
     for file, stem in zip(files, stems, strict=True):
