@@ -227,7 +227,9 @@ def mcnemar_exact(a_only: int, b_only: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
-def resolve_objects(objects: str, rest_pose: str = "auto") -> tuple[list[str], Mapping[str, Any] | None]:
+def resolve_objects(
+    objects: str, rest_pose: str = "auto", progress: bool = False
+) -> tuple[list[str], Mapping[str, Any] | None]:
     """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name (each
     mesh stood on the table by ``rest_pose``, see `load_mesh_object`).
 
@@ -242,7 +244,12 @@ def resolve_objects(objects: str, rest_pose: str = "auto") -> tuple[list[str], M
 
         specs = open_mesh_directory(p, rest_pose=rest_pose)
         bad: dict[str, MeshError] = {}
-        for name in specs:
+        names: Any = specs
+        if progress:  # a first decomposition takes seconds per mesh (then cached)
+            from tqdm import tqdm
+
+            names = tqdm(list(specs), unit="mesh", desc="meshes")
+        for name in names:
             try:
                 specs[name]
             except MeshError as exc:
@@ -456,7 +463,7 @@ def run_eval(
     check_planner(cfg.planner)
     make_proposer(cfg.generator, RobotModel.lbr4_allegro())  # fail here, not in every worker
     load_evaluator(cfg.evaluator)
-    names, user_objects = resolve_objects(cfg.objects, cfg.mesh_rest_pose)
+    names, user_objects = resolve_objects(cfg.objects, cfg.mesh_rest_pose, progress)
     report = EvalReport(config=cfg, objects=names)
     todo = list(range(cfg.n_scenes) if scenes is None else scenes)
     bar = _Progress(len(todo), cfg.strategies, progress)
