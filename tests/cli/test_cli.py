@@ -74,7 +74,14 @@ def test_demo_without_shipped_weights_or_with_bad_names_says_so(
 def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scene", "--list"]) == 0
     text = capsys.readouterr().out
-    assert "train:" in text and "test:" in text and "mug_01" in text
+    assert "train (128; largest extent" in text and "val (" in text and "test (" in text and "mug_01" in text
+    import trimesh
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box((0.05, 0.06, 0.09)).export(meshes / "carton.obj")
+    assert main(["scene", "--list", "--mesh-dir", str(meshes)]) == 0
+    assert "mesh carton: 5.0 x 6.0 x 9.0 cm, 135 g" in capsys.readouterr().out  # 500 kg/m^3
     try:
         code = main(["scene", "--out", str(tmp_path), "--objects", "can_01"])
     except Exception as exc:  # pragma: no cover - no offscreen GL here

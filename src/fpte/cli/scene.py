@@ -26,11 +26,22 @@ def run(args: argparse.Namespace) -> int:
     from fpte.scene.scene import build_scene
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig, TableConfig, shelf_obstacles
 
-    if args.list:
-        for split in ("train", "test"):
-            print(f"{split}: {' '.join(list_objects(split))}")
-        return 0
     user = load_mesh_directory(args.mesh_dir) if args.mesh_dir else None
+    if args.list:
+        from fpte.scene.objects import get_object
+
+        for split in ("train", "val", "test"):
+            names = list_objects(split)
+            ext = [100 * float(get_object(n).extents().max()) for n in names]
+            mass = [1000 * get_object(n).mass() for n in names]
+            print(
+                f"{split} ({len(names)}; largest extent {min(ext):.1f}-{max(ext):.1f} cm, "
+                f"{min(mass):.0f}-{max(mass):.0f} g): {' '.join(names)}"
+            )
+        for name, spec in (user or {}).items():
+            e = 100 * spec.extents()
+            print(f"mesh {name}: {e[0]:.1f} x {e[1]:.1f} x {e[2]:.1f} cm, {1000 * spec.mass():.0f} g")
+        return 0
     names = [n for n in args.objects.split(",") if n]
     obstacles = shelf_obstacles(TableConfig(), inner_size=(0.4, 0.6, 0.4)) if args.shelf else ()
     cfg = SceneConfig(objects=tuple(ObjectPlacement(n) for n in names), obstacles=obstacles, seed=args.seed)
