@@ -241,7 +241,7 @@ def load_mesh_object(
     doc); a decomposition running past ``coacd_time_cap_s`` seconds falls back to the hull.
     ``rest_pose`` says how the mesh stands on the table (:mod:`~fpte.scene.objects.rest_pose`):
     'auto' keeps the file's orientation when the mesh stands on it and otherwise turns it onto
-    its most probable stable face, 'as_given' never turns it, 'stable' always does.
+    its most stable face (the largest tip reserve), 'as_given' never turns it, 'stable' always does.
     """
     if rest_pose not in REST_POSES:
         raise ConfigError(f"rest_pose {rest_pose!r} is not one of {REST_POSES}")
