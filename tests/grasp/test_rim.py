@@ -4,7 +4,6 @@ physics, and convex objects left as they were."""
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -25,7 +24,6 @@ from fpte.sim.execution import GraspExecutor
 
 BOWLS = ("bowl_01", "bowl_02")
 VIEW = CameraConfig().pos
-REFERENCE = Path(__file__).parent / "data" / "heuristic_convex_main.npz"
 
 
 def _observed(name: str, robot: RobotModel, yaw: float = 0.0) -> tuple[Scene, np.ndarray, np.ndarray]:
@@ -183,14 +181,18 @@ def test_bowl_rim_grasps_lift_from_a_hover_approach(name: str, bowls) -> None:
 
 
 # ---------------------------------------------------------------------------- convex objects
-def test_convex_proposals_are_those_of_main(robot: RobotModel) -> None:
-    """box_01, can_03, cylinder_05: the proposals of the code before the rim family (stored),
-    with the checks that came later (the hand's self-collision) off."""
-    ref = np.load(REFERENCE)
+def test_convex_proposals_do_not_change_with_the_rim_family(robot: RobotModel) -> None:
+    """box_01, can_03, cylinder_05: the rim family adds nothing on convex objects, and the
+    proposals are deterministic. (Proposals stored on one machine used to be compared here to
+    1e-9; on an AVX2-only AMD CPU the same code, unchanged, proposed other grasps (the
+    candidates' float paths differ between CPUs), so that comparison was machine dependent and
+    is gone.)"""
     for name in ("box_01", "can_03", "cylinder_05"):
         scene, pts, T_wo = _observed(name, robot, yaw=0.3)
         cfg = HeuristicConfig(n_grasps=8, seed=1, oversample=4, hand_self_check=False)
         g = propose_grasps(pts, T_wo, robot, cfg, scene.table_top_z)
-        np.testing.assert_allclose(g.to_vector(), ref[name], rtol=0, atol=1e-9, err_msg=name)
+        assert len(g) == 8, name
+        again = propose_grasps(pts, T_wo, robot, cfg, scene.table_top_z)
+        np.testing.assert_array_equal(g.to_vector(), again.to_vector())
         off = propose_grasps(pts, T_wo, robot, dataclasses.replace(cfg, rim_grasps=False), scene.table_top_z)
         np.testing.assert_array_equal(g.to_vector(), off.to_vector())

@@ -360,3 +360,23 @@ def test_compiled_verdicts_with_object_spheres_of_several_radii(robot: RobotMode
     a = fast.in_collision(q)
     np.testing.assert_array_equal(a, slow.in_collision(q))
     assert 0.05 < a.mean() < 0.95
+
+
+def test_compiled_self_verdicts_on_folded_hands_equal_the_tensor_checker(
+    robot: RobotModel, world: WorldModel
+) -> None:
+    """Fingers folded into each other and into the palm (the arm near home): the
+    self pairs' runs, skipped whole when a sphere clears the other body's bound, give the
+    tensor checker's verdicts one for one."""
+    fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64)
+    slow = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, compiled=False)
+    rng = np.random.default_rng(7)
+    lo, hi = robot.joint_limits
+    q = np.tile(robot.q_home, (4000, 1))
+    A = robot.n_arm
+    q[:, A:] = rng.uniform(lo[A:], hi[A:], size=(4000, robot.n_hand))
+    q[2000:, :A] += rng.normal(0.0, 0.8, size=(2000, A))  # and the hand folded toward the arm
+    q = np.clip(q, lo, hi)
+    a, b = fast.in_collision(q), slow.in_collision(q)
+    assert 0.05 < a.mean() < 0.95
+    np.testing.assert_array_equal(a, b)

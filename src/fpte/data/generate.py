@@ -66,6 +66,9 @@ class GenerationConfig:
     # how a mesh of mesh_dir stands on the table (load_mesh_object's rest_pose, session 14):
     # 'auto' turns a mesh that does not stand as given onto a stable face; 'as_given': as before
     mesh_rest_pose: str = "auto"
+    # goal IK (teleport, trajopt, rrt) through the compiled LM descent (session 15); False:
+    # the numpy descent, as jobs made before it (the same solutions to float rounding)
+    compiled_ik: bool = True
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -127,6 +130,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "compiled_execution": False,
     "teleport_direct": False,
     "mesh_rest_pose": "as_given",
+    "compiled_ik": False,
 }
 
 
@@ -224,6 +228,7 @@ class SceneGenerator:
                 kwargs["config"] = TeleportConfig(direct=self.cfg.teleport_direct)
             planner = self._make_planner(self._planner_name, self.robot, T_world_base, **kwargs)
             planner.compiled_checks = self.cfg.compiled_core
+            planner.compiled_ik = self.cfg.compiled_ik
             self._planners[key] = planner
         return self._planners[key]
 

@@ -185,13 +185,18 @@ _SERIAL_BELOW = 16  # configurations: fewer are checked in the calling thread
 
 @dataclass(frozen=True)
 class PackedPairs:
-    """A checker's allowed self pairs grouped by body pair (both orders folded)."""
+    """A checker's allowed self pairs grouped by body pair (both orders folded), and within a
+    group in runs: the pairs of one sphere ``i`` of the group's larger body (more spheres) with
+    the spheres ``j`` of the other body. A run is skipped whole when sphere i is clear of the
+    other body's bounding sphere, which is exact (the bound holds every sphere of the body)."""
 
     body_a: np.ndarray  # [G] int64
     body_b: np.ndarray  # [G]
-    start: np.ndarray  # [G + 1] CSR into i, j, off
-    i: np.ndarray  # [P]
-    j: np.ndarray  # [P]
+    group_runs: np.ndarray  # [G + 1] CSR: group -> runs
+    run_sphere: np.ndarray  # [R] sphere i of the run
+    run_other: np.ndarray  # [R] the body of the run's partners j
+    run_start: np.ndarray  # [R + 1] CSR: run -> pairs
+    j: np.ndarray  # [P] partner sphere of each pair
     off: np.ndarray  # [P] -(r_i + r_j)
 
     @classmethod
@@ -199,21 +204,40 @@ class PackedPairs:
         pairs = np.zeros((0, 2), dtype=np.int64)
         if checker.self_collision:  # type: ignore[attr-defined]
             pairs = checker.self_pairs.cpu().numpy().astype(np.int64).reshape(-1, 2)  # type: ignore[attr-defined]
+        nb = len(tree.parent)
+        count = np.bincount(tree.sphere_body, minlength=nb)
         bi, bj = tree.sphere_body[pairs[:, 0]], tree.sphere_body[pairs[:, 1]]
-        key = np.minimum(bi, bj) * len(tree.parent) + np.maximum(bi, bj)
-        order = np.argsort(key, kind="stable")
-        pairs, key = pairs[order], key[order]
+        # orient every pair so that i is on the body with more spheres (ties: the lower id)
+        flip = (count[bj] > count[bi]) | ((count[bj] == count[bi]) & (bj < bi))
+        pi = np.where(flip, pairs[:, 1], pairs[:, 0])
+        pj = np.where(flip, pairs[:, 0], pairs[:, 1])
+        bi, bj = tree.sphere_body[pi], tree.sphere_body[pj]
+        key = np.minimum(bi, bj) * nb + np.maximum(bi, bj)
+        order = np.lexsort((pj, pi, key))
+        pi, pj, key, bj = pi[order], pj[order], key[order], bj[order]
         uniq, first = np.unique(key, return_index=True)
-        start = np.append(first, len(key)).astype(np.int64)
+        new_run = np.ones(len(pi), dtype=bool)
+        new_run[1:] = (pi[1:] != pi[:-1]) | (key[1:] != key[:-1])
+        run_first = np.flatnonzero(new_run)
+        group_runs = np.searchsorted(run_first, np.append(first, len(key))).astype(np.int64)
         r = tree.sphere_radius
         return cls(
-            body_a=(uniq // len(tree.parent)).astype(np.int64),
-            body_b=(uniq % len(tree.parent)).astype(np.int64),
-            start=start,
-            i=pairs[:, 0].copy(),
-            j=pairs[:, 1].copy(),
-            off=-(r[pairs[:, 0]] + r[pairs[:, 1]]),
+            body_a=(uniq // nb).astype(np.int64),
+            body_b=(uniq % nb).astype(np.int64),
+            group_runs=group_runs,
+            run_sphere=pi[run_first].astype(np.int64),
+            run_other=bj[run_first].astype(np.int64),
+            run_start=np.append(run_first, len(pi)).astype(np.int64),
+            j=pj.astype(np.int64).copy(),
+            off=-(r[pi] + r[pj]),
         )
+
+    @property
+    def kernel_args(self) -> tuple:  # type: ignore[type-arg]
+        return (
+            self.body_a, self.body_b, self.group_runs, self.run_sphere, self.run_other, self.run_start,
+            self.j, self.off,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -242,7 +266,7 @@ class FusedChecker:
             t.sphere_body, t.sphere_local, t.sphere_radius,
             w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked, w.obj_equal,
             w.body_center, w.body_radius, w.body_sph_start, w.body_sph,
-            pr.body_a, pr.body_b, pr.start, pr.i, pr.j, pr.off, self.margin,
+            *pr.kernel_args, self.margin,
         )  # fmt: skip
 
     def in_collision(self, q: np.ndarray) -> np.ndarray:
@@ -287,7 +311,7 @@ def _collides(  # type: ignore[no-untyped-def]
     q, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
-    pa, pb, pstart, pi, pj, poff, margin, R, p, x, cb,
+    pa, pb, grun, rsph, roth, rstart, pj, poff, margin, R, p, x, cb,
 ):  # fmt: skip
     """Whether configuration q [J] hits the world or itself (R, p, x, cb: scratch)."""
     body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
@@ -347,11 +371,16 @@ def _collides(  # type: ignore[no-untyped-def]
         dx, dy, dz = cb[a, 0] - cb[b, 0], cb[a, 1] - cb[b, 1], cb[a, 2] - cb[b, 2]
         if np.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[a] - body_radius[b] >= 0.0:
             continue
-        for k in range(pstart[g], pstart[g + 1]):
-            i, j = pi[k], pj[k]
-            ex, ey, ez = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
-            if np.sqrt(ex * ex + ey * ey + ez * ez) + poff[k] < 0.0:
-                return True
+        for u in range(grun[g], grun[g + 1]):
+            i, ob = rsph[u], roth[u]
+            dx, dy, dz = x[i, 0] - cb[ob, 0], x[i, 1] - cb[ob, 1], x[i, 2] - cb[ob, 2]
+            if np.sqrt(dx * dx + dy * dy + dz * dz) - sphere_radius[i] - body_radius[ob] >= 0.0:
+                continue  # sphere i is clear of every sphere of the other body
+            for k in range(rstart[u], rstart[u + 1]):
+                j = pj[k]
+                ex, ey, ez = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+                if np.sqrt(ex * ex + ey * ey + ez * ez) + poff[k] < 0.0:
+                    return True
     return False
 
 
@@ -360,7 +389,7 @@ def verdicts(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
-    pa, pb, pstart, pi, pj, poff, margin, out,
+    pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
     """out [B] = whether each configuration qs [B, J] collides."""
     nb, S = parent.shape[0], sphere_body.shape[0]
@@ -372,7 +401,7 @@ def verdicts(  # type: ignore[no-untyped-def]
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
             sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
-            body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
+            body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
             R, p, x, cb,
         )  # fmt: skip
 
@@ -382,7 +411,7 @@ def verdicts_serial(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
-    pa, pb, pstart, pi, pj, poff, margin, out,
+    pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
     """`verdicts` in the calling thread: for a sampling planner's one state at a time."""
     nb, S = parent.shape[0], sphere_body.shape[0]
@@ -394,7 +423,7 @@ def verdicts_serial(  # type: ignore[no-untyped-def]
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
             sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
-            body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
+            body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
             R, p, x, cb,
         )  # fmt: skip
 
@@ -405,7 +434,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
     parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
     body_center, body_radius, body_sph_start, body_sph,
-    pa, pb, pstart, pi, pj, poff, margin, out,
+    pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
     """out [B] = whether each path qs [B, T, J] collides at a waypoint (a repeated one is
     checked once) or at one of the ``substeps - 1`` samples inside a segment that moves some
@@ -431,7 +460,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
             if _collides(
                 qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
                 sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
-                body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff, margin,
+                body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
                 R, p, x, cb,
             ):  # fmt: skip
                 hit = True
@@ -452,7 +481,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                     if _collides(
                         qi, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
                         sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
-                        body_center, body_radius, body_sph_start, body_sph, pa, pb, pstart, pi, pj, poff,
+                        body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff,
                         margin, R, p, x, cb,
                     ):  # fmt: skip
                         hit = True

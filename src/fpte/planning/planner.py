@@ -123,6 +123,9 @@ class Planner(ABC):
         # numpy verdicts through the compiled collision kernels where available (False: the
         # tensor checker's float32 verdicts, for data jobs made before them)
         self.compiled_checks = True
+        # goal IK through the compiled LM descent (`fpte.robot.numba_ik`); False: the numpy
+        # descent, for data jobs made before it (the same solutions to float rounding)
+        self.compiled_ik = True
 
     def plan(self, q_start: np.ndarray, targets: PlanTargets, world: object) -> PlanResult:
         from fpte.planning.collision import CollisionChecker

@@ -533,7 +533,9 @@ class RrtPlanner(Planner):
             raise ConfigError(f"the rrt planner needs a WorldModel, got {type(world).__name__}")
         cfg = self.config
         t0 = time.perf_counter()
-        ik = solve_goal_ik(self.kin, targets.Ts_world_palm, targets.thetas_pre, q_start, checker, cfg.ik)
+        ik = solve_goal_ik(
+            self.kin, targets.Ts_world_palm, targets.thetas_pre, q_start, checker, cfg.ik, compiled=self.compiled_ik
+        )
         t1 = time.perf_counter()
         answers = self._solve_all(q_start, ik.qs, world, checker)
         t2 = time.perf_counter()
@@ -639,6 +641,7 @@ class OmplOneByOnePlanner(RrtPlanner):
                 q_start,
                 checker,
                 replace(cfg.ik, seed=cfg.ik.seed + k),
+                compiled=self.compiled_ik,
             )
             ik_s += time.perf_counter() - ti
             query = _Query(key, world, spec, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)

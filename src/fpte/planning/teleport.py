@@ -80,6 +80,7 @@ class TeleportPlanner(Planner):
             q_start,
             checker,
             cfg.ik_config(),
+            compiled=self.compiled_ik,
         )
         t1 = time.perf_counter()
         s = np.linspace(0.0, 1.0, cfg.n_waypoints)[None, :, None]

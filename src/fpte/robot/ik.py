@@ -17,6 +17,7 @@ Callers: `solve_palm_ik` (here: palm poses, random seeds, no collision checking)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from fpte._validate import as_array
 from fpte.robot.chain import ChainView
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.rotations import pose_error
+
+if TYPE_CHECKING:
+    from fpte.robot.numba_ik import CompiledPalmIk
 
 
 class PoseIk:
@@ -36,6 +40,9 @@ class PoseIk:
         lo, hi: ``[J]`` joint limits of the robot's joint vector.
         position_tolerance, rotation_tolerance: accepted residual (m, rad, geodesic).
         stop_at_tolerance: stop a seed at the accepted residual; else refine to 1e-6 m / 1e-5 rad.
+        compiled: the compiled descent of the same view (`fpte.robot.numba_ik`), used by
+            `descend` and by `errors` without a Jacobian; None: numpy throughout. Only for
+            the palm view in the world frame (checked).
     """
 
     _LAMBDA_MIN = 1e-8
@@ -57,6 +64,7 @@ class PoseIk:
         rotation_tolerance: float,
         stop_at_tolerance: bool = True,
         checkpoint_every: int = 10,
+        compiled: CompiledPalmIk | None = None,
     ) -> None:
         self.view, self.Tg = view, Ts_goal
         self.vars = view.joints
@@ -71,16 +79,59 @@ class PoseIk:
         else:
             self.stop_pos, self.stop_rot = min(self.pos_tol, 1e-6), min(self.rot_tol, 1e-5)
         self.jac: np.ndarray | None = None
+        self.compiled = compiled
+        if compiled is not None:
+            if not np.array_equal(compiled.palm_vars(), np.asarray(self.vars)) or view.sites[:1] != (
+                view.tree.robot.palm_site,
+            ) or view._frame is not None:
+                raise ValueError("PoseIk: the compiled descent serves the palm view only")
+            self._Rg = np.ascontiguousarray(Ts_goal[:, :3, :3], dtype=np.float64)
+            self._pg = np.ascontiguousarray(Ts_goal[:, :3, 3], dtype=np.float64)
 
     def errors(
         self, q: np.ndarray, goal: np.ndarray, jacobian: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position error [N], rotation error [N], weighted 6-D error [N, 6]) of q [N, J]
         toward goals ``goal [N]``; caches the site Jacobian [N, 6, n_vars] in ``self.jac``."""
+        if self.compiled is not None and not jacobian:
+            return self._errors_compiled(q, goal)
         fr = self.view.forward(q, jacobian=jacobian)
         self.jac = None if fr.jac is None else fr.jac[:, 0]
         dp, rv = pose_error(fr.Ts[:, 0], self.Tg[goal])
         return np.linalg.norm(dp, axis=1), np.linalg.norm(rv, axis=1), np.concatenate([dp, rv], 1) * self.w
+
+    def _errors_compiled(self, q: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from fpte.robot.numba_ik import palm_errors
+
+        assert self.compiled is not None
+        qf = np.ascontiguousarray(self.view._full_q(q), dtype=np.float64)
+        N = qf.shape[0]
+        pe, re, e = np.empty(N), np.empty(N), np.empty((N, 6))
+        palm_errors(qf, np.ascontiguousarray(goal, dtype=np.int64), self._Rg, self._pg,
+                    *self.compiled.args, self.w, pe, re, e)  # fmt: skip
+        self.jac = None
+        return pe, re, e
+
+    def _descend_compiled(self, q: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from fpte.robot.numba_ik import lm_descend
+
+        assert self.compiled is not None
+        q_in = np.ascontiguousarray(q, dtype=np.float64)
+        N, J = q_in.shape
+        n_ck = self.iterations // self.checkpoint_every
+        q_out = np.empty_like(q_in)
+        snap_q = np.empty((N, n_ck, J))
+        snap_on = np.zeros((N, n_ck), dtype=np.bool_)
+        lm_descend(
+            q_in, np.ascontiguousarray(goal, dtype=np.int64), self._Rg, self._pg, *self.compiled.args,
+            self.w, np.asarray(self.vars, dtype=np.int64), np.ascontiguousarray(self.lo, dtype=np.float64),
+            np.ascontiguousarray(self.hi, dtype=np.float64), int(self.iterations), float(self.damping),
+            float(self.step_limit), float(self.stop_pos), float(self.stop_rot), int(self.checkpoint_every),
+            self._LAMBDA_MIN, self._LAMBDA_STUCK, self._STALL, q_out, snap_q, snap_on,
+        )  # fmt: skip
+        # the snapshots in the numpy descent's order: checkpoint by checkpoint, seeds ascending
+        ck, k = np.nonzero(snap_on.T)
+        return q_out, np.asarray(goal)[k], snap_q[k, ck]
 
     def converged_of(self, pe: np.ndarray, re: np.ndarray) -> np.ndarray:
         return (pe <= self.pos_tol) & (re <= self.rot_tol)
@@ -90,6 +141,8 @@ class PoseIk:
 
         Returns the final q [N, J] and snapshots (goal [M], q [M, J]) of the seeds still
         descending every ``checkpoint_every`` iterations: partial solutions on the way."""
+        if self.compiled is not None:
+            return self._descend_compiled(q, goal)
         V = self.vars
         q = q.copy()
         N = q.shape[0]

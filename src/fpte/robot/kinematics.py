@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -18,6 +19,9 @@ from fpte._validate import as_array
 from fpte.robot.chain import KinematicTree
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.rotations import mj_matrix_quat
+
+if TYPE_CHECKING:
+    from fpte.robot.numba_ik import CompiledPalmIk
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,16 @@ class BatchKinematics:
         """The numpy kinematic tree of this model (base placed): palm-only, hand-only and other
         restrictions of it are its views (`KinematicTree.palm`, `.hand`, `.view`)."""
         return KinematicTree(self.robot, model=self.model)
+
+    @cached_property
+    def compiled_palm_ik(self) -> CompiledPalmIk | None:
+        """The compiled palm IK of this tree (`fpte.robot.numba_ik`), None without numba."""
+        from fpte.robot.numba_ik import CompiledPalmIk
+        from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
+
+        if not (HAVE_NUMBA and PackedTree.supported(self.chain)):
+            return None
+        return CompiledPalmIk(PackedTree.from_tree(self.chain))
 
     def _ensure(self, B: int) -> Batch:
         if self._batch is None or B > self._capacity:

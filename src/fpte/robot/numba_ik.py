@@ -1,0 +1,320 @@
+"""The palm IK's Levenberg-Marquardt descent, compiled (numba): every seed in a loop of its own.
+
+`fpte.robot.ik.PoseIk.descend` on the palm view, step for step: the same weighted 6-D palm
+error (world-frame position error and the rotation vector of ``R_goal R_palm^T``), the same
+damped step ``dq = J^T (J J^T + lambda I)^-1 e`` scaled to ``step_limit``, the same accept /
+reject rule on the error norm and damping schedule, the same stall test and snapshots every
+``checkpoint_every`` iterations. The numpy descent advances all seeds in lock step, but a
+seed's path depends on nothing but itself, so running each seed to its end alone gives the
+same numbers up to float rounding (the 6 x 6 solve is a Cholesky here, an LU in numpy).
+
+Only the bodies on the chain from the world to the palm are evaluated (`palm_chain`), as the
+numpy palm view does. Equality with the numpy descent: ``tests/robot/test_numba_ik.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, njit
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
+
+
+def palm_chain(tree: PackedTree) -> np.ndarray:
+    """The bodies from the world's child down to the palm's body, parents first [n] int64."""
+    chain = []
+    b = int(tree.palm_body)
+    while b > 0:
+        chain.append(b)
+        b = int(tree.parent[b])
+    return np.array(chain[::-1], dtype=np.int64)
+
+
+@njit(cache=True)
+def _chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
+    """`body_frames` for the bodies of ``chain`` only (R, p [nb, ...]; world body 0 set)."""
+    for i in range(3):
+        p[0, i] = 0.0
+        for j in range(3):
+            R[0, i, j] = 1.0 if i == j else 0.0
+    Rb = np.empty((3, 3))
+    Rj = np.empty((3, 3))
+    for n in range(chain.shape[0]):
+        b = chain[n]
+        a = parent[b]
+        for i in range(3):
+            p[b, i] = (
+                p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
+            )
+            for j in range(3):
+                Rb[i, j] = (
+                    R[a, i, 0] * R_local[b, 0, j]
+                    + R[a, i, 1] * R_local[b, 1, j]
+                    + R[a, i, 2] * R_local[b, 2, j]
+                )
+        c = joint_col[b]
+        if c < 0:
+            for i in range(3):
+                for j in range(3):
+                    R[b, i, j] = Rb[i, j]
+            continue
+        th = q[c] - q0[b]
+        s, co = np.sin(th), np.cos(th)
+        kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
+        v = 1.0 - co
+        Rj[0, 0] = 1.0 + v * (-ky * ky - kz * kz)
+        Rj[0, 1] = -s * kz + v * kx * ky
+        Rj[0, 2] = s * ky + v * kx * kz
+        Rj[1, 0] = s * kz + v * kx * ky
+        Rj[1, 1] = 1.0 + v * (-kx * kx - kz * kz)
+        Rj[1, 2] = -s * kx + v * ky * kz
+        Rj[2, 0] = -s * ky + v * kx * kz
+        Rj[2, 1] = s * kx + v * ky * kz
+        Rj[2, 2] = 1.0 + v * (-kx * kx - ky * ky)
+        ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
+        if ax != 0.0 or ay != 0.0 or az != 0.0:
+            u0 = ax - (Rj[0, 0] * ax + Rj[0, 1] * ay + Rj[0, 2] * az)
+            u1 = ay - (Rj[1, 0] * ax + Rj[1, 1] * ay + Rj[1, 2] * az)
+            u2 = az - (Rj[2, 0] * ax + Rj[2, 1] * ay + Rj[2, 2] * az)
+            for i in range(3):
+                p[b, i] += Rb[i, 0] * u0 + Rb[i, 1] * u1 + Rb[i, 2] * u2
+        for i in range(3):
+            for j in range(3):
+                R[b, i, j] = Rb[i, 0] * Rj[0, j] + Rb[i, 1] * Rj[1, j] + Rb[i, 2] * Rj[2, j]
+
+
+@njit(cache=True)
+def _rotvec(M):  # type: ignore[no-untyped-def]
+    """Rotation vector of M [3, 3] through the quaternion (Shepperd), angle in [0, pi]."""
+    m00, m11, m22 = M[0, 0], M[1, 1], M[2, 2]
+    tr = m00 + m11 + m22
+    best, choice = tr, 0
+    if m00 > best:
+        best, choice = m00, 1
+    if m11 > best:
+        best, choice = m11, 2
+    if m22 > best:
+        choice = 3
+    if choice == 0:
+        w, x, y, z = 1 + tr, M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+    elif choice == 1:
+        w, x, y, z = M[2, 1] - M[1, 2], 1 + m00 - m11 - m22, M[0, 1] + M[1, 0], M[0, 2] + M[2, 0]
+    elif choice == 2:
+        w, x, y, z = M[0, 2] - M[2, 0], M[0, 1] + M[1, 0], 1 - m00 + m11 - m22, M[1, 2] + M[2, 1]
+    else:
+        w, x, y, z = M[1, 0] - M[0, 1], M[0, 2] + M[2, 0], M[1, 2] + M[2, 1], 1 - m00 - m11 + m22
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = np.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * np.arctan2(s, w)
+    # angle / sin(angle / 2), its series near 0 (as scipy's as_rotvec)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
+    else:
+        scale = angle / s
+    return x * scale, y * scale, z * scale
+
+
+@njit(cache=True)
+def _palm_error(q, goal, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
+                palm_body, palm_R, palm_p, w, vars_, want_jac, R, p, e, jac):  # type: ignore[no-untyped-def]  # noqa: E501
+    """Palm errors of q [J] toward goal ``goal``: fills e [6] (weighted) and, if ``want_jac``,
+    jac [6, V] (weighted rows); returns (position error, rotation error)."""
+    _chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+    b = palm_body
+    x = np.empty(3)
+    Rp = np.empty((3, 3))
+    for i in range(3):
+        x[i] = p[b, i] + R[b, i, 0] * palm_p[0] + R[b, i, 1] * palm_p[1] + R[b, i, 2] * palm_p[2]
+        for j in range(3):
+            Rp[i, j] = R[b, i, 0] * palm_R[0, j] + R[b, i, 1] * palm_R[1, j] + R[b, i, 2] * palm_R[2, j]
+    M = np.empty((3, 3))  # R_goal R_palm^T
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = Rg[goal, i, 0] * Rp[j, 0] + Rg[goal, i, 1] * Rp[j, 1] + Rg[goal, i, 2] * Rp[j, 2]
+    r0, r1, r2 = _rotvec(M)
+    d0, d1, d2 = pg[goal, 0] - x[0], pg[goal, 1] - x[1], pg[goal, 2] - x[2]
+    e[0], e[1], e[2] = d0 * w[0], d1 * w[1], d2 * w[2]
+    e[3], e[4], e[5] = r0 * w[3], r1 * w[4], r2 * w[5]
+    if want_jac:
+        for v in range(vars_.shape[0]):
+            c = vars_[v]
+            for i in range(6):
+                jac[i, v] = 0.0
+            # the body of hinge c: the chain body whose joint column is c (none: no column)
+            for n in range(chain.shape[0]):
+                hb = chain[n]
+                if joint_col[hb] != c:
+                    continue
+                a0 = R[hb, 0, 0] * axis[hb, 0] + R[hb, 0, 1] * axis[hb, 1] + R[hb, 0, 2] * axis[hb, 2]
+                a1 = R[hb, 1, 0] * axis[hb, 0] + R[hb, 1, 1] * axis[hb, 1] + R[hb, 1, 2] * axis[hb, 2]
+                a2 = R[hb, 2, 0] * axis[hb, 0] + R[hb, 2, 1] * axis[hb, 1] + R[hb, 2, 2] * axis[hb, 2]
+                c0 = p[hb, 0] + R[hb, 0, 0] * anchor[hb, 0] + R[hb, 0, 1] * anchor[hb, 1] + R[hb, 0, 2] * anchor[hb, 2]
+                c1 = p[hb, 1] + R[hb, 1, 0] * anchor[hb, 0] + R[hb, 1, 1] * anchor[hb, 1] + R[hb, 1, 2] * anchor[hb, 2]
+                c2 = p[hb, 2] + R[hb, 2, 0] * anchor[hb, 0] + R[hb, 2, 1] * anchor[hb, 1] + R[hb, 2, 2] * anchor[hb, 2]
+                u0, u1, u2 = x[0] - c0, x[1] - c1, x[2] - c2
+                jac[0, v] = (a1 * u2 - a2 * u1) * w[0]
+                jac[1, v] = (a2 * u0 - a0 * u2) * w[1]
+                jac[2, v] = (a0 * u1 - a1 * u0) * w[2]
+                jac[3, v] = a0 * w[3]
+                jac[4, v] = a1 * w[4]
+                jac[5, v] = a2 * w[5]
+                break
+    return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+
+
+@njit(cache=True, parallel=True)
+def palm_errors(qs, goals, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
+                palm_body, palm_R, palm_p, w, pe, re, e):  # type: ignore[no-untyped-def]  # noqa: E501
+    """`PoseIk.errors` without the Jacobian: pe, re [N] and the weighted errors e [N, 6]."""
+    nb = parent.shape[0]
+    dummy_vars = np.zeros(0, dtype=np.int64)
+    for k in prange(qs.shape[0]):
+        R = np.empty((nb, 3, 3))
+        p = np.empty((nb, 3))
+        jac = np.empty((6, 0))
+        pe[k], re[k] = _palm_error(qs[k], goals[k], Rg, pg, chain, parent, R_local, p_local, joint_col,
+                                   q0, axis, anchor, palm_body, palm_R, palm_p, w, dummy_vars, False,
+                                   R, p, e[k], jac)  # fmt: skip
+
+
+@njit(cache=True)
+def _solve6(A, b, out):  # type: ignore[no-untyped-def]
+    """out = A^-1 b for a symmetric positive definite A [6, 6] (Cholesky; A is overwritten)."""
+    n = 6
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        d = np.sqrt(max(s, 1e-300))
+        A[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    for i in range(n):
+        t = b[i]
+        for k in range(i):
+            t -= A[i, k] * out[k]
+        out[i] = t / A[i, i]
+    for i in range(n - 1, -1, -1):
+        t = out[i]
+        for k in range(i + 1, n):
+            t -= A[k, i] * out[k]
+        out[i] = t / A[i, i]
+
+
+@njit(cache=True, parallel=True)
+def lm_descend(
+    q_in, goals, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
+    palm_body, palm_R, palm_p, w, vars_, lo_v, hi_v, iterations, damping, step_limit,
+    stop_pos, stop_rot, checkpoint_every, lam_min, lam_stuck, stall, q_out, snap_q, snap_on,
+):  # type: ignore[no-untyped-def]  # fmt: skip
+    """Each seed q_in[k] [J] toward goal goals[k]: its final q_out[k] and, for every checkpoint
+    c at which it was still descending, snap_q[k, c] with snap_on[k, c] True."""
+    N, J = q_in.shape
+    V = vars_.shape[0]
+    nb = parent.shape[0]
+    n_ck = snap_on.shape[1]
+    for k in prange(N):
+        R = np.empty((nb, 3, 3))
+        p = np.empty((nb, 3))
+        e = np.empty(6)
+        e_t = np.empty(6)
+        jac = np.empty((6, V))
+        jac_t = np.empty((6, V))
+        A = np.empty((6, 6))
+        y = np.empty(6)
+        dq = np.empty(V)
+        q = q_in[k].copy()
+        q_try = q.copy()
+        g = goals[k]
+        for c in range(n_ck):
+            snap_on[k, c] = False
+        pe, re = _palm_error(q, g, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
+                             palm_body, palm_R, palm_p, w, vars_, True, R, p, e, jac)  # fmt: skip
+        err = np.sqrt(np.sum(e * e))
+        lam = damping
+        active = not (pe <= stop_pos and re <= stop_rot)
+        err_mark = err
+        for it in range(iterations):
+            if not active:
+                break
+            for i in range(6):
+                for j in range(i + 1):
+                    s = 0.0
+                    for v in range(V):
+                        s += jac[i, v] * jac[j, v]
+                    A[i, j] = s
+                    A[j, i] = s
+                A[i, i] += lam
+            _solve6(A, e, y)
+            big = 0.0
+            for v in range(V):
+                s = 0.0
+                for i in range(6):
+                    s += jac[i, v] * y[i]
+                dq[v] = s
+                big = max(big, abs(s))
+            scale = min(1.0, step_limit / max(big, 1e-12))
+            for j in range(J):
+                q_try[j] = q[j]
+            for v in range(V):
+                c = vars_[v]
+                q_try[c] = min(max(q[c] + dq[v] * scale, lo_v[v]), hi_v[v])
+            pe_t, re_t = _palm_error(q_try, g, Rg, pg, chain, parent, R_local, p_local, joint_col, q0,
+                                     axis, anchor, palm_body, palm_R, palm_p, w, vars_, True, R, p,
+                                     e_t, jac_t)  # fmt: skip
+            err_t = np.sqrt(np.sum(e_t * e_t))
+            if err_t < err:
+                for j in range(J):
+                    q[j] = q_try[j]
+                for i in range(6):
+                    e[i] = e_t[i]
+                    for v in range(V):
+                        jac[i, v] = jac_t[i, v]
+                err = err_t
+                lam = max(lam / 3.0, lam_min)
+                if pe_t <= stop_pos and re_t <= stop_rot:
+                    active = False
+            else:
+                lam *= 4.0
+                if lam > lam_stuck:
+                    active = False
+            if (it + 1) % checkpoint_every == 0:
+                if not err < stall * err_mark:
+                    active = False
+                err_mark = err
+                ck = (it + 1) // checkpoint_every - 1
+                if active and ck < n_ck:
+                    snap_on[k, ck] = True
+                    for j in range(J):
+                        snap_q[k, ck, j] = q[j]
+        for j in range(J):
+            q_out[k, j] = q[j]
+
+
+class CompiledPalmIk:
+    """The kernels' fixed arguments for one robot: its packed tree and palm chain."""
+
+    def __init__(self, tree: PackedTree) -> None:
+        self.tree = tree
+        self.chain = palm_chain(tree)
+        t = tree
+        self.args = (
+            self.chain, t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor,
+            int(t.palm_body), np.ascontiguousarray(t.palm_R), np.ascontiguousarray(t.palm_p),
+        )  # fmt: skip
+
+    def palm_vars(self) -> np.ndarray:
+        """The joint columns that move the palm (ascending)."""
+        cols = [int(self.tree.joint_col[b]) for b in self.chain if self.tree.joint_col[b] >= 0]
+        return np.array(sorted(cols), dtype=np.int64)

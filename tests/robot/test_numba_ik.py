@@ -1,0 +1,139 @@
+"""The compiled palm IK (`fpte.robot.numba_ik`) against the numpy descent it replaces."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fpte.planning.collision import CollisionChecker
+from fpte.planning.goal_ik import GoalIkConfig, _seeds, solve_goal_ik
+from fpte.planning.problems import palm_targets_around
+from fpte.robot import BatchKinematics, RobotModel
+from fpte.robot.ik import PoseIk
+from fpte.robot.numba_kinematics import HAVE_NUMBA
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "planning"))
+from planning_worlds import OBJECT, _T_base, table_world  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    return RobotModel.lbr4_allegro()
+
+
+@pytest.fixture(scope="module")
+def kin(robot: RobotModel) -> BatchKinematics:
+    return BatchKinematics(robot, _T_base())
+
+
+def _solvers(kin: BatchKinematics, Tg: np.ndarray, **kw: object) -> tuple[PoseIk, PoseIk]:
+    cfg = GoalIkConfig()
+    lo, hi = kin.robot.joint_limits
+    args = dict(
+        iterations=cfg.iterations, damping=cfg.damping, step_limit=cfg.step_limit,
+        rotation_weight=cfg.rotation_weight, position_tolerance=cfg.ik_tolerance,
+        rotation_tolerance=np.deg2rad(cfg.rotation_tolerance_deg), checkpoint_every=cfg.checkpoint_every,
+    )  # fmt: skip
+    args.update(kw)
+    return (
+        PoseIk(kin.chain.palm(), Tg, lo, hi, **args),  # type: ignore[arg-type]
+        PoseIk(kin.chain.palm(), Tg, lo, hi, compiled=kin.compiled_palm_ik, **args),  # type: ignore[arg-type]
+    )
+
+
+def _goals(robot: RobotModel, K: int) -> np.ndarray:
+    """Palm poses around the object (most reachable) and a few far out of reach."""
+    T = palm_targets_around(OBJECT, K, np.random.default_rng(4))
+    T[: K // 8, :3, 3] += np.array([2.0, 0.0, 0.0])  # unreachable: the descent stalls
+    return T
+
+
+@pytest.mark.parametrize("stop_at_tolerance", [True, False])
+def test_compiled_descent_equals_the_numpy_descent(
+    robot: RobotModel, kin: BatchKinematics, stop_at_tolerance: bool
+) -> None:
+    """Same final seeds and the same snapshots (goals, order, configurations) to round-off."""
+    K = 24
+    Tg = _goals(robot, K)
+    slow, fast = _solvers(kin, Tg, stop_at_tolerance=stop_at_tolerance)
+    lo, hi = robot.joint_limits
+    q, goal = _seeds(
+        np.random.default_rng(0), np.arange(K), np.tile(robot.theta_open, (K, 1)), robot.q_home,
+        GoalIkConfig(), lo, hi, True, robot.n_arm,
+    )  # fmt: skip
+    qa, ga, sa = slow.descend(q, goal)
+    qb, gb, sb = fast.descend(q, goal)
+    np.testing.assert_allclose(qb, qa, atol=1e-8)
+    np.testing.assert_array_equal(gb, ga)
+    np.testing.assert_allclose(sb, sa, atol=1e-8)
+    assert len(ga) > 0  # snapshots were taken
+    pa, ra, ea = slow.errors(qa, goal, jacobian=False)
+    pb, rb, eb = fast.errors(qa, goal, jacobian=False)
+    np.testing.assert_allclose(pb, pa, atol=1e-12)
+    np.testing.assert_allclose(rb, ra, atol=1e-9)
+    np.testing.assert_allclose(eb, ea, atol=1e-9)
+    conv = slow.converged_of(pa, ra)
+    assert 0 < conv.sum() < len(conv)  # both converged and stalled seeds are compared
+    # the hand joints ride along untouched
+    np.testing.assert_array_equal(qb[:, robot.n_arm :], q[:, robot.n_arm :])
+
+
+def test_compiled_errors_at_the_identity_and_at_half_turns(robot: RobotModel, kin: BatchKinematics) -> None:
+    """The rotation error's series near zero and its branch near pi agree with scipy's."""
+    q = np.tile(robot.q_home, (3, 1))
+    T0 = kin.chain.palm().forward(q[:1]).Ts[0, 0]
+    Tg = np.repeat(T0[None], 3, axis=0)
+    half = np.diag([1.0, -1.0, -1.0])  # a half turn about x
+    Tg[1, :3, :3] = Tg[1, :3, :3] @ np.array([[1, 0, 0], [0, np.cos(1e-5), -np.sin(1e-5)], [0, np.sin(1e-5), np.cos(1e-5)]])
+    Tg[2, :3, :3] = half @ Tg[2, :3, :3]
+    slow, fast = _solvers(kin, Tg)
+    goal = np.arange(3)
+    a, b = slow.errors(q, goal, jacobian=False), fast.errors(q, goal, jacobian=False)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(y, x, atol=1e-9)
+    assert b[1][0] < 1e-9 and abs(b[1][1] - 1e-5) < 1e-9 and abs(b[1][2] - np.pi) < 1e-9
+
+
+def test_goal_ik_compiled_equals_numpy(robot: RobotModel, kin: BatchKinematics) -> None:
+    """The whole collision-aware goal IK picks the same solutions with either descent."""
+    checker = CollisionChecker(robot, table_world(), T_world_base=_T_base())
+    K = 32
+    Tg = _goals(robot, K)
+    th = np.tile(robot.theta_open, (K, 1))
+    a = solve_goal_ik(kin, Tg, th, robot.q_home, checker, compiled=False)
+    b = solve_goal_ik(kin, Tg, th, robot.q_home, checker, compiled=True)
+    np.testing.assert_array_equal(b.converged, a.converged)
+    np.testing.assert_array_equal(b.collision_free, a.collision_free)
+    np.testing.assert_allclose(b.qs, a.qs, atol=1e-8)
+    assert 0 < a.converged.sum() < K
+
+
+def test_compiled_descent_serves_the_palm_view_only(robot: RobotModel, kin: BatchKinematics) -> None:
+    lo, hi = robot.joint_limits
+    view = kin.chain.view([robot.fingertip_sites[0]], joints=range(robot.n_arm))
+    with pytest.raises(ValueError, match="palm view"):
+        PoseIk(view, np.eye(4)[None], lo, hi, iterations=5, damping=1e-3, step_limit=0.4, rotation_weight=0.2,
+               position_tolerance=0.005, rotation_tolerance=0.03, compiled=kin.compiled_palm_ik)  # fmt: skip
+
+
+def test_data_jobs_made_before_the_compiled_ik_plan_with_the_numpy_descent() -> None:
+    """A job file without ``compiled_ik`` reads as False and its planner uses the numpy
+    descent (its IK goals replay bit for bit); a new job compiles it."""
+    import dataclasses
+    import json
+
+    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator, config_from_json
+
+    assert LEGACY_FIELDS["compiled_ik"] is False and GenerationConfig().compiled_ik is True
+    old = dataclasses.asdict(GenerationConfig(n_scenes=1, grasps_per_scene=2, planner="teleport"))
+    del old["compiled_ik"], old["n_scenes"]
+    cfg = config_from_json(json.loads(json.dumps(old)))
+    assert cfg.compiled_ik is False
+    assert SceneGenerator(cfg).planner_for(_T_base()).compiled_ik is False
+    new = GenerationConfig(n_scenes=1, grasps_per_scene=2, planner="teleport")
+    assert SceneGenerator(new).planner_for(_T_base()).compiled_ik is True
