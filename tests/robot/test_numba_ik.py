@@ -89,7 +89,9 @@ def test_compiled_errors_at_the_identity_and_at_half_turns(robot: RobotModel, ki
     T0 = kin.chain.palm().forward(q[:1]).Ts[0, 0]
     Tg = np.repeat(T0[None], 3, axis=0)
     half = np.diag([1.0, -1.0, -1.0])  # a half turn about x
-    Tg[1, :3, :3] = Tg[1, :3, :3] @ np.array([[1, 0, 0], [0, np.cos(1e-5), -np.sin(1e-5)], [0, np.sin(1e-5), np.cos(1e-5)]])
+    Tg[1, :3, :3] = Tg[1, :3, :3] @ np.array(
+        [[1, 0, 0], [0, np.cos(1e-5), -np.sin(1e-5)], [0, np.sin(1e-5), np.cos(1e-5)]]
+    )
     Tg[2, :3, :3] = half @ Tg[2, :3, :3]
     slow, fast = _solvers(kin, Tg)
     goal = np.arange(3)

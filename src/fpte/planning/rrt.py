@@ -534,7 +534,13 @@ class RrtPlanner(Planner):
         cfg = self.config
         t0 = time.perf_counter()
         ik = solve_goal_ik(
-            self.kin, targets.Ts_world_palm, targets.thetas_pre, q_start, checker, cfg.ik, compiled=self.compiled_ik
+            self.kin,
+            targets.Ts_world_palm,
+            targets.thetas_pre,
+            q_start,
+            checker,
+            cfg.ik,
+            compiled=self.compiled_ik,
         )
         t1 = time.perf_counter()
         answers = self._solve_all(q_start, ik.qs, world, checker)

@@ -81,9 +81,11 @@ class PoseIk:
         self.jac: np.ndarray | None = None
         self.compiled = compiled
         if compiled is not None:
-            if not np.array_equal(compiled.palm_vars(), np.asarray(self.vars)) or view.sites[:1] != (
-                view.tree.robot.palm_site,
-            ) or view._frame is not None:
+            if (
+                not np.array_equal(compiled.palm_vars(), np.asarray(self.vars))
+                or view.sites[:1] != (view.tree.robot.palm_site,)
+                or view._frame is not None
+            ):
                 raise ValueError("PoseIk: the compiled descent serves the palm view only")
             self._Rg = np.ascontiguousarray(Ts_goal[:, :3, :3], dtype=np.float64)
             self._pg = np.ascontiguousarray(Ts_goal[:, :3, 3], dtype=np.float64)

@@ -123,8 +123,30 @@ def _rotvec(M):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _palm_error(q, goal, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
-                palm_body, palm_R, palm_p, w, vars_, want_jac, R, p, e, jac):  # type: ignore[no-untyped-def]  # noqa: E501
+def _palm_error(
+    q,
+    goal,
+    Rg,
+    pg,
+    chain,
+    parent,
+    R_local,
+    p_local,
+    joint_col,
+    q0,
+    axis,
+    anchor,
+    palm_body,
+    palm_R,
+    palm_p,
+    w,
+    vars_,
+    want_jac,
+    R,
+    p,
+    e,
+    jac,
+):  # type: ignore[no-untyped-def]  # noqa: E501
     """Palm errors of q [J] toward goal ``goal``: fills e [6] (weighted) and, if ``want_jac``,
     jac [6, V] (weighted rows); returns (position error, rotation error)."""
     _chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
@@ -156,9 +178,24 @@ def _palm_error(q, goal, Rg, pg, chain, parent, R_local, p_local, joint_col, q0,
                 a0 = R[hb, 0, 0] * axis[hb, 0] + R[hb, 0, 1] * axis[hb, 1] + R[hb, 0, 2] * axis[hb, 2]
                 a1 = R[hb, 1, 0] * axis[hb, 0] + R[hb, 1, 1] * axis[hb, 1] + R[hb, 1, 2] * axis[hb, 2]
                 a2 = R[hb, 2, 0] * axis[hb, 0] + R[hb, 2, 1] * axis[hb, 1] + R[hb, 2, 2] * axis[hb, 2]
-                c0 = p[hb, 0] + R[hb, 0, 0] * anchor[hb, 0] + R[hb, 0, 1] * anchor[hb, 1] + R[hb, 0, 2] * anchor[hb, 2]
-                c1 = p[hb, 1] + R[hb, 1, 0] * anchor[hb, 0] + R[hb, 1, 1] * anchor[hb, 1] + R[hb, 1, 2] * anchor[hb, 2]
-                c2 = p[hb, 2] + R[hb, 2, 0] * anchor[hb, 0] + R[hb, 2, 1] * anchor[hb, 1] + R[hb, 2, 2] * anchor[hb, 2]
+                c0 = (
+                    p[hb, 0]
+                    + R[hb, 0, 0] * anchor[hb, 0]
+                    + R[hb, 0, 1] * anchor[hb, 1]
+                    + R[hb, 0, 2] * anchor[hb, 2]
+                )
+                c1 = (
+                    p[hb, 1]
+                    + R[hb, 1, 0] * anchor[hb, 0]
+                    + R[hb, 1, 1] * anchor[hb, 1]
+                    + R[hb, 1, 2] * anchor[hb, 2]
+                )
+                c2 = (
+                    p[hb, 2]
+                    + R[hb, 2, 0] * anchor[hb, 0]
+                    + R[hb, 2, 1] * anchor[hb, 1]
+                    + R[hb, 2, 2] * anchor[hb, 2]
+                )
                 u0, u1, u2 = x[0] - c0, x[1] - c1, x[2] - c2
                 jac[0, v] = (a1 * u2 - a2 * u1) * w[0]
                 jac[1, v] = (a2 * u0 - a0 * u2) * w[1]
@@ -171,8 +208,27 @@ def _palm_error(q, goal, Rg, pg, chain, parent, R_local, p_local, joint_col, q0,
 
 
 @njit(cache=True, parallel=True)
-def palm_errors(qs, goals, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
-                palm_body, palm_R, palm_p, w, pe, re, e):  # type: ignore[no-untyped-def]  # noqa: E501
+def palm_errors(
+    qs,
+    goals,
+    Rg,
+    pg,
+    chain,
+    parent,
+    R_local,
+    p_local,
+    joint_col,
+    q0,
+    axis,
+    anchor,
+    palm_body,
+    palm_R,
+    palm_p,
+    w,
+    pe,
+    re,
+    e,
+):  # type: ignore[no-untyped-def]  # noqa: E501
     """`PoseIk.errors` without the Jacobian: pe, re [N] and the weighted errors e [N, 6]."""
     nb = parent.shape[0]
     dummy_vars = np.zeros(0, dtype=np.int64)
