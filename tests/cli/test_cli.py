@@ -150,3 +150,24 @@ def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
     assert main([*args, "--k", "1", "--sample-k", "8", *w, "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert set(rep["weights"].values()) != {"fresh"} and rep["evaluate_sample_ms"] > 0
+
+
+def test_models_distill_writes_a_student_and_refuses_other_models(tmp_path: Path) -> None:
+    """`fpte models distill` on an (untrained, full-size) diffusion file: a student file that
+    samples in its own steps and carries its card; a cvae, or a student, is refused."""
+    from fpte.models import make_model, model_info, save_model
+    from fpte.models.diffusion import DiffusionGenerator
+    from fpte.models.weights import load_model
+
+    teacher = save_model(make_model("diffusion"), tmp_path / "t.safetensors", info={"status": "untrained"})
+    out = tmp_path / "s.safetensors"
+    args = ["--observations", "2", "--student-steps", "4", "--passes", "1", "--steps-per-pass", "2"]
+    assert main(["models", "distill", str(teacher), "--out", str(out), *args]) == 0
+    student = load_model(out, kind="generator")
+    assert isinstance(student, DiffusionGenerator) and student.sampling.steps == 4
+    card = model_info(out)["info"]
+    assert card["status"].startswith("distilled to 4 DDIM steps from: untrained")
+    assert card["distilled"]["observations"] == 2 and card["distilled"]["command"].startswith("fpte models distill")
+    cvae = save_model(make_model("cvae"), tmp_path / "c.safetensors")
+    assert main(["models", "distill", str(cvae), "--out", str(tmp_path / "x.safetensors"), *args]) == 2
+    assert main(["models", "distill", str(out), "--out", str(tmp_path / "y.safetensors"), *args]) == 2

@@ -18,8 +18,8 @@ from fpte.models import (
 SHIPPED = available_pretrained()
 
 
-def test_all_four_models_ship_within_the_size_budget() -> None:
-    assert set(SHIPPED) == {"cvae", "diffusion", "mdn", "evaluator"}
+def test_all_models_ship_within_the_size_budget() -> None:
+    assert set(SHIPPED) == {"cvae", "diffusion", "diffusion_d8", "mdn", "evaluator"}
     total = sum(pretrained_path(n).stat().st_size for n in SHIPPED)
     assert total <= 30e6, f"shipped weights take {total / 1e6:.1f} MB (budget 30 MB)"
 
@@ -42,6 +42,12 @@ def test_shipped_file_has_a_model_card(name: str) -> None:
     assert card["train_data"]["attempts"] > 1000 and len(card["train_data"]["sha256"]) == 16
     assert card["val_data"]["attempts"] > 0
     assert card["test"]["fingerprint"]["sha256"] != card["train_data"]["sha256"]
+    cfg = model_info(pretrained_path(name))["config"]
+    if cfg.get("distilled_steps"):  # a distilled student says from what and how
+        assert card["distilled"]["student_steps"] == cfg["distilled_steps"]
+        assert card["distilled"]["command"].startswith("fpte models distill ")
+        model = load_pretrained(name)
+        assert model.sampling.steps == cfg["distilled_steps"] and model.sampling.order == 1  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -120,6 +120,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     te.add_argument("--json", default=None)
     te.set_defaults(func=run_test)
     add_choice_parser(msub)
+    from fpte.cli.distill import add_distill_parser
+
+    add_distill_parser(msub)
 
 
 def add_choice_parser(msub: argparse._SubParsersAction) -> None:
@@ -392,7 +395,7 @@ def run_list(args: argparse.Namespace) -> int:
         metrics = ", ".join(f"{k} {test[k]:.3f}" for k in keys if isinstance(test.get(k), float))
         status = card.get("status", "")
         print(
-            f"  {name:10s} {path.stat().st_size / 1e6:5.1f} MB  {status}  "
+            f"  {name:12s} {path.stat().st_size / 1e6:5.1f} MB  {status}  "
             f"trained on {card.get('train_data', {}).get('attempts', '?')} attempts; test: {metrics or 'n/a'}"
         )
     if not shipped:

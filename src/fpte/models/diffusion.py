@@ -47,6 +47,10 @@ class DiffusionConfig(ModelConfig):
     steps: int = 100  # T, diffusion steps (cosine schedule)
     time_dim: int = 64  # sinusoidal embedding of t
     clip_x0: float = 5.0  # predicted x_0 clipped to +- this many standard deviations
+    # > 0: a student distilled to sample in this many plain DDIM steps (fpte.models.distill);
+    # its default sampling is then DiffusionSampling(steps=distilled_steps, order=1), and its
+    # output at t = T is x_0 itself (at T, x_0 = (x - s eps) / a divides by a ~ 5e-4)
+    distilled_steps: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -56,6 +60,8 @@ class DiffusionConfig(ModelConfig):
             raise ConfigError(f"DiffusionConfig.time_dim must be >= 2, got {self.time_dim}")
         if not self.clip_x0 > 0:
             raise ConfigError(f"DiffusionConfig.clip_x0 must be > 0, got {self.clip_x0}")
+        if self.distilled_steps < 0:
+            raise ConfigError(f"DiffusionConfig.distilled_steps must be >= 0, got {self.distilled_steps}")
 
 
 @dataclass(frozen=True)
@@ -137,8 +143,14 @@ class DiffusionGenerator(GraspGenerator):
         self, config: DiffusionConfig | None = None, sampling: DiffusionSampling | None = None
     ) -> None:
         super().__init__(config)
-        self.sampling = sampling or DiffusionSampling()
         c = self.config
+        if sampling is None:  # a distilled student samples on its own grid, first order
+            sampling = (
+                DiffusionSampling(steps=c.distilled_steps, order=1)
+                if c.distilled_steps
+                else DiffusionSampling()
+            )
+        self.sampling = sampling
         self.denoiser = ResMLP(c.width + c.grasp_dim + c.time_dim, c.grasp_dim, c.width, c.blocks, c.dropout)
         ab = cosine_alpha_bar(c.steps)
         self.register_buffer("alpha_bar", ab.to(torch.float32), persistent=False)
@@ -200,8 +212,16 @@ class DiffusionGenerator(GraspGenerator):
         return x.float()
 
     def _sample_ddim(
-        self, features: torch.Tensor, k: int, generator: torch.Generator | None, steps: int, order: int
+        self,
+        features: torch.Tensor,
+        k: int,
+        generator: torch.Generator | None,
+        steps: int,
+        order: int,
+        trace: list[torch.Tensor] | None = None,
     ) -> torch.Tensor:
+        """DDIM / DPM-Solver++(2M) from noise; ``trace`` (if given) receives the state [B K, D]
+        at every grid time, the noise first and the sample last (for distillation)."""
         c = self.config
         B = features.shape[0]
         ctx = self._step_context(features, k)
@@ -211,9 +231,14 @@ class DiffusionGenerator(GraspGenerator):
         self._time_parts(ctx, ts[:-1])
         x0_prev, h_prev = None, 0.0
         for t, t_next in zip(ts[:-1], ts[1:], strict=True):
+            if trace is not None:
+                trace.append(x.clone())
             eps = self._step_eps(ctx, x, t)
             a, s = math.sqrt(ab[t]), math.sqrt(1 - ab[t])
-            x0 = (x - s * eps).div_(a).clamp_(-c.clip_x0, c.clip_x0)
+            if c.distilled_steps and t == c.steps:  # a student reads its first output as x_0
+                x0 = eps.clamp(-c.clip_x0, c.clip_x0)
+            else:
+                x0 = (x - s * eps).div_(a).clamp_(-c.clip_x0, c.clip_x0)
             if t_next == 0:
                 x = x0
                 break
@@ -226,6 +251,8 @@ class DiffusionGenerator(GraspGenerator):
             # x_next = a_n x0 + s_n eps(x0): the DDIM update, written in x_0 and log-SNR
             x = (s_n / s) * x + (a_n * (1 - math.exp(-h))) * d
             x0_prev, h_prev = x0, h
+        if trace is not None:
+            trace.append(x.clone())
         return x.reshape(B, k, c.grasp_dim)
 
     def _sample_ddpm(self, features: torch.Tensor, k: int, generator: torch.Generator | None) -> torch.Tensor:
