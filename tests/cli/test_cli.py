@@ -167,7 +167,8 @@ def test_models_distill_writes_a_student_and_refuses_other_models(tmp_path: Path
     assert isinstance(student, DiffusionGenerator) and student.sampling.steps == 4
     card = model_info(out)["info"]
     assert card["status"].startswith("distilled to 4 DDIM steps from: untrained")
-    assert card["distilled"]["observations"] == 2 and card["distilled"]["command"].startswith("fpte models distill")
+    assert card["distilled"]["observations"] == 2
+    assert card["distilled"]["command"].startswith("fpte models distill")
     cvae = save_model(make_model("cvae"), tmp_path / "c.safetensors")
     assert main(["models", "distill", str(cvae), "--out", str(tmp_path / "x.safetensors"), *args]) == 2
     assert main(["models", "distill", str(out), "--out", str(tmp_path / "y.safetensors"), *args]) == 2
