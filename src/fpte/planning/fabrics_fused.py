@@ -31,6 +31,8 @@ from fpte.robot.numba_kinematics import (
     njit,
     sphere_centers,
 )
+from fpte.robot.numba_kinematics import cholesky_solve as _cholesky_solve
+from fpte.robot.numba_kinematics import rotvec as _rotvec
 
 if HAVE_NUMBA:
     from numba import prange
@@ -69,37 +71,6 @@ def config_vector(c: object, reach: float, margin: float) -> np.ndarray:
 
 # ---------------------------------------------------------------------- small kernels
 @njit(cache=True)
-def _rotvec(R):  # type: ignore[no-untyped-def]
-    """Rotation vector of R [3, 3] through the quaternion (Shepperd), as `rotation_vector_torch`."""
-    m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
-    tr = m00 + m11 + m22
-    r21, r12, r02, r20, r10, r01 = R[2, 1], R[1, 2], R[0, 2], R[2, 0], R[1, 0], R[0, 1]
-    best, choice = tr, 0
-    if m00 > best:
-        best, choice = m00, 1
-    if m11 > best:
-        best, choice = m11, 2
-    if m22 > best:
-        choice = 3
-    if choice == 0:
-        w, x, y, z = 1 + tr, r21 - r12, r02 - r20, r10 - r01
-    elif choice == 1:
-        w, x, y, z = r21 - r12, 1 + m00 - m11 - m22, r01 + r10, r02 + r20
-    elif choice == 2:
-        w, x, y, z = r02 - r20, r01 + r10, 1 - m00 + m11 - m22, r12 + r21
-    else:
-        w, x, y, z = r10 - r01, r02 + r20, r12 + r21, 1 - m00 - m11 + m22
-    n = np.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = np.sqrt(x * x + y * y + z * z)
-    angle = 2.0 * np.arctan2(s, w)
-    scale = angle / max(s, 1e-7) if s > 1e-7 else 2.0 / max(w, 1e-7)
-    return x * scale, y * scale, z * scale
-
-
-@njit(cache=True)
 def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg):  # type: ignore[no-untyped-def]
     """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]]) into M and f."""
     xdot = 0.0
@@ -133,31 +104,6 @@ def _point_row(row, cols, nc, ax_w, a_x_p, c0, c1, c2, n0, n1, n2, sign):  # typ
         v = ax_w[j, 0] * cx0 + ax_w[j, 1] * cx1 + ax_w[j, 2] * cx2
         v -= n0 * a_x_p[j, 0] + n1 * a_x_p[j, 1] + n2 * a_x_p[j, 2]
         row[j] += sign * v
-
-
-@njit(cache=True)
-def _cholesky_solve(M, f, L, out):  # type: ignore[no-untyped-def]
-    """out = M^-1 f for a symmetric positive definite M (L: scratch)."""
-    n = M.shape[0]
-    for i in range(n):
-        for j in range(i + 1):
-            s = M[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                L[i, i] = np.sqrt(max(s, 1e-300))
-            else:
-                L[i, j] = s / L[j, j]
-    for i in range(n):
-        s = f[i]
-        for k in range(i):
-            s -= L[i, k] * out[k]
-        out[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
 
 
 # ---------------------------------------------------------------------- one step

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, njit
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, chain_frames, cholesky_solve, njit, rotvec
 
 if HAVE_NUMBA:
     from numba import prange
@@ -35,121 +35,13 @@ def palm_chain(tree: PackedTree) -> np.ndarray:
 
 
 @njit(cache=True)
-def _chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
-    """`body_frames` for the bodies of ``chain`` only (R, p [nb, ...]; world body 0 set)."""
-    for i in range(3):
-        p[0, i] = 0.0
-        for j in range(3):
-            R[0, i, j] = 1.0 if i == j else 0.0
-    Rb = np.empty((3, 3))
-    Rj = np.empty((3, 3))
-    for n in range(chain.shape[0]):
-        b = chain[n]
-        a = parent[b]
-        for i in range(3):
-            p[b, i] = (
-                p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
-            )
-            for j in range(3):
-                Rb[i, j] = (
-                    R[a, i, 0] * R_local[b, 0, j]
-                    + R[a, i, 1] * R_local[b, 1, j]
-                    + R[a, i, 2] * R_local[b, 2, j]
-                )
-        c = joint_col[b]
-        if c < 0:
-            for i in range(3):
-                for j in range(3):
-                    R[b, i, j] = Rb[i, j]
-            continue
-        th = q[c] - q0[b]
-        s, co = np.sin(th), np.cos(th)
-        kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
-        v = 1.0 - co
-        Rj[0, 0] = 1.0 + v * (-ky * ky - kz * kz)
-        Rj[0, 1] = -s * kz + v * kx * ky
-        Rj[0, 2] = s * ky + v * kx * kz
-        Rj[1, 0] = s * kz + v * kx * ky
-        Rj[1, 1] = 1.0 + v * (-kx * kx - kz * kz)
-        Rj[1, 2] = -s * kx + v * ky * kz
-        Rj[2, 0] = -s * ky + v * kx * kz
-        Rj[2, 1] = s * kx + v * ky * kz
-        Rj[2, 2] = 1.0 + v * (-kx * kx - ky * ky)
-        ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
-        if ax != 0.0 or ay != 0.0 or az != 0.0:
-            u0 = ax - (Rj[0, 0] * ax + Rj[0, 1] * ay + Rj[0, 2] * az)
-            u1 = ay - (Rj[1, 0] * ax + Rj[1, 1] * ay + Rj[1, 2] * az)
-            u2 = az - (Rj[2, 0] * ax + Rj[2, 1] * ay + Rj[2, 2] * az)
-            for i in range(3):
-                p[b, i] += Rb[i, 0] * u0 + Rb[i, 1] * u1 + Rb[i, 2] * u2
-        for i in range(3):
-            for j in range(3):
-                R[b, i, j] = Rb[i, 0] * Rj[0, j] + Rb[i, 1] * Rj[1, j] + Rb[i, 2] * Rj[2, j]
-
-
-@njit(cache=True)
-def _rotvec(M):  # type: ignore[no-untyped-def]
-    """Rotation vector of M [3, 3] through the quaternion (Shepperd), angle in [0, pi]."""
-    m00, m11, m22 = M[0, 0], M[1, 1], M[2, 2]
-    tr = m00 + m11 + m22
-    best, choice = tr, 0
-    if m00 > best:
-        best, choice = m00, 1
-    if m11 > best:
-        best, choice = m11, 2
-    if m22 > best:
-        choice = 3
-    if choice == 0:
-        w, x, y, z = 1 + tr, M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
-    elif choice == 1:
-        w, x, y, z = M[2, 1] - M[1, 2], 1 + m00 - m11 - m22, M[0, 1] + M[1, 0], M[0, 2] + M[2, 0]
-    elif choice == 2:
-        w, x, y, z = M[0, 2] - M[2, 0], M[0, 1] + M[1, 0], 1 - m00 + m11 - m22, M[1, 2] + M[2, 1]
-    else:
-        w, x, y, z = M[1, 0] - M[0, 1], M[0, 2] + M[2, 0], M[1, 2] + M[2, 1], 1 - m00 - m11 + m22
-    n = np.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    if w < 0:
-        w, x, y, z = -w, -x, -y, -z
-    s = np.sqrt(x * x + y * y + z * z)
-    angle = 2.0 * np.arctan2(s, w)
-    # angle / sin(angle / 2), its series near 0 (as scipy's as_rotvec)
-    if angle <= 1e-3:
-        a2 = angle * angle
-        scale = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
-    else:
-        scale = angle / s
-    return x * scale, y * scale, z * scale
-
-
-@njit(cache=True)
-def _palm_error(
-    q,
-    goal,
-    Rg,
-    pg,
-    chain,
-    parent,
-    R_local,
-    p_local,
-    joint_col,
-    q0,
-    axis,
-    anchor,
-    palm_body,
-    palm_R,
-    palm_p,
-    w,
-    vars_,
-    want_jac,
-    R,
-    p,
-    e,
-    jac,
-):  # type: ignore[no-untyped-def]  # noqa: E501
+def _palm_error(  # type: ignore[no-untyped-def]
+    q, goal, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, palm_body,
+    palm_R, palm_p, w, vars_, want_jac, R, p, e, jac,
+):  # fmt: skip
     """Palm errors of q [J] toward goal ``goal``: fills e [6] (weighted) and, if ``want_jac``,
     jac [6, V] (weighted rows); returns (position error, rotation error)."""
-    _chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+    chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
     b = palm_body
     x = np.empty(3)
     Rp = np.empty((3, 3))
@@ -161,7 +53,7 @@ def _palm_error(
     for i in range(3):
         for j in range(3):
             M[i, j] = Rg[goal, i, 0] * Rp[j, 0] + Rg[goal, i, 1] * Rp[j, 1] + Rg[goal, i, 2] * Rp[j, 2]
-    r0, r1, r2 = _rotvec(M)
+    r0, r1, r2 = rotvec(M)
     d0, d1, d2 = pg[goal, 0] - x[0], pg[goal, 1] - x[1], pg[goal, 2] - x[2]
     e[0], e[1], e[2] = d0 * w[0], d1 * w[1], d2 * w[2]
     e[3], e[4], e[5] = r0 * w[3], r1 * w[4], r2 * w[5]
@@ -208,27 +100,10 @@ def _palm_error(
 
 
 @njit(cache=True, parallel=True)
-def palm_errors(
-    qs,
-    goals,
-    Rg,
-    pg,
-    chain,
-    parent,
-    R_local,
-    p_local,
-    joint_col,
-    q0,
-    axis,
-    anchor,
-    palm_body,
-    palm_R,
-    palm_p,
-    w,
-    pe,
-    re,
-    e,
-):  # type: ignore[no-untyped-def]  # noqa: E501
+def palm_errors(  # type: ignore[no-untyped-def]
+    qs, goals, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, palm_body,
+    palm_R, palm_p, w, pe, re, e,
+):  # fmt: skip
     """`PoseIk.errors` without the Jacobian: pe, re [N] and the weighted errors e [N, 6]."""
     nb = parent.shape[0]
     dummy_vars = np.zeros(0, dtype=np.int64)
@@ -241,39 +116,12 @@ def palm_errors(
                                    R, p, e[k], jac)  # fmt: skip
 
 
-@njit(cache=True)
-def _solve6(A, b, out):  # type: ignore[no-untyped-def]
-    """out = A^-1 b for a symmetric positive definite A [6, 6] (Cholesky; A is overwritten)."""
-    n = 6
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        d = np.sqrt(max(s, 1e-300))
-        A[j, j] = d
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= A[i, k] * A[j, k]
-            A[i, j] = t / d
-    for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= A[i, k] * out[k]
-        out[i] = t / A[i, i]
-    for i in range(n - 1, -1, -1):
-        t = out[i]
-        for k in range(i + 1, n):
-            t -= A[k, i] * out[k]
-        out[i] = t / A[i, i]
-
-
 @njit(cache=True, parallel=True)
-def lm_descend(
+def lm_descend(  # type: ignore[no-untyped-def]
     q_in, goals, Rg, pg, chain, parent, R_local, p_local, joint_col, q0, axis, anchor,
     palm_body, palm_R, palm_p, w, vars_, lo_v, hi_v, iterations, damping, step_limit,
     stop_pos, stop_rot, checkpoint_every, lam_min, lam_stuck, stall, q_out, snap_q, snap_on,
-):  # type: ignore[no-untyped-def]  # fmt: skip
+):  # fmt: skip
     """Each seed q_in[k] [J] toward goal goals[k]: its final q_out[k] and, for every checkpoint
     c at which it was still descending, snap_q[k, c] with snap_on[k, c] True."""
     N, J = q_in.shape
@@ -288,6 +136,7 @@ def lm_descend(
         jac = np.empty((6, V))
         jac_t = np.empty((6, V))
         A = np.empty((6, 6))
+        L6 = np.empty((6, 6))
         y = np.empty(6)
         dq = np.empty(V)
         q = q_in[k].copy()
@@ -312,7 +161,7 @@ def lm_descend(
                     A[i, j] = s
                     A[j, i] = s
                 A[i, i] += lam
-            _solve6(A, e, y)
+            cholesky_solve(A, e, L6, y)
             big = 0.0
             for v in range(V):
                 s = 0.0

@@ -160,58 +160,133 @@ class PackedTree:
 
 
 @njit(cache=True)
-def body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
-    """Fill R [nb, 3, 3] and p [nb, 3] with the world frames of every body at q [J]."""
-    nb = parent.shape[0]
+def _body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p, Rb, Rj):  # type: ignore[no-untyped-def]
+    """Fill R[b], p[b] from its parent's frame (already filled) and its hinge at q (Rb, Rj: scratch)."""
+    a = parent[b]
+    for i in range(3):
+        p[b, i] = (
+            p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
+        )
+        for j in range(3):
+            Rb[i, j] = (
+                R[a, i, 0] * R_local[b, 0, j] + R[a, i, 1] * R_local[b, 1, j] + R[a, i, 2] * R_local[b, 2, j]
+            )
+    c = joint_col[b]
+    if c < 0:
+        for i in range(3):
+            for j in range(3):
+                R[b, i, j] = Rb[i, j]
+        return
+    th = q[c] - q0[b]
+    s, co = np.sin(th), np.cos(th)
+    kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
+    v = 1.0 - co
+    # Rodrigues: I + s K + (1 - c) K^2, K = [axis]x
+    Rj[0, 0] = 1.0 + v * (-ky * ky - kz * kz)
+    Rj[0, 1] = -s * kz + v * kx * ky
+    Rj[0, 2] = s * ky + v * kx * kz
+    Rj[1, 0] = s * kz + v * kx * ky
+    Rj[1, 1] = 1.0 + v * (-kx * kx - kz * kz)
+    Rj[1, 2] = -s * kx + v * ky * kz
+    Rj[2, 0] = -s * ky + v * kx * kz
+    Rj[2, 1] = s * kx + v * ky * kz
+    Rj[2, 2] = 1.0 + v * (-kx * kx - ky * ky)
+    # the anchor stays fixed: p += Rb (anchor - Rj anchor)
+    ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
+    if ax != 0.0 or ay != 0.0 or az != 0.0:
+        u0 = ax - (Rj[0, 0] * ax + Rj[0, 1] * ay + Rj[0, 2] * az)
+        u1 = ay - (Rj[1, 0] * ax + Rj[1, 1] * ay + Rj[1, 2] * az)
+        u2 = az - (Rj[2, 0] * ax + Rj[2, 1] * ay + Rj[2, 2] * az)
+        for i in range(3):
+            p[b, i] += Rb[i, 0] * u0 + Rb[i, 1] * u1 + Rb[i, 2] * u2
+    for i in range(3):
+        for j in range(3):
+            R[b, i, j] = Rb[i, 0] * Rj[0, j] + Rb[i, 1] * Rj[1, j] + Rb[i, 2] * Rj[2, j]
+
+
+@njit(cache=True)
+def _world_frame(R, p):  # type: ignore[no-untyped-def]
     for i in range(3):
         p[0, i] = 0.0
         for j in range(3):
             R[0, i, j] = 1.0 if i == j else 0.0
+
+
+@njit(cache=True)
+def body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
+    """Fill R [nb, 3, 3] and p [nb, 3] with the world frames of every body at q [J]."""
+    _world_frame(R, p)
     Rb = np.empty((3, 3))
     Rj = np.empty((3, 3))
-    for b in range(1, nb):
-        a = parent[b]
-        for i in range(3):
-            p[b, i] = (
-                p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
-            )
-            for j in range(3):
-                Rb[i, j] = (
-                    R[a, i, 0] * R_local[b, 0, j]
-                    + R[a, i, 1] * R_local[b, 1, j]
-                    + R[a, i, 2] * R_local[b, 2, j]
-                )
-        c = joint_col[b]
-        if c < 0:
-            for i in range(3):
-                for j in range(3):
-                    R[b, i, j] = Rb[i, j]
-            continue
-        th = q[c] - q0[b]
-        s, co = np.sin(th), np.cos(th)
-        kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
-        v = 1.0 - co
-        # Rodrigues: I + s K + (1 - c) K^2, K = [axis]x
-        Rj[0, 0] = 1.0 + v * (-ky * ky - kz * kz)
-        Rj[0, 1] = -s * kz + v * kx * ky
-        Rj[0, 2] = s * ky + v * kx * kz
-        Rj[1, 0] = s * kz + v * kx * ky
-        Rj[1, 1] = 1.0 + v * (-kx * kx - kz * kz)
-        Rj[1, 2] = -s * kx + v * ky * kz
-        Rj[2, 0] = -s * ky + v * kx * kz
-        Rj[2, 1] = s * kx + v * ky * kz
-        Rj[2, 2] = 1.0 + v * (-kx * kx - ky * ky)
-        # the anchor stays fixed: p += Rb (anchor - Rj anchor)
-        ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
-        if ax != 0.0 or ay != 0.0 or az != 0.0:
-            u0 = ax - (Rj[0, 0] * ax + Rj[0, 1] * ay + Rj[0, 2] * az)
-            u1 = ay - (Rj[1, 0] * ax + Rj[1, 1] * ay + Rj[1, 2] * az)
-            u2 = az - (Rj[2, 0] * ax + Rj[2, 1] * ay + Rj[2, 2] * az)
-            for i in range(3):
-                p[b, i] += Rb[i, 0] * u0 + Rb[i, 1] * u1 + Rb[i, 2] * u2
-        for i in range(3):
-            for j in range(3):
-                R[b, i, j] = Rb[i, 0] * Rj[0, j] + Rb[i, 1] * Rj[1, j] + Rb[i, 2] * Rj[2, j]
+    for b in range(1, parent.shape[0]):
+        _body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p, Rb, Rj)
+
+
+@njit(cache=True)
+def chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
+    """`body_frames` for the bodies of ``chain`` only (parents first; the world body 0 set)."""
+    _world_frame(R, p)
+    Rb = np.empty((3, 3))
+    Rj = np.empty((3, 3))
+    for n in range(chain.shape[0]):
+        _body_frame(chain[n], q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p, Rb, Rj)
+
+
+@njit(cache=True)
+def rotvec(R):  # type: ignore[no-untyped-def]
+    """Rotation vector of R [3, 3] through the quaternion (Shepperd), angle in [0, pi]: the
+    compiled `fpte.robot.rotations.rotation_vector` (and `rotation_vector_torch`)."""
+    m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
+    tr = m00 + m11 + m22
+    r21, r12, r02, r20, r10, r01 = R[2, 1], R[1, 2], R[0, 2], R[2, 0], R[1, 0], R[0, 1]
+    best, choice = tr, 0
+    if m00 > best:
+        best, choice = m00, 1
+    if m11 > best:
+        best, choice = m11, 2
+    if m22 > best:
+        choice = 3
+    if choice == 0:
+        w, x, y, z = 1 + tr, r21 - r12, r02 - r20, r10 - r01
+    elif choice == 1:
+        w, x, y, z = r21 - r12, 1 + m00 - m11 - m22, r01 + r10, r02 + r20
+    elif choice == 2:
+        w, x, y, z = r02 - r20, r01 + r10, 1 - m00 + m11 - m22, r12 + r21
+    else:
+        w, x, y, z = r10 - r01, r02 + r20, r12 + r21, 1 - m00 - m11 + m22
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = np.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * np.arctan2(s, w)
+    scale = angle / max(s, 1e-7) if s > 1e-7 else 2.0 / max(w, 1e-7)
+    return x * scale, y * scale, z * scale
+
+
+@njit(cache=True)
+def cholesky_solve(M, f, L, out):  # type: ignore[no-untyped-def]
+    """out = M^-1 f for a symmetric positive definite M (L: scratch)."""
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(i + 1):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = np.sqrt(max(s, 1e-300))
+            else:
+                L[i, j] = s / L[j, j]
+    for i in range(n):
+        s = f[i]
+        for k in range(i):
+            s -= L[i, k] * out[k]
+        out[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * out[k]
+        out[i] = s / L[i, i]
 
 
 @njit(cache=True)
