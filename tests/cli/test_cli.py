@@ -154,7 +154,9 @@ def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
 
 def test_models_distill_writes_a_student_and_refuses_other_models(tmp_path: Path) -> None:
     """`fpte models distill` on an (untrained, full-size) diffusion file: a student file that
-    samples in its own steps and carries its card; a cvae, or a student, is refused."""
+    samples in its own steps and carries its card; the student teaches a student of fewer steps
+    (progressive distillation) on its own grid; a cvae, or a student asked for as many steps as
+    it takes, is refused."""
     from fpte.models import make_model, model_info, save_model
     from fpte.models.diffusion import DiffusionGenerator
     from fpte.models.weights import load_model
@@ -172,3 +174,13 @@ def test_models_distill_writes_a_student_and_refuses_other_models(tmp_path: Path
     cvae = save_model(make_model("cvae"), tmp_path / "c.safetensors")
     assert main(["models", "distill", str(cvae), "--out", str(tmp_path / "x.safetensors"), *args]) == 2
     assert main(["models", "distill", str(out), "--out", str(tmp_path / "y.safetensors"), *args]) == 2
+    args2 = [a if a != "4" else "2" for a in args]
+    out2 = tmp_path / "s2.safetensors"
+    assert main(["models", "distill", str(out), "--out", str(out2), *args2]) == 0
+    student2 = load_model(out2, kind="generator")
+    assert isinstance(student2, DiffusionGenerator) and student2.sampling.steps == 2
+    assert student2.config.distilled_steps == 2 and student2.sampling.order == 1
+    card2 = model_info(out2)["info"]
+    assert card2["distilled"]["teacher_steps"] == 4 and card2["distilled"]["student_steps"] == 2
+    assert card2["distilled_from"]["distilled"]["student_steps"] == 4
+    assert card2["status"].startswith("distilled to 2 DDIM steps from: distilled to 4")

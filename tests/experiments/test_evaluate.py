@@ -137,6 +137,27 @@ def test_eval_on_a_directory_of_meshes(models: dict[str, Path], tmp_path: Path) 
     _check_report(rep.to_dict(), ["fpte"], 3)
 
 
+def test_a_mesh_directory_takes_the_users_density(tmp_path: Path) -> None:
+    """`EvalConfig.mesh_density` (`fpte eval --density`) sets a mesh's mass as density x volume;
+    a density that is not a positive number is refused."""
+    from fpte.experiments.evaluate import resolve_objects
+
+    d = tmp_path / "meshes"
+    d.mkdir()
+    trimesh.creation.box(extents=(0.05, 0.06, 0.08)).export(d / "brick.obj")
+    masses = {}
+    for rho in (500.0, 100.0):
+        names, specs = resolve_objects(str(d), density=rho)
+        assert names == ["brick"] and specs is not None
+        masses[rho] = specs["brick"].explicit_mass
+    assert masses[500.0] == pytest.approx(500.0 * 0.05 * 0.06 * 0.08, rel=1e-6)
+    assert masses[100.0] == pytest.approx(masses[500.0] / 5.0, rel=1e-6)
+    for bad in (0.0, -3.0, float("nan")):
+        with pytest.raises(ConfigError, match="mesh_density"):
+            EvalConfig(objects=str(d), mesh_density=bad)
+    assert main(["eval", "--objects", str(d), "--scenes", "1", "--density", "-1"]) == 2
+
+
 def test_a_failing_scene_is_a_failed_row_for_every_strategy(models: dict[str, Path], tmp_path: Path) -> None:
     d = tmp_path / "big"
     d.mkdir()

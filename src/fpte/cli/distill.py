@@ -56,6 +56,11 @@ def student_card(teacher_info: dict[str, Any], steps: int) -> dict[str, Any]:
     student's own come from ``fpte models test FILE --write-card``)."""
     info = dict(teacher_info)
     info["status"] = f"distilled to {steps} DDIM steps from: {info.get('status', 'a diffusion generator')}"
+    if "distilled" in info:  # a student of a student: its teacher's record goes one level down
+        earlier = {"distilled": info.pop("distilled")}
+        if "teacher_test" in info:
+            earlier["teacher_test"] = info.pop("teacher_test")
+        info["distilled_from"] = earlier
     if "test" in info:
         info["teacher_test"] = info.pop("test")
     return info
@@ -77,11 +82,17 @@ def run_distill(args: argparse.Namespace) -> int:
     teacher = load_model(src, kind="generator")
     if not isinstance(teacher, DiffusionGenerator):
         raise ModelError(f"{src}: holds a {teacher.name!r} generator; only diffusion is distilled")
-    if teacher.config.distilled_steps:
-        raise ModelError(f"{src}: already a {teacher.config.distilled_steps}-step student")
+    # a student teaches on its own grid, with the first-order steps it was made for
+    # (progressive distillation); a full diffusion generator on the default 32-step grid
+    teacher_steps = teacher.config.distilled_steps or DistillConfig.teacher_steps
+    if args.student_steps >= teacher_steps:
+        raise ModelError(
+            f"{src}: samples in {teacher_steps} steps; a student must take fewer, got --student-steps "
+            f"{args.student_steps}"
+        )
     cfg = DistillConfig(
-        student_steps=args.student_steps, passes=args.passes, steps_per_pass=args.steps_per_pass,
-        lr=args.lr, seed=args.seed,
+        student_steps=args.student_steps, teacher_steps=teacher_steps, passes=args.passes,
+        steps_per_pass=args.steps_per_pass, lr=args.lr, seed=args.seed,
     )  # fmt: skip
     t0 = time.perf_counter()
     bps = observe_objects(args.objects, args.observations, args.seed)

@@ -38,6 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="evaluator-guided refinement: gradient steps on each kept proposal (0: none)",
     )
     add_mesh_pose_argument(e)
+    e.add_argument(
+        "--density",
+        type=float,
+        default=500.0,
+        metavar="KG_M3",
+        help="a mesh directory's meshes: mass = density x volume (default 500 kg/m^3)",
+    )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -71,6 +78,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         oversample=args.oversample,
         refine_steps=args.refine_steps,
         mesh_rest_pose=args.mesh_pose,
+        mesh_density=args.density,
     )
     if args.save_decisions:
         from pathlib import Path

@@ -107,12 +107,15 @@ class EvalConfig:
     oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided: propose oversample * k, plan to the k best
     refine_steps: int = 0  # evaluator-guided refinement of the k kept (`RefineConfig`); 0: none
     mesh_rest_pose: str = "auto"  # a mesh directory's meshes: load_mesh_object's rest_pose
+    mesh_density: float = 500.0  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
 
     def __post_init__(self) -> None:
         from fpte.scene.objects.rest_pose import REST_POSES
 
         if self.mesh_rest_pose not in REST_POSES:
             raise ConfigError(f"EvalConfig.mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
+        if not (math.isfinite(self.mesh_density) and self.mesh_density > 0.0):
+            raise ConfigError(f"EvalConfig.mesh_density must be > 0 kg/m^3, got {self.mesh_density}")
         if self.refine_steps < 0:
             raise ConfigError(f"EvalConfig.refine_steps must be >= 0, got {self.refine_steps}")
         if self.oversample < 1:
@@ -228,10 +231,11 @@ def mcnemar_exact(a_only: int, b_only: int) -> float:
 
 
 def resolve_objects(
-    objects: str, rest_pose: str = "auto", progress: bool = False
+    objects: str, rest_pose: str = "auto", progress: bool = False, density: float = 500.0
 ) -> tuple[list[str], Mapping[str, Any] | None]:
     """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name (each
-    mesh stood on the table by ``rest_pose``, see `load_mesh_object`).
+    mesh stood on the table by ``rest_pose``, its mass ``density`` (kg/m^3) times its volume,
+    see `load_mesh_object`).
 
     Every mesh is loaded here once (the workers receive them loaded). A file that does not load
     keeps its name, with a warning: its scenes fail with its `MeshError`, for every strategy,
@@ -242,7 +246,7 @@ def resolve_objects(
 
         from fpte.scene.objects.mesh_import import open_mesh_directory
 
-        specs = open_mesh_directory(p, rest_pose=rest_pose)
+        specs = open_mesh_directory(p, rest_pose=rest_pose, density=density)
         bad: dict[str, MeshError] = {}
         names: Any = specs
         if progress:  # a first decomposition takes seconds per mesh (then cached)
@@ -463,7 +467,7 @@ def run_eval(
     check_planner(cfg.planner)
     make_proposer(cfg.generator, RobotModel.lbr4_allegro())  # fail here, not in every worker
     load_evaluator(cfg.evaluator)
-    names, user_objects = resolve_objects(cfg.objects, cfg.mesh_rest_pose, progress)
+    names, user_objects = resolve_objects(cfg.objects, cfg.mesh_rest_pose, progress, cfg.mesh_density)
     report = EvalReport(config=cfg, objects=names)
     todo = list(range(cfg.n_scenes) if scenes is None else scenes)
     bar = _Progress(len(todo), cfg.strategies, progress)

@@ -1,8 +1,9 @@
 """Distil a diffusion generator into a few-step sampler: a student that takes in one plain DDIM
 step what the teacher's sampler takes in several.
 
-The teacher samples as it ships (DPM-Solver++(2M), ``teacher_steps`` steps on its quadratic
-grid) from fresh noise, conditioned on the BPS features of observed objects; the states along
+The teacher samples as it ships (a full generator: DPM-Solver++(2M), ``teacher_steps`` steps on
+its quadratic grid; a student, which can teach in turn as in progressive distillation: its own
+first-order steps on its own grid) from fresh noise, conditioned on the BPS features of observed objects; the states along
 each chain at every ``teacher_steps / student_steps``-th grid time are the targets. The student
 (initialised as a copy of the teacher, its BPS encoder frozen) is trained so that one
 first-order DDIM step from a recorded state lands on the teacher's next recorded state; the
@@ -16,7 +17,7 @@ that grid by default.
 
 This is trajectory distillation on the teacher's own chains (no data grasps needed: only
 observations of objects), in the spirit of Luhman & Luhman (2021) and of progressive
-distillation (Salimans & Ho, 2022) done in one round.
+distillation (Salimans & Ho, 2022) done in one round (or, a student teaching, in several).
 """
 
 from __future__ import annotations
