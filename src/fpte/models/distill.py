@@ -3,14 +3,14 @@ step what the teacher's sampler takes in several.
 
 The teacher samples as it ships (a full generator: DPM-Solver++(2M), ``teacher_steps`` steps on
 its quadratic grid; a student, which can teach in turn as in progressive distillation: its own
-first-order steps on its own grid) from fresh noise, conditioned on the BPS features of observed objects; the states along
-each chain at every ``teacher_steps / student_steps``-th grid time are the targets. The student
-(initialised as a copy of the teacher, its BPS encoder frozen) is trained so that one
-first-order DDIM step from a recorded state lands on the teacher's next recorded state; the
-loss is the squared error of the step's implied x_0 (the state error divided by the step's
-x_0 coefficient), so every segment weighs alike. At t = T the student's output is read as x_0
-itself (the teacher's eps -> x_0 divides by sqrt(alpha_bar_T) ~ 5e-4, so a single step from
-there cannot be steered through eps). The student's grid is the teacher's, thinned:
+first-order steps on its own grid) from fresh noise, conditioned on the BPS features of observed
+objects; the states along each chain at every ``teacher_steps / student_steps``-th grid time are
+the targets. The student (initialised as a copy of the teacher, its BPS encoder frozen) is
+trained so that one first-order DDIM step from a recorded state lands on the teacher's next
+recorded state; the loss is the squared error of the step's implied x_0 (the state error divided
+by the step's x_0 coefficient), so every segment weighs alike. At t = T the student's output is
+read as x_0 itself (the teacher's eps -> x_0 divides by sqrt(alpha_bar_T) ~ 5e-4, so a single
+step from there cannot be steered through eps). The student's grid is the teacher's, thinned:
 every time of ``ddim_timesteps(T, student_steps)`` is one of ``ddim_timesteps(T,
 teacher_steps)`` (checked), and the student file records ``distilled_steps`` so it samples on
 that grid by default.
