@@ -7,3 +7,11 @@
 # below 0.9 kept 98.8 % success at 80 % coverage against 97.3 % at 74 %, for about 40 ms more
 # sampling and scoring at K = 64.
 DEFAULT_OVERSAMPLE = 4
+
+# The generator that fpte demo, fpte eval, fpte grasp and EvalConfig use unless told: the
+# shipped diffusion generator distilled to 8 sampling steps. Chosen on the validation objects
+# (`fpte eval --objects val --scenes 100 --strategies fpte,traditional,plan-all-reached
+# --generator diffusion|diffusion_d8`, docs/models.md): FPTE 91/100 against the 29-step
+# teacher's 90/100, sampling 3.8-4x faster (86 against 330 ms at K = 512 on a 2-core AMD EPYC).
+# The teacher stays shipped as `diffusion`.
+DEFAULT_GENERATOR = "diffusion_d8"

@@ -240,7 +240,7 @@ def test_workers_and_ray_give_the_same_rows(models: dict[str, Path], backend: st
 
 
 def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
-    """The defaults (diffusion, evaluator) load from the shipped-weights folder."""
+    """The defaults (the distilled diffusion, the evaluator) load from the shipped-weights folder."""
     import shutil
 
     import fpte.models.pretrained as pretrained
@@ -263,7 +263,8 @@ def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: 
     ref = load_model(models["ev"])
     for (k, a), (_, b) in zip(ev.state_dict().items(), ref.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
-    with pytest.raises(ModelError, match="shipped: diffusion, evaluator"):
+    assert EvalConfig().generator == "diffusion_d8"
+    with pytest.raises(ModelError, match=f"shipped: {EvalConfig().generator}, evaluator"):
         make_proposer("mdn", RobotModel.lbr4_allegro())
 
 

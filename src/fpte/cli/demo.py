@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from fpte._defaults import DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
 from fpte.cli._common import add_mesh_pose_argument, write_json
 
 STRATEGIES = ("fpte", "traditional")
@@ -25,7 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="scene placement, camera noise and sampling seed")
     p.add_argument("--k", type=int, default=64, help="grasp targets proposed")
     p.add_argument(
-        "--generator", default="diffusion", help="shipped generator name, .safetensors file, or 'heuristic'"
+        "--generator",
+        default=DEFAULT_GENERATOR,
+        help="shipped generator name, .safetensors file, or 'heuristic'",
     )
     p.add_argument("--evaluator", default="evaluator", help="shipped evaluator name or .safetensors file")
     p.add_argument("--planner", default="fabrics")

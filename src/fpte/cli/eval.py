@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from fpte._defaults import DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
 from fpte.cli._common import add_mesh_pose_argument, write_json
 
 
@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--scenes", type=int, required=True)
     e.add_argument(
-        "--generator", default="diffusion", help="shipped model name, .safetensors file, or 'heuristic'"
+        "--generator", default=DEFAULT_GENERATOR, help="shipped model name, .safetensors file, or 'heuristic'"
     )
     e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     e.add_argument("--planner", default="fabrics")

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from fpte._defaults import DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
 from fpte.cli._common import write_json
 
 
@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--joints", required=True, help="the robot's 23 joint values now (.json or .npy)")
     g.add_argument("--out", required=True, help="JSON file for the command")
     g.add_argument(
-        "--generator", default="diffusion", help="shipped model name, .safetensors file, or 'heuristic'"
+        "--generator", default=DEFAULT_GENERATOR, help="shipped model name, .safetensors file, or 'heuristic'"
     )
     g.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     g.add_argument("--planner", default="fabrics")

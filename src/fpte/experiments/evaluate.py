@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from fpte._defaults import DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError, MeshError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
@@ -93,7 +93,7 @@ class Environment:
 class EvalConfig:
     objects: str = "test"  # object set (train, test, all), comma-separated names, or a mesh directory
     n_scenes: int = 20
-    generator: str = "diffusion"  # shipped model name, .safetensors file, or 'heuristic'
+    generator: str = DEFAULT_GENERATOR  # shipped model name, .safetensors file, or 'heuristic'
     evaluator: str = "evaluator"  # shipped model name or .safetensors file
     planner: str = "fabrics"
     strategies: tuple[str, ...] = ("fpte", "traditional")
