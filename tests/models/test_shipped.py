@@ -19,7 +19,7 @@ SHIPPED = available_pretrained()
 
 
 def test_all_models_ship_within_the_size_budget() -> None:
-    assert set(SHIPPED) == {"cvae", "diffusion", "diffusion_d8", "mdn", "evaluator"}
+    assert set(SHIPPED) == {"cvae", "diffusion", "diffusion_d4", "diffusion_d8", "mdn", "evaluator"}
     total = sum(pretrained_path(n).stat().st_size for n in SHIPPED)
     assert total <= 30e6, f"shipped weights take {total / 1e6:.1f} MB (budget 30 MB)"
 
