@@ -15,3 +15,6 @@ DEFAULT_OVERSAMPLE = 4
 # teacher's 90/100, sampling 3.8-4x faster (86 against 330 ms at K = 512 on a 2-core AMD EPYC).
 # The teacher stays shipped as `diffusion`.
 DEFAULT_GENERATOR = "diffusion_d8"
+
+# A user's mesh: mass = density x volume (kg/m^3), as the built-in objects' default density
+DEFAULT_MESH_DENSITY = 500.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
 from fpte.cli._common import add_mesh_pose_argument, write_json
 
 
@@ -41,9 +41,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--density",
         type=float,
-        default=500.0,
+        default=DEFAULT_MESH_DENSITY,
         metavar="KG_M3",
-        help="a mesh directory's meshes: mass = density x volume (default 500 kg/m^3)",
+        help=f"a mesh directory's meshes: mass = density x volume (default {DEFAULT_MESH_DENSITY:g} kg/m^3)",
     )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError, MeshError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
@@ -107,7 +107,7 @@ class EvalConfig:
     oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided: propose oversample * k, plan to the k best
     refine_steps: int = 0  # evaluator-guided refinement of the k kept (`RefineConfig`); 0: none
     mesh_rest_pose: str = "auto"  # a mesh directory's meshes: load_mesh_object's rest_pose
-    mesh_density: float = 500.0  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
+    mesh_density: float = DEFAULT_MESH_DENSITY  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
 
     def __post_init__(self) -> None:
         from fpte.scene.objects.rest_pose import REST_POSES
@@ -231,7 +231,7 @@ def mcnemar_exact(a_only: int, b_only: int) -> float:
 
 
 def resolve_objects(
-    objects: str, rest_pose: str = "auto", progress: bool = False, density: float = 500.0
+    objects: str, rest_pose: str = "auto", progress: bool = False, density: float = DEFAULT_MESH_DENSITY
 ) -> tuple[list[str], Mapping[str, Any] | None]:
     """Object names for the scenes and, for a mesh directory, its `ObjectSpec`s by name (each
     mesh stood on the table by ``rest_pose``, its mass ``density`` (kg/m^3) times its volume,

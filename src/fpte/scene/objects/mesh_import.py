@@ -30,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 import trimesh
 
+from fpte._defaults import DEFAULT_MESH_DENSITY
 from fpte.errors import ConfigError, MeshError
 from fpte.scene.objects.object_spec import ObjectPart, ObjectSpec
 from fpte.scene.objects.rest_pose import REST_POSES, RestPose, rest_rotation
@@ -220,7 +221,7 @@ def load_mesh_object(
     path: str | os.PathLike[str],
     *,
     name: str | None = None,
-    density: float = 500.0,
+    density: float = DEFAULT_MESH_DENSITY,
     target_size: float | None = None,
     convex_decomposition: Decomposition = "auto",
     coacd_threshold: float = 0.08,
