@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fpte.planning.object_grid import GRID_PAD_M, candidate_range, object_grid
 from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, body_frames, njit, sphere_centers
 
 if HAVE_NUMBA:
@@ -32,7 +33,7 @@ else:  # pragma: no cover
     prange = range  # type: ignore[misc,assignment]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def box_point(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
     """Signed distance of a point to an oriented box and the outward normal (world)."""
     d0, d1, d2 = x0 - c[0], x1 - c[1], x2 - c[2]
@@ -66,7 +67,7 @@ def box_point(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
     return dist, w0, w1, w2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def box_signed(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
     """Signed distance of a point to an oriented box (no normal)."""
     d0, d1, d2 = x0 - c[0], x1 - c[1], x2 - c[2]
@@ -92,6 +93,8 @@ class PackedWorld:
     obj_br: float
     obj_checked: np.ndarray  # [S] bool: the sphere is compared with the object
     obj_equal: bool  # every object sphere has the same radius (nearest by squared distance)
+    grid_f: np.ndarray  # the object spheres' candidate grid (`fpte.planning.object_grid`)
+    grid_i: np.ndarray
     body_center: np.ndarray  # [nb, 3] bound centre (body frame)
     body_radius: np.ndarray  # [nb] bound radius (< 0: the body has no sphere)
     body_sph_start: np.ndarray  # [nb + 1] CSR into body_sph
@@ -108,7 +111,7 @@ class PackedWorld:
         """The arrays in the order the planners' kernels take them (box_c .. seg_off)."""
         return (
             self.box_c, self.box_R, self.box_h, self.obj_c, self.obj_r, self.obj_bc, self.obj_br, self.obj_checked,
-            self.obj_equal,
+            self.obj_equal, self.grid_f, self.grid_i,
             self.body_center, self.body_radius, self.body_sph_start, self.body_sph,
             self.arm, self.arm_seg_start, self.seg_body, self.seg_start, self.seg_sph, self.seg_off,
         )  # fmt: skip
@@ -122,6 +125,12 @@ class PackedWorld:
         orad = np.asarray(w.object_spheres_radii, dtype=np.float64).reshape(-1)
         mid = oc.mean(0) if len(oc) else np.zeros(3)
         br = float(np.max(np.linalg.norm(oc - mid, axis=1) + orad)) if len(oc) else 0.0
+        grid_f, grid_i = object_grid(
+            oc,
+            orad,
+            GRID_PAD_M + float(np.max(tree.sphere_radius, initial=0.0)),
+            key=w.object_spheres_centers,
+        )
         checked = np.ones(len(tree.sphere_body), dtype=bool)
         if checker.ignore_object_for_hand:  # type: ignore[attr-defined]
             checked = np.logical_not(checker.hand_sphere_mask)  # type: ignore[attr-defined]
@@ -167,6 +176,8 @@ class PackedWorld:
             obj_br=br,
             obj_checked=checked,
             obj_equal=bool(len(orad) > 0 and np.all(orad == orad[0])),
+            grid_f=grid_f,
+            grid_i=grid_i,
             body_center=centers,
             body_radius=radius,
             body_sph_start=start,
@@ -264,7 +275,7 @@ class FusedChecker:
         return (
             t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor,
             t.sphere_body, t.sphere_local, t.sphere_radius,
-            w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked, w.obj_equal,
+            w.box_c, w.box_R, w.box_h, w.obj_c, w.obj_r, w.obj_bc, w.obj_br, w.obj_checked, w.obj_equal, w.grid_f, w.grid_i,
             w.body_center, w.body_radius, w.body_sph_start, w.body_sph,
             *pr.kernel_args, self.margin,
         )  # fmt: skip
@@ -309,7 +320,7 @@ class FusedChecker:
 @njit(cache=True)
 def _collides(  # type: ignore[no-untyped-def]
     q, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, grun, rsph, roth, rstart, pj, poff, margin, R, p, x, cb,
 ):  # fmt: skip
@@ -354,15 +365,20 @@ def _collides(  # type: ignore[no-untyped-def]
             dx, dy, dz = x[s, 0] - obj_bc[0], x[s, 1] - obj_bc[1], x[s, 2] - obj_bc[2]
             if np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs >= margin:
                 continue
+            # a hit iff the nearest object sphere is within the margin: the grid cell's
+            # candidates hold the nearest (exact, `fpte.planning.object_grid`)
+            first, end, listed = candidate_range(x[s, 0], x[s, 1], x[s, 2], grid_f, grid_i, nobj)
             if obj_equal:  # hit iff |x - c|^2 < (r_o + r_s + margin)^2 (when that sum is > 0)
                 lim = obj_r[0] + rs + margin
                 lim2 = lim * lim if lim > 0.0 else -1.0
-                for o in range(nobj):
+                for t in range(first, end):
+                    o = grid_i[t] if listed else t
                     ex, ey, ez = x[s, 0] - obj_c[o, 0], x[s, 1] - obj_c[o, 1], x[s, 2] - obj_c[o, 2]
                     if ex * ex + ey * ey + ez * ez < lim2:
                         return True
                 continue
-            for o in range(nobj):
+            for t in range(first, end):
+                o = grid_i[t] if listed else t
                 ex, ey, ez = x[s, 0] - obj_c[o, 0], x[s, 1] - obj_c[o, 1], x[s, 2] - obj_c[o, 2]
                 if np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o] - rs < margin:
                     return True
@@ -387,7 +403,7 @@ def _collides(  # type: ignore[no-untyped-def]
 @njit(cache=True, parallel=True)
 def verdicts(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
@@ -400,7 +416,7 @@ def verdicts(  # type: ignore[no-untyped-def]
         cb = np.empty((nb, 3))
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
             body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
             R, p, x, cb,
         )  # fmt: skip
@@ -409,7 +425,7 @@ def verdicts(  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def verdicts_serial(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
@@ -422,7 +438,7 @@ def verdicts_serial(  # type: ignore[no-untyped-def]
     for k in range(qs.shape[0]):
         out[k] = _collides(
             qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
             body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
             R, p, x, cb,
         )  # fmt: skip
@@ -432,7 +448,7 @@ def verdicts_serial(  # type: ignore[no-untyped-def]
 def path_verdicts(  # type: ignore[no-untyped-def]
     qs, substeps, resolution,
     parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
@@ -459,7 +475,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                     continue
             if _collides(
                 qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-                sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+                sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
                 body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
                 R, p, x, cb,
             ):  # fmt: skip
@@ -480,7 +496,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                         qi[j] = qs[k, t, j] + w * (qs[k, t + 1, j] - qs[k, t, j])
                     if _collides(
                         qi, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
-                        sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+                        sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
                         body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff,
                         margin, R, p, x, cb,
                     ):  # fmt: skip
@@ -492,7 +508,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
 
 
 # ---------------------------------------------------------------------- shared distance pieces
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped-def]
     """Fill cb [nb, 3] with the world centres of the bodies' bounding spheres."""
     for b in range(body_radius.shape[0]):
@@ -507,7 +523,7 @@ def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped
             )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, cutoff, box_ok):  # type: ignore[no-untyped-def]
     """Which boxes (box_ok [Nb]) and whether the object come within ``cutoff`` of a body's
     bounding sphere (centre c, radius rb): returns (any box near, object near)."""
@@ -522,7 +538,7 @@ def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, 
     return any_near, obj_near
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sphere_world(
     x0,
     x1,
@@ -540,6 +556,8 @@ def sphere_world(
     obj_near,
     reach,
     obj_equal,
+    grid_f,
+    grid_i,
 ):  # type: ignore[no-untyped-def]
     """Signed distance (no margin) of one robot sphere (centre x, radius rs) to the nearest
     near box or object sphere, and the outward normal: exact below ``reach``; 1e3 and +z
@@ -557,14 +575,18 @@ def sphere_world(
         o0, o1, o2 = dx / dist_b, dy / dist_b, dz / dist_b
         if d_obj < reach:
             best, io = 1e30, 0
+            # the nearest is among the grid cell's candidates (`fpte.planning.object_grid`)
+            first, end, listed = candidate_range(x0, x1, x2, grid_f, grid_i, obj_c.shape[0])
             if obj_equal:  # one radius: the nearest centre, without a square root per sphere
-                for o in range(obj_c.shape[0]):
+                for t in range(first, end):
+                    o = grid_i[t] if listed else t
                     ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
                     g = ex * ex + ey * ey + ez * ez
                     if g < best:
                         best, io = g, o
             else:
-                for o in range(obj_c.shape[0]):
+                for t in range(first, end):
+                    o = grid_i[t] if listed else t
                     ex, ey, ez = x0 - obj_c[o, 0], x1 - obj_c[o, 1], x2 - obj_c[o, 2]
                     g = np.sqrt(ex * ex + ey * ey + ez * ez) - obj_r[o]
                     if g < best:
@@ -578,7 +600,7 @@ def sphere_world(
     return d, n0, n1, n2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def nearest_partner(
     i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, cut
 ):  # type: ignore[no-untyped-def]

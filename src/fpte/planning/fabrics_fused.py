@@ -70,7 +70,7 @@ def config_vector(c: object, reach: float, margin: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- small kernels
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg):  # type: ignore[no-untyped-def]
     """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]]) into M and f."""
     xdot = 0.0
@@ -94,7 +94,7 @@ def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg):  # type: ignore[no-un
             M[ca, cols[b]] += ga * row[cols[b]]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _point_row(row, cols, nc, ax_w, a_x_p, c0, c1, c2, n0, n1, n2, sign):  # type: ignore[no-untyped-def]
     """row[cols] += sign * d(n . c)/dq for a point c moved by the joints cols[:nc]:
     a . (c x n) - n . (a x p)."""
@@ -112,7 +112,7 @@ def _accel(  # type: ignore[no-untyped-def]
     q, qd, tp, tR, theta_p, q_rest,
     parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
@@ -216,7 +216,7 @@ def _accel(  # type: ignore[no-untyped-def]
             x0, x1, x2 = x[s, 0], x[s, 1], x[s, 2]
             d, n0, n1, n2 = sphere_world(
                 x0, x1, x2, sphere_radius[s], obj_checked[s], box_c, box_R, box_h, box_ok,
-                obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal,
+                obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal, grid_f, grid_i,
             )  # fmt: skip
             d -= margin
             clearance = min(clearance, d)
@@ -309,7 +309,7 @@ def rollout(  # type: ignore[no-untyped-def]
     q_start, tps, tRs, theta_ps,
     parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg, n_steps, min_steps, check_every,
@@ -365,7 +365,7 @@ def rollout(  # type: ignore[no-untyped-def]
                 q, qd, tps[k], tRs[k], theta_ps[k], q_start,
                 parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
                 sphere_body, sphere_local, sphere_radius,
-                box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+                box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
                 body_center, body_radius, body_sph_start, body_sph,
                 arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,

@@ -63,7 +63,7 @@ def _path_cost(  # type: ignore[no-untyped-def]
     xk, q0, goal_p, goal_R, theta_p, scale,
     parent, R_local, p_local, joint_col, q0b, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, n_arm, cfg,
@@ -147,7 +147,7 @@ def _path_cost(  # type: ignore[no-untyped-def]
                 s = body_sph[k]
                 d, n0, n1, n2 = sphere_world(
                     xs[s, 0], xs[s, 1], xs[s, 2], sphere_radius[s], obj_checked[s], box_c, box_R, box_h, box_ok,
-                    obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal,
+                    obj_c, obj_r, obj_bc, obj_br, obj_near, reach, obj_equal, grid_f, grid_i,
                 )  # fmt: skip
                 d -= margin
                 clear = min(clear, d)
@@ -272,7 +272,7 @@ def optimize(  # type: ignore[no-untyped-def]
     x_all, q0, goal_p, goal_R, theta_p, aims, scale, n_seeds, iterations, check_every, min_iterations,
     parent, R_local, p_local, joint_col, q0b, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, n_arm, cfg,
@@ -325,7 +325,7 @@ def optimize(  # type: ignore[no-untyped-def]
                     x_all[r], q0, goal_p[k], goal_R[k], theta_p[k], scale,
                     parent, R_local, p_local, joint_col, q0b, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
                     sphere_body, sphere_local, sphere_radius,
-                    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal,
+                    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
                     body_center, body_radius, body_sph_start, body_sph,
                     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                     lo, hi, n_arm, cfg,

@@ -1,0 +1,134 @@
+"""Which object spheres can be nearest, cell by cell: an exact candidate grid for the compiled
+distance kernels.
+
+The observed object is a set of spheres (one per occupied 1 cm voxel of the cloud: 100-600 of
+them). The compiled kernels want, for a robot sphere near the object, the object sphere with the
+least signed distance ``|x - c_o| - r_o``, and before this grid they compared every one. The grid
+covers a cube around the object's bounding sphere; for each cell it lists the object spheres that
+can be the nearest for **some** point of the cell: sphere o is listed when its least distance to
+the cell, ``dmin(cell, c_o) - r_o``, is at most the smallest greatest distance of any sphere,
+``min_o' dmax(cell, c_o') - r_o'`` (plus 1e-9 m for rounding). The nearest sphere of any point in
+the cell is then in the list, and so is every sphere tied with it, so a search over the list in
+ascending index order returns exactly the sphere (and the distance) that the search over all of
+them returns. A point outside the cube is searched over every sphere. Nothing is approximated.
+
+The lists are built once per object cloud (a few ms for 100 spheres, tens of ms for 600) and
+cached by the identity of the world's sphere array, which a `WorldModel` never changes.
+
+Encoding, so the kernels take two arrays: ``grid_f`` float64 [4] = (corner x, y, z, 1 / cell
+size); ``grid_i`` int64 = (n0, n1, n2, 0, starts [n0 n1 n2 + 1], candidates ...), the
+candidates of cell c at ``grid_i[off + starts[c] : off + starts[c + 1]]`` with ``off = 5 + n0 n1
+n2``. An empty
+grid (no object) is n0 = n1 = n2 = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fpte.robot.numba_kinematics import njit
+
+__all__ = ["CELLS_PER_AXIS", "GRID_PAD_M", "candidate_range", "object_grid"]
+
+CELLS_PER_AXIS = 24  # the cube's cells per axis (the cell is at least MIN_CELL_M)
+MIN_CELL_M = 0.006
+# the cube reaches this far beyond the object's bounding sphere (plus the largest robot sphere
+# radius): the fabrics kernel searches within its brake reach (7.1 cm), the verdicts within the
+# margin (a few mm); anything beyond is searched in full, so this is a speed setting only
+GRID_PAD_M = 0.08
+
+_CACHE: list[tuple[object, float, tuple[np.ndarray, np.ndarray]]] = []
+_CACHE_SIZE = 8
+
+
+@njit(cache=True)
+def _fill(obj_c, obj_r, lo, h, n0, n1, n2, count_only, starts, out):  # type: ignore[no-untyped-def]
+    """Count (count_only) or write each cell's candidates; returns the total."""
+    N = obj_c.shape[0]
+    total = 0
+    dmin = np.empty(N)
+    for i0 in range(n0):
+        a0 = lo[0] + i0 * h
+        for i1 in range(n1):
+            a1 = lo[1] + i1 * h
+            for i2 in range(n2):
+                a2 = lo[2] + i2 * h
+                c = (i0 * n1 + i1) * n2 + i2
+                best_max = np.inf
+                for o in range(N):
+                    e0 = max(a0 - obj_c[o, 0], 0.0, obj_c[o, 0] - a0 - h)
+                    e1 = max(a1 - obj_c[o, 1], 0.0, obj_c[o, 1] - a1 - h)
+                    e2 = max(a2 - obj_c[o, 2], 0.0, obj_c[o, 2] - a2 - h)
+                    dmin[o] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - obj_r[o]
+                    f0 = max(abs(obj_c[o, 0] - a0), abs(obj_c[o, 0] - a0 - h))
+                    f1 = max(abs(obj_c[o, 1] - a1), abs(obj_c[o, 1] - a1 - h))
+                    f2 = max(abs(obj_c[o, 2] - a2), abs(obj_c[o, 2] - a2 - h))
+                    best_max = min(best_max, np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - obj_r[o])
+                if not count_only:
+                    starts[c] = total
+                for o in range(N):
+                    if dmin[o] <= best_max + 1e-9:
+                        if not count_only:
+                            out[total] = o
+                        total += 1
+    if not count_only:
+        starts[n0 * n1 * n2] = total
+    return total
+
+
+def object_grid(
+    obj_c: np.ndarray, obj_r: np.ndarray, pad: float, key: object = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(grid_f, grid_i) for object spheres (centres [N, 3], radii [N]; world frame) covering
+    their bounding sphere grown by ``pad`` metres; see the module doc. With ``key`` (an object
+    that identifies these spheres and never changes, e.g. the world's read-only array), the
+    grid is cached."""
+    if key is not None:
+        for k, p, grid in _CACHE:
+            if k is key and p == pad:
+                return grid
+    grid = _build(
+        np.ascontiguousarray(obj_c, dtype=np.float64), np.ascontiguousarray(obj_r, dtype=np.float64), pad
+    )
+    if key is None:
+        return grid
+    _CACHE.insert(0, (key, pad, grid))
+    del _CACHE[_CACHE_SIZE:]
+    return grid
+
+
+def _build(oc: np.ndarray, orad: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
+    if len(oc) == 0:
+        return np.zeros(4), np.zeros(4, dtype=np.int64)
+    mid = oc.mean(0)
+    br = float(np.max(np.linalg.norm(oc - mid, axis=1) + orad))
+    half = br + pad
+    h = max(2.0 * half / CELLS_PER_AXIS, MIN_CELL_M)
+    n = int(math.ceil(2.0 * half / h))
+    lo = mid - 0.5 * n * h
+    starts = np.zeros(n**3 + 1, dtype=np.int64)
+    total = _fill(oc, orad, lo, h, n, n, n, True, starts, np.zeros(0, dtype=np.int64))
+    cand = np.zeros(total, dtype=np.int64)
+    _fill(oc, orad, lo, h, n, n, n, False, starts, cand)
+    grid_f = np.array([lo[0], lo[1], lo[2], 1.0 / h])
+    grid_i = np.concatenate([np.array([n, n, n, 0], dtype=np.int64), starts, cand])
+    return grid_f, grid_i
+
+
+@njit(cache=True, inline="always")
+def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyped-def]
+    """(first, end, listed) for a point: the candidates are grid_i[first:end] where listed,
+    else every object sphere first..end-1 (the point is outside the grid)."""
+    n0, n1, n2 = grid_i[0], grid_i[1], grid_i[2]
+    if n0 > 0:
+        inv = grid_f[3]
+        i0 = int(math.floor((x0 - grid_f[0]) * inv))
+        i1 = int(math.floor((x1 - grid_f[1]) * inv))
+        i2 = int(math.floor((x2 - grid_f[2]) * inv))
+        if 0 <= i0 < n0 and 0 <= i1 < n1 and 0 <= i2 < n2:
+            c = (i0 * n1 + i1) * n2 + i2
+            off = 5 + n0 * n1 * n2
+            return off + grid_i[4 + c], off + grid_i[5 + c], True
+    return 0, n_obj, False
