@@ -111,6 +111,9 @@ def test_tiny_report_resumes_and_writes_the_document(tmp_path: Path) -> None:
     assert json.loads((res / "config.json").read_text())["planners"] == ["teleport", "fabrics"]
     with pytest.raises(ConfigError, match="planners"):
         _check_same_job(res, replace(cfg, planners=("fabrics", "teleport")))
+    # a job may run another of its studies later: the stored cells keep their meaning
+    _check_same_job(res, replace(cfg, planners=("teleport", "fabrics"), studies=("reach",)))
+    assert json.loads((res / "config.json").read_text())["studies"] == ["reach"]
     # the same file name with other weights is another job
     torch.manual_seed(1)
     save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), ev)

@@ -36,11 +36,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'planner':18s} {'K':>5s} {'wall_s':>9s} {'per_goal_s':>11s} {'reached':>8s} {'coll_free':>9s}")
     for name in names:
         planner = make_planner(name, base.scene.robot, base.scene.T_world_base)
-        # warm-up (pools, JIT, caches) on one goal, not timed
+        # warm-up (pools, JIT, caches), not timed: on one goal and on the most (a batch of
+        # many takes kernels that one goal does not, e.g. the parallel verdicts)
         from fpte.planning import PlanTargets
 
-        one = PlanTargets(base.targets.Ts_world_palm[:1], base.targets.thetas_pre[:1])
-        planner.plan(base.q_start, one, base.world)
+        for k_warm in sorted({1, k_max}):
+            warm = PlanTargets(base.targets.Ts_world_palm[:k_warm], base.targets.thetas_pre[:k_warm])
+            planner.plan(base.q_start, warm, base.world)
         for K in goals:
             tg = PlanTargets(base.targets.Ts_world_palm[:K], base.targets.thetas_pre[:K])
             walls, res = [], None

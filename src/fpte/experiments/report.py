@@ -143,6 +143,9 @@ def _job_identity(cfg: ReportConfig) -> dict[str, Any]:
 
 
 GROWABLE = ("generators", "planners")  # a job may append to these (the first of each stays)
+# a job may run any of its studies at any time: a cell's key names its study, and no cell's
+# settings depend on which other studies were selected
+SELECTABLE = ("studies",)
 LEGACY_FIELDS = {"oversample": 1}  # what a job file written before a field existed meant
 
 
@@ -156,7 +159,7 @@ def _extends(have: dict[str, Any], ident: dict[str, Any]) -> bool:
     digests = ident.get("model_digests", {})
     if any(digests.get(m) != d for m, d in have.get("model_digests", {}).items()):
         return False
-    rest = lambda d: {k: v for k, v in d.items() if k not in (*GROWABLE, "model_digests")}  # noqa: E731
+    rest = lambda d: {k: v for k, v in d.items() if k not in (*GROWABLE, *SELECTABLE, "model_digests")}  # noqa: E731
     return rest(have) == rest(ident)
 
 
@@ -174,12 +177,15 @@ def _check_same_job(results: Path, cfg: ReportConfig) -> None:
     if f.exists():
         have = {**LEGACY_FIELDS, **json.loads(f.read_text())}
         have.pop("scenes_per_cell", None)
-        if have != ident and not _extends(have, ident):
+        same = {k: v for k, v in have.items() if k not in SELECTABLE} == {
+            k: v for k, v in ident.items() if k not in SELECTABLE
+        }
+        if not same and not _extends(have, ident):
             diff = sorted(k for k in set(have) | set(ident) if have.get(k) != ident.get(k))
             raise ConfigError(
                 f"{results} holds a report job with other settings ({', '.join(diff)}); use another "
-                "--results directory or the same settings (--scenes-per-cell may change, and "
-                "generators or planners may be appended)"
+                "--results directory or the same settings (--scenes-per-cell and --studies may "
+                "change, and generators or planners may be appended)"
             )
     results.mkdir(parents=True, exist_ok=True)
     f.write_text(json.dumps({**ident, "scenes_per_cell": cfg.scenes_per_cell}, indent=1))
