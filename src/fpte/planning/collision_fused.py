@@ -34,13 +34,16 @@ else:  # pragma: no cover
 
 
 @njit(cache=True, inline="always")
-def box_point(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
-    """Signed distance of a point to an oriented box and the outward normal (world)."""
-    d0, d1, d2 = x0 - c[0], x1 - c[1], x2 - c[2]
-    l0 = d0 * R[0, 0] + d1 * R[1, 0] + d2 * R[2, 0]
-    l1 = d0 * R[0, 1] + d1 * R[1, 1] + d2 * R[2, 1]
-    l2 = d0 * R[0, 2] + d1 * R[1, 2] + d2 * R[2, 2]
-    q0, q1, q2 = abs(l0) - h[0], abs(l1) - h[1], abs(l2) - h[2]
+def box_point(x0, x1, x2, box_c, box_R, box_h, i):  # type: ignore[no-untyped-def]
+    """Signed distance of a point to oriented box i (centres [Nb, 3], R_world_box [Nb, 3, 3],
+    half sizes [Nb, 3]) and the outward normal (world). Indexed, not sliced: a slice is an
+    array whose reference count both threads of a parallel loop would update."""
+    R = box_R
+    d0, d1, d2 = x0 - box_c[i, 0], x1 - box_c[i, 1], x2 - box_c[i, 2]
+    l0 = d0 * R[i, 0, 0] + d1 * R[i, 1, 0] + d2 * R[i, 2, 0]
+    l1 = d0 * R[i, 0, 1] + d1 * R[i, 1, 1] + d2 * R[i, 2, 1]
+    l2 = d0 * R[i, 0, 2] + d1 * R[i, 1, 2] + d2 * R[i, 2, 2]
+    q0, q1, q2 = abs(l0) - box_h[i, 0], abs(l1) - box_h[i, 1], abs(l2) - box_h[i, 2]
     p0, p1, p2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
     qn = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
     qmax = max(q0, max(q1, q2))
@@ -61,19 +64,20 @@ def box_point(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
         n1 = -n1
     if l2 < 0:
         n2 = -n2
-    w0 = R[0, 0] * n0 + R[0, 1] * n1 + R[0, 2] * n2
-    w1 = R[1, 0] * n0 + R[1, 1] * n1 + R[1, 2] * n2
-    w2 = R[2, 0] * n0 + R[2, 1] * n1 + R[2, 2] * n2
+    w0 = R[i, 0, 0] * n0 + R[i, 0, 1] * n1 + R[i, 0, 2] * n2
+    w1 = R[i, 1, 0] * n0 + R[i, 1, 1] * n1 + R[i, 1, 2] * n2
+    w2 = R[i, 2, 0] * n0 + R[i, 2, 1] * n1 + R[i, 2, 2] * n2
     return dist, w0, w1, w2
 
 
 @njit(cache=True, inline="always")
-def box_signed(x0, x1, x2, c, R, h):  # type: ignore[no-untyped-def]
-    """Signed distance of a point to an oriented box (no normal)."""
-    d0, d1, d2 = x0 - c[0], x1 - c[1], x2 - c[2]
-    q0 = abs(d0 * R[0, 0] + d1 * R[1, 0] + d2 * R[2, 0]) - h[0]
-    q1 = abs(d0 * R[0, 1] + d1 * R[1, 1] + d2 * R[2, 1]) - h[1]
-    q2 = abs(d0 * R[0, 2] + d1 * R[1, 2] + d2 * R[2, 2]) - h[2]
+def box_signed(x0, x1, x2, box_c, box_R, box_h, i):  # type: ignore[no-untyped-def]
+    """Signed distance of a point to oriented box i (no normal; see `box_point`)."""
+    R = box_R
+    d0, d1, d2 = x0 - box_c[i, 0], x1 - box_c[i, 1], x2 - box_c[i, 2]
+    q0 = abs(d0 * R[i, 0, 0] + d1 * R[i, 1, 0] + d2 * R[i, 2, 0]) - box_h[i, 0]
+    q1 = abs(d0 * R[i, 0, 1] + d1 * R[i, 1, 1] + d2 * R[i, 2, 1]) - box_h[i, 1]
+    q2 = abs(d0 * R[i, 0, 2] + d1 * R[i, 1, 2] + d2 * R[i, 2, 2]) - box_h[i, 2]
     p0, p1, p2 = max(q0, 0.0), max(q1, 0.0), max(q2, 0.0)
     return np.sqrt(p0 * p0 + p1 * p1 + p2 * p2) + min(max(q0, max(q1, q2)), 0.0)
 
@@ -343,14 +347,11 @@ def _collides(  # type: ignore[no-untyped-def]
         if rb < 0:
             continue
         for i in range(nbox):
-            if box_signed(cb[b, 0], cb[b, 1], cb[b, 2], box_c[i], box_R[i], box_h[i]) - rb >= margin:
+            if box_signed(cb[b, 0], cb[b, 1], cb[b, 2], box_c, box_R, box_h, i) - rb >= margin:
                 continue
             for k in range(body_sph_start[b], body_sph_start[b + 1]):
                 s = body_sph[k]
-                if (
-                    box_signed(x[s, 0], x[s, 1], x[s, 2], box_c[i], box_R[i], box_h[i]) - sphere_radius[s]
-                    < margin
-                ):
+                if box_signed(x[s, 0], x[s, 1], x[s, 2], box_c, box_R, box_h, i) - sphere_radius[s] < margin:
                     return True
         if nobj == 0:
             continue
@@ -529,7 +530,7 @@ def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, 
     bounding sphere (centre c, radius rb): returns (any box near, object near)."""
     any_near = False
     for i in range(box_c.shape[0]):
-        box_ok[i] = box_signed(c0, c1, c2, box_c[i], box_R[i], box_h[i]) - rb < cutoff
+        box_ok[i] = box_signed(c0, c1, c2, box_c, box_R, box_h, i) - rb < cutoff
         any_near = any_near or box_ok[i]
     obj_near = False
     if n_obj > 0:
@@ -565,7 +566,7 @@ def sphere_world(
     d, n0, n1, n2 = 1e3, 0.0, 0.0, 1.0
     for i in range(box_c.shape[0]):
         if box_ok[i]:
-            db, w0, w1, w2 = box_point(x0, x1, x2, box_c[i], box_R[i], box_h[i])
+            db, w0, w1, w2 = box_point(x0, x1, x2, box_c, box_R, box_h, i)
             if db - rs < d:
                 d, n0, n1, n2 = db - rs, w0, w1, w2
     if obj_near and checked:
@@ -640,7 +641,7 @@ def _held_clearances(  # type: ignore[no-untyped-def]
         rs = sphere_radius[s]
         v = np.inf
         for i in range(box_c.shape[0]):
-            v = min(v, box_signed(x[s, 0], x[s, 1], x[s, 2], box_c[i], box_R[i], box_h[i]) - rs)
+            v = min(v, box_signed(x[s, 0], x[s, 1], x[s, 2], box_c, box_R, box_h, i) - rs)
         if obj_c.shape[0] > 0 and obj_checked[s]:
             dx, dy, dz = x[s, 0] - obj_bc[0], x[s, 1] - obj_bc[1], x[s, 2] - obj_bc[2]
             ob = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs

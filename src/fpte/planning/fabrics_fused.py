@@ -116,11 +116,12 @@ def _accel(  # type: ignore[no-untyped-def]
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
-    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb,
+    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp,
 ):  # fmt: skip
     """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
     fills palm_out [4, 4] with the palm pose and x [S, 3] with the sphere centres. The array
-    arguments after cfg are scratch."""
+    arguments after cfg are scratch (allocated once per copy by the caller: an allocation per
+    step is a reference count that both threads of the parallel rollout update)."""
     J = q.shape[0]
     nb = parent.shape[0]
     body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
@@ -147,7 +148,6 @@ def _accel(  # type: ignore[no-untyped-def]
     pp0, pp1, pp2 = palm_out[0, 3], palm_out[1, 3], palm_out[2, 3]
     e0, e1, e2 = tp[0] - pp0, tp[1] - pp1, tp[2] - pp2
     # R_err = tR @ R_palm^T
-    Rerr = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
             Rerr[i, j] = tR[i, 0] * palm_out[j, 0] + tR[i, 1] * palm_out[j, 1] + tR[i, 2] * palm_out[j, 2]
@@ -156,11 +156,9 @@ def _accel(  # type: ignore[no-untyped-def]
     n_rot = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
     sat_p = cfg[C_PSAT] / max(n_pos, cfg[C_PSAT])
     sat_r = cfg[C_RSAT] / max(n_rot, cfg[C_RSAT])
-    att = np.empty(6)
     att[0], att[1], att[2] = cfg[C_PGAIN] * sat_p * e0, cfg[C_PGAIN] * sat_p * e1, cfg[C_PGAIN] * sat_p * e2
     att[3], att[4], att[5] = cfg[C_RGAIN] * sat_r * r0, cfg[C_RGAIN] * sat_r * r1, cfg[C_RGAIN] * sat_r * r2
     npc = n_moves[pb]
-    Jp = np.zeros((6, npc))
     for a in range(npc):
         j = moves[pb, a]
         dx, dy, dz = pp0 - p_w[j, 0], pp1 - p_w[j, 1], pp2 - p_w[j, 2]
@@ -341,6 +339,11 @@ def rollout(  # type: ignore[no-untyped-def]
         cb = np.zeros((nb, 3))
         q = q_start.copy()
         qd = np.zeros(J)
+        Rerr = np.empty((3, 3))
+        att = np.empty(6)
+        Jp = np.empty((6, J))
+        Rd = np.empty((3, 3))
+        tp_k, tR_k, th_k = tps[k], tRs[k], theta_ps[k]  # views made once per copy, not per step
         for j in range(J):
             states[k, 0, j] = q[j]
         # the palm at the start
@@ -362,14 +365,14 @@ def rollout(  # type: ignore[no-untyped-def]
         end = n_steps
         for step in range(1, n_steps + 1):
             clearance = _accel(
-                q, qd, tps[k], tRs[k], theta_ps[k], q_start,
+                q, qd, tp_k, tR_k, th_k, q_start,
                 parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
                 sphere_body, sphere_local, sphere_radius,
                 box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
                 body_center, body_radius, body_sph_start, body_sph,
                 arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,
-                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb,
+                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp,
             )  # fmt: skip
             if clearance < 1e-3:
                 hit = True
@@ -393,7 +396,6 @@ def rollout(  # type: ignore[no-untyped-def]
                 moved2 = 0.0
                 for i in range(3):
                     moved2 += (palm[i, 3] - prev[i, 3]) ** 2
-                Rd = np.empty((3, 3))
                 for i in range(3):
                     for j in range(3):
                         Rd[i, j] = palm[i, 0] * prev[j, 0] + palm[i, 1] * prev[j, 1] + palm[i, 2] * prev[j, 2]
