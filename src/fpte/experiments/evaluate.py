@@ -7,6 +7,10 @@ draws the `SceneConfig` seed, and the scene's placement config (table area, rand
 the rest. Every strategy runs on the same scene, observation seed and proposal seed; an
 `FpteError` ends that strategy's episode as a failure with the error in its row, never a
 dropped row.
+
+Size: a little over 500 lines because one study: its config, the per-scene runner, the three
+ways of running scenes (in process, a process pool, Ray) and the report's summary and table
+share the row and config types, and splitting them would spread one contract over modules.
 """
 
 from __future__ import annotations
