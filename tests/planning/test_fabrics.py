@@ -276,7 +276,9 @@ def blocking_box(
     start and the end of ``traj`` stay collision-free. (centre, world) or None."""
     kin = BatchKinematics(robot, T_base())
     spheres = kin.forward(traj).spheres_world  # [T, S, 3]
-    mid = len(traj) // 2
+    moving = np.flatnonzero(np.abs(np.diff(traj, axis=0)).max(axis=1) > 0)
+    end = int(moving.max()) + 1 if len(moving) else len(traj) - 1  # a copy holds its end state
+    mid = end // 2  # halfway along the copy's own motion
     for s in np.argsort(-robot.collision_spheres.radii)[:30]:
         c = spheres[mid, s]
         world = scene_world([(c.tolist(), [half] * 3)])

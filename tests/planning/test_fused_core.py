@@ -202,6 +202,32 @@ def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
     assert a.reached.sum() >= 3  # the comparison covers targets that are reached
 
 
+def test_arrived_copies_stop_early_and_stay_reached(
+    robot: RobotModel, world: WorldModel, plans: dict
+) -> None:
+    """With the arrival stop (the default) the reached copies end sooner, inside the reach
+    threshold, both backends alike; without it (as data jobs made before it) copies settle."""
+    Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
+    targets = targets_for(robot, Ts)
+    off = FabricsPlanner(
+        robot, T_base(), config=FabricsConfig(backend="fused", dtype="float64", arrive_position=0.0)
+    ).plan(robot.q_home, targets, world)
+    on = plans["fused"]
+    assert on.timings["copy_steps"] < off.timings["copy_steps"]
+    np.testing.assert_array_equal(on.reached, off.reached)
+    assert on.reached.sum() >= 3
+    assert np.all(on.position_error[on.reached] <= on.threshold.position_m)
+    assert np.all(on.collision_free == off.collision_free)
+    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator
+
+    assert LEGACY_FIELDS["fabrics_arrive"] is False
+    old = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2, fabrics_arrive=False))
+    p_old = old.planner_for(T_base())
+    assert isinstance(p_old, FabricsPlanner) and p_old.config.arrive_position == 0.0
+    p_new = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
+    assert isinstance(p_new, FabricsPlanner) and p_new.config.arrive_position > 0.0
+
+
 def test_backend_is_validated_and_resolved(robot: RobotModel) -> None:
     with pytest.raises(ConfigError, match="backend"):
         FabricsConfig(backend="jax")

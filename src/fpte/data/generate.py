@@ -69,6 +69,9 @@ class GenerationConfig:
     # goal IK (teleport, trajopt, rrt) through the compiled LM descent (session 15); False:
     # the numpy descent, as jobs made before it (the same solutions to float rounding)
     compiled_ik: bool = True
+    # planner "fabrics": copies stop once they have arrived (FabricsConfig.arrive_position,
+    # session 17); False: they settle to rest, as jobs made before it
+    fabrics_arrive: bool = True
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -131,6 +134,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "teleport_direct": False,
     "mesh_rest_pose": "as_given",
     "compiled_ik": False,
+    "fabrics_arrive": False,
 }
 
 
@@ -221,7 +225,11 @@ class SceneGenerator:
                 from fpte.planning.fabrics import FabricsConfig
 
                 backend = "auto" if self.cfg.compiled_core else "torch"
-                kwargs["config"] = FabricsConfig(dt=self.cfg.fabrics_dt, backend=backend)
+                kwargs["config"] = FabricsConfig(
+                    dt=self.cfg.fabrics_dt,
+                    backend=backend,
+                    arrive_position=FabricsConfig.arrive_position if self.cfg.fabrics_arrive else 0.0,
+                )
             elif self._planner_name == "teleport":
                 from fpte.planning.teleport import TeleportConfig
 

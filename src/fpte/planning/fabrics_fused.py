@@ -44,9 +44,9 @@ else:  # pragma: no cover
     C_DT, C_PGAIN, C_RGAIN, C_PSAT, C_RSAT, C_TDAMP, C_OMARGIN, C_SMARGIN, C_PUSH, C_SPUSH, C_PUSHGAIN,
     C_VAPP, C_BRANGE, C_BGAIN, C_DMET, C_LMARGIN, C_LGAIN, C_LMET, C_HGAIN, C_HDAMP, C_POSTGAIN,
     C_DAMP, C_SPEEDFRAC, C_SPEEDDAMP, C_RESTV, C_RESTA, C_RESTPALM, C_RESTTURN, C_RESTHAND,
-    C_REACH, C_MARGIN,
-) = range(31)  # fmt: skip
-N_CFG = 31
+    C_REACH, C_MARGIN, C_ARRP, C_ARRR, C_ARRV, C_ARRH,
+) = range(35)  # fmt: skip
+N_CFG = 35
 
 
 def config_vector(c: object, reach: float, margin: float) -> np.ndarray:
@@ -66,6 +66,8 @@ def config_vector(c: object, reach: float, margin: float) -> np.ndarray:
     v[C_RESTPALM], v[C_RESTTURN] = c.rest_palm_speed, c.rest_palm_angular_speed  # type: ignore[attr-defined]
     v[C_RESTHAND] = c.rest_hand_velocity  # type: ignore[attr-defined]
     v[C_REACH], v[C_MARGIN] = reach, margin
+    v[C_ARRP], v[C_ARRR] = c.arrive_position, c.arrive_rotation  # type: ignore[attr-defined]
+    v[C_ARRV], v[C_ARRH] = c.arrive_palm_speed, c.arrive_hand  # type: ignore[attr-defined]
     return v
 
 
@@ -412,6 +414,23 @@ def rollout(  # type: ignore[no-untyped-def]
                 parked = np.sqrt(moved2) < cfg[C_RESTPALM] * window
                 parked = parked and np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) < cfg[C_RESTTURN] * window
                 parked = parked and hand_v < cfg[C_RESTHAND]
+                if cfg[C_ARRP] > 0.0 and not (still or parked):  # arrived (FabricsConfig)
+                    e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
+                    for i in range(3):
+                        for j in range(3):
+                            Rerr[i, j] = (
+                                tR_k[i, 0] * palm[j, 0] + tR_k[i, 1] * palm[j, 1] + tR_k[i, 2] * palm[j, 2]
+                            )
+                    a0, a1, a2 = _rotvec(Rerr)
+                    e_hand = 0.0
+                    for j in range(n_arm, J):
+                        e_hand = max(e_hand, abs(q[j] - th_k[j - n_arm]))
+                    parked = (
+                        np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) < cfg[C_ARRP]
+                        and np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) < cfg[C_ARRR]
+                        and np.sqrt(moved2) < cfg[C_ARRV] * window
+                        and e_hand < cfg[C_ARRH]
+                    )
                 if still or parked:
                     end = step
                     break
