@@ -9,7 +9,9 @@ alike. The base's ``src/fpte`` is exported from git and imported under another n
 The scene is `fpte bench decision`'s (a seeded train object, or ``--object``), its targets the
 shipped default generator's K proposals with the shipped evaluator (the same for both trees:
 the weights are the working tree's). Reported: each tree's min / median wall time and planner
-timings over the rounds, and the median of the paired ratios base / new. The two trees' plans
+timings over the rounds, and the median of the paired ratios base / new. ``--fresh-world``
+builds the planning world anew for every plan (outside the timer), as a new observation does,
+so what a planner caches per world is paid in every timed plan. The two trees' plans
 must agree on reached and collision-free rates, or the comparison is refused.
 """
 
@@ -63,11 +65,8 @@ def make_plan(pkg: str, a: argparse.Namespace) -> tuple[Callable[[], object], st
     obs = m(".pipeline.observation").observation_from_cloud(
         cloud.points_world, bps.BasisPointSet.from_config(bps.BpsConfig()), float(scene.table_top_z)
     )
-    world = (
-        m(".planning.world_model")
-        .WorldModel.from_scene(scene, include_objects=False)
-        .with_object_cloud(obs.points_world)
-    )
+    base_world = m(".planning.world_model").WorldModel.from_scene(scene, include_objects=False)
+    world = base_world.with_object_cloud(obs.points_world)
     models, pp = m(".models"), m(".pipeline")
     weights = ROOT / "src" / "fpte" / "assets" / "models"
     default = importlib.import_module("fpte._defaults").DEFAULT_GENERATOR
@@ -79,7 +78,15 @@ def make_plan(pkg: str, a: argparse.Namespace) -> tuple[Callable[[], object], st
     planner = st.planner_for(scene.T_world_base)
     targets = st.targets(obs, grasps)
     planner.plan(robot.q_home, targets, world)  # warm-up: kernels compiled or loaded
-    return (lambda: planner.plan(robot.q_home, targets, world)), name
+    if not a.fresh_world:
+        return (lambda: planner.plan(robot.q_home, targets, world)), name
+    holder: dict[str, object] = {}
+
+    def fresh() -> object:  # a new observation's world: nothing cached for its cloud
+        holder["w"] = base_world.with_object_cloud(obs.points_world)
+        return planner.plan(robot.q_home, targets, holder["w"])
+
+    return fresh, name
 
 
 def main() -> None:
@@ -90,6 +97,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--object", default=None)
     ap.add_argument("--rounds", type=int, default=8)
+    ap.add_argument("--fresh-world", action="store_true", help="a new world (cloud) for every plan")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="fpte_ab_"))
@@ -122,6 +130,7 @@ def main() -> None:
         "planner": a.planner,
         "k": a.k,
         "rounds": a.rounds,
+        "fresh_world": a.fresh_world,
         "summary": {
             label: {
                 k: {"min": float(np.min([r[k] for r in rs])), "median": float(np.median([r[k] for r in rs]))}

@@ -61,7 +61,7 @@ def test_grid_search_finds_the_nearest_sphere_of_a_full_search(radii: str) -> No
         i_g, d_g, listed = _nearest_grid(x, c, r, gf, gi)
         outside += not listed
         assert i_g == i_all and d_g == d_all
-    assert 100 < outside < len(pts) - 1500  # both branches were exercised
+    assert 100 < outside < len(pts) - 500  # both branches were exercised (off the grid or its ball)
 
 
 def test_ties_resolve_to_the_first_sphere_as_the_full_search() -> None:

@@ -10,16 +10,18 @@ the cell, ``dmin(cell, c_o) - r_o``, is at most the smallest greatest distance o
 ``min_o' dmax(cell, c_o') - r_o'`` (plus 1e-9 m for rounding). The nearest sphere of any point in
 the cell is then in the list, and so is every sphere tied with it, so a search over the list in
 ascending index order returns exactly the sphere (and the distance) that the search over all of
-them returns. A point outside the cube is searched over every sphere. Nothing is approximated.
+them returns. A point outside the grid is searched over every sphere, and so is one in a cell
+wholly outside the ball that the grid is built for (the object's bounding sphere grown by the
+pad: the kernels query nothing farther), which lists nothing. Nothing is approximated.
 
-The lists are built once per object cloud (a few ms for 100 spheres, tens of ms for 600) and
-cached by the identity of the world's sphere array, which a `WorldModel` never changes.
+The lists are built once per object cloud, in parallel over the grid's slabs, and cached by the
+identity of the world's sphere array, which a `WorldModel` never changes; the build's time is
+in `docs/planning.md` (session 17).
 
 Encoding, so the kernels take two arrays: ``grid_f`` float64 [4] = (corner x, y, z, 1 / cell
 size); ``grid_i`` int64 = (n0, n1, n2, 0, starts [n0 n1 n2 + 1], candidates ...), the
 candidates of cell c at ``grid_i[off + starts[c] : off + starts[c + 1]]`` with ``off = 5 + n0 n1
-n2``. An empty
-grid (no object) is n0 = n1 = n2 = 0.
+n2`` (none: the cell lists nothing). An empty grid (no object) is n0 = n1 = n2 = 0.
 """
 
 from __future__ import annotations
@@ -28,7 +30,12 @@ import math
 
 import numpy as np
 
-from fpte.robot.numba_kinematics import njit
+from fpte.robot.numba_kinematics import HAVE_NUMBA, njit
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
 
 __all__ = ["CELLS_PER_AXIS", "GRID_PAD_M", "candidate_range", "object_grid"]
 
@@ -43,39 +50,50 @@ _CACHE: list[tuple[object, float, tuple[np.ndarray, np.ndarray]]] = []
 _CACHE_SIZE = 8
 
 
-@njit(cache=True)
-def _fill(obj_c, obj_r, lo, h, n0, n1, n2, count_only, starts, out):  # type: ignore[no-untyped-def]
-    """Count (count_only) or write each cell's candidates; returns the total."""
+@njit(cache=True, parallel=True)
+def _fill(obj_c, obj_r, lo, h, n, ball_c, ball_r, equal, counts, starts, out):  # type: ignore[no-untyped-def]
+    """Count each cell's candidates into counts [n^3] (starts is None) or write them at
+    starts [n^3 + 1] into out. Cells wholly outside the ball (centre ball_c, radius ball_r)
+    get none: no query is made there, and one that is searches every sphere."""
     N = obj_c.shape[0]
-    total = 0
-    dmin = np.empty(N)
-    for i0 in range(n0):
+    for i0 in prange(n):
+        dmin = np.empty(N)
         a0 = lo[0] + i0 * h
-        for i1 in range(n1):
+        for i1 in range(n):
             a1 = lo[1] + i1 * h
-            for i2 in range(n2):
+            for i2 in range(n):
                 a2 = lo[2] + i2 * h
-                c = (i0 * n1 + i1) * n2 + i2
+                c = (i0 * n + i1) * n + i2
+                g0 = max(a0 - ball_c[0], 0.0, ball_c[0] - a0 - h)
+                g1 = max(a1 - ball_c[1], 0.0, ball_c[1] - a1 - h)
+                g2 = max(a2 - ball_c[2], 0.0, ball_c[2] - a2 - h)
+                if g0 * g0 + g1 * g1 + g2 * g2 > ball_r * ball_r:
+                    if starts.shape[0] == 0:
+                        counts[c] = 0
+                    continue
                 best_max = np.inf
                 for o in range(N):
                     e0 = max(a0 - obj_c[o, 0], 0.0, obj_c[o, 0] - a0 - h)
                     e1 = max(a1 - obj_c[o, 1], 0.0, obj_c[o, 1] - a1 - h)
                     e2 = max(a2 - obj_c[o, 2], 0.0, obj_c[o, 2] - a2 - h)
-                    dmin[o] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - obj_r[o]
                     f0 = max(abs(obj_c[o, 0] - a0), abs(obj_c[o, 0] - a0 - h))
                     f1 = max(abs(obj_c[o, 1] - a1), abs(obj_c[o, 1] - a1 - h))
                     f2 = max(abs(obj_c[o, 2] - a2), abs(obj_c[o, 2] - a2 - h))
-                    best_max = min(best_max, np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - obj_r[o])
-                if not count_only:
-                    starts[c] = total
+                    if equal:  # one radius: compare distances, squared
+                        dmin[o] = e0 * e0 + e1 * e1 + e2 * e2
+                        best_max = min(best_max, f0 * f0 + f1 * f1 + f2 * f2)
+                    else:
+                        dmin[o] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - obj_r[o]
+                        best_max = min(best_max, np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - obj_r[o])
+                bound = (np.sqrt(best_max) + 1e-9) ** 2 if equal else best_max + 1e-9
+                k = 0
                 for o in range(N):
-                    if dmin[o] <= best_max + 1e-9:
-                        if not count_only:
-                            out[total] = o
-                        total += 1
-    if not count_only:
-        starts[n0 * n1 * n2] = total
-    return total
+                    if dmin[o] <= bound:
+                        if starts.shape[0] > 0:
+                            out[starts[c] + k] = o
+                        k += 1
+                if starts.shape[0] == 0:
+                    counts[c] = k
 
 
 def object_grid(
@@ -108,10 +126,15 @@ def _build(oc: np.ndarray, orad: np.ndarray, pad: float) -> tuple[np.ndarray, np
     h = max(2.0 * half / CELLS_PER_AXIS, MIN_CELL_M)
     n = int(math.ceil(2.0 * half / h))
     lo = mid - 0.5 * n * h
+    equal = bool(np.all(orad == orad[0]))
+    ball_r = br + pad
+    counts = np.zeros(n**3, dtype=np.int64)
+    none = np.zeros(0, dtype=np.int64)
+    _fill(oc, orad, lo, h, n, mid, ball_r, equal, counts, none, none)
     starts = np.zeros(n**3 + 1, dtype=np.int64)
-    total = _fill(oc, orad, lo, h, n, n, n, True, starts, np.zeros(0, dtype=np.int64))
-    cand = np.zeros(total, dtype=np.int64)
-    _fill(oc, orad, lo, h, n, n, n, False, starts, cand)
+    np.cumsum(counts, out=starts[1:])
+    cand = np.zeros(int(starts[-1]), dtype=np.int64)
+    _fill(oc, orad, lo, h, n, mid, ball_r, equal, counts, starts, cand)
     grid_f = np.array([lo[0], lo[1], lo[2], 1.0 / h])
     grid_i = np.concatenate([np.array([n, n, n, 0], dtype=np.int64), starts, cand])
     return grid_f, grid_i
@@ -130,5 +153,7 @@ def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyp
         if 0 <= i0 < n0 and 0 <= i1 < n1 and 0 <= i2 < n2:
             c = (i0 * n1 + i1) * n2 + i2
             off = 5 + n0 * n1 * n2
-            return off + grid_i[4 + c], off + grid_i[5 + c], True
+            first, end = off + grid_i[4 + c], off + grid_i[5 + c]
+            if end > first:  # a listed cell holds at least the nearest sphere
+                return first, end, True
     return 0, n_obj, False
