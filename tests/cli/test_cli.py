@@ -103,12 +103,30 @@ def test_bad_input_exits_2_with_a_message(
 def test_bench_datagen_reports_throughput_beside_the_step_bound(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     args = ["bench", "datagen", "--scenes", "1", "--grasps-per-scene", "2", "--workers", "1"]
-    assert main([*args, "--planner", "teleport", "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                *args,
+                "--planner",
+                "teleport",
+                "--steady-scenes",
+                "1",
+                "--steady-rounds",
+                "1",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["attempts"] == 2 and row["steps_per_attempt"] > 0
     assert 0 < row["fraction_of_bound"] < 1  # nothing beats the physics it runs
     assert 0 < row["physics_share_of_scene_time"] < 1
     assert row["mj_step_us_in_attempts"] > 0 and row["compiled_execution"] is True
+    (steady,) = json.loads(out.read_text())["steady"]  # one worker process, past its warm-up scene
+    assert steady["workers"] == 1 and steady["attempts"] == 2 and steady["attempts_per_s"] > 0
+    args += ["--steady-scenes", "0"]
     assert main([*args, "--planner", "teleport", "--also-legacy", "--json", str(out)]) == 0
     old, new = json.loads(out.read_text())["rows"]
     assert old["compiled_execution"] is False and new["compiled_execution"] is True

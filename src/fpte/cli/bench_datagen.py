@@ -23,8 +23,69 @@ def add_parser(bsub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also run 1 worker as a job made before session 12 does (compiled_execution off): the ratio",
     )
+    p.add_argument(
+        "--steady-scenes",
+        type=int,
+        default=6,
+        help="scenes each worker runs in the steady-state comparison (0 skips it)",
+    )
+    p.add_argument(
+        "--steady-rounds",
+        type=int,
+        default=3,
+        help="alternating rounds of the steady-state comparison (its ratio is their median)",
+    )
     p.add_argument("--json", default=None)
     p.set_defaults(func=run)
+
+
+def _steady_worker(cfg: Any, scene_ids: list[int], barrier: Any, queue: Any) -> None:
+    """One worker of the steady-state run: build, warm up on a scene of its own, wait for the
+    others, then time the given scenes."""
+    from fpte.data.generate import SceneGenerator
+
+    gen = SceneGenerator(cfg)
+    gen.run(cfg.n_scenes - 1)  # warm-up, not timed, not one of the timed scenes
+    barrier.wait()
+    t = time.perf_counter()
+    attempts = 0
+    physics_s = 0.0
+    for i in scene_ids:
+        _, att, tm = gen.run(i)
+        attempts += len(att)
+        physics_s += tm.get("physics_s", 0.0)
+    queue.put((time.perf_counter() - t, attempts, physics_s))
+
+
+def _steady_rate(cfg: Any, workers: int, n_scenes: int) -> dict[str, Any]:
+    """Attempts/s of ``workers`` processes side by side, each past its start-up and warm-up and
+    each running the same ``n_scenes`` scenes, so that the 1 -> 2 ratio measures only what
+    running together costs (a data job of hours pays the start-up once; this bench's short job
+    rows pay it on every run)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    barrier = ctx.Barrier(workers)
+    queue = ctx.Queue()
+    ids = list(range(n_scenes))
+    procs = [ctx.Process(target=_steady_worker, args=(cfg, ids, barrier, queue)) for _ in range(workers)]
+    for pr in procs:
+        pr.start()
+    results = [queue.get(timeout=1800) for _ in procs]
+    for pr in procs:
+        pr.join()
+    wall = max(r[0] for r in results)
+    attempts = sum(r[1] for r in results)
+    return {
+        "workers": workers,
+        "scenes_per_worker": n_scenes,
+        "attempts": attempts,
+        "wall_s": wall,
+        "attempts_per_s": attempts / wall,
+        "attempts_per_s_per_core": attempts / wall / workers,
+        "physics_s_per_worker": [r[2] for r in results],
+        "wall_s_per_worker": [r[0] for r in results],
+    }
 
 
 def _mj_step_us(n: int = 3000) -> float:
@@ -115,5 +176,43 @@ def run(args: argparse.Namespace) -> int:
     if args.also_legacy and new and new[0]["workers"] == 1:
         ratio = new[0]["attempts_per_s"] / rows[0]["attempts_per_s"]
         print(f"  1 worker, this core vs compiled_execution off: {ratio:.2f}x")
-    write_json(args.json, {"rows": rows})
+    steady: list[dict[str, Any]] = []
+    ratios: list[float] = []
+    if args.steady_scenes > 0:
+        cfg = GenerationConfig(
+            n_scenes=args.steady_scenes + 1,
+            grasps_per_scene=args.grasps_per_scene,
+            planner=args.planner,
+            seed=123,
+        )
+        counts = [w for w, new_core in runs if new_core]
+        for rnd in range(max(args.steady_rounds, 1)):  # alternating, as this VM's speed drifts
+            this = [_steady_rate(cfg, w, args.steady_scenes) | {"round": rnd} for w in counts]
+            steady += this
+            if len(this) >= 2:
+                ratios.append(this[-1]["attempts_per_s"] / this[0]["attempts_per_s"])
+        print(
+            f"  steady state (each worker past its start-up and a warm-up scene, all running the same "
+            f"{args.steady_scenes} scenes side by side; {max(args.steady_rounds, 1)} alternating rounds):"
+        )
+        for w in counts:
+            rates = [r["attempts_per_s"] for r in steady if r["workers"] == w]
+            print(
+                f"    workers={w}: {float(np.median(rates)):.2f} attempts/s median "
+                f"({float(np.median(rates)) / w:.2f} per core; "
+                f"rounds: {', '.join(f'{x:.2f}' for x in rates)})"
+            )
+        if ratios:
+            print(
+                f"    scaling {counts[0]} -> {counts[-1]} workers: {float(np.median(ratios)):.2f}x median "
+                f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)})"
+            )
+    write_json(
+        args.json,
+        {
+            "rows": rows,
+            "steady": steady,
+            "steady_scaling_median": float(np.median(ratios)) if ratios else None,
+        },
+    )
     return 0
