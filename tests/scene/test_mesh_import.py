@@ -119,11 +119,40 @@ def test_rescale_sets_largest_extent(mesh_dir: Path) -> None:
         assert obj.mass() == pytest.approx(500.0 * l_prism().volume * scale**3, rel=1e-6)
 
 
-def test_non_watertight_mesh_falls_back_to_hull_with_warning(tmp_path: Path) -> None:
+def test_a_mesh_with_holes_is_closed_and_keeps_its_concavity(tmp_path: Path) -> None:
+    """Holes, small (one quad of a box) or large (the L prism with a whole end face gone and its
+    faces cut), are closed before loading: the volume is the closed mesh's, and the L keeps
+    its notch (several coacd pieces, not one hull)."""
     box = trimesh.creation.box((0.05, 0.05, 0.05))
-    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2])  # one side missing
-    open_box.export(tmp_path / "open.stl")
-    with pytest.warns(UserWarning, match="not watertight"):
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(tmp_path / "open.stl")  # one side missing
+    with pytest.warns(UserWarning, match="not watertight; filled its small holes"):
+        obj = load_mesh_object(tmp_path / "open.stl", convex_decomposition="coacd")
+    assert obj.mass() == pytest.approx(500.0 * 0.05**3, rel=1e-6)
+
+    ell = l_prism()
+    ell = ell.subdivide().subdivide()  # the end faces are now many small triangles
+    end = np.abs(ell.triangles_center[:, 1] - ell.bounds[1, 1]) < 1e-9  # the whole y = max face
+    assert end.sum() > 4
+    open_ell = trimesh.Trimesh(ell.vertices, ell.faces[~end], process=False)
+    open_ell.remove_unreferenced_vertices()
+    assert not open_ell.is_watertight
+    open_ell.export(tmp_path / "open_ell.stl")
+    with pytest.warns(UserWarning, match="not watertight; closed its holes with MeshFix"):
+        obj = load_mesh_object(tmp_path / "open_ell.stl", density=DENSITY)
+    assert obj.mass() == pytest.approx(DENSITY * l_prism().volume, rel=0.03)
+    assert obj.mass() < 0.9 * DENSITY * l_prism().convex_hull.volume
+    assert len(obj.parts) >= 2  # 'auto' decomposed it: the notch is kept
+
+
+def test_a_mesh_that_cannot_be_closed_falls_back_to_its_hull(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import fpte.scene.objects.mesh_import as mi
+
+    monkeypatch.setattr(mi, "_close_holes", lambda mesh: None)
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(tmp_path / "open.stl")
+    with pytest.warns(UserWarning, match="not watertight and could not be closed"):
         obj = load_mesh_object(tmp_path / "open.stl", convex_decomposition="coacd")
     assert len(obj.parts) == 1
     assert obj.mass() == pytest.approx(500.0 * 0.05**3, rel=1e-6)
@@ -211,7 +240,14 @@ def test_empty_directory_and_bad_options(tmp_path: Path, mesh_dir: Path) -> None
     nested = tmp_path / "can" / "google_16k"
     nested.mkdir(parents=True)
     (nested / "textured.obj").write_bytes((mesh_dir / "block.obj").read_bytes())
-    with pytest.raises(MeshError, match="1 lie in its subfolders"):
+    # one mesh in each object's folder, as scanned-object datasets ship: one object per folder
+    (tmp_path / "mug" / "meshes").mkdir(parents=True)
+    (tmp_path / "mug" / "meshes" / "model.obj").write_bytes((mesh_dir / "torus.ply").read_bytes())
+    (tmp_path / "mug" / "meshes" / "model.obj").rename(tmp_path / "mug" / "meshes" / "model.ply")
+    (tmp_path / "notes").mkdir()
+    assert list(load_mesh_directory(tmp_path, convex_decomposition="hull")) == ["can", "mug"]
+    (nested / "textured.stl").write_bytes((mesh_dir / "block.obj").read_bytes())  # two in one: ambiguous
+    with pytest.raises(MeshError, match="3 lie in its subfolders.*not one in each"):
         load_mesh_directory(tmp_path)
     (tmp_path / "can.obj").symlink_to(nested / "textured.obj")  # a link per object will do
     assert list(load_mesh_directory(tmp_path)) == ["can"]

@@ -5,6 +5,13 @@ into convex pieces, because MuJoCo collides with the convex hull of every mesh g
 is ``density`` times the volume of the watertight input mesh, not of the (overlapping, larger)
 pieces.
 
+A mesh with holes (a scan, an export that dropped faces) is closed first: trimesh's filler for
+single-triangle and quad holes, else MeshFix (``pymeshfix``, which fills larger boundaries and
+removes self-intersections, every component kept). The closed mesh is then loaded like a
+watertight one, so its concavities (a mug's handle, the gap between two parts) survive the
+decomposition; only a mesh that neither closes falls back to its convex hull. Both outcomes
+are reported in a warning with the volumes involved.
+
 Convex decompositions (coacd) are cached by a hash of the mesh and the decomposition settings
 under :func:`cache_dir` (``$FPTE_CACHE_DIR``, else ``$XDG_CACHE_HOME/fpte`` or ``~/.cache/fpte``),
 so a directory loads in seconds the second time. coacd runs in a child process with a time cap
@@ -89,6 +96,26 @@ def _read_mesh(path: Path) -> trimesh.Trimesh:
     if len(mesh.faces) == 0:
         raise MeshError(f"mesh file {str(path)!r} has only degenerate (zero-area) triangles")
     return mesh
+
+
+def _close_holes(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, str] | None:
+    """A watertight copy of an open ``mesh`` and how it was closed, or None when neither
+    trimesh's small-hole filler nor MeshFix closes it."""
+    filled = mesh.copy()
+    trimesh.repair.fill_holes(filled)
+    if filled.is_watertight:
+        return filled, "filled its small holes"
+    try:
+        import pymeshfix
+
+        fix = pymeshfix.MeshFix(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32))
+        fix.repair(joincomp=False, remove_smallest_components=False)
+        fixed = trimesh.Trimesh(np.asarray(fix.points), np.asarray(fix.faces), process=True)
+    except Exception:  # MeshFix gives up on some inputs (a flat sheet, a point soup)
+        return None
+    if fixed.is_watertight and len(fixed.faces) and fixed.volume != 0.0:
+        return fixed, "closed its holes with MeshFix"
+    return None
 
 
 def _hull(mesh: trimesh.Trimesh, path: Path) -> trimesh.Trimesh:
@@ -237,8 +264,9 @@ def load_mesh_object(
     picks the collision shape: 'hull' (one convex hull), 'coacd' (approximate convex
     decomposition, ``coacd_threshold`` concavity, at most ``max_convex_hull`` pieces), 'none'
     (the mesh as one geom; MuJoCo collides with its hull) or 'auto' (the hull when the mesh fills
-    more than 95% of it, else coacd). A mesh that is not watertight falls back to its convex hull
-    with a warning, and its mass is then taken from the hull. coacd results are cached (module
+    more than 95% of it, else coacd). A mesh that is not watertight is closed first (module doc),
+    with a warning; one that cannot be closed falls back to its convex hull, with a warning,
+    and its mass is then taken from the hull. coacd results are cached (module
     doc); a decomposition running past ``coacd_time_cap_s`` seconds falls back to the hull.
     ``rest_pose`` says how the mesh stands on the table (:mod:`~fpte.scene.objects.rest_pose`):
     'auto' keeps the file's orientation when the mesh stands on it and otherwise turns it onto
@@ -261,6 +289,20 @@ def load_mesh_object(
 
     file = Path(path)
     mesh = _read_mesh(file)
+    if not mesh.is_watertight:
+        closed = _close_holes(mesh)
+        if closed is not None:
+            open_hull = float(_hull(mesh, file).volume)
+            mesh, how = closed
+            if mesh.volume < 0.0:
+                mesh.invert()
+            warnings.warn(
+                f"mesh {str(file)!r} is not watertight; {how} (closed volume "
+                f"{1e6 * float(mesh.volume):.4g} cm^3, convex hull {1e6 * open_hull:.4g} cm^3) and loads "
+                "it as a closed mesh",
+                UserWarning,
+                stacklevel=2,
+            )
     lo, hi = mesh.bounds
     mesh.apply_translation(-(lo + hi) / 2.0)
     extent = float(np.max(hi - lo))
@@ -289,8 +331,8 @@ def load_mesh_object(
             )
     else:
         warnings.warn(
-            f"mesh {str(file)!r} is not watertight; using its convex hull for collision and mass "
-            "(repair the mesh to keep concavities)",
+            f"mesh {str(file)!r} is not watertight and could not be closed; using its convex hull "
+            "for collision and mass (repair the mesh to keep concavities)",
             UserWarning,
             stacklevel=2,
         )
@@ -371,9 +413,27 @@ class MeshDirectory(Mapping[str, ObjectSpec]):
         return tuple(self._loaded)
 
 
+def _one_mesh_per_subfolder(folder: Path) -> dict[str, Path] | None:
+    """``{subfolder name: its mesh}`` when every subfolder of ``folder`` that holds a mesh file
+    (at any depth) holds exactly one, as scanned-object datasets are laid out
+    (``<object>/meshes/model.obj``); None otherwise."""
+    out: dict[str, Path] = {}
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+        found = sorted(p for p in sub.rglob("*") if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
+        if len(found) > 1:
+            return None
+        if found:
+            out[sub.name] = found[0]
+    return out or None
+
+
 def open_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> MeshDirectory:
     """The OBJ/STL/PLY files directly in ``directory`` as a lazy mapping (see
-    :func:`load_mesh_directory` for the names); nothing is read until a mesh is asked for."""
+    :func:`load_mesh_directory` for the names); nothing is read until a mesh is asked for.
+
+    A directory with no mesh files of its own but one in each subfolder (at any depth, as
+    scanned-object datasets ship: ``<object>/meshes/model.obj``) gives one object per
+    subfolder, named after it."""
     if "name" in kwargs:
         raise ConfigError("load_mesh_directory names objects after their files; drop 'name'")
     folder = Path(directory)
@@ -381,10 +441,13 @@ def open_mesh_directory(directory: str | os.PathLike[str], **kwargs: Any) -> Mes
         raise MeshError(f"mesh directory {str(folder)!r} does not exist or is not a directory")
     files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
     if not files:
+        per_object = _one_mesh_per_subfolder(folder)
+        if per_object is not None:  # a dataset's layout: DIR/<object>/.../model.obj
+            return MeshDirectory(per_object, kwargs)
         deeper = sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in MESH_EXTENSIONS)
         hint = (
-            f"; {len(deeper)} lie in its subfolders (e.g. {str(deeper[0].relative_to(folder))!r}): "
-            "put one mesh per object directly in one folder (links will do)"
+            f"; {len(deeper)} lie in its subfolders (e.g. {str(deeper[0].relative_to(folder))!r}), "
+            "not one in each: put one mesh per object directly in one folder (links will do)"
             if deeper
             else ""
         )
