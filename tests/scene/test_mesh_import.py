@@ -301,3 +301,27 @@ def test_a_mesh_in_other_units_is_refused_with_a_hint(tmp_path: Path) -> None:
         load_mesh_object(tmp_path / "carton_mm.obj")
     obj = load_mesh_object(tmp_path / "carton_mm.obj", target_size=0.09)  # rescaled: accepted
     np.testing.assert_allclose(np.sort(obj.extents()), [0.05, 0.06, 0.09], atol=1e-9)
+
+
+def test_a_dense_mesh_is_decomposed_from_a_decimated_copy(tmp_path: Path, monkeypatch) -> None:
+    """Above `DECOMPOSE_MAX_FACES` coacd sees a closed quadric decimation; the mass stays the
+    full mesh's."""
+    torus = trimesh.creation.torus(
+        major_radius=0.03, minor_radius=0.012, major_sections=48, minor_sections=24
+    )
+    torus.export(tmp_path / "ring.ply")
+    seen: list[trimesh.Trimesh] = []
+    real = MI._coacd_pieces
+
+    def spy(mesh: trimesh.Trimesh, *args: object) -> object:
+        seen.append(mesh)
+        return real(mesh, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(MI, "DECOMPOSE_MAX_FACES", 600)
+    monkeypatch.setattr(MI, "_coacd_pieces", spy)
+    obj = load_mesh_object(tmp_path / "ring.ply", convex_decomposition="coacd", density=DENSITY)
+    (mesh,) = seen
+    assert len(torus.faces) == 2304 and len(mesh.faces) <= 600 and mesh.is_watertight
+    assert mesh.volume == pytest.approx(torus.volume, rel=0.1)
+    assert obj.mass() == pytest.approx(DENSITY * torus.volume, rel=1e-6)  # the full mesh's volume
+    assert len(obj.parts) >= 4  # still a ring of pieces, not one hull
