@@ -56,6 +56,10 @@ class StartStateError(PlanningError):
     from it; a scene with such a placement is redrawn by the data engine and by `fpte eval`."""
 
 
+class NoGraspError(PlanningError):
+    """A decision that executes nothing: no collision-free trajectory, or abstention."""
+
+
 class DataError(FpteError):
     """A dataset or shard is missing, corrupt, or of another schema version."""
 

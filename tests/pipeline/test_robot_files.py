@@ -128,6 +128,18 @@ def test_grasp_from_files(files: dict) -> None:
     assert cmd["stiffness_gain"] > 0 and cmd["lift_height"] > 0
 
 
+def test_nothing_to_execute_leaves_no_command_and_its_own_status(
+    files: dict, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Abstention (nothing scores 1.0) exits 3, not bad input's 2, and an older command in
+    --out is gone: a robot loop reading it must not run a stale trajectory."""
+    out = files["dir"] / "cmd.json"
+    out.write_text('{"approach": "an older command"}')
+    assert main(_argv(files, **{"abstain-below": "1.0"})) == 3
+    assert not out.exists()
+    assert "no grasp to execute: best score" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("over", "error", "match"),
     [

@@ -40,6 +40,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="keep object masses and frictions, the table's friction, a noiseless camera",
     )
     g.add_argument(
+        "--mass-range",
+        default=None,
+        metavar="LO,HI",
+        help="draw each scene's object mass log-uniformly from [LO, HI] kg (default 0.03,0.5; e.g. "
+        "0.002,0.03 for objects of 2-5 cm)",
+    )
+    g.add_argument(
         "--library-version",
         type=int,
         default=None,
@@ -50,6 +57,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("on", "off"),
         default=None,
         help="the heuristic's part family (default on; a resumed job: its own)",
+    )
+    g.add_argument(
+        "--pinch-grasps",
+        choices=("on", "off"),
+        default=None,
+        help="the heuristic's table pinch family for small objects (default off; a resumed job: its own)",
     )
     g.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster ('local' starts one)")
     g.add_argument("--no-progress", action="store_true")
@@ -76,7 +89,6 @@ def run_datagen(args: argparse.Namespace) -> int:
 
     from fpte.data.generate import GenerationConfig, run_job
     from fpte.errors import ConfigError
-    from fpte.scene.randomization import RandomizationConfig
 
     if args.mesh_dir and args.objects not in (None, "mesh"):
         raise ConfigError(f"--mesh-dir draws from the meshes; drop --objects {args.objects}")
@@ -87,19 +99,22 @@ def run_datagen(args: argparse.Namespace) -> int:
     from fpte.data.replay import job_config
 
     base = job_config(args.out) if (Path(args.out) / JOB_FILE).exists() else GenerationConfig()
-    cfg = GenerationConfig(
+    # every field a flag does not set is the job's own (a resumed job) or the default (a new one)
+    rand = base.randomization
+    if args.no_randomization:
+        rand = dataclasses.replace(rand, enabled=False)
+    if args.mass_range is not None:
+        rand = dataclasses.replace(rand, mass_range=_scale_range(args.mass_range, "--mass-range"))
+    cfg = dataclasses.replace(
+        base,
         library_version=base.library_version if args.library_version is None else args.library_version,
         part_grasps=base.part_grasps if args.part_grasps is None else args.part_grasps == "on",
-        hand_self_check=base.hand_self_check,
-        fabrics_dt=base.fabrics_dt,
-        compiled_core=base.compiled_core,
-        compiled_execution=base.compiled_execution,
-        teleport_direct=base.teleport_direct,
+        pinch_grasps=base.pinch_grasps if args.pinch_grasps is None else args.pinch_grasps == "on",
         mesh_rest_pose=base.mesh_rest_pose if args.mesh_pose is None else args.mesh_pose,
         scale_range=base.scale_range if args.scale_range is None else _scale_range(args.scale_range),
         objects="mesh" if args.mesh_dir else (args.objects or "train"),
         mesh_dir=args.mesh_dir,
-        randomization=RandomizationConfig(enabled=not args.no_randomization),
+        randomization=rand,
         n_scenes=args.scenes,
         grasps_per_scene=args.grasps_per_scene,
         planner=args.planner,
@@ -175,9 +190,9 @@ def run_replay(args: argparse.Namespace) -> int:
     return 0 if rep.exact else 1
 
 
-def _scale_range(text: str) -> tuple[float, float]:
+def _scale_range(text: str, flag: str = "--scale-range") -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in text.split(","))
     except ValueError as exc:
-        raise ConfigError(f"--scale-range takes LO,HI (e.g. 0.3,1.3), got {text!r}") from exc
+        raise ConfigError(f"{flag} takes LO,HI (e.g. 0.3,1.3), got {text!r}") from exc
     return lo, hi

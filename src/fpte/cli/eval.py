@@ -18,7 +18,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--scenes", type=int, required=True)
     e.add_argument(
-        "--generator", default=DEFAULT_GENERATOR, help="shipped model name, .safetensors file, or 'heuristic'"
+        "--generator",
+        default=DEFAULT_GENERATOR,
+        help="shipped model name (default diffusion_d8), .safetensors file, 'heuristic', or "
+        "'heuristic-pinch' (with the table pinch for small objects)",
     )
     e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     e.add_argument("--planner", default="fabrics")

@@ -72,6 +72,9 @@ class GenerationConfig:
     # planner "fabrics": copies stop once they have arrived (FabricsConfig.arrive_position,
     # session 17); False: they settle to rest, as jobs made before it
     fabrics_arrive: bool = True
+    # the heuristic's table pinch family for small objects (fpte.grasp.pinch, session 18; off
+    # by default: through the planner its attempts are almost never positive, docs/datagen.md)
+    pinch_grasps: bool = False
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -135,6 +138,7 @@ LEGACY_FIELDS: dict[str, Any] = {
     "mesh_rest_pose": "as_given",
     "compiled_ik": False,
     "fabrics_arrive": False,
+    "pinch_grasps": False,
 }
 
 
@@ -297,6 +301,7 @@ class SceneGenerator:
                         seed=int(rng.integers(2**31)),
                         view_point=(cam[0], cam[1], cam[2]),
                         part_grasps=cfg.part_grasps,
+                        pinch_grasps=cfg.pinch_grasps,
                         hand_self_check=cfg.hand_self_check,
                         compiled=cfg.compiled_core,
                         compiled_stages2=cfg.compiled_execution,

@@ -128,6 +128,11 @@ class HeuristicConfig:
         contact_tolerance: a contact counts as reached within this IK residual.
         oversample: candidates drawn per requested grasp and round.
         max_rounds: rounds of sampling before giving up on finding K valid grasps.
+        pinch_grasps: add the table pinch family (:mod:`fpte.grasp.pinch`) for objects at most
+            ``pinch_max_height`` tall and ``pinch_max_width`` across: index and thumb tips
+            ``pinch_table_clearance`` above the table, the palm ``pinch_palm_height_range``
+            above the tips and ``pinch_palm_offset_range`` back along the pinch axis, with
+            ``pinch_pre_clearance`` and ``pinch_squeeze`` in place of the others'.
         ik_iterations, ik_damping, ik_step_limit: fingertip damped least squares.
         preshape: nominal open hand [H] where the fingertip IK starts; None: the Allegro
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
@@ -175,6 +180,14 @@ class HeuristicConfig:
     thumb_site: int = -1
     rim_grasps: bool = True
     part_grasps: bool = True
+    pinch_grasps: bool = False  # off: it seldom lifts through a planner (docs/experiments.md, session 18)
+    pinch_max_height: float = 0.045
+    pinch_max_width: float = 0.07
+    pinch_table_clearance: float = 0.006
+    pinch_palm_height_range: tuple[float, float] = (0.07, 0.11)
+    pinch_palm_offset_range: tuple[float, float] = (-0.07, -0.04)
+    pinch_pre_clearance: float = 0.015
+    pinch_squeeze: float = 0.01
     hand_self_check: bool = True
     view_point: tuple[float, float, float] | None = None
     seed: int = 0
@@ -197,7 +210,7 @@ class HeuristicConfig:
                 raise ConfigError(f"HeuristicConfig.{name} must be an int >= 1, got {v!r}")
         if self.normal_k < 3:
             raise ConfigError(f"HeuristicConfig.normal_k must be >= 3 for a PCA normal, got {self.normal_k}")
-        for name in ("standoff_range", "contact_depth_range", "contact_x_range"):
+        for name in ("standoff_range", "contact_depth_range", "contact_x_range", "pinch_palm_height_range"):
             lo, hi = getattr(self, name)
             if not (0 <= lo <= hi):
                 raise ConfigError(f"HeuristicConfig.{name} must be 0 <= lo <= hi, got {(lo, hi)}")
@@ -228,6 +241,11 @@ class HeuristicConfig:
             "center_jitter",
             "side_top_margin",
             "touch_penetration",
+            "pinch_max_height",
+            "pinch_max_width",
+            "pinch_table_clearance",
+            "pinch_pre_clearance",
+            "pinch_squeeze",
         ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"HeuristicConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -241,6 +259,9 @@ class HeuristicConfig:
             raise ConfigError(
                 f"HeuristicConfig.view_point must be 3 finite numbers or None, got {self.view_point}"
             )
+        lo, hi = self.pinch_palm_offset_range
+        if not lo <= hi:
+            raise ConfigError(f"HeuristicConfig.pinch_palm_offset_range must be lo <= hi, got {(lo, hi)}")
         if any(d < 0 for d in self.approach_sweep):
             raise ConfigError("HeuristicConfig.approach_sweep distances must be >= 0")
 
@@ -260,6 +281,7 @@ class HeuristicProposals:
         is_top_down: [K] the approach family.
         is_rim: [K] rim (wall-pinch) grasps of an open top (:mod:`fpte.grasp.rim`).
         is_part: [K] pinches of one part of an object cut into parts (:mod:`fpte.grasp.parts`).
+        is_pinch: [K] table pinches of a small object (:mod:`fpte.grasp.pinch`).
         n_candidates, n_valid: how many candidates were drawn and passed every check.
         n_distinct: how many proposals are returned: distinct valid ones (`DISTINCT_TOL`),
             at most K; fewer than K when the heuristic found fewer (never repeated).
@@ -275,6 +297,7 @@ class HeuristicProposals:
     is_top_down: np.ndarray
     is_rim: np.ndarray
     is_part: np.ndarray
+    is_pinch: np.ndarray
     n_candidates: int
     n_distinct: int
     n_valid: int
@@ -360,6 +383,10 @@ def propose_grasps_detailed(
 
         parts = part_family.split_parts(pts, cfg, table_z)
         part_rng = np.random.default_rng([cfg.seed, 2])
+    from fpte.grasp import pinch
+
+    small = pinch.applies(shape, cfg, table_z)  # small objects: the table pinch family
+    pinch_rng = np.random.default_rng([cfg.seed, 3])
     theta0 = _preshape(robot, cfg)
     K = cfg.n_grasps
     M = K * cfg.oversample
@@ -370,10 +397,12 @@ def propose_grasps_detailed(
         c, rej = _candidates(shape, hand, theta0, cfg, table_z, M, rng)
         c["rim"] = np.zeros(len(c["valid"]), bool)
         c["part"] = np.zeros(len(c["valid"]), bool)
+        c["pinch"] = np.zeros(len(c["valid"]), bool)
         if open_top is not None:
             c2, rej2 = rim.rim_candidates(open_top, shape, hand, theta0, cfg, table_z, M, rim_rng)
             c2["rim"] = np.ones(len(c2["valid"]), bool)
             c2["part"] = np.zeros(len(c2["valid"]), bool)
+            c2["pinch"] = np.zeros(len(c2["valid"]), bool)
             c = {k: np.concatenate([c[k], c2[k]]) for k in c}
             rej = {**rej, **rej2}
             n_cand += M
@@ -381,9 +410,19 @@ def propose_grasps_detailed(
             c3, rej3 = part_family.part_candidates(parts, hand, theta0, cfg, table_z, M, part_rng)
             c3["rim"] = np.zeros(len(c3["valid"]), bool)
             c3["part"] = np.ones(len(c3["valid"]), bool)
+            c3["pinch"] = np.zeros(len(c3["valid"]), bool)
             c = {k: np.concatenate([c[k], c3[k]]) for k in c}
             rej = {**rej, **rej3}
             n_cand += len(c3["valid"])
+        if small:
+            assert table_z is not None
+            c4, rej4 = pinch.pinch_candidates(shape, hand, theta0, cfg, table_z, M, pinch_rng)
+            c4["rim"] = np.zeros(len(c4["valid"]), bool)
+            c4["part"] = np.zeros(len(c4["valid"]), bool)
+            c4["pinch"] = np.ones(len(c4["valid"]), bool)
+            c = {k: np.concatenate([c[k], c4[k]]) for k in c}
+            rej = {**rej, **rej4}
+            n_cand += M
         for k_, v_ in rej.items():
             rejected[k_] = rejected.get(k_, 0) + v_
         n_cand += M
@@ -415,6 +454,7 @@ def propose_grasps_detailed(
         is_top_down=sel["top"],
         is_rim=sel["rim"],
         is_part=sel["part"],
+        is_pinch=sel["pinch"],
         n_candidates=n_cand,
         n_distinct=len(pick),
         n_valid=n_valid,

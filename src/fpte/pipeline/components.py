@@ -21,6 +21,8 @@ from fpte.pipeline.proposers import (
 from fpte.robot import RobotModel
 
 HEURISTIC = "heuristic"
+# the heuristic with its table pinch family for small objects (`fpte.grasp.pinch`, off in HEURISTIC)
+HEURISTIC_PINCH = "heuristic-pinch"
 
 
 def load_model_spec(spec: str, kind: ModelKind) -> GraspModel:
@@ -47,7 +49,7 @@ def model_spec_file(spec: str) -> Path | None:
     """The file a generator or evaluator ``spec`` names (None for 'heuristic'); not loaded."""
     from fpte.models.pretrained import pretrained_path
 
-    if spec == HEURISTIC:
+    if spec in (HEURISTIC, HEURISTIC_PINCH):
         return None
     p = Path(spec)
     return p if p.suffix == ".safetensors" or p.is_file() else pretrained_path(spec)
@@ -76,8 +78,8 @@ def _sampling_proposer(
     spec: str, robot: RobotModel, evaluator: GraspEvaluator | None, oversample: int
 ) -> Proposer:
     inner: Proposer
-    if spec == HEURISTIC:
-        inner = HeuristicProposer(robot)
+    if spec in (HEURISTIC, HEURISTIC_PINCH):
+        inner = HeuristicProposer(robot, pinch=spec == HEURISTIC_PINCH)
     else:
         gen = load_model_spec(spec, "generator")
         assert isinstance(gen, GraspGenerator)

@@ -172,16 +172,17 @@ class EvaluatorRefinedProposer:
 
 class HeuristicProposer:
     """`fpte.grasp.heuristic.propose_grasps` (surface normals, fingertip IK), as in datagen.
-    ``table_z`` (default: the observation's) enables its table checks."""
+    ``table_z`` (default: the observation's) enables its table checks; ``pinch`` adds the table
+    pinch family for small objects (`fpte.grasp.pinch`)."""
 
     name = "heuristic"
 
-    def __init__(self, robot: RobotModel, table_z: float | None = None) -> None:
-        self.robot, self.table_z = robot, table_z
+    def __init__(self, robot: RobotModel, table_z: float | None = None, pinch: bool = False) -> None:
+        self.robot, self.table_z, self.pinch = robot, table_z, pinch
 
     def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
         from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
 
-        cfg = HeuristicConfig(n_grasps=k, seed=seed)
+        cfg = HeuristicConfig(n_grasps=k, seed=seed, pinch_grasps=self.pinch)
         table_z = self.table_z if self.table_z is not None else obs.table_z
         return propose_grasps(obs.points_world, obs.T_world_object, self.robot, cfg, table_z=table_z)

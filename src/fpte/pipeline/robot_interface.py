@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from fpte._validate import as_array
 from fpte.bps import BasisPointSet
-from fpte.errors import ConfigError, PlanningError
+from fpte.errors import ConfigError, NoGraspError, PlanningError
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import observation_from_cloud
 from fpte.pipeline.strategy import Strategy
@@ -106,7 +106,7 @@ def plan_grasp(
         )
     d = strategy.decide(obs, world, request.q_current, T_wb)
     if d.trajectory is None or d.theta_grasp is None:
-        raise PlanningError(f"no grasp to execute: {d.reason}")
+        raise NoGraspError(f"no grasp to execute: {d.reason}")
     n = max(1, int(round(close_time / closing_dt)))
     s = smoothstep_cubic(np.arange(1, n + 1) / n)[:, None]
     theta_p = d.trajectory[-1, robot.n_arm :]

@@ -1,0 +1,104 @@
+"""The table pinch family of the heuristic (`fpte.grasp.pinch`): where its contacts are, physics
+on a small object, and the proposals of every other object left as they were."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fpte.errors import PlanningError
+from fpte.grasp import HandKinematics, HeuristicConfig, propose_grasps_detailed
+from fpte.grasp.heuristic import HeuristicProposals
+from fpte.robot import RobotModel
+from fpte.scene.camera import DepthCamera
+from fpte.scene.objects import procedural as P
+from fpte.scene.pointcloud import object_frame_from_cloud
+from fpte.scene.scene import Scene, build_scene
+from fpte.scene.scene_config import ObjectPlacement, SceneConfig
+from fpte.sim.execution import GraspExecutor
+
+PINCH = HeuristicConfig(n_grasps=24, seed=0, pinch_grasps=True)
+
+
+def _observed(spec, robot: RobotModel) -> tuple[Scene, np.ndarray, np.ndarray]:
+    cfg = SceneConfig(objects=(ObjectPlacement(spec.name, xy=(0.62, 0.0), yaw=0.3),))
+    scene = build_scene(cfg, robot=robot, user_objects={spec.name: spec})
+    pts = DepthCamera(scene).observe(scene.new_data(), rng=np.random.default_rng(0)).points_world
+    return scene, pts, object_frame_from_cloud(pts)
+
+
+@pytest.fixture(scope="module")
+def pebble(robot: RobotModel, hand: HandKinematics) -> tuple[Scene, np.ndarray, HeuristicProposals]:
+    """A 3.6 x 3 x 2.8 cm box of 10 g."""
+    spec = dataclasses.replace(P.box("pebble", (0.036, 0.03, 0.028)), explicit_mass=0.01)
+    scene, pts, T_wo = _observed(spec, robot)
+    p = propose_grasps_detailed(pts, T_wo, robot, PINCH, scene.table_top_z, hand=hand)
+    return scene, T_wo, p
+
+
+def test_the_family_is_off_by_default(robot: RobotModel, pebble) -> None:
+    scene, T_wo, _ = pebble
+    pts = DepthCamera(scene).observe(scene.new_data(), rng=np.random.default_rng(0)).points_world
+    try:
+        p = propose_grasps_detailed(pts, T_wo, robot, HeuristicConfig(n_grasps=24, seed=0), scene.table_top_z)
+    except PlanningError:
+        return  # no grasp of the pebble at all: no pinch either
+    assert not p.is_pinch.any()
+
+
+def test_pinch_contacts_sit_on_two_sides_just_above_the_table(pebble, hand: HandKinematics) -> None:
+    scene, _, p = pebble
+    assert p.is_pinch.sum() >= 8
+    pinch = np.flatnonzero(p.is_pinch)
+    act = p.contact_active[pinch]
+    assert np.all(act[:, [0, 3]]) and not act[:, 1:3].any()  # index and thumb only
+    z_tip = scene.table_top_z + hand.tip_radius + PINCH.pinch_table_clearance + 0.001
+    c = p.contacts_world[pinch]
+    np.testing.assert_allclose(c[:, [0, 3], 2], z_tip, atol=1e-9)
+    T = p.Ts_world_hand[pinch]
+    np.testing.assert_allclose(T[:, :3, 0], np.tile([0.0, 0.0, -1.0], (len(pinch), 1)), atol=1e-9)
+    # the index contact ahead of the thumb's along the finger direction, across the pebble
+    gap = np.einsum("ki,ki->k", c[:, 0] - c[:, 3], T[:, :3, 2])
+    assert np.all(gap > 0.02) and np.all(gap < 0.06)
+
+
+def test_pinches_lift_the_small_object_in_physics(pebble) -> None:
+    """Straight in from 12 cm above, then close and lift: some pinch holds the pebble through
+    the disturbance phase."""
+    from test_heuristic import _approach_trajectories
+
+    scene, T_wo, p = pebble
+    g = p.grasps
+    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_wo), g.thetas_pre)
+    res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
+    ok = res.success & reachable & p.is_pinch
+    print(f"pebble: {ok.sum()}/{(reachable & p.is_pinch).sum()} reachable pinches lifted")
+    assert not res.diverged.any()
+    assert ok.sum() >= 1
+    assert np.nanmin(res.object_rise[ok]) >= 0.10
+
+
+def test_larger_objects_are_left_as_they_were(robot: RobotModel, hand: HandKinematics) -> None:
+    """A 6 cm tall box is over the family's height: the proposals are bit-identical to those
+    without the family."""
+    spec = dataclasses.replace(P.box("brick", (0.05, 0.04, 0.06)), explicit_mass=0.1)
+    scene, pts, T_wo = _observed(spec, robot)
+    on = propose_grasps_detailed(pts, T_wo, robot, PINCH, scene.table_top_z, hand=hand)
+    off = propose_grasps_detailed(
+        pts, T_wo, robot, dataclasses.replace(PINCH, pinch_grasps=False), scene.table_top_z, hand=hand
+    )
+    assert not on.is_pinch.any()
+    np.testing.assert_array_equal(on.Ts_world_hand, off.Ts_world_hand)
+    np.testing.assert_array_equal(on.grasps.thetas_grasp, off.grasps.thetas_grasp)
+
+
+def test_the_cli_names_the_heuristic_with_pinches(robot: RobotModel) -> None:
+    from fpte.pipeline.components import make_proposer, model_spec_file
+    from fpte.pipeline.proposers import HeuristicProposer
+
+    on, off = make_proposer("heuristic-pinch", robot), make_proposer("heuristic", robot)
+    assert isinstance(on, HeuristicProposer) and on.pinch
+    assert isinstance(off, HeuristicProposer) and not off.pinch
+    assert model_spec_file("heuristic-pinch") is None
