@@ -285,6 +285,36 @@ def test_datagen_from_a_mesh_directory_and_info_v2(
         GenerationConfig(objects="mesh").validate()
 
 
+def test_the_cli_resumes_a_job_with_all_of_its_own_settings(tmp_path: Path) -> None:
+    """`fpte datagen` on an existing job takes every setting no flag gives from the job file: an
+    old job (no arrival stop, no compiled IK) resumes from the command line without flags, and
+    --mass-range and --pinch-grasps are recorded."""
+    import dataclasses
+
+    from fpte.cli.main import main
+    from fpte.data.generate import JOB_FILE, _job_identity
+    from fpte.data.replay import job_config
+
+    out = tmp_path / "job"
+    out.mkdir()
+    old = dataclasses.replace(CFG, n_scenes=1, fabrics_arrive=False, compiled_ik=False, planner="teleport")
+    (out / JOB_FILE).write_text(json.dumps(_job_identity(old)))
+    args = ["datagen", "--objects", "train", "--scenes", "1", "--grasps-per-scene", str(CFG.grasps_per_scene)]
+    args += ["--seed", str(CFG.seed), "--planner", "teleport", "--no-progress"]
+    assert main([*args, "--out", str(out)]) == 0
+    got = job_config(out)
+    assert (
+        not got.fabrics_arrive
+        and not got.compiled_ik
+        and len(open_dataset(out).scenes(["scene_id"])["scene_id"]) == 1
+    )
+    new = tmp_path / "new"
+    assert main([*args, "--out", str(new), "--mass-range", "0.002,0.03", "--pinch-grasps", "on"]) == 0
+    cfg = job_config(new)
+    assert cfg.randomization.mass_range == (0.002, 0.03) and cfg.pinch_grasps
+    assert main([*args, "--out", str(new)]) == 0  # a resume without the flags keeps them
+
+
 def test_a_job_file_from_before_a_field_existed_keeps_its_meaning(tmp_path: Path) -> None:
     """A generation.json without ``library_version`` / ``part_grasps`` (the v2 data's) reads
     as the library and heuristic that wrote it, resumes with them, and refuses the new ones."""

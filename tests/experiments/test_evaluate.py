@@ -192,7 +192,7 @@ def test_a_broken_mesh_fails_its_scenes_and_the_others_run(models: dict[str, Pat
 
 def test_bad_names_fail_before_any_scene(models: dict[str, Path], tmp_path: Path) -> None:
     ev = str(models["ev"])
-    with pytest.raises(ModelError, match="not a shipped model"):
+    with pytest.raises(ModelError, match="not a shipped"):
         run_eval(EvalConfig(objects="box_01", n_scenes=1, generator="cvea", evaluator=ev))
     with pytest.raises(ModelError, match="does not exist"):
         run_eval(

@@ -109,7 +109,7 @@ def test_model_file_errors(tmp_path: Path) -> None:
     cut.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(ModelError):
         load_model(cut)
-    with pytest.raises(ModelError, match="a evaluator was asked for"):
+    with pytest.raises(ModelError, match="where an evaluator was asked for"):
         load_model(good, kind="evaluator")
     with pytest.raises(ModelError, match=".safetensors"):
         save_model(m, tmp_path / "cvae.pt")

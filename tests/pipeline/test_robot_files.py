@@ -143,9 +143,9 @@ def test_nothing_to_execute_leaves_no_command_and_its_own_status(
 @pytest.mark.parametrize(
     ("over", "error", "match"),
     [
-        ({"generator": "cvea"}, ModelError, "not a shipped model"),
-        ({"evaluator": "evaluater"}, ModelError, "not a shipped model"),
-        ({"evaluator": "diffusion"}, ModelError, "a evaluator was asked for"),
+        ({"generator": "cvea"}, ModelError, "not a shipped"),
+        ({"evaluator": "evaluater"}, ModelError, "not a shipped"),
+        ({"evaluator": "diffusion"}, ModelError, "where an evaluator was asked for"),
         ({"planner": "rtt"}, ConfigError, "unknown planner"),
         ({"cloud": "FEW"}, PerceptionError, "finite points"),
         ({"obstacles": "NAN"}, NonFiniteError, "NaN"),

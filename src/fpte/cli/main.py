@@ -36,7 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(message: Warning | str, category: type[Warning], *_: object, **__: object) -> str:
+    """A warning as one line, without the library's source line under it."""
+    return f"fpte: warning: {message}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
+    warnings.formatwarning = _one_line  # type: ignore[assignment]
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # the command line, for model cards

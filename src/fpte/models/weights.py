@@ -116,7 +116,9 @@ def load_model(
     p = Path(path)
     head = model_info(p)
     if kind is not None and head["kind"] != kind:
-        raise ModelError(f"{p}: holds a {head['kind']} ({head['model']!r}), a {kind} was asked for")
+        raise ModelError(
+            f"{p}: holds a {head['kind']} ({head['model']!r}), where {_article(kind)} {kind} was asked for"
+        )
     try:
         cls = model_class(head["model"])
         model = cls(cls.config_cls.from_dict(head["config"]))
@@ -144,3 +146,7 @@ def load_model(
         raise ModelError(f"{p}: non-finite values in {nonfinite[:5]}")
     model.load_state_dict(state)
     return model.to(device).eval()
+
+
+def _article(word: str) -> str:
+    return "an" if word[:1].lower() in "aeiou" else "a"

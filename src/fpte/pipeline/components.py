@@ -38,9 +38,12 @@ def load_model_spec(spec: str, kind: ModelKind) -> GraspModel:
         return load_model(p, kind=kind)
     shipped = available_pretrained()
     if spec not in shipped:
+        # the shipped models of the kind asked for (the evaluator is the one of its kind)
+        same = [n for n in shipped if (n == "evaluator") == (kind == "evaluator")]
+        extra = ", or 'heuristic' / 'heuristic-pinch'" if kind == "generator" else ""
         raise ModelError(
-            f"unknown {kind} {spec!r}: not a file and not a shipped model (shipped: "
-            f"{', '.join(shipped) or 'none'}); pass a .safetensors file written by `fpte train`"
+            f"unknown {kind} {spec!r}: not a file and not a shipped {kind} (shipped: "
+            f"{', '.join(same) or 'none'}{extra}); pass a .safetensors file written by `fpte train`"
         )
     return load_pretrained(spec, kind=kind)
 

@@ -251,7 +251,10 @@ def get_object(name: str) -> ObjectSpec:
     if name not in lib:
         close = difflib.get_close_matches(str(name), list(lib), n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise SceneError(f"no built-in object named {name!r}{hint} (list_objects() gives all {len(lib)})")
+        raise SceneError(
+            f"no built-in object named {name!r}{hint} (`fpte scene --list` or list_objects() gives "
+            f"all {len(lib)})"
+        )
     return lib[name]
 
 

@@ -336,7 +336,7 @@ def load_mesh_object(
         raise MeshError(
             f"mesh {str(file)!r} is {extent:.4g} m across; fpte reads metres and takes objects of "
             f"{100 * MIN_EXTENT_M:g} cm to {MAX_EXTENT_M:g} m. Is it in {unit}? Rescale the file "
-            "or pass target_size"
+            "(in Python: load_mesh_object(..., target_size=METRES))"
         )
 
     hull = _hull(mesh, file)
