@@ -340,6 +340,15 @@ def _hand_of(robot: RobotModel) -> HandKinematics:
     return _LAST_HAND[0]
 
 
+_FAMILIES = ("rim", "part", "pinch")  # the tagged families beside the heuristic's own pinches
+
+
+def _tagged(c: dict[str, np.ndarray], family: str | None) -> dict[str, np.ndarray]:
+    """Candidates ``c`` with a boolean column per family in `_FAMILIES`, True for ``family``."""
+    n = len(c["valid"])
+    return {**c, **{f: np.full(n, f == family) for f in _FAMILIES}}
+
+
 def propose_grasps_detailed(
     points_world: npt.ArrayLike,
     T_world_object: npt.ArrayLike,
@@ -395,32 +404,21 @@ def propose_grasps_detailed(
     rejected: dict[str, int] = {}
     for _ in range(cfg.max_rounds):
         c, rej = _candidates(shape, hand, theta0, cfg, table_z, M, rng)
-        c["rim"] = np.zeros(len(c["valid"]), bool)
-        c["part"] = np.zeros(len(c["valid"]), bool)
-        c["pinch"] = np.zeros(len(c["valid"]), bool)
+        c = _tagged(c, None)
         if open_top is not None:
             c2, rej2 = rim.rim_candidates(open_top, shape, hand, theta0, cfg, table_z, M, rim_rng)
-            c2["rim"] = np.ones(len(c2["valid"]), bool)
-            c2["part"] = np.zeros(len(c2["valid"]), bool)
-            c2["pinch"] = np.zeros(len(c2["valid"]), bool)
-            c = {k: np.concatenate([c[k], c2[k]]) for k in c}
+            c = {k: np.concatenate([c[k], v]) for k, v in _tagged(c2, "rim").items()}
             rej = {**rej, **rej2}
             n_cand += M
         if parts is not None:
             c3, rej3 = part_family.part_candidates(parts, hand, theta0, cfg, table_z, M, part_rng)
-            c3["rim"] = np.zeros(len(c3["valid"]), bool)
-            c3["part"] = np.ones(len(c3["valid"]), bool)
-            c3["pinch"] = np.zeros(len(c3["valid"]), bool)
-            c = {k: np.concatenate([c[k], c3[k]]) for k in c}
+            c = {k: np.concatenate([c[k], v]) for k, v in _tagged(c3, "part").items()}
             rej = {**rej, **rej3}
             n_cand += len(c3["valid"])
         if small:
             assert table_z is not None
             c4, rej4 = pinch.pinch_candidates(shape, hand, theta0, cfg, table_z, M, pinch_rng)
-            c4["rim"] = np.zeros(len(c4["valid"]), bool)
-            c4["part"] = np.zeros(len(c4["valid"]), bool)
-            c4["pinch"] = np.ones(len(c4["valid"]), bool)
-            c = {k: np.concatenate([c[k], c4[k]]) for k in c}
+            c = {k: np.concatenate([c[k], v]) for k, v in _tagged(c4, "pinch").items()}
             rej = {**rej, **rej4}
             n_cand += M
         for k_, v_ in rej.items():
