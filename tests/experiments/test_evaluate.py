@@ -264,8 +264,13 @@ def test_names_resolve_to_shipped_weights(models: dict[str, Path], monkeypatch: 
     for (k, a), (_, b) in zip(ev.state_dict().items(), ref.state_dict().items(), strict=True):
         assert torch.equal(a, b), k
     assert EvalConfig().generator == "diffusion_d8"
-    with pytest.raises(ModelError, match=f"shipped: {EvalConfig().generator}, evaluator"):
+    # the shipped models of the kind asked for: the generator, not the evaluator
+    with pytest.raises(
+        ModelError, match=rf"shipped generator \(shipped: {EvalConfig().generator}, or 'heuristic'"
+    ):
         make_proposer("mdn", RobotModel.lbr4_allegro())
+    with pytest.raises(ModelError, match=r"shipped evaluator \(shipped: evaluator\)"):
+        load_evaluator("evaluatr")
 
 
 def test_a_start_state_touching_the_object_redraws_the_placement(
