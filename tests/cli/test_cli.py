@@ -89,6 +89,9 @@ def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert code == 0
     for name in ("scene.png", "scene_with_cloud.png", "camera_depth.png"):
         assert (tmp_path / name).stat().st_size > 1000
+    capsys.readouterr()
+    assert main(["scene", "--out", str(tmp_path / "m"), "--mesh-dir", str(meshes)]) == 0
+    assert "scene: carton," in capsys.readouterr().out  # the directory's mesh, not box_01
 
 
 def test_bad_input_exits_2_with_a_message(

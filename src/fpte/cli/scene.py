@@ -11,8 +11,16 @@ import numpy as np
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scene", help="render the scene and the observed point cloud to PNGs")
     p.add_argument("--out", default="fpte-scene")
-    p.add_argument("--objects", default="box_01", help="comma-separated object names")
-    p.add_argument("--mesh-dir", default=None, help="also load OBJ/STL/PLY meshes from here")
+    p.add_argument(
+        "--objects",
+        default=None,
+        help="comma-separated object names (default: box_01, or with --mesh-dir its first mesh)",
+    )
+    p.add_argument(
+        "--mesh-dir",
+        default=None,
+        help="also load OBJ/STL/PLY meshes from here (their names join --objects')",
+    )
     p.add_argument("--shelf", action="store_true", help="add the shelf obstacle preset")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--list", action="store_true", help="list the built-in objects and exit")
@@ -42,7 +50,8 @@ def run(args: argparse.Namespace) -> int:
             e = 100 * spec.extents()
             print(f"mesh {name}: {e[0]:.1f} x {e[1]:.1f} x {e[2]:.1f} cm, {1000 * spec.mass():.0f} g")
         return 0
-    names = [n for n in args.objects.split(",") if n]
+    default = next(iter(user)) if user else "box_01"  # a mesh directory's first mesh, by name
+    names = [n for n in (args.objects or default).split(",") if n]
     obstacles = shelf_obstacles(TableConfig(), inner_size=(0.4, 0.6, 0.4)) if args.shelf else ()
     cfg = SceneConfig(objects=tuple(ObjectPlacement(n) for n in names), obstacles=obstacles, seed=args.seed)
     scene = build_scene(cfg, user_objects=user)
@@ -65,5 +74,6 @@ def run(args: argparse.Namespace) -> int:
         ),
         out / "cloud_closeup.png",
     )
+    print(f"scene: {', '.join(names)}, seed {args.seed}")
     print(f"wrote {out}/scene.png, scene_with_cloud.png, camera_rgb.png, camera_depth.png, cloud_closeup.png")
     return 0
