@@ -649,9 +649,9 @@ class _progress:
     def update(self, n: int, pos: int) -> None:
         self.pos += pos
         if self.enabled:
-            self.bar.update(n)
-            done = max(self.bar.n, 1)
+            done = max(self.bar.n + n, 1)  # the postfix first: update's redraw shows it
             self.bar.set_postfix(positives=self.pos, rate=f"{100 * self.pos / done:.1f}%", refresh=False)
+            self.bar.update(n)
 
     def close(self) -> None:
         if self.enabled:

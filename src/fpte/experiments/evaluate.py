@@ -505,8 +505,9 @@ class _Progress:
         for r in rows:
             self.ok[r.strategy] += int(r.success)
         if self.enabled:
+            # the postfix first, so that the bar's redraw in update shows this scene's counts
+            self.bar.set_postfix({s: f"{v}/{self.bar.n + 1}" for s, v in self.ok.items()}, refresh=False)
             self.bar.update(1)
-            self.bar.set_postfix({s: f"{v}/{self.bar.n}" for s, v in self.ok.items()}, refresh=False)
 
     def close(self) -> None:
         if self.enabled:
