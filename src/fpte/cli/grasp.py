@@ -23,9 +23,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "bad input; 3: nothing to execute) no older command is left there",
     )
     g.add_argument(
-        "--generator", default=DEFAULT_GENERATOR, help="shipped model name, .safetensors file, or 'heuristic'"
+        "--generator",
+        default=DEFAULT_GENERATOR,
+        help=f"shipped model name (default {DEFAULT_GENERATOR}), .safetensors file, 'heuristic' or "
+        "'heuristic-pinch'",
     )
-    g.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
+    g.add_argument(
+        "--evaluator", default="evaluator", help="shipped model name (default evaluator) or .safetensors file"
+    )
     g.add_argument("--planner", default="fabrics", help="fabrics (default), trajopt or rrt")
     g.add_argument("--strategy", default="fpte", help="fpte (default), traditional, plan-all-reached")
     g.add_argument("--k", type=int, default=64, help="grasp targets (default 64)")
