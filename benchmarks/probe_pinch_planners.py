@@ -37,6 +37,7 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=2, help="placements per object")
     ap.add_argument("--planners", default="teleport,fabrics")
     ap.add_argument("--k", type=int, default=32)
+    ap.add_argument("--yaw-deg", default="0,180", help="range of the pinch axis' world yaw (degrees)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     with warnings.catch_warnings():
@@ -44,6 +45,8 @@ def main() -> None:
         objs = load_mesh_directory(a.dir)
     basis = BasisPointSet.from_config(BpsConfig())
     planners = a.planners.split(",")
+    lo_deg, hi_deg = (float(x) for x in a.yaw_deg.split(","))
+    yaw = (float(np.radians(lo_deg)), float(np.radians(hi_deg)))
     tally = {
         p: {"pinch_targets": 0, "reached": 0, "lifted_reached": 0, "lifted": 0, "pos_err_cm": []}
         for p in planners
@@ -63,7 +66,7 @@ def main() -> None:
                     obs.points_world,
                     obs.T_world_object,
                     scene.robot,
-                    HeuristicConfig(n_grasps=a.k, seed=s, pinch_grasps=True),
+                    HeuristicConfig(n_grasps=a.k, seed=s, pinch_grasps=True, pinch_yaw_range=yaw),
                     table_z=scene.table_top_z,
                 )
             except PlanningError:

@@ -132,7 +132,8 @@ class HeuristicConfig:
             ``pinch_max_height`` tall and ``pinch_max_width`` across: index and thumb tips
             ``pinch_table_clearance`` above the table, the palm ``pinch_palm_height_range``
             above the tips and ``pinch_palm_offset_range`` back along the pinch axis, with
-            ``pinch_pre_clearance`` and ``pinch_squeeze`` in place of the others'.
+            ``pinch_pre_clearance`` and ``pinch_squeeze`` in place of the others'; the pinch
+            axis' world yaw drawn from ``pinch_yaw_range``.
         ik_iterations, ik_damping, ik_step_limit: fingertip damped least squares.
         preshape: nominal open hand [H] where the fingertip IK starts; None: the Allegro
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
@@ -188,6 +189,7 @@ class HeuristicConfig:
     pinch_palm_offset_range: tuple[float, float] = (-0.07, -0.04)
     pinch_pre_clearance: float = 0.015
     pinch_squeeze: float = 0.01
+    pinch_yaw_range: tuple[float, float] = (0.0, float(np.pi))  # world yaw of the pinch axis (rad)
     hand_self_check: bool = True
     view_point: tuple[float, float, float] | None = None
     seed: int = 0
@@ -259,6 +261,10 @@ class HeuristicConfig:
             raise ConfigError(
                 f"HeuristicConfig.view_point must be 3 finite numbers or None, got {self.view_point}"
             )
+        for rng_name in ("pinch_palm_offset_range", "pinch_yaw_range"):
+            lo, hi = getattr(self, rng_name)
+            if not lo <= hi:
+                raise ConfigError(f"HeuristicConfig.{rng_name} must be lo <= hi, got {(lo, hi)}")
         lo, hi = self.pinch_palm_offset_range
         if not lo <= hi:
             raise ConfigError(f"HeuristicConfig.pinch_palm_offset_range must be lo <= hi, got {(lo, hi)}")

@@ -73,7 +73,7 @@ def pinch_candidates(
     c_xy = 0.5 * (pts[:, :2].min(axis=0) + pts[:, :2].max(axis=0))
     band = pts[pts[:, 2] <= z_tip + _BAND_M]
     band = band if len(band) >= 3 else pts
-    yaw = rng.uniform(0.0, np.pi, M)
+    yaw = rng.uniform(*cfg.pinch_yaw_range, M)
     axis = np.stack([np.cos(yaw), np.sin(yaw), np.zeros(M)], axis=1)  # [M, 3]
     s = (band[:, :2] - c_xy) @ axis[:, :2].T  # [N, M] along each axis
     far, near = s.max(axis=0), s.min(axis=0)
