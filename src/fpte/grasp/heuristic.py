@@ -265,9 +265,6 @@ class HeuristicConfig:
             lo, hi = getattr(self, rng_name)
             if not lo <= hi:
                 raise ConfigError(f"HeuristicConfig.{rng_name} must be lo <= hi, got {(lo, hi)}")
-        lo, hi = self.pinch_palm_offset_range
-        if not lo <= hi:
-            raise ConfigError(f"HeuristicConfig.pinch_palm_offset_range must be lo <= hi, got {(lo, hi)}")
         if any(d < 0 for d in self.approach_sweep):
             raise ConfigError("HeuristicConfig.approach_sweep distances must be >= 0")
 

@@ -42,7 +42,6 @@ if TYPE_CHECKING:
     from fpte.grasp.heuristic import HeuristicConfig
     from fpte.robot.hand import HandKinematics
 
-INDEX, THUMB = 0, 3  # the fingertip order of `HandKinematics` (index, middle, ring, thumb)
 # cloud points within this height of the tip centres count for the contacts' extreme points
 _BAND_M = 0.01
 
@@ -68,6 +67,9 @@ def pinch_candidates(
     """M pinch candidates through the shared stages (what `stages._candidates` returns)."""
     pts = shape.points
     F = hand.n_tips
+    # the thumb, and the finger at the index side (+y) of the row, as the other families pick them
+    thumb, fingers, theta_open = _digits(hand, theta0, cfg)
+    index = fingers[0]
     r = hand.tip_radius
     z_tip = table_z + r + cfg.pinch_table_clearance + 0.001  # 1 mm over the check's bound
     c_xy = 0.5 * (pts[:, :2].min(axis=0) + pts[:, :2].max(axis=0))
@@ -82,12 +84,12 @@ def pinch_candidates(
     mid = c_xy + ((band[:, :2] - c_xy) @ lat.T).mean(axis=0)[:, None] * lat
     contacts = np.repeat(np.r_[c_xy, z_tip][None, None], M, axis=0).repeat(F, axis=1)
     normals = np.zeros((M, F, 3))
-    contacts[:, INDEX, :2] = mid + far[:, None] * axis[:, :2]
-    contacts[:, THUMB, :2] = mid + near[:, None] * axis[:, :2]
-    normals[:, INDEX] = axis
-    normals[:, THUMB] = -axis
+    contacts[:, index, :2] = mid + far[:, None] * axis[:, :2]
+    contacts[:, thumb, :2] = mid + near[:, None] * axis[:, :2]
+    normals[:, index] = axis
+    normals[:, thumb] = -axis
     active = np.zeros((M, F), bool)
-    active[:, [INDEX, THUMB]] = True
+    active[:, [index, thumb]] = True
     down = np.array([0.0, 0.0, -1.0])
     R = np.empty((M, 3, 3))
     R[:, :, 0] = down  # palm normal: the fingers curl toward the table
@@ -95,11 +97,10 @@ def pinch_candidates(
     R[:, :, 1] = np.cross(axis, down)
     h = rng.uniform(*cfg.pinch_palm_height_range, M)
     off = rng.uniform(*cfg.pinch_palm_offset_range, M)
-    centre = 0.5 * (contacts[:, INDEX] + contacts[:, THUMB])
+    centre = 0.5 * (contacts[:, index] + contacts[:, thumb])
     p_palm = centre + off[:, None] * axis + h[:, None] * -down
     n = np.repeat(-down[None], M, axis=0)  # the approach's outward normal: backing off is up
     top = np.ones(M, bool)
-    theta_open = _digits(hand, theta0, cfg)[2]
     family_cfg = replace(
         cfg,
         table_clearance=cfg.pinch_table_clearance,
