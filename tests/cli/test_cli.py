@@ -173,6 +173,28 @@ def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
     assert set(rep["weights"].values()) != {"fresh"} and rep["evaluate_sample_ms"] > 0
 
 
+def test_models_teach_trains_a_student_on_the_evaluators_best_teacher_samples(tmp_path: Path) -> None:
+    """`fpte models teach` with the shipped teacher and evaluator: a warm-started student file
+    whose card says what taught it, whose weights moved; bad students are refused."""
+    import torch
+
+    from fpte.models import load_pretrained, model_info
+    from fpte.models.weights import load_model
+
+    out = tmp_path / "m.safetensors"
+    small = ["--observations", "4", "--val-observations", "2", "--samples", "16", "--keep", "4"]
+    assert main(["models", "teach", "mdn", "--out", str(out), *small, "--epochs", "1", "--lr", "1e-3"]) == 0
+    card = model_info(out)["info"]
+    assert card["taught"]["teacher"] == "diffusion_d8" and card["taught"]["observations"] == 4
+    assert 0 < card["train_attempts"] <= 16 and card["init"]["file"].endswith("mdn.safetensors")
+    assert card["command"].startswith("fpte models teach mdn")
+    student, shipped = load_model(out, kind="generator"), load_pretrained("mdn")
+    moved = [not torch.equal(a, b) for a, b in zip(student.parameters(), shipped.parameters(), strict=True)]
+    assert any(moved)
+    assert main(["models", "teach", "evaluator", "--out", str(tmp_path / "e.safetensors"), *small]) == 2
+    assert main(["models", "teach", "nosuch", "--out", str(tmp_path / "n.safetensors"), *small]) == 2
+
+
 def test_models_distill_writes_a_student_and_refuses_other_models(tmp_path: Path) -> None:
     """`fpte models distill` on an (untrained, full-size) diffusion file: a student file that
     samples in its own steps and carries its card; the student teaches a student of fewer steps

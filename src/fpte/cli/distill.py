@@ -28,8 +28,22 @@ def add_distill_parser(msub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=run_distill)
 
 
-def observe_objects(objects: str, n: int, seed: int) -> np.ndarray:
-    """[n, P] float32 BPS of n seeded scenes cycling over ``objects`` (set or mesh directory)."""
+def observe_objects(objects: str, n: int, seed: int, workers: int = 1) -> np.ndarray:
+    """[n, P] float32 BPS of n seeded scenes cycling over ``objects`` (set or mesh directory);
+    with ``workers`` > 1 the scenes are split into contiguous ranges, one process each (the same
+    rows as one process)."""
+    if workers <= 1 or n < 2 * workers:
+        return _observe_range(objects, 0, n, seed)
+    from concurrent.futures import ProcessPoolExecutor
+
+    bounds = np.linspace(0, n, workers + 1).astype(int)
+    with ProcessPoolExecutor(workers) as pool:
+        parts = pool.map(_observe_range, [objects] * workers, bounds[:-1], bounds[1:], [seed] * workers)
+        return np.concatenate(list(parts))
+
+
+def _observe_range(objects: str, start: int, stop: int, seed: int) -> np.ndarray:
+    """Rows ``start:stop`` of `observe_objects`."""
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.data.generate import scene_seed
     from fpte.experiments.evaluate import Environment, resolve_objects
@@ -42,7 +56,7 @@ def observe_objects(objects: str, n: int, seed: int) -> np.ndarray:
     basis = BasisPointSet.from_config(BpsConfig())
     env = Environment()
     out = []
-    for i in range(n):
+    for i in range(int(start), int(stop)):
         rng = np.random.default_rng(scene_seed(seed, i))
         s = int(rng.integers(2**31))
         scene = build_scene(env.scene_config(names, names[i % len(names)], s), robot=robot, user_objects=user)

@@ -123,6 +123,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     from fpte.cli.distill import add_distill_parser
 
     add_distill_parser(msub)
+    from fpte.cli.teach import add_teach_parser
+
+    add_teach_parser(msub)
 
 
 def add_choice_parser(msub: argparse._SubParsersAction) -> None:
