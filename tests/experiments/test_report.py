@@ -158,3 +158,37 @@ def test_a_report_job_from_before_oversampling_keeps_its_meaning(tmp_path: Path)
     with pytest.raises(ConfigError, match="oversample"):
         _check_same_job(tmp_path, replace(cfg, oversample=4))
     assert all(c.oversample == 1 for c in cfg.cells().values())
+
+
+def test_the_document_reads_abstention_at_the_top_threshold_in_every_main_cell(tmp_path: Path) -> None:
+    """Per cell: of FPTE's executed grasps scored >= 0.9, how many succeeded, and the coverage;
+    counted from the rows themselves (an unexecuted or low-scored episode is not covered)."""
+    pytest.importorskip("matplotlib")
+    from fpte.experiments.compare import EpisodeRow
+
+    def row(i: int, score: float, success: bool, executed: bool = True) -> EpisodeRow:
+        return EpisodeRow(
+            i, "box_01", i, "fpte", executed, success, False, False, score, True, 1, "", 0.1, 0.2
+        )
+
+    cfg = ReportConfig(scenes_per_cell=4, generators=("heuristic",), planners=("teleport", "fabrics"),
+                       objects="box_01", k=4, studies=("main", "abstain"), oversample=1)  # fmt: skip
+    episodes = {
+        "main/heuristic/teleport": [
+            row(0, 0.95, True),
+            row(1, 0.92, False),
+            row(2, 0.5, True),
+            row(3, 0.99, True),
+        ],
+        "main/heuristic/fabrics": [
+            row(0, 0.95, True),
+            row(1, 0.2, False),
+            row(2, 0.97, True, False),
+            row(3, 0.3, True),
+        ],
+    }
+    doc = tmp_path / "results.md"
+    write_document(cfg, episodes, doc)
+    text = doc.read_text()
+    assert "| heuristic/teleport | 2/3 | 0.75 | 0.667 |" in text
+    assert "| heuristic/fabrics | 1/1 | 0.25 | 1.000 |" in text

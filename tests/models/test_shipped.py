@@ -38,7 +38,15 @@ def observation():  # type: ignore[no-untyped-def]
 def test_shipped_file_has_a_model_card(name: str) -> None:
     card = model_info(pretrained_path(name))["info"]
     assert card["status"], "a shipped file says what it is (interim or final)"
-    assert card["command"].startswith("fpte train ")
+    if "taught" in card:  # evaluator-filtered distillation, warm-started from physics-trained weights
+        assert card["command"].startswith("fpte models teach ")
+        assert card["taught"]["teacher"] in SHIPPED and card["taught"]["evaluator"] in SHIPPED
+        init = card["init"]
+        while init.get("init"):
+            init = init["init"]
+        assert init["train_data"]["attempts"] > 1000 and "attempts" in init["train_data"]
+    else:
+        assert card["command"].startswith("fpte train ")
     assert card["train_data"]["attempts"] > 1000 and len(card["train_data"]["sha256"]) == 16
     assert card["val_data"]["attempts"] > 0
     assert card["test"]["fingerprint"]["sha256"] != card["train_data"]["sha256"]

@@ -36,6 +36,12 @@ def add_teach_parser(msub: argparse._SubParsersAction) -> None:
     t.add_argument("--batch-size", type=int, default=512)
     t.add_argument("--scratch", action="store_true", help="a fresh model of the student's kind and config")
     t.add_argument("--workers", type=int, default=1, help="processes that render the observations")
+    t.add_argument(
+        "--observations-cache",
+        default=None,
+        metavar="DIR",
+        help="keep the rendered observations here and reuse them (keyed by objects, count and seed)",
+    )
     t.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     t.add_argument("--status", default="", help="a line for the model card")
     t.add_argument("--seed", type=int, default=0)
@@ -56,13 +62,41 @@ def _model_path(spec: str) -> Path:
     return p
 
 
+def _observations(objects: str, n: int, seed: int, workers: int, cache: str | None) -> Any:
+    """`observe_objects`, through an ``.npy`` file in ``cache`` when given (a file that does not
+    hold n rows is rendered again)."""
+    import hashlib
+
+    import numpy as np
+
+    from fpte.cli.distill import observe_objects
+
+    if cache is None:
+        return observe_objects(objects, n, seed, workers=workers)
+    key = hashlib.sha256(f"{Path(objects).expanduser().resolve() if Path(objects).is_dir() else objects}"
+                         f"|{n}|{seed}".encode()).hexdigest()[:16]  # fmt: skip
+    path = Path(cache) / f"observations_{key}.npy"
+    if path.is_file():
+        try:
+            arr = np.load(path)
+            if arr.ndim == 2 and len(arr) == n and np.isfinite(arr).all():
+                return arr
+        except (OSError, ValueError):
+            pass
+    arr = observe_objects(objects, n, seed, workers=workers)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npy")
+    np.save(tmp, arr)
+    tmp.replace(path)
+    return arr
+
+
 def run_teach(args: argparse.Namespace) -> int:
     import time
 
     import torch
 
     from fpte._jsonsafe import finite_json
-    from fpte.cli.distill import observe_objects
     from fpte.errors import ConfigError
     from fpte.models import GraspEvaluator, GraspGenerator
     from fpte.models.base import make_model
@@ -95,8 +129,10 @@ def run_teach(args: argparse.Namespace) -> int:
     limits = (lo[robot.n_arm :], hi[robot.n_arm :])
 
     t0 = time.perf_counter()
-    bps = observe_objects(args.objects, args.observations, args.seed, workers=args.workers)
-    vbps = observe_objects(args.val_objects, args.val_observations, args.seed + 1, workers=args.workers)
+    bps = _observations(args.objects, args.observations, args.seed, args.workers, args.observations_cache)
+    vbps = _observations(
+        args.val_objects, args.val_observations, args.seed + 1, args.workers, args.observations_cache
+    )
     t_obs = time.perf_counter() - t0
     print(f"fpte models teach: {len(bps)} + {len(vbps)} observations in {t_obs:.0f} s", flush=True)
     t0 = time.perf_counter()
@@ -117,7 +153,8 @@ def run_teach(args: argparse.Namespace) -> int:
     report = train_model(student, train, val, tcfg, on_epoch=show)
     card = dict(model_info(student_path)["info"])
     prior = {"file": str(student_path), "status": card.get("status", "")}
-    prior["train_data"] = card.get("train_data")
+    # the student's own start, nested: a student taught twice keeps its physics-trained ancestor
+    prior |= {"train_data": card.get("train_data"), "init": card.get("init")}
     info: dict[str, Any] = {
         "status": args.status or f"taught by {args.teacher} through {args.evaluator}",
         "command": "fpte " + shlex.join(getattr(args, "argv", [])),

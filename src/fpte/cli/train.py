@@ -397,10 +397,9 @@ def run_list(args: argparse.Namespace) -> int:
         keys = ("ap", "ece") if "ap" in test else ("precision", "coverage")
         metrics = ", ".join(f"{k} {test[k]:.3f}" for k in keys if isinstance(test.get(k), float))
         status = card.get("status", "")
-        print(
-            f"  {name:12s} {path.stat().st_size / 1e6:5.1f} MB  {status}  "
-            f"trained on {card.get('train_data', {}).get('attempts', '?')} attempts; test: {metrics or 'n/a'}"
-        )
+        rows = (card.get("train_data") or {}).get("attempts", "?")
+        what = f"taught on {rows} teacher grasps" if "taught" in card else f"trained on {rows} attempts"
+        print(f"  {name:12s} {path.stat().st_size / 1e6:5.1f} MB  {status}  {what}; test: {metrics or 'n/a'}")
     if not shipped:
         print("  none")
     return 0

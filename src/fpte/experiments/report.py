@@ -385,6 +385,18 @@ def write_document(
         ax.set_ylim(0, 1.05)
         ax.legend(fontsize=7)
         md += ["", f"![abstain]({save(fig, 'abstain.png')})", ""]
+        if len(main_keys) > 1:
+            t = max(cfg.abstain_thresholds)
+            md += [f"Abstaining below {t:.2f} in every `main` cell (FPTE's episodes):", ""]
+            md += ["| cell | executed | coverage | success when covered |", "|---|---|---|---|"]
+            for k in main_keys:
+                rows = [r for r in episodes.get(k, []) if r.strategy == "fpte"]
+                kept = [r for r in rows if r.executed and r.score >= t]
+                ok = sum(r.success for r in kept)
+                cov = f"{len(kept) / len(rows):.2f}" if rows else "-"
+                rate = f"{ok / len(kept):.3f}" if kept else "-"
+                md.append(f"| {k.removeprefix('main/')} | {ok}/{len(kept)} | {cov} | {rate} |")
+            md.append("")
 
     env_keys = [k for k in cells if k.startswith("env/")]
     if env_keys:
