@@ -388,7 +388,7 @@ def write_document(
         if len(main_keys) > 1:
             t = max(cfg.abstain_thresholds)
             md += [f"Abstaining below {t:.2f} in every `main` cell (FPTE's episodes):", ""]
-            md += ["| cell | executed | coverage | success when covered |", "|---|---|---|---|"]
+            md += ["| cell | succeeded / covered | coverage | success when covered |", "|---|---|---|---|"]
             for k in main_keys:
                 rows = [r for r in episodes.get(k, []) if r.strategy == "fpte"]
                 kept = [r for r in rows if r.executed and r.score >= t]
