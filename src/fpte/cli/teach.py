@@ -49,17 +49,14 @@ def add_teach_parser(msub: argparse._SubParsersAction) -> None:
 
 
 def _model_path(spec: str) -> Path:
+    """The file a model name or path names (`model_spec_file`); the heuristic has none."""
     from fpte.errors import ModelError
-    from fpte.models.pretrained import available_pretrained, pretrained_path
+    from fpte.pipeline.components import model_spec_file
 
-    if spec in available_pretrained():
-        return pretrained_path(spec)
-    p = Path(spec)
-    if not p.is_file():
-        raise ModelError(
-            f"{spec!r}: neither a shipped model ({', '.join(available_pretrained())}) nor a model file"
-        )
-    return p
+    path = model_spec_file(spec)
+    if path is None:
+        raise ModelError(f"{spec!r} has no weights: teach a generator file or a shipped model")
+    return path
 
 
 def _observations(objects: str, n: int, seed: int, workers: int, cache: str | None) -> Any:
