@@ -59,16 +59,22 @@ class GraspGenerator(GraspModel):
             gen = torch.Generator(device=self.device)
             gen.manual_seed(int(seed))
         v = self.sample(torch.from_numpy(arr)[None], k, gen)[0].cpu().numpy().astype(np.float64)
-        if hand_limits is not None:
-            H = self.config.n_hand
-            lo, hi = (np.asarray(a, dtype=float) for a in hand_limits)
-            if lo.shape != (H,) or hi.shape != (H,):
-                raise ShapeError(
-                    f"hand_limits: expected two arrays of shape ({H},), got {lo.shape}, {hi.shape}"
-                )
-            v[:, 9 : 9 + H] = np.clip(v[:, 9 : 9 + H], lo, hi)
-            v[:, 9 + H :] = np.clip(v[:, 9 + H :], lo, hi)
-        return Grasps.from_vector(v, self.config.n_hand)
+        return Grasps.from_vector(clip_hand_joints(v, self.config.n_hand, hand_limits), self.config.n_hand)
+
+
+def clip_hand_joints(
+    v_KD: np.ndarray, n_hand: int, hand_limits: tuple[np.ndarray, np.ndarray] | None
+) -> np.ndarray:
+    """Grasp vectors [K, 9 + 2H] with theta_p and theta_g clipped into ``hand_limits`` (lo, hi)
+    [H], in place (unchanged without limits)."""
+    if hand_limits is None:
+        return v_KD
+    lo, hi = (np.asarray(a, dtype=float) for a in hand_limits)
+    if lo.shape != (n_hand,) or hi.shape != (n_hand,):
+        raise ShapeError(f"hand_limits: expected two arrays of shape ({n_hand},), got {lo.shape}, {hi.shape}")
+    v_KD[:, 9 : 9 + n_hand] = np.clip(v_KD[:, 9 : 9 + n_hand], lo, hi)
+    v_KD[:, 9 + n_hand :] = np.clip(v_KD[:, 9 + n_hand :], lo, hi)
+    return v_KD
 
 
 def randn(shape: tuple[int, ...], generator: torch.Generator | None, device: torch.device) -> torch.Tensor:

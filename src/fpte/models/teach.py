@@ -25,7 +25,7 @@ import torch
 from fpte.errors import ConfigError, DataError, ShapeError
 from fpte.grasp import Grasps
 from fpte.models.evaluator import GraspEvaluator
-from fpte.models.generator import GraspGenerator
+from fpte.models.generator import GraspGenerator, clip_hand_joints
 from fpte.models.training_data import TrainingData
 
 
@@ -66,15 +66,7 @@ def canonical_vectors(
     """A generator's raw samples [B, K, D] -> the same grasps as proposers hand them on: hand
     joints clipped into ``hand_limits`` (lo, hi) [H], the 6D rotation re-orthonormalized."""
     B, K, D = raw_BKD.shape
-    v = raw_BKD.reshape(B * K, D).cpu().numpy().astype(np.float64)
-    if hand_limits is not None:
-        lo, hi = (np.asarray(a, dtype=float) for a in hand_limits)
-        if lo.shape != (n_hand,) or hi.shape != (n_hand,):
-            raise ShapeError(
-                f"hand_limits: expected two arrays of shape ({n_hand},), got {lo.shape}, {hi.shape}"
-            )
-        v[:, 9 : 9 + n_hand] = np.clip(v[:, 9 : 9 + n_hand], lo, hi)
-        v[:, 9 + n_hand :] = np.clip(v[:, 9 + n_hand :], lo, hi)
+    v = clip_hand_joints(raw_BKD.reshape(B * K, D).cpu().numpy().astype(np.float64), n_hand, hand_limits)
     out = Grasps.from_vector(v, n_hand).to_vector()
     return torch.from_numpy(out.astype(np.float32)).reshape(B, K, D)
 
