@@ -18,6 +18,7 @@ from fpte.grasp import (
     propose_grasps,
     propose_grasps_detailed,
 )
+from fpte.grasp.heuristic import HeuristicProposals
 from fpte.robot import BatchKinematics, RobotModel
 from fpte.robot.ik import IkConfig, solve_palm_ik
 from fpte.scene.camera import DepthCamera
@@ -343,6 +344,21 @@ def _approach_trajectories(
     s = np.linspace(0.0, 1.0, n)[None, :, None]
     traj = ik_h.qs[:, None] + s * (q_pre - ik_h.qs)[:, None]
     return traj, 0.8 / (n - 1), ok
+
+
+def _assert_family_lifts(
+    scene: Scene, T_world_object: np.ndarray, p: HeuristicProposals, family: np.ndarray, what: str
+) -> None:
+    """Straight in to each pre-grasp of proposals ``p``, then close and lift: no copy diverges,
+    and at least one reachable grasp of ``family`` [K] lifts the object 10 cm or more."""
+    g = p.grasps
+    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_world_object), g.thetas_pre)
+    res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
+    ok = res.success & reachable & family
+    print(f"{what}: {ok.sum()}/{(reachable & family).sum()} reachable grasps lifted")
+    assert not res.diverged.any()
+    assert ok.sum() >= 1
+    assert np.nanmin(res.object_rise[ok]) >= 0.10
 
 
 def test_box_grasps_lift_in_physics(box_scene: Scene, box_cloud, box_proposals) -> None:

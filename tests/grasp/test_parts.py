@@ -19,7 +19,6 @@ from fpte.scene.camera import DepthCamera
 from fpte.scene.pointcloud import object_frame_from_cloud
 from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig
-from fpte.sim.execution import GraspExecutor
 
 TOOLS = ("mallet_01", "hammer_01")  # a train object and a test object, both a head and a handle
 
@@ -109,17 +108,10 @@ def test_part_pinches_lift_in_physics(name: str, tools) -> None:
     """Straight in along the approach axis from 12 cm back, then close and lift: part pinches
     on the true tool hold it through the disturbance phase (no pinch of a hammer existed
     without the family)."""
-    from test_heuristic import _approach_trajectories
+    from test_heuristic import _assert_family_lifts
 
     scene, _, T_wo, p = tools[name]
-    g = p.grasps
-    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_wo), g.thetas_pre)
-    res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
-    ok = res.success & reachable & p.is_part
-    print(f"{name}: {ok.sum()}/{(reachable & p.is_part).sum()} reachable part pinches lifted")
-    assert not res.diverged.any()
-    assert ok.sum() >= 1
-    assert np.nanmin(res.object_rise[ok]) >= 0.10
+    _assert_family_lifts(scene, T_wo, p, p.is_part, f"{name} part pinches")
 
 
 def test_no_parts_no_change(robot: RobotModel) -> None:

@@ -17,7 +17,6 @@ from fpte.scene.objects import procedural as P
 from fpte.scene.pointcloud import object_frame_from_cloud
 from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig
-from fpte.sim.execution import GraspExecutor
 
 PINCH = HeuristicConfig(n_grasps=24, seed=0, pinch_grasps=True)
 
@@ -67,17 +66,10 @@ def test_pinch_contacts_sit_on_two_sides_just_above_the_table(pebble, hand: Hand
 def test_pinches_lift_the_small_object_in_physics(pebble) -> None:
     """Straight in from 12 cm above, then close and lift: some pinch holds the pebble through
     the disturbance phase."""
-    from test_heuristic import _approach_trajectories
+    from test_heuristic import _assert_family_lifts
 
     scene, T_wo, p = pebble
-    g = p.grasps
-    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_wo), g.thetas_pre)
-    res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
-    ok = res.success & reachable & p.is_pinch
-    print(f"pebble: {ok.sum()}/{(reachable & p.is_pinch).sum()} reachable pinches lifted")
-    assert not res.diverged.any()
-    assert ok.sum() >= 1
-    assert np.nanmin(res.object_rise[ok]) >= 0.10
+    _assert_family_lifts(scene, T_wo, p, p.is_pinch, "pebble pinches")
 
 
 def test_larger_objects_are_left_as_they_were(robot: RobotModel, hand: HandKinematics) -> None:
