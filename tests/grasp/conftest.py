@@ -8,9 +8,6 @@ from fpte.grasp import HandKinematics
 from fpte.robot import RobotModel
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 @pytest.fixture(scope="module")

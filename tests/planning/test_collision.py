@@ -17,9 +17,6 @@ BASE = np.array([0.0, 0.0, 0.6])
 TABLE_C, TABLE_H = np.array([0.65, 0.0, 0.58]), np.array([0.4, 0.5, 0.02])
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 def _T_base() -> np.ndarray:

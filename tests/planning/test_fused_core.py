@@ -23,9 +23,6 @@ from fpte.robot.torch_kinematics import TorchKinematics
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 @pytest.fixture(scope="module")

@@ -15,9 +15,6 @@ from fpte.planning.problems import palm_targets_around
 from fpte.robot import BatchKinematics, RobotModel
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 @pytest.fixture(scope="module")

@@ -27,9 +27,6 @@ def world_with(*boxes: tuple[list[float], list[float]]) -> WorldModel:
     return WorldModel.from_boxes(list(c), list(h))
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 def _targets(robot: RobotModel, K: int, seed: int = 0, with_bad: bool = False) -> PlanTargets:

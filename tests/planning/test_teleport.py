@@ -15,9 +15,6 @@ from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 @pytest.fixture(scope="module")

@@ -65,9 +65,6 @@ def targets_for(robot: RobotModel, Ts: np.ndarray) -> PlanTargets:
     return PlanTargets.create(Ts, np.tile(robot.theta_open, (len(Ts), 1)), robot.n_hand)
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 @pytest.fixture(scope="module")

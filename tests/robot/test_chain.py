@@ -15,9 +15,6 @@ from fpte.robot.hand import HandKinematics
 from fpte.robot.torch_kinematics import HingeJacobians, TorchKinematics
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 def _T_base() -> np.ndarray:

@@ -10,9 +10,6 @@ from fpte.errors import NonFiniteError, ShapeError
 from fpte.robot import BatchKinematics, RobotModel
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 def _random_q(robot: RobotModel, B: int, seed: int = 0) -> np.ndarray:

@@ -21,9 +21,6 @@ from planning_worlds import OBJECT, _T_base, table_world  # noqa: E402
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 @pytest.fixture(scope="module")

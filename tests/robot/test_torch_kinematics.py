@@ -14,9 +14,6 @@ from fpte.robot import BatchKinematics, RobotModel
 from fpte.robot.torch_kinematics import TorchKinematics
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 def _random_q(robot: RobotModel, B: int, seed: int = 0) -> np.ndarray:

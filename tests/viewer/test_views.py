@@ -20,9 +20,6 @@ from fpte.robot import RobotModel
 pytest.importorskip("viser", reason="the viewer extra (viser) is not installed")
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel.lbr4_allegro()
 
 
 def test_decision_view_lists_every_hand(server: Any, robot: RobotModel, tmp_path: Path) -> None:
