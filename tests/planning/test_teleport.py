@@ -15,8 +15,6 @@ from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 
 
-
-
 @pytest.fixture(scope="module")
 def planner(robot: RobotModel) -> TeleportPlanner:
     # a coarse time grid keeps the planner's own dense collision check of the result cheap
