@@ -9,6 +9,5 @@ import os as _os
 # Offscreen rendering needs the GL platform chosen before mujoco is first imported.
 _os.environ.setdefault("MUJOCO_GL", "egl")
 
+from fpte._version import __version__ as __version__  # noqa: E402
 from fpte.errors import FpteError as FpteError  # noqa: E402
-
-__version__ = "0.1.0"

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from fpte._version import VERSION_KEYS, check_version_compatible, version_stamp
 from fpte.errors import ConfigError, DataError, FpteError, PerceptionError, PlanningError, SceneError
 from fpte.scene.randomization import RandomizationConfig
 
@@ -145,7 +146,7 @@ LEGACY_FIELDS: dict[str, Any] = {
 def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
     """The :class:`GenerationConfig` of a ``generation.json`` dict (lists back to tuples;
     fields the file predates take their `LEGACY_FIELDS` value)."""
-    d = {**LEGACY_FIELDS, **d}
+    d = {k: v for k, v in {**LEGACY_FIELDS, **d}.items() if k not in VERSION_KEYS}
     d["scale_range"] = tuple(d["scale_range"])
     d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
     r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
@@ -526,6 +527,8 @@ def _check_same_job(out: Path, cfg: GenerationConfig) -> None:
             old = {**LEGACY_FIELDS, **json.loads(path.read_text())}
         except (OSError, ValueError) as exc:
             raise DataError(f"{path} is unreadable ({exc}); it records how {out} was generated") from exc
+        check_version_compatible(old.pop("fpte_version", None), f"the job in {out}")
+        old.pop("fpte_commit", None)  # informative only: any commit of the same version resumes
         if old != ident:
             diff = sorted(k for k in set(old) | set(ident) if old.get(k) != ident.get(k))
             raise ConfigError(
@@ -535,7 +538,7 @@ def _check_same_job(out: Path, cfg: GenerationConfig) -> None:
             )
         return
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(ident, indent=1, sort_keys=True))
+    tmp.write_text(json.dumps({**ident, **version_stamp()}, indent=1, sort_keys=True))
     tmp.replace(path)
 
 

@@ -5,7 +5,7 @@ Tensors are float32, or, in a file written with ``half=True`` (the shipped weigh
 matrices (tensors of two or more dimensions) are float16 and everything else float32; loading
 casts them back to float32 (header ``fpte_storage``: ``float32`` or ``float16-matrices``). The
 metadata: ``fpte_format`` (this module's format version), ``fpte_model`` (registry
-name), ``fpte_kind``, ``fpte_config`` (JSON of the config dataclass), ``fpte_version`` and
+name), ``fpte_kind``, ``fpte_config`` (JSON of the config dataclass), ``fpte_version``, ``fpte_commit`` and
 free-form ``fpte_info`` (JSON: what it was trained on, its validation numbers).
 """
 
@@ -35,7 +35,7 @@ def save_model(
 ) -> Path:
     """Write ``model`` to ``path`` atomically (a temporary file, then a rename). ``half`` stores
     the weight matrices as float16 (half the size; outputs change by about 1e-3)."""
-    from fpte import __version__
+    from fpte._version import __version__, git_commit
 
     out = Path(path)
     if out.suffix != ".safetensors":
@@ -48,6 +48,7 @@ def save_model(
         "fpte_kind": model.kind,
         "fpte_config": json.dumps(model.config.to_dict(), sort_keys=True),
         "fpte_version": __version__,
+        "fpte_commit": git_commit() or "",  # empty where fpte runs from no git checkout
         "fpte_info": json.dumps(info or {}, sort_keys=True),
         "fpte_storage": "float16-matrices" if half else "float32",
     }
