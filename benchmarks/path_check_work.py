@@ -2,11 +2,7 @@
 distinct waypoints and in-segment samples of fabrics' and trajopt's paths and of 300 random
 paths, and the compiled check's time.
 
-    python benchmarks/path_check_work.py
-
-With `git apply benchmarks/patches/certified_path_check.patch` (session 14's certified kernel,
-not kept; `docs/planning.md`) it also times the certified check against the dense one, in one
-run, and counts the samples it computed and whether the verdicts agree."""
+    python -m benchmarks path_check_work"""
 
 from __future__ import annotations
 
@@ -46,25 +42,13 @@ def main() -> None:
     a = rng.uniform(lo, hi, (300, robot.n_joints))
     b = a + rng.normal(0.0, 0.3, a.shape)
     paths["random"] = np.clip(a[:, None] + np.linspace(0, 1, 20)[None, :, None] * (b - a)[:, None], lo, hi)
-    certified = hasattr(fused, "path_check")
     for name, q in paths.items():
         step = np.abs(np.diff(q, axis=1)).max(-1)
         waypoints = len(q) + int((step > 1e-12).sum())
         samples = int((step > PATH_RESOLUTION_RAD).sum()) * (SUBSTEPS - 1)
         line = f"{name:8s} {str(q.shape):15s} waypoints {waypoints:6d} samples {samples:6d}"
-        if not certified:
-            dense = _time(lambda q=q: fused.in_collision_path(q, SUBSTEPS, PATH_RESOLUTION_RAD))
-            print(f"{line} check {dense:.4f} s")
-            continue
-        v_dense, _ = fused.path_check(q, SUBSTEPS, PATH_RESOLUTION_RAD, False)
-        v_cert, n = fused.path_check(q, SUBSTEPS, PATH_RESOLUTION_RAD, True)
-        dense = _time(lambda q=q: fused.path_check(q, SUBSTEPS, PATH_RESOLUTION_RAD, False))
-        cert = _time(lambda q=q: fused.path_check(q, SUBSTEPS, PATH_RESOLUTION_RAD, True))
-        print(
-            f"{line} colliding {int(v_dense.sum())} disagree {int((v_dense != v_cert).sum())} "
-            f"certified samples {int(n.sum())} dense {dense:.4f} s certified {cert:.4f} s "
-            f"ratio {dense / cert:.2f}"
-        )
+        dense = _time(lambda q=q: fused.in_collision_path(q, SUBSTEPS, PATH_RESOLUTION_RAD))
+        print(f"{line} check {dense:.4f} s")
 
 
 if __name__ == "__main__":
