@@ -1,7 +1,7 @@
 """One denoising step of the shipped diffusion generator, three ways, and whole samples.
 
 The step after the stem (residual blocks, norm, head) on ``K`` rows: in float32, under
-``torch.autocast`` (bfloat16, the sampler before session 12) and as `MixedTrunk` (products
+``torch.autocast`` (bfloat16, the sampler before 0.12.0) and as `MixedTrunk` (products
 in bfloat16 from pre-cast weights, the rest float32, the sampler now); then
 ``DiffusionGenerator.sample`` at K for each precision setting. Minimum of ``--repeat`` calls
 after two warm-ups, one process, same inputs.
