@@ -43,9 +43,9 @@ def test_a_job_file_records_the_version_and_resumes_across_commits_only(tmp_path
 
 def test_a_model_file_records_the_version_and_commit(tmp_path: Path) -> None:
     from fpte.models import make_model
-    from fpte.models.weights import read_header, save_model
+    from fpte.models.weights import model_info, read_header, save_model
 
     path = save_model(make_model("evaluator", width=16, blocks=1, bps_blocks=1), tmp_path / "m.safetensors")
     header = read_header(path)
     assert header["fpte_version"] == fpte.__version__
-    assert header["fpte_commit"] == (_version.git_commit() or "")
+    assert header["fpte_commit"] == (_version.git_commit() or "") == model_info(path)["fpte_commit"]

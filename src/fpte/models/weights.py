@@ -90,7 +90,7 @@ def read_header(path: str | os.PathLike[str]) -> dict[str, str]:
 
 
 def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """``{"model", "kind", "config", "fpte_version", "info"}`` of a model file."""
+    """``{"model", "kind", "config", "fpte_version", "fpte_commit", "info"}`` of a model file."""
     meta = read_header(path)
     try:
         return {
@@ -98,6 +98,7 @@ def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
             "kind": meta["fpte_kind"],
             "config": json.loads(meta["fpte_config"]),
             "fpte_version": meta.get("fpte_version", ""),
+            "fpte_commit": meta.get("fpte_commit", ""),  # empty in files written before 0.20
             "info": json.loads(meta.get("fpte_info", "{}")),
         }
     except json.JSONDecodeError as exc:
