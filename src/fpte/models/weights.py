@@ -5,7 +5,7 @@ Tensors are float32, or, in a file written with ``half=True`` (the shipped weigh
 matrices (tensors of two or more dimensions) are float16 and everything else float32; loading
 casts them back to float32 (header ``fpte_storage``: ``float32`` or ``float16-matrices``). The
 metadata: ``fpte_format`` (this module's format version), ``fpte_model`` (registry
-name), ``fpte_kind``, ``fpte_config`` (JSON of the config dataclass), ``fpte_version`` and
+name), ``fpte_kind``, ``fpte_config`` (JSON of the config dataclass), ``fpte_version``, ``fpte_commit`` and
 free-form ``fpte_info`` (JSON: what it was trained on, its validation numbers).
 """
 
@@ -35,7 +35,7 @@ def save_model(
 ) -> Path:
     """Write ``model`` to ``path`` atomically (a temporary file, then a rename). ``half`` stores
     the weight matrices as float16 (half the size; outputs change by about 1e-3)."""
-    from fpte import __version__
+    from fpte._version import __version__, git_commit
 
     out = Path(path)
     if out.suffix != ".safetensors":
@@ -48,6 +48,7 @@ def save_model(
         "fpte_kind": model.kind,
         "fpte_config": json.dumps(model.config.to_dict(), sort_keys=True),
         "fpte_version": __version__,
+        "fpte_commit": git_commit() or "",  # empty where fpte runs from no git checkout
         "fpte_info": json.dumps(info or {}, sort_keys=True),
         "fpte_storage": "float16-matrices" if half else "float32",
     }
@@ -89,7 +90,7 @@ def read_header(path: str | os.PathLike[str]) -> dict[str, str]:
 
 
 def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """``{"model", "kind", "config", "fpte_version", "info"}`` of a model file."""
+    """``{"model", "kind", "config", "fpte_version", "fpte_commit", "info"}`` of a model file."""
     meta = read_header(path)
     try:
         return {
@@ -97,6 +98,7 @@ def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
             "kind": meta["fpte_kind"],
             "config": json.loads(meta["fpte_config"]),
             "fpte_version": meta.get("fpte_version", ""),
+            "fpte_commit": meta.get("fpte_commit", ""),  # empty in files written before 0.20
             "info": json.loads(meta.get("fpte_info", "{}")),
         }
     except json.JSONDecodeError as exc:
