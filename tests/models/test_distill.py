@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_learning import SMALL, _mode_shares, _problem
+from model_helpers import SMALL, mode_shares, two_mode_problem
 
 from fpte.errors import ConfigError
 from fpte.models import TrainConfig, make_model, train_model
@@ -21,7 +21,7 @@ from fpte.models.weights import load_model, model_info, save_model
 @pytest.fixture(scope="module")
 def teacher() -> tuple[DiffusionGenerator, torch.Tensor]:
     torch.manual_seed(0)
-    data = _problem(40, 25, seed=0)
+    data = two_mode_problem(40, 25, seed=0)
     model = make_model("diffusion", **SMALL)
     assert isinstance(model, DiffusionGenerator)
     train_model(model, data, None, TrainConfig(epochs=150, batch_size=128, lr=2e-3, warmup_steps=20, seed=0))
@@ -33,7 +33,7 @@ def _shares(model: DiffusionGenerator, bps: torch.Tensor) -> float:
     either kind's modes."""
     out = []
     for scene, sign in ((0, +1.0), (1, -1.0)):
-        m0, m1, wrong = _mode_shares(model, bps[scene], sign)
+        m0, m1, wrong = mode_shares(model, bps[scene], sign)
         out.append(m0 + m1 - wrong)
     return 0.5 * sum(out)
 
@@ -70,7 +70,7 @@ def _untrained() -> tuple[DiffusionGenerator, torch.Tensor]:
     torch.manual_seed(1)
     model = make_model("diffusion", **SMALL)
     assert isinstance(model, DiffusionGenerator)
-    return model.eval(), _problem(4, 2, seed=1).bps[:, 0]
+    return model.eval(), two_mode_problem(4, 2, seed=1).bps[:, 0]
 
 
 def test_a_student_file_samples_as_its_student(tmp_path: Path) -> None:

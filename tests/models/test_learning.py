@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from model_helpers import EPOCHS, MODES, SMALL, H, P, mode_shares, two_mode_problem  # noqa: F401
 
 from fpte.models import (
     GraspEvaluator,
@@ -18,55 +19,17 @@ from fpte.models import (
     train_model,
 )
 
-P, H = 16, 2
-D = 9 + 2 * H
-SMALL = {"n_bps": P, "n_hand": H, "width": 64, "blocks": 2, "bps_blocks": 1}
-# measured near-mode shares (sum over both modes): cvae 0.63-0.67 at 80 epochs, diffusion
-# 0.40-0.41 at 150, mdn 0.97-0.99 at 60; the diffusion model needs the most steps
-EPOCHS = {"cvae": 60, "diffusion": 150, "mdn": 60}
-MODES = np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0]])  # two palm positions per object kind
-
-
-def _problem(n_scenes: int, per_scene: int, seed: int) -> TrainingData:
-    """Two object kinds (BPS pattern +/-); kind +1 is grasped at MODES, kind -1 at -MODES.
-    Rotation, joints: fixed plus noise. Labels: all positive."""
-    rng = np.random.default_rng(seed)
-    kind = np.where(np.arange(n_scenes) % 2 == 0, 1.0, -1.0)
-    pattern = np.where(np.arange(P) < P // 2, 0.15, 0.05)
-    bps = np.where(kind[:, None] > 0, pattern, pattern[::-1]) + rng.normal(0, 0.005, (n_scenes, P))
-    rows = np.repeat(np.arange(n_scenes), per_scene)
-    mode = rng.integers(2, size=len(rows))
-    g = np.zeros((len(rows), D))
-    g[:, :3] = kind[rows, None] * MODES[mode] + rng.normal(0, 0.005, (len(rows), 3))
-    g[:, 3:9] = [1, 0, 0, 0, 1, 0]
-    g[:, 3:9] += rng.normal(0, 0.02, (len(rows), 6))
-    g[:, 9:] = 0.5 + rng.normal(0, 0.05, (len(rows), 2 * H))
-    return TrainingData(
-        torch.tensor(bps, dtype=torch.float32)[:, None],
-        torch.from_numpy(rows),
-        torch.tensor(g, dtype=torch.float32),
-        torch.ones(len(rows)),
-    )
-
-
-def _mode_shares(model: object, bps: torch.Tensor, sign: float) -> tuple[float, float, float]:
-    """Shares of 400 samples near mode 0, near mode 1 (within 3 cm), and on the wrong object."""
-    x = model.sample(bps[None], 400, torch.Generator().manual_seed(0))[0, :, :3].numpy()  # type: ignore[attr-defined]
-    d = np.linalg.norm(x[:, None] - sign * MODES[None], axis=-1)
-    wrong = np.linalg.norm(x[:, None] + sign * MODES[None], axis=-1).min(1) < 0.03
-    return float((d[:, 0] < 0.03).mean()), float((d[:, 1] < 0.03).mean()), float(wrong.mean())
-
 
 @pytest.mark.parametrize("name", available_models("generator"))
 def test_generator_follows_condition_and_keeps_both_modes(name: str) -> None:
     torch.manual_seed(0)
-    data = _problem(40, 25, seed=0)
+    data = two_mode_problem(40, 25, seed=0)
     model = make_model(name, **SMALL)
-    before = _mode_shares(model, data.bps[0, 0], +1.0)
+    before = mode_shares(model, data.bps[0, 0], +1.0)
     cfg = TrainConfig(epochs=EPOCHS[name], batch_size=128, lr=2e-3, warmup_steps=20, seed=0)
     train_model(model, data, None, cfg)
     for scene, sign in ((0, +1.0), (1, -1.0)):
-        m0, m1, wrong = _mode_shares(model, data.bps[scene, 0], sign)
+        m0, m1, wrong = mode_shares(model, data.bps[scene, 0], sign)
         # a regressor to the mean (between the modes, 7 cm from each) would score 0 and 0
         assert m0 > 0.12 and m1 > 0.12, f"{name}: mode shares {m0:.2f} / {m1:.2f} (object {sign:+})"
         assert m0 + m1 > 0.33 and wrong < 0.05, (
@@ -80,14 +43,14 @@ def test_generator_follows_condition_and_keeps_both_modes(name: str) -> None:
 def test_evaluator_learns_a_rule_of_object_and_grasp() -> None:
     torch.manual_seed(0)
     rng = np.random.default_rng(1)
-    data = _problem(60, 30, seed=1)
+    data = two_mode_problem(60, 30, seed=1)
     # success iff the palm is on the side of the object's kind; half the grasps are mirrored
     flip = torch.from_numpy(rng.random(len(data)) < 0.5)
     g = data.grasps.clone()
     g[flip, :3] *= -1
     labels = (~flip).float()
     train = TrainingData(data.bps, data.scene_row, g, labels)
-    val_raw = _problem(20, 30, seed=2)
+    val_raw = two_mode_problem(20, 30, seed=2)
     vflip = torch.from_numpy(np.random.default_rng(3).random(len(val_raw)) < 0.5)
     vg = val_raw.grasps.clone()
     vg[vflip, :3] *= -1

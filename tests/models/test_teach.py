@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from test_learning import MODES, SMALL, H, _mode_shares, _problem
+from model_helpers import MODES, SMALL, H, mode_shares, two_mode_problem
 
 from fpte.errors import ConfigError, DataError, ShapeError
 from fpte.models import GraspEvaluator, GraspGenerator, TrainConfig, make_model, train_model
@@ -17,7 +17,7 @@ from fpte.models.teach import TeachConfig, canonical_vectors, teacher_grasps
 @pytest.fixture(scope="module")
 def models() -> tuple[GraspGenerator, GraspEvaluator, torch.Tensor]:
     torch.manual_seed(0)
-    data = _problem(40, 25, seed=0)
+    data = two_mode_problem(40, 25, seed=0)
     teacher = make_model("mdn", **SMALL)
     assert isinstance(teacher, GraspGenerator)
     train_model(teacher, data, None, TrainConfig(epochs=60, batch_size=128, lr=2e-3, warmup_steps=20, seed=0))
@@ -39,7 +39,7 @@ def test_the_taught_grasps_are_the_best_scored_and_a_student_keeps_only_their_mo
     models: tuple[GraspGenerator, GraspEvaluator, torch.Tensor],
 ) -> None:
     teacher, evaluator, bps = models
-    t0, t1, _ = _mode_shares(teacher, bps[0], +1.0)
+    t0, t1, _ = mode_shares(teacher, bps[0], +1.0)
     assert t0 > 0.25 and t1 > 0.25  # the teacher samples both modes
     cfg = TeachConfig(samples=64, keep=16, min_score=0.5, batch=8, seed=0)
     data, stats = teacher_grasps(teacher, evaluator, bps, cfg)
@@ -58,7 +58,7 @@ def test_the_taught_grasps_are_the_best_scored_and_a_student_keeps_only_their_mo
     assert isinstance(student, GraspGenerator)
     train_model(student, data, None, TrainConfig(epochs=80, batch_size=128, lr=2e-3, warmup_steps=20, seed=0))
     for scene, sign in ((0, +1.0), (1, -1.0)):
-        m0, m1, wrong = _mode_shares(student, bps[scene], sign)
+        m0, m1, wrong = mode_shares(student, bps[scene], sign)
         assert m0 > 0.4 and m1 < 0.1 and wrong < 0.05, (scene, m0, m1, wrong)
 
 
