@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from model_helpers import EPOCHS, MODES, SMALL, H, P, mode_shares, two_mode_problem  # noqa: F401
+from model_helpers import EPOCHS, SMALL, mode_shares, two_mode_problem
 
 from fpte.models import (
     GraspEvaluator,
