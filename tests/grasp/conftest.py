@@ -8,8 +8,6 @@ from fpte.grasp import HandKinematics
 from fpte.robot import RobotModel
 
 
-
-
 @pytest.fixture(scope="module")
 def hand(robot: RobotModel) -> HandKinematics:
     return HandKinematics(robot)

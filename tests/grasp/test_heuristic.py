@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from grasp_helpers import approach_trajectories, pairwise_same
 
 from fpte.errors import ConfigError, PerceptionError, ShapeError
 from fpte.grasp import (
@@ -18,9 +19,7 @@ from fpte.grasp import (
     propose_grasps,
     propose_grasps_detailed,
 )
-from fpte.grasp.heuristic import HeuristicProposals
 from fpte.robot import BatchKinematics, RobotModel
-from fpte.robot.ik import IkConfig, solve_palm_ik
 from fpte.scene.camera import DepthCamera
 from fpte.scene.pointcloud import object_frame_from_cloud
 from fpte.scene.scene import Scene, build_scene
@@ -143,7 +142,7 @@ def test_fingertip_ik_reaches_reachable_targets(robot: RobotModel, hand: HandKin
     # damped least squares with joint-limit clipping can stall on a rare thumb target
     assert np.mean(d[active] < 0.01) >= 0.98
     assert np.median(d[active]) < 1e-4
-    np.testing.assert_allclose(resid[active], d[active])
+    np.testing.assert_allclose(resid[active], d[active], atol=1e-12)  # the kernel's own FK
     assert np.all(resid[~active] == 0.0)
     ring = slice(8, 12)
     np.testing.assert_array_equal(th[::4, ring], start[::4, ring])  # inactive finger untouched
@@ -317,54 +316,10 @@ def test_bad_inputs(box_scene: Scene, box_cloud) -> None:
 
 
 # ---------------------------------------------------------------------------- physics
-def _approach_trajectories(
-    scene: Scene, Ts_world_hand: np.ndarray, thetas_pre: np.ndarray, hover: float = 0.12, n: int = 15
-) -> tuple[np.ndarray, float, np.ndarray]:
-    """Start at a hover pose ``hover`` back along the approach axis, then straight joint
-    interpolation to the pre-grasp. Returns (trajectories [K, n, J], dt, IK converged [K])."""
-    kin = BatchKinematics(scene.robot, scene.T_world_base)
-    K = len(Ts_world_hand)
-    T_hover = Ts_world_hand.copy()
-    T_hover[:, :3, 3] -= hover * T_hover[:, :3, 0]
-    ik_h = solve_palm_ik(
-        kin, T_hover, thetas_pre, IkConfig(seeds=8, iterations=80), q_seed=scene.robot.q_home
-    )
-    q_pre = np.empty_like(ik_h.qs)
-    ok = ik_h.converged.copy()
-    for k in range(K):  # seeded from its own hover solution: a short, straight motion
-        r = solve_palm_ik(
-            kin,
-            Ts_world_hand[k : k + 1],
-            thetas_pre[k : k + 1],
-            IkConfig(seeds=1, iterations=60),
-            q_seed=ik_h.qs[k],
-        )
-        q_pre[k] = r.qs[0]
-        ok[k] &= r.converged[0]
-    s = np.linspace(0.0, 1.0, n)[None, :, None]
-    traj = ik_h.qs[:, None] + s * (q_pre - ik_h.qs)[:, None]
-    return traj, 0.8 / (n - 1), ok
-
-
-def _assert_family_lifts(
-    scene: Scene, T_world_object: np.ndarray, p: HeuristicProposals, family: np.ndarray, what: str
-) -> None:
-    """Straight in to each pre-grasp of proposals ``p``, then close and lift: no copy diverges,
-    and at least one reachable grasp of ``family`` [K] lifts the object 10 cm or more."""
-    g = p.grasps
-    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_world_object), g.thetas_pre)
-    res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
-    ok = res.success & reachable & family
-    print(f"{what}: {ok.sum()}/{(reachable & family).sum()} reachable grasps lifted")
-    assert not res.diverged.any()
-    assert ok.sum() >= 1
-    assert np.nanmin(res.object_rise[ok]) >= 0.10
-
-
 def test_box_grasps_lift_in_physics(box_scene: Scene, box_cloud, box_proposals) -> None:
     _, T_wo = box_cloud
     g = box_proposals.grasps
-    traj, dt, reachable = _approach_trajectories(box_scene, g.to_world(T_wo), g.thetas_pre)
+    traj, dt, reachable = approach_trajectories(box_scene, g.to_world(T_wo), g.thetas_pre)
     res = GraspExecutor(box_scene).execute(traj, dt, g.thetas_grasp)
     ok = res.success & reachable
     rate = ok.sum() / max(reachable.sum(), 1)
@@ -376,25 +331,6 @@ def test_box_grasps_lift_in_physics(box_scene: Scene, box_cloud, box_proposals) 
     assert res.object_rise[ok].min() >= 0.10
 
 
-def _pairwise_same(g) -> int:
-    """How many pairs of proposals are the same grasp within DISTINCT_TOL."""
-    from fpte.grasp.heuristic import DISTINCT_TOL
-
-    Ts, th = g.Ts_object_hand, g.thetas_grasp
-    same = 0
-    for i in range(len(g)):
-        for j in range(i):
-            dp = np.linalg.norm(Ts[i, :3, 3] - Ts[j, :3, 3])
-            cos = (np.trace(Ts[i, :3, :3].T @ Ts[j, :3, :3]) - 1) / 2
-            dr = np.arccos(np.clip(cos, -1, 1))
-            same += bool(
-                dp <= DISTINCT_TOL[0]
-                and dr <= DISTINCT_TOL[1]
-                and np.abs(th[i] - th[j]).max() <= DISTINCT_TOL[2]
-            )
-    return same
-
-
 def test_too_few_valid_grasps_gives_fewer_than_k_never_copies(box_scene: Scene, box_cloud, hand) -> None:
     pts, T_wo = box_cloud
     # one round of K candidates cannot yield K valid ones: the old code repeated them to fill K
@@ -402,7 +338,7 @@ def test_too_few_valid_grasps_gives_fewer_than_k_never_copies(box_scene: Scene, 
     p = propose_grasps_detailed(pts, T_wo, box_scene.robot, cfg, box_scene.table_top_z, hand=hand)
     assert 0 < p.n_valid < 48
     assert len(p.grasps) == p.n_distinct <= p.n_valid
-    assert _pairwise_same(p.grasps) == 0
+    assert pairwise_same(p.grasps) == 0
 
 
 def test_repeated_candidates_are_dropped() -> None:
@@ -445,15 +381,14 @@ def test_no_proposal_has_fingers_touching_each_other(robot: RobotModel, hand: Ha
     assert np.any(self_gap(dataclasses.replace(cfg, hand_self_check=False)) <= 0)
 
 
-def test_the_hand_self_check_by_body_bounds_equals_brute_force() -> None:
-    """`hand_self_clearance` skips body pairs whose anchor bound clears the margin: over random
-    hand configurations its verdict equals the brute-force minimum over every allowed pair,
-    its value is that minimum wherever it is below the margin and a lower bound elsewhere."""
-    from fpte.grasp.stages import HAND_SELF_MARGIN, hand_self_clearance
-    from fpte.robot.hand import HandKinematics
+def test_the_hand_self_check_by_body_bounds_equals_brute_force(
+    robot: RobotModel, hand: HandKinematics
+) -> None:
+    """The compiled self clearance skips body pairs whose anchor bound clears the margin: over
+    random hand configurations its verdict equals the brute-force minimum over every allowed
+    pair, its value is that minimum wherever it is below the margin and a lower bound elsewhere."""
+    from fpte.grasp.shape import HAND_SELF_MARGIN
 
-    robot = RobotModel.lbr4_allegro()
-    hand = HandKinematics(robot)
     lo, hi = robot.joint_limits
     A = robot.n_arm
     th = np.random.default_rng(0).uniform(lo[A:], hi[A:], size=(600, robot.n_hand))
@@ -461,10 +396,10 @@ def test_the_hand_self_check_by_body_bounds_equals_brute_force() -> None:
     i, j = hand.self_pairs
     r = hand.sphere_radii
     brute = (np.linalg.norm(sph[:, i] - sph[:, j], axis=-1) - r[i] - r[j]).min(1)
-    got = hand_self_clearance(hand, sph)
+    got = hand.kernels.self_clearance(sph, HAND_SELF_MARGIN)
     below = brute < HAND_SELF_MARGIN
     assert 0.05 < below.mean() < 0.95  # both verdicts occur
     np.testing.assert_array_equal(got > HAND_SELF_MARGIN, brute > HAND_SELF_MARGIN)
     np.testing.assert_allclose(got[below], brute[below], atol=1e-12)
     assert np.all(got <= brute + 1e-12)
-    assert hand_self_clearance(hand, sph[:0]).shape == (0,)  # no candidates left: no pairs
+    assert hand.kernels.self_clearance(sph[:0], HAND_SELF_MARGIN).shape == (0,)  # no candidates left

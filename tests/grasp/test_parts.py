@@ -8,6 +8,7 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
+from grasp_helpers import assert_family_lifts
 
 from fpte.errors import PlanningError
 from fpte.grasp import HandKinematics, HeuristicConfig, propose_grasps, propose_grasps_detailed
@@ -108,10 +109,8 @@ def test_part_pinches_lift_in_physics(name: str, tools) -> None:
     """Straight in along the approach axis from 12 cm back, then close and lift: part pinches
     on the true tool hold it through the disturbance phase (no pinch of a hammer existed
     without the family)."""
-    from test_heuristic import _assert_family_lifts
-
     scene, _, T_wo, p = tools[name]
-    _assert_family_lifts(scene, T_wo, p, p.is_part, f"{name} part pinches")
+    assert_family_lifts(scene, T_wo, p, p.is_part, f"{name} part pinches")
 
 
 def test_no_parts_no_change(robot: RobotModel) -> None:

@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from grasp_helpers import assert_family_lifts
 
-from fpte.errors import PlanningError
 from fpte.grasp import HandKinematics, HeuristicConfig, propose_grasps_detailed
 from fpte.grasp.heuristic import HeuristicProposals
 from fpte.robot import RobotModel
@@ -38,13 +38,19 @@ def pebble(robot: RobotModel, hand: HandKinematics) -> tuple[Scene, np.ndarray, 
 
 
 def test_the_family_is_off_by_default(robot: RobotModel, pebble) -> None:
-    scene, T_wo, _ = pebble
+    """The default heuristic never draws a table pinch, even on the pebble that the family is
+    for: its other families find a few grasps of it (top-down pinches across its 3 cm), none
+    tagged as a table pinch, and no candidate went through the family's checks."""
+    scene, T_wo, with_family = pebble
+    assert not HeuristicConfig().pinch_grasps
     pts = DepthCamera(scene).observe(scene.new_data(), rng=np.random.default_rng(0)).points_world
-    try:
-        p = propose_grasps_detailed(pts, T_wo, robot, HeuristicConfig(n_grasps=24, seed=0), scene.table_top_z)
-    except PlanningError:
-        return  # no grasp of the pebble at all: no pinch either
+    p = propose_grasps_detailed(pts, T_wo, robot, HeuristicConfig(n_grasps=24, seed=0), scene.table_top_z)
+    assert p.n_distinct >= 1
     assert not p.is_pinch.any()
+    assert not any(k.startswith("pinch: ") for k in p.rejected)
+    # the same cloud with the family on: it runs, and its pinches are among the proposals
+    assert any(k.startswith("pinch: ") for k in with_family.rejected)
+    assert with_family.is_pinch.any()
 
 
 def test_pinch_contacts_sit_on_two_sides_just_above_the_table(pebble, hand: HandKinematics) -> None:
@@ -66,10 +72,8 @@ def test_pinch_contacts_sit_on_two_sides_just_above_the_table(pebble, hand: Hand
 def test_pinches_lift_the_small_object_in_physics(pebble) -> None:
     """Straight in from 12 cm above, then close and lift: some pinch holds the pebble through
     the disturbance phase."""
-    from test_heuristic import _assert_family_lifts
-
     scene, T_wo, p = pebble
-    _assert_family_lifts(scene, T_wo, p, p.is_pinch, "pebble pinches")
+    assert_family_lifts(scene, T_wo, p, p.is_pinch, "pebble pinches")
 
 
 def test_larger_objects_are_left_as_they_were(robot: RobotModel, hand: HandKinematics) -> None:

@@ -8,10 +8,12 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
+from grasp_helpers import approach_trajectories, pairwise_same
 
 from fpte.grasp import HandKinematics, HeuristicConfig, propose_grasps, propose_grasps_detailed
-from fpte.grasp.heuristic import HeuristicProposals, _estimate_shape
+from fpte.grasp.heuristic import HeuristicProposals
 from fpte.grasp.rim import detect_open_top
+from fpte.grasp.shape import estimate_shape
 from fpte.planning import PlanTargets, make_planner
 from fpte.planning.sdf import geom_signed_distance_world
 from fpte.planning.world_model import WorldModel
@@ -82,13 +84,13 @@ def _world(Tw: np.ndarray, local: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("name", ["box_01", "can_03", "cylinder_05", "sphere_01", "capsule_03"])
 def test_no_open_top_on_convex_objects(name: str, robot: RobotModel) -> None:
     scene, pts, _ = _observed(name, robot, yaw=0.3)
-    assert detect_open_top(_estimate_shape(pts, HeuristicConfig(), scene.table_top_z), len(pts), VIEW) is None
+    assert detect_open_top(estimate_shape(pts, HeuristicConfig(), scene.table_top_z), len(pts), VIEW) is None
 
 
 @pytest.mark.parametrize("name", BOWLS)
 def test_open_top_of_bowls(name: str, robot: RobotModel) -> None:
     scene, pts, _ = _observed(name, robot)
-    top = detect_open_top(_estimate_shape(pts, HeuristicConfig(), scene.table_top_z), len(pts), VIEW)
+    top = detect_open_top(estimate_shape(pts, HeuristicConfig(), scene.table_top_z), len(pts), VIEW)
     assert top is not None
     # the inner points are inside the true bowl's hollow, not on its outside
     inner = top.points[top.inner]
@@ -97,12 +99,12 @@ def test_open_top_of_bowls(name: str, robot: RobotModel) -> None:
     c = scene.new_data().xpos[scene.object_body_ids[0]]
     occ = top.occupancy
     assert occ.in_cavity(np.array([[c[0], c[1], top.z_top - 0.01]]))[0]
-    assert occ.clear_of(np.array([[c[0], c[1], top.z_top - 0.015]]), 0.01)[0]
+    assert occ.all_clear(np.array([[[c[0], c[1], top.z_top - 0.015]]]), 0.01)[0]
     i = np.argmin(np.abs(inner[:, 2] - (top.z_top - 0.015)))
     wall = inner[i] - 0.5 * top.wall * top.normals[top.inner][i]  # half-way through the wall
-    assert not occ.clear_of(wall[None], 0.005)[0]
+    assert not occ.all_clear(wall[None, None], 0.005)[0]
     # the filled hull that the convex families use would call the hollow occupied
-    shape = _estimate_shape(pts, HeuristicConfig(), scene.table_top_z)
+    shape = estimate_shape(pts, HeuristicConfig(), scene.table_top_z)
     assert not shape.region.clear_of(np.array([[c[0], c[1], top.z_top - 0.015]]), 0.01)[0]
 
 
@@ -110,11 +112,10 @@ def test_open_top_of_bowls(name: str, robot: RobotModel) -> None:
 @pytest.mark.parametrize("name", BOWLS)
 def test_rim_grasps_on_bowls(name: str, bowls, hand: HandKinematics) -> None:
     scene, T_wo, p = bowls[name]
-    from test_heuristic import _pairwise_same
 
     K = len(p.grasps)
     assert p.n_distinct == K >= 6
-    assert _pairwise_same(p.grasps) == 0  # distinct, never copies
+    assert pairwise_same(p.grasps) == 0  # distinct, never copies
     assert p.is_rim.sum() >= 6
     rim = np.flatnonzero(p.is_rim)
     Tw = p.Ts_world_hand[rim]
@@ -165,11 +166,10 @@ def test_bowl_rim_grasp_lifts_in_physics(bowls) -> None:
 def test_bowl_rim_grasps_lift_from_a_hover_approach(name: str, bowls) -> None:
     """The grasps themselves, without the planner: straight in along the approach axis from
     12 cm back (as the box's physics test of the heuristic)."""
-    from test_heuristic import _approach_trajectories
 
     scene, T_wo, p = bowls[name]
     g = p.grasps
-    traj, dt, reachable = _approach_trajectories(scene, g.to_world(T_wo), g.thetas_pre)
+    traj, dt, reachable = approach_trajectories(scene, g.to_world(T_wo), g.thetas_pre)
     res = GraspExecutor(scene).execute(traj, dt, g.thetas_grasp)
     ok = res.success & reachable & p.is_rim
     rate = ok.sum() / max(reachable.sum(), 1)

@@ -303,8 +303,6 @@ class SceneGenerator:
                         part_grasps=cfg.part_grasps,
                         pinch_grasps=cfg.pinch_grasps,
                         hand_self_check=cfg.hand_self_check,
-                        compiled=cfg.compiled_core,
-                        compiled_stages2=cfg.compiled_execution,
                     ),
                     table_z=scene.table_top_z,
                 )

@@ -1,5 +1,6 @@
 """Grasps and the frame conventions they are expressed in (quaternions are wxyz)."""
 
+from fpte.grasp.config import HeuristicConfig, SplitConfig
 from fpte.grasp.frames import (
     ROTATION_ATOL,
     as_rotation,
@@ -16,17 +17,10 @@ from fpte.grasp.frames import (
     rotation_error_per_axis_deg,
     transform_points,
 )
+from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.grasp.grasp import Grasps
-from fpte.grasp.heuristic import (
-    ConvexRegion,
-    HandKinematics,
-    HeuristicConfig,
-    HeuristicProposals,
-    estimate_normals,
-    fingertip_ik,
-    propose_grasps,
-    propose_grasps_detailed,
-)
+from fpte.grasp.heuristic import HeuristicProposals, propose_grasps, propose_grasps_detailed
+from fpte.robot.hand import HandKinematics, fingertip_ik
 
 __all__ = [
     "ROTATION_ATOL",
@@ -35,6 +29,7 @@ __all__ = [
     "HandKinematics",
     "HeuristicConfig",
     "HeuristicProposals",
+    "SplitConfig",
     "as_rotation",
     "as_transform",
     "compose",

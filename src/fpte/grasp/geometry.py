@@ -1,7 +1,6 @@
 """Geometry of an observed object cloud: PCA normals and a convex region (polytope) with line
-clipping and signed distances; used by the grasp heuristics (:mod:`fpte.grasp.heuristic`,
-:mod:`fpte.grasp.rim`). The clipping and the sphere checks have compiled forms
-(`fpte.grasp.fused`, `fpte.grasp.fused_stages`)."""
+clipping, sphere checks and signed distances; used by the grasp heuristic's families. The
+clipping and the sphere checks run in the compiled kernels of `fpte.grasp.kernels`."""
 
 from __future__ import annotations
 
@@ -14,6 +13,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from fpte._validate import as_array
 from fpte.errors import PerceptionError
+from fpte.grasp import kernels
 
 __all__ = ["ConvexRegion", "estimate_normals"]
 
@@ -105,37 +105,27 @@ class ConvexRegion:
 
     def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
         """Whether spheres at x [..., 3] of radius r (broadcasting to ``x[..., 0]``) are clear
-        of the region (``signed_distance > r``); points far from it are not looked at closely."""
+        of the region (``signed_distance > r``), compiled (`fpte.grasp.kernels.region_status`):
+        spheres far from the region are not looked at closely, the facet planes come first
+        (stopping at the first facet that clears a sphere), and only spheres outside the
+        planes by less than their radius look up the surface samples."""
+        x = np.asarray(x, dtype=float)
         r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        out = np.ones(x.shape[:-1], bool)
-        near = np.linalg.norm(x - self.center, axis=-1) <= self._radius + r
-        if np.any(near):
-            out[near] = self.signed_distance(x[near]) > r[near]
-        return out
-
-    def sphere_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
-        """`clear_of` for spheres x [M, S, 3] (r broadcasting to [M, S]), compiled
-        (`fpte.grasp.fused_stages.region_status`): the facet planes first, stopping at the
-        first facet that clears a sphere; only spheres outside the planes by less than their
-        radius look up the surface samples."""
-        from fpte.grasp.fused_stages import region_status
-
-        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        status, plane, _ = region_status(self.A, self.b, self.center, self._radius, x, r, stop_rows=False)
+        rows = x.reshape(-1, x.shape[-2] if x.ndim > 1 else 1, 3)
+        rr = r.reshape(rows.shape[:2])
+        status, plane, _ = kernels.region_status(self.A, self.b, self.center, self._radius, rows, rr, False)
         out = status == 1
         ask = status == 2
         if np.any(ask):
-            dist, _ = self._tree.query(x[ask])
-            out[ask] = np.maximum(dist - 0.5 * self.spacing, plane[ask]) > r[ask]
-        return out
+            dist, _ = self._tree.query(rows[ask])
+            out[ask] = np.maximum(dist - 0.5 * self.spacing, plane[ask]) > rr[ask]
+        return out.reshape(x.shape[:-1])
 
     def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
         """``clear_of(x, r).all(axis=-1)`` for rows of spheres x [M, S, 3] (r broadcasting to
-        [M, S]), compiled as `sphere_clear`, and a row stops at its first sphere inside."""
-        from fpte.grasp.fused_stages import region_status
-
+        [M, S]), compiled as `clear_of`, and a row stops at its first sphere inside."""
         r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        status, plane, row = region_status(self.A, self.b, self.center, self._radius, x, r)
+        status, plane, row = kernels.region_status(self.A, self.b, self.center, self._radius, x, r)
         out = row == 1
         ask = (status == 2) & (row == 2)[:, None]
         if np.any(ask):
@@ -146,31 +136,11 @@ class ConvexRegion:
             out |= (row == 2) & ~fail
         return out
 
-    def clip_lines(self, a: np.ndarray, d: np.ndarray, compiled: bool = False) -> tuple[np.ndarray, ...]:
-        """Lines ``a + t d`` (a, d [..., 3]) against the polytope.
+    def clip_lines(self, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Lines ``a + t d`` (a, d [..., 3]) against the polytope, compiled
+        (`fpte.grasp.kernels.clip_lines`).
 
         Returns (hit [...], t_in [...], t_out [...], normal_in [..., 3], normal_out [..., 3]):
         the parameters where each line enters and leaves and the facet normals there.
-        ``compiled``: the same test in `fpte.grasp.fused` (where numba is installed).
         """
-        if compiled:
-            from fpte.grasp.fused import clip_lines
-            from fpte.robot.numba_kinematics import HAVE_NUMBA
-
-            if HAVE_NUMBA:
-                return clip_lines(self.A, self.b, a, d)
-        num = -(a @ self.A.T + self.b)  # [..., M]: A(a + t d) + b <= 0  <=>  t (A d) <= num
-        den = d @ self.A.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = num / den
-        enter = den < -1e-12
-        leave = den > 1e-12
-        parallel_out = (~enter & ~leave) & (num < 0)
-        t_in_all = np.where(enter, t, -np.inf)
-        t_out_all = np.where(leave, t, np.inf)
-        i_in = np.argmax(t_in_all, axis=-1)
-        i_out = np.argmin(t_out_all, axis=-1)
-        t_in = np.take_along_axis(t_in_all, i_in[..., None], -1)[..., 0]
-        t_out = np.take_along_axis(t_out_all, i_out[..., None], -1)[..., 0]
-        hit = (t_in <= t_out) & ~np.any(parallel_out, axis=-1) & np.isfinite(t_in) & np.isfinite(t_out)
-        return hit, t_in, t_out, self.A[i_in], self.A[i_out]
+        return kernels.clip_lines(self.A, self.b, a, d)

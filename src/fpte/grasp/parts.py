@@ -14,47 +14,26 @@ copy about the part's own centre), and the heuristic's pinches are drawn on it, 
 object, with the collision checks against the union of all the parts' hulls and the
 buried-fingertip check against all the parts' points. Where no cut pays (boxes, cylinders, a
 mug, whose handle adds little to its hull) nothing of this runs, and the proposals are
-bit-identical to those without it. (``HeuristicConfig.compiled_stages2``: `_paying_cut` bounds
-each cut's volumes from below first and builds its two hulls only where the bound pays; the
-same cuts.)
+bit-identical to those without it. (`_paying_cut` bounds each cut's volumes from below first
+and builds its two hulls only where the bound pays; the exhaustive search it replaces is the
+test oracle, ``tests/grasp/stages_reference.py``.)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from fpte.errors import FpteError
+from fpte.grasp import surface
+from fpte.grasp.config import HeuristicConfig, SplitConfig
+from fpte.grasp.shape import Candidates, FamilyDraw, ProposalContext, Shape, estimate_shape
 
-if TYPE_CHECKING:
-    from fpte.grasp.heuristic import HeuristicConfig
-    from fpte.grasp.stages import _Shape
-    from fpte.robot.hand import HandKinematics
-
-__all__ = ["SplitConfig", "Parts", "split_parts", "part_candidates"]
-
-
-@dataclass(frozen=True)
-class SplitConfig:
-    """How the observed cloud is cut into parts.
-
-    Attributes:
-        gain: a cut is made when the two parts' extruded hulls fill at most this fraction of
-            the volume of the hull of their union.
-        max_parts: at most this many parts.
-        min_points: each part keeps at least this many observed points.
-        cuts: candidate cut positions per axis (quantiles of the points along it).
-    """
-
-    gain: float = 0.7
-    max_parts: int = 3
-    min_points: int = 40
-    cuts: int = 15
+__all__ = ["PartFamily", "Parts", "SplitConfig", "part_candidates", "split_parts"]
 
 
 def _extruded_volume(points: np.ndarray, floor_z: float) -> float:
@@ -67,31 +46,6 @@ def _extruded_volume(points: np.ndarray, floor_z: float) -> float:
     except QhullError:
         return float("inf")
     return vol if vol > 0 else float("inf")
-
-
-def _best_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.ndarray, float] | None:
-    """The vertical cut of ``points`` whose halves' extruded hulls fill the least volume:
-    (mask of one half, volume ratio to the whole's hull), or None if no cut keeps
-    ``min_points`` on both sides."""
-    xy = points[:, :2] - points[:, :2].mean(axis=0)
-    _, vecs = np.linalg.eigh(xy.T @ xy)
-    whole = _extruded_volume(points, floor_z)
-    if not np.isfinite(whole):
-        return None
-    best: tuple[np.ndarray, float] | None = None
-    for axis in vecs.T:  # the minor and the major horizontal axis
-        s = xy @ axis
-        for c in np.quantile(s, np.linspace(0.1, 0.9, cfg.cuts)):
-            left = s < c
-            n_left = int(left.sum())
-            if min(n_left, len(s) - n_left) < cfg.min_points:
-                continue
-            ratio = (
-                _extruded_volume(points[left], floor_z) + _extruded_volume(points[~left], floor_z)
-            ) / whole
-            if best is None or ratio < best[1]:
-                best = (left, ratio)
-    return best
 
 
 def _directions() -> np.ndarray:
@@ -107,8 +61,9 @@ _BOUND_DIRECTIONS = _directions()
 
 
 def _paying_cut(points: np.ndarray, floor_z: float, cfg: SplitConfig) -> tuple[np.ndarray, float] | None:
-    """`_best_cut` where it pays (volume ratio at most ``cfg.gain``), else None: what
-    `split_parts` takes of `_best_cut`, with less work. A cut is first bounded from below by
+    """The vertical cut of ``points`` whose halves' extruded hulls fill the least volume, where
+    it pays: (mask of one half, volume ratio to the whole's hull at most ``cfg.gain``), or None
+    (no cut pays, or none keeps ``min_points`` on both sides). A cut is first bounded from below by
     the hulls of each side's points extreme in `_BOUND_DIRECTIONS` (a subset's hull lies
     inside the side's; on the library's objects within some 15 % of it), and the exact
     volumes, computed as there, are only built where that bound is at most ``cfg.gain``."""
@@ -145,14 +100,7 @@ class Parts:
     the completed shape of each part; the union of their hulls is the occupancy."""
 
     indices: tuple[np.ndarray, ...]
-    shapes: tuple[_Shape, ...]
-
-    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
-        """Spheres at x [..., 3] of radius r clear of every part's hull."""
-        out = np.ones(x.shape[:-1], bool)
-        for s in self.shapes:
-            out &= s.region.clear_of(x, r)
-        return out
+    shapes: tuple[Shape, ...]
 
     def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
         """``clear_of(x, r).all(axis=-1)`` for rows of spheres x [M, S, 3], compiled
@@ -181,17 +129,13 @@ def split_parts(
     cfg: SplitConfig | None = None,
 ) -> Parts | None:
     """Cut the observed cloud ``points`` [N, 3] (world) into parts, or None where no cut pays."""
-    from fpte.grasp import fused_stages
-    from fpte.grasp.stages import _estimate_shape
-
     cfg = cfg or SplitConfig()
-    bounded = fused_stages.enabled(heuristic)  # fewer hulls, the same parts
     floor_z = float(points[:, 2].min() if table_z is None else min(table_z, points[:, 2].min()))
     pieces = [np.arange(len(points))]
     while len(pieces) < cfg.max_parts:
         found = []
         for i, idx in enumerate(pieces):
-            cut = _paying_cut(points[idx], floor_z, cfg) if bounded else _best_cut(points[idx], floor_z, cfg)
+            cut = _paying_cut(points[idx], floor_z, cfg)
             if cut is not None and cut[1] <= cfg.gain:
                 found.append((cut[1], i, cut[0]))
         if not found:
@@ -204,34 +148,48 @@ def split_parts(
     shapes = []
     for idx in pieces:
         try:
-            shapes.append(_estimate_shape(points[idx], heuristic, table_z))
+            shapes.append(estimate_shape(points[idx], heuristic, table_z))
         except FpteError:  # a part too flat to bound: the cut is not trusted
             return None
     return Parts(indices=tuple(pieces), shapes=tuple(shapes))
 
 
 def part_candidates(
-    parts: Parts,
-    hand: HandKinematics,
-    theta0: np.ndarray,
-    cfg: HeuristicConfig,
-    table_z: float | None,
-    M: int,
-    rng: np.random.Generator,
-) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    ctx: ProposalContext, parts: Parts, M: int, rng: np.random.Generator
+) -> tuple[Candidates, dict[str, int]]:
     """About M candidates (shared among the parts, by their number of points) through every
-    stage of `fpte.grasp.heuristic._candidates`, each part's pinches against all the parts."""
-    from fpte.grasp.stages import _candidates
-
+    stage of `fpte.grasp.surface.candidates`, each part's pinches against all the parts."""
     sizes = np.array([len(i) for i in parts.indices], float)
     counts = np.maximum(np.round(M * sizes / sizes.sum()).astype(int), 1)
-    outs: list[dict[str, np.ndarray]] = []
+    outs: list[Candidates] = []
     rejected: dict[str, int] = {}
     for shape, m in zip(parts.shapes, counts, strict=True):
-        c, rej = _candidates(shape, hand, theta0, cfg, table_z, int(m), rng, parts, parts.tree)
+        c, rej = surface.candidates(ctx, shape, int(m), rng, parts, parts.tree)
         outs.append(c)
         for k, v in rej.items():
             key = f"part: {k}"
             rejected[key] = rejected.get(key, 0) + v
     merged = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
     return merged, rejected
+
+
+class PartFamily:
+    """Pinches of one part at a time, where the cloud cuts into parts (`split_parts`)."""
+
+    tag: str | None = "part"
+
+    def __init__(self, ctx: ProposalContext, parts: Parts) -> None:
+        self.ctx, self.parts = ctx, parts
+        self.rng = np.random.default_rng([ctx.cfg.seed, 2])
+
+    @classmethod
+    def of(cls, ctx: ProposalContext) -> PartFamily | None:
+        """The family for this cloud, or None where no cut pays (or ``part_grasps`` is off)."""
+        if not ctx.cfg.part_grasps:
+            return None
+        parts = split_parts(ctx.points, ctx.cfg, ctx.table_z)
+        return None if parts is None else cls(ctx, parts)
+
+    def draw(self, M: int) -> FamilyDraw:
+        c, rejected = part_candidates(self.ctx, self.parts, M, self.rng)
+        return FamilyDraw(c, rejected, len(c["valid"]))

@@ -2,14 +2,14 @@
 
 The heuristic's other families put their contacts 1.2-5 cm below the object's top and keep the
 hand 8 mm above the table, so an object lying 1-3 cm tall gets no grasp at all
-(`docs/models.md`, session 14). A person picks such a pebble up between two fingertips that
+(`docs/models.md`). A person picks such a pebble up between two fingertips that
 slide along the table. This family does that: the palm faces the table, its finger direction
 (palm ``z``) along a horizontal pinch axis drawn at random; the index and thumb tips go to the
 object's two extreme cloud points along that axis, at the height where the tip spheres clear
 the table by ``pinch_table_clearance``; the other fingers stay open. The palm sits
 ``pinch_palm_height_range`` above the tips and ``pinch_palm_offset_range`` back along the axis
 (the Allegro's thumb-index pinch lies ahead of and below the palm). Every candidate then goes
-through the shared stages (`fpte.grasp.stages._evaluate`: fingertip IK, the buried-fingertip
+through the shared stages (`fpte.grasp.shape.evaluate`: fingertip IK, the buried-fingertip
 check, the collision checks against the hull and the table) with the table clearance of this
 family.
 
@@ -20,7 +20,7 @@ tips keep 6 mm (+1 mm) from the table by default because the planners pad the ro
 by 5 mm against the world, the table included: a tip closer would make the target "in
 collision" for every planner.
 
-Off by default (docs/experiments.md, session 18): at the pre-grasp pose itself, pinches
+Off by default (docs/experiments.md): at the pre-grasp pose itself, pinches
 lift a 10 g box of 3.6 x 3 x 2.8 cm in 15 of 16 tries (`tests/grasp/test_pinch.py`) and the
 random shapes 2.2-3.2 cm tall in some (`benchmarks/probe_small_pinch.py`); the flatter ones
 slip out. Through the pipeline, on shapes under 5 cm, FPTE with the heuristic proposer
@@ -32,21 +32,19 @@ to learn from yet.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fpte.grasp.stages import _Checks, _digits, _evaluate, _Shape
+from fpte.grasp.config import HeuristicConfig
+from fpte.grasp.shape import Candidates, Checks, FamilyDraw, ProposalContext, Shape, digits, evaluate
 
-if TYPE_CHECKING:
-    from fpte.grasp.heuristic import HeuristicConfig
-    from fpte.robot.hand import HandKinematics
+__all__ = ["PinchFamily", "applies", "pinch_candidates"]
 
 # cloud points within this height of the tip centres count for the contacts' extreme points
 _BAND_M = 0.01
 
 
-def applies(shape: _Shape, cfg: HeuristicConfig, table_z: float | None) -> bool:
+def applies(shape: Shape, cfg: HeuristicConfig, table_z: float | None) -> bool:
     """Whether the pinch family runs for this object (small, on a known table)."""
     if not cfg.pinch_grasps or table_z is None:
         return False
@@ -56,19 +54,14 @@ def applies(shape: _Shape, cfg: HeuristicConfig, table_z: float | None) -> bool:
 
 
 def pinch_candidates(
-    shape: _Shape,
-    hand: HandKinematics,
-    theta0: np.ndarray,
-    cfg: HeuristicConfig,
-    table_z: float,
-    M: int,
-    rng: np.random.Generator,
-) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-    """M pinch candidates through the shared stages (what `stages._candidates` returns)."""
+    ctx: ProposalContext, table_z: float, M: int, rng: np.random.Generator
+) -> tuple[Candidates, dict[str, int]]:
+    """M pinch candidates through the shared stages (what `fpte.grasp.surface.candidates` returns)."""
+    shape, hand, cfg = ctx.shape, ctx.hand, ctx.cfg
     pts = shape.points
     F = hand.n_tips
     # the thumb, and the finger at the index side (+y) of the row, as the other families pick them
-    thumb, fingers, theta_open = _digits(hand, theta0, cfg)
+    thumb, fingers, _ = digits(hand, ctx.theta0, cfg)
     index = fingers[0]
     r = hand.tip_radius
     z_tip = table_z + r + cfg.pinch_table_clearance + 0.001  # 1 mm over the check's bound
@@ -107,21 +100,28 @@ def pinch_candidates(
         pre_clearance=cfg.pinch_pre_clearance,
         squeeze=cfg.pinch_squeeze,
     )
-    out, rejected = _evaluate(
-        hand,
-        theta0,
-        theta_open,
-        family_cfg,
-        table_z,
-        R,
-        p_palm,
-        n,
-        top,
-        contacts,
-        normals,
-        active,
-        shape.region,
-        shape.tree,
-        _Checks(M),
+    out, rejected = evaluate(
+        ctx, R, p_palm, n, top, contacts, normals, active, shape.region, shape.tree, Checks(M), family_cfg
     )
     return out, {f"pinch: {k}": v for k, v in rejected.items()}
+
+
+class PinchFamily:
+    """Table pinches of a small object (`applies`), on a generator of their own."""
+
+    tag: str | None = "pinch"
+
+    def __init__(self, ctx: ProposalContext, table_z: float) -> None:
+        self.ctx, self.table_z = ctx, table_z
+        self.rng = np.random.default_rng([ctx.cfg.seed, 3])
+
+    @classmethod
+    def of(cls, ctx: ProposalContext) -> PinchFamily | None:
+        """The family for this cloud, or None where it does not apply."""
+        if ctx.table_z is None or not applies(ctx.shape, ctx.cfg, ctx.table_z):
+            return None
+        return cls(ctx, ctx.table_z)
+
+    def draw(self, M: int) -> FamilyDraw:
+        c, rejected = pinch_candidates(self.ctx, self.table_z, M, self.rng)
+        return FamilyDraw(c, rejected, M)

@@ -34,9 +34,9 @@ wall instead, at a point of the rim:
    within `WINDOW` of the pinch centre whose normal faces the digit, away from the other face
    (`CLEAN_FRACTION` of the wall: a normal estimated across a thin rim mixes both); the outer
    digits take the outermost, the inner ones the point nearest the wall (compiled:
-   `fpte.grasp.fused_stages.wall_contacts`). The digits back off
+   `fpte.grasp.kernels.wall_contacts`). The digits back off
    (``theta_p``) and squeeze (``theta_g``) along the pinch axis.
-6. The shared stages of :func:`fpte.grasp.heuristic._evaluate` (fingertip IK, buried-fingertip
+6. The shared stages of :func:`fpte.grasp.shape.evaluate` (fingertip IK, buried-fingertip
    and collision checks), with the concave occupancy and `TOUCH_PENETRATION`.
 """
 
@@ -44,20 +44,27 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from fpte.grasp import kernels
 from fpte.grasp.geometry import ConvexRegion
+from fpte.grasp.shape import (
+    Candidates,
+    Checks,
+    FamilyDraw,
+    ProposalContext,
+    Shape,
+    central_fingers,
+    digits,
+    evaluate,
+    finger_offsets,
+)
+from fpte.scene.scene_config import CameraConfig
 
-if TYPE_CHECKING:
-    from fpte.grasp.heuristic import HeuristicConfig
-    from fpte.grasp.stages import _Shape
-    from fpte.robot.hand import HandKinematics
-
-__all__ = ["ConcaveOccupancy", "OpenTop", "detect_open_top", "rim_candidates"]
+__all__ = ["ConcaveOccupancy", "OpenTop", "RimFamily", "detect_open_top", "rim_candidates"]
 
 BAND = 0.006  # the top band (rim): points within this of the top
 INNER_DEPTH = 0.0025  # inner-surface points lie at least this deep inside the hull, ...
@@ -140,11 +147,12 @@ class ConcaveOccupancy:
         return out
 
     def all_clear(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
-        """``clear_of(x, r).all(axis=-1)`` for rows of spheres x [M, S, 3], the hull test
-        compiled (`ConvexRegion.sphere_clear`); a row with a sphere in the hull and outside
-        the opening's outline fails without the cavity's floor and the cloud looked at."""
+        """Whether every sphere of each row of spheres x [M, S, 3] of radii r is clear of the
+        object: outside the hull (`ConvexRegion.clear_of`), or centred in the cavity and at
+        least r from every cloud point. A row with a sphere in the hull and outside the
+        opening's outline fails without the cavity's floor and the cloud looked at."""
         r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        rest = ~self.hull.sphere_clear(x, r)
+        rest = ~self.hull.clear_of(x, r)
         fail = np.zeros(len(x), bool)
         if np.any(rest):
             row = np.nonzero(rest)[0]
@@ -160,21 +168,6 @@ class ConcaveOccupancy:
                     ok[ok] = dist > rs[look][ok]
                 fail[row[look][~ok]] = True
         return ~fail
-
-    def clear_of(self, x: np.ndarray, r: npt.ArrayLike) -> np.ndarray:
-        """Whether spheres at x [..., 3] of radius r are clear of the object: outside the hull,
-        or centred in the cavity and at least r from every cloud point."""
-        r = np.broadcast_to(np.asarray(r, dtype=float), x.shape[:-1])
-        out = self.hull.clear_of(x, r)
-        rest = ~out
-        if np.any(rest):
-            xs, rs = x[rest], r[rest]
-            ok = self.in_cavity(xs)
-            if np.any(ok):
-                dist, _ = self.tree.query(xs[ok])
-                ok[ok] = dist > rs[ok]
-            out[rest] = ok
-        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,8 +186,8 @@ class OpenTop:
     occupancy: ConcaveOccupancy
 
 
-def detect_open_top(shape: _Shape, n_observed: int, view_point: npt.ArrayLike) -> OpenTop | None:
-    """The open top of ``shape`` (from :func:`fpte.grasp.heuristic._estimate_shape`; its first
+def detect_open_top(shape: Shape, n_observed: int, view_point: npt.ArrayLike) -> OpenTop | None:
+    """The open top of ``shape`` (from :func:`fpte.grasp.shape.estimate_shape`; its first
     ``n_observed`` points are the observed ones, the rest their turned copy), seen from the
     camera at ``view_point`` [3] (world), or None."""
     pts, nrm = shape.points, shape.normals
@@ -285,64 +278,14 @@ def detect_open_top(shape: _Shape, n_observed: int, view_point: npt.ArrayLike) -
     )
 
 
-def _wall_contacts(
-    top: OpenTop,
-    a: np.ndarray,
-    z_dir: np.ndarray,
-    score_sign: np.ndarray,
-    side: np.ndarray,
-    digit_inner: np.ndarray,
-    radius: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Contacts on the wall along lines ``a[m, f] + t z_dir[m]`` (t = 0 at the pinch centre):
-    cloud points within ``radius`` of the line and `WINDOW` of t = 0, of the digit's surface
-    (inner where ``digit_inner[m, f]``, else outer), whose normal faces the digit (``side[f] n . z >
-    MIN_FACING``); the one with the largest ``score_sign[m] * t``. Returns (contacts,
-    normals [M, F, 3], found [M, F])."""
-    pts, nrm, inner, outer = top.points, top.normals, top.inner, top.outer
-    M, F = a.shape[:2]
-    contacts = np.zeros((M, F, 3))
-    normals = np.zeros((M, F, 3))
-    found = np.zeros((M, F), bool)
-    pp = np.einsum("ni,ni->n", pts, pts)
-    chunk = max(1, 4_000_000 // max(len(pts) * F, 1))
-    for s0 in range(0, M, chunk):
-        sl = slice(s0, s0 + chunk)
-        am, zm = a[sl], z_dir[sl]
-        m = am.shape[0]
-        pa = (am.reshape(-1, 3) @ pts.T).reshape(m, F, -1)
-        az = np.einsum("mfi,mi->mf", am, zm)
-        t = (zm @ pts.T)[:, None, :] - az[..., None]
-        perp2 = pp - 2 * pa + np.einsum("mfi,mfi->mf", am, am)[..., None] - t * t
-        facing = side[None, :, None] * (zm @ nrm.T)[:, None, :]
-        same = np.where(digit_inner[sl][..., None], inner[None, None, :], outer[None, None, :])
-        near = (perp2 < radius**2) & (np.abs(t) < WINDOW) & (facing > MIN_FACING) & same
-        score = np.where(near, score_sign[sl, None, None] * t, -np.inf)
-        best = np.argmax(score, axis=-1)
-        ok = np.isfinite(np.take_along_axis(score, best[..., None], -1)[..., 0])
-        contacts[sl] = pts[best]
-        normals[sl] = nrm[best]
-        found[sl] = ok
-    return contacts, normals, found
-
-
 def rim_candidates(
-    top: OpenTop,
-    shape: _Shape,
-    hand: HandKinematics,
-    theta0: np.ndarray,
-    cfg: HeuristicConfig,
-    table_z: float | None,
-    M: int,
-    rng: np.random.Generator,
-) -> tuple[dict[str, np.ndarray], dict[str, int]]:
-    """M rim-pinch candidates through every stage (as `fpte.grasp.heuristic._candidates`)."""
-    from fpte.grasp import fused_stages
-    from fpte.grasp.stages import _central_fingers, _Checks, _digits, _evaluate, _finger_offsets
-
+    ctx: ProposalContext, top: OpenTop, M: int, rng: np.random.Generator
+) -> tuple[Candidates, dict[str, int]]:
+    """M rim-pinch candidates through every stage (as `fpte.grasp.surface.candidates`)."""
+    hand, cfg = ctx.hand, ctx.cfg
     F = hand.n_tips
-    thumb, fingers, theta_open = _digits(hand, theta0, cfg)
-    check = _Checks(M)
+    thumb, fingers, _ = digits(hand, ctx.theta0, cfg)
+    check = Checks(M)
     rp = top.rim[rng.integers(len(top.rim), size=M)]
     radial = rp[:, :2] - top.axis_xy
     rn = np.linalg.norm(radial, axis=1)
@@ -375,8 +318,8 @@ def rim_candidates(
     active[:, thumb] = True
     for k in range(1, len(fingers) + 1):
         sel = count == k
-        unit = _finger_offsets(k, 1.0)
-        for j, f in enumerate(_central_fingers(fingers, k)):
+        unit = finger_offsets(k, 1.0)
+        for j, f in enumerate(central_fingers(fingers, k)):
             y_lines[sel, f] = unit[j] * spacing[sel]
             active[sel, f] = True
     keep = check.keep()
@@ -386,15 +329,10 @@ def rim_candidates(
     is_thumb = np.arange(F) == thumb
     digit_inner = is_thumb[None, :] == thumb_in[:, None]
     side = np.where(is_thumb, -1.0, 1.0)
-    if fused_stages.enabled(cfg):
-        contacts, c_normals, found = fused_stages.wall_contacts(
-            top.points, top.normals, top.inner, top.outer, a, z_h, s, side, digit_inner,
-            cfg.contact_tube_radius, WINDOW, MIN_FACING,
-        )  # fmt: skip
-    else:
-        contacts, c_normals, found = _wall_contacts(
-            top, a, z_h, s, side, digit_inner, cfg.contact_tube_radius
-        )
+    contacts, c_normals, found = kernels.wall_contacts(
+        top.points, top.normals, top.inner, top.outer, a, z_h, s, side, digit_inner,
+        cfg.contact_tube_radius, WINDOW, MIN_FACING,
+    )  # fmt: skip
     active &= found
     check("rim: no wall contact", active[:, thumb] & active[:, fingers].any(axis=1))
     # the digits back off and squeeze along the pinch axis, across the wall
@@ -404,21 +342,30 @@ def rim_candidates(
     # the segmented walls of the library's bowls have ridges inside; a fingertip touching the
     # inner face between them comes closer to the ridge next to it than to a convex face
     cfg_rim = replace(cfg, touch_penetration=max(cfg.touch_penetration, TOUCH_PENETRATION))
-    out, rejected = _evaluate(
-        hand,
-        theta0,
-        theta_open,
-        cfg_rim,
-        table_z,
-        R,
-        p,
-        n,
-        flags,
-        contacts,
-        c_normals,
-        active,
-        top.occupancy,
-        top.occupancy.tree,
-        check,
-    )
+    occ = top.occupancy
+    out, rejected = evaluate(ctx, R, p, n, flags, contacts, c_normals, active, occ, occ.tree, check, cfg_rim)
     return out, {f"rim: {k}" if not k.startswith("rim: ") else k: v for k, v in rejected.items()}
+
+
+class RimFamily:
+    """Wall pinches of an open top (`detect_open_top`), on a generator of their own."""
+
+    tag: str | None = "rim"
+
+    def __init__(self, ctx: ProposalContext, top: OpenTop) -> None:
+        self.ctx, self.top = ctx, top
+        self.rng = np.random.default_rng([ctx.cfg.seed, 1])
+
+    @classmethod
+    def of(cls, ctx: ProposalContext) -> RimFamily | None:
+        """The family for this cloud, or None where it shows no open top (or ``rim_grasps`` is
+        off). The camera is at ``cfg.view_point``, by default the scene's fixed one."""
+        if not ctx.cfg.rim_grasps:
+            return None
+        view = ctx.cfg.view_point if ctx.cfg.view_point is not None else CameraConfig().pos
+        top = detect_open_top(ctx.shape, len(ctx.points), view)
+        return None if top is None else cls(ctx, top)
+
+    def draw(self, M: int) -> FamilyDraw:
+        c, rejected = rim_candidates(self.ctx, self.top, M, self.rng)
+        return FamilyDraw(c, rejected, M)

@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 
 from fpte.errors import ConfigError
-from fpte.grasp import Grasps
+from fpte.grasp import Grasps, HeuristicConfig, propose_grasps
 from fpte.models.evaluator import GraspEvaluator
 from fpte.models.generator import GraspGenerator
 from fpte.pipeline.observation import Observation
@@ -171,7 +171,7 @@ class EvaluatorRefinedProposer:
 
 
 class HeuristicProposer:
-    """`fpte.grasp.heuristic.propose_grasps` (surface normals, fingertip IK), as in datagen.
+    """`fpte.grasp.propose_grasps` (surface normals, fingertip IK), as in datagen.
     ``table_z`` (default: the observation's) enables its table checks; ``pinch`` adds the table
     pinch family for small objects (`fpte.grasp.pinch`)."""
 
@@ -181,8 +181,6 @@ class HeuristicProposer:
         self.robot, self.table_z, self.pinch = robot, table_z, pinch
 
     def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
-        from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
-
         cfg = HeuristicConfig(n_grasps=k, seed=seed, pinch_grasps=self.pinch)
         table_z = self.table_z if self.table_z is not None else obs.table_z
         return propose_grasps(obs.points_world, obs.T_world_object, self.robot, cfg, table_z=table_z)

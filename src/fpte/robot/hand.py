@@ -1,6 +1,7 @@
 """`HandKinematics`: the hand view of the kinematic tree, with the fingertip bookkeeping that
 the grasp heuristic asks for (which joints move which fingertip, the fingertip spheres and
-radius). Forward kinematics and Jacobians are `KinematicTree.hand`'s (no arm, palm frame).
+radius). Forward kinematics and Jacobians are `KinematicTree.hand`'s (no arm, palm frame);
+`fingertip_ik` and the hand's self clearance run in the compiled `HandKernels`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ import numpy.typing as npt
 import torch
 
 from fpte._validate import as_array
+from fpte.errors import ShapeError
 from fpte.robot.chain import KinematicTree
+from fpte.robot.hand_kernels import HandKernels
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_collision import allowed_self_pairs
 from fpte.robot.self_pairs import SelfPairTable
@@ -68,11 +71,9 @@ class HandKinematics:
         return tips, self.view.jacobian_of(tips, axes, anchors, rotation=False)
 
     @cached_property
-    def compiled(self) -> object:
-        """The compiled fingertip IK's view of this hand (`fpte.grasp.fused.HandChain`)."""
-        from fpte.grasp.fused import HandChain
-
-        return HandChain.from_hand(self)
+    def kernels(self) -> HandKernels:
+        """The compiled fingertip IK and self clearance of this hand (`HandKernels`)."""
+        return HandKernels.from_hand(self)
 
     @cached_property
     def self_pairs(self) -> tuple[np.ndarray, np.ndarray]:
@@ -100,3 +101,36 @@ class HandKinematics:
             torch.float64,
             torch.device("cpu"),
         )
+
+
+def fingertip_ik(
+    hand: HandKinematics,
+    thetas_start: npt.ArrayLike,
+    targets_palm: npt.ArrayLike,
+    active: npt.ArrayLike | None = None,
+    iterations: int = 40,
+    damping: float = 0.01,
+    step_limit: float = 0.25,
+    theta_rest: npt.ArrayLike | None = None,
+    rest_gain: float = 0.2,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Damped-least-squares fingertip IK, every finger on its own joints, B problems at once.
+
+    thetas_start [B, H]; targets_palm [B, F, 3] fingertip-site targets in the palm frame;
+    active [B, F] (default all): inactive fingers keep their start joints. A finger has more
+    joints than its tip has coordinates: ``theta_rest`` ([H] or [B, H]) picks the posture, by
+    pulling the joints toward it (``rest_gain`` per iteration) in the Jacobian's null space.
+    Returns (thetas [B, H] within the joint limits, residual [B, F] m; 0 where inactive).
+    Compiled (`HandKernels.ik`).
+    """
+    robot = hand.robot
+    th = as_array(thetas_start, (None, robot.n_hand), "thetas_start")
+    B, F = th.shape[0], hand.n_tips
+    tg = as_array(targets_palm, (B, F, 3), "targets_palm")
+    act = np.ones((B, F), bool) if active is None else np.asarray(active, bool)
+    if act.shape != (B, F):
+        raise ShapeError(f"active: expected shape ({B}, {F}), got {act.shape}")
+    lo, hi = (lim[robot.n_arm :] for lim in robot.joint_limits)
+    rest = None if theta_rest is None else np.broadcast_to(np.asarray(theta_rest, dtype=float), th.shape)
+    out, resid, _ = hand.kernels.ik(th, tg, act, iterations, damping, step_limit, rest, rest_gain, lo, hi)
+    return out, resid

@@ -1,53 +1,74 @@
-"""Compiled kernels of the heuristic's second round (``HeuristicConfig.compiled_stages2``, on
-top of ``compiled``; data jobs made before them turn it off and replay bit for bit), and the
-switch to them (`enabled`). With them the checks of `fpte.grasp.stages._evaluate` look only at
-the candidates still in the running, and theta_g is solved only for those that pass theta_p's.
+"""Compiled kernels of the grasp heuristic's stages (numba), where numpy would build large
+[candidates x fingers x cloud points] or [lines x facets] tables only to take one extreme.
 
-- The hand: `fpte.grasp.fused_hand` (the fingertip IK bit for bit with less work, the hand's
-  spheres at its solutions, the self clearance one configuration at a time).
-- `region_status` is the facet test of `fpte.grasp.geometry.ConvexRegion.clear_of`, sphere by
-  sphere, stopping at the first facet that clears a sphere and at the first sphere that
-  blocks a row of them; only spheres outside every facet plane by less than their radius need
-  the distance to the surface samples (the caller's k-d tree).
-- `wall_contacts` is `fpte.grasp.rim._wall_contacts` as a loop over the lines and the points
-  (the point tests as there; distances computed directly, so a point at the edge of the tube
-  can fall the other way at float64 round-off, as in `fpte.grasp.fused.cloud_contacts`).
-- Not compiled, in `fpte.grasp.parts`: `_paying_cut` bounds each cut from below before its
-  hulls are built (the same parts).
+- `clip_lines`: lines against a convex polytope, one loop over the facets per line.
+- `region_status`: spheres against a polytope, sphere by sphere, stopping at the first facet
+  that clears a sphere and (``stop_rows``) at the first sphere that blocks a row of them; only
+  spheres outside every facet plane by less than their radius need the distance to the surface
+  samples (the caller's k-d tree).
+- `cloud_contacts`: along each contact line, the cloud point within a tube of it whose normal
+  faces the finger and lies farthest along the finger's side (the first on ties).
+- `wall_contacts`: the rim family's contacts on a wall's faces (`fpte.grasp.rim`).
+- `rigid`: ``R x + p`` for a batch of frames.
+
+Distances are computed directly (not through matrix products), so the numpy references of the
+tests (``tests/grasp/stages_reference.py``) agree to float64 round-off: a point at the edge of a
+tube can fall the other way there.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
+from numba import njit, prange
 
-from fpte.grasp.fused_hand import HandKernels, kernels_of
-from fpte.robot.numba_kinematics import HAVE_NUMBA, njit
-
-if HAVE_NUMBA:
-    from numba import prange
-else:  # pragma: no cover
-    prange = range  # type: ignore[misc,assignment]
-
-if TYPE_CHECKING:
-    from fpte.grasp.heuristic import HeuristicConfig
-
-__all__ = [
-    "HandKernels",
-    "cloud_contacts",
-    "enabled",
-    "kernels_of",
-    "region_status",
-    "rigid",
-    "wall_contacts",
-]
+__all__ = ["clip_lines", "cloud_contacts", "region_status", "rigid", "wall_contacts"]
 
 
-def enabled(cfg: HeuristicConfig) -> bool:
-    """Whether ``cfg`` takes the second round (``compiled`` and ``compiled_stages2``, where
-    numba is installed; a config pickled before the field existed has none: the first round)."""
-    return bool(cfg.compiled and getattr(cfg, "compiled_stages2", False) and HAVE_NUMBA)
+# ---------------------------------------------------------------------- convex region
+@njit(cache=True, parallel=True)
+def _clip_kernel(a, d, A, b, hit, t_in, t_out, i_in, i_out):  # type: ignore[no-untyped-def]
+    N, M = a.shape[0], A.shape[0]
+    for n in prange(N):
+        best_in, best_out, ki, ko = -np.inf, np.inf, 0, 0
+        par_out = False
+        for m in range(M):
+            num = -(a[n, 0] * A[m, 0] + a[n, 1] * A[m, 1] + a[n, 2] * A[m, 2] + b[m])
+            den = d[n, 0] * A[m, 0] + d[n, 1] * A[m, 1] + d[n, 2] * A[m, 2]
+            if den < -1e-12:
+                t = num / den
+                if t > best_in:
+                    best_in, ki = t, m
+            elif den > 1e-12:
+                t = num / den
+                if t < best_out:
+                    best_out, ko = t, m
+            elif num < 0:
+                par_out = True
+        t_in[n], t_out[n], i_in[n], i_out[n] = best_in, best_out, ki, ko
+        hit[n] = best_in <= best_out and not par_out and np.isfinite(best_in) and np.isfinite(best_out)
+
+
+def clip_lines(A: np.ndarray, b: np.ndarray, a: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Lines ``a + t d`` (a, d [..., 3]) against the polytope ``A x + b <= 0`` -> (hit, t_in,
+    t_out, normal_in, normal_out): where each line enters and leaves and the facet normals there."""
+    a, d = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(d, dtype=np.float64))
+    shape = a.shape[:-1]
+    af = np.ascontiguousarray(a.reshape(-1, 3))
+    df = np.ascontiguousarray(d.reshape(-1, 3))
+    N = af.shape[0]
+    hit = np.zeros(N, dtype=np.bool_)
+    t_in, t_out = np.empty(N), np.empty(N)
+    i_in, i_out = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+    if N:
+        A64, b64 = np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+        _clip_kernel(af, df, A64, b64, hit, t_in, t_out, i_in, i_out)
+    return (
+        hit.reshape(shape),
+        t_in.reshape(shape),
+        t_out.reshape(shape),
+        A[i_in].reshape(*shape, 3),
+        A[i_out].reshape(*shape, 3),
+    )
 
 
 # ---------------------------------------------------------------------- convex region
@@ -159,8 +180,11 @@ def cloud_contacts(
     normals: np.ndarray,
     min_facing: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`fpte.grasp.fused.cloud_contacts` (its numbers, bit for bit), each line's facing test
-    made once per candidate and side instead of per line and point."""
+    """Contacts from the cloud ``points`` [N, 3] with ``normals_cloud`` [N, 3]: along each line
+    ``a[m, f] + t z_dir[m]``, the point within ``radius`` of it with the largest ``side[f] * t``
+    among those whose normal faces the finger (``side[f] * n . z_dir > min_facing``). Lines
+    without such points keep the given ``contacts`` / ``normals`` [M, F, 3]. Returns
+    (contacts, normals, found [M, F])."""
     M, F = a.shape[:2]
     idx = np.empty((M, F), dtype=np.int64)
     t = np.empty((M, F))
@@ -239,7 +263,11 @@ def wall_contacts(
     window: float,
     min_facing: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The compiled `fpte.grasp.rim._wall_contacts`: (contacts, normals [M, F, 3], found [M, F])."""
+    """Contacts on a wall along lines ``a[m, f] + t z_dir[m]`` (t = 0 at the pinch centre):
+    points within ``radius`` of the line and ``window`` of t = 0, of the digit's face (``inner``
+    where ``digit_inner[m, f]``, else ``outer``), whose normal faces the digit
+    (``side[f] n . z > min_facing``); the one with the largest ``score_sign[m] * t``.
+    Returns (contacts, normals [M, F, 3], found [M, F])."""
     M, F = a.shape[:2]
     idx = np.zeros((M, F), dtype=np.int64)
     found = np.zeros((M, F), dtype=np.bool_)

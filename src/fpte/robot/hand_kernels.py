@@ -1,43 +1,46 @@
-"""Compiled kernels of the hand in the heuristic's second round
-(``HeuristicConfig.compiled_stages2``, see `fpte.grasp.fused_stages`): the fingertip IK and the
-hand's self clearance.
+"""Compiled kernels of the hand (numba): the fingertip IK and the hand's self clearance, which
+the grasp heuristic runs for thousands of candidates at once.
 
-- `HandKernels.ik` is `fpte.grasp.fused.HandChain.ik` doing less work per iteration for the
-  same numbers, bit for bit: the bodies no hand joint moves (the arm at zero, the palm, the
-  fingers' fixed bases) are placed once instead of every iteration, a finger out of contact is
-  not moved through its chain at all, each finger's 3 x H least-squares step runs over its
-  own joints only (the other columns of its Jacobian are exact zeros, which add nothing to a
-  sum), and the body steps are inlined with their products in scalars (the same expressions).
-  It also returns the hand's collision spheres at the solution (palm frame), which
-  `HandKinematics.forward` computes in numpy (they agree to round-off).
-- `HandKernels.self_clearance` is `fpte.grasp.stages.hand_self_clearance` (the planners'
-  `SelfPairTable.min_below`) one configuration at a time: the body-pair bounds, and the exact
-  sphere-pair distances of the body pairs whose bound is below the margin. Exact where the
-  clearance is below ``tau``, a lower bound at or above it, as there; the bounds above ``tau``
-  differ (the table decides per block of configurations), so only ``> tau`` compares.
+- `HandKernels.ik` is damped least squares per finger, position only, in the palm frame: each
+  fingertip on its own joints (its 3 x H step over those joints only), an optional pull toward
+  a rest posture in the Jacobian's null space for the first three quarters of the iterations,
+  a step limit and the joint limits. The bodies no hand joint moves (the arm held at zero, the
+  palm, the fingers' fixed bases) are placed once, a finger out of contact is not moved at all.
+  It also returns the hand's collision spheres at the solution (palm frame); they agree with
+  `HandKinematics.forward` to round-off (the numpy iteration it replaces is the test oracle in
+  ``tests/grasp/stages_reference.py``).
+- `HandKernels.self_clearance` is the planners' `SelfPairTable.min_below` one configuration at a
+  time: the body-pair bounds, and the exact sphere-pair distances of the body pairs whose bound
+  is below the margin. Exact where the clearance is below ``tau``, a lower bound at or above it.
 """
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
+from numba import njit, prange
 
 from fpte.errors import RobotModelError
-from fpte.grasp.fused import HandChain
-from fpte.robot.numba_kinematics import HAVE_NUMBA, body_frames, njit
+from fpte.robot.chain import KinematicTree
+from fpte.robot.numba_kinematics import PackedTree, body_frames
+from fpte.robot.robot_model import RobotModel
+from fpte.robot.self_pairs import SelfPairTable
 
-if HAVE_NUMBA:
-    from numba import prange
-else:  # pragma: no cover
-    prange = range  # type: ignore[misc,assignment]
+__all__ = ["HandKernels", "HandView"]
 
-if TYPE_CHECKING:
-    from fpte.robot.hand import HandKinematics
 
-__all__ = ["HandKernels", "kernels_of"]
+class HandView(Protocol):
+    """What the kernels are built from (`fpte.robot.hand.HandKinematics` is one)."""
+
+    robot: RobotModel
+    tip_joint_mask: np.ndarray  # [F, H] the hand joints that move each fingertip
+    sphere_index: np.ndarray  # [S] the hand's spheres among robot.collision_spheres
+
+    @property
+    def self_pair_table(self) -> SelfPairTable: ...
+
 
 _BOUND_SLACK = 1e-6  # m: the self-pair bounds' slack (as `fpte.robot.self_pairs`)
 
@@ -102,6 +105,65 @@ def _to_palm(R, p, b, local, Rp, pp, w, out):  # type: ignore[no-untyped-def]
         out[i] = Rp[0, i] * (w[0] - pp[0]) + Rp[1, i] * (w[1] - pp[1]) + Rp[2, i] * (w[2] - pp[2])
 
 
+@njit(cache=True, inline="always")  # a call with a dozen arrays costs more than the step
+def _finger_jacobian(R, p, axis, anchor, j_body_f, nj, w, Rp, Jf):  # type: ignore[no-untyped-def]
+    """Jf [3, :nj] = the palm-frame position Jacobian of the fingertip at world w [3] w.r.t.
+    its nj joints (bodies ``j_body_f``, ascending), Rp: the palm's world rotation."""
+    for k in range(nj):  # the finger's Jacobian columns, ascending joints
+        bb = j_body_f[k]
+        a0 = R[bb, 0, 0] * axis[bb, 0] + R[bb, 0, 1] * axis[bb, 1] + R[bb, 0, 2] * axis[bb, 2]
+        a1 = R[bb, 1, 0] * axis[bb, 0] + R[bb, 1, 1] * axis[bb, 1] + R[bb, 1, 2] * axis[bb, 2]
+        a2 = R[bb, 2, 0] * axis[bb, 0] + R[bb, 2, 1] * axis[bb, 1] + R[bb, 2, 2] * axis[bb, 2]
+        d0 = w[0] - (
+            p[bb, 0]
+            + R[bb, 0, 0] * anchor[bb, 0]
+            + R[bb, 0, 1] * anchor[bb, 1]
+            + R[bb, 0, 2] * anchor[bb, 2]
+        )
+        d1 = w[1] - (
+            p[bb, 1]
+            + R[bb, 1, 0] * anchor[bb, 0]
+            + R[bb, 1, 1] * anchor[bb, 1]
+            + R[bb, 1, 2] * anchor[bb, 2]
+        )
+        d2 = w[2] - (
+            p[bb, 2]
+            + R[bb, 2, 0] * anchor[bb, 0]
+            + R[bb, 2, 1] * anchor[bb, 1]
+            + R[bb, 2, 2] * anchor[bb, 2]
+        )
+        v0, v1, v2 = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
+        for i in range(3):
+            Jf[i, k] = Rp[0, i] * v0 + Rp[1, i] * v1 + Rp[2, i] * v2
+
+
+@njit(cache=True, inline="always")
+def _dls_gain(Jf, nj, lam2, A, W):  # type: ignore[no-untyped-def]
+    """W [3, :nj] = (J J^T + lam2 I)^-1 J for J = Jf [3, :nj] (3 x 3 inverse by cofactors; A
+    [3, 3] is scratch, symmetric positive definite)."""
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(nj):
+                s += Jf[i, k] * Jf[j, k]
+            A[i, j] = s + (lam2 if i == j else 0.0)
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    c02 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    c10 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    c12 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    c20 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    c21 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c10 + A[0, 2] * c20
+    for k in range(nj):
+        j0, j1, j2 = Jf[0, k], Jf[1, k], Jf[2, k]
+        W[0, k] = (c00 * j0 + c01 * j1 + c02 * j2) / det
+        W[1, k] = (c10 * j0 + c11 * j1 + c12 * j2) / det
+        W[2, k] = (c20 * j0 + c21 * j1 + c22 * j2) / det
+
+
 @njit(cache=True, parallel=True)
 def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, step_limit, rest_gain, lo, hi,
                n_arm, parent, R_local, p_local, joint_col, q0, axis, anchor, palm_body, palm_R, palm_p,
@@ -112,7 +174,7 @@ def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, st
     nb = parent.shape[0]
     S = sph_body.shape[0]
     n_q = n_arm + H
-    # the bodies no hand joint moves, once (the arm at zero, as `fused._ik_kernel` holds it)
+    # the bodies no hand joint moves, once (the arm held at zero)
     R0 = np.empty((nb, 3, 3))
     p0 = np.empty((nb, 3))
     body_frames(np.zeros(n_q), parent, R_local, p_local, joint_col, q0, axis, anchor, R0, p0)
@@ -164,59 +226,14 @@ def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, st
                 dq[h] = 0.0
                 r[h] = (rest_all[b, h] - th[h]) * rest_gain if (rest_on and moving[h]) else 0.0
             for f in range(F):
-                if not act_all[b, f]:  # no error, no Jacobian: it adds exact zeros in fused._ik_kernel
+                if not act_all[b, f]:  # no error, no Jacobian: it would add exact zeros
                     continue
                 _to_palm(R, p, tip_body[f], tip_local[f], Rp, pp, w, tips[f])
                 nj = n_j[f]
-                for k in range(nj):  # the finger's Jacobian columns, ascending joints
-                    bb = j_body[f, k]
-                    a0 = R[bb, 0, 0] * axis[bb, 0] + R[bb, 0, 1] * axis[bb, 1] + R[bb, 0, 2] * axis[bb, 2]
-                    a1 = R[bb, 1, 0] * axis[bb, 0] + R[bb, 1, 1] * axis[bb, 1] + R[bb, 1, 2] * axis[bb, 2]
-                    a2 = R[bb, 2, 0] * axis[bb, 0] + R[bb, 2, 1] * axis[bb, 1] + R[bb, 2, 2] * axis[bb, 2]
-                    d0 = w[0] - (
-                        p[bb, 0]
-                        + R[bb, 0, 0] * anchor[bb, 0]
-                        + R[bb, 0, 1] * anchor[bb, 1]
-                        + R[bb, 0, 2] * anchor[bb, 2]
-                    )
-                    d1 = w[1] - (
-                        p[bb, 1]
-                        + R[bb, 1, 0] * anchor[bb, 0]
-                        + R[bb, 1, 1] * anchor[bb, 1]
-                        + R[bb, 1, 2] * anchor[bb, 2]
-                    )
-                    d2 = w[2] - (
-                        p[bb, 2]
-                        + R[bb, 2, 0] * anchor[bb, 0]
-                        + R[bb, 2, 1] * anchor[bb, 1]
-                        + R[bb, 2, 2] * anchor[bb, 2]
-                    )
-                    v0, v1, v2 = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
-                    for i in range(3):
-                        Jf[i, k] = Rp[0, i] * v0 + Rp[1, i] * v1 + Rp[2, i] * v2
+                _finger_jacobian(R, p, axis, anchor, j_body[f], nj, w, Rp, Jf)
                 for i in range(3):
                     e[i] = tg_all[b, f, i] - tips[f, i]
-                for i in range(3):
-                    for j in range(3):
-                        s = 0.0
-                        for k in range(nj):
-                            s += Jf[i, k] * Jf[j, k]
-                        A[i, j] = s + (lam2 if i == j else 0.0)
-                c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
-                c01 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
-                c02 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
-                c10 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
-                c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
-                c12 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
-                c20 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
-                c21 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
-                c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-                det = A[0, 0] * c00 + A[0, 1] * c10 + A[0, 2] * c20
-                for k in range(nj):
-                    j0, j1, j2 = Jf[0, k], Jf[1, k], Jf[2, k]
-                    W[0, k] = (c00 * j0 + c01 * j1 + c02 * j2) / det
-                    W[1, k] = (c10 * j0 + c11 * j1 + c12 * j2) / det
-                    W[2, k] = (c20 * j0 + c21 * j1 + c22 * j2) / det
+                _dls_gain(Jf, nj, lam2, A, W)
                 for k in range(nj):
                     dq[j_h[f, k]] += W[0, k] * e[0] + W[1, k] * e[1] + W[2, k] * e[2]
                 if rest_on:
@@ -277,11 +294,14 @@ def _self_kernel(x, ai, aj, reach, start, pi, pj, rsum, tau, out):  # type: igno
 
 @dataclass(frozen=True, eq=False)
 class HandKernels:
-    """What the kernels of this module need of a hand: its `HandChain` (the packed tree and
-    the fingertip sites), which bodies the hand joints move, each fingertip's chain and joints,
+    """What the kernels of this module need of a hand: its packed kinematic tree, its fingertip
+    sites (body, offset), which bodies the hand joints move, each fingertip's chain and joints,
     the hand's collision spheres, and its self pairs sorted by body pair."""
 
-    chain: HandChain
+    tree: PackedTree
+    n_arm: int
+    tip_body: np.ndarray  # [F]
+    tip_local: np.ndarray  # [F, 3]
     varies: np.ndarray  # [nb] bool: some hand joint moves the body
     finger_chain: np.ndarray  # [F, nb] bool: the moving bodies carrying fingertip f
     j_h: np.ndarray  # [F, H] each fingertip's joints, ascending (padded with 0)
@@ -298,37 +318,23 @@ class HandKernels:
     radius_sum: np.ndarray  # [P]
 
     @classmethod
-    def from_hand(cls, hand: HandKinematics) -> HandKernels:
-        hc: HandChain = hand.compiled  # type: ignore[assignment]
-        t = hc.tree
-        nb, n_arm = len(t.parent), hc.n_arm
+    def from_hand(cls, hand: HandView) -> HandKernels:
+        robot = hand.robot
+        kt = KinematicTree(robot)
+        t = PackedTree.from_tree(kt)
+        sites = [kt.site(s) for s in robot.fingertip_sites]
+        tip_body = np.array([b for b, _, _ in sites], dtype=np.int64)
+        tip_local = np.array([pos for _, pos, _ in sites], dtype=np.float64)
+        tip_mask = np.asarray(hand.tip_joint_mask, dtype=np.bool_)
+        nb, n_arm = len(t.parent), int(robot.n_arm)
         varies = np.zeros(nb, bool)
         for b in range(1, nb):
             varies[b] = t.joint_col[b] >= n_arm or varies[t.parent[b]]
         if varies[t.palm_body]:
             raise RobotModelError(
-                "HandKernels: a hand joint moves the palm; use HeuristicConfig(compiled_stages2=False)"
+                "HandKernels: a hand joint moves the palm; the fingertip IK needs a fixed palm"
             )
-        F, H = hc.tip_mask.shape
-        chain = np.zeros((F, nb), bool)
-        j_h = np.zeros((F, H), np.int64)
-        j_body = np.zeros((F, H), np.int64)
-        n_j = np.zeros(F, np.int64)
-        body_of_col = {int(c): b for b, c in enumerate(t.joint_col) if c >= 0}
-        for f in range(F):
-            b = int(hc.tip_body[f])
-            while b > 0 and varies[b]:
-                chain[f, b] = True
-                b = int(t.parent[b])
-            cols = np.flatnonzero(hc.tip_mask[f])
-            n_j[f] = len(cols)
-            j_h[f, : len(cols)] = cols
-            j_body[f, : len(cols)] = [body_of_col[n_arm + int(h)] for h in cols]
-            if not all(chain[f, bb] for bb in j_body[f, : len(cols)]):
-                raise RobotModelError(
-                    "HandKernels: a fingertip's joint is not on its chain; "
-                    "use HeuristicConfig(compiled_stages2=False)"
-                )
+        chain, j_h, j_body, n_j = _finger_chains(t, tip_body, tip_mask, varies, n_arm)
         table = hand.self_pair_table
         bp = table.pair_body_pair.numpy()
         order = np.argsort(bp, kind="stable")
@@ -338,7 +344,10 @@ class HandKernels:
         i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
         f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
         return cls(
-            chain=hc,
+            tree=t,
+            n_arm=n_arm,
+            tip_body=tip_body,
+            tip_local=tip_local,
             varies=varies,
             finger_chain=chain,
             j_h=j_h,
@@ -369,15 +378,16 @@ class HandKernels:
         hi: np.ndarray,
         spheres: bool = False,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """`HandChain.ik` (its numbers, bit for bit) -> (thetas [B, H], residual [B, F], and
-        with ``spheres`` the hand's sphere centres [B, S, 3] in the palm frame at the thetas)."""
-        hc, t = self.chain, self.chain.tree
+        """Fingertip IK (see the module doc) -> (thetas [B, H], residual [B, F] (0 where
+        inactive), and with ``spheres`` the hand's sphere centres [B, S, 3] in the palm frame
+        at the thetas)."""
+        t = self.tree
         th = np.array(thetas_start, dtype=np.float64, order="C")
         B, H = th.shape
         rest = np.zeros_like(th)
         if theta_rest is not None:
             rest = np.ascontiguousarray(np.broadcast_to(theta_rest, th.shape), dtype=np.float64)
-        resid = np.zeros((B, len(hc.tip_body)))
+        resid = np.zeros((B, len(self.tip_body)))
         sph = np.zeros((B if spheres else 0, len(self.sph_body), 3))
         if B:
             _ik_kernel(
@@ -385,8 +395,8 @@ class HandKernels:
                 np.ascontiguousarray(active, dtype=np.bool_), rest, theta_rest is not None, int(iterations),
                 float(damping) ** 2, float(step_limit), float(rest_gain),
                 np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
-                hc.n_arm, t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor, t.palm_body,
-                t.palm_R, t.palm_p, hc.tip_body, hc.tip_local, self.varies, self.finger_chain, self.j_h,
+                self.n_arm, t.parent, t.R_local, t.p_local, t.joint_col, t.q0, t.axis, t.anchor, t.palm_body,
+                t.palm_R, t.palm_p, self.tip_body, self.tip_local, self.varies, self.finger_chain, self.j_h,
                 self.j_body, self.n_j, spheres, self.sph_body, self.sph_local, resid, sph,
             )  # fmt: skip
         return th, resid, (sph if spheres else None)
@@ -402,12 +412,27 @@ class HandKernels:
         return out
 
 
-_KERNELS: weakref.WeakKeyDictionary[HandKinematics, HandKernels] = weakref.WeakKeyDictionary()
-
-
-def kernels_of(hand: HandKinematics) -> HandKernels:
-    """The `HandKernels` of ``hand``, built once per hand."""
-    k = _KERNELS.get(hand)
-    if k is None:
-        k = _KERNELS[hand] = HandKernels.from_hand(hand)
-    return k
+def _finger_chains(
+    t: PackedTree, tip_body: np.ndarray, tip_mask: np.ndarray, varies: np.ndarray, n_arm: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per fingertip: the moving bodies that carry it [F, nb], its joints ascending [F, H]
+    (padded with 0), their bodies [F, H] and their number [F]."""
+    F, H = tip_mask.shape
+    nb = len(t.parent)
+    chain = np.zeros((F, nb), bool)
+    j_h = np.zeros((F, H), np.int64)
+    j_body = np.zeros((F, H), np.int64)
+    n_j = np.zeros(F, np.int64)
+    body_of_col = {int(c): b for b, c in enumerate(t.joint_col) if c >= 0}
+    for f in range(F):
+        b = int(tip_body[f])
+        while b > 0 and varies[b]:
+            chain[f, b] = True
+            b = int(t.parent[b])
+        cols = np.flatnonzero(tip_mask[f])
+        n_j[f] = len(cols)
+        j_h[f, : len(cols)] = cols
+        j_body[f, : len(cols)] = [body_of_col[n_arm + int(h)] for h in cols]
+        if not all(chain[f, bb] for bb in j_body[f, : len(cols)]):
+            raise RobotModelError("HandKernels: a fingertip's joint is not on its chain")
+    return chain, j_h, j_body, n_j
