@@ -1,12 +1,9 @@
-"""The heuristic proposer with ``HeuristicConfig.compiled_stages2`` on and off, in one process
-on the same clouds, stage by stage.
+"""The heuristic proposer stage by stage.
 
 The scene of ``fpte bench decision`` (its seed picks a train object; 1024 cloud points) and
-any objects named after it; per object, ``propose_grasps_detailed`` at K grasps with the
-second compiled round off ("old": the first round of `fpte.grasp.fused` only) and on ("new"),
-alternating, after a warm-up of each (numba compiles or loads its cache on the first call).
-Every row is the minimum over the repeats (other work on the machine only adds time), and the
-two paths' proposals are compared.
+any objects named after it; per object, ``propose_grasps_detailed`` at K grasps, after a
+warm-up (numba compiles or loads its cache on the first call). Every row is the minimum over
+the repeats (other work on the machine only adds time).
 
     python benchmarks/bench_heuristic.py [--k 128] [--repeat 5] [--seed 0] [--objects bowl_03,...]
 
@@ -23,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from fpte.grasp import fused_hand, fused_stages, geometry, heuristic, parts, rim, stages
+from fpte.grasp import geometry, heuristic, kernels, parts, pinch, rim, shape, surface
 from fpte.grasp.heuristic import HeuristicConfig, HeuristicProposals, propose_grasps_detailed
 from fpte.robot.hand import HandKinematics
+from fpte.robot.hand_kernels import HandKernels
 from fpte.scene.camera import DepthCamera
 from fpte.scene.objects import list_objects
 from fpte.scene.pointcloud import object_frame_from_cloud
@@ -33,31 +31,29 @@ from fpte.scene.scene import build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig
 
 STAGES: list[tuple[Any, str]] = [
-    (heuristic, "_estimate_shape"),
-    (heuristic, "_candidates"),
+    (heuristic, "estimate_shape"),
     (heuristic, "_distinct"),
-    (stages, "_estimate_shape"),
-    (stages, "_palm_poses"),
-    (stages, "_contact_lines"),
-    (stages, "cloud_contacts"),
-    (fused_stages, "cloud_contacts"),
-    (stages, "_evaluate"),
-    (stages, "fingertip_ik"),
-    (fused_hand.HandKernels, "ik"),
-    (stages, "hand_self_clearance"),
-    (fused_hand.HandKernels, "self_clearance"),
+    (surface, "candidates"),
+    (surface, "_palm_poses"),
+    (surface, "_contact_lines"),
+    (kernels, "cloud_contacts"),
+    (surface, "evaluate"),
+    (rim, "evaluate"),
+    (pinch, "evaluate"),
+    (shape, "_touch"),
+    (shape, "_pre_grasp"),
+    (shape, "_grasp"),
+    (HandKernels, "ik"),
+    (HandKernels, "self_clearance"),
     (HandKinematics, "forward"),
     (geometry.ConvexRegion, "clip_lines"),
     (geometry.ConvexRegion, "clear_of"),
     (geometry.ConvexRegion, "all_clear"),
-    (rim.ConcaveOccupancy, "clear_of"),
     (rim.ConcaveOccupancy, "all_clear"),
-    (parts.Parts, "clear_of"),
     (parts.Parts, "all_clear"),
     (rim, "detect_open_top"),
     (rim, "rim_candidates"),
-    (rim, "_wall_contacts"),
-    (fused_stages, "wall_contacts"),
+    (kernels, "wall_contacts"),
     (parts, "split_parts"),
     (parts, "part_candidates"),
 ]
@@ -78,23 +74,6 @@ def _instrument() -> None:
                 _times[_label] += time.perf_counter() - t
 
         setattr(owner, name, timed)
-
-
-def _same(a: HeuristicProposals, b: HeuristicProposals) -> bool:
-    if (a.n_candidates, a.n_valid, a.n_distinct, a.rejected) != (
-        b.n_candidates,
-        b.n_valid,
-        b.n_distinct,
-        b.rejected,
-    ):
-        return False
-    pairs = [
-        (a.Ts_world_hand, b.Ts_world_hand),
-        (a.contacts_world, b.contacts_world),
-        (a.grasps.thetas_pre, b.grasps.thetas_pre),
-        (a.grasps.thetas_grasp, b.grasps.thetas_grasp),
-    ]
-    return all(np.allclose(x, y, rtol=0.0, atol=1e-12) for x, y in pairs)
 
 
 def main() -> None:
@@ -118,26 +97,23 @@ def main() -> None:
         )
         pts = cloud.points_world
         T_wo, table_z = object_frame_from_cloud(pts), float(scene.table_top_z)
-        best: dict[bool, dict[str, float]] = {}
-        out: dict[bool, HeuristicProposals] = {}
+        best: dict[str, float] = {}
+        out: HeuristicProposals | None = None
+        cfg = HeuristicConfig(n_grasps=args.k, seed=args.seed)
         for r in range(args.repeat + 1):
-            for new in (False, True):
-                cfg = HeuristicConfig(n_grasps=args.k, seed=args.seed, compiled_stages2=new)
-                _times.clear()
-                t = time.perf_counter()
-                out[new] = propose_grasps_detailed(pts, T_wo, robot, cfg, table_z, hand=hand)
-                total = time.perf_counter() - t
-                if r and (new not in best or total < best[new]["total"]):
-                    best[new] = {"total": total, **_times}
-        old, new = best[False], best[True]
+            _times.clear()
+            t = time.perf_counter()
+            out = propose_grasps_detailed(pts, T_wo, robot, cfg, table_z, hand=hand)
+            total = time.perf_counter() - t
+            if r and (not best or total < best["total"]):
+                best = {"total": total, **_times}
+        assert out is not None
         print(
-            f"\n{name}: K={args.k}, {out[True].n_candidates} candidates, {out[True].n_valid} valid; "
-            f"old {old['total']:.3f} s, new {new['total']:.3f} s, ratio {old['total'] / new['total']:.2f}; "
-            f"same proposals: {_same(out[False], out[True])}"
+            f"\n{name}: K={args.k}, {out.n_candidates} candidates, {out.n_valid} valid; {best['total']:.3f} s"
         )
-        for label in sorted(set(old) | set(new), key=lambda k: -max(old.get(k, 0.0), new.get(k, 0.0))):
-            if label != "total" and max(old.get(label, 0.0), new.get(label, 0.0)) >= 0.002:
-                print(f"  {label:34s} old {old.get(label, 0.0):7.3f}  new {new.get(label, 0.0):7.3f}")
+        for label in sorted(best, key=lambda k: -best[k]):
+            if label != "total" and best[label] >= 0.002:
+                print(f"  {label:34s} {best[label]:7.3f}")
 
 
 if __name__ == "__main__":

@@ -22,9 +22,8 @@ import warnings
 import mujoco
 import numpy as np
 
-from fpte.grasp.stages import fingertip_ik
 from fpte.robot import BatchKinematics
-from fpte.robot.hand import HandKinematics
+from fpte.robot.hand import HandKinematics, fingertip_ik
 from fpte.robot.ik import IkConfig, solve_palm_ik
 from fpte.scene.objects import load_mesh_directory
 from fpte.scene.scene import build_scene
@@ -112,7 +111,7 @@ def main() -> None:
                         targets[b, THUMB] = (Tinv @ np.r_[t, 1.0])[:3]
                     active = np.zeros((2, hand.n_tips), bool)
                     active[:, [INDEX, THUMB]] = True
-                    th, res = fingertip_ik(hand, tg, targets, active, iterations=60, compiled=True)
+                    th, res = fingertip_ik(hand, tg, targets, active, iterations=60)
                     err = float(res[0].max())  # theta_p must be exact; theta_g pushes past
                     if best is None or err < best[0]:
                         best = (err, T, th)

@@ -9,7 +9,11 @@ import numpy as np
 
 from fpte.errors import ConfigError
 
-__all__ = ["HeuristicConfig", "SplitConfig"]
+__all__ = ["ALLEGRO_PRE_GRASP", "HeuristicConfig", "SplitConfig"]
+
+# The Allegro's pinch pre-grasp (index, middle, ring: j0..j3; thumb: j0..j3): fingers half
+# curled, thumb opposed. The heuristic's default preshape and the scripted top-down pinch's.
+ALLEGRO_PRE_GRASP = (0.0, 0.7, 0.4, 0.2) * 3 + (1.396, 0.1, 0.2, 0.3)
 
 
 @dataclass(frozen=True)

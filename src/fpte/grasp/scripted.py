@@ -8,11 +8,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from fpte.errors import PlanningError
+from fpte.grasp.config import ALLEGRO_PRE_GRASP
 from fpte.robot.ik import IkConfig, solve_palm_ik
 from fpte.robot.kinematics import BatchKinematics
 
 # Allegro joint values (index, middle, ring: j0..j3; thumb: j0..j3)
-THETA_PRE_TOPDOWN = np.array([0.0, 0.7, 0.4, 0.2] * 3 + [1.396, 0.1, 0.2, 0.3])
+THETA_PRE_TOPDOWN = np.array(ALLEGRO_PRE_GRASP)
 THETA_GRASP_TOPDOWN = np.array([0.0, 1.3, 0.7, 0.5] * 3 + [1.396, 0.3, 0.3, 0.6])
 # grasp centre in the palm frame for those joint values: depth below the palm, along fingers
 _GRASP_CENTER_PALM = np.array([0.10, 0.0, 0.05])

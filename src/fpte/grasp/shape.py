@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from fpte._validate import as_array
 from fpte.grasp import kernels
-from fpte.grasp.config import HeuristicConfig
+from fpte.grasp.config import ALLEGRO_PRE_GRASP, HeuristicConfig
 from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics
 from fpte.robot.robot_model import RobotModel
@@ -43,9 +43,6 @@ __all__ = [
 ]
 
 HAND_SELF_MARGIN = 0.001  # m between the hand's own spheres (the fabrics planner's self_margin)
-
-# The Allegro pre-grasp that the scripted top-down pinch uses: fingers half curled, thumb opposed.
-_ALLEGRO_PRESHAPE = (0.0, 0.7, 0.4, 0.2) * 3 + (1.396, 0.1, 0.2, 0.3)
 
 # candidates of a family: arrays with one row per candidate (``valid`` [M], ``T`` [M, 4, 4],
 # ``th_pre``, ``th_grasp``, ``th_touch`` [M, H], ``contacts`` [M, F, 3], ``active`` [M, F],
@@ -96,8 +93,8 @@ def preshape(robot: RobotModel, cfg: HeuristicConfig) -> np.ndarray:
     """The nominal open hand [H] where the fingertip IK starts (see `HeuristicConfig.preshape`)."""
     if cfg.preshape is not None:
         th = as_array(cfg.preshape, (robot.n_hand,), "HeuristicConfig.preshape")
-    elif robot.n_hand == len(_ALLEGRO_PRESHAPE):
-        th = np.array(_ALLEGRO_PRESHAPE)
+    elif robot.n_hand == len(ALLEGRO_PRE_GRASP):
+        th = np.array(ALLEGRO_PRE_GRASP)
     else:
         th = robot.theta_open.copy()
     lo, hi = (lim[robot.n_arm :] for lim in robot.joint_limits)

@@ -115,22 +115,13 @@ def _finger_jacobian(R, p, axis, anchor, j_body_f, nj, w, Rp, Jf):  # type: igno
         a1 = R[bb, 1, 0] * axis[bb, 0] + R[bb, 1, 1] * axis[bb, 1] + R[bb, 1, 2] * axis[bb, 2]
         a2 = R[bb, 2, 0] * axis[bb, 0] + R[bb, 2, 1] * axis[bb, 1] + R[bb, 2, 2] * axis[bb, 2]
         d0 = w[0] - (
-            p[bb, 0]
-            + R[bb, 0, 0] * anchor[bb, 0]
-            + R[bb, 0, 1] * anchor[bb, 1]
-            + R[bb, 0, 2] * anchor[bb, 2]
+            p[bb, 0] + R[bb, 0, 0] * anchor[bb, 0] + R[bb, 0, 1] * anchor[bb, 1] + R[bb, 0, 2] * anchor[bb, 2]
         )
         d1 = w[1] - (
-            p[bb, 1]
-            + R[bb, 1, 0] * anchor[bb, 0]
-            + R[bb, 1, 1] * anchor[bb, 1]
-            + R[bb, 1, 2] * anchor[bb, 2]
+            p[bb, 1] + R[bb, 1, 0] * anchor[bb, 0] + R[bb, 1, 1] * anchor[bb, 1] + R[bb, 1, 2] * anchor[bb, 2]
         )
         d2 = w[2] - (
-            p[bb, 2]
-            + R[bb, 2, 0] * anchor[bb, 0]
-            + R[bb, 2, 1] * anchor[bb, 1]
-            + R[bb, 2, 2] * anchor[bb, 2]
+            p[bb, 2] + R[bb, 2, 0] * anchor[bb, 0] + R[bb, 2, 1] * anchor[bb, 1] + R[bb, 2, 2] * anchor[bb, 2]
         )
         v0, v1, v2 = a1 * d2 - a2 * d1, a2 * d0 - a0 * d2, a0 * d1 - a1 * d0
         for i in range(3):
