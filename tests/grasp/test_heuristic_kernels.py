@@ -5,6 +5,10 @@ replaced by its reference."""
 
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 import pytest
 import stages_reference as ref
@@ -263,33 +267,54 @@ def test_compiled_parts_occupancy_equals_the_reference() -> None:
 
 
 # ---------------------------------------------------------------------- whole proposals
-def _with_references(monkeypatch: pytest.MonkeyPatch, hand: HandKinematics) -> None:
-    """Every compiled kernel the heuristic calls replaced by its numpy reference."""
+def _with_references(monkeypatch: pytest.MonkeyPatch, hand: HandKinematics) -> Counter[str]:
+    """Every compiled kernel the heuristic calls replaced by its numpy reference; returns how
+    often each reference was called."""
+    calls: Counter[str] = Counter()
+
+    def counted(name: str, f: Callable[..., Any]) -> Callable[..., Any]:
+        def g(*a: Any, **k: Any) -> Any:
+            calls[name] += 1
+            return f(*a, **k)
+
+        return g
 
     def ik(self: HandKernels, start, targets, act, it, lam, step, rest, gain, lo, hi, spheres=False):  # type: ignore[no-untyped-def]
         th, res = ref.fingertip_ik(hand, start, targets, act, it, lam, step, rest, gain)
         return th, res, hand.forward(th)[1] if spheres else None
 
-    monkeypatch.setattr(HandKernels, "ik", ik)
-    monkeypatch.setattr(
-        HandKernels, "self_clearance", lambda self, sph, tau: ref.hand_self_clearance(hand, sph, tau)
-    )
-    monkeypatch.setattr(kernels, "cloud_contacts", ref.cloud_contacts)
-    monkeypatch.setattr(kernels, "wall_contacts", ref.wall_contacts)
-    monkeypatch.setattr(kernels, "rigid", lambda R, p, x: np.einsum("mij,msj->msi", R, x) + p[:, None, :])
-    monkeypatch.setattr(ConvexRegion, "clip_lines", ref.clip_lines)
-    monkeypatch.setattr(ConvexRegion, "clear_of", ref.region_clear_of)
-    monkeypatch.setattr(
-        ConvexRegion, "all_clear", lambda self, x, r: ref.region_clear_of(self, x, r).all(axis=-1)
-    )
-    monkeypatch.setattr(parts, "_paying_cut", lambda p, z, c: _paying(ref.best_cut(p, z, c), c))
+    def self_clearance(self: HandKernels, sph: np.ndarray, tau: float) -> np.ndarray:
+        return ref.hand_self_clearance(hand, sph, tau)
+
+    def all_clear(self: ConvexRegion, x: np.ndarray, r: Any) -> np.ndarray:
+        return ref.region_clear_of(self, x, r).all(axis=-1)
+
+    def paying_cut(p: np.ndarray, z: float, c: parts.SplitConfig) -> tuple[np.ndarray, float] | None:
+        cut = ref.best_cut(p, z, c)
+        return cut if cut is not None and cut[1] <= c.gain else None
+
+    def rigid(R: np.ndarray, p: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.einsum("mij,msj->msi", R, x) + p[:, None, :]
+
+    for owner, name, f in (
+        (HandKernels, "ik", ik),
+        (HandKernels, "self_clearance", self_clearance),
+        (kernels, "cloud_contacts", ref.cloud_contacts),
+        (kernels, "wall_contacts", ref.wall_contacts),
+        (kernels, "rigid", rigid),
+        (ConvexRegion, "clip_lines", ref.clip_lines),
+        (ConvexRegion, "clear_of", ref.region_clear_of),
+        (ConvexRegion, "all_clear", all_clear),
+        (parts, "_paying_cut", paying_cut),
+    ):
+        monkeypatch.setattr(owner, name, counted(name, f))
+    return calls
 
 
-def _paying(cut: tuple[np.ndarray, float] | None, cfg: parts.SplitConfig) -> tuple[np.ndarray, float] | None:
-    return cut if cut is not None and cut[1] <= cfg.gain else None
-
-
-@pytest.mark.parametrize(("name", "seed"), [("box_01", 0), ("mug_02", 2), ("bowl_03", 3), ("mallet_01", 4)])
+@pytest.mark.parametrize(
+    ("name", "seed"),
+    [("box_01", 0), ("mug_02", 2), ("bowl_03", 3), pytest.param("mallet_01", 4, marks=pytest.mark.slow)],
+)
 def test_proposals_equal_those_of_the_numpy_references(
     robot: RobotModel, hand: HandKinematics, monkeypatch: pytest.MonkeyPatch, name: str, seed: int
 ) -> None:
@@ -300,8 +325,11 @@ def test_proposals_equal_those_of_the_numpy_references(
     cfg = HeuristicConfig(n_grasps=24, seed=seed)
     a = propose_grasps_detailed(pts, T_wo, robot, cfg, table_z, hand=hand)
     with monkeypatch.context() as m:
-        _with_references(m, hand)
+        calls = _with_references(m, hand)
         b = propose_grasps_detailed(pts, T_wo, robot, cfg, table_z, hand=hand)
+    always = {"ik", "self_clearance", "cloud_contacts", "rigid", "clip_lines", "all_clear", "_paying_cut"}
+    assert always <= set(calls), calls  # the references ran, not the kernels
+    assert ("wall_contacts" in calls) == (name == "bowl_03")
     _assert_same_proposals(a, b)
     assert a.n_distinct > 0
     assert a.is_rim.any() == (name == "bowl_03") and a.is_part.any() == (name == "mallet_01")
