@@ -2,8 +2,9 @@
 
 The imports a module runs when it is imported (those at module level and in class bodies,
 inside ``if`` / ``try`` / ``with`` blocks too, but not under ``if TYPE_CHECKING:`` and not in
-functions) are read with `ast`, resolved to fpte modules (``from pkg import name`` is the
-submodule ``pkg.name`` where there is one, else ``pkg`` itself), and the strongly connected
+functions) are read with `ast`, resolved to fpte modules (``from pkg import name`` loads
+``pkg`` and, where there is one, the submodule ``pkg.name``; ``import pkg.mod`` loads
+``pkg.mod``), and the strongly connected
 components of that graph are the cycles: none may exist unless it is in `KNOWN` (each with the
 reason it is still there). Within fpte.grasp and fpte.robot, imports deferred into functions
 or kept for the type checker count as well.
@@ -102,12 +103,11 @@ def import_graph(modules: dict[str, Path], every: bool = False) -> dict[str, set
                 base = ".".join([*anchor, node.module] if node.module else anchor)
             else:
                 base = node.module or ""
+            if base in modules:  # the package's namespace is read, even for a submodule
+                targets.add(base)
             for alias in node.names:
-                sub = f"{base}.{alias.name}"
-                if sub in modules:
-                    targets.add(sub)
-                elif base in modules:
-                    targets.add(base)
+                if f"{base}.{alias.name}" in modules:
+                    targets.add(f"{base}.{alias.name}")
         targets.discard(name)
         graph[name] = targets
     return graph
@@ -176,8 +176,11 @@ def test_the_cycle_finder_finds_a_cycle(tmp_path: Path) -> None:
     (pkg / "c.py").write_text("from . import a\n\ndef f():\n    from fpte.p import c\n")
     (pkg / "d.py").write_text("from fpte.p import A\n")
     graph = import_graph(module_files(tmp_path))
-    assert graph["fpte.p.a"] == {"fpte.p.b"} and graph["fpte.p.b"] == set()
-    assert graph["fpte.p.c"] == {"fpte.p.a"} and graph["fpte.p.d"] == {"fpte.p"}
+    assert graph["fpte.p.a"] == {"fpte.p", "fpte.p.b"} and graph["fpte.p.b"] == set()
+    assert graph["fpte.p.c"] == {"fpte.p", "fpte.p.a"} and graph["fpte.p.d"] == {"fpte.p"}
+    assert cycles(graph) == [frozenset({"fpte.p", "fpte.p.a"})]  # a reads the package it is in
+    (pkg / "a.py").write_text("import fpte.p.b as b\nA = 1\n")
+    assert cycles(import_graph(module_files(tmp_path))) == []
     (pkg / "b.py").write_text("import fpte.p.d\n")  # a -> b -> d -> p -> a
     assert cycles(import_graph(module_files(tmp_path))) == [
         frozenset({"fpte.p", "fpte.p.a", "fpte.p.b", "fpte.p.d"})

@@ -11,9 +11,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+import fpte.grasp.kernels as kernels
 from fpte._validate import as_array
 from fpte.errors import PerceptionError
-from fpte.grasp import kernels
 
 __all__ = ["ConvexRegion", "estimate_normals"]
 

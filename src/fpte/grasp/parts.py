@@ -28,8 +28,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+import fpte.grasp.surface as surface
 from fpte.errors import FpteError
-from fpte.grasp import surface
 from fpte.grasp.config import HeuristicConfig, SplitConfig
 from fpte.grasp.shape import Candidates, FamilyDraw, ProposalContext, Shape, estimate_shape
 

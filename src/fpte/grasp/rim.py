@@ -49,7 +49,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from fpte.grasp import kernels
+import fpte.grasp.kernels as kernels
 from fpte.grasp.geometry import ConvexRegion
 from fpte.grasp.shape import (
     Candidates,

@@ -18,8 +18,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
 
+import fpte.grasp.kernels as kernels
 from fpte._validate import as_array
-from fpte.grasp import kernels
 from fpte.grasp.config import ALLEGRO_PRE_GRASP, HeuristicConfig
 from fpte.grasp.geometry import ConvexRegion, estimate_normals
 from fpte.robot.hand import HandKinematics

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fpte.grasp import kernels
+import fpte.grasp.kernels as kernels
 from fpte.grasp.config import HeuristicConfig
 from fpte.grasp.geometry import ConvexRegion
 from fpte.grasp.shape import (
