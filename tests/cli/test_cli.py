@@ -126,14 +126,9 @@ def test_bench_datagen_reports_throughput_beside_the_step_bound(tmp_path: Path) 
     assert row["attempts"] == 2 and row["steps_per_attempt"] > 0
     assert 0 < row["fraction_of_bound"] < 1  # nothing beats the physics it runs
     assert 0 < row["physics_share_of_scene_time"] < 1
-    assert row["mj_step_us_in_attempts"] > 0 and row["compiled_execution"] is True
+    assert row["mj_step_us_in_attempts"] > 0
     (steady,) = json.loads(out.read_text())["steady"]  # one worker process, past its warm-up scene
     assert steady["workers"] == 1 and steady["attempts"] == 2 and steady["attempts_per_s"] > 0
-    args += ["--steady-scenes", "0"]
-    assert main([*args, "--planner", "teleport", "--also-legacy", "--json", str(out)]) == 0
-    old, new = json.loads(out.read_text())["rows"]
-    assert old["compiled_execution"] is False and new["compiled_execution"] is True
-    assert old["attempts"] == new["attempts"] == 2
 
 
 def test_bench_decision_config_rejects_bad_values() -> None:

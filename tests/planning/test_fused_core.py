@@ -23,8 +23,6 @@ from fpte.robot.torch_kinematics import TorchKinematics
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
 
-
-
 @pytest.fixture(scope="module")
 def world() -> WorldModel:
     return scene_world([([0.45, 0.25, 0.75], [0.05, 0.05, 0.15])])
@@ -247,29 +245,6 @@ def test_data_jobs_made_before_the_compiled_core_replay_with_the_tensor_backends
     assert isinstance(p, FabricsPlanner) and p.backend == "torch" and not p.compiled_checks
     p2 = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
     assert isinstance(p2, FabricsPlanner) and p2.backend == "fused" and p2.compiled_checks
-
-
-def test_data_jobs_made_before_the_compiled_execution_keep_mujocos_lift_jacobian() -> None:
-    """A job file without ``compiled_execution`` (v2b-v2e) reads as False and executes with
-    MuJoCo's palm Jacobian, also on resume through `fpte datagen`; a new job compiles it."""
-    import json
-    import tempfile
-    from pathlib import Path
-
-    from fpte.data.generate import JOB_FILE, LEGACY_FIELDS, GenerationConfig, SceneGenerator, config_from_json
-
-    assert LEGACY_FIELDS["compiled_execution"] is False and GenerationConfig().compiled_execution
-    old = dataclasses.asdict(GenerationConfig(n_scenes=1, grasps_per_scene=2))
-    del old["compiled_execution"], old["n_scenes"]  # a job file does not record n_scenes
-    cfg = config_from_json(json.loads(json.dumps(old)))
-    assert cfg.compiled_execution is False
-    assert SceneGenerator(cfg).execution_config().compiled_lift is False
-    assert SceneGenerator(GenerationConfig(n_scenes=1)).execution_config().compiled_lift is True
-    from fpte.data.replay import job_config
-
-    with tempfile.TemporaryDirectory() as d:
-        (Path(d) / JOB_FILE).write_text(json.dumps(old))
-        assert job_config(d).compiled_execution is False
 
 
 def test_rrt_state_checker_answers_through_the_compiled_verdicts(

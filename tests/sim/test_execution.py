@@ -257,16 +257,3 @@ def test_sim_steps_count(scene: Scene) -> None:
     # early stop: the hand touches nothing after stiffening, so no lift and no hold
     on = GraspExecutor(scene, dataclasses.replace(cfg, early_stop=True))
     assert on.execute(qs, 0.04, th, start_index=start).sim_steps.tolist() == [650, 570, 450]
-
-
-def test_the_compiled_lift_labels_as_mujocos_jacobian_does(scene: Scene, kin: BatchKinematics) -> None:
-    """The lift's differential IK with the compiled palm Jacobian (the default) and with
-    MuJoCo's (``compiled_lift=False``, what data jobs before it used): the same Jacobian to
-    round-off, so the same labels and the lifted box at the same height to well under 1 mm."""
-    trajs, thetas, dt = _good_high_sweep(kin, scene)
-    qs = np.stack([_pad(q, len(trajs[2])) for q in trajs])
-    on = GraspExecutor(scene).execute(qs, dt, thetas)
-    off = GraspExecutor(scene, ExecutionConfig(compiled_lift=False)).execute(qs, dt, thetas)
-    assert on.success.tolist() == off.success.tolist() == [True, False, False]
-    assert abs(on.object_rise[0] - off.object_rise[0]) < 1e-4
-    assert on.object_rise[0] >= 0.10

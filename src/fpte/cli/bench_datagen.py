@@ -19,11 +19,6 @@ def add_parser(bsub: argparse._SubParsersAction) -> None:
     p.add_argument("--planner", default="fabrics")
     p.add_argument("--workers", default="1,2", help="worker counts to compare")
     p.add_argument(
-        "--also-legacy",
-        action="store_true",
-        help="also run 1 worker as a job made before session 12 does (compiled_execution off): the ratio",
-    )
-    p.add_argument(
         "--steady-scenes",
         type=int,
         default=6,
@@ -115,16 +110,13 @@ def run(args: argparse.Namespace) -> int:
         f"{args.grasps_per_scene} grasps each"
     )
     print(f"  mj_step (full scene, one core): {step_us:.1f} us")
-    runs = [(int(x), True) for x in args.workers.split(",")]
-    if args.also_legacy:
-        runs.insert(0, (1, False))
-    for w, new_core in runs:
+    counts = [int(x) for x in args.workers.split(",")]
+    for w in counts:
         cfg = GenerationConfig(
             n_scenes=args.scenes * w,
             grasps_per_scene=args.grasps_per_scene,
             planner=args.planner,
             seed=123,
-            compiled_execution=new_core,
         )
         with tempfile.TemporaryDirectory() as tmp:
             rep = run_job(cfg, tmp, workers=w, progress=False)
@@ -138,7 +130,6 @@ def run(args: argparse.Namespace) -> int:
         busy_s = sum(v for k, v in rep.timings.items() if k.endswith("_s") and k != "physics_s")
         row: dict[str, Any] = {
             "workers": w,
-            "compiled_execution": new_core,
             "attempts": rep.attempts,
             "wall_s": rep.wall_s,
             "attempts_per_s": rep.attempts_per_s,
@@ -154,9 +145,8 @@ def run(args: argparse.Namespace) -> int:
             "time_split_s": {k: v for k, v in rep.timings.items() if k.endswith("_s")},
         }
         rows.append(row)
-        tag = "" if new_core else " (compiled_execution off)"
         print(
-            f"  workers={w}{tag}: {rep.attempts_per_s:.2f} attempts/s ({per_core:.2f} per core); bound "
+            f"  workers={w}: {rep.attempts_per_s:.2f} attempts/s ({per_core:.2f} per core); bound "
             f"{bound_per_core:.2f} per core ({steps_per_attempt:.0f} steps/attempt) -> "
             f"{100 * row['fraction_of_bound']:.0f}% of the bound; positives {100 * rep.positive_rate:.1f}%"
         )
@@ -167,15 +157,11 @@ def run(args: argparse.Namespace) -> int:
         )
         split = ", ".join(f"{k[:-2]} {v:.1f}" for k, v in row["time_split_s"].items())
         print(f"    time per stage (s, all scenes; physics is part of execute): {split}")
-    new = [r for r in rows if r["compiled_execution"]]
-    if len(new) >= 2:
+    if len(rows) >= 2:
         print(
-            f"  scaling {new[0]['workers']} -> {new[-1]['workers']} workers: "
-            f"{new[-1]['attempts_per_s'] / new[0]['attempts_per_s']:.2f}x"
+            f"  scaling {rows[0]['workers']} -> {rows[-1]['workers']} workers: "
+            f"{rows[-1]['attempts_per_s'] / rows[0]['attempts_per_s']:.2f}x"
         )
-    if args.also_legacy and new and new[0]["workers"] == 1:
-        ratio = new[0]["attempts_per_s"] / rows[0]["attempts_per_s"]
-        print(f"  1 worker, this core vs compiled_execution off: {ratio:.2f}x")
     steady: list[dict[str, Any]] = []
     ratios: list[float] = []
     if args.steady_scenes > 0:
@@ -185,7 +171,6 @@ def run(args: argparse.Namespace) -> int:
             planner=args.planner,
             seed=123,
         )
-        counts = [w for w, new_core in runs if new_core]
         for rnd in range(max(args.steady_rounds, 1)):  # alternating, as this VM's speed drifts
             this = [_steady_rate(cfg, w, args.steady_scenes) | {"round": rnd} for w in counts]
             steady += this

@@ -57,9 +57,6 @@ class GenerationConfig:
     # the compiled planning core (numba): fabrics' fused rollout and the compiled collision
     # verdicts, float64; False: the tensor backends (float32), as jobs made before it
     compiled_core: bool = True
-    # the compiled stages added after v2e began (session 12): the execution's lift Jacobian
-    # (ExecutionConfig.compiled_lift) and the heuristic's compiled_stages2; False: as before
-    compiled_execution: bool = True
     # planner "teleport": place the robot at the IK goal (TeleportConfig.direct, session 13);
     # False: move along the straight joint-space line, as jobs made before it
     teleport_direct: bool = True
@@ -133,7 +130,6 @@ LEGACY_FIELDS: dict[str, Any] = {
     "hand_self_check": False,
     "fabrics_dt": 0.02,
     "compiled_core": False,
-    "compiled_execution": False,
     "teleport_direct": False,
     "mesh_rest_pose": "as_given",
     "compiled_ik": False,
@@ -218,7 +214,7 @@ class SceneGenerator:
     def execution_config(self) -> Any:
         from fpte.sim.execution import ExecutionConfig
 
-        base = ExecutionConfig(nthread=1, compiled_lift=self.cfg.compiled_execution)
+        base = ExecutionConfig(nthread=1)
         return replace(base, **dict(self.cfg.execution_overrides))  # type: ignore[arg-type]
 
     def planner_for(self, T_world_base: np.ndarray) -> object:
@@ -304,7 +300,6 @@ class SceneGenerator:
                         pinch_grasps=cfg.pinch_grasps,
                         hand_self_check=cfg.hand_self_check,
                         compiled=cfg.compiled_core,
-                        compiled_stages2=cfg.compiled_execution,
                     ),
                     table_z=scene.table_top_z,
                 )
@@ -339,10 +334,9 @@ class SceneGenerator:
                 compiled=cfg.compiled_core,
             )
             # the compiled test certifies a segment in up to 16 pieces where the whole-segment
-            # bound is too loose (a longer prefix, the same guarantee); older jobs: the tensors
-            split = 16 if cfg.compiled_execution else 1
+            # bound is too loose (a longer prefix, the same guarantee)
             start = truth.clear_prefix(
-                plan.trajectories, cfg.free_space_clearance, compiled=cfg.compiled_execution, max_split=split
+                plan.trajectories, cfg.free_space_clearance, compiled=True, max_split=16
             )
         return PreparedScene(
             scene_id,

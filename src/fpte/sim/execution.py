@@ -23,14 +23,16 @@ pad short trajectories by repeating the last one), and its remaining phases foll
 each control tick only the copies that still have work are stepped, so a copy costs the
 physics steps of its own script (``ExecutionResult.sim_steps``), whatever the other copies do.
 
-Size: over 500 lines because one batched execution: the closing script, stiffening, lift, hold,
-disturbance and the label read the same per-copy state.
+Reading order: `GraspExecutor.execute` checks the attempts and hands them to a `_ScriptRun`,
+which resets the copies, runs the ticks (`_ScriptRun.run`: each tick sets the controls of every
+running copy by its phase, steps, observes contacts) and reads the label (`_ScriptRun.result`).
+The phases are its methods in script order (`track`, `settle`, `close`, `stiffen`, `lift`,
+`hold`, `disturb`); what each copy has done so far is one `CopyState`.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +41,7 @@ from mujoco.batch import Batch
 from fpte.errors import ConfigError, JointLimitError, ShapeError, TrajectoryError
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.lbr4_allegro import FINGERS
-from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
+from fpte.robot.numba_kinematics import PackedTree
 from fpte.scene.scene import Scene
 
 # the phases of a copy's script, in order
@@ -79,10 +81,6 @@ class ExecutionConfig:
     max_speed: float = 50.0  # |qvel| above this (rad/s or m/s) counts as a blow-up
     lift_damping: float = 0.02  # damped least squares lambda of the lift's differential IK
     nthread: int = 0  # threads of the batch (0: all CPUs)
-    # the lift's palm Jacobian from the compiled tree (fpte.robot.numba_kinematics, where numba
-    # is installed; the same numbers to ~1e-15), not a MuJoCo forward pass per control tick.
-    # False: MuJoCo's, as data jobs made before it (their labels replay bit for bit)
-    compiled_lift: bool = True
     # stop stepping a copy once its label is decided (diverged, or no hand-object contact
     # before or after the lift): see GraspExecutor.execute
     early_stop: bool = True
@@ -225,6 +223,406 @@ class PhaseSchedule:
         return self.bounds[:, p + 1] == t + 1
 
 
+@dataclass(frozen=True)
+class _ContactSensors:
+    """Addresses in ``sensordata`` of the contact sensors about one object (`Scene.sensor_adr`).
+    Each sensor's first value is > 0 when the contact is found; where kept, the next one is the
+    signed distance of its deepest contact (negative: penetration)."""
+
+    robot_obj: int
+    hand_obj: int
+    robot_table: int
+    hand_table: int
+    robot_obstacle: int
+    table_obj: int
+    fingers: np.ndarray  # [4] each finger subtree (FINGERS) with the object
+
+    @classmethod
+    def of(cls, scene: Scene, i: int) -> _ContactSensors:
+        sa = scene.sensor_adr
+        return cls(
+            robot_obj=sa[f"robot_obj{i}"],
+            hand_obj=sa[f"hand_obj{i}"],
+            robot_table=sa["robot_table"],
+            hand_table=sa["hand_table"],
+            robot_obstacle=sa["robot_obstacle"],
+            table_obj=sa[f"table_obj{i}"],
+            fingers=np.array([sa[f"{f}_obj{i}"] for f in FINGERS]),
+        )
+
+    @property
+    def found(self) -> np.ndarray:
+        """[5] the sensors read after every step: robot-object, robot-table, hand-table,
+        robot-obstacle, hand-object."""
+        return np.array(
+            [self.robot_obj, self.robot_table, self.hand_table, self.robot_obstacle, self.hand_obj]
+        )
+
+
+@dataclass(frozen=True)
+class _Attempts:
+    """The K attempts of one `GraspExecutor.execute` call, fixed while it runs."""
+
+    qs: np.ndarray  # [K, T, J] waypoints
+    vel: np.ndarray  # [K, T-1, J] the approach's velocity reference, per segment
+    traj_dt: float
+    start: np.ndarray  # [K] first waypoint simulated
+    motion_end: np.ndarray  # [K] last moving waypoint (`motion_end`)
+    thetas_grasp: np.ndarray  # [K, H]
+    sched: PhaseSchedule
+    approach_only: bool
+
+    @property
+    def thetas_pre(self) -> np.ndarray:  # [K, H] the hand at the end of the approach
+        return self.qs[:, -1, -self.thetas_grasp.shape[1] :]
+
+
+@dataclass
+class CopyState:
+    """What each of the K copies has done so far; updated in place as the copies are stepped."""
+
+    z_start: np.ndarray  # [K] object height at the start
+    q_cmd: np.ndarray  # [K, J] commanded joints once closed: the lift moves its arm part
+    q_terminal: np.ndarray  # [K, J] measured joints at the end of the approach + settle
+    at_terminal: np.ndarray  # [K] bool: q_terminal is recorded
+    touching: np.ndarray  # [K] bool: hand-object contact at the copy's last step
+    diverged: np.ndarray  # [K] bool
+    reasons: list[str]  # [K] why a copy diverged ("" where it did not)
+    stopped: np.ndarray  # [K] bool: early stop, no longer stepped before its script's end
+    last_time: np.ndarray  # [K] the copy's simulation time after its last step
+    unintended: np.ndarray  # [K] bool: robot-object contact before closing
+    robot_table_approach: np.ndarray  # [K] bool: robot-table contact before closing
+    hand_table: np.ndarray  # [K] bool
+    robot_obstacle: np.ndarray  # [K] bool
+    max_penetration: np.ndarray  # [K] m
+    held_before: np.ndarray  # [K] bool: the success criteria at the end of the hold
+    rel_start: np.ndarray  # [K, 3] object in the palm frame when the disturbance starts
+    sim_steps: np.ndarray  # [K] physics steps taken
+    physics_s: float = 0.0
+
+    @classmethod
+    def start(cls, z_start: np.ndarray, q_cmd: np.ndarray, q_now: np.ndarray, touching: np.ndarray,
+              at_terminal: np.ndarray) -> CopyState:  # fmt: skip
+        K = len(z_start)
+        return cls(
+            z_start=z_start,
+            q_cmd=q_cmd,
+            q_terminal=q_now,
+            at_terminal=at_terminal,
+            touching=touching,
+            diverged=np.zeros(K, bool),
+            reasons=[""] * K,
+            stopped=np.zeros(K, bool),
+            last_time=np.zeros(K),
+            unintended=np.zeros(K, bool),
+            robot_table_approach=np.zeros(K, bool),
+            hand_table=np.zeros(K, bool),
+            robot_obstacle=np.zeros(K, bool),
+            max_penetration=np.zeros(K),
+            held_before=np.zeros(K, bool),
+            rel_start=np.full((K, 3), np.nan),
+            sim_steps=np.zeros(K, int),
+        )
+
+
+@dataclass(frozen=True)
+class _TickPlan:
+    """Which copies a tick steps and which phase each runs. It changes only at a bound of the
+    phase table or when a copy stops, so it is rebuilt then and reused in between."""
+
+    run: np.ndarray  # [K] bool
+    ids: np.ndarray  # the running copies
+    pre_close: np.ndarray  # [K] bool: the copy runs its approach or the settle after it
+    by_phase: tuple[np.ndarray, ...]  # the running copies in each phase of PHASES
+
+    @classmethod
+    def at(cls, sched: PhaseSchedule, stopped: np.ndarray, t: int) -> _TickPlan:
+        run = ~stopped & (t < sched.end)
+        phase = np.where(run, sched.phase(t), -1)  # -1: not stepped at this tick
+        by_phase = tuple(np.flatnonzero(phase == p) for p in range(len(PHASES)))
+        return cls(run, np.flatnonzero(run), phase <= SETTLE, by_phase)
+
+
+class _ScriptRun:
+    """One execution of the script on K copies of a batch: the phases, each a method that
+    writes the controls (or forces) of the copies it concerns, the step, and the label."""
+
+    def __init__(self, ex: GraspExecutor, b: Batch, att: _Attempts, object_index: int) -> None:
+        sc = ex.scene
+        self.ex, self.b, self.att, self.cfg = ex, b, att, ex.cfg
+        self.cdt = ex.substeps * ex.dt
+        self.sensors = _ContactSensors.of(sc, object_index)
+        self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        self.time, self.sens, self.qfrc = b.bind("time"), b.bind("sensordata"), b.bind("qfrc_applied")
+        self.site_xpos, self.site_xmat = b.bind("site_xpos"), b.bind("site_xmat")
+        self.gain, self.bias = b.expand("actuator_gainprm"), b.expand("actuator_biasprm")
+        self.palm_site = sc.model.site(sc.robot.palm_site).id
+        body = sc.object_body_ids[object_index]
+        self.oq = sc.object_qadr[object_index]  # the object's free joint: position, quaternion
+        self.odof = int(sc.model.body_dofadr[body])
+        self.push = self.cfg.disturb_accel * float(sc.model.body_mass[body])
+        self.n_push = max(ex._n_disturb_step(), 1)  # ticks per push direction
+        bounds = att.sched.bounds
+        self.n_close = bounds[:, CLOSE + 1] - bounds[:, CLOSE]
+        n_lift = bounds[:, LIFT + 1] - bounds[:, LIFT]
+        self.lift_step = np.zeros((len(bounds), 6))  # palm displacement per tick, straight up
+        self.lift_step[:, 2] = self.cfg.lift_height / (np.maximum(n_lift, 1) * self.cdt) * self.cdt
+        self.state: CopyState
+
+    def reset(self, q0: np.ndarray) -> None:
+        """All copies at the scene state q0 with the robot at its first simulated waypoint
+        (moving with the trajectory's velocity there), actuators at their model gains."""
+        sc, att, b = self.ex.scene, self.att, self.b
+        qs, s0 = att.qs, att.start
+        rows = np.arange(len(qs))
+        self.gain[:] = sc.model.actuator_gainprm
+        self.bias[:] = sc.model.actuator_biasprm
+        self.qpos[:] = q0
+        self.qpos[:, sc.robot_qadr] = qs[rows, s0]
+        self.qvel[:] = 0.0
+        starts_moving = (s0 > 0) & (s0 < att.motion_end)
+        if starts_moving.any():
+            k = np.flatnonzero(starts_moving)
+            self.qvel[k[:, None], sc.robot_dofadr] = att.vel[k, s0[k]]
+        self.time[:] = 0.0
+        if sc.model.na:
+            b.bind("act")[:] = 0.0
+        b.bind("qacc_warmstart")[:] = 0.0  # a reused batch must not remember the last call
+        self.qfrc[:] = 0.0
+        self.ctrl[:] = 0.0
+        self.ctrl[:, sc.robot_actuators] = qs[rows, s0]
+        b.forward()
+        q_cmd = qs[:, -1].copy()
+        q_cmd[:, sc.robot.n_arm :] = att.thetas_grasp
+        self.state = CopyState.start(
+            z_start=self.qpos[:, self.oq + 2].copy(),
+            q_cmd=q_cmd,
+            q_now=self.qpos[:, sc.robot_qadr].copy(),
+            touching=self.sens[:, self.sensors.hand_obj] > 0,
+            at_terminal=att.sched.bounds[:, SETTLE + 1] == 0,
+        )
+
+    # the phases, in script order -------------------------------------------------------------
+
+    def track(self, t: int, k: np.ndarray) -> None:
+        """Approach: the waypoints linearly interpolated at the control rate, with velocity
+        feed-forward; at the last tick the velocity reference is zero."""
+        att, T = self.att, self.att.qs.shape[1]
+        c = t + 1
+        u = np.minimum(att.start[k] + c * self.cdt / att.traj_dt, att.motion_end[k] - 1e-12)
+        i0 = np.floor(u).astype(int)
+        w = (u - i0)[:, None]
+        q_ref = (1 - w) * att.qs[k, i0] + w * att.qs[k, np.minimum(i0 + 1, T - 1)]
+        last = (c >= att.sched.bounds[k, APPROACH + 1])[:, None]
+        v_ref = np.where(last, 0.0, att.vel[k, np.minimum(i0, T - 2)])
+        self.ctrl[k[:, None], self.ex.scene.robot_actuators] = q_ref + self.ex._ff * v_ref
+
+    def settle(self, k: np.ndarray) -> None:
+        """Hold the final waypoint (from the start of the settle on)."""
+        self.ctrl[k[:, None], self.ex.scene.robot_actuators] = self.att.qs[k, -1]
+
+    def close(self, t: int, k: np.ndarray) -> None:
+        """Close the hand along the cubic spline theta_p -> theta_g."""
+        att = self.att
+        sp = smoothstep_cubic((t - att.sched.bounds[k, CLOSE] + 1) / self.n_close[k])[:, None]
+        th_p = att.thetas_pre[k]
+        self.ctrl[k[:, None], self.ex._hand_acts] = th_p + sp * (att.thetas_grasp[k] - th_p)
+
+    def stiffen(self, k: np.ndarray) -> None:
+        """Raise the finger stiffness (kp x gain, kv x sqrt(gain)); the torque cap stays."""
+        g, acts, k2 = self.cfg.stiffness_gain, self.ex._hand_acts, k[:, None]
+        self.gain[k2, acts, 0] *= g
+        self.bias[k2, acts, 1] *= g
+        self.bias[k2, acts, 2] *= np.sqrt(g)
+
+    def lift(self, k: np.ndarray) -> None:
+        """Move the palm straight up: damped least squares on the commanded arm joints."""
+        ex, A, q_cmd = self.ex, self.ex.scene.robot.n_arm, self.state.q_cmd
+        lo, hi = ex.scene.robot.joint_limits
+        jac = ex._palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
+        JJt = jac @ np.swapaxes(jac, 1, 2) + self.cfg.lift_damping**2 * np.eye(6)
+        y = np.linalg.solve(JJt, self.lift_step[k][..., None])[..., 0]
+        dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
+        q_cmd[k, :A] = np.clip(q_cmd[k, :A] + dq, lo[:A], hi[:A])
+        self.ctrl[k[:, None], ex._arm_acts] = q_cmd[k, :A] + ex._ff[:A] * dq / self.cdt
+
+    def hold(self, k: np.ndarray) -> None:
+        """Stay where the lift ended."""
+        self.ctrl[k[:, None], self.ex._arm_acts] = self.state.q_cmd[k, : self.ex.scene.robot.n_arm]
+
+    def disturb(self, t: int, k: np.ndarray) -> None:
+        """Push the object along each of DISTURB_DIRECTIONS in turn (the others: no force)."""
+        self.qfrc[:, self.odof : self.odof + 3] = 0.0
+        if len(k):
+            j = np.minimum(
+                (t - self.att.sched.bounds[k, DISTURB]) // self.n_push, len(DISTURB_DIRECTIONS) - 1
+            )
+            self.qfrc[k, self.odof : self.odof + 3] = self.push * DISTURB_DIRECTIONS[j]
+
+    # stepping and observing ----------------------------------------------------------------
+
+    def run(self) -> None:
+        """Step the copies tick by tick until none has work left (see `GraspExecutor.execute`)."""
+        sched, st = self.att.sched, self.state
+        n_ticks = int(sched.end.max(initial=0))
+        # whether a phase starts or ends at a tick changes only at a bound of the phase table
+        at_bound = np.zeros(n_ticks + 2, bool)
+        at_bound[np.clip(sched.bounds.ravel(), 0, n_ticks + 1)] = True
+        plan: _TickPlan | None = None
+        for t in range(n_ticks):
+            if plan is None or at_bound[t]:
+                plan = _TickPlan.at(sched, st.stopped, t)
+                if not plan.run.any():
+                    break
+            self._controls(t, plan, bool(at_bound[t]))
+            t_step = time.perf_counter()
+            self.b.step(ids=plan.ids, nstep=self.ex.substeps)
+            st.physics_s += time.perf_counter() - t_step
+            st.sim_steps[plan.ids] += self.ex.substeps
+            newly_diverged = self._observe(plan.run, plan.pre_close)
+            if at_bound[t + 1]:  # some copy ends a phase after this tick
+                self._record_phase_ends(t, plan.run)
+            if self.cfg.early_stop and self._stop_decided(t, plan.run, newly_diverged, bool(at_bound[t + 1])):
+                plan = None
+
+    def _controls(self, t: int, plan: _TickPlan, at_bound: bool) -> None:
+        """Each running copy's controls for tick t, by its phase. A phase that sets a value
+        once does so at its first tick, which is a bound."""
+        sched, ph = self.att.sched, plan.by_phase
+        if len(ph[APPROACH]):
+            self.track(t, ph[APPROACH])
+        if at_bound and (m := plan.run & sched.starts(t, SETTLE)).any():
+            self.settle(np.flatnonzero(m))
+        if len(ph[CLOSE]):
+            self.close(t, ph[CLOSE])
+        if at_bound and (m := plan.run & sched.starts(t, STIFFEN)).any():
+            self.stiffen(np.flatnonzero(m))
+        if len(ph[LIFT]):
+            self.lift(ph[LIFT])
+        if at_bound and (m := plan.run & sched.starts(t, HOLD)).any():
+            self.hold(np.flatnonzero(m))
+        self.disturb(t, ph[DISTURB])
+
+    def _observe(self, stepped: np.ndarray, pre_close: np.ndarray) -> bool:
+        """Divergence and contacts of the copies just stepped (stepped [K]; pre_close [K]: the
+        copy has not started closing). The others' derived fields are stale (unchanged since
+        their last step) and masked out. Returns whether a copy newly diverged."""
+        st, s, qvel = self.state, self.sensors, self.qvel
+        # sensors and contacts come from the last substep's forward pass (as in mj_step)
+        # divergence: NaN, blow-up, or MuJoCo's automatic reset (time goes back)
+        bad = ~np.isfinite(self.qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
+        bad |= np.abs(qvel).max(axis=1) > self.cfg.max_speed
+        bad |= self.time < st.last_time - 1e-9
+        bad &= stepped
+        new = np.flatnonzero(bad & ~st.diverged).tolist()
+        for k in new:
+            st.reasons[k] = self.b.error(k) or "non-finite or exploding state"
+        st.diverged |= bad
+        np.copyto(st.last_time, self.time, where=stepped)
+        f = (self.sens[:, s.found] > 0) & stepped[:, None]  # [K, 5] robj, rtab, htab, robs, hobj
+        st.unintended |= f[:, 0] & pre_close
+        st.robot_table_approach |= f[:, 1] & pre_close
+        st.hand_table |= f[:, 2]
+        st.robot_obstacle |= f[:, 3]
+        np.copyto(st.touching, f[:, 4], where=stepped)
+        f[:, 0] &= pre_close  # object penetration only before closing
+        dist = self.sens[:, [s.robot_obj + 1, s.robot_table + 1, s.robot_obstacle + 1]]
+        pen = np.where(f[:, [0, 1, 3]], -dist, 0.0)
+        np.maximum(st.max_penetration, pen.max(axis=1), out=st.max_penetration)
+        return bool(new)
+
+    def _record_phase_ends(self, t: int, run: np.ndarray) -> None:
+        """The measured joints of copies whose settle ends after tick t; the criteria and the
+        object's place in the palm of copies whose hold ends (the disturbance starts)."""
+        sched, st = self.att.sched, self.state
+        done = run & sched.ends_after(t, SETTLE)
+        st.q_terminal[done] = self.qpos[done][:, self.ex.scene.robot_qadr]
+        st.at_terminal |= done
+        if (held := run & sched.ends_after(t, HOLD)).any():
+            st.held_before[held] = self.criteria()[0][held]
+            st.rel_start[held] = self.object_in_palm()[held]
+
+    def _stop_decided(self, t: int, run: np.ndarray, newly_diverged: bool, bound_next: bool) -> bool:
+        """Stop the copies whose label is decided (`GraspExecutor.execute`); whether any did."""
+        st, sched = self.state, self.att.sched
+        changed = False
+        if newly_diverged:
+            st.stopped |= st.diverged
+            changed = True
+        if not self.att.approach_only and bound_next:
+            ends = sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT) | sched.ends_after(t, HOLD)
+            if (stop := run & ~st.touching & ends).any():
+                st.stopped |= stop
+                changed = True
+        return changed
+
+    # the label -------------------------------------------------------------------------------
+
+    def object_in_palm(self) -> np.ndarray:
+        """[K, 3] object position in the palm frame (from the last forward pass)."""
+        R = self.site_xmat[:, self.palm_site].reshape(-1, 3, 3)
+        return np.einsum(
+            "kji,kj->ki", R, self.qpos[:, self.oq : self.oq + 3] - self.site_xpos[:, self.palm_site]
+        )
+
+    def criteria(self) -> tuple[np.ndarray, ...]:
+        """Success criteria at the current state, all copies (see the module doc): (ok,
+        fingers [K, 4], palm only, object on the table, hand-object penetration)."""
+        cfg, s, sens = self.cfg, self.sensors, self.sens
+        fingers = sens[:, s.fingers] > 0
+        hand = sens[:, s.hand_obj] > 0
+        pen = np.where(hand, np.maximum(-sens[:, s.hand_obj + 1], 0.0), 0.0)
+        on_table = sens[:, s.table_obj] > 0
+        rise_now = np.nan_to_num(self.qpos[:, self.oq + 2] - self.state.z_start, nan=-1.0)
+        ok = (
+            ~self.state.diverged
+            & hand
+            & (rise_now >= cfg.success_height)
+            & ~on_table
+            & (fingers.sum(axis=1) >= cfg.min_finger_contacts)
+            & (pen <= cfg.max_end_penetration)
+        )
+        return ok, fingers, hand & ~fingers.any(axis=1), on_table, pen
+
+    def result(self) -> ExecutionResult:
+        """The outcome of every copy where it stopped."""
+        st, sc, att = self.state, self.ex.scene, self.att
+        div = st.diverged
+        # a copy that stopped before the end of its settle: its state where it stopped
+        st.q_terminal[~st.at_terminal] = self.qpos[~st.at_terminal][:, sc.robot_qadr]
+        tracking_error = np.max(np.abs(st.q_terminal - att.qs[:, -1]), axis=1)
+        ok_end, fingers, palm_only, on_table, pen_end = self.criteria()
+        slip = np.linalg.norm(self.object_in_palm() - st.rel_start, axis=1)
+        slip = np.where(np.isfinite(slip), slip, np.inf)  # never reached the disturbance: inf
+        if att.approach_only:
+            success = np.zeros(len(div), bool)
+        else:
+            success = ok_end & (slip <= self.cfg.max_slip) & ~div
+        return ExecutionResult(
+            success=success,
+            diverged=div.copy(),
+            object_rise=np.where(div, np.nan, self.qpos[:, self.oq + 2] - st.z_start),
+            object_in_hand=st.touching & ~div,
+            unintended_contact=st.unintended,
+            hand_table_contact=st.hand_table,
+            robot_obstacle_contact=st.robot_obstacle,
+            robot_table_contact_approach=st.robot_table_approach,
+            max_penetration=st.max_penetration,
+            q_terminal=st.q_terminal,
+            Ts_world_palm_terminal=self.ex._palm_poses(st.q_terminal),
+            tracking_error=tracking_error,
+            diverged_reason=tuple(st.reasons),
+            sim_steps=st.sim_steps,
+            physics_s=st.physics_s,
+            finger_contacts=fingers & ~div[:, None],
+            palm_only_contact=palm_only & ~div,
+            object_table_contact_end=on_table & ~div,
+            end_penetration=np.where(div, 0.0, pen_end),
+            slip=slip,
+            held_before_disturbance=st.held_before & ~div,
+        )
+
+
 class GraspExecutor:
     """Runs grasp attempts in K physics copies of one scene."""
 
@@ -236,9 +634,8 @@ class GraspExecutor:
         self.dt = float(m.opt.timestep)
         self.substeps = max(1, int(round(self.cfg.control_dt / self.dt)))
         self._kin = BatchKinematics(scene.robot, scene.T_world_base, nthread=1)
-        self._palm_jacobian: Callable[[np.ndarray], np.ndarray] = self._kin.palm_jacobian
-        if self.cfg.compiled_lift and HAVE_NUMBA:
-            self._palm_jacobian = PackedTree.from_robot(scene.robot, scene.T_world_base).palm_jacobian
+        # the lift's palm Jacobian from the compiled tree: microseconds, not a MuJoCo forward pass
+        self._palm_jacobian = PackedTree.from_robot(scene.robot, scene.T_world_base).palm_jacobian
         self._batch: Batch | None = None
         self._nsim = 0
         r = scene.robot
@@ -259,6 +656,16 @@ class GraspExecutor:
         if self.cfg.disturb_accel <= 0:
             return 0
         return int(round(self.cfg.disturb_step_time / (self.substeps * self.dt)))
+
+    def _palm_poses(self, q: np.ndarray) -> np.ndarray:
+        """q [K, J] -> [K, 4, 4] palm poses; NaN where q is not finite (a diverged copy)."""
+        T_palm = np.full((len(q), 4, 4), np.nan)
+        finite = np.isfinite(q).all(axis=1)
+        if finite.all():
+            T_palm = self._kin.forward(q).Ts_world_palm
+        elif finite.any():
+            T_palm[finite] = self._kin.forward(q[finite]).Ts_world_palm
+        return T_palm
 
     def schedule(
         self, qs: np.ndarray, traj_dt: float, start_index: np.ndarray, approach_only: bool = False
@@ -329,7 +736,7 @@ class GraspExecutor:
         _check_trajectories(self.scene, qs, thetas_grasp)
         if traj_dt <= 0 or not np.isfinite(traj_dt):
             raise TrajectoryError(f"traj_dt must be a positive number of seconds, got {traj_dt}")
-        sc, cfg, r = self.scene, self.cfg, self.scene.robot
+        sc = self.scene
         K, T, _ = qs.shape
         s0 = _check_start_index(start_index, K, T)
         q0 = sc.qpos_init if qpos_start is None else np.asarray(qpos_start, dtype=float)
@@ -337,256 +744,17 @@ class GraspExecutor:
             raise TrajectoryError(
                 f"qpos_start must be a finite [nq={sc.model.nq}] scene state, got shape {q0.shape}"
             )
-        sched = self.schedule(qs, traj_dt, s0, approach_only)
-        E = motion_end(qs)
-        cdt = self.substeps * self.dt
-        # the approach's velocity reference, per segment
-        vel = np.diff(qs, axis=1) / traj_dt  # [K, T-1, J]
-        rows = np.arange(K)
-
-        b = self._batch_for(K)
-        qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        time_, sens = b.bind("time"), b.bind("sensordata")
-        act = b.bind("act") if sc.model.na else None
-        gain = b.expand("actuator_gainprm")
-        bias = b.expand("actuator_biasprm")
-        gain[:] = sc.model.actuator_gainprm
-        bias[:] = sc.model.actuator_biasprm
-        qpos[:] = q0
-        qpos[:, sc.robot_qadr] = qs[rows, s0]
-        qvel[:] = 0.0
-        starts_moving = (s0 > 0) & (s0 < E)
-        if starts_moving.any():
-            k = np.flatnonzero(starts_moving)
-            qvel[k[:, None], sc.robot_dofadr] = vel[k, s0[k]]
-        time_[:] = 0.0
-        if act is not None:
-            act[:] = 0.0
-        b.bind("qacc_warmstart")[:] = 0.0  # a reused batch must not remember the last call
-        qfrc = b.bind("qfrc_applied")
-        qfrc[:] = 0.0
-        ctrl[:] = 0.0
-        ctrl[:, sc.robot_actuators] = qs[rows, s0]
-        b.forward()
-
-        sa = sc.sensor_adr
-        i_robj, i_hobj = sa[f"robot_obj{object_index}"], sa[f"hand_obj{object_index}"]
-        i_rtab, i_htab, i_robs = sa["robot_table"], sa["hand_table"], sa["robot_obstacle"]
-        i_fingers = np.array([sa[f"{f}_obj{object_index}"] for f in FINGERS])
-        i_tobj = sa[f"table_obj{object_index}"]
-        oq = sc.object_qadr[object_index]
-        oz = oq + 2
-        odof = int(sc.model.body_dofadr[sc.object_body_ids[object_index]])
-        push = cfg.disturb_accel * float(sc.model.body_mass[sc.object_body_ids[object_index]])
-        n_push = max(self._n_disturb_step(), 1)
-        palm_site = sc.model.site(r.palm_site).id
-        site_xpos, site_xmat = b.bind("site_xpos"), b.bind("site_xmat")
-        z_start = qpos[:, oz].copy()
-
-        diverged = np.zeros(K, bool)
-        stopped = np.zeros(K, bool)  # early stop: no longer stepped before its script's end
-        reasons = [""] * K
-        unintended = np.zeros(K, bool)
-        hand_table = np.zeros(K, bool)
-        robot_obst = np.zeros(K, bool)
-        robot_table_approach = np.zeros(K, bool)
-        max_pen = np.zeros(K)
-        last_time = np.zeros(K)
-        touching = sens[:, i_hobj] > 0  # hand-object contact at each copy's last step
-        sim_steps = np.zeros(K, int)
-        physics_s = 0.0
-        # measured joints at the end of each copy's approach + settle
-        at_terminal = sched.bounds[:, SETTLE + 1] == 0
-        q_terminal = qpos[:, sc.robot_qadr].copy()
-
-        def object_in_palm() -> np.ndarray:
-            """[K, 3] object position in the palm frame (from the last forward pass)."""
-            R = site_xmat[:, palm_site].reshape(-1, 3, 3)
-            return np.einsum("kji,kj->ki", R, qpos[:, oq : oq + 3] - site_xpos[:, palm_site])
-
-        def criteria() -> tuple[np.ndarray, ...]:
-            """Success criteria at the current state, all copies (see the module doc)."""
-            fingers = sens[:, i_fingers] > 0
-            hand = sens[:, i_hobj] > 0
-            pen = np.where(hand, np.maximum(-sens[:, i_hobj + 1], 0.0), 0.0)
-            on_table = sens[:, i_tobj] > 0
-            rise_now = np.nan_to_num(qpos[:, oz] - z_start, nan=-1.0)
-            ok = (
-                ~diverged
-                & hand
-                & (rise_now >= cfg.success_height)
-                & ~on_table
-                & (fingers.sum(axis=1) >= cfg.min_finger_contacts)
-                & (pen <= cfg.max_end_penetration)
-            )
-            return ok, fingers, hand & ~fingers.any(axis=1), on_table, pen
-
-        held_before = np.zeros(K, bool)
-        rel_start = np.full((K, 3), np.nan)
-
-        # contact sensors: "found" flags and (where kept) the distance after each
-        found_cols = np.array([i_robj, i_rtab, i_htab, i_robs, i_hobj])
-
-        def observe(stepped: np.ndarray, pre_close: np.ndarray) -> bool:
-            """Divergence and contacts of the copies just stepped (stepped [K] bool; pre_close [K]:
-            the copy has not started closing). The others' derived fields are stale (unchanged
-            since their last step) and masked out. Returns whether a copy newly diverged."""
-            # sensors and contacts come from the last substep's forward pass (as in mj_step)
-            # divergence: NaN, blow-up, or MuJoCo's automatic reset (time goes back)
-            bad = ~np.isfinite(qpos).all(axis=1) | ~np.isfinite(qvel).all(axis=1)
-            bad |= np.abs(qvel).max(axis=1) > cfg.max_speed
-            bad |= time_ < last_time - 1e-9
-            bad &= stepped
-            new = np.flatnonzero(bad & ~diverged).tolist()
-            for k in new:
-                reasons[k] = b.error(k) or "non-finite or exploding state"
-            diverged[:] |= bad
-            np.copyto(last_time, time_, where=stepped)
-            f = (sens[:, found_cols] > 0) & stepped[:, None]  # [K, 5] robj, rtab, htab, robs, hobj
-            unintended[:] |= f[:, 0] & pre_close
-            robot_table_approach[:] |= f[:, 1] & pre_close
-            hand_table[:] |= f[:, 2]
-            robot_obst[:] |= f[:, 3]
-            np.copyto(touching, f[:, 4], where=stepped)
-            f[:, 0] &= pre_close  # object penetration only before closing
-            pen = np.where(f[:, [0, 1, 3]], -sens[:, [i_robj + 1, i_rtab + 1, i_robs + 1]], 0.0)
-            np.maximum(max_pen, pen.max(axis=1), out=max_pen)
-            return bool(new)
-
-        theta_p = qs[:, -1, r.n_arm :]
-        q_cmd = qs[:, -1].copy()  # the lift's commanded joints
-        q_cmd[:, r.n_arm :] = thetas_grasp
-        n_close = sched.bounds[:, CLOSE + 1] - sched.bounds[:, CLOSE]
-        n_lift = sched.bounds[:, LIFT + 1] - sched.bounds[:, LIFT]
-        lift_step = np.zeros((K, 6))  # palm displacement per tick, straight up
-        lift_step[:, 2] = cfg.lift_height / (np.maximum(n_lift, 1) * cdt) * cdt
-        lo, hi = r.joint_limits
-        A = r.n_arm
-        robot_acts, arm_acts, hand_acts = sc.robot_actuators, self._arm_acts, self._hand_acts
-
-        # Which copies run and in which phase changes only at a tick in the phase table (a
-        # bound) or when a copy stops: the masks are recomputed then and reused in between.
-        # ``starts(t, p)`` can hold only at a bound t and ``ends_after(t, p)`` only where t + 1
-        # is one, so those tests run only there (the same per-tick numbers, fewer numpy calls).
-        n_ticks = int(sched.end.max(initial=0))
-        at_bound = np.zeros(n_ticks + 2, bool)
-        at_bound[np.clip(sched.bounds.ravel(), 0, n_ticks + 1)] = True
-        stale = True
-        run = ids = pre_close = k_app = k_close = k_lift = k_dist = np.zeros(0, int)
-        for t in range(n_ticks):
-            if stale or at_bound[t]:
-                run = ~stopped & (t < sched.end)
-                if not run.any():
-                    break
-                phase = np.where(run, sched.phase(t), -1)  # -1: not stepped at this tick
-                ids = np.flatnonzero(run)
-                pre_close = phase <= SETTLE
-                k_app, k_close = np.flatnonzero(phase == APPROACH), np.flatnonzero(phase == CLOSE)
-                k_lift, k_dist = np.flatnonzero(phase == LIFT), np.flatnonzero(phase == DISTURB)
-                stale = False
-            # 1. approach: linear interpolation of the waypoints at the control rate
-            if len(k := k_app):
-                c = t + 1
-                u = np.minimum(s0[k] + c * cdt / traj_dt, E[k] - 1e-12)
-                i0 = np.floor(u).astype(int)
-                w = (u - i0)[:, None]
-                q_ref = (1 - w) * qs[k, i0] + w * qs[k, np.minimum(i0 + 1, T - 1)]
-                last = (c >= sched.bounds[k, APPROACH + 1])[:, None]
-                v_ref = np.where(last, 0.0, vel[k, np.minimum(i0, T - 2)])
-                ctrl[k[:, None], robot_acts] = q_ref + self._ff * v_ref
-            # then hold the final waypoint
-            if at_bound[t] and (m := run & sched.starts(t, SETTLE)).any():
-                k = np.flatnonzero(m)
-                ctrl[k[:, None], robot_acts] = qs[k, -1]
-            # 2. close along a cubic spline theta_p -> theta_g
-            if len(k := k_close):
-                sp = smoothstep_cubic((t - sched.bounds[k, CLOSE] + 1) / n_close[k])[:, None]
-                ctrl[k[:, None], hand_acts] = theta_p[k] + sp * (thetas_grasp[k] - theta_p[k])
-            # 3. raise the finger stiffness
-            if at_bound[t] and (m := run & sched.starts(t, STIFFEN)).any():
-                k2 = np.flatnonzero(m)[:, None]
-                gain[k2, hand_acts, 0] *= cfg.stiffness_gain
-                bias[k2, hand_acts, 1] *= cfg.stiffness_gain
-                bias[k2, hand_acts, 2] *= np.sqrt(cfg.stiffness_gain)
-            # 4. lift the palm straight up with differential IK on the commanded arm joints
-            if len(k := k_lift):
-                jac = self._palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
-                JJt = jac @ np.swapaxes(jac, 1, 2) + cfg.lift_damping**2 * np.eye(6)
-                y = np.linalg.solve(JJt, lift_step[k][..., None])[..., 0]
-                dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
-                q_cmd[k, :A] = np.clip(q_cmd[k, :A] + dq, lo[:A], hi[:A])
-                ctrl[k[:, None], arm_acts] = q_cmd[k, :A] + self._ff[:A] * dq / cdt
-            # 5. hold
-            if at_bound[t] and (m := run & sched.starts(t, HOLD)).any():
-                k = np.flatnonzero(m)
-                ctrl[k[:, None], arm_acts] = q_cmd[k, :A]
-            # 6. disturb: push the object along each direction in turn
-            qfrc[:, odof : odof + 3] = 0.0
-            if len(k := k_dist):
-                j = np.minimum((t - sched.bounds[k, DISTURB]) // n_push, len(DISTURB_DIRECTIONS) - 1)
-                qfrc[k, odof : odof + 3] = push * DISTURB_DIRECTIONS[j]
-
-            t_step = time.perf_counter()
-            b.step(ids=ids, nstep=self.substeps)
-            physics_s += time.perf_counter() - t_step
-            sim_steps[ids] += self.substeps
-            newly_diverged = observe(run, pre_close)
-            if at_bound[t + 1]:  # some copy ends a phase after this tick
-                done = run & sched.ends_after(t, SETTLE)  # the end of the approach + settle
-                q_terminal[done] = qpos[done][:, sc.robot_qadr]
-                at_terminal |= done
-                if (held := run & sched.ends_after(t, HOLD)).any():  # the disturbance starts
-                    held_before[held] = criteria()[0][held]
-                    rel_start[held] = object_in_palm()[held]
-            if cfg.early_stop:
-                if newly_diverged:
-                    stopped |= diverged
-                    stale = True
-                if not approach_only and at_bound[t + 1]:
-                    ends = sched.ends_after(t, STIFFEN) | sched.ends_after(t, LIFT)
-                    if (stop := run & ~touching & (ends | sched.ends_after(t, HOLD))).any():
-                        stopped |= stop
-                        stale = True
-
-        # a copy that stopped before the end of its settle: its state where it stopped
-        q_terminal[~at_terminal] = qpos[~at_terminal][:, sc.robot_qadr]
-        tracking_error = np.max(np.abs(q_terminal - qs[:, -1]), axis=1)
-        # a copy that diverged may hold no finite joints: its palm pose is NaN, not an error
-        T_palm_terminal = np.full((K, 4, 4), np.nan)
-        finite = np.isfinite(q_terminal).all(axis=1)
-        if finite.all():
-            T_palm_terminal = self._kin.forward(q_terminal).Ts_world_palm
-        elif finite.any():
-            T_palm_terminal[finite] = self._kin.forward(q_terminal[finite]).Ts_world_palm
-        rise = np.where(diverged, np.nan, qpos[:, oz] - z_start)
-        in_hand = touching & ~diverged
-        ok_end, fingers, palm_only, on_table, pen_end = criteria()
-        slip = np.linalg.norm(object_in_palm() - rel_start, axis=1)
-        slip = np.where(np.isfinite(slip), slip, np.inf)  # never reached the disturbance: inf
-        if approach_only:
-            success = np.zeros(K, bool)
-        else:
-            success = ok_end & (slip <= cfg.max_slip) & ~diverged
-        return ExecutionResult(
-            success=success,
-            diverged=diverged.copy(),
-            object_rise=rise,
-            object_in_hand=in_hand,
-            unintended_contact=unintended,
-            hand_table_contact=hand_table,
-            robot_obstacle_contact=robot_obst,
-            robot_table_contact_approach=robot_table_approach,
-            max_penetration=max_pen,
-            q_terminal=q_terminal,
-            Ts_world_palm_terminal=T_palm_terminal,
-            tracking_error=tracking_error,
-            diverged_reason=tuple(reasons),
-            sim_steps=sim_steps,
-            physics_s=physics_s,
-            finger_contacts=fingers & ~diverged[:, None],
-            palm_only_contact=palm_only & ~diverged,
-            object_table_contact_end=on_table & ~diverged,
-            end_penetration=np.where(diverged, 0.0, pen_end),
-            slip=slip,
-            held_before_disturbance=held_before & ~diverged,
+        att = _Attempts(
+            qs=qs,
+            vel=np.diff(qs, axis=1) / traj_dt,
+            traj_dt=traj_dt,
+            start=s0,
+            motion_end=motion_end(qs),
+            thetas_grasp=thetas_grasp,
+            sched=self.schedule(qs, traj_dt, s0, approach_only),
+            approach_only=approach_only,
         )
+        script = _ScriptRun(self, self._batch_for(K), att, object_index)
+        script.reset(q0)
+        script.run()
+        return script.result()
