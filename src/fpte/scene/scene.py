@@ -40,7 +40,7 @@ class Scene:
     model: mujoco.MjModel
     objects: tuple[ObjectSpec, ...]
     T_world_base: np.ndarray  # [4, 4]
-    qpos_init: np.ndarray  # [nq] settled state with the robot at q_home
+    qpos_init: np.ndarray  # [nq] settled state with the robot at q_start
     robot_qadr: np.ndarray  # [J] qpos address of each robot joint
     robot_dofadr: np.ndarray  # [J]
     robot_actuators: np.ndarray  # [J] actuator index of each robot joint
@@ -58,6 +58,14 @@ class Scene:
     rest_drift: tuple[float, ...] = ()
     rest_speed: tuple[float, ...] = ()
     placement_redraws: int = 0
+    # the robot's start posture [J]: the config's robot_start, or the one chosen for the table
+    # and obstacles (`fpte.scene.start_posture`; q_home where it clears them)
+    q_start: np.ndarray | None = None
+
+    @property
+    def start(self) -> np.ndarray:
+        """The robot's start posture [J] (``q_start``, or q_home for a scene built without)."""
+        return self.robot.q_home.copy() if self.q_start is None else self.q_start.copy()
 
     @property
     def n_objects(self) -> int:
@@ -71,7 +79,7 @@ class Scene:
         """An MjData at the settled initial state."""
         d = mujoco.MjData(self.model)
         d.qpos[:] = self.qpos_init
-        self.set_robot_ctrl(d, self.robot.q_home)
+        self.set_robot_ctrl(d, self.start)
         mujoco.mj_forward(self.model, d)
         return d
 
@@ -348,10 +356,11 @@ def _finish(
     }
     T_world_base = np.eye(4)
     T_world_base[:3, 3] = cfg.robot_base_xyz
-    # settle the objects with the robot holding q_home
+    q_start = _start_posture(cfg, robot, model, qadr, dofadr, robot_geoms, table_geoms, obstacle_geoms)
+    # settle the objects with the robot holding its start posture
     d = mujoco.MjData(model)
-    d.qpos[qadr] = robot.q_home
-    d.ctrl[acts] = robot.q_home
+    d.qpos[qadr] = q_start
+    d.ctrl[acts] = q_start
     mujoco.mj_forward(model, d)
     placed = [d.qpos[a : a + 7].copy() for a in obj_qadr]
     n_settle = int(round((cfg.settle_time + cfg.placement.rest_check_time) / model.opt.timestep))
@@ -374,7 +383,7 @@ def _finish(
         v = d.qvel[dof : dof + 6]
         speed.append(float(max(np.linalg.norm(v[:3]), r * np.linalg.norm(v[3:]))))
     qpos_init = d.qpos.copy()
-    qpos_init[qadr] = robot.q_home
+    qpos_init[qadr] = q_start
     return Scene(
         config=cfg,
         robot=robot,
@@ -396,4 +405,29 @@ def _finish(
         rest_tilt_deg=tuple(tilt),
         rest_drift=tuple(drift),
         rest_speed=tuple(speed),
+        q_start=q_start,
     )
+
+
+def _start_posture(
+    cfg: SceneConfig,
+    robot: RobotModel,
+    model: mujoco.MjModel,
+    qadr: np.ndarray,
+    dofadr: np.ndarray,
+    robot_geoms: np.ndarray,
+    table_geoms: np.ndarray,
+    obstacle_geoms: np.ndarray,
+) -> np.ndarray:
+    if cfg.robot_start is not None:
+        q = np.asarray(cfg.robot_start, dtype=float)
+        if q.shape != (robot.n_joints,) or not np.all(np.isfinite(q)):
+            raise SceneError(
+                f"SceneConfig.robot_start must be {robot.n_joints} finite joint values, got {q.shape}"
+            )
+        robot.check_configuration(q, "SceneConfig.robot_start")
+        return q
+    from fpte.scene.start_posture import choose_start
+
+    choice = choose_start(model, robot, qadr, dofadr, robot_geoms, table_geoms, obstacle_geoms)
+    return choice.q

@@ -80,6 +80,9 @@ class SceneConfig:
     placement: PlacementConfig = field(default_factory=PlacementConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     robot_base_xyz: tuple[float, float, float] = (0.0, 0.0, 0.6)
+    # the robot's start posture [J] (arm + hand joints); None: chosen for the table and the
+    # obstacles by `fpte.scene.start_posture.choose_start` (q_home where it clears them)
+    robot_start: tuple[float, ...] | None = None
     seed: int = 0
     settle_time: float = 0.3  # seconds of physics to let objects come to rest when built
 
@@ -112,3 +115,58 @@ def shelf_obstacles(
         BoxObstacle("shelf_left", (cx, cy + dy / 2 + board / 2, z0 + dz / 2), (dx / 2, board / 2, dz / 2)),
         BoxObstacle("shelf_right", (cx, cy - dy / 2 - board / 2, z0 + dz / 2), (dx / 2, board / 2, dz / 2)),
     )
+
+
+@dataclass(frozen=True)
+class ShelfConfig:
+    """A shelf standing on the table, open towards the robot (-x): a top board ``board_height``
+    above the table top (the clear height under it), ``depth`` deep (x) and ``width`` wide (y)
+    inside, centred at ``center_xy``; boards ``board`` thick."""
+
+    name: str
+    board_height: float
+    depth: float
+    width: float = 0.6
+    center_xy: tuple[float, float] = (0.8, 0.0)
+    board: float = 0.02
+
+    def __post_init__(self) -> None:
+        from fpte.errors import ConfigError
+
+        if min(self.board_height, self.depth, self.width, self.board) <= 0:
+            raise ConfigError(f"shelf {self.name!r}: board height, depth, width and board must be > 0")
+
+    @property
+    def front_x(self) -> float:
+        """World x of the open side's plane (the front edge of the side walls)."""
+        return self.center_xy[0] - self.depth / 2
+
+    def obstacles(self, table: TableConfig) -> tuple[BoxObstacle, ...]:
+        return shelf_obstacles(
+            table, self.center_xy, (self.depth, self.width, self.board_height), self.board
+        )
+
+    def placement(self) -> PlacementConfig:
+        """Where objects stand inside: 0.07 to 0.21 m behind the open side (at most 0.08 m off
+        the back wall), 0.16 m off the side walls."""
+        x0 = self.front_x + 0.07
+        x1 = max(x0, self.front_x + min(0.21, self.depth - 0.08))
+        half_y = max(0.02, self.width / 2 - 0.16)
+        cy = self.center_xy[1]
+        return PlacementConfig(x_range=(x0, x1), y_range=(cy - half_y, cy + half_y))
+
+
+# the shelves fpte knows by name (board height = the clear height under the top board)
+SHELVES: dict[str, ShelfConfig] = {
+    "tall": ShelfConfig("tall", board_height=0.36, depth=0.34),
+    "low-deep": ShelfConfig("low-deep", board_height=0.28, depth=0.42, center_xy=(0.82, 0.0)),
+}
+
+
+def get_shelf(name: str) -> ShelfConfig:
+    """The shelf named ``name`` (`SHELVES`), or a `ConfigError` listing them."""
+    from fpte.errors import ConfigError
+
+    if name not in SHELVES:
+        raise ConfigError(f"unknown shelf {name!r}; known shelves: {', '.join(SHELVES)}")
+    return SHELVES[name]
