@@ -48,6 +48,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="KG_M3",
         help=f"a mesh directory's meshes: mass = density x volume (default {DEFAULT_MESH_DENSITY:g} kg/m^3)",
     )
+    from fpte.scene.scene_config import SHELVES
+
+    e.add_argument(
+        "--table-height", type=float, default=0.6, metavar="M", help="the table top's height (default 0.6 m)"
+    )
+    e.add_argument(
+        "--shelf", default=None, choices=sorted(SHELVES), help="stand the objects in this shelf on the table"
+    )
+    e.add_argument(
+        "--clutter",
+        type=int,
+        default=1,
+        metavar="N",
+        help="objects on the table, the target included (the others drawn from --objects; default 1)",
+    )
+    e.add_argument("--boxes", type=int, default=0, help="box obstacles beside the objects (0-4)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -65,7 +81,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_eval_cmd(args: argparse.Namespace) -> int:
-    from fpte.experiments.evaluate import EvalConfig, format_eval, run_eval
+    from fpte.experiments.evaluate import Environment, EvalConfig, format_eval, run_eval
 
     cfg = EvalConfig(
         objects=args.objects,
@@ -82,6 +98,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         refine_steps=args.refine_steps,
         mesh_rest_pose=args.mesh_pose,
         mesh_density=args.density,
+        environment=Environment.named(args.table_height, args.shelf, args.clutter, args.boxes),
     )
     if args.save_decisions:
         from pathlib import Path

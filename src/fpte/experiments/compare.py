@@ -55,6 +55,12 @@ class EpisodeRow:
     decide_s: float
     wall_s: float
     error: str = ""  # the fpte error that ended the episode (then a failure), "" when none
+    # the approach's contacts (`EpisodeResult`): the robot with the target before closing,
+    # with the table, with the obstacles, and how many other objects it touched
+    target_contact: bool = False
+    table_contact: bool = False
+    obstacle_contact: bool = False
+    other_objects_touched: int = 0
 
     @classmethod
     def failed(cls, scene: int, object_name: str, scene_seed: int, strategy: str, error: str) -> EpisodeRow:
@@ -113,6 +119,10 @@ def book_row(res: EpisodeResult, scene_index: int, object_name: str, scene_seed:
         reason=d.reason,
         decide_s=d.timings.get("total_s", float("nan")),
         wall_s=res.wall_s,
+        target_contact=res.unintended_contact,
+        table_contact=res.table_contact,
+        obstacle_contact=res.obstacle_contact,
+        other_objects_touched=res.other_objects_touched,
     )
 
 

@@ -105,7 +105,7 @@ def run_decision_bench(
     from fpte.models import GraspEvaluator, GraspGenerator, load_model, make_model
     from fpte.models.diffusion import DiffusionGenerator, sampling_in_bfloat16
     from fpte.pipeline import FpteStrategy, GeneratorProposer, HeuristicProposer, StrategyConfig
-    from fpte.pipeline.observation import observation_from_cloud
+    from fpte.pipeline.observation import observation_from_cloud, planning_world
     from fpte.pipeline.proposers import Proposer
     from fpte.planning.world_model import WorldModel
     from fpte.scene.camera import DepthCamera
@@ -127,7 +127,7 @@ def run_decision_bench(
     t1 = time.perf_counter()
     obs = observation_from_cloud(cloud.points_world, basis, float(scene.table_top_z))
     t2 = time.perf_counter()
-    world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
+    world = planning_world(obs, WorldModel.from_scene(scene, include_objects=False))
     t3 = time.perf_counter()
 
     given = dict(cfg.weights)

@@ -35,24 +35,43 @@ from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
 
 @dataclass(frozen=True)
 class Environment:
-    """Where the scenes are: the table's height, a shelf around the objects, clutter (the target
-    plus ``clutter - 1`` other objects of the set) and ``boxes`` box obstacles beside them.
+    """Where the scenes are: the table's height, a shelf by name (`fpte.scene.scene_config.SHELVES`)
+    around the objects, clutter (the target plus ``clutter - 1`` other objects of the set) and
+    ``boxes`` box obstacles beside them.
 
-    The planner sees the table, shelf and boxes and the target's cloud, not the other objects.
+    The planner sees the table, shelf and boxes, the target's cloud and every other object's
+    cloud seen (`fpte.pipeline.observe_world`); the robot starts at the posture chosen for the
+    table and the shelf (`fpte.scene.start_posture`).
     """
 
     name: str = "table"
     table_height: float = 0.6
-    shelf: bool = False
+    shelf: str | None = None
     clutter: int = 1
     boxes: int = 0
 
     def __post_init__(self) -> None:
+        from fpte.scene.scene_config import get_shelf
+
         if not 0.3 <= self.table_height <= 1.0 or not 1 <= self.clutter <= 6 or not 0 <= self.boxes <= 4:
             raise ConfigError(
                 f"Environment {self.name!r}: table_height in [0.3, 1.0] m, clutter 1..6, boxes 0..4; got "
                 f"{self.table_height}, {self.clutter}, {self.boxes}"
             )
+        if self.shelf is not None:
+            get_shelf(self.shelf)
+
+    @classmethod
+    def named(
+        cls, table_height: float = 0.6, shelf: str | None = None, clutter: int = 1, boxes: int = 0
+    ) -> Environment:
+        """An environment named by what differs from the default table."""
+        plain = table_height == 0.6 and shelf is None and clutter == 1 and boxes == 0
+        parts = [f"table {table_height:.2f} m"] if table_height != 0.6 or plain else []
+        parts += [f"shelf {shelf}"] if shelf else []
+        parts += [f"clutter {clutter}"] if clutter > 1 else []
+        parts += [f"{boxes} boxes"] if boxes else []
+        return cls(", ".join(parts), table_height, shelf, clutter, boxes)
 
     def scene_config(self, names: Sequence[str], target: str, seed: int) -> Any:
         """The `SceneConfig` of one scene: ``target`` first (the object the camera segments)."""
@@ -63,7 +82,7 @@ class Environment:
             PlacementConfig,
             SceneConfig,
             TableConfig,
-            shelf_obstacles,
+            get_shelf,
         )
 
         rng = np.random.default_rng(seed)
@@ -76,12 +95,17 @@ class Environment:
             PlacementConfig(),
             CameraConfig(pos=(1.25, 0.0, h + 0.55), lookat=(0.62, 0.0, h + 0.02)),
         )
-        if self.shelf:
-            obstacles += shelf_obstacles(table, center_xy=(0.8, 0.0), inner_size=(0.34, 0.6, 0.36))
-            placement = PlacementConfig(x_range=(0.70, 0.84), y_range=(-0.14, 0.14))
+        if self.clutter > 3:  # room for more objects: the table's width beside the default area
+            placement = PlacementConfig(x_range=(0.46, 0.76), y_range=(-0.22, 0.22))
+        if self.shelf is not None:
+            shelf = get_shelf(self.shelf)
+            obstacles += shelf.obstacles(table)
+            placement = shelf.placement()
+            x_mid = 0.5 * sum(placement.x_range)
             camera = CameraConfig(
-                pos=(0.30, 0.45, h + 0.45), lookat=(0.78, 0.0, h + 0.05)
-            )  # into the open side
+                pos=(shelf.front_x - 0.33, 0.45, h + min(0.45, shelf.board_height + 0.17)),
+                lookat=(x_mid, 0.0, h + 0.05),
+            )  # into the open side, under the top board
         for b in range(self.boxes):
             side = 1.0 if b % 2 == 0 else -1.0
             half = (0.04, 0.04, float(rng.uniform(0.05, 0.12)))
@@ -145,6 +169,12 @@ class StrategySummary:
     ci95: tuple[float, float]
     executed: int
     mean_score_executed: float  # NaN when nothing was executed
+    # executed approaches that touched: the target before closing, another object, the table,
+    # an obstacle (`EpisodeResult`)
+    target_contacts: int = 0
+    other_object_contacts: int = 0
+    table_contacts: int = 0
+    obstacle_contacts: int = 0
 
 
 @dataclass(frozen=True)
@@ -178,6 +208,7 @@ class EvalReport:
                 ci95=wilson(ok, n),
                 executed=len(ex),
                 mean_score_executed=float(np.mean(ex)) if ex else float("nan"),
+                **contact_counts(rs),
             )
         return out
 
@@ -220,6 +251,18 @@ class EvalReport:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
+
+
+def contact_counts(rows: Sequence[EpisodeRow]) -> dict[str, int]:
+    """The executed approaches among ``rows`` that touched the target before closing, another
+    object, the table, an obstacle."""
+    ex = [r for r in rows if r.executed]
+    return {
+        "target_contacts": sum(r.target_contact for r in ex),
+        "other_object_contacts": sum(r.other_objects_touched > 0 for r in ex),
+        "table_contacts": sum(r.table_contact for r in ex),
+        "obstacle_contacts": sum(r.obstacle_contact for r in ex),
+    }
 
 
 def mcnemar_exact(a_only: int, b_only: int) -> float:
@@ -344,7 +387,7 @@ class SceneRunner:
                 sbs.observation,
                 scene_description(scene),
                 T_world_base=scene.T_world_base,
-                q_start=self.robot.q_home,
+                q_start=scene.start,
                 outcomes={n: (r.success if r.executed else None) for n, r in sbs.results.items()},
                 meta={"command": "eval", "scene": i, "object": name, "seed": seed},
             )
@@ -517,12 +560,15 @@ class _Progress:
 def format_eval(report: EvalReport) -> str:
     """A fixed-width table of the summary and the pair tests."""
     lines = [
+        f"environment: {report.config.environment.name}",
         f"{'strategy':>18s} {'success':>9s} {'rate':>6s} {'95% CI':>11s} {'executed':>9s} {'score|exec':>10s}"
+        "  approach contacts: target / other objects / table / obstacles",
     ]
     for s, v in report.summary().items():
         lines.append(
             f"{s:>18s} {v.successes:>4d}/{v.episodes:<4d} {v.success_rate:6.3f} "
             f"{v.ci95[0]:5.2f}-{v.ci95[1]:4.2f} {v.executed:>9d} {v.mean_score_executed:10.3f}"
+            f"  {v.target_contacts} / {v.other_object_contacts} / {v.table_contacts} / {v.obstacle_contacts}"
         )
     for t in report.pair_tests():
         lines.append(f"McNemar {t.a} vs {t.b}: {t.a_only} vs {t.b_only} discordant, p = {t.p_value:.4f}")

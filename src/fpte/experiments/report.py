@@ -8,7 +8,9 @@ Studies (each a set of cells; a cell is an `EvalConfig` run on ``scenes_per_cell
 - ``abstain``: success and coverage against the abstention threshold, read off the ``main``
   cell of the first generator and planner (a post-hoc reading: abstaining only removes
   executions, so no episode is rerun).
-- ``env``: novel environments: table heights, a shelf, clutter with box obstacles.
+- ``env``: novel environments: table heights, the named shelves, clutter with box obstacles; every
+  strategy, with the approach's contacts (the target before closing, other objects, the table,
+  the obstacles).
 
 Every finished scene is one JSON line per strategy in ``results/episodes.jsonl`` (written as it
 finishes); a rerun skips the (cell, scene) pairs already there, so a killed job resumes.
@@ -35,11 +37,16 @@ STUDIES = ("main", "reach", "abstain", "env")
 ALL_STRATEGIES = ("fpte", "traditional", "plan-all-reached")
 
 
+ENV_TABLE_HEIGHTS = (0.45, 0.6, 0.75, 0.85, 0.95)  # m
+ENV_SHELVES = ("tall", "low-deep")  # `fpte.scene.scene_config.SHELVES`
+ENV_CLUTTER = (2, 3, 4, 5, 6)  # objects on the table, the target included (and two box obstacles)
+
+
 def default_environments() -> tuple[Environment, ...]:
     return (
-        *(Environment(f"table {h:.2f} m", table_height=h) for h in (0.45, 0.6, 0.75, 0.9)),
-        Environment("shelf", shelf=True),
-        *(Environment(f"clutter {n}", clutter=n, boxes=2) for n in (2, 3, 4)),
+        *(Environment(f"table {h:.2f} m", table_height=h) for h in ENV_TABLE_HEIGHTS),
+        *(Environment(f"shelf {s}", shelf=s) for s in ENV_SHELVES),
+        *(Environment(f"clutter {n}", clutter=n, boxes=2) for n in ENV_CLUTTER),
     )
 
 
@@ -88,7 +95,7 @@ class ReportConfig:
                 out[f"reach/{r:g}cm"] = replace(base, reach_position_m=r / 100)
         if "env" in self.studies:
             for e in self.environments:
-                out[f"env/{e.name}"] = replace(base, environment=e, strategies=("fpte", "traditional"))
+                out[f"env/{e.name}"] = replace(base, environment=e)
         return out
 
 
@@ -265,24 +272,216 @@ def _rate(rows: Sequence[EpisodeRow], strategy: str) -> tuple[int, int, tuple[fl
     return ok, len(rs), wilson(ok, len(rs))
 
 
+class _Document:
+    """The markdown lines and figures of one document being written."""
+
+    def __init__(self, cfg: ReportConfig, episodes: dict[str, list[EpisodeRow]], doc: Path) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        self.plt = plt
+        self.cfg, self.doc = cfg, doc
+        self.img = doc.parent / "img" / doc.stem  # results.md -> img/results/: one folder per document
+        self.img.mkdir(parents=True, exist_ok=True)
+        self.cells = cfg.cells()
+        # the scenes of this count only (a results directory may hold a grown job)
+        self.episodes = {k: [r for r in v if r.scene < cfg.scenes_per_cell] for k, v in episodes.items()}
+        self.md: list[str] = []
+        self.written: list[Path] = []
+
+    def keys(self, study: str) -> list[str]:
+        return [k for k in self.cells if k.startswith(f"{study}/")]
+
+    def rows(self, key: str) -> list[EpisodeRow]:
+        return self.episodes.get(key, [])
+
+    def rate(self, key: str, strategy: str) -> float:
+        ok, n, _ = _rate(self.rows(key), strategy)
+        return ok / n if n else float("nan")
+
+    def cell_line(self, key: str, strategies: Sequence[str]) -> str:
+        cells_s = []
+        for s in strategies:
+            ok, n, (lo, hi) = _rate(self.rows(key), s)
+            cells_s.append(f"{ok}/{n} ({lo:.2f}–{hi:.2f})" if n else "–")
+        return " | ".join(cells_s)
+
+    def save(self, fig: Any, name: str) -> str:
+        p = self.img / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        self.plt.close(fig)
+        self.written.append(p)
+        return os.path.relpath(p, self.doc.parent)
+
+    def bars(self, labels: list[str], rates: dict[str, list[float]], name: str, rotation: float = 0) -> str:
+        """A grouped bar chart of success per strategy; the figure's relative path."""
+        fig, ax = self.plt.subplots(figsize=(max(4.0, 1.0 * len(labels)), 3.2))
+        x = np.arange(len(labels))
+        w = 0.8 / max(1, len(rates))
+        for j, (s, ys) in enumerate(rates.items()):
+            ax.bar(x + (j - (len(rates) - 1) / 2) * w, ys, w, label=s)
+        ax.set_xticks(x, labels, fontsize=7, rotation=rotation)
+        ax.set_ylim(0, 1)
+        ax.set_ylabel("success")
+        ax.legend(fontsize=7)
+        return self.save(fig, name)
+
+
+def _main_section(w: _Document) -> None:
+    main_keys = w.keys("main")
+    if "main" not in w.cfg.studies or not main_keys:
+        return
+    w.md += ["## Strategies for every generator x planner", ""]
+    w.md += [
+        "| generator | planner | "
+        + " | ".join(ALL_STRATEGIES)
+        + " | McNemar p (fpte vs traditional) | fpte vs plan-all-reached: only fpte / only p-a-r, p |"
+    ]
+    w.md += ["|---" * (4 + len(ALL_STRATEGIES)) + "|"]
+    labels: list[str] = []
+    rates: dict[str, list[float]] = {s: [] for s in ALL_STRATEGIES}
+    for k in main_keys:
+        _, g, p = k.split("/", 2)
+        rep = _report(w.cfg, k, w.rows(k))
+        pt = {(t.a, t.b): t for t in rep.pair_tests()}
+        ft, fa = pt.get(("fpte", "traditional")), pt.get(("fpte", "plan-all-reached"))
+        p_ft = f"{ft.p_value:.3f}" if ft else "–"
+        p_fa = f"{fa.a_only} / {fa.b_only}, {fa.p_value:.3f}" if fa else "–"
+        w.md.append(f"| {g} | {p} | {w.cell_line(k, ALL_STRATEGIES)} | {p_ft} | {p_fa} |")
+        labels.append(f"{g}\n{p}")
+        for s in ALL_STRATEGIES:
+            rates[s].append(w.rate(k, s))
+    w.md += ["", f"![main]({w.bars(labels, rates, 'main.png')})", ""]
+
+
+def _reach_section(w: _Document) -> None:
+    reach_keys = w.keys("reach")
+    if not reach_keys:
+        return
+    w.md += ["## Success against the reach threshold", ""]
+    w.md += ["| threshold | " + " | ".join(ALL_STRATEGIES) + " |"]
+    w.md += ["|---" * (1 + len(ALL_STRATEGIES)) + "|"]
+    fig, ax = w.plt.subplots(figsize=(4.5, 3.2))
+    xs = [w.cells[k].reach_position_m * 100 for k in reach_keys]
+    for k, xv in zip(reach_keys, xs, strict=True):
+        w.md.append(f"| {xv:g} cm | {w.cell_line(k, ALL_STRATEGIES)} |")
+    for s in ALL_STRATEGIES:
+        ax.plot(xs, [w.rate(k, s) for k in reach_keys], marker="o", label=s)
+    ax.set_xlabel("reach threshold (cm)")
+    ax.set_ylabel("success")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=7)
+    w.md += ["", f"![reach]({w.save(fig, 'reach.png')})", ""]
+
+
+def _abstain_section(w: _Document) -> None:
+    main_keys = w.keys("main")
+    if "abstain" not in w.cfg.studies or not main_keys:
+        return
+    k0 = main_keys[0]
+    curve = abstention_curve([r for r in w.rows(k0) if r.strategy == "fpte"], w.cfg.abstain_thresholds)
+    w.md += [f"## Abstention (FPTE, cell `{k0}`, read off its episodes)", ""]
+    w.md += ["| threshold | coverage | success | success when covered |", "|---|---|---|---|"]
+    for c in curve:
+        w.md.append(
+            f"| {c['threshold']:.2f} | {c['coverage']:.2f} | {c['success']:.2f} "
+            f"| {c['success_when_covered']:.2f} |"
+        )
+    fig, ax = w.plt.subplots(figsize=(4.5, 3.2))
+    ts = [c["threshold"] for c in curve]
+    ax.plot(ts, [c["coverage"] for c in curve], marker="o", label="coverage")
+    ax.plot(ts, [c["success_when_covered"] for c in curve], marker="s", label="success when covered")
+    ax.set_xlabel("abstention threshold")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7)
+    w.md += ["", f"![abstain]({w.save(fig, 'abstain.png')})", ""]
+    if len(main_keys) > 1:
+        t = max(w.cfg.abstain_thresholds)
+        w.md += [f"Abstaining below {t:.2f} in every `main` cell (FPTE's episodes):", ""]
+        w.md += ["| cell | succeeded / covered | coverage | success when covered |", "|---|---|---|---|"]
+        for k in main_keys:
+            rows = [r for r in w.rows(k) if r.strategy == "fpte"]
+            kept = [r for r in rows if r.executed and r.score >= t]
+            ok = sum(r.success for r in kept)
+            cov = f"{len(kept) / len(rows):.2f}" if rows else "-"
+            rate = f"{ok / len(kept):.3f}" if kept else "-"
+            w.md.append(f"| {k.removeprefix('main/')} | {ok}/{len(kept)} | {cov} | {rate} |")
+        w.md.append("")
+
+
+def _env_section(w: _Document) -> None:
+    from fpte.experiments.evaluate import contact_counts
+
+    env_keys = w.keys("env")
+    if not env_keys:
+        return
+    strat = ALL_STRATEGIES
+    w.md += [
+        "## Novel environments",
+        "",
+        "The planner's world holds the table, the shelf and box obstacles, the target's cloud and "
+        "every other object's cloud the camera segments; the robot starts at the posture chosen "
+        "for the table and the shelf. Contacts: FPTE's executed approaches that touched the target "
+        "before closing / another object / the table / an obstacle.",
+        "",
+        "| environment | " + " | ".join(strat) + " | FPTE − traditional | FPTE contacts | errors |",
+        "|---" * (4 + len(strat)) + "|",
+    ]
+    names: list[str] = []
+    ys: dict[str, list[float]] = {s: [] for s in strat}
+    for k in env_keys:
+        rows = w.rows(k)
+        errs = sorted({r.error.split(":")[0] for r in rows if r.error})
+        c = contact_counts([r for r in rows if r.strategy == "fpte"])
+        n_ex = sum(r.executed for r in rows if r.strategy == "fpte")
+        contacts = (
+            f"{c['target_contacts']} / {c['other_object_contacts']} / {c['table_contacts']} / "
+            f"{c['obstacle_contacts']} of {n_ex}"
+        )
+        gap = 100 * (w.rate(k, "fpte") - w.rate(k, "traditional"))
+        w.md.append(
+            f"| {w.cells[k].environment.name} | {w.cell_line(k, strat)} | {gap:+.0f} points | {contacts} "
+            f"| {', '.join(errs) or '–'} |"
+        )
+        names.append(w.cells[k].environment.name)
+        for s in strat:
+            ys[s].append(w.rate(k, s))
+    w.md += _env_totals(w, env_keys)
+    w.md += ["", f"![env]({w.bars(names, ys, 'env.png', rotation=30)})", ""]
+
+
+def _env_totals(w: _Document, env_keys: Sequence[str]) -> list[str]:
+    """The env study's line over every environment: success per strategy, other-object
+    contacts among FPTE's executed approaches."""
+    from fpte.experiments.evaluate import contact_counts
+
+    rows = [r for k in env_keys for r in w.rows(k)]
+    parts = []
+    for s in ALL_STRATEGIES:
+        ok, n, (lo, hi) = _rate(rows, s)
+        parts.append(f"{ok}/{n} ({lo:.2f}–{hi:.2f})" if n else "–")
+    f_rows = [r for r in rows if r.strategy == "fpte"]
+    c = contact_counts(f_rows)
+    n_ex = sum(r.executed for r in f_rows)
+    per = ", ".join(f"{s} {p}" for s, p in zip(ALL_STRATEGIES, parts, strict=True))
+    return [
+        "",
+        f"Over every environment: {per}; FPTE's approaches touched another object in "
+        f"{c['other_object_contacts']} of {n_ex} executions.",
+    ]
+
+
 def write_document(
     cfg: ReportConfig, episodes: dict[str, list[EpisodeRow]], doc: str | os.PathLike[str]
 ) -> list[Path]:
     """``doc`` (markdown) with a table per study and PNG figures beside it in ``img/<doc's stem>/``;
     returns the files written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     doc_p = Path(doc)
-    img = doc_p.parent / "img" / doc_p.stem  # results.md -> img/results/: one folder per document
-    img.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    cells = cfg.cells()
-    # the scenes of this count only (a results directory may hold a grown job)
-    episodes = {k: [r for r in v if r.scene < cfg.scenes_per_cell] for k, v in episodes.items()}
-    md = [
+    w = _Document(cfg, episodes, doc_p)
+    w.md += [
         "# Results",
         "",
         f"Written by `fpte experiment report` ({cfg.scenes_per_cell} scenes per cell, K = {cfg.k}, "
@@ -291,143 +490,9 @@ def write_document(
         "Wilson 95 % intervals; an episode an error ended counts as a failure.",
         "",
     ]
-
-    def cell_line(key: str, strategies: Sequence[str]) -> str:
-        rows = episodes.get(key, [])
-        cells_s = []
-        for s in strategies:
-            ok, n, (lo, hi) = _rate(rows, s)
-            cells_s.append(f"{ok}/{n} ({lo:.2f}–{hi:.2f})" if n else "–")
-        return " | ".join(cells_s)
-
-    def save(fig: Any, name: str) -> str:
-        p = img / name
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        written.append(p)
-        return os.path.relpath(p, doc_p.parent)
-
-    main_keys = [k for k in cells if k.startswith("main/")]
-    if "main" in cfg.studies and main_keys:
-        md += ["## Strategies for every generator x planner", ""]
-        md += [
-            "| generator | planner | "
-            + " | ".join(ALL_STRATEGIES)
-            + " | McNemar p (fpte vs traditional) | fpte vs plan-all-reached: only fpte / only p-a-r, p |"
-        ]
-        md += ["|---" * (4 + len(ALL_STRATEGIES)) + "|"]
-        labels: list[str] = []
-        rates: dict[str, list[float]] = {s: [] for s in ALL_STRATEGIES}
-        for k in main_keys:
-            _, g, p = k.split("/", 2)
-            rep = _report(cfg, k, episodes.get(k, []))
-            pt = {(t.a, t.b): t for t in rep.pair_tests()}
-            ft, fa = pt.get(("fpte", "traditional")), pt.get(("fpte", "plan-all-reached"))
-            p_ft = f"{ft.p_value:.3f}" if ft else "–"
-            p_fa = f"{fa.a_only} / {fa.b_only}, {fa.p_value:.3f}" if fa else "–"
-            md.append(f"| {g} | {p} | {cell_line(k, ALL_STRATEGIES)} | {p_ft} | {p_fa} |")
-            labels.append(f"{g}\n{p}")
-            for s in ALL_STRATEGIES:
-                ok, n, _ = _rate(episodes.get(k, []), s)
-                rates[s].append(ok / n if n else float("nan"))
-        fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(labels)), 3.2))
-        x = np.arange(len(labels))
-        for j, s in enumerate(ALL_STRATEGIES):
-            ax.bar(x + (j - 1) * 0.27, rates[s], 0.27, label=s)
-        ax.set_xticks(x, labels, fontsize=7)
-        ax.set_ylim(0, 1)
-        ax.set_ylabel("success")
-        ax.legend(fontsize=7)
-        md += ["", f"![main]({save(fig, 'main.png')})", ""]
-
-    reach_keys = [k for k in cells if k.startswith("reach/")]
-    if reach_keys:
-        md += [
-            "## Success against the reach threshold",
-            "",
-            "| threshold | " + " | ".join(ALL_STRATEGIES) + " |",
-        ]
-        md += ["|---" * (1 + len(ALL_STRATEGIES)) + "|"]
-        fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        xs = [cells[k].reach_position_m * 100 for k in reach_keys]
-        for k, xv in zip(reach_keys, xs, strict=True):
-            md.append(f"| {xv:g} cm | {cell_line(k, ALL_STRATEGIES)} |")
-        for s in ALL_STRATEGIES:
-            line: list[float] = []
-            for k in reach_keys:
-                ok, n, _ = _rate(episodes.get(k, []), s)
-                line.append(ok / n if n else float("nan"))
-            ax.plot(xs, line, marker="o", label=s)
-        ax.set_xlabel("reach threshold (cm)")
-        ax.set_ylabel("success")
-        ax.set_ylim(0, 1)
-        ax.legend(fontsize=7)
-        md += ["", f"![reach]({save(fig, 'reach.png')})", ""]
-
-    if "abstain" in cfg.studies and main_keys:
-        k0 = main_keys[0]
-        curve = abstention_curve(
-            [r for r in episodes.get(k0, []) if r.strategy == "fpte"], cfg.abstain_thresholds
-        )
-        md += [f"## Abstention (FPTE, cell `{k0}`, read off its episodes)", ""]
-        md += ["| threshold | coverage | success | success when covered |", "|---|---|---|---|"]
-        for c in curve:
-            md.append(
-                f"| {c['threshold']:.2f} | {c['coverage']:.2f} | {c['success']:.2f} "
-                f"| {c['success_when_covered']:.2f} |"
-            )
-        fig, ax = plt.subplots(figsize=(4.5, 3.2))
-        ts = [c["threshold"] for c in curve]
-        ax.plot(ts, [c["coverage"] for c in curve], marker="o", label="coverage")
-        ax.plot(ts, [c["success_when_covered"] for c in curve], marker="s", label="success when covered")
-        ax.set_xlabel("abstention threshold")
-        ax.set_ylim(0, 1.05)
-        ax.legend(fontsize=7)
-        md += ["", f"![abstain]({save(fig, 'abstain.png')})", ""]
-        if len(main_keys) > 1:
-            t = max(cfg.abstain_thresholds)
-            md += [f"Abstaining below {t:.2f} in every `main` cell (FPTE's episodes):", ""]
-            md += ["| cell | succeeded / covered | coverage | success when covered |", "|---|---|---|---|"]
-            for k in main_keys:
-                rows = [r for r in episodes.get(k, []) if r.strategy == "fpte"]
-                kept = [r for r in rows if r.executed and r.score >= t]
-                ok = sum(r.success for r in kept)
-                cov = f"{len(kept) / len(rows):.2f}" if rows else "-"
-                rate = f"{ok / len(kept):.3f}" if kept else "-"
-                md.append(f"| {k.removeprefix('main/')} | {ok}/{len(kept)} | {cov} | {rate} |")
-            md.append("")
-
-    env_keys = [k for k in cells if k.startswith("env/")]
-    if env_keys:
-        strat = ("fpte", "traditional")
-        md += [
-            "## Novel environments",
-            "",
-            "| environment | " + " | ".join(strat) + " | errors |",
-            "|---|---|---|---|",
-        ]
-        names: list[str] = []
-        ys: dict[str, list[float]] = {s: [] for s in strat}
-        for k in env_keys:
-            rows = episodes.get(k, [])
-            errs = sorted({r.error.split(":")[0] for r in rows if r.error})
-            md.append(f"| {cells[k].environment.name} | {cell_line(k, strat)} | {', '.join(errs) or '–'} |")
-            names.append(cells[k].environment.name)
-            for s in strat:
-                ok, n, _ = _rate(rows, s)
-                ys[s].append(ok / n if n else float("nan"))
-        fig, ax = plt.subplots(figsize=(max(4.0, 0.9 * len(names)), 3.2))
-        x = np.arange(len(names))
-        for j, s in enumerate(strat):
-            ax.bar(x + (j - 0.5) * 0.38, ys[s], 0.38, label=s)
-        ax.set_xticks(x, names, fontsize=7, rotation=30)
-        ax.set_ylim(0, 1)
-        ax.set_ylabel("success")
-        ax.legend(fontsize=7)
-        md += ["", f"![env]({save(fig, 'env.png')})", ""]
-
+    for section in (_main_section, _reach_section, _abstain_section, _env_section):
+        section(w)
     doc_p.parent.mkdir(parents=True, exist_ok=True)
-    doc_p.write_text("\n".join(md) + "\n")
-    written.append(doc_p)
-    return written
+    doc_p.write_text("\n".join(w.md) + "\n")
+    w.written.append(doc_p)
+    return w.written

@@ -6,7 +6,13 @@ interface; `run_episode` runs one in simulation."""
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.episode import EpisodeResult, run_episode
 from fpte.pipeline.fpte_strategy import FpteStrategy, terminal_grasps
-from fpte.pipeline.observation import Observation, observation_from_cloud, observe_scene
+from fpte.pipeline.observation import (
+    Observation,
+    observation_from_cloud,
+    observe_scene,
+    observe_world,
+    planning_world,
+)
 from fpte.pipeline.plan_all_reached import PlanAllReachedStrategy
 from fpte.pipeline.proposers import EvaluatorGuidedProposer, GeneratorProposer, HeuristicProposer, Proposer
 from fpte.pipeline.robot_interface import GraspCommand, GraspRequest, plan_grasp
@@ -38,6 +44,8 @@ __all__ = [
     "make_strategy",
     "observation_from_cloud",
     "observe_scene",
+    "observe_world",
+    "planning_world",
     "plan_grasp",
     "register_strategy",
     "run_episode",

@@ -1,5 +1,6 @@
 """One grasp episode in simulation: observe with the fixed camera, decide, execute the chosen
-trajectory in physics (close along the cubic spline, stiffen, lift), label."""
+trajectory in physics (close along the cubic spline, stiffen, lift), label, and count the
+contacts of the approach."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ import numpy as np
 
 from fpte.bps import BasisPointSet
 from fpte.pipeline.decision import Decision
-from fpte.pipeline.observation import observe_scene
+from fpte.pipeline.observation import observe_world
 from fpte.pipeline.strategy import Strategy
+from fpte.scene.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -21,39 +23,45 @@ class EpisodeResult:
     success: bool  # False when nothing was executed
     diverged: bool  # the physics of the executed grasp diverged (never a success)
     object_rise: float  # m (NaN when nothing was executed or the simulation diverged)
-    unintended_contact: bool
+    unintended_contact: bool  # the robot touched the target before closing
     wall_s: float
+    # contacts of the approach (before closing; False when nothing was executed): the robot
+    # with the table, with the obstacles (shelf boards, boxes), and the number of other objects
+    # than the target it touched
+    table_contact: bool = False
+    obstacle_contact: bool = False
+    other_objects_touched: int = 0
 
 
 def run_episode(
-    scene: object,
+    scene: Scene,
     strategy: Strategy,
     basis: BasisPointSet,
     n_points: int = 1024,
     seed: int = 0,
     execution_overrides: dict[str, object] | None = None,
 ) -> EpisodeResult:
-    """``scene``: a built `fpte.scene.Scene` with one object; the robot starts at ``q_home``."""
-    from fpte.planning.world_model import WorldModel
-
+    """``scene``: a built `fpte.scene.Scene`, object 0 the target; the robot starts at the
+    scene's start posture (`Scene.start`)."""
     t0 = time.perf_counter()
-    sc = scene
-    d = sc.new_data()  # type: ignore[attr-defined]
-    obs = observe_scene(sc, d, basis, n_points=n_points, rng=np.random.default_rng(seed))
-    world = WorldModel.from_scene(sc, include_objects=False).with_object_cloud(obs.points_world)  # type: ignore[arg-type]
-    robot = strategy.robot
-    decision = strategy.decide(obs, world, robot.q_home, sc.T_world_base, seed=seed)  # type: ignore[attr-defined]
-    return execute_decision(sc, decision, execution_overrides, t0)
+    d = scene.new_data()
+    obs, world = observe_world(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))
+    decision = strategy.decide(obs, world, scene.start, scene.T_world_base, seed=seed)
+    return execute_decision(scene, decision, execution_overrides, t0)
 
 
 def execute_decision(
-    scene: object,
+    scene: Scene,
     decision: Decision,
     execution_overrides: dict[str, object] | None = None,
     t_start: float | None = None,
 ) -> EpisodeResult:
     """Execute a decision's trajectory in physics (close, stiffen, lift, hold) in ``scene`` as
-    built, and label it; a decision that executes nothing is a failed, unexecuted episode."""
+    built, and label it; a decision that executes nothing is a failed, unexecuted episode.
+
+    The robot's contacts with each other object than the target, and with the obstacles, during
+    the approach come from approach-only runs of the same trajectory (the same physics up to
+    closing): one per other object, or one when there are obstacles and no other object."""
     from dataclasses import replace
 
     from fpte.sim.execution import ExecutionConfig, GraspExecutor
@@ -65,9 +73,16 @@ def execute_decision(
     cfg = replace(ExecutionConfig(), **dict(execution_overrides or {}))  # type: ignore[arg-type]
     # a teleported robot starts at rest at the trajectory's end
     start = np.array([len(decision.trajectory) - 1]) if decision.teleported else None
-    res = GraspExecutor(scene, cfg).execute(  # type: ignore[arg-type]
-        decision.trajectory[None], decision.dt, decision.theta_grasp[None], start_index=start
-    )
+    ex = GraspExecutor(scene, cfg)
+    args = (decision.trajectory[None], decision.dt, decision.theta_grasp[None])
+    res = ex.execute(*args, start_index=start)
+    touched, obstacle = 0, False
+    # approach-only runs: one per other object (its contact sensors), or one for the obstacles
+    others = range(1, scene.n_objects) if scene.n_objects > 1 else range(int(len(scene.obstacle_geoms) > 0))
+    for j in others:
+        approach = ex.execute(*args, object_index=j, approach_only=True, start_index=start)
+        touched += int(j > 0 and approach.unintended_contact[0])
+        obstacle |= bool(approach.robot_obstacle_contact[0])
     return EpisodeResult(
         decision,
         True,
@@ -76,4 +91,7 @@ def execute_decision(
         float(res.object_rise[0]),
         bool(res.unintended_contact[0]),
         time.perf_counter() - t0,
+        table_contact=bool(res.robot_table_contact_approach[0]),
+        obstacle_contact=obstacle,
+        other_objects_touched=touched,
     )

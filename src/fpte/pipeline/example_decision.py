@@ -45,10 +45,9 @@ def run_example_decision(
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.models import GraspEvaluator, make_model
     from fpte.pipeline.decision_file import scene_description
-    from fpte.pipeline.observation import observe_scene
+    from fpte.pipeline.observation import observe_world
     from fpte.pipeline.proposers import HeuristicProposer
     from fpte.pipeline.strategy import StrategyConfig, make_strategy
-    from fpte.planning.world_model import WorldModel
     from fpte.robot import RobotModel
     from fpte.scene.scene import build_scene
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
@@ -57,8 +56,7 @@ def run_example_decision(
     scene = build_scene(SceneConfig(objects=(ObjectPlacement(object_name),), seed=seed), robot=robot)
     basis = BasisPointSet.from_config(BpsConfig())
     d = scene.new_data()
-    obs = observe_scene(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))
-    world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
+    obs, world = observe_world(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))
     torch.manual_seed(seed)
     evaluator = make_model("evaluator").eval()
     assert isinstance(evaluator, GraspEvaluator)
@@ -73,7 +71,7 @@ def run_example_decision(
             robot,
             config=StrategyConfig(k=k, planner=planner, seed=seed),
         )
-        dec = strat.decide(obs, world, robot.q_home, scene.T_world_base, seed=seed)
+        dec = strat.decide(obs, world, scene.start, scene.T_world_base, seed=seed)
         decisions[name] = dec
         outcomes[name] = None
         if execute and dec.trajectory is not None and dec.theta_grasp is not None:
@@ -94,7 +92,7 @@ def run_example_decision(
         obs,
         scene_description(scene, d),
         scene.T_world_base.copy(),
-        robot.q_home.copy(),
+        scene.start,
         outcomes,
         meta,
     )

@@ -1,13 +1,18 @@
-"""What the pipeline knows of the object: one partial cloud, its object frame, its BPS.
+"""What the pipeline knows of the scene: the target's partial cloud, its object frame, its BPS,
+the clouds of every other object seen, and the table height; and the one step that turns it
+into the planner's world (`planning_world`, `observe_world`).
 
-The same for simulation (`observe_scene`: the fixed depth camera) and a real robot
-(`observation_from_cloud`: a segmented object cloud in the robot's world frame).
+The same for simulation (`observe_scene`: the fixed depth camera and its segmentation) and a real
+robot (`observation_from_cloud`: a segmented target cloud in the robot's world frame, and a
+cloud of the rest of the scene, see `fpte.pipeline.scene_cloud`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
+import mujoco
 import numpy as np
 import numpy.typing as npt
 
@@ -16,37 +21,122 @@ from fpte.bps import BasisPointSet
 from fpte.errors import PerceptionError
 from fpte.grasp.frames import invert_transform
 from fpte.scene.pointcloud import object_frame_from_cloud
-from fpte.scene.randomization import CameraNoise
+from fpte.scene.randomization import CameraNoise, apply_camera_noise
+
+if TYPE_CHECKING:
+    from fpte.planning.world_model import WorldModel
+    from fpte.scene.camera import DepthCamera
+    from fpte.scene.camera import Observation as CameraFrame
+    from fpte.scene.scene import Scene
 
 DEFAULT_NOISE = CameraNoise()  # what the evaluation pipelines see
+TABLE_BAND = 0.01  # m: scene points this close above the table top are the table, not obstacles
+TARGET_BAND = 0.015  # m: scene points this close to the target's cloud are the target's
+TABLE_BIN = 0.004  # m: the z histogram's bin when the table height is read off a cloud
+
+
+def _empty_cloud() -> np.ndarray:
+    a = np.zeros((0, 3))
+    a.flags.writeable = False
+    return a
 
 
 @dataclass(frozen=True)
 class Observation:
-    points_world: np.ndarray  # [N, 3] object cloud, world frame
+    points_world: np.ndarray  # [N, 3] target object cloud, world frame
     T_world_object: np.ndarray  # [4, 4] the object frame the grasps are expressed in
     cloud_object: np.ndarray  # [N, 3] the cloud in that frame
     bps: np.ndarray  # [P] float32 BPS of cloud_object
     table_z: float | None = None  # world z of the supporting table top, where known
+    # [M, 3] every other object seen (world frame; neither the target nor the table): the
+    # planner's obstacles besides the known boxes
+    obstacle_points_world: np.ndarray = field(default_factory=_empty_cloud)
+
+
+def estimate_table_z(target_world: np.ndarray, scene_world: np.ndarray | None = None) -> float:
+    """The table top's height read off the clouds: the most populated horizontal layer
+    (``TABLE_BIN`` thick) of the scene cloud at or below the target's lowest point + 2 cm,
+    refined to the median z of the points within one bin of it; without scene points there,
+    the target's lowest point (the object stands on the table)."""
+    z_low = float(target_world[:, 2].min())
+    if scene_world is not None and len(scene_world):
+        z = scene_world[:, 2]
+        z = z[z <= z_low + 0.02]
+        if len(z) >= 10:
+            edges = np.arange(z.min(), z.max() + 2 * TABLE_BIN, TABLE_BIN)
+            counts, edges = np.histogram(z, bins=edges)
+            k = int(np.argmax(counts))
+            mid = 0.5 * (edges[k] + edges[k + 1])
+            return float(np.median(z[np.abs(z - mid) <= TABLE_BIN]))
+    return z_low
+
+
+def _obstacle_points(scene_world: np.ndarray, target_world: np.ndarray, table_z: float | None) -> np.ndarray:
+    """The scene points that are obstacles: not the table top (within ``TABLE_BAND`` above it,
+    or below it) and not the target (within ``TARGET_BAND`` of its cloud)."""
+    from scipy.spatial import cKDTree
+
+    pts = scene_world
+    if table_z is not None:
+        pts = pts[pts[:, 2] > table_z + TABLE_BAND]
+    if len(pts):
+        dist, _ = cKDTree(target_world).query(pts, k=1)
+        pts = pts[dist > TARGET_BAND]
+    return pts
 
 
 def observation_from_cloud(
-    points_world: npt.ArrayLike, basis: BasisPointSet, table_z: float | None = None
+    points_world: npt.ArrayLike,
+    basis: BasisPointSet,
+    table_z: float | None = None,
+    scene_points_world: npt.ArrayLike | None = None,
 ) -> Observation:
-    """A segmented object cloud [N, 3] (world frame; NaN rows dropped) -> `Observation`."""
+    """A segmented object cloud [N, 3] (world frame; NaN rows dropped) -> `Observation`.
+
+    ``scene_points_world`` [M, 3]: a cloud of the rest of the scene (other objects, the table,
+    walls; NaN rows dropped). Its points that are neither the table top nor the target
+    (`TABLE_BAND`, `TARGET_BAND`) become the obstacle cloud. ``table_z`` None: read off the
+    clouds (`estimate_table_z`)."""
     pts = as_array(points_world, (None, 3), "points_world", finite=False)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if len(pts) < 10:
         raise PerceptionError(f"points_world: {len(pts)} finite points; at least 10 are needed")
+    scene = None
+    if scene_points_world is not None:
+        scene = as_array(scene_points_world, (None, 3), "scene_points_world", finite=False)
+        scene = scene[np.isfinite(scene).all(axis=1)]
+    if table_z is None:
+        table_z = estimate_table_z(pts, scene)
+    elif not np.isfinite(table_z):
+        raise PerceptionError(f"table_z must be finite or None, got {table_z}")
     T_wo = object_frame_from_cloud(pts)
     T_ow = invert_transform(T_wo)
     cloud = pts @ T_ow[:3, :3].T + T_ow[:3, 3]
-    return Observation(pts, T_wo, cloud, basis.encode(cloud), table_z)
+    others = _empty_cloud() if scene is None else _obstacle_points(scene, pts, table_z)
+    return Observation(pts, T_wo, cloud, basis.encode(cloud), float(table_z), others)
+
+
+def _pixels_world(
+    cam: DepthCamera,
+    frame: CameraFrame,
+    mask: np.ndarray,
+    rng: np.random.Generator,
+    noise: CameraNoise | None,
+) -> np.ndarray:
+    """The world points [M, 3] of the pixels ``mask`` [H, W] of one depth frame, with the
+    camera noise model where given."""
+    v, u = np.nonzero(mask)
+    z = frame.depth[v, u]
+    pts_cam = np.stack([(u - cam.cx) / cam.fx * z, (v - cam.cy) / cam.fy * z, z], axis=1)
+    if noise is not None and len(pts_cam):
+        pts_cam = apply_camera_noise(pts_cam, noise, rng)
+    T = frame.T_world_camera
+    return pts_cam @ T[:3, :3].T + T[:3, 3]
 
 
 def observe_scene(
-    scene: object,
-    data: object,
+    scene: Scene,
+    data: mujoco.MjData,
     basis: BasisPointSet,
     n_points: int = 1024,
     rng: np.random.Generator | None = None,
@@ -54,8 +144,44 @@ def observe_scene(
 ) -> Observation:
     """The scene's fixed depth camera -> `Observation` (as the data generator sees it), with
     the camera noise model of `fpte.scene.randomization` (range noise and point dropout;
-    ``None`` uses the scene's camera config alone)."""
+    ``None`` uses the scene's camera config alone).
+
+    Object 0 is the target. The camera's segmentation (the geom each pixel's ray hit) gives
+    every other object's cloud from the same frame, with the same noise model: the obstacle
+    cloud. The table height is the scene's (given by the simulator)."""
     from fpte.scene.camera import DepthCamera
 
-    obs = DepthCamera(scene).observe(data, n_points=n_points, rng=rng, noise=noise)  # type: ignore[arg-type]
-    return observation_from_cloud(obs.points_world, basis, float(scene.table_top_z))  # type: ignore[attr-defined]
+    rng = rng if rng is not None else np.random.default_rng(0)  # as DepthCamera.observe's
+    cam = DepthCamera(scene)
+    frame = cam.observe(data, n_points=n_points, rng=rng, noise=noise)
+    obs = observation_from_cloud(frame.points_world, basis, float(scene.table_top_z))
+    if scene.n_objects < 2:
+        return obs
+    others = np.isin(frame.geom_ids, np.concatenate(scene.object_geoms[1:]))
+    pts = _pixels_world(cam, frame, others, rng, noise)
+    pts.flags.writeable = False
+    return replace(obs, obstacle_points_world=pts)
+
+
+def planning_world(obs: Observation, static_world: WorldModel) -> WorldModel:
+    """The planner's world: ``static_world``'s boxes (table, shelf, obstacles), the target's
+    cloud and every other object's cloud as spheres (`WorldModel.with_object_cloud`, the same
+    voxel grid for both)."""
+    return static_world.with_object_cloud(obs.points_world, obstacle_points_world=obs.obstacle_points_world)
+
+
+def observe_world(
+    scene: Scene,
+    data: mujoco.MjData,
+    basis: BasisPointSet,
+    n_points: int = 1024,
+    rng: np.random.Generator | None = None,
+    noise: CameraNoise | None = DEFAULT_NOISE,
+) -> tuple[Observation, WorldModel]:
+    """Observe ``scene`` (`observe_scene`), then build the planning world (`planning_world`)
+    from its static geometry (`WorldModel.from_scene` without the objects) and the clouds:
+    what every simulated pipeline plans in."""
+    from fpte.planning.world_model import WorldModel
+
+    obs = observe_scene(scene, data, basis, n_points=n_points, rng=rng, noise=noise)
+    return obs, planning_world(obs, WorldModel.from_scene(scene, include_objects=False))

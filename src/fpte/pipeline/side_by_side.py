@@ -11,14 +11,15 @@ import numpy as np
 
 from fpte.bps import BasisPointSet
 from fpte.pipeline.episode import EpisodeResult, execute_decision
-from fpte.pipeline.observation import Observation, observe_scene
+from fpte.pipeline.observation import Observation, observe_world
 from fpte.pipeline.strategy import Strategy
+from fpte.scene.scene import Scene
 
 
 @dataclass(frozen=True)
 class SideBySide:
     observation: Observation
-    world: object  # the planner's world (table, obstacles, observed cloud)
+    world: object  # the planner's world (table, obstacles, the observed clouds)
     results: dict[str, EpisodeResult]  # by strategy name, in the order given
     errors: dict[str, str]  # strategies whose decision or execution raised an FpteError
     wall_s: float
@@ -27,7 +28,7 @@ class SideBySide:
 
 
 def run_side_by_side(
-    scene: object,
+    scene: Scene,
     strategies: list[Strategy],
     basis: BasisPointSet,
     n_points: int = 1024,
@@ -39,18 +40,16 @@ def run_side_by_side(
     `StartStateError`: the start state touches the observed world, so no strategy can plan, and
     it is raised (the caller may redraw the placement)."""
     from fpte.errors import FpteError, StartStateError
-    from fpte.planning.world_model import WorldModel
 
     t0 = time.perf_counter()
-    d = scene.new_data()  # type: ignore[attr-defined]
-    obs = observe_scene(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))  # type: ignore[arg-type]
-    world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)  # type: ignore[arg-type]
+    d = scene.new_data()
+    obs, world = observe_world(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))
     results: dict[str, EpisodeResult] = {}
     errors: dict[str, str] = {}
     for st in strategies:
         t_st = time.perf_counter()
         try:
-            decision = st.decide(obs, world, st.robot.q_home, scene.T_world_base, seed=seed)  # type: ignore[attr-defined]
+            decision = st.decide(obs, world, scene.start, scene.T_world_base, seed=seed)
             results[st.name] = execute_decision(scene, decision, execution_overrides, t_st)
         except StartStateError:
             raise

@@ -1,10 +1,11 @@
 """`WorldModel`: what a planner knows about the world it must not hit.
 
 Static geometry is a set of oriented boxes (table top and legs, obstacles, pedestal, and the
-floor as a thick box just below z = 0); the target object is a set of spheres. The object
-spheres come either from the simulator's own geoms (`from_scene(include_objects=True)`, an
-oracle) or from an observed point cloud (`with_object_cloud`, voxel-downsampled), which is
-what the paper's planners see. All quantities are in the world frame, metres.
+floor as a thick box just below z = 0); the objects are a set of spheres. The object spheres
+come either from the simulator's own geoms (`from_scene(include_objects=True)`, an oracle) or
+from observed point clouds (`with_object_cloud`, voxel-downsampled): the target's and every
+other object's seen, which is what the paper's planners see ("all the detected objects and the
+environment modeled as collisions"). All quantities are in the world frame, metres.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ class WorldModel:
     box_names: tuple[str, ...]
     object_spheres_centers: np.ndarray  # [No, 3]
     object_spheres_radii: np.ndarray  # [No]
+    # how many of the object spheres (the last ones) are other objects than the target
+    n_obstacle_spheres: int = 0
 
     def __post_init__(self) -> None:
         nb = self.box_centers.shape[0] if self.box_centers.ndim == 2 else -1
@@ -64,6 +67,8 @@ class WorldModel:
         r = as_array(self.object_spheres_radii, (no,), "object_spheres_radii")
         if np.any(r <= 0):
             raise ConfigError("object sphere radii must be > 0")
+        if not 0 <= self.n_obstacle_spheres <= no:
+            raise ConfigError(f"n_obstacle_spheres must be in [0, {no}], got {self.n_obstacle_spheres}")
 
     # ----------------------------------------------------------------- sizes
     @property
@@ -182,32 +187,51 @@ class WorldModel:
 
     # ----------------------------------------------------------------- object variants
     def with_object_cloud(
-        self, points_world: npt.ArrayLike, radius: float = 0.01, voxel: float = 0.01
+        self,
+        points_world: npt.ArrayLike,
+        radius: float = 0.01,
+        voxel: float = 0.01,
+        obstacle_points_world: npt.ArrayLike | None = None,
     ) -> WorldModel:
-        """Replace the object spheres by the observed cloud points_world [N,3], downsampled to
-        one sphere of ``radius`` at the centroid of the points in each ``voxel``-sized cell."""
+        """Replace the object spheres by the observed target cloud points_world [N,3], and the
+        other objects' cloud ``obstacle_points_world`` [M,3] (M may be 0), each downsampled to
+        one sphere of ``radius`` at the centroid of its points in each ``voxel``-sized cell."""
         p = as_array(points_world, (None, 3), "points_world")
         if p.shape[0] == 0:
             raise PerceptionError("with_object_cloud: the cloud is empty; is the object visible?")
         if radius <= 0 or voxel <= 0:
             raise ConfigError(f"radius and voxel must be > 0, got {radius}, {voxel}")
-        keys = np.floor(p / voxel).astype(np.int64)
-        _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-        inv = inv.reshape(-1)
-        cent = np.zeros((counts.shape[0], 3))
-        np.add.at(cent, inv, p)
-        cent /= counts[:, None]
-        return self._with_objects(cent, np.full(cent.shape[0], float(radius)))
+        cent = voxel_centroids(p, voxel)
+        n_obst = 0
+        if obstacle_points_world is not None:
+            q = as_array(obstacle_points_world, (None, 3), "obstacle_points_world")
+            if q.shape[0]:
+                obst = voxel_centroids(q, voxel)
+                n_obst = obst.shape[0]
+                cent = np.concatenate([cent, obst])
+        return self._with_objects(cent, np.full(cent.shape[0], float(radius)), n_obst)
 
     def without_object(self) -> WorldModel:
         """The same static boxes and no object spheres."""
         return self._with_objects(np.zeros((0, 3)), np.zeros(0))
 
-    def _with_objects(self, c: np.ndarray, r: np.ndarray) -> WorldModel:
+    def _with_objects(self, c: np.ndarray, r: np.ndarray, n_obstacle: int = 0) -> WorldModel:
         c, r = np.array(c, dtype=np.float64), np.array(r, dtype=np.float64)
         c.flags.writeable = False
         r.flags.writeable = False
-        return dataclasses.replace(self, object_spheres_centers=c, object_spheres_radii=r)
+        return dataclasses.replace(
+            self, object_spheres_centers=c, object_spheres_radii=r, n_obstacle_spheres=int(n_obstacle)
+        )
+
+
+def voxel_centroids(points: np.ndarray, voxel: float) -> np.ndarray:
+    """[V, 3] the centroid of the points [N, 3] in each occupied ``voxel``-sized cell."""
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    cent = np.zeros((counts.shape[0], 3))
+    np.add.at(cent, inv, points)
+    return cent / counts[:, None]
 
 
 # ----------------------------------------------------------------- geoms as spheres

@@ -142,9 +142,7 @@ class ShelfConfig:
         return self.center_xy[0] - self.depth / 2
 
     def obstacles(self, table: TableConfig) -> tuple[BoxObstacle, ...]:
-        return shelf_obstacles(
-            table, self.center_xy, (self.depth, self.width, self.board_height), self.board
-        )
+        return shelf_obstacles(table, self.center_xy, (self.depth, self.width, self.board_height), self.board)
 
     def placement(self) -> PlacementConfig:
         """Where objects stand inside: 0.07 to 0.21 m behind the open side (at most 0.08 m off

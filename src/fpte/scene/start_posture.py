@@ -4,12 +4,15 @@
 a shelf in front of the hand, puts the fingers into the table or the boards. `choose_start`
 keeps ``q_home`` where it clears the environment and otherwise moves the same hand pose (the
 palm's orientation at ``q_home``) up and back until it does: the smallest lift first, then the
-smallest step back. Each candidate is solved by inverse kinematics of the arm on the compiled
-scene model (MuJoCo forward kinematics, SciPy's bounded least squares) and judged by MuJoCo's
-exact geom distances (the robot's geoms against the table and the obstacles).
+smallest forward lean of the fingers (a high hand pointing straight down folds the wrist onto
+the forearm), then the smallest step back. Each candidate is solved by inverse kinematics of
+the arm on the compiled scene model (damped least squares on MuJoCo's site Jacobian, within
+the joint limits) and judged by MuJoCo's exact geom distances (the robot's geoms against the
+table and the obstacles) and the planner's self-collision spheres.
 
 "Clears" means: ``headroom`` (m) between the robot and the table top, room for the objects
-standing under the hand, and ``clearance`` (m) between the robot and every obstacle.
+standing under the hand, ``clearance`` (m) between the robot and every obstacle, and the
+robot's collision spheres apart by `SELF_CLEARANCE` (the planner's self-collision check).
 """
 
 from __future__ import annotations
@@ -19,12 +22,15 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from fpte.robot import BatchKinematics
 from fpte.robot.robot_model import RobotModel
 
 HEADROOM = 0.15  # m from the robot to the table top
 CLEARANCE = 0.04  # m from the robot to every obstacle
+SELF_CLEARANCE = 0.002  # m between the robot's collision spheres (the planner's self check)
 LIFTS = tuple(np.round(np.arange(0.0, 0.51, 0.025), 3))  # m, palm raised above its q_home height
 BACKS = (0.0, 0.05, 0.10, 0.15, 0.20)  # m, palm moved towards the robot (-x)
+TILTS_DEG = (0.0, 20.0, 40.0)  # the fingers tilted forward (+x) from pointing down, when lifted
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,7 @@ class StartChoice:
     back: float
     lift: float
     cleared: bool = True  # False: no candidate clears the environment, and this is q_home
+    tilt_deg: float = 0.0  # the fingers leaning forward from q_home's direction
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +71,27 @@ def _distances(g: _SceneGeoms, d: mujoco.MjData, q: np.ndarray, reach: float) ->
         return best
 
     return nearest(g.table_geoms), nearest(g.obstacle_geoms)
+
+
+def self_clearance(robot: RobotModel, q: np.ndarray, kin: BatchKinematics | None = None) -> float:
+    """The smallest gap (m) between the robot's collision spheres over the pairs the planner
+    checks (`allowed_self_pairs`) at ``q`` [J]; negative: they overlap. ``kin``: the robot's
+    `BatchKinematics`, when the caller has one."""
+    from fpte.robot.self_collision import allowed_self_pairs
+
+    kin = kin if kin is not None else BatchKinematics(robot)
+    x = kin.forward(np.asarray(q, dtype=float)[None]).spheres_world[0]
+    pairs = allowed_self_pairs(robot)
+    r = robot.collision_spheres.radii
+    gap = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+    return float(gap.min()) if len(gap) else float("inf")
+
+
+def _tilted(R: np.ndarray, deg: float) -> np.ndarray:
+    """R rotated about the world y axis so that a downward axis leans ``deg`` towards +x."""
+    a = -np.deg2rad(deg)
+    Ry = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    return Ry @ R
 
 
 def _palm_pose(g: _SceneGeoms, d: mujoco.MjData, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,29 +148,33 @@ def choose_start(
     """The start posture of a compiled scene (see the module doc); q_home, with ``cleared``
     False, when no candidate clears the environment (the planner then refuses a start that
     touches it, with a `StartStateError`)."""
-    g = _SceneGeoms(model, robot, np.asarray(qadr), np.asarray(dofadr), robot_geoms, table_geoms, obstacle_geoms)
+    g = _SceneGeoms(
+        model, robot, np.asarray(qadr), np.asarray(dofadr), robot_geoms, table_geoms, obstacle_geoms
+    )
     d = mujoco.MjData(model)
     reach = max(headroom, clearance) + 0.05
     q_home = np.asarray(robot.q_home, dtype=float)
     p_home, R_home = _palm_pose(g, d, q_home)
+    kin = BatchKinematics(robot)
     dt0, _ = _distances(g, d, q_home, reach)
     # the hand is the robot's lowest part over the table and rises rigidly with the palm: no
     # lift below the headroom q_home lacks can clear the table
     need = max(0.0, headroom - dt0)
     seed = q_home
     for lift in (x for x in LIFTS if x >= need - 1e-9 or x == 0.0):
-        for back in BACKS:
-            if lift == 0.0 and back == 0.0:
-                q: np.ndarray | None = q_home
-            else:
-                q = _solve_arm(g, d, seed, p_home + np.array([-back, 0.0, lift]), R_home)
-            if q is None:
-                continue
-            if back == 0.0:
-                seed = q  # the next lift starts from this one's solution
-            dt, do = _distances(g, d, q, reach)
-            if dt >= headroom and do >= clearance:
-                return StartChoice(q, dt, do, float(back), float(lift))
+        for tilt in TILTS_DEG if lift > 0 else (0.0,):
+            R = _tilted(R_home, tilt)
+            for back in BACKS:
+                if lift == 0.0 and back == 0.0:
+                    q: np.ndarray | None = q_home
+                else:
+                    q = _solve_arm(g, d, seed, p_home + np.array([-back, 0.0, lift]), R)
+                if q is None:
+                    continue
+                if back == 0.0 and tilt == 0.0:
+                    seed = q  # the next lift starts from this one's solution
+                dt, do = _distances(g, d, q, reach)
+                if dt >= headroom and do >= clearance and self_clearance(robot, q, kin) >= SELF_CLEARANCE:
+                    return StartChoice(q, dt, do, float(back), float(lift), tilt_deg=float(tilt))
     dt, do = _distances(g, d, q_home, reach)
     return StartChoice(q_home, dt, do, 0.0, 0.0, cleared=False)
-
