@@ -18,7 +18,7 @@ from fpte._validate import as_array
 from fpte.bps import BasisPointSet
 from fpte.errors import ConfigError, NoGraspError, PlanningError
 from fpte.pipeline.decision import Decision
-from fpte.pipeline.observation import observation_from_cloud
+from fpte.pipeline.observation import observation_from_cloud, planning_world
 from fpte.pipeline.strategy import Strategy
 
 
@@ -30,7 +30,10 @@ class GraspRequest:
     box_half_sizes: np.ndarray  # [Nb, 3]
     box_rotations: np.ndarray | None = None  # [Nb, 3, 3] R_world_box; identity when None
     T_world_base: np.ndarray | None = None  # [4, 4] the arm's base; identity when None
-    table_z: float | None = None  # the supporting surface's height, for heuristic proposals
+    table_z: float | None = None  # the supporting surface's height; None: read off the clouds
+    # [M, 3] the rest of the scene (other objects, table, walls; `fpte.pipeline.scene_cloud`):
+    # its objects become planner obstacles; None: the target's cloud and the boxes alone
+    scene_points_world: np.ndarray | None = None
 
     @classmethod
     def create(
@@ -42,6 +45,7 @@ class GraspRequest:
         box_rotations: npt.ArrayLike | None = None,
         T_world_base: npt.ArrayLike | None = None,
         table_z: float | None = None,
+        scene_points_world: npt.ArrayLike | None = None,
     ) -> GraspRequest:
         c = as_array(box_centers, (None, 3), "box_centers")
         return cls(
@@ -52,6 +56,9 @@ class GraspRequest:
             None if box_rotations is None else as_array(box_rotations, (len(c), 3, 3), "box_rotations"),
             None if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base"),
             table_z,
+            None
+            if scene_points_world is None
+            else as_array(scene_points_world, (None, 3), "scene_points_world", finite=False),
         )
 
 
@@ -96,9 +103,9 @@ def plan_grasp(
     if request.q_current.shape != (robot.n_joints,):
         raise PlanningError(f"q_current: expected {robot.n_joints} joints, got {request.q_current.shape}")
     T_wb = np.eye(4) if request.T_world_base is None else request.T_world_base
-    obs = observation_from_cloud(request.points_world, basis, request.table_z)
-    world = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
-    world = world.with_object_cloud(obs.points_world)
+    obs = observation_from_cloud(request.points_world, basis, request.table_z, request.scene_points_world)
+    boxes = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
+    world = planning_world(obs, boxes)
     if strategy.planner_for(T_wb).teleports:
         raise ConfigError(
             f"planner {strategy.config.planner!r} places the robot at its goal, which only a simulator "

@@ -18,12 +18,16 @@ robot's collision spheres apart by `SELF_CLEARANCE` (the planner's self-collisio
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from fpte.robot import BatchKinematics
 from fpte.robot.robot_model import RobotModel
+
+if TYPE_CHECKING:
+    from fpte.scene.scene import Scene
 
 HEADROOM = 0.15  # m from the robot to the table top
 CLEARANCE = 0.04  # m from the robot to every obstacle
@@ -132,6 +136,23 @@ def _solve_arm(
     if np.linalg.norm(p - p_target) > 2e-3 or np.linalg.norm(e_rot) > 0.03:
         return None
     return q
+
+
+def solve_palm_pose(
+    scene: Scene, q_seed: np.ndarray, p_world_palm: np.ndarray, R_world_palm: np.ndarray
+) -> np.ndarray | None:
+    """The robot joints [J] putting the palm site of ``scene`` at (p_world_palm [3],
+    R_world_palm [3, 3]), the hand joints as in ``q_seed``; None when out of reach."""
+    g = _SceneGeoms(
+        scene.model,
+        scene.robot,
+        scene.robot_qadr,
+        scene.robot_dofadr,
+        scene.robot_geoms,
+        scene.table_geoms,
+        scene.obstacle_geoms,
+    )
+    return _solve_arm(g, mujoco.MjData(scene.model), np.asarray(q_seed, float), p_world_palm, R_world_palm)
 
 
 def choose_start(
