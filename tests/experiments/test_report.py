@@ -137,9 +137,9 @@ def test_cli_report_every_study(tmp_path: Path) -> None:
     text = doc.read_text()
     for head in ("generator x planner", "reach threshold", "Abstention", "Novel environments"):
         assert head in text
-    assert text.count("| table ") == 4 and "| shelf |" in text and text.count("| clutter ") == 3
+    assert text.count("| table ") == 5 and text.count("| shelf ") == 2 and text.count("| clutter ") == 5
     rows = [json.loads(x) for x in (tmp_path / "r" / "episodes.jsonl").read_text().splitlines()]
-    assert len(rows) == 3 + 2 * 3 + 8 * 2  # main, reach x 2, env x 8 (fpte, traditional)
+    assert len(rows) == 3 + 2 * 3 + 12 * 3  # main, reach x 2, env x 12 (every strategy)
 
 
 def test_a_report_job_from_before_oversampling_keeps_its_meaning(tmp_path: Path) -> None:
