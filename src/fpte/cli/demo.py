@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
             sbs.observation,
             scene_description(scene),
             T_world_base=scene.T_world_base,
-            q_start=robot.q_home,
+            q_start=scene.start,
             outcomes={n: (r.success if r.executed else None) for n, r in sbs.results.items()},
             meta={"command": "demo", "object": obj_name, "seed": args.seed, "planner": args.planner},
         )
