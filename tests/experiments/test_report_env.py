@@ -101,6 +101,10 @@ def test_env_document_table_and_contacts(tmp_path: Path) -> None:
     written = write_document(cfg, episodes, tmp_path / "env.md")
     text = (tmp_path / "env.md").read_text()
     assert (tmp_path / "img" / "env" / "env.png") in written
+    assert (
+        "Command: `fpte experiment report --results RESULTS --scenes-per-cell 2" in text
+        and "--studies env" in text
+    )
     line = next(ln for ln in text.splitlines() if ln.startswith("| shelf tall |"))
     assert "2/2 (" in line and "1/2 (" in line and "0/2 (" in line
     assert "+50 points" in line and "1 / 1 / 1 / 0 of 2" in line and "SceneError" in line

@@ -474,6 +474,19 @@ def _env_totals(w: _Document, env_keys: Sequence[str]) -> list[str]:
     ]
 
 
+def report_command(cfg: ReportConfig, results: str = "RESULTS") -> str:
+    """The `fpte experiment report` command line that runs ``cfg`` (a results directory
+    ``results``; the shipped environments, reach thresholds and abstention thresholds)."""
+    reach = ",".join(f"{r:g}" for r in cfg.reach_cm)
+    return (
+        f"fpte experiment report --results {results} --scenes-per-cell {cfg.scenes_per_cell} "
+        f"--generators {','.join(cfg.generators)} --planners {','.join(cfg.planners)} "
+        f"--evaluator {cfg.evaluator} --objects {cfg.objects} --studies {','.join(cfg.studies)} "
+        f"--k {cfg.k} --oversample {cfg.oversample} --seed {cfg.seed}"
+        + (f" --reach-cm {reach}" if "reach" in cfg.studies else "")
+    )
+
+
 def write_document(
     cfg: ReportConfig, episodes: dict[str, list[EpisodeRow]], doc: str | os.PathLike[str]
 ) -> list[Path]:
@@ -488,6 +501,8 @@ def write_document(
         f"objects `{cfg.objects}`, evaluator `{_label(cfg.evaluator)}`, oversample {cfg.oversample}, "
         f"seed {cfg.seed}). Success with "
         "Wilson 95 % intervals; an episode an error ended counts as a failure.",
+        "",
+        f"Command: `{report_command(cfg)}`",
         "",
     ]
     for section in (_main_section, _reach_section, _abstain_section, _env_section):
