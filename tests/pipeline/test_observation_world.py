@@ -64,3 +64,30 @@ def test_old_world_misses_the_neighbour_new_world_sees_it(clutter: Scene) -> Non
     gap_new = _object_gap(clutter, world, path)
     assert gap_new.min() < -0.01  # the new world refuses it
     assert gap_new[0] > 0.0  # and the start itself stays free
+
+
+def test_episode_counts_the_neighbour_touched_on_the_approach(clutter: Scene) -> None:
+    """The same lowering as an executed approach in physics: the episode books one other
+    object touched, and none for a start that stays put."""
+    from fpte.grasp import Grasps
+    from fpte.pipeline.decision import Decision
+    from fpte.pipeline.episode import execute_decision
+
+    robot = clutter.robot
+    q0 = clutter.start
+    kin = BatchKinematics(robot, clutter.T_world_base)
+    T = kin.forward(q0[None]).Ts_world_palm[0]
+    q1 = solve_palm_pose(clutter, q0, T[:3, 3] - [0.0, 0.0, PALM_DROP], T[:3, :3])
+    assert q1 is not None
+    one = Grasps.create(np.eye(4)[None], robot.theta_open[None], robot.theta_open[None])
+
+    def decision(path: np.ndarray) -> Decision:
+        t = np.ones(1, bool)
+        return Decision(
+            "test", 0, path, 0.05, robot.theta_open.copy(), 1.0, False, "", one, one, np.ones(1), t, t, t, 1
+        )
+
+    down = execute_decision(clutter, decision(q0 + np.linspace(0.0, 1.0, 40)[:, None] * (q1 - q0)))
+    assert down.executed and down.other_objects_touched == 1 and not down.unintended_contact
+    still = execute_decision(clutter, decision(np.repeat(q0[None], 10, axis=0)))
+    assert still.other_objects_touched == 0 and not still.table_contact
