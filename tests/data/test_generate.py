@@ -287,7 +287,7 @@ def test_datagen_from_a_mesh_directory_and_info_v2(
 
 def test_the_cli_resumes_a_job_with_all_of_its_own_settings(tmp_path: Path) -> None:
     """`fpte datagen` on an existing job takes every setting no flag gives from the job file: an
-    old job (no arrival stop, no compiled IK) resumes from the command line without flags, and
+    old job (no hand self check, another fabrics step) resumes from the command line without flags, and
     --mass-range and --pinch-grasps are recorded."""
     import dataclasses
 
@@ -297,15 +297,15 @@ def test_the_cli_resumes_a_job_with_all_of_its_own_settings(tmp_path: Path) -> N
 
     out = tmp_path / "job"
     out.mkdir()
-    old = dataclasses.replace(CFG, n_scenes=1, fabrics_arrive=False, compiled_ik=False, planner="teleport")
+    old = dataclasses.replace(CFG, n_scenes=1, hand_self_check=False, fabrics_dt=0.02, planner="teleport")
     (out / JOB_FILE).write_text(json.dumps(_job_identity(old)))
     args = ["datagen", "--objects", "train", "--scenes", "1", "--grasps-per-scene", str(CFG.grasps_per_scene)]
     args += ["--seed", str(CFG.seed), "--planner", "teleport", "--no-progress"]
     assert main([*args, "--out", str(out)]) == 0
     got = job_config(out)
     assert (
-        not got.fabrics_arrive
-        and not got.compiled_ik
+        not got.hand_self_check
+        and got.fabrics_dt == 0.02
         and len(open_dataset(out).scenes(["scene_id"])["scene_id"]) == 1
     )
     new = tmp_path / "new"
@@ -353,25 +353,12 @@ def test_the_job_fixes_the_fabrics_step_so_old_jobs_plan_as_they_did() -> None:
         dataclasses.replace(CFG, fabrics_dt=0.0).validate()
 
 
-def test_teleport_jobs_place_the_robot_at_the_goal_and_old_ones_replay_the_line() -> None:
+def test_teleport_jobs_place_the_robot_at_the_goal() -> None:
     """A teleport job starts physics at each plan's last waypoint (the robot is placed at its
-    IK goal); a job file without ``teleport_direct`` (made before session 13) reads as False,
-    and its planner moves along the straight line as it did, so its labels replay."""
+    IK goal)."""
     import dataclasses
-
-    from fpte.data.generate import LEGACY_FIELDS, config_from_json
 
     gen = SceneGenerator(dataclasses.replace(CFG, n_scenes=1, grasps_per_scene=4))
     prep = gen.prepare(0)
     assert prep.plan.teleported and prep.start is not None
     np.testing.assert_array_equal(prep.start, np.full(len(prep.plan), prep.plan.trajectories.shape[1] - 1))
-    assert LEGACY_FIELDS["teleport_direct"] is False
-    old = dataclasses.asdict(CFG)
-    del old["teleport_direct"], old["n_scenes"]
-    cfg = config_from_json(json.loads(json.dumps(old)))
-    assert cfg.teleport_direct is False
-    legacy = SceneGenerator(dataclasses.replace(cfg, n_scenes=1, grasps_per_scene=4))
-    lp = legacy.prepare(0)
-    assert not lp.plan.teleported and (
-        lp.start is None or (lp.start < lp.plan.trajectories.shape[1] - 1).any()
-    )

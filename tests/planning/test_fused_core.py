@@ -23,6 +23,19 @@ from fpte.robot.torch_kinematics import TorchKinematics
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
 
+class TensorVerdicts:
+    """A checker's tensor verdicts (the oracle of the compiled ones) for numpy inputs."""
+
+    def __init__(self, checker: CollisionChecker) -> None:
+        self.checker = checker
+
+    def in_collision(self, q: np.ndarray) -> np.ndarray:
+        return self.checker.in_collision(torch.as_tensor(q)).cpu().numpy()
+
+    def in_collision_path(self, qs: np.ndarray, substeps: int = 4) -> np.ndarray:
+        return self.checker.in_collision_path(torch.as_tensor(qs), substeps).cpu().numpy()
+
+
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +93,8 @@ def test_compiled_verdicts_equal_the_tensor_checker(
     around the object, the compiled verdicts are the float64 tensor checker's, one for one."""
     kw = {"margin": 0.005, **rules}
     fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, **kw)
-    slow = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, compiled=False, **kw)
-    assert fast.fused is not None and slow.fused is None
+    slow = TensorVerdicts(CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, **kw))
+    assert fast.fused is not None
     q = _random_q(robot, 3000, 1)
     # and configurations near the object: the home pose moved toward it a little at a time
     near = robot.q_home + np.random.default_rng(2).normal(0.0, 0.35, size=(1500, robot.n_joints))
@@ -199,30 +212,12 @@ def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
     assert a.reached.sum() >= 3  # the comparison covers targets that are reached
 
 
-def test_arrived_copies_stop_early_and_stay_reached(
-    robot: RobotModel, world: WorldModel, plans: dict
-) -> None:
-    """With the arrival stop (the default) the reached copies end sooner, inside the reach
-    threshold, both backends alike; without it (as data jobs made before it) copies settle."""
-    Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
-    targets = targets_for(robot, Ts)
-    off = FabricsPlanner(
-        robot, T_base(), config=FabricsConfig(backend="fused", dtype="float64", arrive_position=0.0)
-    ).plan(robot.q_home, targets, world)
+def test_arrived_copies_end_inside_the_reach_threshold(plans: dict) -> None:
+    """With the arrival stop the reached copies end inside the reach threshold."""
     on = plans["fused"]
-    assert on.timings["copy_steps"] < off.timings["copy_steps"]
-    np.testing.assert_array_equal(on.reached, off.reached)
     assert on.reached.sum() >= 3
     assert np.all(on.position_error[on.reached] <= on.threshold.position_m)
-    assert np.all(on.collision_free == off.collision_free)
-    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator
-
-    assert LEGACY_FIELDS["fabrics_arrive"] is False
-    old = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2, fabrics_arrive=False))
-    p_old = old.planner_for(T_base())
-    assert isinstance(p_old, FabricsPlanner) and p_old.config.arrive_position == 0.0
-    p_new = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
-    assert isinstance(p_new, FabricsPlanner) and p_new.config.arrive_position > 0.0
+    assert on.timings["copy_steps"] < on.timings["steps"] * len(on)
 
 
 def test_backend_is_validated_and_resolved(robot: RobotModel) -> None:
@@ -233,20 +228,6 @@ def test_backend_is_validated_and_resolved(robot: RobotModel) -> None:
     if not torch.cuda.is_available():
         with pytest.raises(ConfigError):
             FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="fused", device="cuda"))
-
-
-def test_data_jobs_made_before_the_compiled_core_replay_with_the_tensor_backends() -> None:
-    """A job file without ``compiled_core`` reads as False, and such a job plans with the
-    tensor rollout and the tensor verdicts (its trajectories replay bit for bit)."""
-    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator
-
-    assert LEGACY_FIELDS["compiled_core"] is False and GenerationConfig().compiled_core is True
-    cfg = dataclasses.replace(GenerationConfig(n_scenes=1, grasps_per_scene=2), compiled_core=False)
-    gen = SceneGenerator(cfg)
-    p = gen.planner_for(T_base())
-    assert isinstance(p, FabricsPlanner) and p.backend == "torch" and not p.compiled_checks
-    p2 = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
-    assert isinstance(p2, FabricsPlanner) and p2.backend == "fused" and p2.compiled_checks
 
 
 def test_data_jobs_made_before_the_compiled_execution_keep_mujocos_lift_jacobian() -> None:
@@ -275,17 +256,17 @@ def test_data_jobs_made_before_the_compiled_execution_keep_mujocos_lift_jacobian
 def test_rrt_state_checker_answers_through_the_compiled_verdicts(
     robot: RobotModel, world: WorldModel
 ) -> None:
-    """The sampling planners' one-state-at-a-time checker gives the numpy replay's verdicts."""
+    """The sampling planners' one-state-at-a-time checker gives the tensor checker's verdicts."""
     from fpte.planning.rrt import StateChecker
 
-    fast = StateChecker(CollisionChecker(robot, world, margin=0.005, T_world_base=T_base()), T_base())
-    slow = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), compiled=False)
-    ref = StateChecker(slow, T_base())
-    assert fast.fused is not None and ref.fused is None
+    chk = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), dtype=torch.float64)
+    fast = StateChecker(chk, T_base())
+    assert fast.fused is not None
     q = _random_q(robot, 400, 11)
+    ref = TensorVerdicts(chk).in_collision(q)
     single = np.array([fast.in_collision(qi[None])[0] for qi in q])
-    np.testing.assert_array_equal(single, ref.in_collision(q))
-    np.testing.assert_array_equal(fast.in_collision(q), ref.in_collision(q))
+    np.testing.assert_array_equal(single, ref)
+    np.testing.assert_array_equal(fast.in_collision(q), ref)
     assert 0.05 < single.mean() < 0.95
 
 
@@ -376,7 +357,7 @@ def test_compiled_verdicts_with_object_spheres_of_several_radii(robot: RobotMode
     )
     kw = dict(margin=0.005, T_world_base=T_base(), dtype=torch.float64)
     fast = CollisionChecker(robot, w, **kw)
-    slow = CollisionChecker(robot, w, compiled=False, **kw)
+    slow = TensorVerdicts(CollisionChecker(robot, w, **kw))
     assert fast.fused is not None and not fast.fused.world.obj_equal
     near = robot.q_home + np.random.default_rng(5).normal(0.0, 0.35, size=(3000, robot.n_joints))
     q = np.clip(near, *robot.joint_limits)
@@ -392,7 +373,7 @@ def test_compiled_self_verdicts_on_folded_hands_equal_the_tensor_checker(
     self pairs' runs, skipped whole when a sphere clears the other body's bound, give the
     tensor checker's verdicts one for one."""
     fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64)
-    slow = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, compiled=False)
+    slow = TensorVerdicts(CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64))
     rng = np.random.default_rng(7)
     lo, hi = robot.joint_limits
     q = np.tile(robot.q_home, (4000, 1))

@@ -15,8 +15,6 @@ from fpte.planning.problems import palm_targets_around
 from fpte.robot import BatchKinematics, RobotModel
 
 
-
-
 @pytest.fixture(scope="module")
 def kin(robot: RobotModel) -> BatchKinematics:
     return BatchKinematics(robot, _T_base())

@@ -15,8 +15,6 @@ from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 
 
-
-
 @pytest.fixture(scope="module")
 def planner(robot: RobotModel) -> TeleportPlanner:
     # a coarse time grid keeps the planner's own dense collision check of the result cheap
@@ -122,17 +120,15 @@ def test_config_validation(kwargs: dict[str, float]) -> None:
 
 def test_direct_teleport_checks_only_where_the_robot_is_placed(robot: RobotModel) -> None:
     """Teleported, the robot never travels its straight line: an obstacle on the line but clear
-    of the goal leaves the plan collision-free, while the line planner (direct=False, fpte's
-    teleport before session 13) calls the same target in collision. Both verdicts are the
-    checker's on what each executes."""
+    of the goal leaves the plan collision-free, while the checker calls the line itself in
+    collision."""
     from fpte.planning.collision import CollisionChecker
     from fpte.robot.kinematics import BatchKinematics
 
     T_b = _T_base()
     cfg = dict(dt=0.15, seed=3)
     direct = TeleportPlanner(robot, T_b, config=TeleportConfig(**cfg))
-    line = TeleportPlanner(robot, T_b, config=TeleportConfig(direct=False, **cfg))
-    assert direct.teleports and not line.teleports
+    assert direct.teleports
     targets = _targets(robot, 16, seed=21)
     first = direct.plan(robot.q_home, targets, table_world())
     assert first.teleported and first.collision_free.any()
@@ -153,11 +149,10 @@ def test_direct_teleport_checks_only_where_the_robot_is_placed(robot: RobotModel
         np.concatenate([base.box_rotations, np.eye(3)[None]]),
     )
     one = PlanTargets.create(targets.Ts_world_palm[k : k + 1], targets.thetas_pre[k : k + 1], robot.n_hand)
-    a, b = direct.plan(robot.q_home, one, world), line.plan(robot.q_home, one, world)
-    np.testing.assert_array_equal(a.trajectories, b.trajectories)  # the same goal, the same line
-    assert a.teleported and not b.teleported
+    a = direct.plan(robot.q_home, one, world)
+    assert a.teleported
     check = CollisionChecker(robot, world, margin=direct.world_margin, T_world_base=T_b)
     goal_free = not check.in_collision_path(a.trajectories[:, -1:].repeat(2, axis=1))[0]
     line_free = not check.in_collision_path(a.trajectories)[0]
-    assert bool(a.collision_free[0]) == goal_free and bool(b.collision_free[0]) == line_free
+    assert bool(a.collision_free[0]) == goal_free
     assert goal_free and not line_free

@@ -15,8 +15,6 @@ from fpte.robot.hand import HandKinematics
 from fpte.robot.torch_kinematics import HingeJacobians, TorchKinematics
 
 
-
-
 def _T_base() -> np.ndarray:
     T = np.eye(4)
     c, s = np.cos(0.4), np.sin(0.4)

@@ -10,8 +10,6 @@ from fpte.errors import NonFiniteError, ShapeError
 from fpte.robot import BatchKinematics, RobotModel
 
 
-
-
 def _random_q(robot: RobotModel, B: int, seed: int = 0) -> np.ndarray:
     lo, hi = robot.joint_limits
     return np.random.default_rng(seed).uniform(lo, hi, size=(B, robot.n_joints))

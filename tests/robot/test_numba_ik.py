@@ -8,15 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fpte.planning.collision import CollisionChecker
-from fpte.planning.goal_ik import GoalIkConfig, _seeds, solve_goal_ik
+from fpte.planning.goal_ik import GoalIkConfig, _seeds
 from fpte.planning.problems import palm_targets_around
 from fpte.robot import BatchKinematics, RobotModel
 from fpte.robot.ik import PoseIk
 from fpte.robot.numba_kinematics import HAVE_NUMBA
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "planning"))
-from planning_worlds import OBJECT, _T_base, table_world  # noqa: E402
+from planning_worlds import OBJECT, _T_base  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
 
@@ -98,41 +97,9 @@ def test_compiled_errors_at_the_identity_and_at_half_turns(robot: RobotModel, ki
     assert b[1][0] < 1e-9 and abs(b[1][1] - 1e-5) < 1e-9 and abs(b[1][2] - np.pi) < 1e-9
 
 
-def test_goal_ik_compiled_equals_numpy(robot: RobotModel, kin: BatchKinematics) -> None:
-    """The whole collision-aware goal IK picks the same solutions with either descent."""
-    checker = CollisionChecker(robot, table_world(), T_world_base=_T_base())
-    K = 32
-    Tg = _goals(robot, K)
-    th = np.tile(robot.theta_open, (K, 1))
-    a = solve_goal_ik(kin, Tg, th, robot.q_home, checker, compiled=False)
-    b = solve_goal_ik(kin, Tg, th, robot.q_home, checker, compiled=True)
-    np.testing.assert_array_equal(b.converged, a.converged)
-    np.testing.assert_array_equal(b.collision_free, a.collision_free)
-    np.testing.assert_allclose(b.qs, a.qs, atol=1e-8)
-    assert 0 < a.converged.sum() < K
-
-
 def test_compiled_descent_serves_the_palm_view_only(robot: RobotModel, kin: BatchKinematics) -> None:
     lo, hi = robot.joint_limits
     view = kin.chain.view([robot.fingertip_sites[0]], joints=range(robot.n_arm))
     with pytest.raises(ValueError, match="palm view"):
         PoseIk(view, np.eye(4)[None], lo, hi, iterations=5, damping=1e-3, step_limit=0.4, rotation_weight=0.2,
                position_tolerance=0.005, rotation_tolerance=0.03, compiled=kin.compiled_palm_ik)  # fmt: skip
-
-
-def test_data_jobs_made_before_the_compiled_ik_plan_with_the_numpy_descent() -> None:
-    """A job file without ``compiled_ik`` reads as False and its planner uses the numpy
-    descent (its IK goals replay bit for bit); a new job compiles it."""
-    import dataclasses
-    import json
-
-    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator, config_from_json
-
-    assert LEGACY_FIELDS["compiled_ik"] is False and GenerationConfig().compiled_ik is True
-    old = dataclasses.asdict(GenerationConfig(n_scenes=1, grasps_per_scene=2, planner="teleport"))
-    del old["compiled_ik"], old["n_scenes"]
-    cfg = config_from_json(json.loads(json.dumps(old)))
-    assert cfg.compiled_ik is False
-    assert SceneGenerator(cfg).planner_for(_T_base()).compiled_ik is False
-    new = GenerationConfig(n_scenes=1, grasps_per_scene=2, planner="teleport")
-    assert SceneGenerator(new).planner_for(_T_base()).compiled_ik is True

@@ -54,24 +54,12 @@ class GenerationConfig:
     part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
     hand_self_check: bool = True  # the heuristic rejects theta_p whose fingers touch
     fabrics_dt: float = 0.03  # planner "fabrics": its integration step (FabricsConfig.dt), s
-    # the compiled planning core (numba): fabrics' fused rollout and the compiled collision
-    # verdicts, float64; False: the tensor backends (float32), as jobs made before it
-    compiled_core: bool = True
     # the compiled stages added after v2e began (session 12): the execution's lift Jacobian
     # (ExecutionConfig.compiled_lift) and the heuristic's compiled_stages2; False: as before
     compiled_execution: bool = True
-    # planner "teleport": place the robot at the IK goal (TeleportConfig.direct, session 13);
-    # False: move along the straight joint-space line, as jobs made before it
-    teleport_direct: bool = True
     # how a mesh of mesh_dir stands on the table (load_mesh_object's rest_pose, session 14):
     # 'auto' turns a mesh that does not stand as given onto a stable face; 'as_given': as before
     mesh_rest_pose: str = "auto"
-    # goal IK (teleport, trajopt, rrt) through the compiled LM descent (session 15); False:
-    # the numpy descent, as jobs made before it (the same solutions to float rounding)
-    compiled_ik: bool = True
-    # planner "fabrics": copies stop once they have arrived (FabricsConfig.arrive_position,
-    # session 17); False: they settle to rest, as jobs made before it
-    fabrics_arrive: bool = True
     # the heuristic's table pinch family for small objects (fpte.grasp.pinch, session 18; off
     # by default: through the planner its attempts are almost never positive, docs/datagen.md)
     pinch_grasps: bool = False
@@ -132,12 +120,8 @@ LEGACY_FIELDS: dict[str, Any] = {
     "part_grasps": False,
     "hand_self_check": False,
     "fabrics_dt": 0.02,
-    "compiled_core": False,
     "compiled_execution": False,
-    "teleport_direct": False,
     "mesh_rest_pose": "as_given",
-    "compiled_ik": False,
-    "fabrics_arrive": False,
     "pinch_grasps": False,
 }
 
@@ -226,21 +210,10 @@ class SceneGenerator:
         if key not in self._planners:
             kwargs: dict[str, Any] = {}
             if self._planner_name == "fabrics":
-                from fpte.planning.fabrics import FabricsConfig
+                from fpte.planning import FabricsConfig
 
-                backend = "auto" if self.cfg.compiled_core else "torch"
-                kwargs["config"] = FabricsConfig(
-                    dt=self.cfg.fabrics_dt,
-                    backend=backend,
-                    arrive_position=FabricsConfig.arrive_position if self.cfg.fabrics_arrive else 0.0,
-                )
-            elif self._planner_name == "teleport":
-                from fpte.planning.teleport import TeleportConfig
-
-                kwargs["config"] = TeleportConfig(direct=self.cfg.teleport_direct)
+                kwargs["config"] = FabricsConfig(dt=self.cfg.fabrics_dt)
             planner = self._make_planner(self._planner_name, self.robot, T_world_base, **kwargs)
-            planner.compiled_checks = self.cfg.compiled_core
-            planner.compiled_ik = self.cfg.compiled_ik
             self._planners[key] = planner
         return self._planners[key]
 
@@ -303,7 +276,6 @@ class SceneGenerator:
                         part_grasps=cfg.part_grasps,
                         pinch_grasps=cfg.pinch_grasps,
                         hand_self_check=cfg.hand_self_check,
-                        compiled=cfg.compiled_core,
                         compiled_stages2=cfg.compiled_execution,
                     ),
                     table_z=scene.table_top_z,
@@ -336,7 +308,6 @@ class SceneGenerator:
                 WorldModel.from_scene(scene, include_objects=True),
                 self_collision=False,
                 T_world_base=scene.T_world_base,
-                compiled=cfg.compiled_core,
             )
             # the compiled test certifies a segment in up to 16 pieces where the whole-segment
             # bound is too loose (a longer prefix, the same guarantee); older jobs: the tensors

@@ -26,8 +26,8 @@ the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; us
 (e.g. 0.01) where a planner must never graze.
 
 Numpy callers on a CPU get the verdicts (`in_collision`, `in_collision_path`) from the compiled
-kernels of `collision_fused` (the same rules in float64, with exact body-level bounds), unless
-``compiled=False``; tensors stay here.
+kernels of `collision_fused` (the same rules in float64, with exact body-level bounds); tensors
+stay here.
 
 Size: over 500 lines because one collision core: the yes/no checks, signed distances and the
 certified path check share the sphere tables and lever arms.
@@ -166,14 +166,12 @@ class CollisionChecker:
         T_world_base: np.ndarray | None = None,
         dtype: torch.dtype = torch.float32,
         device: str | torch.device = "cpu",
-        compiled: bool = True,
     ) -> None:
         if not np.isfinite(margin):
             raise ConfigError(f"margin must be finite, got {margin}")
         self.robot, self.world, self.margin = robot, world, float(margin)
         self.self_collision, self.ignore_object_for_hand = self_collision, ignore_object_for_hand
         self.dtype, self.device = dtype, torch.device(device)
-        self.compiled = compiled  # numpy verdicts through the compiled kernels where available
         self.kinematics = TorchKinematics(robot, T_world_base, dtype=dtype, device=device)
         t = self._t
         self.sphere_radii = t(robot.collision_spheres.radii)
@@ -232,8 +230,8 @@ class CollisionChecker:
     @functools.cached_property
     def fused(self) -> FusedChecker | None:
         """The compiled verdicts of this checker (`collision_fused`), used for numpy inputs
-        on a CPU when numba is installed and ``compiled`` allows it; None otherwise."""
-        if not (self.compiled and HAVE_NUMBA and self.device.type == "cpu"):
+        on a CPU when numba is installed; None otherwise."""
+        if not (HAVE_NUMBA and self.device.type == "cpu"):
             return None
         if not PackedTree.supported(self.kinematics.tree):
             return None

@@ -120,7 +120,7 @@ class FabricsConfig:
     # arrive_rotation (rad, the angle of the error) of its target, moving slower than
     # arrive_palm_speed (m/s), its hand joints within arrive_hand (rad) of theta_p: the end
     # state is then well inside the reach threshold, and the ~1 s a reached copy spends
-    # settling is not simulated (docs/planning.md, session 17). 0: off, as before.
+    # settling is not simulated (docs/planning.md).
     arrive_position: float = 0.0025
     arrive_rotation: float = 0.087
     arrive_palm_speed: float = 0.02
@@ -140,13 +140,13 @@ class FabricsConfig:
             "dt horizon_s position_gain rotation_gain position_saturation rotation_saturation "
             "push_range self_push_range brake_range approach_speed limit_margin rest_velocity "
             "rest_acceleration rest_palm_speed rest_palm_angular_speed rest_hand_velocity "
-            "speed_fraction velocity_scale"
+            "speed_fraction velocity_scale arrive_position arrive_rotation arrive_palm_speed arrive_hand"
         ).split()
         nonneg = (
             "task_damping rotation_weight obstacle_margin self_margin push_gain brake_gain "
             "distance_metric limit_gain limit_metric hand_gain hand_damping posture_gain "
             "posture_metric damping speed_damping "
-            "min_time_s arrive_position arrive_rotation arrive_palm_speed arrive_hand"
+            "min_time_s"
         ).split()
         check_config_numbers(self, positive, nonneg)
         if self.velocity_scale > 1.0:
@@ -468,13 +468,13 @@ class FabricsPlanner(Planner):
                     parked &= turned < c.rest_palm_angular_speed * window
                     parked &= qda[:, A:].abs().amax(-1) < c.rest_hand_velocity
                     calm = still | parked
-                    if c.arrive_position > 0:  # arrived (see FabricsConfig.arrive_position)
-                        e_pos = (ep_act.target_p - palm[:, :3, 3]).norm(dim=-1)
-                        e_rot = rotation_vector_torch(ep_act.target_R @ palm[:, :3, :3].transpose(1, 2))
-                        e_hand = (q_cl[:, A:] - ep_act.theta_p).abs().amax(-1)
-                        arrived = (e_pos < c.arrive_position) & (e_rot.norm(dim=-1) < c.arrive_rotation)
-                        arrived &= (moved < c.arrive_palm_speed * window) & (e_hand < c.arrive_hand)
-                        calm |= arrived
+                    # arrived (see FabricsConfig.arrive_position)
+                    e_pos = (ep_act.target_p - palm[:, :3, 3]).norm(dim=-1)
+                    e_rot = rotation_vector_torch(ep_act.target_R @ palm[:, :3, :3].transpose(1, 2))
+                    e_hand = (q_cl[:, A:] - ep_act.theta_p).abs().amax(-1)
+                    arrived = (e_pos < c.arrive_position) & (e_rot.norm(dim=-1) < c.arrive_rotation)
+                    arrived &= (moved < c.arrive_palm_speed * window) & (e_hand < c.arrive_hand)
+                    calm |= arrived
                     if bool(calm.any()):
                         resting[act[calm]] = True
                         qd[act[calm]] = 0.0

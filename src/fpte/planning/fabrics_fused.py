@@ -414,7 +414,7 @@ def rollout(  # type: ignore[no-untyped-def]
                 parked = np.sqrt(moved2) < cfg[C_RESTPALM] * window
                 parked = parked and np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) < cfg[C_RESTTURN] * window
                 parked = parked and hand_v < cfg[C_RESTHAND]
-                if cfg[C_ARRP] > 0.0 and not (still or parked):  # arrived (FabricsConfig)
+                if not (still or parked):  # arrived (FabricsConfig.arrive_position)
                     e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
                     for i in range(3):
                         for j in range(3):

@@ -211,7 +211,6 @@ def solve_goal_ik(
     q_start: np.ndarray,
     checker: SupportsInCollision,
     cfg: GoalIkConfig | None = None,
-    compiled: bool = True,
 ) -> GoalIkResult:
     """Collision-free arm configurations putting the palm at each of K goals (see module doc).
 
@@ -223,8 +222,6 @@ def solve_goal_ik(
             the joint-distance tie break.
         checker: anything with ``in_collision(q [B, J]) -> bool [B]`` (a `CollisionChecker`).
         cfg: solver knobs.
-        compiled: descend with the compiled LM kernel (`fpte.robot.numba_ik`) where numba is
-            installed; False: the numpy descent (data jobs made before it, for replay).
     """
     cfg = cfg or GoalIkConfig()
     robot = kin.robot
@@ -247,7 +244,7 @@ def solve_goal_ik(
         rotation_tolerance=np.deg2rad(cfg.rotation_tolerance_deg),
         stop_at_tolerance=cfg.stop_at_tolerance,
         checkpoint_every=cfg.checkpoint_every,
-        compiled=kin.compiled_palm_ik if compiled else None,
+        compiled=kin.compiled_palm_ik,
     )
     partial = _Pool([], [], [])  # not converged: keyed by weighted error
     q_ok = np.zeros((K, J))

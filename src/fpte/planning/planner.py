@@ -120,12 +120,6 @@ class Planner(ABC):
         self.T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, float)
         self.threshold = threshold or ReachThreshold()
         self.kin = BatchKinematics(robot, self.T_world_base)
-        # numpy verdicts through the compiled collision kernels where available (False: the
-        # tensor checker's float32 verdicts, for data jobs made before them)
-        self.compiled_checks = True
-        # goal IK through the compiled LM descent (`fpte.robot.numba_ik`); False: the numpy
-        # descent, for data jobs made before it (the same solutions to float rounding)
-        self.compiled_ik = True
 
     def plan(self, q_start: np.ndarray, targets: PlanTargets, world: object) -> PlanResult:
         from fpte.planning.collision import CollisionChecker
@@ -142,7 +136,6 @@ class Planner(ABC):
             world,  # type: ignore[arg-type]
             margin=self.world_margin,
             T_world_base=self.T_world_base,
-            compiled=self.compiled_checks,
         )
         import torch
 

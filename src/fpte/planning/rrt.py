@@ -24,9 +24,9 @@ serial planning test states identically). ``workers=1`` plans serially in-proces
 ``ompl-one-by-one`` is the baseline a CPU user would write: goal IK for one target, then its
 plan, then the next target, all in-process.
 
-Speed: the search asks about one state at a time, so it uses `StateChecker` (the same test as
-the `CollisionChecker`, in float64 numpy with MuJoCo FK, ~10x faster per state); the returned
-path is re-checked with the `CollisionChecker` itself.
+Speed: the search asks about one state at a time, so it uses `StateChecker` (the
+`CollisionChecker`'s compiled verdicts, one kernel call per state); the returned path is
+re-checked with the `CollisionChecker` itself.
 
 Determinism: the OMPL seed is reset before every query from ``seed`` and the target's index,
 so a query that finishes within its time limit is reproducible (a query that times out
@@ -71,9 +71,7 @@ from fpte.planning.planner import (
     register_planner,
     retime,
 )
-from fpte.planning.sdf import box_signed_distance_np
 from fpte.planning.world_model import WorldModel
-from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.numba_kinematics import set_kernel_threads
 from fpte.robot.robot_model import RobotModel
 
@@ -120,62 +118,25 @@ class RrtConfig:
 class StateChecker:
     """The yes/no verdict of a `CollisionChecker` for one or a few configurations, fast.
 
-    A sampling planner asks about one state at a time, where the torch checker pays ~1 ms of
-    per-call overhead. This replays the same test (same robot spheres, world boxes, object
-    spheres, margin, allowed self-collision pairs, ``ignore_object_for_hand``) in float64
-    numpy with MuJoCo FK, ~10x faster per state, or, where numba is installed, hands the
-    question to the checker's compiled verdicts (`collision_fused`). The planners use it only
-    while searching; every returned path is re-checked with the `CollisionChecker` itself.
+    A sampling planner asks about one state at a time, where the tensor checker pays ~1 ms of
+    per-call overhead; this hands the question to the checker's compiled verdicts
+    (`collision_fused`, one kernel call) on a CPU, and to the checker itself elsewhere. The
+    planners use it only while searching; every returned path is re-checked with the
+    `CollisionChecker` itself.
     """
 
     def __init__(self, checker: CollisionChecker, T_world_base: np.ndarray) -> None:
-        from scipy.spatial import cKDTree
-
-        robot = checker.robot
-        # the compiled verdicts where numba is installed (the same test, one kernel call)
+        self.checker = checker
         self.fused = checker.fused
-        self.kin = BatchKinematics(robot, T_world_base)
-        w = checker.world
-        self.margin = float(checker.margin)
-        self.r = np.asarray(robot.collision_spheres.radii, dtype=np.float64)
-        self.box_c = np.asarray(w.box_centers, dtype=np.float64)
-        self.box_R = np.asarray(w.box_rotations, dtype=np.float64)
-        self.box_h = np.asarray(w.box_half_sizes, dtype=np.float64)
-        self.obj_c = np.asarray(w.object_spheres_centers, dtype=np.float64)
-        self.obj_r = np.asarray(w.object_spheres_radii, dtype=np.float64)
-        mask = np.asarray(checker.hand_sphere_mask, dtype=bool)
-        self.obj_checked = np.flatnonzero(~mask if checker.ignore_object_for_hand else np.ones_like(mask))
-        self.tree = cKDTree(self.obj_c) if len(self.obj_c) and len(self.obj_checked) else None
-        self.obj_rmax = float(self.obj_r.max()) if len(self.obj_r) else 0.0
-        pairs = checker.self_pairs.cpu().numpy() if checker.self_collision else np.zeros((0, 2), int)
-        self.pi, self.pj = pairs[:, 0], pairs[:, 1]
-        self.pr = self.r[self.pi] + self.r[self.pj]
         # Compile (or load from numba's cache) the kernels now: the first verdict otherwise
         # lands inside the planner's timed search and can use up a query's whole time limit.
-        self.in_collision(np.asarray(robot.q_home, dtype=np.float64)[None])
+        self.in_collision(np.asarray(checker.robot.q_home, dtype=np.float64)[None])
 
     def in_collision(self, q: np.ndarray) -> np.ndarray:
         """q [B, J] -> bool [B] (B small; no input validation: internal use)."""
         if self.fused is not None:
             return self.fused.in_collision(q)
-        x = self.kin.forward(q).spheres_world  # [B, S, 3]
-        B = x.shape[0]
-        hit = np.zeros(B, dtype=bool)
-        if len(self.box_c):
-            out = box_signed_distance_np(x, self.box_c, self.box_R, self.box_h)  # [B, S, Nb]
-            hit |= np.any(out.min(-1) - self.r < self.margin, axis=1)
-        if self.tree is not None:
-            xs = x[:, self.obj_checked].reshape(-1, 3)
-            rs = np.tile(self.r[self.obj_checked], B)
-            near = self.tree.query_ball_point(xs, rs + self.obj_rmax + self.margin, return_length=True)
-            for n in np.flatnonzero(near):  # exact test only where some object sphere is close
-                d = np.linalg.norm(self.obj_c - xs[n], axis=1) - self.obj_r - rs[n]
-                if d.min() < self.margin:
-                    hit[n // len(self.obj_checked)] = True
-        if len(self.pi):
-            d = np.linalg.norm(x[:, self.pi] - x[:, self.pj], axis=-1) - self.pr
-            hit |= np.any(d < 0.0, axis=1)
-        return hit
+        return np.asarray(self.checker.in_collision(q), dtype=bool)
 
 
 # ------------------------------------------------------------------------------ one query
@@ -540,7 +501,6 @@ class RrtPlanner(Planner):
             q_start,
             checker,
             cfg.ik,
-            compiled=self.compiled_ik,
         )
         t1 = time.perf_counter()
         answers = self._solve_all(q_start, ik.qs, world, checker)
@@ -647,8 +607,7 @@ class OmplOneByOnePlanner(RrtPlanner):
                 q_start,
                 checker,
                 replace(cfg.ik, seed=cfg.ik.seed + k),
-                compiled=self.compiled_ik,
-            )
+                )
             ik_s += time.perf_counter() - ti
             query = _Query(key, world, spec, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
             answers.append(self._local.answer(query, checker))

@@ -2,14 +2,12 @@
 
 The paper's simplest planner: "the robot is directly teleported to the collision-free IK
 solution". The goal is the configuration of :func:`fpte.planning.goal_ik.solve_goal_ik` (the
-best partial solution when IK did not converge). With ``direct`` (the default) the plan is
-`PlanResult.teleported`: execution in simulation starts with the robot at rest at the goal, and
+best partial solution when IK did not converge). The plan is `PlanResult.teleported`:
+execution in simulation starts with the robot at rest at the goal, and
 `PlanResult.collision_free` is the goal's verdict alone. The trajectory is still the straight
 joint-space line from ``q_start`` to the goal, retimed under the velocity limits, for pictures;
 nothing moves along it, and a real robot cannot be teleported (`plan_grasp` refuses this
-planner). ``direct=False`` executes that line instead, not collision-checked while planning
-(`collision_free` says whether it happens to be free): teleport as fpte had it before session
-13, kept so that data jobs made with it replay.
+planner).
 """
 
 from __future__ import annotations
@@ -34,7 +32,6 @@ class TeleportConfig:
     n_waypoints: int = 16  # points on the joint-space line before retiming
     dt: float = 0.05  # s between trajectory samples
     seed: int = 0
-    direct: bool = True  # place the robot at the goal (False: move along the straight line)
 
     def __post_init__(self) -> None:
         if self.n_waypoints < 2:
@@ -54,7 +51,9 @@ class TeleportConfig:
 
 @register_planner("teleport")
 class TeleportPlanner(Planner):
-    """Straight joint-space motion to each target's IK solution (vectorized over K)."""
+    """The robot placed at each target's IK solution (vectorized over K)."""
+
+    teleports = True
 
     def __init__(
         self,
@@ -65,7 +64,6 @@ class TeleportPlanner(Planner):
     ) -> None:
         super().__init__(robot, T_world_base, threshold)
         self.config = config or TeleportConfig()
-        self.teleports = bool(self.config.direct)
 
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
@@ -80,7 +78,6 @@ class TeleportPlanner(Planner):
             q_start,
             checker,
             cfg.ik_config(),
-            compiled=self.compiled_ik,
         )
         t1 = time.perf_counter()
         s = np.linspace(0.0, 1.0, cfg.n_waypoints)[None, :, None]

@@ -225,7 +225,6 @@ class TrajOptPlanner(Planner):
                 rotation_tolerance_deg=c.ik_rotation_tolerance_deg,
                 seed=c.seed,
             ),
-            compiled=self.compiled_ik,
         )
         return res.qs, res.converged
 
