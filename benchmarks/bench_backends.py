@@ -2,7 +2,7 @@
 
 Fabrics and trajopt at K targets (the heuristic's grasps on can_03, seed 0, cached in
 ``/tmp/targets_K.npz`` as `bench_fabrics_targets.py` does), each planned with
-``backend="fused"`` and ``backend="torch"`` (float32, the tensor default), after a warm-up of
+``backend="cpu"`` and ``backend="torch"`` (float32, the tensor default), after a warm-up of
 each; then the path check of the fused fabrics' trajectories by the compiled verdicts and by
 the tensor checker, and the heuristic proposer with ``compiled`` on and off.
 
@@ -70,9 +70,9 @@ def main() -> None:
     fused_traj = None
     base = scene.T_world_base
     makers = [
-        ("fabrics fused", lambda: FabricsPlanner(robot, base, config=FabricsConfig(backend="fused"))),
+        ("fabrics fused", lambda: FabricsPlanner(robot, base, config=FabricsConfig(backend="cpu"))),
         ("fabrics torch", lambda: FabricsPlanner(robot, base, config=FabricsConfig(backend="torch"))),
-        ("trajopt fused", lambda: TrajOptPlanner(robot, base, config=TrajOptConfig(backend="fused"))),
+        ("trajopt fused", lambda: TrajOptPlanner(robot, base, config=TrajOptConfig(backend="cpu"))),
         ("trajopt torch", lambda: TrajOptPlanner(robot, base, config=TrajOptConfig(backend="torch"))),
     ]
     for name, make in makers:
@@ -88,7 +88,9 @@ def main() -> None:
               f"collision-free {r.collision_free.mean():.3f}  ({parts})")  # fmt: skip
     assert fused_traj is not None
     for comp in (True, False):
-        chk = CollisionChecker(robot, world, margin=0.005, T_world_base=scene.T_world_base, compiled=comp)
+        chk = CollisionChecker(
+            robot, world, margin=0.005, T_world_base=scene.T_world_base, backend="cpu" if comp else "torch"
+        )
         chk.in_collision_path(fused_traj[:2])
         v, wall, cpu = timed(lambda chk=chk: chk.in_collision_path(fused_traj))
         name = "path check " + ("compiled" if comp else "torch")

@@ -25,10 +25,10 @@ from fpte.bps import BasisPointSet, BpsConfig
 from fpte.models.pretrained import load_pretrained
 from fpte.pipeline import FpteStrategy, GeneratorProposer, StrategyConfig
 from fpte.pipeline.observation import observation_from_cloud
-from fpte.planning import fabrics_fused as ff
-from fpte.planning.collision_fused import PackedWorld, body_centers, body_near_world, sphere_world
-from fpte.planning.distances import SelfPairs
+from fpte.planning.collision import SelfPairs
+from fpte.planning.collision.cpu import PackedWorld, body_centers, body_near_world, sphere_world
 from fpte.planning.fabrics import FabricsPlanner
+from fpte.planning.fabrics import cpu as ff
 from fpte.planning.world_model import WorldModel
 from fpte.robot.numba_kinematics import body_frames, sphere_centers
 from fpte.scene.camera import DepthCamera
@@ -123,24 +123,27 @@ def main() -> None:
     )  # type: ignore[arg-type]
     targets = st.targets(obs, prop.propose(obs, a.k, a.seed))
     pl = st.planner_for(scene.T_world_base)
-    assert isinstance(pl, FabricsPlanner) and pl._packed is not None
+    assert isinstance(pl, FabricsPlanner) and pl.backend == "cpu"
     seen: dict[str, object] = {}
-    rollout = pl._rollout_fused
+    import fpte.planning.fabrics.planner as fp
 
-    def spy(q, t, checker):  # type: ignore[no-untyped-def]
+    rollout = fp.rollout_cpu
+
+    def spy(core, c, q, t, checker):  # type: ignore[no-untyped-def]
         seen["checker"] = checker
-        out = rollout(q, t, checker)
+        out = rollout(core, c, q, t, checker)
         seen["states"] = out[0]
         return out
 
-    pl._rollout_fused = spy  # type: ignore[method-assign]
+    fp.rollout_cpu = spy  # type: ignore[assignment]
     res = pl.plan(robot.q_home, targets, world)
+    fp.rollout_cpu = rollout  # type: ignore[assignment]
     traj = seen["states"]
     assert isinstance(traj, np.ndarray)
     moved = np.abs(np.diff(traj, axis=1)).max(axis=2) > 0
     ends = np.array([int(np.flatnonzero(m).max()) + 1 if m.any() else 0 for m in moved])
     c, checker = pl.config, seen["checker"]
-    tree = pl._packed
+    tree = pl.core.packed
     pw = PackedWorld.from_checker(
         checker, tree, SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
     )

@@ -39,7 +39,7 @@ def main() -> None:
         p = make_planner(name, base.scene.robot, base.scene.T_world_base)
         r = p.plan(base.q_start, base.targets, base.world)
         chk = CollisionChecker(
-            base.scene.robot, base.world, margin=p.world_margin, T_world_base=p.T_world_base, compiled=True
+            base.scene.robot, base.world, margin=p.world_margin, T_world_base=p.T_world_base
         )
         tr = r.trajectories
         qs = np.ascontiguousarray(tr.reshape(-1, tr.shape[-1]))

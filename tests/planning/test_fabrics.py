@@ -12,21 +12,15 @@ import torch
 from planning_worlds import bad_targets
 
 from fpte.errors import ConfigError
-from fpte.planning.collision import CollisionChecker
-from fpte.planning.distances import SelfPairs, world_distances
-from fpte.planning.fabrics import (
-    FabricsConfig,
-    FabricsPlanner,
-    HingeJacobians,
-    hold_before_first_collision,
-)
+from fpte.planning.collision import CollisionChecker, SelfPairs, world_distances
+from fpte.planning.fabrics import FabricsConfig, FabricsPlanner
 from fpte.planning.goal_ik import solve_goal_ik
-from fpte.planning.planner import PlanResult, PlanTargets, make_planner
+from fpte.planning.planner import PlanResult, PlanTargets, hold_before_first_collision, make_planner
 from fpte.planning.problems import palm_targets_around
 from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 from fpte.robot.kinematics import BatchKinematics
-from fpte.robot.torch_kinematics import TorchKinematics
+from fpte.robot.torch_kinematics import HingeJacobians, TorchKinematics
 
 OBJECT = np.array([0.62, 0.0, 0.65])
 K_SCENE = 24

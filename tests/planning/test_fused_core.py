@@ -193,7 +193,7 @@ def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
     Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
     targets = targets_for(robot, Ts)
     out = {}
-    for backend in ("fused", "torch"):
+    for backend in ("cpu", "torch"):
         cfg = FabricsConfig(backend=backend, dtype="float64")
         out[backend] = FabricsPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
     return out
@@ -202,7 +202,7 @@ def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
 def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
     """Step for step the same policy: the same number of steps and copy steps, trajectories
     equal to float64 round-off, the same verdicts."""
-    a, b = plans["fused"], plans["torch"]
+    a, b = plans["cpu"], plans["torch"]
     assert a.timings["steps"] == b.timings["steps"]
     assert a.timings["copy_steps"] == b.timings["copy_steps"]
     assert a.trajectories.shape == b.trajectories.shape
@@ -214,7 +214,7 @@ def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
 
 def test_arrived_copies_end_inside_the_reach_threshold(plans: dict) -> None:
     """With the arrival stop the reached copies end inside the reach threshold."""
-    on = plans["fused"]
+    on = plans["cpu"]
     assert on.reached.sum() >= 3
     assert np.all(on.position_error[on.reached] <= on.threshold.position_m)
     assert on.timings["copy_steps"] < on.timings["steps"] * len(on)
@@ -223,11 +223,11 @@ def test_arrived_copies_end_inside_the_reach_threshold(plans: dict) -> None:
 def test_backend_is_validated_and_resolved(robot: RobotModel) -> None:
     with pytest.raises(ConfigError, match="backend"):
         FabricsConfig(backend="jax")
-    assert FabricsPlanner(robot, T_base()).backend == "fused"
+    assert FabricsPlanner(robot, T_base()).backend == "cpu"
     assert FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="torch")).backend == "torch"
     if not torch.cuda.is_available():
         with pytest.raises(ConfigError):
-            FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="fused", device="cuda"))
+            FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="cpu", device="cuda"))
 
 
 def test_data_jobs_made_before_the_compiled_execution_keep_mujocos_lift_jacobian() -> None:
@@ -280,10 +280,10 @@ def test_fused_trajopt_equals_the_autograd_loop(robot: RobotModel, world: WorldM
     Ts = palm_targets_around(OBJECT, 8, np.random.default_rng(5))
     targets = targets_for(robot, Ts)
     res = {}
-    for backend in ("fused", "torch"):
+    for backend in ("cpu", "torch"):
         cfg = TrajOptConfig(backend=backend, dtype="float64", device="cpu", seeds=1)
         res[backend] = TrajOptPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
-    a, b = res["fused"], res["torch"]
+    a, b = res["cpu"], res["torch"]
     assert a.timings["iterations"] == b.timings["iterations"]
     assert a.timings["trajectory_evaluations"] == b.timings["trajectory_evaluations"]
     np.testing.assert_array_equal(a.reached, b.reached)
@@ -299,10 +299,10 @@ def test_fused_trajopt_gradient_equals_autograd(robot: RobotModel, world: WorldM
     through the tensor cost."""
     import math
 
-    from fpte.planning.collision_fused import PackedWorld
-    from fpte.planning.distances import SelfPairs
+    from fpte.planning.collision import PackedWorld, SelfPairs
     from fpte.planning.trajopt import TrajOptConfig, TrajOptPlanner
-    from fpte.planning.trajopt_fused import _path_cost, trajopt_config_vector
+    from fpte.planning.trajopt.config import activation_profile
+    from fpte.planning.trajopt.cpu import _path_cost, trajopt_config_vector
 
     c = TrajOptConfig(backend="torch", dtype="float64", device="cpu")
     p = TrajOptPlanner(robot, T_base(), config=c)
@@ -318,16 +318,16 @@ def test_fused_trajopt_gradient_equals_autograd(robot: RobotModel, world: WorldM
     xt = torch.tensor(x[None], requires_grad=True)
     q0 = torch.tensor(robot.q_home)
     with torch.no_grad():
-        sph0 = p.tkin.forward(q0[None]).spheres[0]
+        sph0 = p._torch.tkin.forward(q0[None]).spheres[0]
     th = torch.tensor(robot.theta_open[None])
     gp, gR = torch.tensor(Ts[:, :3, 3]), torch.tensor(Ts[:, :3, :3])
-    total, clear, pe, re = p._costs(xt, q0, sph0, gp, gR, th, chk, pairs, c.activation_distance + 0.02)
+    total, clear, pe, re = p._torch._costs(xt, q0, sph0, gp, gR, th, chk, pairs, c.activation_distance + 0.02)
     (g,) = torch.autograd.grad(total.sum(), xt)
     assert float(clear.detach()[0]) < c.activation_distance  # some hinge is active
-    tree = PackedTree.from_tree(p.tkin.tree)
+    tree = p.core.packed
     pw = PackedWorld.from_checker(chk, tree, pairs)
     cfg = trajopt_config_vector(c, 0.005, math.radians(14.0), c.activation_distance + 0.02, chk.margin)
-    scale = p._activation_profile(T1, torch.float64, torch.device("cpu")).numpy()
+    scale = activation_profile(c, T1)
     S, nb = len(tree.sphere_body), len(tree.parent)
     grad = np.zeros((T1, J))
     lo, hi = robot.joint_limits

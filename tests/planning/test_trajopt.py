@@ -12,12 +12,12 @@ import torch
 from planning_worlds import bad_targets
 
 from fpte.errors import ConfigError
-from fpte.planning.collision import CollisionChecker
-from fpte.planning.distances import SelfPairs
+from fpte.planning.collision import CollisionChecker, SelfPairs
 from fpte.planning.goal_ik import solve_goal_ik
 from fpte.planning.planner import PlanResult, PlanTargets, make_planner
 from fpte.planning.problems import palm_targets_around
-from fpte.planning.trajopt import TrajOptConfig, TrajOptPlanner, _Clearance
+from fpte.planning.trajopt import TrajOptConfig, TrajOptPlanner
+from fpte.planning.trajopt.torch import _Clearance
 from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 from fpte.robot.kinematics import BatchKinematics

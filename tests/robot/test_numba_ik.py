@@ -1,4 +1,4 @@
-"""The compiled palm IK (`fpte.robot.numba_ik`) against the numpy descent it replaces."""
+"""The palm IK (`fpte.robot.ik.PoseIk`, compiled) against its numpy oracle (`ik_reference`)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from fpte.robot.ik import PoseIk
 from fpte.robot.numba_kinematics import HAVE_NUMBA
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "planning"))
+from ik_reference import ReferencePoseIk  # noqa: E402
 from planning_worlds import OBJECT, _T_base  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
@@ -27,7 +28,7 @@ def kin(robot: RobotModel) -> BatchKinematics:
     return BatchKinematics(robot, _T_base())
 
 
-def _solvers(kin: BatchKinematics, Tg: np.ndarray, **kw: object) -> tuple[PoseIk, PoseIk]:
+def _solvers(kin: BatchKinematics, Tg: np.ndarray, **kw: object) -> tuple[ReferencePoseIk, PoseIk]:
     cfg = GoalIkConfig()
     lo, hi = kin.robot.joint_limits
     args = dict(
@@ -37,8 +38,8 @@ def _solvers(kin: BatchKinematics, Tg: np.ndarray, **kw: object) -> tuple[PoseIk
     )  # fmt: skip
     args.update(kw)
     return (
-        PoseIk(kin.chain.palm(), Tg, lo, hi, **args),  # type: ignore[arg-type]
-        PoseIk(kin.chain.palm(), Tg, lo, hi, compiled=kin.compiled_palm_ik, **args),  # type: ignore[arg-type]
+        ReferencePoseIk(kin.chain.palm(), Tg, lo, hi, **args),  # type: ignore[arg-type]
+        PoseIk(kin.palm_ik, Tg, lo, hi, **args),  # type: ignore[arg-type]
     )
 
 
@@ -69,7 +70,7 @@ def test_compiled_descent_equals_the_numpy_descent(
     np.testing.assert_allclose(sb, sa, atol=1e-8)
     assert len(ga) > 0  # snapshots were taken
     pa, ra, ea = slow.errors(qa, goal, jacobian=False)
-    pb, rb, eb = fast.errors(qa, goal, jacobian=False)
+    pb, rb, eb = fast.errors(qa, goal)
     np.testing.assert_allclose(pb, pa, atol=1e-12)
     np.testing.assert_allclose(rb, ra, atol=1e-9)
     np.testing.assert_allclose(eb, ea, atol=1e-9)
@@ -91,15 +92,7 @@ def test_compiled_errors_at_the_identity_and_at_half_turns(robot: RobotModel, ki
     Tg[2, :3, :3] = half @ Tg[2, :3, :3]
     slow, fast = _solvers(kin, Tg)
     goal = np.arange(3)
-    a, b = slow.errors(q, goal, jacobian=False), fast.errors(q, goal, jacobian=False)
+    a, b = slow.errors(q, goal, jacobian=False), fast.errors(q, goal)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(y, x, atol=1e-9)
     assert b[1][0] < 1e-9 and abs(b[1][1] - 1e-5) < 1e-9 and abs(b[1][2] - np.pi) < 1e-9
-
-
-def test_compiled_descent_serves_the_palm_view_only(robot: RobotModel, kin: BatchKinematics) -> None:
-    lo, hi = robot.joint_limits
-    view = kin.chain.view([robot.fingertip_sites[0]], joints=range(robot.n_arm))
-    with pytest.raises(ValueError, match="palm view"):
-        PoseIk(view, np.eye(4)[None], lo, hi, iterations=5, damping=1e-3, step_limit=0.4, rotation_weight=0.2,
-               position_tolerance=0.005, rotation_tolerance=0.03, compiled=kin.compiled_palm_ik)  # fmt: skip

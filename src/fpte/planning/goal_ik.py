@@ -28,10 +28,9 @@ Then one solution per goal is chosen, in this order of preference, with collisio
 Goals still without a converged collision-free solution get ``restarts`` more rounds with
 fresh random seeds. Unreachable goals come back ``converged=False``; they never raise.
 
-The descent is the one IK of fpte, `fpte.robot.ik.PoseIk`, on the palm view of the robot's
-kinematic tree (``kin.chain.palm()``: only the bodies on the palm's chain, analytic Jacobian,
-~30x faster than the full-tree `BatchKinematics.jacobians`); this module adds the seeding, the
-collision-aware choice and the fallbacks.
+The descent is the one IK of fpte, `fpte.robot.ik.PoseIk` (compiled, on the robot core's
+tree: only the bodies on the palm's chain, analytic Jacobian); this module adds the seeding,
+the collision-aware choice and the fallbacks.
 """
 
 from __future__ import annotations
@@ -44,8 +43,7 @@ import numpy as np
 from fpte._validate import as_array
 from fpte.errors import ConfigError, PlanningError, ShapeError
 from fpte.grasp.frames import as_transform
-from fpte.robot.ik import PoseIk
-from fpte.robot.kinematics import BatchKinematics
+from fpte.robot.ik import PalmIkSource, PoseIk
 
 
 class SupportsInCollision(Protocol):
@@ -205,7 +203,7 @@ def validate_goals(
 
 
 def solve_goal_ik(
-    kin: BatchKinematics,
+    kin: PalmIkSource,
     Ts_world_palm: np.ndarray,
     thetas_pre: np.ndarray,
     q_start: np.ndarray,
@@ -215,7 +213,7 @@ def solve_goal_ik(
     """Collision-free arm configurations putting the palm at each of K goals (see module doc).
 
     Args:
-        kin: kinematics of the robot with its base placed (``kin.T_world_base``).
+        kin: the robot with its base placed: its `RobotCore` (or a `BatchKinematics`).
         Ts_world_palm: ``[K, 4, 4]`` goal palm poses in the world frame.
         thetas_pre: ``[K, H]`` hand joints at each goal (held fixed during IK).
         q_start: ``[J]`` the robot's current configuration; one seed, and the reference for
@@ -232,7 +230,7 @@ def solve_goal_ik(
     lo, hi = robot.joint_limits
     th = np.clip(th, lo[A:], hi[A:])
     solver = PoseIk(
-        kin.chain.palm(),
+        kin.palm_ik,
         Tg,
         lo,
         hi,
@@ -244,7 +242,6 @@ def solve_goal_ik(
         rotation_tolerance=np.deg2rad(cfg.rotation_tolerance_deg),
         stop_at_tolerance=cfg.stop_at_tolerance,
         checkpoint_every=cfg.checkpoint_every,
-        compiled=kin.compiled_palm_ik,
     )
     partial = _Pool([], [], [])  # not converged: keyed by weighted error
     q_ok = np.zeros((K, J))
@@ -257,7 +254,7 @@ def solve_goal_ik(
         first); the rest wait in the partial pool."""
         if goal.size == 0:
             return
-        pe, re, _ = solver.errors(q, goal, jacobian=False)
+        pe, re, _ = solver.errors(q, goal)
         key = pe + cfg.rotation_weight * re
         b = _best_per_goal(goal, key, K)
         g = np.flatnonzero(b >= 0)
@@ -293,45 +290,10 @@ def solve_goal_ik(
         collect(goal, q)
         collect(snap_goal, snap_q)
 
-    qs = q_ok.copy()
-    free = ok.copy()
-    missing = ~ok
-    if np.any(missing):
-        pg, pq, pk = partial.arrays()
-        keep = missing[pg]
-        pg, pq, pk = pg[keep], pq[keep], pk[keep]
-        # (1) the best few partial candidates, lazily checked
-        best = first_free(checker, pg, pq, pk, K, max_checks=cfg.partial_checks)
-        found = best >= 0
-        qs[found] = pq[best[found]]
-        score = np.full(K, np.inf)
-        score[found] = pk[best[found]]
-        # (2) the collision-free prefix of the joint-space segment from q_start toward the
-        # least-error candidate (converged ones included): stops right before contact
-        seg = np.flatnonzero(missing & start_free & np.isfinite(aim_s))
-        if seg.size and cfg.segment_checks:
-            n = cfg.segment_checks
-            f = np.arange(1, n + 1) / n
-            pts = q_start_g[seg, None] + f[None, :, None] * (aim_q[seg, None] - q_start_g[seg, None])
-            hit = np.asarray(checker.in_collision(pts.reshape(-1, J)), dtype=bool).reshape(-1, n)
-            prefix = np.argmax(np.concatenate([hit, np.ones((seg.size, 1), bool)], 1), axis=1)
-            has = prefix > 0
-            g_seg, q_seg = seg[has], pts[has, prefix[has] - 1]
-            pe_s, re_s, _ = solver.errors(q_seg, g_seg, jacobian=False)
-            s_seg = pe_s + cfg.rotation_weight * re_s
-            better = s_seg < score[g_seg]
-            qs[g_seg[better]] = q_seg[better]
-            score[g_seg[better]] = s_seg[better]
-            found[g_seg[better]] = True
-        free |= found
-        # (3) stay at q_start (with the goal's hand) if that is free
-        fallback = missing & ~found & start_free
-        qs[fallback] = q_start_g[fallback]
-        free[fallback] = True
-        # (4) nothing collision-free at all (q_start collides): least error, flagged
-        none = missing & ~free
-        qs[none] = aim_q[none]
-    pe, re, _ = solver.errors(qs, all_goals, jacobian=False)
+    qs, free = _fill_unsolved(
+        checker, solver, cfg, partial, q_ok, ok, aim_q, aim_s, q_start_g, start_free, K, J
+    )
+    pe, re, _ = solver.errors(qs, all_goals)
     return GoalIkResult(
         qs=qs,
         position_error=pe,
@@ -339,6 +301,64 @@ def solve_goal_ik(
         converged=solver.converged_of(pe, re),
         collision_free=free,
     )
+
+
+def _fill_unsolved(
+    checker: SupportsInCollision,
+    solver: PoseIk,
+    cfg: GoalIkConfig,
+    partial: _Pool,
+    q_ok: np.ndarray,
+    ok: np.ndarray,
+    aim_q: np.ndarray,
+    aim_s: np.ndarray,
+    q_start_g: np.ndarray,
+    start_free: np.ndarray,
+    K: int,
+    J: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(solutions [K, J], collision-free [K]): the converged collision-free ones, and for the
+    other goals the fallbacks (2) and (3) of the module doc, in that order."""
+    qs = q_ok.copy()
+    free = ok.copy()
+    missing = ~ok
+    if not np.any(missing):
+        return qs, free
+    pg, pq, pk = partial.arrays()
+    keep = missing[pg]
+    pg, pq, pk = pg[keep], pq[keep], pk[keep]
+    # (1) the best few partial candidates, lazily checked
+    best = first_free(checker, pg, pq, pk, K, max_checks=cfg.partial_checks)
+    found = best >= 0
+    qs[found] = pq[best[found]]
+    score = np.full(K, np.inf)
+    score[found] = pk[best[found]]
+    # (2) the collision-free prefix of the joint-space segment from q_start toward the
+    # least-error candidate (converged ones included): stops right before contact
+    seg = np.flatnonzero(missing & start_free & np.isfinite(aim_s))
+    if seg.size and cfg.segment_checks:
+        n = cfg.segment_checks
+        f = np.arange(1, n + 1) / n
+        pts = q_start_g[seg, None] + f[None, :, None] * (aim_q[seg, None] - q_start_g[seg, None])
+        hit = np.asarray(checker.in_collision(pts.reshape(-1, J)), dtype=bool).reshape(-1, n)
+        prefix = np.argmax(np.concatenate([hit, np.ones((seg.size, 1), bool)], 1), axis=1)
+        has = prefix > 0
+        g_seg, q_seg = seg[has], pts[has, prefix[has] - 1]
+        pe_s, re_s, _ = solver.errors(q_seg, g_seg)
+        s_seg = pe_s + cfg.rotation_weight * re_s
+        better = s_seg < score[g_seg]
+        qs[g_seg[better]] = q_seg[better]
+        score[g_seg[better]] = s_seg[better]
+        found[g_seg[better]] = True
+    free |= found
+    # (3) stay at q_start (with the goal's hand) if that is free
+    fallback = missing & ~found & start_free
+    qs[fallback] = q_start_g[fallback]
+    free[fallback] = True
+    # (4) nothing collision-free at all (q_start collides): least error, flagged
+    none = missing & ~free
+    qs[none] = aim_q[none]
+    return qs, free
 
 
 def _seeds(

@@ -20,11 +20,12 @@ from fpte._registry import Registry
 from fpte._validate import as_array
 from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError, StartStateError
 from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
-from fpte.robot.kinematics import BatchKinematics
+from fpte.planning.backend import resolve_backend
+from fpte.robot.core import robot_core
 from fpte.robot.robot_model import RobotModel
 
 if TYPE_CHECKING:
-    from fpte.planning.collision import CollisionChecker
+    from fpte.planning.collision.checker import CollisionChecker
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,10 @@ class PlanResult:
     collision_free: np.ndarray  # [K] bool: the whole trajectory is collision-free
     threshold: ReachThreshold
     wall_s: float  # total planning time
+    # the backend the plan ran on (`fpte.planning.backend`): "cpu" (the compiled kernels) or
+    # "torch" (the tensor code, on the device in ``device``)
+    backend: str
+    device: str
     timings: dict[str, float] = field(default_factory=dict)
     # the robot is placed at the terminal state instead of moving there (planner "teleport",
     # simulation only): execution starts at the last waypoint, and collision_free is the
@@ -112,14 +117,54 @@ class Planner(ABC):
         T_world_base: np.ndarray | None = None,
         threshold: ReachThreshold | None = None,
         world_margin: float = 0.005,
+        backend: str = "auto",
+        device: str = "cpu",
+        dtype: str = "float32",
     ) -> None:
         """``world_margin`` (m) pads the robot's spheres against the world, covering the sag of
-        the sphere approximation; the start state only has to be collision-free without it."""
+        the sphere approximation; the start state only has to be collision-free without it.
+        ``backend`` and ``device`` pick the backend by the rule of `fpte.planning.backend`;
+        ``dtype`` is the torch backend's ("float32" or "float64"; the CPU kernels are float64)."""
+        import torch
+
+        if dtype not in ("float32", "float64"):
+            raise ConfigError(f"dtype must be float32 or float64, got {dtype!r}")
+        self.dtype = torch.float32 if dtype == "float32" else torch.float64
         self.world_margin = float(world_margin)
         self.robot = robot
         self.T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, float)
         self.threshold = threshold or ReachThreshold()
-        self.kin = BatchKinematics(robot, self.T_world_base)
+        self.backend, self.device = resolve_backend(backend, device)
+        # the one kinematic tree of this robot and base, and its backends (`fpte.robot.core`)
+        self.core = robot_core(robot, self.T_world_base)
+
+    def palm_poses(self, q: np.ndarray) -> np.ndarray:
+        """q [B, J] -> T_world_palm [B, 4, 4], through this planner's backend."""
+        if self.backend == "cpu":
+            return self.core.palm_poses(q)
+        import torch
+
+        kin = self.core.torch(torch.float64, self.device)
+        with torch.inference_mode():
+            return kin.forward(torch.as_tensor(q, dtype=torch.float64, device=self.device)).palm.cpu().numpy()
+
+    def _check_start(self, q0: np.ndarray, checker: CollisionChecker) -> None:
+        """StartStateError unless q0 is free of the world (without the margin) and of itself."""
+        if checker.fused is not None:
+            if not bool(checker.fused.without_margin().in_collision(q0[None])[0]):
+                return
+        import torch
+
+        with torch.inference_mode():
+            q = torch.as_tensor(q0[None], dtype=checker.dtype, device=checker.device)
+            fk = checker.kinematics.forward(q)
+            sd = checker.signed_distances(fk.spheres)
+        world, self_ = float(sd.world_min[0]) + self.world_margin, float(sd.self_min[0])
+        if checker.fused is not None or world < 0 or self_ < 0:
+            raise StartStateError(
+                "start state is in collision with the world or itself "
+                f"(world {world:+.4f} m, self {self_:+.4f} m); move the robot first"
+            )
 
     def plan(self, q_start: np.ndarray, targets: PlanTargets, world: object) -> PlanResult:
         from fpte.planning.collision import CollisionChecker
@@ -136,18 +181,11 @@ class Planner(ABC):
             world,  # type: ignore[arg-type]
             margin=self.world_margin,
             T_world_base=self.T_world_base,
+            device=self.device,
+            dtype=self.dtype,
+            backend=self.backend,
         )
-        import torch
-
-        with torch.inference_mode():
-            fk = checker.kinematics.forward(torch.as_tensor(q0[None], dtype=checker.dtype))
-            sd = checker.signed_distances(fk.spheres)
-        if float(sd.world_min[0]) + self.world_margin < 0 or float(sd.self_min[0]) < 0:
-            raise StartStateError(
-                "start state is in collision with the world or itself "
-                f"(world {float(sd.world_min[0]) + self.world_margin:+.4f} m, self "
-                f"{float(sd.self_min[0]):+.4f} m); move the robot first"
-            )
+        self._check_start(q0, checker)
         t0 = time.perf_counter()
         trajectories, dt, timings = self._plan(q0, targets, world, checker)
         wall = time.perf_counter() - t0
@@ -246,7 +284,7 @@ def finish_result(
     lo, hi = robot.joint_limits
     trajectories = np.clip(trajectories, lo, hi)
     q_term = trajectories[:, -1].copy()
-    T_term = planner.kin.forward(q_term).Ts_world_palm
+    T_term = planner.palm_poses(q_term)
     pos_err = np.linalg.norm(T_term[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
     rot_err = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T_term[:, :3, :3])
     th = planner.threshold
@@ -270,6 +308,8 @@ def finish_result(
         collision_free=np.asarray(collision_free, dtype=bool),
         threshold=th,
         wall_s=wall_s,
+        backend=planner.backend,
+        device=str(planner.device),
         timings=timings,
         teleported=teleported,
     )

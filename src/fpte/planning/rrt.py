@@ -495,7 +495,7 @@ class RrtPlanner(Planner):
         cfg = self.config
         t0 = time.perf_counter()
         ik = solve_goal_ik(
-            self.kin,
+            self.core,
             targets.Ts_world_palm,
             targets.thetas_pre,
             q_start,
@@ -601,7 +601,7 @@ class OmplOneByOnePlanner(RrtPlanner):
         for k in range(len(targets)):
             ti = time.perf_counter()
             ik = solve_goal_ik(
-                self.kin,
+                self.core,
                 targets.Ts_world_palm[k : k + 1],
                 targets.thetas_pre[k : k + 1],
                 q_start,

@@ -72,7 +72,7 @@ class TeleportPlanner(Planner):
         assert isinstance(checker, CollisionChecker)
         t0 = time.perf_counter()
         ik = solve_goal_ik(
-            self.kin,
+            self.core,
             targets.Ts_world_palm,
             targets.thetas_pre,
             q_start,

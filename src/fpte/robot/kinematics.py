@@ -101,15 +101,12 @@ class BatchKinematics:
         restrictions of it are its views (`KinematicTree.palm`, `.hand`, `.view`)."""
         return KinematicTree(self.robot, model=self.model)
 
-    @cached_property
-    def compiled_palm_ik(self) -> CompiledPalmIk | None:
-        """The compiled palm IK of this tree (`fpte.robot.numba_ik`), None without numba."""
-        from fpte.robot.numba_ik import CompiledPalmIk
-        from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
+    @property
+    def palm_ik(self) -> CompiledPalmIk:
+        """The compiled palm IK of this robot and base (`RobotCore.palm_ik`)."""
+        from fpte.robot.core import robot_core
 
-        if not (HAVE_NUMBA and PackedTree.supported(self.chain)):
-            return None
-        return CompiledPalmIk(PackedTree.from_tree(self.chain))
+        return robot_core(self.robot, self.T_world_base).palm_ik
 
     def _ensure(self, B: int) -> Batch:
         if self._batch is None or B > self._capacity:

@@ -1,15 +1,15 @@
-"""The palm IK's Levenberg-Marquardt descent, compiled (numba): every seed in a loop of its own.
+"""The kernels of the palm IK (`fpte.robot.ik.PoseIk`), compiled (numba): every seed in a loop
+of its own.
 
-`fpte.robot.ik.PoseIk.descend` on the palm view, step for step: the same weighted 6-D palm
-error (world-frame position error and the rotation vector of ``R_goal R_palm^T``), the same
-damped step ``dq = J^T (J J^T + lambda I)^-1 e`` scaled to ``step_limit``, the same accept /
-reject rule on the error norm and damping schedule, the same stall test and snapshots every
-``checkpoint_every`` iterations. The numpy descent advances all seeds in lock step, but a
-seed's path depends on nothing but itself, so running each seed to its end alone gives the
-same numbers up to float rounding (the 6 x 6 solve is a Cholesky here, an LU in numpy).
+The weighted 6-D palm error (world-frame position error and the rotation vector of
+``R_goal R_palm^T``), the damped step ``dq = J^T (J J^T + lambda I)^-1 e`` scaled to
+``step_limit``, the accept / reject rule on the error norm and damping schedule, the stall test
+and snapshots every ``checkpoint_every`` iterations. A seed's path depends on nothing but
+itself, so the numpy oracle that advances all seeds in lock step (``tests/robot/
+ik_reference.py``) gives the same numbers up to float rounding (the 6 x 6 solve is a Cholesky
+here, an LU there): ``tests/robot/test_numba_ik.py``.
 
-Only the bodies on the chain from the world to the palm are evaluated (`palm_chain`), as the
-numpy palm view does. Equality with the numpy descent: ``tests/robot/test_numba_ik.py``.
+Only the bodies on the chain from the world to the palm are evaluated (`palm_chain`).
 """
 
 from __future__ import annotations

@@ -144,6 +144,14 @@ class PackedTree:
                        self.anchor, self.moves, self.n_moves, self.palm_body, self.palm_p, jac)  # fmt: skip
         return jac
 
+    def palm_poses(self, q: np.ndarray) -> np.ndarray:
+        """q [B, J] -> T_world_palm [B, 4, 4] (float64)."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        out = np.empty((q.shape[0], 4, 4))
+        palm_poses(q, self.parent, self.R_local, self.p_local, self.joint_col, self.q0, self.axis,
+                   self.anchor, self.palm_body, self.palm_R, self.palm_p, out)  # fmt: skip
+        return out
+
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q [B, J] -> (body rotations [B, nb, 3, 3], positions [B, nb, 3], sphere centres
         [B, S, 3]), world frame (for tests and callers outside the kernels)."""
@@ -350,3 +358,26 @@ def palm_jacobians(
             jac[k, 3, c] = a0
             jac[k, 4, c] = a1
             jac[k, 5, c] = a2
+
+
+@njit(cache=True, inline="always")
+def palm_frame(R, p, palm_body, palm_R, palm_p, out):  # type: ignore[no-untyped-def]
+    """Fill out[:3, :3] and out[:3, 3] (out [4, 4] or larger) with T_world_palm from the body
+    frames R [nb, 3, 3], p [nb, 3]."""
+    b = palm_body
+    for i in range(3):
+        out[i, 3] = p[b, i] + R[b, i, 0] * palm_p[0] + R[b, i, 1] * palm_p[1] + R[b, i, 2] * palm_p[2]
+        for j in range(3):
+            out[i, j] = R[b, i, 0] * palm_R[0, j] + R[b, i, 1] * palm_R[1, j] + R[b, i, 2] * palm_R[2, j]
+
+
+@njit(cache=True)
+def palm_poses(qs, parent, R_local, p_local, joint_col, q0, axis, anchor, palm_body, palm_R, palm_p, out):  # type: ignore[no-untyped-def]  # noqa: E501
+    """Fill out [B, 4, 4] with T_world_palm at each of qs [B, J]."""
+    nb = parent.shape[0]
+    R = np.empty((nb, 3, 3))
+    p = np.empty((nb, 3))
+    for k in range(qs.shape[0]):
+        body_frames(qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+        palm_frame(R, p, palm_body, palm_R, palm_p, out[k])
+        out[k, 3, 0], out[k, 3, 1], out[k, 3, 2], out[k, 3, 3] = 0.0, 0.0, 0.0, 1.0

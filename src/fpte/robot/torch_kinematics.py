@@ -57,13 +57,16 @@ class TorchKinematics:
         T_world_base: np.ndarray | None = None,
         dtype: torch.dtype = torch.float32,
         device: str | torch.device = "cpu",
+        tree: KinematicTree | None = None,
     ) -> None:
+        """``tree``: the robot's tree with the base already at ``T_world_base`` (a
+        `RobotCore`'s); default: read here."""
         self.robot = robot
         self.dtype, self.device = dtype, torch.device(device)
         self.T_world_base = (
             np.eye(4) if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base")
         )
-        tree = KinematicTree(robot, T_world_base=self.T_world_base)
+        tree = KinematicTree(robot, T_world_base=self.T_world_base) if tree is None else tree
         self.tree = tree
         local: list[np.ndarray] = []
         for b in range(tree.n_bodies):

@@ -1,5 +1,6 @@
-"""Distances the reactive planners steer by, on a torch device: the planning world's signed
-distances and surface normals in closed form, and each arm sphere's nearest self partner.
+"""The collision core's torch backend for planners: the distances they steer by, on a torch
+device: the planning world's signed distances and surface normals in closed form, and each arm
+sphere's nearest self partner.
 
 Shared by fabrics (its obstacle and self-collision leaves) and trajopt (its collision cost,
 through a custom autograd function); the yes/no verdicts of the same world are
@@ -13,17 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from fpte.errors import ConfigError
-from fpte.planning.collision import CollisionChecker
-
-
-def resolve_device(device: str) -> torch.device:
-    """'auto' -> cuda if available else cpu; 'cuda' without a GPU is a ConfigError."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device {device!r} asked for, but torch sees no CUDA device; use 'auto'")
-    return torch.device(device)
+from fpte.planning.collision.checker import CollisionChecker
 
 
 def planning_checker(
@@ -42,6 +33,7 @@ def planning_checker(
         T_world_base=checker.kinematics.T_world_base,
         dtype=dtype,
         device=device,
+        backend="torch",
     )
 
 

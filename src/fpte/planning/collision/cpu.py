@@ -1,6 +1,6 @@
 """The collision core's compiled CPU backend (numba): the planning world and the robot's
 self pairs as flat arrays with body-level bounds, the world distances the fabrics kernel steers
-by (`fpte.planning.fabrics_fused`), and the yes/no verdicts of `CollisionChecker` (configurations
+by (`fpte.planning.fabrics.cpu`), and the yes/no verdicts of `CollisionChecker` (configurations
 and dense paths) for numpy callers on a CPU.
 
 Same world, same rules as `CollisionChecker` (`fpte.planning.collision`): a robot sphere hits the
@@ -20,6 +20,7 @@ numba compiles functions, not objects, so each kernel spells its arguments out.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -266,7 +267,7 @@ class FusedChecker:
 
     @classmethod
     def from_checker(cls, checker: object) -> FusedChecker:
-        tree = PackedTree.from_robot(checker.robot, checker.kinematics.T_world_base)  # type: ignore[attr-defined]
+        tree = checker.core.packed  # type: ignore[attr-defined]
         return cls(
             tree,
             PackedWorld.from_checker(checker, tree, None),
@@ -283,6 +284,10 @@ class FusedChecker:
             w.body_center, w.body_radius, w.body_sph_start, w.body_sph,
             *pr.kernel_args, self.margin,
         )  # fmt: skip
+
+    def without_margin(self) -> FusedChecker:
+        """The same checker with margin 0 (the robot's own spheres against the world)."""
+        return dataclasses.replace(self, margin=0.0)
 
     def in_collision(self, q: np.ndarray) -> np.ndarray:
         """q [B, J] -> bool [B]."""

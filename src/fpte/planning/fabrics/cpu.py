@@ -1,9 +1,8 @@
-"""The fabrics rollout as one compiled kernel (numba): every copy integrated to rest in a loop
-of its own, the copies spread over the CPU's cores.
+"""The fabrics rollout's CPU backend: one compiled kernel (numba), every copy integrated to
+rest in a loop of its own, the copies spread over the CPU's cores.
 
-The same policy as `fpte.planning.fabrics` (its module docstring has the leaves); this is the
-CPU backend of `FabricsPlanner` (``FabricsConfig.backend``), float64. What differs from the
-tensor backend is only where work is skipped, never what a step computes:
+The policy is the package's (`fpte.planning.fabrics`), float64. What differs from the tensor
+backend (`fabrics.torch`) is only where work is skipped, never what a step computes:
 
 * a distance leaf beyond both the push and the brake range adds exactly nothing, so a copy
   builds only its own near leaves (the tensor step builds those that *any* copy has near);
@@ -14,21 +13,36 @@ tensor backend is only where work is skipped, never what a step computes:
   reads (the clearance only asks whether a copy came within 1 mm);
 * a Jacobian row has entries only for the joints that move its body.
 
-The tensor backend (`FabricsConfig.backend="torch"`) stays for CUDA, and for the data jobs
-whose trajectories must replay bit for bit. The two agree step for step to float64 round-off
+The tensor backend runs on CUDA; the two agree step for step to float64 round-off
 (`tests/planning/test_fused_core.py`).
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
+import time
 
-from fpte.planning.collision_fused import body_centers, body_near_world, nearest_partner, sphere_world
+import numpy as np
+import torch
+
+from fpte.planning.collision.checker import CollisionChecker
+from fpte.planning.collision.cpu import (
+    PackedWorld,
+    body_centers,
+    body_near_world,
+    nearest_partner,
+    sphere_world,
+)
+from fpte.planning.collision.torch import SelfPairs
+from fpte.planning.fabrics.config import FabricsConfig
+from fpte.planning.planner import PlanTargets
+from fpte.robot.core import RobotCore
 from fpte.robot.numba_kinematics import (
     HAVE_NUMBA,
     body_frames,
     joint_frames,
     njit,
+    palm_frame,
     sphere_centers,
 )
 from fpte.robot.numba_kinematics import cholesky_solve as _cholesky_solve
@@ -49,25 +63,25 @@ else:  # pragma: no cover
 N_CFG = 35
 
 
-def config_vector(c: object, reach: float, margin: float) -> np.ndarray:
+def config_vector(c: FabricsConfig, reach: float, margin: float) -> np.ndarray:
     """A `FabricsConfig`'s gains in the kernel's order (``reach``: distances are exact below
     it; ``margin``: the checker's)."""
     v = np.zeros(N_CFG)
-    v[C_DT], v[C_PGAIN], v[C_RGAIN] = c.dt, c.position_gain, c.rotation_gain  # type: ignore[attr-defined]
-    v[C_PSAT], v[C_RSAT] = c.position_saturation, c.rotation_saturation  # type: ignore[attr-defined]
-    v[C_TDAMP], v[C_OMARGIN], v[C_SMARGIN] = c.task_damping, c.obstacle_margin, c.self_margin  # type: ignore[attr-defined]
-    v[C_PUSH], v[C_SPUSH], v[C_PUSHGAIN] = c.push_range, c.self_push_range, c.push_gain  # type: ignore[attr-defined]
-    v[C_VAPP], v[C_BRANGE], v[C_BGAIN] = c.approach_speed, c.brake_range, c.brake_gain  # type: ignore[attr-defined]
-    v[C_DMET], v[C_LMARGIN], v[C_LGAIN] = c.distance_metric, c.limit_margin, c.limit_gain  # type: ignore[attr-defined]
-    v[C_LMET], v[C_HGAIN], v[C_HDAMP] = c.limit_metric, c.hand_gain, c.hand_damping  # type: ignore[attr-defined]
-    v[C_POSTGAIN], v[C_DAMP] = c.posture_gain, c.damping  # type: ignore[attr-defined]
-    v[C_SPEEDFRAC], v[C_SPEEDDAMP] = c.speed_fraction, c.speed_damping  # type: ignore[attr-defined]
-    v[C_RESTV], v[C_RESTA] = c.rest_velocity, c.rest_acceleration  # type: ignore[attr-defined]
-    v[C_RESTPALM], v[C_RESTTURN] = c.rest_palm_speed, c.rest_palm_angular_speed  # type: ignore[attr-defined]
-    v[C_RESTHAND] = c.rest_hand_velocity  # type: ignore[attr-defined]
+    v[C_DT], v[C_PGAIN], v[C_RGAIN] = c.dt, c.position_gain, c.rotation_gain
+    v[C_PSAT], v[C_RSAT] = c.position_saturation, c.rotation_saturation
+    v[C_TDAMP], v[C_OMARGIN], v[C_SMARGIN] = c.task_damping, c.obstacle_margin, c.self_margin
+    v[C_PUSH], v[C_SPUSH], v[C_PUSHGAIN] = c.push_range, c.self_push_range, c.push_gain
+    v[C_VAPP], v[C_BRANGE], v[C_BGAIN] = c.approach_speed, c.brake_range, c.brake_gain
+    v[C_DMET], v[C_LMARGIN], v[C_LGAIN] = c.distance_metric, c.limit_margin, c.limit_gain
+    v[C_LMET], v[C_HGAIN], v[C_HDAMP] = c.limit_metric, c.hand_gain, c.hand_damping
+    v[C_POSTGAIN], v[C_DAMP] = c.posture_gain, c.damping
+    v[C_SPEEDFRAC], v[C_SPEEDDAMP] = c.speed_fraction, c.speed_damping
+    v[C_RESTV], v[C_RESTA] = c.rest_velocity, c.rest_acceleration
+    v[C_RESTPALM], v[C_RESTTURN] = c.rest_palm_speed, c.rest_palm_angular_speed
+    v[C_RESTHAND] = c.rest_hand_velocity
     v[C_REACH], v[C_MARGIN] = reach, margin
-    v[C_ARRP], v[C_ARRR] = c.arrive_position, c.arrive_rotation  # type: ignore[attr-defined]
-    v[C_ARRV], v[C_ARRH] = c.arrive_palm_speed, c.arrive_hand  # type: ignore[attr-defined]
+    v[C_ARRP], v[C_ARRR] = c.arrive_position, c.arrive_rotation
+    v[C_ARRV], v[C_ARRH] = c.arrive_palm_speed, c.arrive_hand
     return v
 
 
@@ -109,44 +123,15 @@ def _point_row(row, cols, nc, ax_w, a_x_p, c0, c1, c2, n0, n1, n2, sign):  # typ
 
 
 # ---------------------------------------------------------------------- one step
-@njit(cache=True)
-def _accel(  # type: ignore[no-untyped-def]
-    q, qd, tp, tR, theta_p, q_rest,
-    parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
-    sphere_body, sphere_local, sphere_radius,
-    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
-    body_center, body_radius, body_sph_start, body_sph,
-    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
-    lo, hi, vmax, reg, task_w, n_arm, cfg,
-    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp,
+@njit(cache=True, inline="always")
+def _palm_leaf(  # type: ignore[no-untyped-def]
+    qd, tp, tR, moves, n_moves, palm_body, palm_R, palm_p, task_w, cfg, R, p, ax_w, p_w, M, f, palm_out,
+    Rerr, att, Jp,
 ):  # fmt: skip
-    """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
-    fills palm_out [4, 4] with the palm pose and x [S, 3] with the sphere centres. The array
-    arguments after cfg are scratch (allocated once per copy by the caller: an allocation per
-    step is a reference count that both threads of the parallel rollout update)."""
-    J = q.shape[0]
-    nb = parent.shape[0]
-    body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
-    sphere_centers(R, p, sphere_body, sphere_local, x)
-    joint_frames(R, p, joint_col, axis, anchor, J, ax_w, p_w)
-    for j in range(J):
-        a_x_p[j, 0] = ax_w[j, 1] * p_w[j, 2] - ax_w[j, 2] * p_w[j, 1]
-        a_x_p[j, 1] = ax_w[j, 2] * p_w[j, 0] - ax_w[j, 0] * p_w[j, 2]
-        a_x_p[j, 2] = ax_w[j, 0] * p_w[j, 1] - ax_w[j, 1] * p_w[j, 0]
-    for i in range(J):
-        f[i] = 0.0
-        for j in range(J):
-            M[i, j] = 0.0
-    # --- palm pose, its Jacobian (6 x J over the joints that move it), the attractor
+    """The palm attractor: fills palm_out [4, 4] with the palm pose and adds the task-space
+    leaf (6 x J Jacobian over the joints that move the palm, metric ``J^T W J``) to M and f."""
     pb = palm_body
-    for i in range(3):
-        palm_out[i, 3] = (
-            p[pb, i] + R[pb, i, 0] * palm_p[0] + R[pb, i, 1] * palm_p[1] + R[pb, i, 2] * palm_p[2]
-        )
-        for j in range(3):
-            palm_out[i, j] = (
-                R[pb, i, 0] * palm_R[0, j] + R[pb, i, 1] * palm_R[1, j] + R[pb, i, 2] * palm_R[2, j]
-            )
+    palm_frame(R, p, pb, palm_R, palm_p, palm_out)
     pp0, pp1, pp2 = palm_out[0, 3], palm_out[1, 3], palm_out[2, 3]
     e0, e1, e2 = tp[0] - pp0, tp[1] - pp1, tp[2] - pp2
     # R_err = tR @ R_palm^T
@@ -184,30 +169,28 @@ def _accel(  # type: ignore[no-untyped-def]
             for r in range(6):
                 s += Jp[r, a] * task_w[r] * Jp[r, b]
             M[ja, moves[pb, b]] += s
-    # --- world leaves, body by body
+
+
+@njit(cache=True, inline="always")
+def _world_leaves(  # type: ignore[no-untyped-def]
+    qd, moves, n_moves, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
+    body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb,
+):  # fmt: skip
+    """One leaf per robot sphere within range of the world, body by body (a body whose bound
+    is beyond ``reach`` of everything is skipped whole); returns the world clearance."""
     reach, margin = cfg[C_REACH], cfg[C_MARGIN]
     leaf_range = max(cfg[C_BRANGE], cfg[C_PUSH])
     inv_push = 1.0 / cfg[C_PUSH]
     clearance = 1e3
     nobj = obj_c.shape[0]
-    body_centers(R, p, body_center, body_radius, cb)
-    for b in range(nb):
+    for b in range(body_radius.shape[0]):
         if body_radius[b] < 0:
             continue
         any_near, obj_near = body_near_world(
-            cb[b, 0],
-            cb[b, 1],
-            cb[b, 2],
-            body_radius[b],
-            box_c,
-            box_R,
-            box_h,
-            obj_bc,
-            obj_br,
-            nobj,
-            reach + margin,
-            box_ok,
-        )
+            cb[b, 0], cb[b, 1], cb[b, 2], body_radius[b], box_c, box_R, box_h, obj_bc, obj_br, nobj,
+            reach + margin, box_ok,
+        )  # fmt: skip
         if not (any_near or obj_near):
             continue  # every sphere of the body is farther than reach from everything
         nc = n_moves[b]
@@ -227,26 +210,27 @@ def _accel(  # type: ignore[no-untyped-def]
                     row[cols[a]] = 0.0
                 _point_row(row, cols, nc, ax_w, a_x_p, x0, x1, x2, n0, n1, n2, 1.0)
                 _add_leaf(M, f, row, cols, nc, qd, xw, inv_push, cfg)
-    # --- self leaves: each arm sphere and its nearest allowed partner
+    return clearance
+
+
+@njit(cache=True, inline="always")
+def _self_leaves(  # type: ignore[no-untyped-def]
+    qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    cfg, x, ax_w, a_x_p, M, f, row, cols, cb,
+):  # fmt: skip
+    """One leaf per arm sphere and its nearest allowed partner; returns the self clearance."""
+    J = qd.shape[0]
     self_range = max(cfg[C_BRANGE], cfg[C_SPUSH])
     cut = self_range + cfg[C_SMARGIN]
     inv_spush = 1.0 / cfg[C_SPUSH]
+    clearance = 1e3
     for i in range(arm.shape[0]):
         sa = arm[i]
         best, partner = nearest_partner(
-            i,
-            x,
-            cb,
-            body_radius,
-            sphere_radius,
-            arm,
-            arm_seg_start,
-            seg_body,
-            seg_start,
-            seg_sph,
-            seg_off,
-            cut,
-        )
+            i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph,
+            seg_off, cut,
+        )  # fmt: skip
         dself = min(best, 1e3)
         clearance = min(clearance, dself)
         xs = dself - cfg[C_SMARGIN]
@@ -273,7 +257,13 @@ def _accel(  # type: ignore[no-untyped-def]
                 cols[nc] = j
                 nc += 1
         _add_leaf(M, f, row, cols, nc, qd, xs, inv_spush, cfg)
-    # --- joint limits, hand spring, arm posture, the solve, speed damping
+    return clearance
+
+
+@njit(cache=True, inline="always")
+def _joint_leaves_and_solve(q, qd, theta_p, q_rest, lo, hi, vmax, reg, n_arm, cfg, M, f, L, qdd):  # type: ignore[no-untyped-def]
+    """Joint limits, the hand spring, the arm posture, the solve and the speed damping: qdd."""
+    J = q.shape[0]
     inv_m = 1.0 / cfg[C_LMARGIN]
     c2 = 2.0 * np.sqrt(cfg[C_POSTGAIN])
     for j in range(J):
@@ -300,7 +290,96 @@ def _accel(  # type: ignore[no-untyped-def]
     beta = cfg[C_DAMP] + cfg[C_SPEEDDAMP] * max(excess - cfg[C_SPEEDFRAC], 0.0)
     for j in range(n_arm):
         qdd[j] -= beta * qd[j]
-    return clearance
+
+
+@njit(cache=True)
+def _accel(  # type: ignore[no-untyped-def]
+    q, qd, tp, tR, theta_p, q_rest,
+    parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
+    sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
+    body_center, body_radius, body_sph_start, body_sph,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    lo, hi, vmax, reg, task_w, n_arm, cfg,
+    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp,
+):  # fmt: skip
+    """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
+    fills palm_out [4, 4] with the palm pose and x [S, 3] with the sphere centres. The array
+    arguments after cfg are scratch (allocated once per copy by the caller: an allocation per
+    step is a reference count that both threads of the parallel rollout update)."""
+    J = q.shape[0]
+    body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+    sphere_centers(R, p, sphere_body, sphere_local, x)
+    joint_frames(R, p, joint_col, axis, anchor, J, ax_w, p_w)
+    for j in range(J):
+        a_x_p[j, 0] = ax_w[j, 1] * p_w[j, 2] - ax_w[j, 2] * p_w[j, 1]
+        a_x_p[j, 1] = ax_w[j, 2] * p_w[j, 0] - ax_w[j, 0] * p_w[j, 2]
+        a_x_p[j, 2] = ax_w[j, 0] * p_w[j, 1] - ax_w[j, 1] * p_w[j, 0]
+    for i in range(J):
+        f[i] = 0.0
+        for j in range(J):
+            M[i, j] = 0.0
+    _palm_leaf(qd, tp, tR, moves, n_moves, palm_body, palm_R, palm_p, task_w, cfg, R, p, ax_w, p_w, M, f,
+               palm_out, Rerr, att, Jp)  # fmt: skip
+    body_centers(R, p, body_center, body_radius, cb)
+    clearance = _world_leaves(
+        qd, moves, n_moves, sphere_radius,
+        box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
+        body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb,
+    )  # fmt: skip
+    clear_self = _self_leaves(
+        qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
+        arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+        cfg, x, ax_w, a_x_p, M, f, row, cols, cb,
+    )  # fmt: skip
+    _joint_leaves_and_solve(q, qd, theta_p, q_rest, lo, hi, vmax, reg, n_arm, cfg, M, f, L, qdd)
+    return min(clearance, clear_self)
+
+
+@njit(cache=True, inline="always")
+def _check_rest(  # type: ignore[no-untyped-def]
+    step, min_steps, window, q, qdd, vmax_seen, hand_v, tp_k, tR_k, th_k, n_arm, cfg, palm, prev, Rd, Rerr,
+):  # fmt: skip
+    """At a rest check: whether the copy has come to rest (still, parked, or arrived at its
+    target; `FabricsConfig`); moves the palm pose ``palm`` into ``prev``."""
+    J = q.shape[0]
+    moved2 = 0.0
+    for i in range(3):
+        moved2 += (palm[i, 3] - prev[i, 3]) ** 2
+    for i in range(3):
+        for j in range(3):
+            Rd[i, j] = palm[i, 0] * prev[j, 0] + palm[i, 1] * prev[j, 1] + palm[i, 2] * prev[j, 2]
+    for i in range(4):
+        for j in range(4):
+            prev[i, j] = palm[i, j]
+    if step < min_steps:
+        return False
+    amax = 0.0
+    for j in range(J):
+        amax = max(amax, abs(qdd[j]))
+    still = vmax_seen < cfg[C_RESTV] and amax < cfg[C_RESTA]
+    t0, t1, t2 = _rotvec(Rd)
+    parked = np.sqrt(moved2) < cfg[C_RESTPALM] * window
+    parked = parked and np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) < cfg[C_RESTTURN] * window
+    parked = parked and hand_v < cfg[C_RESTHAND]
+    if not (still or parked):  # arrived (FabricsConfig.arrive_position)
+        e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
+        for i in range(3):
+            for j in range(3):
+                Rerr[i, j] = (
+                    tR_k[i, 0] * palm[j, 0] + tR_k[i, 1] * palm[j, 1] + tR_k[i, 2] * palm[j, 2]
+                )
+        a0, a1, a2 = _rotvec(Rerr)
+        e_hand = 0.0
+        for j in range(n_arm, J):
+            e_hand = max(e_hand, abs(q[j] - th_k[j - n_arm]))
+        parked = (
+            np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) < cfg[C_ARRP]
+            and np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) < cfg[C_ARRR]
+            and np.sqrt(moved2) < cfg[C_ARRV] * window
+            and e_hand < cfg[C_ARRH]
+        )
+    return still or parked
 
 
 # ---------------------------------------------------------------------- the rollout
@@ -350,19 +429,7 @@ def rollout(  # type: ignore[no-untyped-def]
             states[k, 0, j] = q[j]
         # the palm at the start
         body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
-        for i in range(3):
-            prev[i, 3] = (
-                p[palm_body, i]
-                + R[palm_body, i, 0] * palm_p[0]
-                + R[palm_body, i, 1] * palm_p[1]
-                + R[palm_body, i, 2] * palm_p[2]
-            )
-            for j in range(3):
-                prev[i, j] = (
-                    R[palm_body, i, 0] * palm_R[0, j]
-                    + R[palm_body, i, 1] * palm_R[1, j]
-                    + R[palm_body, i, 2] * palm_R[2, j]
-                )
+        palm_frame(R, p, palm_body, palm_R, palm_p, prev)
         hit = False
         end = n_steps
         for step in range(1, n_steps + 1):
@@ -395,44 +462,55 @@ def rollout(  # type: ignore[no-untyped-def]
                 if j >= n_arm:
                     hand_v = max(hand_v, abs(qd[j]))
             if step % check_every == 0:
-                moved2 = 0.0
-                for i in range(3):
-                    moved2 += (palm[i, 3] - prev[i, 3]) ** 2
-                for i in range(3):
-                    for j in range(3):
-                        Rd[i, j] = palm[i, 0] * prev[j, 0] + palm[i, 1] * prev[j, 1] + palm[i, 2] * prev[j, 2]
-                for i in range(4):
-                    for j in range(4):
-                        prev[i, j] = palm[i, j]
-                if step < min_steps:
-                    continue
-                amax = 0.0
-                for j in range(J):
-                    amax = max(amax, abs(qdd[j]))
-                still = vmax_seen < cfg[C_RESTV] and amax < cfg[C_RESTA]
-                t0, t1, t2 = _rotvec(Rd)
-                parked = np.sqrt(moved2) < cfg[C_RESTPALM] * window
-                parked = parked and np.sqrt(t0 * t0 + t1 * t1 + t2 * t2) < cfg[C_RESTTURN] * window
-                parked = parked and hand_v < cfg[C_RESTHAND]
-                if not (still or parked):  # arrived (FabricsConfig.arrive_position)
-                    e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
-                    for i in range(3):
-                        for j in range(3):
-                            Rerr[i, j] = (
-                                tR_k[i, 0] * palm[j, 0] + tR_k[i, 1] * palm[j, 1] + tR_k[i, 2] * palm[j, 2]
-                            )
-                    a0, a1, a2 = _rotvec(Rerr)
-                    e_hand = 0.0
-                    for j in range(n_arm, J):
-                        e_hand = max(e_hand, abs(q[j] - th_k[j - n_arm]))
-                    parked = (
-                        np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) < cfg[C_ARRP]
-                        and np.sqrt(a0 * a0 + a1 * a1 + a2 * a2) < cfg[C_ARRR]
-                        and np.sqrt(moved2) < cfg[C_ARRV] * window
-                        and e_hand < cfg[C_ARRH]
-                    )
-                if still or parked:
+                at_rest = _check_rest(
+                    step, min_steps, window, q, qdd, vmax_seen, hand_v, tp_k, tR_k, th_k, n_arm, cfg,
+                    palm, prev, Rd, Rerr,
+                )  # fmt: skip
+                if at_rest:
                     end = step
                     break
         end_step[k] = end
         touched[k] = hit
+
+
+# ---------------------------------------------------------------------- the caller
+def rollout_cpu(
+    core: RobotCore, c: FabricsConfig, q_start: np.ndarray, targets: PlanTargets, checker: CollisionChecker
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """The compiled rollout: (states [K, steps + 1, J], touched [K], timings)."""
+    t_setup = time.perf_counter()
+    robot, tree = core.robot, core.packed
+    K, J, A = len(targets), robot.n_joints, robot.n_arm
+    lo, hi = robot.joint_limits
+    pairs = SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
+    pw = PackedWorld.from_checker(checker, tree, pairs)
+    cfg = config_vector(c, reach=c.brake_range + c.obstacle_margin + 0.01, margin=checker.margin)
+    n_steps = int(math.ceil(c.horizon_s / c.dt))
+    min_steps = int(math.ceil(c.min_time_s / c.dt))
+    states = np.empty((K, n_steps + 1, J))
+    end = np.zeros(K, dtype=np.int64)
+    touched = np.zeros(K, dtype=np.bool_)
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    T = targets.Ts_world_palm
+    reg = np.where(np.arange(J) < A, c.posture_metric, 1.0)
+    task_w = np.array([1.0, 1.0, 1.0] + [c.rotation_weight] * 3)
+    t0 = time.perf_counter()
+    rollout(  # type: ignore[call-arg]
+        f64(q_start), f64(T[:, :3, 3]), f64(T[:, :3, :3]),
+        f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
+        *tree.kernel_args,
+        *pw.kernel_args,
+        f64(lo), f64(hi), f64(robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
+        n_steps, min_steps, c.check_every, states, end, touched,
+    )  # fmt: skip
+    t1 = time.perf_counter()
+    steps = int(end.max()) if K else 0
+    for k in range(K):  # a copy that came to rest holds its state
+        states[k, end[k] + 1 : steps + 1] = states[k, end[k]]
+    timings = {
+        "setup_s": t0 - t_setup,
+        "rollout_s": t1 - t0,
+        "steps": float(steps),
+        "copy_steps": float(end.sum()),
+    }
+    return states[:, : steps + 1], touched, timings

@@ -1,4 +1,8 @@
-"""Sphere-based collision checking of the robot against a `WorldModel`, in torch.
+"""`CollisionChecker`: sphere-based collision checking of the robot against a `WorldModel`.
+
+The checker holds the world and the robot's spheres as tensors and answers tensor callers
+(and CUDA) with them; numpy callers on a CPU get their verdicts from the compiled kernels of
+`fpte.planning.collision.cpu` (see `fpte.planning.backend` for the rule).
 
 Every robot collision sphere (`RobotModel.collision_spheres`, placed by `TorchKinematics`) is
 tested against the world boxes (exact signed distance to an oriented box minus the radius), the
@@ -26,7 +30,7 @@ the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; us
 (e.g. 0.01) where a planner must never graze.
 
 Numpy callers on a CPU get the verdicts (`in_collision`, `in_collision_path`) from the compiled
-kernels of `collision_fused` (the same rules in float64, with exact body-level bounds); tensors
+kernels of `fpte.planning.collision.cpu` (the same rules in float64, with exact body-level bounds); tensors
 stay here.
 
 Size: over 500 lines because one collision core: the yes/no checks, signed distances and the
@@ -46,13 +50,13 @@ import numpy as np
 import torch
 
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
-from fpte.planning.collision_fused import FusedChecker
+from fpte.planning.backend import resolve_backend
+from fpte.planning.collision.cpu import FusedChecker
 from fpte.planning.world_model import WorldModel
-from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
+from fpte.robot.core import robot_core
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_collision import allowed_self_pairs
 from fpte.robot.self_pairs import SelfPairTable
-from fpte.robot.torch_kinematics import TorchKinematics
 
 
 def _no_autograd(numpy_caller: bool) -> torch.autograd.grad_mode.no_grad | torch.inference_mode:
@@ -166,13 +170,18 @@ class CollisionChecker:
         T_world_base: np.ndarray | None = None,
         dtype: torch.dtype = torch.float32,
         device: str | torch.device = "cpu",
+        backend: str = "auto",
     ) -> None:
+        """``backend`` answers numpy callers: ``"auto"`` by the rule of `fpte.planning.backend`
+        (the compiled kernels on a CPU), ``"cpu"`` or ``"torch"`` (this checker's tensors)."""
         if not np.isfinite(margin):
             raise ConfigError(f"margin must be finite, got {margin}")
         self.robot, self.world, self.margin = robot, world, float(margin)
         self.self_collision, self.ignore_object_for_hand = self_collision, ignore_object_for_hand
         self.dtype, self.device = dtype, torch.device(device)
-        self.kinematics = TorchKinematics(robot, T_world_base, dtype=dtype, device=device)
+        self.backend, _ = resolve_backend(backend, str(self.device))
+        self.core = robot_core(robot, T_world_base)
+        self.kinematics = self.core.torch(dtype, self.device)
         t = self._t
         self.sphere_radii = t(robot.collision_spheres.radii)
         self.box_centers, self.box_rotations = t(world.box_centers), t(world.box_rotations)
@@ -229,11 +238,9 @@ class CollisionChecker:
 
     @functools.cached_property
     def fused(self) -> FusedChecker | None:
-        """The compiled verdicts of this checker (`collision_fused`), used for numpy inputs
+        """The compiled verdicts of this checker (`collision.cpu`), used for numpy inputs
         on a CPU when numba is installed; None otherwise."""
-        if not (HAVE_NUMBA and self.device.type == "cpu"):
-            return None
-        if not PackedTree.supported(self.kinematics.tree):
+        if self.backend != "cpu" or not self.core.compiled:
             return None
         return FusedChecker.from_checker(self)
 

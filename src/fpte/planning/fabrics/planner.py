@@ -1,0 +1,66 @@
+"""`FabricsPlanner`: the fabrics policy (`fpte.planning.fabrics`) rolled out for K targets on
+the backend the rule of `fpte.planning.backend` picks, subsampled and held before collisions."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from fpte.planning.collision.checker import CollisionChecker
+from fpte.planning.fabrics.config import FabricsConfig
+from fpte.planning.fabrics.cpu import rollout_cpu
+from fpte.planning.fabrics.torch import TorchFabrics
+from fpte.planning.planner import (
+    Planner,
+    PlanTargets,
+    ReachThreshold,
+    hold_before_first_collision,
+    register_planner,
+)
+from fpte.robot.robot_model import RobotModel
+
+
+@register_planner("fabrics")
+class FabricsPlanner(Planner):
+    """Reactive, batched second-order rollout to all K targets (see `fpte.planning.fabrics`)."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        T_world_base: np.ndarray | None = None,
+        threshold: ReachThreshold | None = None,
+        config: FabricsConfig | None = None,
+        world_margin: float = 0.005,
+    ) -> None:
+        c = config or FabricsConfig()
+        super().__init__(robot, T_world_base, threshold, world_margin, c.backend, c.device, c.dtype)
+        self.config = c
+        self._torch = TorchFabrics(self.core, c, self.device, self.dtype) if self.backend == "torch" else None
+
+    def _plan(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
+    ) -> tuple[np.ndarray, float, dict[str, float]]:
+        c = self.config
+        assert isinstance(checker, CollisionChecker)
+        if self._torch is None:
+            traj, touched_np, timings = rollout_cpu(self.core, c, q_start, targets, checker)
+        else:
+            traj, touched_np, timings = self._torch.rollout(q_start, targets, world, checker)
+        K, J = len(targets), self.robot.n_joints
+        stride = max(1, int(math.ceil((traj.shape[1] - 1) / (c.max_waypoints - 1))))
+        idx = np.arange(0, traj.shape[1], stride)
+        if idx[-1] != traj.shape[1] - 1:  # keep the terminal state; a shorter last gap is
+            idx = np.append(idx, traj.shape[1] - 1)  # only a slower last segment
+        traj = traj[:, idx]
+        if c.hold_before_collision:
+            t1 = time.perf_counter()
+            # the costly dense check only where the rollout came close to something, or where
+            # the terminal state collides (finger-finger pairs are not watched during the rollout)
+            suspect = touched_np | np.asarray(checker.in_collision(traj[:, -1]))
+            traj, cut = hold_before_first_collision(traj, checker, candidates=suspect)
+            timings["hold_check_s"] = time.perf_counter() - t1
+            timings["n_cut"] = float(cut.sum())
+        assert traj.shape[0] == K and traj.shape[2] == J
+        return traj, c.dt * stride, timings
