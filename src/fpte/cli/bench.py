@@ -10,6 +10,7 @@ from functools import partial
 import numpy as np
 
 from fpte.cli._common import write_json
+from fpte.experiments.machine import machine_line, with_machine
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -85,6 +86,7 @@ def run_sim(args: argparse.Namespace) -> int:
     rows["bps_64_ms"] = _time(lambda: bps.encode_batch(clouds), max(3, args.repeat // 4)) * 1e3
     w, h = scene.config.camera.width, scene.config.camera.height
     print(f"fpte bench sim  (scene: robot + table + 1 object, {m.nq} qpos; camera {w}x{h})")
+    print(f"  machine: {machine_line()}")
     print(f"  mj_step (full scene)         {rows['mj_step_us']:8.1f} us")
     for B in (1, 128, 1024):
         print(f"  FK B={B:<5d}                  {rows[f'fk_B{B}_ms']:8.3f} ms")
@@ -92,5 +94,5 @@ def run_sim(args: argparse.Namespace) -> int:
     print(f"  point cloud (ray cast)       {rows['point_cloud_ms']:8.3f} ms")
     print(f"  BPS 1 cloud                  {rows['bps_1_ms']:8.3f} ms")
     print(f"  BPS 64 clouds                {rows['bps_64_ms']:8.3f} ms")
-    write_json(args.json, rows)
+    write_json(args.json, with_machine(rows))
     return 0

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from fpte.cli._common import write_json
+from fpte.experiments.machine import with_machine
 
 
 def add_parser(bsub: argparse._SubParsersAction) -> None:
@@ -209,10 +210,12 @@ def run(args: argparse.Namespace) -> int:
             )
     write_json(
         args.json,
-        {
-            "rows": rows,
-            "steady": steady,
-            "steady_scaling_median": float(np.median(ratios)) if ratios else None,
-        },
+        with_machine(
+            {
+                "rows": rows,
+                "steady": steady,
+                "steady_scaling_median": float(np.median(ratios)) if ratios else None,
+            }
+        ),
     )
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from fpte.cli._common import write_json
+from fpte.experiments.machine import machine_line, with_machine
 
 
 def add_parser(bsub: argparse._SubParsersAction) -> None:
@@ -60,5 +61,6 @@ def run(args: argparse.Namespace) -> int:
         cfg, progress=lambda r: print(f"  {r.proposer} K={r.k}: {r.decision_s:.3f} s", flush=True)
     )
     print(format_report(report))
-    write_json(args.json, report.to_dict())
+    print(f"machine: {machine_line()}")
+    write_json(args.json, with_machine(report.to_dict()))
     return 0

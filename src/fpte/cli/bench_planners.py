@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from fpte.cli._common import write_json
+from fpte.experiments.machine import machine_line, with_machine
 
 
 def add_parser(bsub: argparse._SubParsersAction) -> None:
@@ -33,6 +34,7 @@ def run(args: argparse.Namespace) -> int:
     base = make_problem(args.seed, k_max)  # the same scene and targets for every planner
     rows = []
     print(f"fpte bench planners: scene seed {args.seed} ({base.scene.objects[0].name}), K in {goals}")
+    print(f"  machine: {machine_line()}")
     print(f"{'planner':18s} {'K':>5s} {'wall_s':>9s} {'per_goal_s':>11s} {'reached':>8s} {'coll_free':>9s}")
     for name in names:
         planner = make_planner(name, base.scene.robot, base.scene.T_world_base)
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             )
     _summary(rows)
-    write_json(args.json, {"seed": args.seed, "rows": rows})
+    write_json(args.json, with_machine({"seed": args.seed, "rows": rows}))
     return 0
 
 
