@@ -68,3 +68,41 @@ def check_result(
             res.trajectories[free][:, -1:].repeat(2, axis=1) if res.teleported else res.trajectories[free]
         )
         assert not dense.in_collision_path(checked, substeps=16).any()
+
+
+def T_base() -> np.ndarray:
+    T = np.eye(4)
+    T[2, 3] = 0.6
+    return T
+
+
+def object_spheres() -> tuple[np.ndarray, np.ndarray]:
+    """A 6 x 6 x 10 cm box-shaped object standing on the table, as 36 spheres."""
+    g = np.stack(
+        np.meshgrid(
+            np.linspace(-0.02, 0.02, 3),
+            np.linspace(-0.02, 0.02, 3),
+            np.linspace(-0.035, 0.035, 4),
+            indexing="ij",
+        ),
+        -1,
+    ).reshape(-1, 3)
+    return OBJECT + g, np.full(len(g), 0.015)
+
+
+def scene_world(extra: list[tuple[list[float], list[float]]] | None = None) -> WorldModel:
+    """Table top at z = 0.6 over x in [0.25, 1.05], y in [-0.5, 0.5], the robot's pedestal, an
+    object at OBJECT, and optional extra boxes (centre, half size)."""
+    c = [[0.65, 0.0, 0.58], [0.0, 0.0, 0.3]]
+    h = [[0.4, 0.5, 0.02], [0.12, 0.12, 0.299]]
+    for cc, hh in extra or []:
+        c.append(cc)
+        h.append(hh)
+    oc, orad = object_spheres()
+    return WorldModel.from_boxes(
+        np.array(c), np.array(h), object_spheres_centers=oc, object_spheres_radii=orad
+    )
+
+
+def targets_for(robot: RobotModel, Ts: np.ndarray) -> PlanTargets:
+    return PlanTargets.create(Ts, np.tile(robot.theta_open, (len(Ts), 1)), robot.n_hand)

@@ -9,20 +9,19 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import torch
-from planning_worlds import bad_targets
+from planning_worlds import OBJECT, T_base, bad_targets, scene_world, targets_for
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker, SelfPairs, world_distances
 from fpte.planning.fabrics import FabricsConfig, FabricsPlanner
 from fpte.planning.goal_ik import solve_goal_ik
-from fpte.planning.planner import PlanResult, PlanTargets, hold_before_first_collision, make_planner
+from fpte.planning.planner import PlanResult, hold_before_first_collision, make_planner
 from fpte.planning.problems import palm_targets_around
 from fpte.planning.world_model import WorldModel
 from fpte.robot import RobotModel
 from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.torch_kinematics import HingeJacobians, TorchKinematics
 
-OBJECT = np.array([0.62, 0.0, 0.65])
 K_SCENE = 24
 
 
@@ -33,46 +32,6 @@ def one_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
-
-
-def T_base() -> np.ndarray:
-    T = np.eye(4)
-    T[2, 3] = 0.6
-    return T
-
-
-def object_spheres() -> tuple[np.ndarray, np.ndarray]:
-    """A 6 x 6 x 10 cm box-shaped object standing on the table, as 36 spheres."""
-    g = np.stack(
-        np.meshgrid(
-            np.linspace(-0.02, 0.02, 3),
-            np.linspace(-0.02, 0.02, 3),
-            np.linspace(-0.035, 0.035, 4),
-            indexing="ij",
-        ),
-        -1,
-    ).reshape(-1, 3)
-    return OBJECT + g, np.full(len(g), 0.015)
-
-
-def scene_world(extra: list[tuple[list[float], list[float]]] | None = None) -> WorldModel:
-    """Table top at z = 0.6 over x in [0.25, 1.05], y in [-0.5, 0.5], the robot's pedestal, an
-    object at OBJECT, and optional extra boxes (centre, half size)."""
-    c = [[0.65, 0.0, 0.58], [0.0, 0.0, 0.3]]
-    h = [[0.4, 0.5, 0.02], [0.12, 0.12, 0.299]]
-    for cc, hh in extra or []:
-        c.append(cc)
-        h.append(hh)
-    oc, orad = object_spheres()
-    return WorldModel.from_boxes(
-        np.array(c), np.array(h), object_spheres_centers=oc, object_spheres_radii=orad
-    )
-
-
-def targets_for(robot: RobotModel, Ts: np.ndarray) -> PlanTargets:
-    return PlanTargets.create(Ts, np.tile(robot.theta_open, (len(Ts), 1)), robot.n_hand)
-
-
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
-from test_fabrics import OBJECT, T_base, scene_world, targets_for
+from planning_worlds import OBJECT, T_base, scene_world, targets_for
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker

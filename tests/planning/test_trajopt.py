@@ -246,13 +246,34 @@ def test_batch_of_128(robot: RobotModel, world: WorldModel) -> None:
     planner = TrajOptPlanner(robot, T_base(), config=cfg)
     chk = CollisionChecker(robot, world, margin=planner.world_margin, T_world_base=T_base())
     Ts = palm_targets_around(OBJECT, 128, np.random.default_rng(7))
-    traj, dt, timings = planner._plan(robot.q_home, targets_for(robot, Ts), world, chk)
+    traj, dt, timings, _ = planner._plan(robot.q_home, targets_for(robot, Ts), world, chk)
     assert traj.shape[0] == 128 and traj.shape[2] == robot.n_joints and dt == cfg.dt
     err = np.linalg.norm(
         BatchKinematics(robot, T_base()).forward(traj[:, -1]).Ts_world_palm[:, :3, 3] - Ts[:, :3, 3], axis=1
     )
     assert np.mean(err < 0.005) > 0.3
     assert not chk.in_collision(traj[:, -1]).any()
+
+
+def test_every_trajectory_is_collision_free_at_k_512(robot: RobotModel, world: WorldModel) -> None:
+    """At the paper's batch size, with a light optimization that leaves paths in collision,
+    every returned trajectory is collision-free by the checker's dense path check (a fresh
+    checker's compiled verdicts; the float64 tensor checker's on a few): those
+    in collision were held before their first collision."""
+    cfg = TrajOptConfig(n_waypoints=12, seeds=2, iterations=10, ik_seeds=6, ik_restarts=0)
+    planner = TrajOptPlanner(robot, T_base(), config=cfg)
+    Ts = palm_targets_around(OBJECT, 512, np.random.default_rng(8))
+    res = planner.plan(robot.q_home, targets_for(robot, Ts), world)
+    assert res.backend == "cpu" and len(res) == 512
+    assert res.timings["n_cut"] > 0  # the light optimization left some paths in collision
+    assert res.collision_free.all()
+    chk = CollisionChecker(robot, world, margin=planner.world_margin, T_world_base=T_base())
+    assert not chk.in_collision_path(res.trajectories).any()
+    tensor = CollisionChecker(
+        robot, world, margin=planner.world_margin, T_world_base=T_base(), dtype=torch.float64, backend="torch"
+    )
+    assert not tensor.in_collision_path(torch.as_tensor(res.trajectories[:4])).any()
+    assert res.reached.mean() > 0.2
 
 
 @pytest.mark.slow

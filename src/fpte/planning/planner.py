@@ -12,7 +12,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -104,6 +104,17 @@ class PlanResult:
         return np.full(len(self), self.trajectories.shape[1] - 1)
 
 
+class Planned(NamedTuple):
+    """What a planner's `_plan` returns: trajectories [K, T, J] within the joint limits, their
+    dt, timings, and, where the planner already ran `CollisionChecker.in_collision_path` on
+    exactly these trajectories, its verdict negated (collision-free [K]; None: not run)."""
+
+    trajectories: np.ndarray
+    dt: float
+    timings: dict[str, float]
+    collision_free: np.ndarray | None = None
+
+
 class Planner(ABC):
     """Base class: subclasses implement `_plan`; `plan` validates input and finishes results."""
 
@@ -187,15 +198,18 @@ class Planner(ABC):
         )
         self._check_start(q0, checker)
         t0 = time.perf_counter()
-        trajectories, dt, timings = self._plan(q0, targets, world, checker)
+        out = Planned(*self._plan(q0, targets, world, checker))
         wall = time.perf_counter() - t0
-        return finish_result(self, trajectories, dt, targets, checker, wall, timings)
+        return finish_result(
+            self, out.trajectories, out.dt, targets, checker, wall, out.timings, out.collision_free
+        )
 
     @abstractmethod
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
-    ) -> tuple[np.ndarray, float, dict[str, float]]:
-        """Return (trajectories [K, T, J] starting at q_start, dt, timings)."""
+    ) -> Planned | tuple[np.ndarray, float, dict[str, float]]:
+        """Return (trajectories [K, T, J] starting at q_start, dt, timings), or a `Planned`
+        that also carries the final dense check's verdict where the planner ran it."""
 
 
 _PEAK = 1.875  # peak / mean speed of the quintic time scaling
@@ -272,8 +286,10 @@ def finish_result(
     checker: object,
     wall_s: float,
     timings: dict[str, float],
+    collision_free: np.ndarray | None = None,
 ) -> PlanResult:
-    """Terminal errors, reach flags and a dense collision check of every trajectory."""
+    """Terminal errors, reach flags and a dense collision check of every trajectory (unless
+    the planner passes its verdict on exactly these trajectories in ``collision_free``)."""
     robot = planner.robot
     K = len(targets)
     if trajectories.ndim != 3 or trajectories.shape[0] != K or trajectories.shape[2] != robot.n_joints:
@@ -292,8 +308,9 @@ def finish_result(
     t0 = time.perf_counter()
     teleported = bool(planner.teleports)
     # a teleported robot never travels its line: only where it is placed has to be free
-    checked = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
-    collision_free = ~checker.in_collision_path(checked)  # type: ignore[attr-defined]
+    if collision_free is None or teleported:
+        checked = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
+        collision_free = ~checker.in_collision_path(checked)  # type: ignore[attr-defined]
     timings = dict(timings)
     timings["final_check_s"] = time.perf_counter() - t0
     return PlanResult(

@@ -60,9 +60,7 @@ def allowed_self_pairs(robot: RobotModel) -> np.ndarray:
     and at zero joints (pairs that touch by construction are not collisions)."""
 
     def make() -> np.ndarray:
-        import torch
-
-        from fpte.robot.torch_kinematics import TorchKinematics
+        from fpte.robot.core import robot_core
 
         m = robot.mj_model
         weld, parent = m.body_weldid, m.body_parentid
@@ -80,8 +78,7 @@ def allowed_self_pairs(robot: RobotModel) -> np.ndarray:
         )
         lo, hi = robot.joint_limits
         qs = np.stack([robot.q_home, np.clip(np.zeros(robot.n_joints), lo, hi)])
-        kin = TorchKinematics(robot, dtype=torch.float64)
-        c = kin.forward(torch.as_tensor(qs)).spheres.numpy()  # [2, S, 3]
+        _, _, c = robot_core(robot).packed.forward(qs)  # [2, S, 3] sphere centres
         r = robot.collision_spheres.radii
         d = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - r[i] - r[j]
         keep &= np.all(d > 0, axis=0)

@@ -27,8 +27,11 @@
    straight-line seed is already good are never optimized.
 3. **Selection and timing.** Per goal the best recorded seed: collision-free first, then the
    lowest terminal error. The waypoint path is then ``retime``-d to the velocity limits. With
-   ``hold_before_collision`` a path that still collides is cut at its last collision-free
-   waypoint (it stops short, FPTE evaluates where it ends).
+   ``hold_before_collision`` (the default) every retimed path the dense path check
+   (`CollisionChecker.in_collision_path`, the result's own) calls in collision is cut at its
+   last collision-free waypoint and held there (it stops short, FPTE evaluates where it
+   ends), so every returned trajectory is collision-free at every K, as with the other
+   planners.
 
 Two backends run this optimization, chosen by the rule of `fpte.planning.backend`
 (``TrajOptConfig.backend`` and ``device``; the CPU by default on every machine): ``cpu.py``,

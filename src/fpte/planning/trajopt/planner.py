@@ -9,6 +9,7 @@ import numpy as np
 
 from fpte.planning.collision.checker import CollisionChecker
 from fpte.planning.planner import (
+    Planned,
     Planner,
     PlanTargets,
     ReachThreshold,
@@ -84,7 +85,7 @@ class TrajOptPlanner(Planner):
     # ---------------------------------------------------------------- plan
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
-    ) -> tuple[np.ndarray, float, dict[str, float]]:
+    ) -> Planned:
         assert isinstance(checker, CollisionChecker)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -98,36 +99,45 @@ class TrajOptPlanner(Planner):
             )
         else:
             out = self._torch.optimize(q_start, targets, paths, ik_converged, world, checker)
-        best_x, best_key, best_clear, it, evaluated = out
+        best_x, best_key, _, it, evaluated = out
         timings["optimize_s"] = time.perf_counter() - t1
         timings["iterations"] = float(it)
         timings["trajectory_evaluations"] = float(evaluated)
-        return self._finish(q_start, best_x, best_key, best_clear, checker, timings)
+        return self._finish(q_start, best_x, best_key, checker, timings)
 
     def _finish(
         self,
         q_start: np.ndarray,
         best_x: np.ndarray,
         best_key: np.ndarray,
-        best_clear: np.ndarray,
         checker: CollisionChecker,
         timings: dict[str, float],
-    ) -> tuple[np.ndarray, float, dict[str, float]]:
-        """Best seed per goal, retimed, cut before a collision."""
+    ) -> Planned:
+        """Best seed per goal, retimed, and every trajectory the dense path check calls in
+        collision held before its first collision (so every returned trajectory whose start
+        is free is collision-free, at every K)."""
         c = self.config
         S = c.seeds
         K = len(best_key) // S
         pick = best_key.reshape(K, S).argmin(-1)
         rows = np.arange(K) * S + pick
         x_best = best_x[rows]
-        clear_best = best_clear[rows]
         wp = np.concatenate([np.repeat(q_start[None, None], K, axis=0), x_best], 1)  # [K, T, J]
-        traj = retime(wp, self.robot.velocity_limits, c.dt, speed_scale=c.speed_scale)
+        lo, hi = self.robot.joint_limits
+        traj = np.clip(retime(wp, self.robot.velocity_limits, c.dt, speed_scale=c.speed_scale), lo, hi)
         timings["retime_T"] = float(traj.shape[1])
-        if c.hold_before_collision:
-            t2 = time.perf_counter()
-            suspect = (clear_best < c.suspect_clearance) | np.asarray(checker.in_collision(traj[:, -1]))
-            traj, cut = hold_before_first_collision(traj, checker, candidates=suspect)
-            timings["hold_check_s"] = time.perf_counter() - t2
-            timings["n_cut"] = float(cut.sum())
-        return traj, c.dt, timings
+        if not c.hold_before_collision:
+            return Planned(traj, c.dt, timings)
+        t2 = time.perf_counter()
+        # the result's own dense check on every trajectory, not only on those whose optimized
+        # waypoints and midpoints came close: a retimed path that keeps those clear can still
+        # graze something between them. Its verdict is the result's: the free ones are free,
+        # and a held one is free when its start is (`hold_before_first_collision`)
+        hit = np.asarray(checker.in_collision_path(traj), dtype=bool)
+        traj, cut = hold_before_first_collision(traj, checker, candidates=hit)
+        free = ~hit
+        if cut.any():
+            free[cut] = ~np.asarray(checker.in_collision_path(traj[cut]), dtype=bool)
+        timings["hold_check_s"] = time.perf_counter() - t2
+        timings["n_cut"] = float(cut.sum())
+        return Planned(traj, c.dt, timings, free)
