@@ -16,7 +16,7 @@ pad: the kernels query nothing farther), which lists nothing. Nothing is approxi
 
 The lists are built once per object cloud, in parallel over the grid's slabs, and cached by the
 identity of the world's sphere array, which a `WorldModel` never changes; the build's time is
-in `docs/planning.md` (session 17).
+in `docs/planning.md`.
 
 Encoding, so the kernels take two arrays: ``grid_f`` float64 [4] = (corner x, y, z, 1 / cell
 size); ``grid_i`` int64 = (n0, n1, n2, 0, starts [n0 n1 n2 + 1], candidates ...), the

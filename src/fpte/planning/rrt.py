@@ -120,7 +120,7 @@ class StateChecker:
 
     A sampling planner asks about one state at a time, where the tensor checker pays ~1 ms of
     per-call overhead; this hands the question to the checker's compiled verdicts
-    (`collision_fused`, one kernel call) on a CPU, and to the checker itself elsewhere. The
+    (`collision.cpu`, one kernel call) on a CPU, and to the checker itself elsewhere. The
     planners use it only while searching; every returned path is re-checked with the
     `CollisionChecker` itself.
     """

@@ -3,7 +3,7 @@ the compiled (per-configuration, loop-level) backend of the one tree.
 
 Why this exists: the reactive planner integrates ~100 copies of the robot for ~170 steps. In
 PyTorch every step is some 200 small tensor ops, and on a CPU their dispatch costs more than
-their arithmetic (`docs/planning.md`, sessions 8-10). Compiled loops over one configuration
+their arithmetic (`docs/planning.md`). Compiled loops over one configuration
 at a time pay no dispatch, skip whatever is far (only the joints that move a body enter its
 Jacobian row), and run the copies on all cores. `PackedTree` holds what
 `fpte.robot.chain.KinematicTree` reads from the compiled MuJoCo model (parents, body offsets,

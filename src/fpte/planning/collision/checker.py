@@ -534,10 +534,10 @@ class CollisionChecker:
         arm's base on its pedestal) is held to its starting distance instead.
 
         ``compiled`` (default: where `fused` exists) answers with the compiled kernel, the same
-        test in float64 that stops at a path's first failing waypoint; False: the tensors
-        (what data jobs before session 12 used). ``max_split`` > 1 (compiled only): a segment
+        test in float64 that stops at a path's first failing waypoint; False: the tensors.
+        ``max_split`` > 1 (compiled only): a segment
         the whole-segment bound does not certify is cut into up to that many pieces, each
-        certified the same way (`collision_fused.clear_prefix_kernel`): the same guarantee, a
+        certified the same way (`collision.cpu.clear_prefix_kernel`): the same guarantee, a
         longer prefix. The bound alone is loose for the fast first segments of a plan
         (~12 cm for a fingertip that moves 0.6 cm), so without pieces the data engine's
         prefixes ended after 0-5 of ~85 waypoints."""
