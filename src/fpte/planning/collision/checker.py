@@ -396,9 +396,9 @@ class CollisionChecker:
 
         Returns a numpy array for a numpy input, a tensor (on this device) for a tensor."""
         is_np = not isinstance(q, torch.Tensor)
-        qt = self._as_q(q, 2)
         if is_np and self.fused is not None:
-            return self.fused.in_collision(np.asarray(q, dtype=np.float64))
+            return self.fused.in_collision(self._as_np(q, 2))
+        qt = self._as_q(q, 2)
         with _no_autograd(is_np):
             out = self._verdict(qt)
         return out.cpu().numpy() if is_np else out
@@ -450,10 +450,9 @@ class CollisionChecker:
         if substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {substeps}")
         is_np = not isinstance(qs, torch.Tensor)
-        qt = self._as_q(qs, 3)
         if is_np and self.fused is not None:
-            qn = np.asarray(qs, dtype=np.float64)
-            return self.fused.in_collision_path(qn, substeps, PATH_RESOLUTION_RAD)
+            return self.fused.in_collision_path(self._as_np(qs, 3), substeps, PATH_RESOLUTION_RAD)
+        qt = self._as_q(qs, 3)
         B, T, J = qt.shape
         rows = max(1, 1024 // T)  # trajectories per block
         with _no_autograd(is_np):
@@ -543,10 +542,9 @@ class CollisionChecker:
         prefixes ended after 0-5 of ~85 waypoints."""
         if not np.isfinite(clearance) or clearance < 0:
             raise ConfigError(f"clearance must be a finite number >= 0, got {clearance}")
-        qt = self._as_q(qs, 3)
         if (compiled is None or compiled) and self.fused is not None and not isinstance(qs, torch.Tensor):
-            qn = np.asarray(qs, dtype=np.float64)
-            return self.fused.clear_prefix(qn, clearance, self._lever_np, max_split)
+            return self.fused.clear_prefix(self._as_np(qs, 3), clearance, self._lever_np, max_split)
+        qt = self._as_q(qs, 3)
         if max_split != 1:
             raise ConfigError(
                 "clear_prefix: max_split > 1 needs the compiled kernel (numba, numpy input, CPU)"
@@ -569,6 +567,21 @@ class CollisionChecker:
                 run = ok.to(torch.long).cumprod(-1).sum(-1)
                 out.append((run - 1).clamp(min=0))
         return torch.cat(out).cpu().numpy()
+
+    def _as_np(self, q: np.ndarray, ndim: int) -> np.ndarray:
+        """A numpy input for the compiled kernels as float64, validated as `_as_q` validates
+        (the same errors), without a detour through a tensor."""
+        J = self.robot.n_joints
+        try:
+            arr = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"q: cannot convert to an array ({exc})") from exc
+        if arr.ndim != ndim or arr.shape[-1] != J:
+            want = "(" + ", ".join(["*"] * (ndim - 1) + [str(J)]) + ")"
+            raise ShapeError(f"q: expected shape {want}, got {tuple(arr.shape)}")
+        if not np.isfinite(arr).all():
+            raise NonFiniteError("q: holds NaN or infinite values")
+        return arr
 
     def _as_q(self, q: np.ndarray | torch.Tensor, ndim: int) -> torch.Tensor:
         J = self.robot.n_joints
