@@ -568,7 +568,7 @@ class CollisionChecker:
                 out.append((run - 1).clamp(min=0))
         return torch.cat(out).cpu().numpy()
 
-    def _as_np(self, q: np.ndarray, ndim: int) -> np.ndarray:
+    def _as_np(self, q: object, ndim: int) -> np.ndarray:
         """A numpy input for the compiled kernels as float64, validated as `_as_q` validates
         (the same errors), without a detour through a tensor."""
         J = self.robot.n_joints
