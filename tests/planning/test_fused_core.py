@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 import torch
-from test_fabrics import OBJECT, T_base, scene_world, targets_for
+from planning_worlds import OBJECT, T_base, scene_world, targets_for
 
 from fpte.errors import ConfigError
 from fpte.planning.collision import CollisionChecker
@@ -21,6 +21,19 @@ from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
 from fpte.robot.torch_kinematics import TorchKinematics
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
+
+
+class TensorVerdicts:
+    """A checker's tensor verdicts (the oracle of the compiled ones) for numpy inputs."""
+
+    def __init__(self, checker: CollisionChecker) -> None:
+        self.checker = checker
+
+    def in_collision(self, q: np.ndarray) -> np.ndarray:
+        return self.checker.in_collision(torch.as_tensor(q)).cpu().numpy()
+
+    def in_collision_path(self, qs: np.ndarray, substeps: int = 4) -> np.ndarray:
+        return self.checker.in_collision_path(torch.as_tensor(qs), substeps).cpu().numpy()
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +91,8 @@ def test_compiled_verdicts_equal_the_tensor_checker(
     around the object, the compiled verdicts are the float64 tensor checker's, one for one."""
     kw = {"margin": 0.005, **rules}
     fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, **kw)
-    slow = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, compiled=False, **kw)
-    assert fast.fused is not None and slow.fused is None
+    slow = TensorVerdicts(CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, **kw))
+    assert fast.fused is not None
     q = _random_q(robot, 3000, 1)
     # and configurations near the object: the home pose moved toward it a little at a time
     near = robot.q_home + np.random.default_rng(2).normal(0.0, 0.35, size=(1500, robot.n_joints))
@@ -178,7 +191,7 @@ def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
     Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
     targets = targets_for(robot, Ts)
     out = {}
-    for backend in ("fused", "torch"):
+    for backend in ("cpu", "torch"):
         cfg = FabricsConfig(backend=backend, dtype="float64")
         out[backend] = FabricsPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
     return out
@@ -187,7 +200,7 @@ def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
 def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
     """Step for step the same policy: the same number of steps and copy steps, trajectories
     equal to float64 round-off, the same verdicts."""
-    a, b = plans["fused"], plans["torch"]
+    a, b = plans["cpu"], plans["torch"]
     assert a.timings["steps"] == b.timings["steps"]
     assert a.timings["copy_steps"] == b.timings["copy_steps"]
     assert a.trajectories.shape == b.trajectories.shape
@@ -197,70 +210,38 @@ def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
     assert a.reached.sum() >= 3  # the comparison covers targets that are reached
 
 
-def test_arrived_copies_stop_early_and_stay_reached(
-    robot: RobotModel, world: WorldModel, plans: dict
-) -> None:
-    """With the arrival stop (the default) the reached copies end sooner, inside the reach
-    threshold, both backends alike; without it (as data jobs made before it) copies settle."""
-    Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
-    targets = targets_for(robot, Ts)
-    off = FabricsPlanner(
-        robot, T_base(), config=FabricsConfig(backend="fused", dtype="float64", arrive_position=0.0)
-    ).plan(robot.q_home, targets, world)
-    on = plans["fused"]
-    assert on.timings["copy_steps"] < off.timings["copy_steps"]
-    np.testing.assert_array_equal(on.reached, off.reached)
+def test_arrived_copies_end_inside_the_reach_threshold(plans: dict) -> None:
+    """With the arrival stop the reached copies end inside the reach threshold."""
+    on = plans["cpu"]
     assert on.reached.sum() >= 3
     assert np.all(on.position_error[on.reached] <= on.threshold.position_m)
-    assert np.all(on.collision_free == off.collision_free)
-    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator
-
-    assert LEGACY_FIELDS["fabrics_arrive"] is False
-    old = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2, fabrics_arrive=False))
-    p_old = old.planner_for(T_base())
-    assert isinstance(p_old, FabricsPlanner) and p_old.config.arrive_position == 0.0
-    p_new = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
-    assert isinstance(p_new, FabricsPlanner) and p_new.config.arrive_position > 0.0
+    assert on.timings["copy_steps"] < on.timings["steps"] * len(on)
 
 
 def test_backend_is_validated_and_resolved(robot: RobotModel) -> None:
     with pytest.raises(ConfigError, match="backend"):
         FabricsConfig(backend="jax")
-    assert FabricsPlanner(robot, T_base()).backend == "fused"
+    assert FabricsPlanner(robot, T_base()).backend == "cpu"
     assert FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="torch")).backend == "torch"
     if not torch.cuda.is_available():
         with pytest.raises(ConfigError):
-            FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="fused", device="cuda"))
-
-
-def test_data_jobs_made_before_the_compiled_core_replay_with_the_tensor_backends() -> None:
-    """A job file without ``compiled_core`` reads as False, and such a job plans with the
-    tensor rollout and the tensor verdicts (its trajectories replay bit for bit)."""
-    from fpte.data.generate import LEGACY_FIELDS, GenerationConfig, SceneGenerator
-
-    assert LEGACY_FIELDS["compiled_core"] is False and GenerationConfig().compiled_core is True
-    cfg = dataclasses.replace(GenerationConfig(n_scenes=1, grasps_per_scene=2), compiled_core=False)
-    gen = SceneGenerator(cfg)
-    p = gen.planner_for(T_base())
-    assert isinstance(p, FabricsPlanner) and p.backend == "torch" and not p.compiled_checks
-    p2 = SceneGenerator(GenerationConfig(n_scenes=1, grasps_per_scene=2)).planner_for(T_base())
-    assert isinstance(p2, FabricsPlanner) and p2.backend == "fused" and p2.compiled_checks
+            FabricsPlanner(robot, T_base(), config=FabricsConfig(backend="cpu", device="cuda"))
 
 
 def test_rrt_state_checker_answers_through_the_compiled_verdicts(
     robot: RobotModel, world: WorldModel
 ) -> None:
-    """The sampling planners' one-state-at-a-time checker gives the numpy replay's verdicts."""
+    """The sampling planners' one-state-at-a-time checker gives the tensor checker's verdicts."""
     from fpte.planning.rrt import StateChecker
 
-    fast = StateChecker(CollisionChecker(robot, world, margin=0.005, T_world_base=T_base()), T_base())
-    slow = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), compiled=False)
-    ref = StateChecker(slow, T_base())
-    assert fast.fused is not None and ref.fused is None
+    chk = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), dtype=torch.float64)
+    fast = StateChecker(chk, T_base())
+    assert fast.fused is not None
     q = _random_q(robot, 400, 11)
+    ref = TensorVerdicts(chk).in_collision(q)
     single = np.array([fast.in_collision(qi[None])[0] for qi in q])
-    np.testing.assert_array_equal(single, ref.in_collision(q))
-    np.testing.assert_array_equal(fast.in_collision(q), ref.in_collision(q))
+    np.testing.assert_array_equal(single, ref)
+    np.testing.assert_array_equal(fast.in_collision(q), ref)
     assert 0.05 < single.mean() < 0.95
 
 
@@ -274,10 +255,10 @@ def test_fused_trajopt_equals_the_autograd_loop(robot: RobotModel, world: WorldM
     Ts = palm_targets_around(OBJECT, 8, np.random.default_rng(5))
     targets = targets_for(robot, Ts)
     res = {}
-    for backend in ("fused", "torch"):
+    for backend in ("cpu", "torch"):
         cfg = TrajOptConfig(backend=backend, dtype="float64", device="cpu", seeds=1)
         res[backend] = TrajOptPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
-    a, b = res["fused"], res["torch"]
+    a, b = res["cpu"], res["torch"]
     assert a.timings["iterations"] == b.timings["iterations"]
     assert a.timings["trajectory_evaluations"] == b.timings["trajectory_evaluations"]
     np.testing.assert_array_equal(a.reached, b.reached)
@@ -293,10 +274,10 @@ def test_fused_trajopt_gradient_equals_autograd(robot: RobotModel, world: WorldM
     through the tensor cost."""
     import math
 
-    from fpte.planning.collision_fused import PackedWorld
-    from fpte.planning.distances import SelfPairs
+    from fpte.planning.collision import PackedWorld, SelfPairs
     from fpte.planning.trajopt import TrajOptConfig, TrajOptPlanner
-    from fpte.planning.trajopt_fused import _path_cost, trajopt_config_vector
+    from fpte.planning.trajopt.config import activation_profile
+    from fpte.planning.trajopt.cpu import _path_cost, trajopt_config_vector
 
     c = TrajOptConfig(backend="torch", dtype="float64", device="cpu")
     p = TrajOptPlanner(robot, T_base(), config=c)
@@ -312,16 +293,16 @@ def test_fused_trajopt_gradient_equals_autograd(robot: RobotModel, world: WorldM
     xt = torch.tensor(x[None], requires_grad=True)
     q0 = torch.tensor(robot.q_home)
     with torch.no_grad():
-        sph0 = p.tkin.forward(q0[None]).spheres[0]
+        sph0 = p._torch.tkin.forward(q0[None]).spheres[0]
     th = torch.tensor(robot.theta_open[None])
     gp, gR = torch.tensor(Ts[:, :3, 3]), torch.tensor(Ts[:, :3, :3])
-    total, clear, pe, re = p._costs(xt, q0, sph0, gp, gR, th, chk, pairs, c.activation_distance + 0.02)
+    total, clear, pe, re = p._torch._costs(xt, q0, sph0, gp, gR, th, chk, pairs, c.activation_distance + 0.02)
     (g,) = torch.autograd.grad(total.sum(), xt)
     assert float(clear.detach()[0]) < c.activation_distance  # some hinge is active
-    tree = PackedTree.from_tree(p.tkin.tree)
+    tree = p.core.packed
     pw = PackedWorld.from_checker(chk, tree, pairs)
     cfg = trajopt_config_vector(c, 0.005, math.radians(14.0), c.activation_distance + 0.02, chk.margin)
-    scale = p._activation_profile(T1, torch.float64, torch.device("cpu")).numpy()
+    scale = activation_profile(c, T1)
     S, nb = len(tree.sphere_body), len(tree.parent)
     grad = np.zeros((T1, J))
     lo, hi = robot.joint_limits
@@ -351,7 +332,7 @@ def test_compiled_verdicts_with_object_spheres_of_several_radii(robot: RobotMode
     )
     kw = dict(margin=0.005, T_world_base=T_base(), dtype=torch.float64)
     fast = CollisionChecker(robot, w, **kw)
-    slow = CollisionChecker(robot, w, compiled=False, **kw)
+    slow = TensorVerdicts(CollisionChecker(robot, w, **kw))
     assert fast.fused is not None and not fast.fused.world.obj_equal
     near = robot.q_home + np.random.default_rng(5).normal(0.0, 0.35, size=(3000, robot.n_joints))
     q = np.clip(near, *robot.joint_limits)
@@ -367,7 +348,7 @@ def test_compiled_self_verdicts_on_folded_hands_equal_the_tensor_checker(
     self pairs' runs, skipped whole when a sphere clears the other body's bound, give the
     tensor checker's verdicts one for one."""
     fast = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64)
-    slow = CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64, compiled=False)
+    slow = TensorVerdicts(CollisionChecker(robot, world, T_world_base=T_base(), dtype=torch.float64))
     rng = np.random.default_rng(7)
     lo, hi = robot.joint_limits
     q = np.tile(robot.q_home, (4000, 1))

@@ -12,7 +12,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -20,11 +20,12 @@ from fpte._registry import Registry
 from fpte._validate import as_array
 from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError, StartStateError
 from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
-from fpte.robot.kinematics import BatchKinematics
+from fpte.planning.backend import resolve_backend
+from fpte.robot.core import robot_core
 from fpte.robot.robot_model import RobotModel
 
 if TYPE_CHECKING:
-    from fpte.planning.collision import CollisionChecker
+    from fpte.planning.collision.checker import CollisionChecker
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,10 @@ class PlanResult:
     collision_free: np.ndarray  # [K] bool: the whole trajectory is collision-free
     threshold: ReachThreshold
     wall_s: float  # total planning time
+    # the backend the plan ran on (`fpte.planning.backend`): "cpu" (the compiled kernels) or
+    # "torch" (the tensor code, on the device in ``device``)
+    backend: str
+    device: str
     timings: dict[str, float] = field(default_factory=dict)
     # the robot is placed at the terminal state instead of moving there (planner "teleport",
     # simulation only): execution starts at the last waypoint, and collision_free is the
@@ -99,6 +104,17 @@ class PlanResult:
         return np.full(len(self), self.trajectories.shape[1] - 1)
 
 
+class Planned(NamedTuple):
+    """What a planner's `_plan` returns: trajectories [K, T, J] within the joint limits, their
+    dt, timings, and, where the planner already ran `CollisionChecker.in_collision_path` on
+    exactly these trajectories, its verdict negated (collision-free [K]; None: not run)."""
+
+    trajectories: np.ndarray
+    dt: float
+    timings: dict[str, float]
+    collision_free: np.ndarray | None = None
+
+
 class Planner(ABC):
     """Base class: subclasses implement `_plan`; `plan` validates input and finishes results."""
 
@@ -112,20 +128,54 @@ class Planner(ABC):
         T_world_base: np.ndarray | None = None,
         threshold: ReachThreshold | None = None,
         world_margin: float = 0.005,
+        backend: str = "auto",
+        device: str = "cpu",
+        dtype: str = "float32",
     ) -> None:
         """``world_margin`` (m) pads the robot's spheres against the world, covering the sag of
-        the sphere approximation; the start state only has to be collision-free without it."""
+        the sphere approximation; the start state only has to be collision-free without it.
+        ``backend`` and ``device`` pick the backend by the rule of `fpte.planning.backend`;
+        ``dtype`` is the torch backend's ("float32" or "float64"; the CPU kernels are float64)."""
+        import torch
+
+        if dtype not in ("float32", "float64"):
+            raise ConfigError(f"dtype must be float32 or float64, got {dtype!r}")
+        self.dtype = torch.float32 if dtype == "float32" else torch.float64
         self.world_margin = float(world_margin)
         self.robot = robot
         self.T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, float)
         self.threshold = threshold or ReachThreshold()
-        self.kin = BatchKinematics(robot, self.T_world_base)
-        # numpy verdicts through the compiled collision kernels where available (False: the
-        # tensor checker's float32 verdicts, for data jobs made before them)
-        self.compiled_checks = True
-        # goal IK through the compiled LM descent (`fpte.robot.numba_ik`); False: the numpy
-        # descent, for data jobs made before it (the same solutions to float rounding)
-        self.compiled_ik = True
+        self.backend, self.device = resolve_backend(backend, device)
+        # the one kinematic tree of this robot and base, and its backends (`fpte.robot.core`)
+        self.core = robot_core(robot, self.T_world_base)
+
+    def palm_poses(self, q: np.ndarray) -> np.ndarray:
+        """q [B, J] -> T_world_palm [B, 4, 4], through this planner's backend."""
+        if self.backend == "cpu":
+            return self.core.palm_poses(q)
+        import torch
+
+        kin = self.core.torch(torch.float64, self.device)
+        with torch.inference_mode():
+            return kin.forward(torch.as_tensor(q, dtype=torch.float64, device=self.device)).palm.cpu().numpy()
+
+    def _check_start(self, q0: np.ndarray, checker: CollisionChecker) -> None:
+        """StartStateError unless q0 is free of the world (without the margin) and of itself."""
+        if checker.fused is not None:
+            if not bool(checker.fused.without_margin().in_collision(q0[None])[0]):
+                return
+        import torch
+
+        with torch.inference_mode():
+            q = torch.as_tensor(q0[None], dtype=checker.dtype, device=checker.device)
+            fk = checker.kinematics.forward(q)
+            sd = checker.signed_distances(fk.spheres)
+        world, self_ = float(sd.world_min[0]) + self.world_margin, float(sd.self_min[0])
+        if checker.fused is not None or world < 0 or self_ < 0:
+            raise StartStateError(
+                "start state is in collision with the world or itself "
+                f"(world {world:+.4f} m, self {self_:+.4f} m); move the robot first"
+            )
 
     def plan(self, q_start: np.ndarray, targets: PlanTargets, world: object) -> PlanResult:
         from fpte.planning.collision import CollisionChecker
@@ -142,29 +192,24 @@ class Planner(ABC):
             world,  # type: ignore[arg-type]
             margin=self.world_margin,
             T_world_base=self.T_world_base,
-            compiled=self.compiled_checks,
+            device=self.device,
+            dtype=self.dtype,
+            backend=self.backend,
         )
-        import torch
-
-        with torch.inference_mode():
-            fk = checker.kinematics.forward(torch.as_tensor(q0[None], dtype=checker.dtype))
-            sd = checker.signed_distances(fk.spheres)
-        if float(sd.world_min[0]) + self.world_margin < 0 or float(sd.self_min[0]) < 0:
-            raise StartStateError(
-                "start state is in collision with the world or itself "
-                f"(world {float(sd.world_min[0]) + self.world_margin:+.4f} m, self "
-                f"{float(sd.self_min[0]):+.4f} m); move the robot first"
-            )
+        self._check_start(q0, checker)
         t0 = time.perf_counter()
-        trajectories, dt, timings = self._plan(q0, targets, world, checker)
+        out = Planned(*self._plan(q0, targets, world, checker))
         wall = time.perf_counter() - t0
-        return finish_result(self, trajectories, dt, targets, checker, wall, timings)
+        return finish_result(
+            self, out.trajectories, out.dt, targets, checker, wall, out.timings, out.collision_free
+        )
 
     @abstractmethod
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
-    ) -> tuple[np.ndarray, float, dict[str, float]]:
-        """Return (trajectories [K, T, J] starting at q_start, dt, timings)."""
+    ) -> Planned | tuple[np.ndarray, float, dict[str, float]]:
+        """Return (trajectories [K, T, J] starting at q_start, dt, timings), or a `Planned`
+        that also carries the final dense check's verdict where the planner ran it."""
 
 
 _PEAK = 1.875  # peak / mean speed of the quintic time scaling
@@ -241,8 +286,10 @@ def finish_result(
     checker: object,
     wall_s: float,
     timings: dict[str, float],
+    collision_free: np.ndarray | None = None,
 ) -> PlanResult:
-    """Terminal errors, reach flags and a dense collision check of every trajectory."""
+    """Terminal errors, reach flags and a dense collision check of every trajectory (unless
+    the planner passes its verdict on exactly these trajectories in ``collision_free``)."""
     robot = planner.robot
     K = len(targets)
     if trajectories.ndim != 3 or trajectories.shape[0] != K or trajectories.shape[2] != robot.n_joints:
@@ -253,7 +300,7 @@ def finish_result(
     lo, hi = robot.joint_limits
     trajectories = np.clip(trajectories, lo, hi)
     q_term = trajectories[:, -1].copy()
-    T_term = planner.kin.forward(q_term).Ts_world_palm
+    T_term = planner.palm_poses(q_term)
     pos_err = np.linalg.norm(T_term[:, :3, 3] - targets.Ts_world_palm[:, :3, 3], axis=1)
     rot_err = rotation_error_per_axis_deg(targets.Ts_world_palm[:, :3, :3], T_term[:, :3, :3])
     th = planner.threshold
@@ -261,8 +308,9 @@ def finish_result(
     t0 = time.perf_counter()
     teleported = bool(planner.teleports)
     # a teleported robot never travels its line: only where it is placed has to be free
-    checked = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
-    collision_free = ~checker.in_collision_path(checked)  # type: ignore[attr-defined]
+    if collision_free is None or teleported:
+        checked = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
+        collision_free = ~checker.in_collision_path(checked)  # type: ignore[attr-defined]
     timings = dict(timings)
     timings["final_check_s"] = time.perf_counter() - t0
     return PlanResult(
@@ -277,6 +325,8 @@ def finish_result(
         collision_free=np.asarray(collision_free, dtype=bool),
         threshold=th,
         wall_s=wall_s,
+        backend=planner.backend,
+        device=str(planner.device),
         timings=timings,
         teleported=teleported,
     )

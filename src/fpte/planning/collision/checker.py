@@ -1,4 +1,8 @@
-"""Sphere-based collision checking of the robot against a `WorldModel`, in torch.
+"""`CollisionChecker`: sphere-based collision checking of the robot against a `WorldModel`.
+
+The checker holds the world and the robot's spheres as tensors and answers tensor callers
+(and CUDA) with them; numpy callers on a CPU get their verdicts from the compiled kernels of
+`fpte.planning.collision.cpu` (see `fpte.planning.backend` for the rule).
 
 Every robot collision sphere (`RobotModel.collision_spheres`, placed by `TorchKinematics`) is
 tested against the world boxes (exact signed distance to an oriented box minus the radius), the
@@ -26,8 +30,8 @@ the LBR4's first link at ``sphere_spacing = 1``), box geoms are over-covered; us
 (e.g. 0.01) where a planner must never graze.
 
 Numpy callers on a CPU get the verdicts (`in_collision`, `in_collision_path`) from the compiled
-kernels of `collision_fused` (the same rules in float64, with exact body-level bounds), unless
-``compiled=False``; tensors stay here.
+kernels of `fpte.planning.collision.cpu` (the same rules in float64, with exact body-level bounds); tensors
+stay here.
 
 Size: over 500 lines because one collision core: the yes/no checks, signed distances and the
 certified path check share the sphere tables and lever arms.
@@ -46,13 +50,13 @@ import numpy as np
 import torch
 
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
-from fpte.planning.collision_fused import FusedChecker
+from fpte.planning.backend import resolve_backend
+from fpte.planning.collision.cpu import FusedChecker
 from fpte.planning.world_model import WorldModel
-from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree
+from fpte.robot.core import robot_core
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_collision import allowed_self_pairs
 from fpte.robot.self_pairs import SelfPairTable
-from fpte.robot.torch_kinematics import TorchKinematics
 
 
 def _no_autograd(numpy_caller: bool) -> torch.autograd.grad_mode.no_grad | torch.inference_mode:
@@ -166,15 +170,18 @@ class CollisionChecker:
         T_world_base: np.ndarray | None = None,
         dtype: torch.dtype = torch.float32,
         device: str | torch.device = "cpu",
-        compiled: bool = True,
+        backend: str = "auto",
     ) -> None:
+        """``backend`` answers numpy callers: ``"auto"`` by the rule of `fpte.planning.backend`
+        (the compiled kernels on a CPU), ``"cpu"`` or ``"torch"`` (this checker's tensors)."""
         if not np.isfinite(margin):
             raise ConfigError(f"margin must be finite, got {margin}")
         self.robot, self.world, self.margin = robot, world, float(margin)
         self.self_collision, self.ignore_object_for_hand = self_collision, ignore_object_for_hand
         self.dtype, self.device = dtype, torch.device(device)
-        self.compiled = compiled  # numpy verdicts through the compiled kernels where available
-        self.kinematics = TorchKinematics(robot, T_world_base, dtype=dtype, device=device)
+        self.backend, _ = resolve_backend(backend, str(self.device))
+        self.core = robot_core(robot, T_world_base)
+        self.kinematics = self.core.torch(dtype, self.device)
         t = self._t
         self.sphere_radii = t(robot.collision_spheres.radii)
         self.box_centers, self.box_rotations = t(world.box_centers), t(world.box_rotations)
@@ -231,11 +238,9 @@ class CollisionChecker:
 
     @functools.cached_property
     def fused(self) -> FusedChecker | None:
-        """The compiled verdicts of this checker (`collision_fused`), used for numpy inputs
-        on a CPU when numba is installed and ``compiled`` allows it; None otherwise."""
-        if not (self.compiled and HAVE_NUMBA and self.device.type == "cpu"):
-            return None
-        if not PackedTree.supported(self.kinematics.tree):
+        """The compiled verdicts of this checker (`collision.cpu`), used for numpy inputs
+        on a CPU when numba is installed; None otherwise."""
+        if self.backend != "cpu" or not self.core.compiled:
             return None
         return FusedChecker.from_checker(self)
 
@@ -391,9 +396,9 @@ class CollisionChecker:
 
         Returns a numpy array for a numpy input, a tensor (on this device) for a tensor."""
         is_np = not isinstance(q, torch.Tensor)
-        qt = self._as_q(q, 2)
         if is_np and self.fused is not None:
-            return self.fused.in_collision(np.asarray(q, dtype=np.float64))
+            return self.fused.in_collision(self._as_np(q, 2))
+        qt = self._as_q(q, 2)
         with _no_autograd(is_np):
             out = self._verdict(qt)
         return out.cpu().numpy() if is_np else out
@@ -445,10 +450,9 @@ class CollisionChecker:
         if substeps < 1:
             raise ConfigError(f"substeps must be >= 1, got {substeps}")
         is_np = not isinstance(qs, torch.Tensor)
-        qt = self._as_q(qs, 3)
         if is_np and self.fused is not None:
-            qn = np.asarray(qs, dtype=np.float64)
-            return self.fused.in_collision_path(qn, substeps, PATH_RESOLUTION_RAD)
+            return self.fused.in_collision_path(self._as_np(qs, 3), substeps, PATH_RESOLUTION_RAD)
+        qt = self._as_q(qs, 3)
         B, T, J = qt.shape
         rows = max(1, 1024 // T)  # trajectories per block
         with _no_autograd(is_np):
@@ -529,19 +533,18 @@ class CollisionChecker:
         arm's base on its pedestal) is held to its starting distance instead.
 
         ``compiled`` (default: where `fused` exists) answers with the compiled kernel, the same
-        test in float64 that stops at a path's first failing waypoint; False: the tensors
-        (what data jobs before session 12 used). ``max_split`` > 1 (compiled only): a segment
+        test in float64 that stops at a path's first failing waypoint; False: the tensors.
+        ``max_split`` > 1 (compiled only): a segment
         the whole-segment bound does not certify is cut into up to that many pieces, each
-        certified the same way (`collision_fused.clear_prefix_kernel`): the same guarantee, a
+        certified the same way (`collision.cpu.clear_prefix_kernel`): the same guarantee, a
         longer prefix. The bound alone is loose for the fast first segments of a plan
         (~12 cm for a fingertip that moves 0.6 cm), so without pieces the data engine's
         prefixes ended after 0-5 of ~85 waypoints."""
         if not np.isfinite(clearance) or clearance < 0:
             raise ConfigError(f"clearance must be a finite number >= 0, got {clearance}")
-        qt = self._as_q(qs, 3)
         if (compiled is None or compiled) and self.fused is not None and not isinstance(qs, torch.Tensor):
-            qn = np.asarray(qs, dtype=np.float64)
-            return self.fused.clear_prefix(qn, clearance, self._lever_np, max_split)
+            return self.fused.clear_prefix(self._as_np(qs, 3), clearance, self._lever_np, max_split)
+        qt = self._as_q(qs, 3)
         if max_split != 1:
             raise ConfigError(
                 "clear_prefix: max_split > 1 needs the compiled kernel (numba, numpy input, CPU)"
@@ -564,6 +567,21 @@ class CollisionChecker:
                 run = ok.to(torch.long).cumprod(-1).sum(-1)
                 out.append((run - 1).clamp(min=0))
         return torch.cat(out).cpu().numpy()
+
+    def _as_np(self, q: object, ndim: int) -> np.ndarray:
+        """A numpy input for the compiled kernels as float64, validated as `_as_q` validates
+        (the same errors), without a detour through a tensor."""
+        J = self.robot.n_joints
+        try:
+            arr = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"q: cannot convert to an array ({exc})") from exc
+        if arr.ndim != ndim or arr.shape[-1] != J:
+            want = "(" + ", ".join(["*"] * (ndim - 1) + [str(J)]) + ")"
+            raise ShapeError(f"q: expected shape {want}, got {tuple(arr.shape)}")
+        if not np.isfinite(arr).all():
+            raise NonFiniteError("q: holds NaN or infinite values")
+        return arr
 
     def _as_q(self, q: np.ndarray | torch.Tensor, ndim: int) -> torch.Tensor:
         J = self.robot.n_joints
