@@ -78,3 +78,22 @@ class DecisionFileError(DataError):
 
 class ViewerError(FpteError):
     """The viewer cannot start or show what was asked (port in use, nothing to show, ...)."""
+
+
+class SanityError(FpteError, ValueError):
+    """Input that no real scene can produce (a cloud in millimetres, a mirrored base, a start
+    state outside the joint limits, ...), refused by the safety gate before anything is planned.
+    ``check`` names the gate check and ``exit_code`` is the status `fpte grasp` exits with
+    (the table in docs/pipeline.md)."""
+
+    def __init__(self, check: str, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.check = check
+        self.exit_code = exit_code
+
+    def __reduce__(self) -> tuple[type[SanityError], tuple[str, str, int]]:  # picklable for workers
+        return (type(self), (self.check, str(self), self.exit_code))
+
+
+class SanityWaivedWarning(UserWarning):
+    """A gate check that would have refused the input was waived on request."""

@@ -4,9 +4,14 @@ mesh (file formats: docs/pipeline.md, `fpte.pipeline.robot_files`)."""
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
-from fpte.cli._common import write_json
+from fpte.cli._common import MAX_K, bounded_int, check_outputs_spare_inputs, k_int, seed_int, write_json
+
+if TYPE_CHECKING:
+    from fpte.pipeline import GraspRequest
+    from fpte.robot import RobotModel
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -19,8 +24,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--out",
         required=True,
-        help="JSON file for the command; removed first, so that after a failure (exit status 2: "
-        "bad input; 3: nothing to execute) no older command is left there",
+        help="JSON file for the command (never one of the inputs); written atomically after success; "
+        "an older command there is removed once the inputs are read, so that after a failure "
+        "(exit status 2: bad input; 3: nothing to execute; 10-19: refused by the safety gate) none is left",
     )
     g.add_argument(
         "--generator",
@@ -33,48 +39,41 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--planner", default="fabrics", help="fabrics (default), trajopt or rrt")
     g.add_argument("--strategy", default="fpte", help="fpte (default), traditional, plan-all-reached")
-    g.add_argument("--k", type=int, default=64, help="grasp targets (default 64)")
+    g.add_argument("--k", type=k_int, default=64, help=f"grasp targets (default 64, at most {MAX_K})")
     g.add_argument(
         "--oversample",
-        type=int,
+        type=bounded_int(1, MAX_OVERSAMPLE, "OVERSAMPLE"),
         default=DEFAULT_OVERSAMPLE,
-        help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K best",
+        help=f"evaluator-guided sampling: propose OVERSAMPLE x K (1..{MAX_OVERSAMPLE}), plan to the K best",
     )
-    g.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    g.add_argument("--seed", type=seed_int, default=0, help="sampling seed (default 0)")
     g.add_argument(
         "--abstain-below",
         type=float,
         default=None,
         help="execute nothing below this score (exit status 3); default: execute the best",
     )
+    g.add_argument(
+        "--waive",
+        action="append",
+        default=[],
+        metavar="CHECK",
+        help="waive one safety-gate check (repeatable; each is still reported as a warning): "
+        + ", ".join(WAIVABLE),
+    )
     g.set_defaults(func=run_grasp_cmd)
 
 
-def run_grasp_cmd(args: argparse.Namespace) -> int:
-    import sys
-    import time
-    from pathlib import Path
+def _read_request(args: argparse.Namespace, robot: RobotModel) -> GraspRequest:
+    from fpte.pipeline import GraspRequest
+    from fpte.pipeline.robot_files import read_cloud, read_joints, read_obstacles
 
-    from fpte.bps import BasisPointSet, BpsConfig
-    from fpte.errors import NoGraspError
-    from fpte.pipeline import GraspRequest, StrategyConfig, make_strategy, plan_grasp
-    from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
-    from fpte.pipeline.robot_files import command_payload, read_cloud, read_joints, read_obstacles
-    from fpte.robot import RobotModel
-
-    t0 = time.perf_counter()
-    Path(args.out).unlink(missing_ok=True)  # a failure below leaves no older command behind
-    robot = RobotModel.lbr4_allegro()
-    check_planner(args.planner)
-    check_strategies((args.strategy,))
-    ev = load_evaluator(args.evaluator)
-    proposer = make_proposer(args.generator, robot, ev, args.oversample)
     cloud, obstacles, q = (
         read_cloud(args.cloud),
         read_obstacles(args.obstacles),
         read_joints(args.joints, robot),
     )
-    req = GraspRequest.create(
+    return GraspRequest.create(
         points_world=cloud,
         q_current=q,
         box_centers=obstacles.box_centers,
@@ -82,14 +81,61 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
         box_rotations=obstacles.box_rotations,
         T_world_base=obstacles.T_world_base,
         table_z=obstacles.table_z,
+        waive=args.waive,
     )
-    cfg = StrategyConfig(k=args.k, planner=args.planner, seed=args.seed, abstain_below=args.abstain_below)
-    strategy = make_strategy(args.strategy, proposer, ev, robot, config=cfg)
+
+
+def run_grasp_cmd(args: argparse.Namespace) -> int:
+    import sys
+    import time
+    import warnings
+    from pathlib import Path
+
+    from fpte.bps import BasisPointSet, BpsConfig
+    from fpte.errors import NoGraspError, SanityError, SanityWaivedWarning
+    from fpte.pipeline import StrategyConfig, make_strategy, plan_grasp
+    from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
+    from fpte.pipeline.robot_files import command_payload
+    from fpte.pipeline.sanity import gate
+    from fpte.robot import RobotModel
+
+    t0 = time.perf_counter()
+    inputs = {"--cloud": args.cloud, "--obstacles": args.obstacles, "--joints": args.joints}
+    check_outputs_spare_inputs({"--out": args.out}, inputs)
+    robot = RobotModel.lbr4_allegro()
+    check_planner(args.planner)
+    check_strategies((args.strategy,))
+    caught: list[warnings.WarningMessage] = []
     try:
-        cmd = plan_grasp(req, strategy, BasisPointSet.from_config(BpsConfig()))
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always", SanityWaivedWarning)
+            caught = rec
+            req = _read_request(args, robot)
+            Path(args.out).unlink(missing_ok=True)  # a failure below leaves no older command behind
+            r = req  # the gate before the models load: a refusal costs nothing
+            gate(robot, r.points_world, r.q_current, r.T_world_base, r.table_z, r.box_centers,
+                 r.box_half_sizes, r.box_rotations, waive=r.waive, quiet=True)  # fmt: skip
+            ev = load_evaluator(args.evaluator)
+            proposer = make_proposer(args.generator, robot, ev, args.oversample)
+            cfg = StrategyConfig(
+                k=args.k, planner=args.planner, seed=args.seed, abstain_below=args.abstain_below
+            )
+            strategy = make_strategy(args.strategy, proposer, ev, robot, config=cfg)
+            cmd = plan_grasp(req, strategy, BasisPointSet.from_config(BpsConfig()))
+    except SanityError as exc:
+        print(
+            f"fpte grasp: refused by the safety gate: {exc}; nothing written to {args.out}", file=sys.stderr
+        )
+        return exc.exit_code
     except NoGraspError as exc:
         print(f"fpte grasp: {exc}; nothing written to {args.out}", file=sys.stderr)
         return NO_GRASP_STATUS
+    finally:
+        for w in caught:
+            if issubclass(w.category, SanityWaivedWarning):
+                print(f"fpte grasp: warning: {w.message}", file=sys.stderr)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     write_json(args.out, command_payload(cmd, robot))
     d = cmd.decision
     reached = d.index is not None and bool(d.reached[d.index])
@@ -108,5 +154,14 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-NO_GRASP_STATUS = 3  # exit status when the decision executes nothing (2: bad input)
+WAIVABLE = (
+    "cloud-dtype",
+    "cloud-extent",
+    "cloud-shape",
+    "cloud-reach",
+    "cloud-table",
+    "workspace",
+)  # = sanity's
+NO_GRASP_STATUS = 3  # exit status when the decision executes nothing (2: bad input; 10-19: the gate's)
 LOW_SCORE = 0.5  # a chosen grasp scored below this is reported with a warning
+MAX_OVERSAMPLE = 16  # proposals drawn per target

@@ -3,7 +3,8 @@ hand over, and the command that comes back. Formats in docs/pipeline.md.
 
 - cloud: the segmented object's points, world frame, metres: ``.npy`` ([N, 3] array), ``.ply``
   (its vertices), ``.xyz`` (whitespace-separated, x y z first on each line) or ``.csv``
-  (comma-separated, x,y,z first, an optional header line). NaN rows are dropped.
+  (comma-separated, x,y,z first, an optional header line). NaN rows are dropped (by the gate,
+  `fpte.pipeline.sanity`, which also refuses what no real cloud is).
 - obstacles: JSON ``{"boxes": [{"center": [x, y, z], "size": [sx, sy, sz], "quat_wxyz":
   [w, x, y, z]}, ...], "table": {"height": z, "center_xy": [x, y], "size_xy": [sx, sy],
   "thickness": t}, "T_world_base": 4x4}``; ``size`` is full extents (m), ``quat_wxyz`` is
@@ -24,11 +25,10 @@ from typing import Any
 import numpy as np
 
 from fpte._validate import as_array
-from fpte.errors import ConfigError, DataError, NonFiniteError, PerceptionError
+from fpte.errors import ConfigError, DataError, FpteError, NonFiniteError, PerceptionError, ShapeError
 from fpte.robot import RobotModel
 
 CLOUD_EXTENSIONS = (".npy", ".ply", ".xyz", ".csv")
-MIN_CLOUD_POINTS = 10  # as `observation_from_cloud` needs
 
 
 @dataclass(frozen=True)
@@ -47,103 +47,168 @@ def _existing(path: str | Path, what: str) -> Path:
     return p
 
 
+def _why(exc: BaseException) -> str:
+    """An exception as a short single line for a message."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:200]}"
+
+
+def _numbers(x: Any, shape: tuple[int | None, ...], name: str, finite: bool = True) -> np.ndarray:
+    """`as_array` that also turns overflowing JSON integers (1e400 written out) into a `ShapeError`."""
+    try:
+        return as_array(x, shape, name, finite=finite)
+    except (OverflowError, RecursionError) as exc:
+        raise ShapeError(f"{name}: not numbers of a float's range ({_why(exc)})") from exc
+
+
+_NPY_MAGIC = b"\x93NUMPY"
+
+
+def _load_npy(p: Path, what: str, error: type[FpteError]) -> np.ndarray:
+    """A plain .npy array (no pickles, no .npz), or ``error`` with one line."""
+    try:
+        with p.open("rb") as f:
+            magic = f.read(len(_NPY_MAGIC))
+    except OSError as exc:
+        raise error(f"cannot read {what} file {str(p)!r} ({_why(exc)})") from exc
+    if magic != _NPY_MAGIC:
+        raise error(f"{what} file {str(p)!r} is not a .npy array (no NumPy header); save it with numpy.save")
+    try:
+        arr = np.load(p, allow_pickle=False)
+    except Exception as exc:  # a damaged header raises anything from tokenize to MemoryError
+        raise error(f"{what} file {str(p)!r} is a damaged .npy file ({_why(exc)})") from exc
+    if not isinstance(arr, np.ndarray):
+        raise error(f"{what} file {str(p)!r} does not hold one array")
+    if arr.dtype.kind not in "biuf":
+        raise error(f"{what} file {str(p)!r} holds {arr.dtype} values, not numbers")
+    return arr
+
+
+def _read_text_cloud(p: Path, delim: str | None) -> np.ndarray:
+    lines = [ln for ln in p.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    try:
+        float((lines[0].split(delim) if lines else ["0"])[0])
+    except ValueError:
+        lines = lines[1:]  # a header line
+    rows = []
+    for i, ln in enumerate(lines):
+        vals = ln.split(delim)[:3]
+        if len(vals) < 3:
+            raise ValueError(f"line {i + 1} holds {len(vals)} values, x y z need 3")
+        rows.append([float(v) for v in vals])
+    return np.asarray(rows, dtype=float).reshape(-1, 3)
+
+
 def read_cloud(path: str | Path) -> np.ndarray:
-    """The finite points [N, 3] of a cloud file (see the module doc for the formats)."""
+    """The finite points [N, 3] of a cloud file (see the module doc for the formats), in the
+    file's dtype (the gate refuses integers and bools, and clouds of too few points)."""
     p = _existing(path, "cloud")
     ext = p.suffix.lower()
-    try:
-        if ext == ".npy":
-            raw: Any = np.load(p, allow_pickle=False)
-        elif ext == ".ply":
-            import trimesh
-
-            raw = np.asarray(trimesh.load(str(p), file_type="ply", process=False).vertices)  # type: ignore[attr-defined]
-        elif ext in (".xyz", ".csv"):
-            delim = "," if ext == ".csv" else None
-            lines = [ln for ln in p.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
-            try:
-                float((lines[0].split(delim) if lines else ["0"])[0])
-            except ValueError:
-                lines = lines[1:]  # a header line
-            raw = [[float(v) for v in ln.split(delim)[:3]] for ln in lines]
-            raw = np.asarray(raw, dtype=float).reshape(-1, 3) if raw else np.zeros((0, 3))
-        else:
-            raise PerceptionError(
-                f"cloud file {str(p)!r}: unsupported extension {p.suffix!r}; use one of "
-                f"{', '.join(CLOUD_EXTENSIONS)}"
-            )
-    except (ValueError, OSError, IndexError, AttributeError) as exc:
-        raise PerceptionError(f"cannot read cloud file {str(p)!r} ({type(exc).__name__}: {exc})") from exc
-    pts = as_array(raw, (None, 3), f"cloud {p.name}", finite=False)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    if len(pts) < MIN_CLOUD_POINTS:
+    if ext not in CLOUD_EXTENSIONS:
         raise PerceptionError(
-            f"cloud file {str(p)!r} holds {len(pts)} finite points; at least {MIN_CLOUD_POINTS} are "
-            "needed (check the segmentation and that the file is N x 3, metres)"
+            f"cloud file {str(p)!r}: unsupported extension {p.suffix!r}; "
+            f"use one of {', '.join(CLOUD_EXTENSIONS)}"
         )
-    return pts
+    if ext == ".npy":
+        raw = _load_npy(p, "cloud", PerceptionError)
+    else:
+        try:
+            if ext == ".ply":
+                import trimesh
+
+                loaded = trimesh.load(str(p), file_type="ply", process=False)
+                raw = np.asarray(loaded.vertices)  # type: ignore[union-attr]
+            else:
+                raw = _read_text_cloud(p, "," if ext == ".csv" else None)
+        except Exception as exc:  # trimesh and text parsing raise many kinds; all mean "unreadable"
+            raise PerceptionError(f"cannot read cloud file {str(p)!r} ({_why(exc)})") from exc
+    if raw.ndim != 2 or raw.shape[1] != 3:
+        raise PerceptionError(f"cloud file {str(p)!r} holds an array of shape {raw.shape}; expected N x 3")
+    if raw.dtype.kind == "f":
+        raw = raw[np.isfinite(raw).all(axis=1)]
+    return raw
 
 
 def _read_json(p: Path, what: str) -> Any:
     try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{what} file {str(p)!r} is not valid JSON ({exc})") from exc
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (ValueError, RecursionError, OSError) as exc:  # JSONDecodeError and UnicodeDecodeError
+        raise DataError(f"{what} file {str(p)!r} is not valid JSON text ({_why(exc)})") from exc
+
+
+def _box(b: Any, j: int, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from fpte.grasp.frames import quat_wxyz_to_matrix
+
+    if not isinstance(b, dict) or not {"center", "size"} <= set(b):
+        raise ConfigError(f"{where}: box {j} needs 'center' and 'size' (and 'quat_wxyz')")
+    unknown = set(b) - {"center", "size", "quat_wxyz"}
+    if unknown:
+        raise ConfigError(f"{where}: box {j} has unknown keys {sorted(unknown)}")
+    c = _numbers(b["center"], (3,), f"box {j} center")
+    s = _numbers(b["size"], (3,), f"box {j} size")
+    if np.any(s <= 0):
+        raise ConfigError(f"{where}: box {j} size must be > 0 m, got {s.tolist()}")
+    q = _numbers(b.get("quat_wxyz", [1.0, 0.0, 0.0, 0.0]), (4,), f"box {j} quat_wxyz")
+    if not 1e-6 < float(np.linalg.norm(q)) < 1e6:
+        raise ConfigError(f"{where}: box {j} quat_wxyz {q.tolist()} is not a rotation (norm ~0)")
+    return c, s / 2, quat_wxyz_to_matrix(q / np.linalg.norm(q))
+
+
+def _table(t: Any, where: str) -> tuple[np.ndarray, np.ndarray, float]:
+    if not isinstance(t, dict) or "height" not in t:
+        raise ConfigError(f"{where}: 'table' needs at least 'height' (m)")
+    unknown = set(t) - {"height", "center_xy", "size_xy", "thickness"}
+    if unknown:
+        raise ConfigError(f"{where}: 'table' has unknown keys {sorted(unknown)}")
+    h = float(_numbers(t["height"], (), "table height"))
+    cxy = _numbers(t.get("center_xy", [0.65, 0.0]), (2,), "table center_xy")
+    sxy = _numbers(t.get("size_xy", [0.8, 1.0]), (2,), "table size_xy")
+    th = float(_numbers(t.get("thickness", 0.04), (), "table thickness"))
+    if th <= 0 or np.any(sxy <= 0):
+        raise ConfigError(f"{where}: the table's size_xy and thickness must be > 0 m")
+    return np.array([cxy[0], cxy[1], h - th / 2]), np.array([sxy[0] / 2, sxy[1] / 2, th / 2]), h
 
 
 def read_obstacles(path: str | Path) -> Obstacles:
-    """The obstacle boxes (and table) of a JSON file (see the module doc)."""
-    from fpte.grasp.frames import quat_wxyz_to_matrix
-
+    """The obstacle boxes (and table) of a JSON file (see the module doc); what the numbers
+    mean (finite, in the workspace, a rigid `T_world_base`) is the gate's to check."""
     p = _existing(path, "obstacles")
+    where = f"obstacles file {str(p)!r}"
     doc = _read_json(p, "obstacles")
     if isinstance(doc, list):
         doc = {"boxes": doc}
     if not isinstance(doc, dict):
-        raise ConfigError(f"obstacles file {str(p)!r}: expected a JSON object or a list of boxes")
+        raise ConfigError(f"{where}: expected a JSON object or a list of boxes")
     unknown = set(doc) - {"boxes", "table", "T_world_base"}
     if unknown:
-        raise ConfigError(f"obstacles file {str(p)!r}: unknown keys {sorted(unknown)}; see docs/pipeline.md")
+        raise ConfigError(f"{where}: unknown keys {sorted(unknown)}; see docs/pipeline.md")
+    boxes = doc.get("boxes", [])
+    if not isinstance(boxes, list):
+        raise ConfigError(f"{where}: 'boxes' must be a list of boxes, got {type(boxes).__name__}")
     centers, halves, rots = [], [], []
-    for j, b in enumerate(doc.get("boxes", [])):
-        if not isinstance(b, dict) or not {"center", "size"} <= set(b):
-            raise ConfigError(
-                f"obstacles file {str(p)!r}: box {j} needs 'center' and 'size' (and 'quat_wxyz')"
-            )
-        c = as_array(b["center"], (3,), f"box {j} center")
-        s = as_array(b["size"], (3,), f"box {j} size")
-        if np.any(s <= 0):
-            raise ConfigError(f"obstacles file {str(p)!r}: box {j} size must be > 0 m, got {s.tolist()}")
-        q = as_array(b.get("quat_wxyz", [1.0, 0.0, 0.0, 0.0]), (4,), f"box {j} quat_wxyz")
+    for j, b in enumerate(boxes):
+        c, h, R = _box(b, j, where)
         centers.append(c)
-        halves.append(s / 2)
-        rots.append(quat_wxyz_to_matrix(q))
+        halves.append(h)
+        rots.append(R)
     table_z = None
     if "table" in doc:
-        t = doc["table"]
-        if not isinstance(t, dict) or "height" not in t:
-            raise ConfigError(f"obstacles file {str(p)!r}: 'table' needs at least 'height' (m)")
-        h = float(as_array(t["height"], (), "table height"))
-        cxy = as_array(t.get("center_xy", [0.65, 0.0]), (2,), "table center_xy")
-        sxy = as_array(t.get("size_xy", [0.8, 1.0]), (2,), "table size_xy")
-        th = float(as_array(t.get("thickness", 0.04), (), "table thickness"))
-        centers.append(np.array([cxy[0], cxy[1], h - th / 2]))
-        halves.append(np.array([sxy[0] / 2, sxy[1] / 2, th / 2]))
+        c, h, table_z = _table(doc["table"], where)
+        centers.append(c)
+        halves.append(h)
         rots.append(np.eye(3))
-        table_z = h
     if not centers:
-        raise ConfigError(f"obstacles file {str(p)!r} names no boxes and no table; give at least the table")
-    T_wb = as_array(doc.get("T_world_base", np.eye(4).tolist()), (4, 4), "T_world_base")
-    if not np.allclose(T_wb[3], [0, 0, 0, 1]):
-        raise ConfigError(f"obstacles file {str(p)!r}: T_world_base's last row must be 0 0 0 1")
+        raise ConfigError(f"{where} names no boxes and no table; give at least the table")
+    T_wb = _numbers(doc.get("T_world_base", np.eye(4).tolist()), (4, 4), "T_world_base", finite=False)
     return Obstacles(np.array(centers), np.array(halves), np.array(rots), table_z, T_wb)
 
 
 def read_joints(path: str | Path, robot: RobotModel) -> np.ndarray:
-    """The robot's joints now, [J], checked against its limits."""
+    """The robot's joints now, [J] finite values (the gate checks them against the limits)."""
     p = _existing(path, "joints")
+    where = f"joints file {str(p)!r}"
     if p.suffix.lower() == ".npy":
-        raw: Any = np.load(p, allow_pickle=False)
+        raw: Any = _load_npy(p, "joints", DataError)
     else:
         doc = _read_json(p, "joints")
         if isinstance(doc, dict) and "q" in doc:
@@ -153,15 +218,20 @@ def read_joints(path: str | Path, robot: RobotModel) -> np.ndarray:
             missing = [n for n in robot.joint_names if n not in named]
             if missing or len(named) != robot.n_joints:
                 raise ConfigError(
-                    f"joints file {str(p)!r}: name all {robot.n_joints} joints (missing {missing[:4]}, "
+                    f"{where}: name all {robot.n_joints} joints (missing {missing[:4]}, "
                     f"unknown {sorted(set(named) - set(robot.joint_names))[:4]})"
                 )
             raw = [named[n] for n in robot.joint_names]
-        else:
+        elif isinstance(doc, list):
             raw = doc
-    q = as_array(raw, (robot.n_joints,), f"joints in {p.name}")
-    robot.check_configuration(q, "joints")
-    return q
+        else:
+            raise ConfigError(
+                f"{where}: expected a list of {robot.n_joints} values, "
+                "{'q': [...]} or {'joints': {name: value}}"
+            )
+    if isinstance(raw, np.ndarray) and raw.dtype.kind == "b":
+        raise DataError(f"{where} holds bool values, not joint angles")
+    return _numbers(raw, (robot.n_joints,), f"joints in {p.name}")
 
 
 def command_payload(cmd: Any, robot: RobotModel) -> dict[str, Any]:

@@ -9,7 +9,8 @@ finger stiffness by ``stiffness_gain`` and lifts the palm by ``lift_height``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -19,6 +20,7 @@ from fpte.bps import BasisPointSet
 from fpte.errors import ConfigError, NoGraspError, PlanningError
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import observation_from_cloud
+from fpte.pipeline.sanity import check_cloud_dtype, check_waivers, gate, waiving
 from fpte.pipeline.strategy import Strategy
 
 
@@ -31,6 +33,8 @@ class GraspRequest:
     box_rotations: np.ndarray | None = None  # [Nb, 3, 3] R_world_box; identity when None
     T_world_base: np.ndarray | None = None  # [4, 4] the arm's base; identity when None
     table_z: float | None = None  # the supporting surface's height, for heuristic proposals
+    waive: frozenset[str] = field(default_factory=frozenset)  # gate checks waived (`fpte.pipeline.sanity`)
+    waived: tuple[str, ...] = ()  # what `create`'s dtype check waived
 
     @classmethod
     def create(
@@ -42,16 +46,25 @@ class GraspRequest:
         box_rotations: npt.ArrayLike | None = None,
         T_world_base: npt.ArrayLike | None = None,
         table_z: float | None = None,
+        waive: Iterable[str] = (),
     ) -> GraspRequest:
-        c = as_array(box_centers, (None, 3), "box_centers")
+        """Shapes checked here; what the numbers mean is the gate's (`plan_grasp`). A cloud
+        that is not of a float dtype is refused here, before it is converted."""
+        w = check_waivers(waive)
+        waived = check_cloud_dtype(points_world, w)
+        c = as_array(box_centers, (None, 3), "box_centers", finite=False)
         return cls(
             as_array(points_world, (None, 3), "points_world", finite=False),
-            as_array(q_current, (None,), "q_current"),
+            as_array(q_current, (None,), "q_current", finite=False),
             c,
-            as_array(box_half_sizes, (len(c), 3), "box_half_sizes"),
-            None if box_rotations is None else as_array(box_rotations, (len(c), 3, 3), "box_rotations"),
-            None if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base"),
-            table_z,
+            as_array(box_half_sizes, (len(c), 3), "box_half_sizes", finite=False),
+            None
+            if box_rotations is None
+            else as_array(box_rotations, (len(c), 3, 3), "box_rotations", finite=False),
+            None if T_world_base is None else as_array(T_world_base, (4, 4), "T_world_base", finite=False),
+            None if table_z is None else float(table_z),
+            w,
+            tuple(waived),
         )
 
 
@@ -64,6 +77,7 @@ class GraspCommand:
     closing_dt: float
     stiffness_gain: float
     lift_height: float
+    waived: tuple[str, ...] = ()  # the gate checks that would have refused the request, waived
 
     def to_json(self) -> str:
         return json.dumps(
@@ -76,6 +90,7 @@ class GraspCommand:
                 "closing_dt": self.closing_dt,
                 "stiffness_gain": self.stiffness_gain,
                 "lift_height": self.lift_height,
+                "waived": list(self.waived),
             }
         )
 
@@ -88,7 +103,8 @@ def plan_grasp(
     closing_dt: float = 0.02,
 ) -> GraspCommand:
     """Decide with ``strategy`` and return the command; `PlanningError` when nothing is executable
-    (the decision's reason says why: no collision-free trajectory, or abstention)."""
+    (the decision's reason says why: no collision-free trajectory, or abstention). The safety gate
+    (`fpte.pipeline.sanity`) runs first: `SanityError` for input no real scene produces."""
     from fpte.planning.world_model import WorldModel
     from fpte.sim.execution import ExecutionConfig, smoothstep_cubic
 
@@ -96,6 +112,17 @@ def plan_grasp(
     if request.q_current.shape != (robot.n_joints,):
         raise PlanningError(f"q_current: expected {robot.n_joints} joints, got {request.q_current.shape}")
     T_wb = np.eye(4) if request.T_world_base is None else request.T_world_base
+    waived = gate(
+        robot,
+        request.points_world,
+        request.q_current,
+        T_wb,
+        request.table_z,
+        request.box_centers,
+        request.box_half_sizes,
+        request.box_rotations,
+        waive=request.waive,
+    )
     obs = observation_from_cloud(request.points_world, basis, request.table_z)
     world = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
     world = world.with_object_cloud(obs.points_world)
@@ -104,7 +131,8 @@ def plan_grasp(
             f"planner {strategy.config.planner!r} places the robot at its goal, which only a simulator "
             "can do; a real robot needs a planner that moves it there (fabrics, trajopt, rrt)"
         )
-    d = strategy.decide(obs, world, request.q_current, T_wb)
+    with waiving(request.waive, reported=True):
+        d = strategy.decide(obs, world, request.q_current, T_wb)
     if d.trajectory is None or d.theta_grasp is None:
         raise NoGraspError(f"no grasp to execute: {d.reason}")
     n = max(1, int(round(close_time / closing_dt)))
@@ -119,4 +147,5 @@ def plan_grasp(
         closing_dt=closing_dt,
         stiffness_gain=cfg.stiffness_gain,
         lift_height=cfg.lift_height,
+        waived=request.waived + waived,
     )

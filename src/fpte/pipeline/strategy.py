@@ -22,6 +22,7 @@ from fpte.models.evaluator import GraspEvaluator
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import Observation
 from fpte.pipeline.proposers import Proposer
+from fpte.pipeline.sanity import gate_decision_inputs
 from fpte.planning import PlanTargets, make_planner
 from fpte.planning.planner import Planner
 from fpte.robot import RobotModel
@@ -79,6 +80,7 @@ class Strategy(ABC):
     ) -> Decision:
         """Propose, plan, evaluate: the `Decision` for one observation."""
         t0 = time.perf_counter()
+        gate_decision_inputs(self.robot, obs.points_world, q_start, T_world_base, obs.table_z)
         d = self._decide(
             obs,
             world,
