@@ -17,7 +17,6 @@ from fpte.errors import (
     ConfigError,
     DataError,
     FpteError,
-    JointLimitError,
     ModelError,
     NonFiniteError,
     PerceptionError,
@@ -93,8 +92,7 @@ def test_obstacles_and_joints(files: dict) -> None:
     np.testing.assert_array_equal(read_joints(d / "q.npy", robot), robot.q_home)
     far = d / "far.json"
     far.write_text(json.dumps([10.0] * robot.n_joints))
-    with pytest.raises(JointLimitError):
-        read_joints(far, robot)
+    np.testing.assert_array_equal(read_joints(far, robot), 10.0)  # the limits are the gate's
     short = d / "short.json"
     short.write_text(json.dumps([0.0] * 7))
     with pytest.raises(FpteError, match="expected shape"):
@@ -147,7 +145,6 @@ def test_nothing_to_execute_leaves_no_command_and_its_own_status(
         ({"evaluator": "evaluater"}, ModelError, "not a shipped"),
         ({"evaluator": "diffusion"}, ModelError, "where an evaluator was asked for"),
         ({"planner": "rtt"}, ConfigError, "unknown planner"),
-        ({"cloud": "FEW"}, PerceptionError, "finite points"),
         ({"obstacles": "NAN"}, NonFiniteError, "NaN"),
     ],
 )

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from fpte.bps import BasisPointSet, BpsConfig
-from fpte.errors import ConfigError, PerceptionError, PlanningError, ShapeError
+from fpte.errors import ConfigError, PlanningError, SanityError, ShapeError
 from fpte.models import make_model
 from fpte.pipeline import GraspRequest, HeuristicProposer, StrategyConfig, make_strategy, plan_grasp
 from fpte.planning.world_model import WorldModel
@@ -83,7 +83,7 @@ def test_command_is_a_complete_grasp(parts: dict) -> None:
 def test_bad_requests(parts: dict) -> None:
     with pytest.raises(PlanningError, match="23 joints"):
         plan_grasp(_request(parts, q_current=np.zeros(7)), _strategy(parts), parts["basis"])
-    with pytest.raises(PerceptionError):
+    with pytest.raises(SanityError, match="cloud-points"):
         plan_grasp(_request(parts, points_world=np.full((40, 3), np.nan)), _strategy(parts), parts["basis"])
     with pytest.raises(ShapeError):
         _request(parts, box_half_sizes=np.ones((1, 3)))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from fpte.cli._common import add_mesh_pose_argument, write_json
+from fpte.cli._common import add_mesh_pose_argument, int_list, k_int, scenes_int, seed_int, write_json
 from fpte.errors import ConfigError
 
 
@@ -27,12 +27,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="rescale each scene's object uniformly by a factor drawn from [LO, HI] (density kept; "
         "default: the job's, else 1,1)",
     )
-    g.add_argument("--scenes", type=int, default=10, help="number of scenes N")
-    g.add_argument("--grasps-per-scene", type=int, default=32, help="grasp attempts per scene K")
+    g.add_argument("--scenes", type=scenes_int, default=10, help="number of scenes N")
+    g.add_argument("--grasps-per-scene", type=k_int, default=32, help="grasp attempts per scene K")
     g.add_argument("--out", required=True, help="dataset directory (created; resumed if it exists)")
     g.add_argument("--workers", type=int, default=1)
     g.add_argument("--planner", default="fabrics")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=seed_int, default=0)
     g.add_argument("--cloud-points", type=int, default=1024)
     g.add_argument(
         "--no-randomization",
@@ -77,9 +77,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     i.set_defaults(func=run_info)
     r = dsub.add_parser("replay", help="recompute stored scenes from their seeds and compare every field")
     r.add_argument("dir")
-    r.add_argument("--scenes", type=int, default=4, help="committed scenes to replay (drawn at random)")
-    r.add_argument("--ids", default=None, help="comma-separated scene ids to replay instead")
-    r.add_argument("--seed", type=int, default=0, help="seed of the random draw of scenes")
+    r.add_argument("--scenes", type=scenes_int, default=4, help="committed scenes to replay (random draw)")
+    r.add_argument("--ids", type=int_list, default=None, help="comma-separated scene ids to replay instead")
+    r.add_argument("--seed", type=seed_int, default=0, help="seed of the random draw of scenes")
     r.add_argument("--json", default=None)
     r.set_defaults(func=run_replay)
 
@@ -174,7 +174,7 @@ def run_info(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     from fpte.data.replay import replay_dataset
 
-    ids = [int(x) for x in args.ids.split(",")] if args.ids else None
+    ids = args.ids
     rep = replay_dataset(args.dir, scene_ids=ids, n_scenes=args.scenes, seed=args.seed)
     verdict = "bit-identical" if rep.exact else f"{len(rep.mismatches)} fields differ"
     print(

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
-from fpte.cli._common import add_mesh_pose_argument, write_json
+from fpte.cli._common import add_mesh_pose_argument, k_int, scenes_int, seed_int, write_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -16,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         required=True,
         help="object set (train, test, all), comma-separated names, or a directory of OBJ/STL/PLY meshes (m)",
     )
-    e.add_argument("--scenes", type=int, required=True)
+    e.add_argument("--scenes", type=scenes_int, required=True)
     e.add_argument(
         "--generator",
         default=DEFAULT_GENERATOR,
@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     e.add_argument("--planner", default="fabrics")
     e.add_argument("--strategies", default="fpte,traditional", help="comma-separated strategy names")
-    e.add_argument("--k", type=int, default=64, help="grasp targets per decision")
+    e.add_argument("--k", type=k_int, default=64, help="grasp targets per decision")
     e.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
     e.add_argument(
         "--oversample",
@@ -48,7 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="KG_M3",
         help=f"a mesh directory's meshes: mass = density x volume (default {DEFAULT_MESH_DENSITY:g} kg/m^3)",
     )
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
         "--ray", default=None, metavar="ADDRESS", help="run scenes as Ray tasks ('local' starts one)"

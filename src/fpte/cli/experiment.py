@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fpte.cli._common import write_json
+from fpte.cli._common import k_int, scenes_int, seed_int, write_json
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -17,12 +17,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     c.add_argument(
         "--objects", default="train", help="object set (train, test, all) or comma-separated names"
     )
-    c.add_argument("--scenes", type=int, default=20)
+    c.add_argument("--scenes", type=scenes_int, default=20)
     c.add_argument("--strategies", default="fpte,traditional")
-    c.add_argument("--k", type=int, default=64, help="grasp targets per decision")
+    c.add_argument("--k", type=k_int, default=64, help="grasp targets per decision")
     c.add_argument("--planner", default="fabrics")
     c.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--seed", type=seed_int, default=0)
     c.add_argument("--quiet", action="store_true", help="no line per episode")
     c.add_argument("--json", default=None)
     c.set_defaults(func=run_compare_cmd)
@@ -38,18 +38,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--results", required=True, help="results directory (one JSON line per episode; resumable)"
     )
-    r.add_argument("--scenes-per-cell", type=int, default=30)
+    r.add_argument("--scenes-per-cell", type=scenes_int, default=30)
     r.add_argument("--generators", default="cvae,diffusion,mdn", help="shipped names, files or 'heuristic'")
     r.add_argument("--planners", default="fabrics,trajopt,teleport")
     r.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     r.add_argument("--objects", default="test")
     r.add_argument("--studies", default="main,reach,abstain,env", help="any of main, reach, abstain, env")
     r.add_argument("--reach-cm", default="0.5,1,2,3,5")
-    r.add_argument("--k", type=int, default=64)
+    r.add_argument("--k", type=k_int, default=64)
     r.add_argument(
         "--oversample", type=int, default=None, help="evaluator-guided sampling (default: 4, or the job's)"
     )
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=seed_int, default=0)
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--ray", default=None, metavar="ADDRESS")
     r.add_argument(

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fpte.cli._common import seed_int
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scene", help="render the scene and the observed point cloud to PNGs")
@@ -22,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="also load OBJ/STL/PLY meshes from here (their names join --objects')",
     )
     p.add_argument("--shelf", action="store_true", help="add the shelf obstacle preset")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--list", action="store_true", help="list the built-in objects and exit")
     p.set_defaults(func=run)
 

@@ -16,6 +16,7 @@ commits are one contract: a scene's records depend on all three, and they are re
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -144,13 +145,28 @@ LEGACY_FIELDS: dict[str, Any] = {
 
 def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
     """The :class:`GenerationConfig` of a ``generation.json`` dict (lists back to tuples;
-    fields the file predates take their `LEGACY_FIELDS` value)."""
+    fields the file predates take their `LEGACY_FIELDS` value). `ConfigError`, one line, for a
+    document that is not such a job (``"randomization": null``, a missing field, a wrong type)."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"a job file must hold a JSON object, not {type(d).__name__}")
     d = {**LEGACY_FIELDS, **d}
-    d["scale_range"] = tuple(d["scale_range"])
-    d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
-    r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
-    d["randomization"] = RandomizationConfig(**r)
-    return GenerationConfig(n_scenes=n_scenes, **d)
+    for key, kind in (("randomization", dict), ("scale_range", list), ("execution_overrides", list)):
+        if not isinstance(d.get(key), kind):
+            raise ConfigError(
+                f"job file: {key!r} must be a JSON {'object' if kind is dict else 'list'}, got "
+                f"{json.dumps(d.get(key))[:60]}; rewrite the job file or start a new --out"
+            )
+    try:
+        d["scale_range"] = tuple(d["scale_range"])
+        d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
+        r = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
+        d["randomization"] = RandomizationConfig(**r)
+        return GenerationConfig(n_scenes=n_scenes, **d)
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        text = " ".join(str(exc).split())[:200]
+        raise ConfigError(f"job file: not a generation job ({type(exc).__name__}: {text})") from exc
 
 
 def scene_seed(job_seed: int, scene_id: int) -> int:
@@ -548,12 +564,13 @@ def run_job(
     on_scene: Callable[[int, int, int], None] | None = None,
 ) -> JobReport:
     """Generate ``cfg.n_scenes`` scenes into ``out`` (resuming what is already there)."""
-    from fpte.data.shards import ShardWriter, list_shards
+    from fpte.data.shards import ShardWriter, list_shards, verify_before_resume
 
     cfg.validate()
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     out_p = Path(out)
+    verify_before_resume(out_p)  # a damaged shard is refused before anything is written
     _check_writable(out_p)
     _check_same_job(out_p, cfg)
     meta = dataset_meta(cfg)

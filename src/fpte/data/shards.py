@@ -93,6 +93,29 @@ def list_shards(dataset_dir: str | os.PathLike[str]) -> list[Path]:
     return [p for _, p in sorted(found)]
 
 
+def verify_before_resume(dataset_dir: str | os.PathLike[str]) -> None:
+    """Every shard of a dataset about to be resumed decodes (every chunk of its committed rows)
+    and is consistent; else `DataError` naming the shard with a repair hint, nothing written."""
+    d = Path(dataset_dir)
+    if not d.is_dir():
+        return
+    for p in list_shards(d):
+        _verify_for_resume(p)
+
+
+def _verify_for_resume(p: Path) -> None:
+    try:
+        ShardReader(p).verify()
+    except SchemaVersionError:
+        raise
+    except DataError as exc:
+        raise DataError(
+            f"cannot resume: shard {p.name} is damaged ({' '.join(str(exc).split())[:300]}); nothing "
+            f"was written. Repair: move {p} out of {p.parent} (its scenes are generated again on "
+            "resume), or read the dataset as it is with open_dataset(..., skip_corrupt=True)"
+        ) from exc
+
+
 def _gather(coros: Sequence[Any]) -> list[Any]:
     """Run zarr coroutines concurrently on zarr's IO loop (one sync call for many arrays)."""
 
@@ -500,6 +523,7 @@ class ShardWriter:
     def _open(self) -> None:
         if not (self.path / "zarr.json").is_file():
             raise DataError(f"{self.path} exists but is not a shard (no zarr.json)")
+        _verify_for_resume(self.path)  # every committed chunk decodes before anything is written
         self._group = _open_group(self.path, read_only=False)
         try:
             attrs = dict(self._group.attrs)

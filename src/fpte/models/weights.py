@@ -78,8 +78,10 @@ def read_header(path: str | os.PathLike[str]) -> dict[str, str]:
     try:
         with safe_open(str(p), framework="pt") as f:
             meta = f.metadata() or {}
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise ModelError(f"{p}: not a readable safetensors file ({exc})") from exc
+    except (SafetensorError, OSError, ValueError, MemoryError) as exc:
+        raise ModelError(
+            f"{p}: not a readable safetensors file ({' '.join(str(exc).split())[:200]})"
+        ) from exc
     missing = [k for k in ("fpte_format", "fpte_model", "fpte_kind", "fpte_config") if k not in meta]
     if missing:
         raise ModelError(f"{p}: not an fpte model file (header lacks {missing})")
@@ -99,7 +101,7 @@ def model_info(path: str | os.PathLike[str]) -> dict[str, Any]:
             "fpte_version": meta.get("fpte_version", ""),
             "info": json.loads(meta.get("fpte_info", "{}")),
         }
-    except json.JSONDecodeError as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError
         raise ModelError(f"{path}: corrupt model header ({exc})") from exc
 
 
@@ -117,17 +119,15 @@ def load_model(
     head = model_info(p)
     if kind is not None and head["kind"] != kind:
         raise ModelError(
-            f"{p}: holds a {head['kind']} ({head['model']!r}), where {_article(kind)} {kind} was asked for"
+            f"{p}: holds {_article(str(head['kind']))} {head['kind']} ({head['model']!r}), "
+            f"where {_article(kind)} {kind} was asked for"
         )
-    try:
-        cls = model_class(head["model"])
-        model = cls(cls.config_cls.from_dict(head["config"]))
-    except ConfigError as exc:
-        raise ModelError(f"{p}: cannot rebuild its model ({exc})") from exc
+    cls, cfg = _checked_config(p, head)
+    model = _build(p, cls, cfg)
     try:
         with safe_open(str(p), framework="pt", device="cpu") as f:
             state = {k: f.get_tensor(k).to(torch.float32) for k in f.keys()}  # noqa: SIM118
-    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+    except (SafetensorError, OSError, ValueError, RuntimeError, MemoryError) as exc:
         raise ModelError(f"{p}: corrupt tensor data ({exc})") from exc
     expected = model.state_dict()
     for k in OPTIONAL_BUFFERS:  # buffers added after a file was written keep their defaults
@@ -146,6 +146,61 @@ def load_model(
         raise ModelError(f"{p}: non-finite values in {nonfinite[:5]}")
     model.load_state_dict(state)
     return model.to(device).eval()
+
+
+MAX_CONFIG_INT = 1 << 20  # any integer of a model config (widths, counts, steps)
+MAX_PARAMETERS = 50_000_000  # numbers in one model (the shipped ones hold about 2.3 million)
+
+
+def _checked_config(p: Path, head: dict[str, Any]) -> tuple[type[GraspModel], Any]:
+    """The model class and its config from a file's header, every value checked for its type and
+    bounds before anything is built (a config of ``width: 1e7`` must not allocate 164 GB)."""
+    import dataclasses
+    import math
+
+    try:
+        cls = model_class(head["model"])
+    except (ConfigError, KeyError, TypeError) as exc:
+        raise ModelError(f"{p}: names no known model ({exc})") from exc
+    d = head["config"]
+    if not isinstance(d, dict):
+        raise ModelError(f"{p}: its config is {type(d).__name__}, not a JSON object")
+    fields = {f.name: f for f in dataclasses.fields(cls.config_cls)}
+    unknown = sorted(set(d) - set(fields))
+    if unknown:
+        raise ModelError(f"{p}: config has unknown fields {unknown[:5]}")
+    for name, v in d.items():
+        f = fields[name]
+        default = f.default if f.default is not dataclasses.MISSING else None
+        bad = None
+        if isinstance(default, bool):
+            bad = None if isinstance(v, bool) else "true or false"
+        elif isinstance(default, int):
+            ok = isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_CONFIG_INT
+            bad = None if ok else f"an integer in 0..{MAX_CONFIG_INT:,}"
+        elif isinstance(default, float):
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e6
+            bad = None if ok else "a finite number of at most 1e6 in size"
+        elif isinstance(default, str):
+            bad = None if isinstance(v, str) else "a string"
+        if bad is not None:
+            raise ModelError(f"{p}: config {name} = {v!r} must be {bad}; the file is damaged or not fpte's")
+    try:
+        cfg = cls.config_cls.from_dict(d)
+        with torch.device("meta"):  # shapes without memory: count the numbers before allocating them
+            n = sum(t.numel() for t in cls(cfg).state_dict().values())
+    except (ConfigError, TypeError, ValueError, RuntimeError) as exc:
+        raise ModelError(f"{p}: cannot rebuild its model ({' '.join(str(exc).split())[:200]})") from exc
+    if n > MAX_PARAMETERS:
+        raise ModelError(f"{p}: its config asks for {n:,} numbers, more than {MAX_PARAMETERS:,}; refused")
+    return cls, cfg
+
+
+def _build(p: Path, cls: type[GraspModel], cfg: Any) -> GraspModel:
+    try:
+        return cls(cfg)
+    except (ConfigError, TypeError, ValueError, RuntimeError) as exc:
+        raise ModelError(f"{p}: cannot rebuild its model ({' '.join(str(exc).split())[:200]})") from exc
 
 
 def _article(word: str) -> str:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from fpte.errors import DecisionFileError
+from fpte.errors import DecisionFileError, FpteError
 from fpte.grasp.frames import compose
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import Observation
@@ -334,22 +334,35 @@ def _box_json(b: BoxDescription) -> dict[str, Any]:
 
 def load_decision_file(path: str | Path) -> DecisionFile:
     """Read a file written by `save_decision_file`. Raises DecisionFileError for a missing file,
-    another format, another version or inconsistent contents."""
+    another format, another version or inconsistent contents, and for any damage (a truncated
+    or corrupt member, a bad header): no other exception leaves this reader."""
     p = Path(path)
     if not p.is_file():
         raise DecisionFileError(f"{p}: no such file")
     try:
+        return _load(p)
+    except FpteError:
+        raise
+    except Exception as exc:  # zlib.error, EOFError, MemoryError, ... from a damaged file
+        text = " ".join(str(exc).split())[:200]
+        raise DecisionFileError(f"{p}: a damaged decision file ({type(exc).__name__}: {text})") from exc
+
+
+def _load(p: Path) -> DecisionFile:
+    try:
         z = np.load(p, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile) as exc:
         raise DecisionFileError(f"{p}: not an fpte decision file (not a readable NPZ: {exc})") from exc
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise DecisionFileError(f"{p}: not an fpte decision file (a single array, not an NPZ archive)")
     with z:
-        if not hasattr(z, "files") or "header" not in z.files:
+        if "header" not in z.files:
             raise DecisionFileError(
                 f"{p}: not an fpte decision file (no header); write one with save_decision_file"
             )
         try:
             header = json.loads(str(z["header"]))
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, RecursionError) as exc:
             raise DecisionFileError(f"{p}: unreadable header ({exc})") from exc
         if not isinstance(header, dict) or header.get("format") != FORMAT:
             fmt = header.get("format") if isinstance(header, dict) else None
@@ -362,7 +375,7 @@ def load_decision_file(path: str | Path) -> DecisionFile:
         arrays = {k: z[k] for k in z.files if k != "header"}
     try:
         return _build(header, arrays)
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise DecisionFileError(f"{p}: inconsistent contents ({type(exc).__name__}: {exc})") from exc
 
 
