@@ -295,7 +295,8 @@ def _box_checks(
         refuse("obstacles", f"the table height is {table_z}")
         return
     base = T_wb[:3, 3] if np.all(np.isfinite(T_wb)) else np.zeros(3)
-    dist = np.linalg.norm(c - base, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        dist = np.linalg.norm(c - base, axis=1)
     if len(c) and dist.max() > WORKSPACE:
         j = int(np.argmax(dist))
         refuse(
