@@ -45,7 +45,9 @@ def bad_clouds(cloud: np.ndarray) -> dict[str, tuple[np.ndarray, str]]:
     }
 
 
-def write_request(d: Path, cloud: np.ndarray, obstacles: dict | None = None, q: np.ndarray | None = None) -> dict:
+def write_request(
+    d: Path, cloud: np.ndarray, obstacles: dict | None = None, q: np.ndarray | None = None
+) -> dict:
     """cloud.npy, obstacles.json, joints.json in ``d``; their paths by flag name."""
     from fpte.robot import RobotModel
 
@@ -54,7 +56,11 @@ def write_request(d: Path, cloud: np.ndarray, obstacles: dict | None = None, q: 
     (d / "obstacles.json").write_text(json.dumps(OBSTACLES if obstacles is None else obstacles))
     q = RobotModel.lbr4_allegro().q_home if q is None else q
     (d / "joints.json").write_text(json.dumps({"q": np.asarray(q).tolist()}))
-    return {"cloud": str(d / "cloud.npy"), "obstacles": str(d / "obstacles.json"), "joints": str(d / "joints.json")}
+    return {
+        "cloud": str(d / "cloud.npy"),
+        "obstacles": str(d / "obstacles.json"),
+        "joints": str(d / "joints.json"),
+    }
 
 
 def grasp_argv(paths: dict, out: str, **over: str) -> list[str]:

@@ -42,8 +42,6 @@ def saved(example: ExampleDecision, tmp_path_factory: pytest.TempPathFactory) ->
     )
 
 
-
-
 @pytest.fixture(scope="module")
 def synthetic(robot: RobotModel, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_synthetic(tmp_path_factory.mktemp("syn") / "s.npz", robot, 9)

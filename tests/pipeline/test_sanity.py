@@ -170,9 +170,7 @@ def _any_request(draw: st.DrawFn) -> dict:
 def _gate_only_refuses(robot: RobotModel, r: dict) -> None:
     q = robot.q_home if r["q"] is None else r["q"]
     try:
-        gate(
-            robot, r["cloud"], q, r["T"], r["table_z"], r["boxes"][:, 0], r["boxes"][:, 1], quiet=True
-        )
+        gate(robot, r["cloud"], q, r["T"], r["table_z"], r["boxes"][:, 0], r["boxes"][:, 1], quiet=True)
     except SanityError as exc:
         assert "\n" not in str(exc) and exc.exit_code in {c.exit_code for c in CHECKS}
 
@@ -206,7 +204,9 @@ def _judged_cloud(draw: st.DrawFn) -> tuple[np.ndarray, bool]:
         t = draw(st.floats(0.01, 0.5)) * np.linspace(-0.5, 0.5, len(cloud))[:, None]
         cloud = c + t * draw(st.sampled_from([[1.0, 0, 0], [0, 0.6, 0.8], [0.3, 0.3, 0.9]]))
     else:
-        cloud = np.round(cloud * draw(st.sampled_from([1, 100, 1000]))).astype(draw(st.sampled_from(["i4", "i8", "u2"])))
+        cloud = np.round(cloud * draw(st.sampled_from([1, 100, 1000]))).astype(
+            draw(st.sampled_from(["i4", "i8", "u2"]))
+        )
     return cloud, True
 
 

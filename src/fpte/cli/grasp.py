@@ -25,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--out",
         required=True,
         help="JSON file for the command (never one of the inputs); written atomically after success; "
-        "an older command there is removed once the inputs are read, so that after a failure "
+        "an older command there is removed first, so that after a failure "
         "(exit status 2: bad input; 3: nothing to execute; 10-19: refused by the safety gate) none is left",
     )
     g.add_argument(
@@ -102,6 +102,7 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     inputs = {"--cloud": args.cloud, "--obstacles": args.obstacles, "--joints": args.joints}
     check_outputs_spare_inputs({"--out": args.out}, inputs)
+    Path(args.out).unlink(missing_ok=True)  # not an input: a failure below leaves no older command
     robot = RobotModel.lbr4_allegro()
     check_planner(args.planner)
     check_strategies((args.strategy,))
@@ -111,10 +112,9 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
             warnings.simplefilter("always", SanityWaivedWarning)
             caught = rec
             req = _read_request(args, robot)
-            Path(args.out).unlink(missing_ok=True)  # a failure below leaves no older command behind
             r = req  # the gate before the models load: a refusal costs nothing
             gate(robot, r.points_world, r.q_current, r.T_world_base, r.table_z, r.box_centers,
-                 r.box_half_sizes, r.box_rotations, waive=r.waive, quiet=True)  # fmt: skip
+                 r.box_half_sizes, r.box_rotations, waive=r.waive)  # fmt: skip
             ev = load_evaluator(args.evaluator)
             proposer = make_proposer(args.generator, robot, ev, args.oversample)
             cfg = StrategyConfig(
@@ -131,9 +131,12 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
         print(f"fpte grasp: {exc}; nothing written to {args.out}", file=sys.stderr)
         return NO_GRASP_STATUS
     finally:
+        said: set[str] = set()
         for w in caught:
             if issubclass(w.category, SanityWaivedWarning):
-                print(f"fpte grasp: warning: {w.message}", file=sys.stderr)
+                if str(w.message) not in said:  # the early gate and plan_grasp's say the same
+                    print(f"fpte grasp: warning: {w.message}", file=sys.stderr)
+                said.add(str(w.message))
             else:
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     write_json(args.out, command_payload(cmd, robot))
