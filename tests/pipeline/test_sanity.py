@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gate_helpers import OBSTACLES, T_WORLD_BASE, TABLE_Z, bad_clouds, box_cloud
+from gate_helpers import T_WORLD_BASE, TABLE_Z, bad_clouds, box_cloud
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
