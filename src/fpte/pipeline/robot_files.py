@@ -65,16 +65,26 @@ _NPY_MAGIC = b"\x93NUMPY"
 
 
 def _load_npy(p: Path, what: str, error: type[FpteError]) -> np.ndarray:
-    """A plain .npy array (no pickles, no .npz), or ``error`` with one line."""
+    """A plain .npy array of numbers (no pickles, no .npz), or ``error`` with one line."""
     try:
         with p.open("rb") as f:
-            magic = f.read(len(_NPY_MAGIC))
-    except OSError as exc:
-        raise error(f"cannot read {what} file {str(p)!r} ({_why(exc)})") from exc
-    if magic != _NPY_MAGIC:
-        raise error(f"{what} file {str(p)!r} is not a .npy array (no NumPy header); save it with numpy.save")
-    try:
+            if f.read(len(_NPY_MAGIC)) != _NPY_MAGIC:
+                raise error(
+                    f"{what} file {str(p)!r} is not a .npy array (no NumPy header); save it with numpy.save"
+                )
+            f.seek(0)
+            version = np.lib.format.read_magic(f)
+            read = (
+                np.lib.format.read_array_header_1_0
+                if version == (1, 0)
+                else np.lib.format.read_array_header_2_0
+            )
+            _, _, dtype = read(f)
+        if dtype.hasobject:
+            raise error(f"{what} file {str(p)!r} holds object values, not numbers (fpte loads no pickles)")
         arr = np.load(p, allow_pickle=False)
+    except FpteError:
+        raise
     except Exception as exc:  # a damaged header raises anything from tokenize to MemoryError
         raise error(f"{what} file {str(p)!r} is a damaged .npy file ({_why(exc)})") from exc
     if not isinstance(arr, np.ndarray):
