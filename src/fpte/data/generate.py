@@ -159,7 +159,7 @@ def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
     try:
         d["scale_range"] = tuple(d["scale_range"])
         d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
-        r = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
+        r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
         d["randomization"] = RandomizationConfig(**r)
         return GenerationConfig(n_scenes=n_scenes, **d)
     except (KeyError, TypeError, ValueError) as exc:

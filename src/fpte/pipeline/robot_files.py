@@ -127,7 +127,7 @@ def read_cloud(path: str | Path) -> np.ndarray:
                 import trimesh
 
                 loaded = trimesh.load(str(p), file_type="ply", process=False)
-                raw = np.asarray(loaded.vertices)  # type: ignore[union-attr]
+                raw = np.asarray(loaded.vertices)  # type: ignore[union-attr,attr-defined]
             else:
                 raw = _read_text_cloud(p, "," if ext == ".csv" else None)
         except Exception as exc:  # trimesh and text parsing raise many kinds; all mean "unreadable"

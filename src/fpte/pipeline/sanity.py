@@ -211,9 +211,13 @@ def _cloud_checks(
         )
     centre = pts.mean(axis=0)
     if np.isfinite(diag) and diag >= MIN_EXTENT and len(pts) >= 2:
-        _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
-        across = (pts - centre) @ vt[1] if len(vt) > 1 else np.zeros(1)
-        spread = float(across.max() - across.min())
+        unit = (pts - centre) / diag  # the main axes of a cloud scaled to 1 (no overflow at 1e300)
+        try:
+            _, _, vt = np.linalg.svd(unit, full_matrices=False)
+            across = unit @ vt[1]
+            spread = float(across.max() - across.min()) * diag
+        except np.linalg.LinAlgError:
+            spread = 0.0
         if spread < MIN_THICKNESS:
             refuse(
                 "cloud-shape",
