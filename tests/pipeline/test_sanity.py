@@ -85,7 +85,7 @@ def test_base_obstacles_and_joints(robot: RobotModel) -> None:
     b = _boxes()
     far_table = b.box_centers.copy()
     far_table[1, 2] = 1e308 - 0.02  # the table height of 1e308
-    with pytest.raises(SanityError) as e:
+    with pytest.raises(SanityError, match=r"centre is 1e\+308 m from the arm's base") as e:
         _gate(robot, box_cloud(), table_z=1e308, box_centers=far_table)
     assert e.value.check == "workspace" and e.value.exit_code == 18
     nan_box = b.box_centers.copy()

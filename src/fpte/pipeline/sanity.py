@@ -126,6 +126,8 @@ def waiving(names: Iterable[str], reported: bool = False) -> Iterator[None]:
 def _fmt_m(x: float) -> str:
     """A length for a message: '1,240 m', '3.2 cm', '0.4 mm'."""
     a = abs(x)
+    if a >= 1e5 or not np.isfinite(a):
+        return f"{x:.3g} m"
     if a >= 10:
         return f"{x:,.0f} m"
     if a >= 1:
