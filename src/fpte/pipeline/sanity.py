@@ -199,7 +199,7 @@ def _cloud_checks(
         return
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     with np.errstate(over="ignore", invalid="ignore"):
-        diag = float(np.linalg.norm(hi - lo))
+        diag = float(_norms((hi - lo)[None])[0])
     if not np.isfinite(diag) or diag > MAX_EXTENT:
         refuse(
             "cloud-extent",
@@ -227,8 +227,7 @@ def _cloud_checks(
                 f"(at least {MIN_THICKNESS * 1000:g} mm); no camera sees an object so",
             )
     base = T_wb[:3, 3]
-    with np.errstate(over="ignore", invalid="ignore"):
-        dist = float(np.linalg.norm(centre - base))
+    dist = float(_norms((centre - base)[None])[0])
     if not np.isfinite(dist) or dist > REACH:
         refuse(
             "cloud-reach",
@@ -244,6 +243,14 @@ def _cloud_checks(
                 f"{below.mean():.0%} of the cloud lies below the table top (z = {table_z:g} m), "
                 f"{_fmt_m(depth)} down at the median: is the table height or the frame wrong?",
             )
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """Row lengths of [M, 3] without overflow (1e308 stays 1e308, not inf)."""
+    scale = np.abs(v).max(axis=1, initial=0.0) if len(v) else np.zeros(0)
+    safe = np.where(scale > 0, scale, 1.0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.linalg.norm(v / safe[:, None], axis=1) * scale
 
 
 def _rotation_problem(R: np.ndarray) -> str | None:
@@ -301,8 +308,7 @@ def _box_checks(
         refuse("obstacles", f"the table height is {table_z}")
         return
     base = T_wb[:3, 3] if np.all(np.isfinite(T_wb)) else np.zeros(3)
-    with np.errstate(over="ignore", invalid="ignore"):
-        dist = np.linalg.norm(c - base, axis=1)
+    dist = _norms(c - base)
     if len(c) and dist.max() > WORKSPACE:
         j = int(np.argmax(dist))
         refuse(
