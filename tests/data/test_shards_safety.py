@@ -156,9 +156,13 @@ def test_property_damaged_shards(tmp_path: Path, shard_files: list[str]) -> None
 
 @pytest.mark.slow
 def test_property_damaged_shards_slow(tmp_path: Path, shard_files: list[str]) -> None:
+    seen: list[int] = []
+
     @settings(max_examples=1000, deadline=None, suppress_health_check=list(HealthCheck))
     @given(case=_damage(shard_files))
     def run(case: tuple[str, str, int, bytes]) -> None:
+        seen.append(1)
         _damaged_dataset_raises_only_fpte_errors(tmp_path, case)
 
     run()
+    assert len(seen) >= 1000

@@ -146,13 +146,16 @@ def test_property_damaged_files_raise_only_fpte_errors(tmp_path: Path, robot: Ro
 def test_property_damaged_files_slow(tmp_path: Path, robot: RobotModel, name: str) -> None:
     """1,000 damaged versions of each reader's valid file."""
     one = {name: _valid_once()[name]}
+    seen: list[int] = []
 
     @settings(max_examples=1000, deadline=None, suppress_health_check=list(HealthCheck))
     @given(case=_damaged(one))
     def run(case: tuple[str, bytes]) -> None:
+        seen.append(1)
         _check_damaged(tmp_path, robot, case)
 
     run()
+    assert len(seen) >= 1000
 
 
 _JSONISH = st.recursive(

@@ -293,7 +293,7 @@ def _box_checks(
             return
     if np.any(h <= 0):
         j = int(np.argwhere(h <= 0)[0, 0])
-        refuse("obstacles", f"box {j}'s size must be > 0 m, got {(2 * h[j]).tolist()}")
+        refuse("obstacles", f"box {j}'s size must be > 0 m, got {h[j].tolist()} as half sizes")
     if rotations is not None:
         R = np.asarray(rotations, dtype=float)
         if R.shape != (len(c), 3, 3) or not np.all(np.isfinite(R)):
@@ -319,7 +319,7 @@ def _box_checks(
         j = int(np.argwhere(h > WORKSPACE)[0, 0])
         refuse(
             "workspace",
-            f"box {j} is {_fmt_m(float(2 * h[j].max()))} long (half size at most {WORKSPACE:g} m)",
+            f"box {j} reaches {_fmt_m(float(h[j].max()))} from its centre (at most {WORKSPACE:g} m)",
         )
     if table_z is not None and abs(table_z - base[2]) > TABLE_HEIGHT_RANGE:
         refuse(
