@@ -94,10 +94,12 @@ def _major_minor(version: str) -> tuple[int, int] | None:
 
 def check_version_compatible(recorded: str | None, what: str) -> None:
     """Refuse to continue ``what`` (e.g. a data job) that another major.minor version of fpte
-    wrote. A file without a version predates version stamps and is accepted (its other
-    recorded settings are still compared by the caller)."""
+    wrote; a file without a version was written before 0.20.0, when versions were first stamped."""
     if recorded is None:
-        return
+        raise ConfigError(
+            f"{what} records no fpte version: it was written before fpte 0.20.0; replay or continue "
+            "it with the version that wrote it (git checkout v0.19.0 or older) or start a new one"
+        )
     here = package_version()
     if _major_minor(str(recorded)) != _major_minor(here):
         raise ConfigError(

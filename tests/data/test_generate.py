@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -315,36 +316,36 @@ def test_the_cli_resumes_a_job_with_all_of_its_own_settings(tmp_path: Path) -> N
     assert main([*args, "--out", str(new)]) == 0  # a resume without the flags keeps them
 
 
-def test_a_job_file_from_before_a_field_existed_keeps_its_meaning(tmp_path: Path) -> None:
-    """A generation.json without ``library_version`` / ``part_grasps`` (the v2 data's) reads
-    as the library and heuristic that wrote it, resumes with them, and refuses the new ones."""
-    import dataclasses
-
-    from fpte.data.generate import JOB_FILE, LEGACY_FIELDS, _check_same_job, _job_identity
+def test_a_job_file_of_another_version_is_refused_with_the_version_to_check_out(tmp_path: Path) -> None:
+    """Old data replays with the version that made it: a generation.json without a version
+    (written before versions were stamped) or of another major.minor is refused, naming it."""
+    from fpte._version import package_version
+    from fpte.data.generate import JOB_FILE, _check_same_job, _job_identity, config_from_json
     from fpte.data.replay import job_config
     from fpte.errors import ConfigError
 
-    legacy = replace_n(dataclasses.replace(CFG, **LEGACY_FIELDS), 1)
-    d = _job_identity(legacy)
-    for k in LEGACY_FIELDS:
-        d.pop(k)
-    (tmp_path / JOB_FILE).write_text(json.dumps(d))
-    assert job_config(tmp_path) == legacy
-    assert legacy.library_version == 2 and not legacy.part_grasps
-    _check_same_job(tmp_path, legacy)  # the same job: accepted
+    cfg = replace_n(CFG, 1)
+    d = _job_identity(cfg)
+    (tmp_path / JOB_FILE).write_text(json.dumps(d))  # no fpte_version: before 0.20.0
+    with pytest.raises(ConfigError, match="v0.19.0"):
+        job_config(tmp_path)
+    with pytest.raises(ConfigError, match="before fpte 0.20.0"):
+        _check_same_job(tmp_path, cfg)
+    with pytest.raises(ConfigError, match="fpte 0.7.1"):
+        config_from_json({**d, "fpte_version": "0.7.1"})
+    here = {**d, "fpte_version": package_version(), "fpte_commit": "abc"}
+    assert config_from_json(here) == cfg  # this version's file reads back exactly
+    (tmp_path / JOB_FILE).write_text(json.dumps(here))
+    _check_same_job(tmp_path, cfg)  # the same job of this version: accepted
     with pytest.raises(ConfigError, match="library_version"):
-        _check_same_job(tmp_path, replace_n(CFG, 1))
+        _check_same_job(tmp_path, dataclasses.replace(cfg, library_version=2))
 
 
-def test_the_job_fixes_the_fabrics_step_so_old_jobs_plan_as_they_did() -> None:
-    """The fabrics planner's dt changed (0.02 -> 0.03 s): a job's planner takes the job's dt,
-    and a job file without the field (written at 0.02) replays with 0.02."""
-    import dataclasses
-
-    from fpte.data.generate import LEGACY_FIELDS, SceneGenerator
+def test_the_job_fixes_the_fabrics_step() -> None:
+    """A job's planner takes the job's fabrics dt, and a zero step is refused."""
+    from fpte.data.generate import SceneGenerator
     from fpte.planning.fabrics import FabricsConfig
 
-    assert LEGACY_FIELDS["fabrics_dt"] == 0.02 != FabricsConfig().dt
     for dt in (0.02, FabricsConfig().dt):
         gen = SceneGenerator(dataclasses.replace(replace_n(CFG, 1), planner="fabrics", fabrics_dt=dt))
         planner = gen.planner_for(np.eye(4))

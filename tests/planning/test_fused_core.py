@@ -3,8 +3,6 @@ against the tensor checker, and its fabrics rollout against the tensor rollout."
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
 import numpy as np
 import pytest
