@@ -292,6 +292,7 @@ def test_the_cli_resumes_a_job_with_all_of_its_own_settings(tmp_path: Path) -> N
     --mass-range and --pinch-grasps are recorded."""
     import dataclasses
 
+    from fpte._version import version_stamp
     from fpte.cli.main import main
     from fpte.data.generate import JOB_FILE, _job_identity
     from fpte.data.replay import job_config
@@ -299,7 +300,7 @@ def test_the_cli_resumes_a_job_with_all_of_its_own_settings(tmp_path: Path) -> N
     out = tmp_path / "job"
     out.mkdir()
     old = dataclasses.replace(CFG, n_scenes=1, hand_self_check=False, fabrics_dt=0.02, planner="teleport")
-    (out / JOB_FILE).write_text(json.dumps(_job_identity(old)))
+    (out / JOB_FILE).write_text(json.dumps({**_job_identity(old), **version_stamp()}))
     args = ["datagen", "--objects", "train", "--scenes", "1", "--grasps-per-scene", str(CFG.grasps_per_scene)]
     args += ["--seed", str(CFG.seed), "--planner", "teleport", "--no-progress"]
     assert main([*args, "--out", str(out)]) == 0
