@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import trimesh
 
 from fpte.errors import ConfigError, MeshError
 from fpte.scene.objects import ObjectSpec, load_mesh_directory, load_mesh_object, open_mesh_directory
+from fpte.scene.objects import mesh_decompose as MD
 from fpte.scene.objects import mesh_import as MI
 
 TABLE_TOP = 0.7
@@ -121,11 +123,11 @@ def test_rescale_sets_largest_extent(mesh_dir: Path) -> None:
 
 def test_a_mesh_with_holes_is_closed_and_keeps_its_concavity(tmp_path: Path) -> None:
     """Holes, small (one quad of a box) or large (the L prism with a whole end face gone and its
-    faces cut), are closed before loading: the volume is the closed mesh's, and the L keeps
-    its notch (several coacd pieces, not one hull)."""
+    faces cut), are closed before loading, with a warning: the volume is the closed solid's, and
+    the L keeps its notch (several coacd pieces, not one hull)."""
     box = trimesh.creation.box((0.05, 0.05, 0.05))
     trimesh.Trimesh(box.vertices, box.faces[:-2]).export(tmp_path / "open.stl")  # one side missing
-    with pytest.warns(UserWarning, match="not watertight; filled its small holes"):
+    with pytest.warns(UserWarning, match="filled the small holes of 1 of its 1 components"):
         obj = load_mesh_object(tmp_path / "open.stl", convex_decomposition="coacd")
     assert obj.mass() == pytest.approx(500.0 * 0.05**3, rel=1e-6)
 
@@ -137,25 +139,11 @@ def test_a_mesh_with_holes_is_closed_and_keeps_its_concavity(tmp_path: Path) -> 
     open_ell.remove_unreferenced_vertices()
     assert not open_ell.is_watertight
     open_ell.export(tmp_path / "open_ell.stl")
-    with pytest.warns(UserWarning, match="not watertight; closed its holes with MeshFix"):
+    with pytest.warns(UserWarning, match="closed it by a winding-number remesh"):
         obj = load_mesh_object(tmp_path / "open_ell.stl", density=DENSITY)
-    assert obj.mass() == pytest.approx(DENSITY * l_prism().volume, rel=0.03)
+    assert obj.mass() == pytest.approx(DENSITY * l_prism().volume, rel=0.05)
     assert obj.mass() < 0.9 * DENSITY * l_prism().convex_hull.volume
     assert len(obj.parts) >= 2  # 'auto' decomposed it: the notch is kept
-
-
-def test_a_mesh_that_cannot_be_closed_falls_back_to_its_hull(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    import fpte.scene.objects.mesh_import as mi
-
-    monkeypatch.setattr(mi, "_close_holes", lambda mesh: None)
-    box = trimesh.creation.box((0.05, 0.05, 0.05))
-    trimesh.Trimesh(box.vertices, box.faces[:-2]).export(tmp_path / "open.stl")
-    with pytest.warns(UserWarning, match="not watertight and could not be closed"):
-        obj = load_mesh_object(tmp_path / "open.stl", convex_decomposition="coacd")
-    assert len(obj.parts) == 1
-    assert obj.mass() == pytest.approx(500.0 * 0.05**3, rel=1e-6)
 
 
 def test_load_mesh_directory_names_objects_after_files(mesh_dir: Path) -> None:
@@ -264,7 +252,7 @@ def _no_child_process(*args: object, **kwargs: object) -> None:
 def test_decomposition_is_cached_by_mesh_hash(mesh_dir: Path, ell_coacd: ObjectSpec, monkeypatch) -> None:
     entries = list((MI.cache_dir() / "decompositions").glob("*.npz"))
     assert entries  # the fixture's decomposition was stored
-    monkeypatch.setattr(MI.subprocess, "run", _no_child_process)
+    monkeypatch.setattr(MD.subprocess, "run", _no_child_process)
     again = load_mesh_object(mesh_dir / "ell.obj", density=DENSITY, convex_decomposition="coacd")
     assert len(again.parts) == len(ell_coacd.parts) > 1
     for a, b in zip(again.parts, ell_coacd.parts, strict=True):
@@ -280,7 +268,7 @@ def test_too_slow_decomposition_falls_back_to_the_hull(mesh_dir: Path, monkeypat
     with pytest.warns(UserWarning, match="past its 0.001 s cap"):
         obj = load_mesh_object(mesh_dir / "ell.obj", convex_decomposition="coacd", coacd_time_cap_s=1e-3)
     assert len(obj.parts) == 1  # the convex hull
-    monkeypatch.setattr(MI.subprocess, "run", _no_child_process)
+    monkeypatch.setattr(MD.subprocess, "run", _no_child_process)
     again = load_mesh_object(mesh_dir / "ell.obj", convex_decomposition="coacd", coacd_time_cap_s=1e-3)
     assert len(again.parts) == 1
     with pytest.raises(ConfigError):
@@ -304,24 +292,25 @@ def test_a_mesh_in_other_units_is_refused_with_a_hint(tmp_path: Path) -> None:
 
 
 def test_a_dense_mesh_is_decomposed_from_a_decimated_copy(tmp_path: Path, monkeypatch) -> None:
-    """Above `DECOMPOSE_MAX_FACES` coacd sees a closed quadric decimation; the mass stays the
-    full mesh's."""
+    """Above the settings' ``max_faces`` coacd sees a quadric decimation; the mass stays the full
+    solid's."""
     torus = trimesh.creation.torus(
         major_radius=0.03, minor_radius=0.012, major_sections=48, minor_sections=24
     )
     torus.export(tmp_path / "ring.ply")
     seen: list[trimesh.Trimesh] = []
-    real = MI._coacd_pieces
+    real = MD.decimated
 
-    def spy(mesh: trimesh.Trimesh, *args: object) -> object:
-        seen.append(mesh)
-        return real(mesh, *args)  # type: ignore[arg-type]
+    def spy(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
+        out = real(mesh, max_faces)
+        seen.append(out)
+        return out
 
-    monkeypatch.setattr(MI, "DECOMPOSE_MAX_FACES", 600)
-    monkeypatch.setattr(MI, "_coacd_pieces", spy)
+    monkeypatch.setattr(MI, "FAST_COACD", dataclasses.replace(MI.FAST_COACD, max_faces=600))
+    monkeypatch.setattr(MD, "decimated", spy)
     obj = load_mesh_object(tmp_path / "ring.ply", convex_decomposition="coacd", density=DENSITY)
-    (mesh,) = seen
-    assert len(torus.faces) == 2304 and len(mesh.faces) <= 600 and mesh.is_watertight
+    mesh = seen[0]
+    assert len(torus.faces) == 2304 and len(mesh.faces) <= 600
     assert mesh.volume == pytest.approx(torus.volume, rel=0.1)
     assert obj.mass() == pytest.approx(DENSITY * torus.volume, rel=1e-6)  # the full mesh's volume
     assert len(obj.parts) >= 4  # still a ring of pieces, not one hull

@@ -251,17 +251,8 @@ def resolve_objects(
         from fpte.scene.objects.mesh_import import open_mesh_directory
 
         specs = open_mesh_directory(p, rest_pose=rest_pose, density=density)
-        bad: dict[str, MeshError] = {}
-        names: Any = specs
-        if progress:  # a first decomposition takes seconds per mesh (then cached)
-            from tqdm import tqdm
-
-            names = tqdm(list(specs), unit="mesh", desc="meshes")
-        for name in names:
-            try:
-                specs[name]
-            except MeshError as exc:
-                bad[name] = exc
+        # in worker processes, one progress bar (a first decomposition takes seconds, then cached)
+        bad: dict[str, MeshError] = specs.preload(progress=progress)
         if len(bad) == len(specs):
             raise MeshError(f"no mesh in {str(p)!r} could be loaded; the first: {next(iter(bad.values()))}")
         for err in bad.values():
