@@ -1,8 +1,9 @@
 """Convex decomposition of a closed solid (coacd) for MuJoCo, which collides with the convex
 hull of every mesh geom; results cached by the mesh's hash.
 
-coacd runs in a child process with a time cap. Its time grows with the faces and with its search
-settings, so the solid is decimated first (`DECOMPOSE_MAX_FACES`) and run with `FAST_COACD`; when
+coacd runs in a child process with a cap on its CPU time (so that a loaded machine does not
+turn a decomposition into a timeout; the wall clock stops it at ten times the cap). Its time grows
+with the faces and with its search settings, so the solid is decimated first (`DECOMPOSE_MAX_FACES`) and run with `FAST_COACD`; when
 that runs past the cap, a second try decimates further and searches less (`FASTER_COACD`), and only
 when that too runs past the cap does the caller fall back to the convex hull. Every outcome,
 timeouts included, is cached under :func:`cache_dir` (``$FPTE_CACHE_DIR``, else
@@ -12,10 +13,14 @@ timeouts included, is cached under :func:`cache_dir` (``$FPTE_CACHE_DIR``, else
 from __future__ import annotations
 
 import hashlib
+import math
 import os
+import resource
+import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +30,10 @@ import trimesh
 from fpte.errors import MeshError
 
 CACHE_ENV = "FPTE_CACHE_DIR"
-_CACHE_VERSION = 2  # bump when the cached content or its meaning changes
+_CACHE_VERSION = 3  # bump when the cached content or its meaning changes
+# the cap is on coacd's CPU time (a loaded machine does not turn a 10 s run into a timeout); the
+# wall clock stops it at this many times the cap
+_WALL_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -106,11 +114,20 @@ def decimated(mesh: trimesh.Trimesh, max_faces: int) -> trimesh.Trimesh:
     return small if len(small.faces) >= 4 else mesh
 
 
+def _cpu_limit(seconds: float) -> Callable[[], None]:
+    def limit() -> None:  # runs in the child before coacd starts
+        cap = max(1, math.ceil(seconds))
+        resource.setrlimit(resource.RLIMIT_CPU, (cap, cap + 1))
+
+    return limit
+
+
 def coacd_pieces(
     mesh: trimesh.Trimesh, settings: CoacdSettings, time_cap_s: float, label: str
 ) -> list[np.ndarray] | None:
     """coacd's convex pieces (vertex arrays) of ``mesh`` decimated as ``settings`` say, from the
-    cache or a capped child process; None when the decomposition ran past ``time_cap_s``."""
+    cache or a capped child process; None when the decomposition ran past ``time_cap_s`` seconds
+    of CPU time (or ten times that of wall-clock time)."""
     small = decimated(mesh, settings.max_faces)
     folder = cache_dir() / "decompositions"
     path = folder / f"{_key(small, settings, time_cap_s)}.npz"
@@ -135,12 +152,16 @@ def coacd_pieces(
             mcts_max_depth=settings.mcts_max_depth,
         )
         try:
-            subprocess.run(
+            done = subprocess.run(
                 [sys.executable, "-c", _COACD_CHILD, str(src), str(dst)],
-                timeout=time_cap_s,
-                check=True,
+                timeout=_WALL_FACTOR * time_cap_s,
+                check=False,
                 capture_output=True,
+                preexec_fn=_cpu_limit(time_cap_s),
             )
+            if done.returncode in (-signal.SIGXCPU, -signal.SIGKILL):  # past the CPU-time cap
+                raise subprocess.TimeoutExpired(done.args, time_cap_s)
+            done.check_returncode()
         except subprocess.TimeoutExpired:
             np.savez(Path(tmp) / "timeout.npz", timed_out=np.array(True))
             os.replace(Path(tmp) / "timeout.npz", path)

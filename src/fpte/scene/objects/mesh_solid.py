@@ -152,7 +152,7 @@ def winding_remesh(V: np.ndarray, F: np.ndarray, cells: int = REMESH_CELLS) -> t
     with np.errstate(all="ignore"):
         if mesh.volume < 0.0:
             mesh.invert()
-        parts = mesh.split(only_watertight=False)
+        parts = mesh.split(only_watertight=False, repair=False)
         total = sum(abs(float(p.volume)) for p in parts)
         keep = [p for p in parts if abs(float(p.volume)) >= _MIN_COMPONENT_SHARE * total]
     return (trimesh.util.concatenate(keep) if len(keep) != len(parts) and keep else mesh), estimate
@@ -166,7 +166,7 @@ def union_of_components(V: np.ndarray, F: np.ndarray) -> tuple[trimesh.Trimesh, 
 
     mesh = trimesh.Trimesh(V, F, process=False)
     with np.errstate(all="ignore"):
-        comps = mesh.split(only_watertight=False)
+        comps = mesh.split(only_watertight=False, repair=False)
         solids = []
         filled = 0
         for c in comps:
