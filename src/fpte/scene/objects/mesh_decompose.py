@@ -3,7 +3,8 @@ hull of every mesh geom; results cached by the mesh's hash.
 
 coacd runs in a child process with a cap on its CPU time (so that a loaded machine does not
 turn a decomposition into a timeout; the wall clock stops it at ten times the cap). Its time grows
-with the faces and with its search settings, so the solid is decimated first (`DECOMPOSE_MAX_FACES`) and run with `FAST_COACD`; when
+with the faces and with its search settings, so the solid is decimated first
+(`DECOMPOSE_MAX_FACES`) and run with `FAST_COACD`; when
 that runs past the cap, a second try decimates further and searches less (`FASTER_COACD`), and only
 when that too runs past the cap does the caller fall back to the convex hull. Every outcome,
 timeouts included, is cached under :func:`cache_dir` (``$FPTE_CACHE_DIR``, else

@@ -305,7 +305,7 @@ def _load(
     if mode == "auto":
         mode = "hull" if volume / hull_volume > CONVEX_VOLUME_RATIO else "coacd"
     parts: list[ObjectPart] = []
-    collision = mode
+    collision: str = mode
     if mode == "coacd":
         parts = _decompose(
             mesh, coacd_threshold, int(max_convex_hull), _MIN_PIECE_FRACTION * volume, coacd_time_cap_s, label

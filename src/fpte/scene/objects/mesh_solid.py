@@ -155,7 +155,11 @@ def winding_remesh(V: np.ndarray, F: np.ndarray, cells: int = REMESH_CELLS) -> t
         parts = mesh.split(only_watertight=False, repair=False)
         total = sum(abs(float(p.volume)) for p in parts)
         keep = [p for p in parts if abs(float(p.volume)) >= _MIN_COMPONENT_SHARE * total]
-    return (trimesh.util.concatenate(keep) if len(keep) != len(parts) and keep else mesh), estimate
+    if keep and len(keep) != len(parts):
+        joined = trimesh.util.concatenate(keep)
+        if isinstance(joined, trimesh.Trimesh):
+            mesh = joined
+    return mesh, estimate
 
 
 def union_of_components(V: np.ndarray, F: np.ndarray) -> tuple[trimesh.Trimesh, int, int] | None:
