@@ -10,8 +10,9 @@ on the table (:mod:`~fpte.scene.objects.rest_pose`) and split into convex pieces
 (:mod:`~fpte.scene.objects.mesh_decompose`, coacd), because MuJoCo collides with the convex hull of
 every mesh geom. The mass is ``density`` times the solid's volume, not the pieces'.
 
-Solids and decompositions are cached by the file's and the solid's hashes under :func:`cache_dir`,
-so a directory loads in seconds the second time. :func:`load_mesh_directory` and
+Objects, solids and decompositions are cached (by the file's bytes and the options, by the file's
+bytes, by the solid's hash) under :func:`cache_dir`, so a directory loads in seconds the second
+time. :func:`load_mesh_directory` and
 :func:`survey_mesh_directory` load in worker processes with one progress bar; the survey gives
 every mesh an answer (a :class:`MeshReport`, with the error of those refused).
 """
@@ -22,6 +23,7 @@ import hashlib
 import json
 import math
 import os
+import pickle
 import re
 import sys
 import time
@@ -341,6 +343,39 @@ def _load(
     return spec, report
 
 
+_OBJECT_CACHE_VERSION = 1
+
+
+def _load_cached(path: str | os.PathLike[str], **kwargs: Any) -> tuple[ObjectSpec, MeshReport]:
+    """`_load`, served from the object cache when the same file was loaded with the same options
+    (a directory's second load then takes milliseconds a mesh); its warnings are given again."""
+    file = Path(path)
+    check_mesh_path(file)
+    h = hashlib.sha256(f"object:{_OBJECT_CACHE_VERSION}:{_SOLID_CACHE_VERSION}:".encode())
+    h.update(repr(sorted(kwargs.items())).encode())
+    h.update(f"{FAST_COACD.key()}|{FASTER_COACD.key()}|{CONVEX_VOLUME_RATIO}".encode())
+    h.update(file.read_bytes())
+    entry = cache_dir() / "objects" / f"{h.hexdigest()}.pkl"
+    t0 = time.perf_counter()
+    if entry.exists():
+        try:
+            with entry.open("rb") as fh:
+                spec, report = pickle.load(fh)
+            if isinstance(spec, ObjectSpec) and isinstance(report, MeshReport):
+                for message in report.warnings:
+                    warnings.warn(message, UserWarning, stacklevel=3)
+                return spec, replace(report, file=str(file), seconds=time.perf_counter() - t0)
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, TypeError):
+            pass  # a damaged or outdated entry is recomputed
+    spec, report = _load(file, **kwargs)
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    tmp = entry.with_suffix(f".{os.getpid()}.tmp")
+    with tmp.open("wb") as fh:
+        pickle.dump((spec, report), fh)
+    os.replace(tmp, entry)
+    return spec, report
+
+
 def load_mesh_object(
     path: str | os.PathLike[str],
     *,
@@ -371,7 +406,16 @@ def load_mesh_object(
     """
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # numpy's divide-by-zero inside trimesh
-        return _load(
+        _check_config(
+            density,
+            target_size,
+            convex_decomposition,
+            coacd_threshold,
+            max_convex_hull,
+            coacd_time_cap_s,
+            rest_pose,
+        )
+        return _load_cached(
             path,
             name=name,
             density=density,
@@ -392,7 +436,7 @@ def _report_one(name: str, path: Path, kwargs: dict[str, Any]) -> tuple[MeshRepo
     with np.errstate(all="ignore"), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            spec, report = _load(path, name=name, **kwargs)
+            spec, report = _load_cached(path, name=name, **kwargs)
         except FpteError as exc:
             return MeshReport(
                 name=name, file=str(path), error=str(exc), seconds=time.perf_counter() - t0
