@@ -168,8 +168,9 @@ def test_bad_files_are_repaired_with_a_counted_warning_or_refused(tmp_path: Path
         obj = load_mesh_object(tmp_path / "zero.obj", density=DENSITY)
     assert obj.mass() == pytest.approx(DENSITY * volume, rel=0.01)
     (tmp_path / "range.obj").write_text("\n".join(lines + [f"f 1 2 {len(v) + 9}"]) + "\n")
-    with pytest.raises(MeshError, match="index past its vertex list"):
-        load_mesh_object(tmp_path / "range.obj")
+    with pytest.warns(UserWarning, match="removed 1 faces with indices outside the"):
+        obj = load_mesh_object(tmp_path / "range.obj", density=DENSITY)
+    assert obj.mass() == pytest.approx(DENSITY * volume, rel=0.01)
     # a clean file loads without a warning
     _ply(tmp_path / "clean.ply", v, f)
     with warnings.catch_warnings():

@@ -51,14 +51,41 @@ def check_mesh_path(path: Path) -> str:
     return ext[1:]
 
 
+def _parse_obj_positions(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The ``v`` positions and ``f`` faces (polygons as fans; 1-based or negative indices) of an OBJ
+    file, read line by line and kept as written, out-of-range indices included (they are then
+    removed and counted by `clean_arrays`)."""
+    vertices: list[list[float]] = []
+    faces: list[list[int]] = []
+    try:
+        for line in path.read_text(errors="replace").splitlines():
+            parts = line.split()
+            if not parts:
+                continue
+            if parts[0] == "v" and len(parts) >= 4:
+                vertices.append([float(x) for x in parts[1:4]])
+            elif parts[0] == "f" and len(parts) >= 4:
+                idx = [int(p.split("/")[0]) for p in parts[1:]]
+                idx = [i - 1 if i > 0 else len(vertices) + i for i in idx]
+                faces += [[idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1)]
+    except (ValueError, OSError) as exc:
+        raise MeshError(f"cannot read mesh file {str(path)!r} as OBJ ({exc}); re-export the mesh") from exc
+    if not vertices or not faces:
+        raise MeshError(f"mesh file {str(path)!r} contains no triangles; re-export it as a triangle mesh")
+    return np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+
+
 def _parse(path: Path, kind: str) -> tuple[np.ndarray, np.ndarray]:
     try:
         with np.errstate(all="ignore"):
             loaded = trimesh.load(str(path), file_type=kind, force="mesh", process=False)
-    except IndexError as exc:  # the OBJ reader indexes faces into the vertex list as it parses
-        raise MeshError(
-            f"mesh file {str(path)!r} has faces that index past its vertex list ({exc}); re-export the mesh"
-        ) from exc
+    except IndexError as exc:  # trimesh's OBJ reader indexes faces into the vertex list as it parses
+        if kind != "obj":
+            raise MeshError(
+                f"mesh file {str(path)!r} has faces that index past its vertex list ({exc}); "
+                "re-export the mesh"
+            ) from exc
+        return _parse_obj_positions(path)
     except Exception as exc:  # parsers raise anything from ValueError to struct.error
         raise MeshError(
             f"cannot read mesh file {str(path)!r} ({type(exc).__name__}: {str(exc)[:200]}); check that "
