@@ -51,6 +51,7 @@ from fpte.scene.objects.mesh_decompose import (
     FASTER_COACD,
     cache_dir,
     coacd_pieces,
+    decimated,
 )
 from fpte.scene.objects.mesh_read import MESH_EXTENSIONS as MESH_EXTENSIONS
 from fpte.scene.objects.mesh_read import check_mesh_path, read_mesh_file
@@ -70,6 +71,8 @@ _MIN_PIECE_FRACTION = 1e-4
 MIN_EXTENT_M = 0.005
 MAX_EXTENT_M = 1.0
 _SOLID_CACHE_VERSION = 1
+# the convex hull (collision shape and rest pose) is taken of the solid decimated to this many faces
+HULL_MAX_FACES = 4000
 
 
 @dataclass(frozen=True)
@@ -290,7 +293,9 @@ def _load(
     volume = solid.volume_m3 * scale**3
     lo, hi = mesh.bounds
     mesh.apply_translation(-(lo + hi) / 2.0)
-    hull = _hull(mesh, label)
+    # the hull of a decimated copy: a dense convex solid's own hull has as many faces as it, and the
+    # rest pose's stable-pose search over them took minutes (82k faces: 400 s on a loaded machine)
+    hull = _hull(decimated(mesh, HULL_MAX_FACES), label)
     with np.errstate(all="ignore"):
         center_mass = np.asarray(mesh.center_mass, dtype=np.float64)
     R_new_old = rest_rotation(hull, center_mass, rest_pose)
@@ -343,7 +348,7 @@ def _load(
     return spec, report
 
 
-_OBJECT_CACHE_VERSION = 1
+_OBJECT_CACHE_VERSION = 2
 
 
 def _load_cached(path: str | os.PathLike[str], **kwargs: Any) -> tuple[ObjectSpec, MeshReport]:
