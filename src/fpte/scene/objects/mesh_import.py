@@ -351,16 +351,28 @@ def _load(
 _OBJECT_CACHE_VERSION = 2
 
 
+def _object_entry(file: Path, kwargs: Mapping[str, Any]) -> Path:
+    """The object cache entry of ``file`` loaded with ``kwargs``."""
+    h = hashlib.sha256(f"object:{_OBJECT_CACHE_VERSION}:{_SOLID_CACHE_VERSION}:".encode())
+    h.update(repr(sorted(kwargs.items())).encode())
+    h.update(f"{FAST_COACD.key()}|{FASTER_COACD.key()}|{CONVEX_VOLUME_RATIO}|{HULL_MAX_FACES}".encode())
+    h.update(file.read_bytes())
+    return cache_dir() / "objects" / f"{h.hexdigest()}.pkl"
+
+
+def _is_cached(name: str, file: Path, kwargs: Mapping[str, Any]) -> bool:
+    try:
+        return _object_entry(file, {**kwargs, "name": name}).exists()
+    except (OSError, FpteError):
+        return False
+
+
 def _load_cached(path: str | os.PathLike[str], **kwargs: Any) -> tuple[ObjectSpec, MeshReport]:
     """`_load`, served from the object cache when the same file was loaded with the same options
     (a directory's second load then takes milliseconds a mesh); its warnings are given again."""
     file = Path(path)
     check_mesh_path(file)
-    h = hashlib.sha256(f"object:{_OBJECT_CACHE_VERSION}:{_SOLID_CACHE_VERSION}:".encode())
-    h.update(repr(sorted(kwargs.items())).encode())
-    h.update(f"{FAST_COACD.key()}|{FASTER_COACD.key()}|{CONVEX_VOLUME_RATIO}".encode())
-    h.update(file.read_bytes())
-    entry = cache_dir() / "objects" / f"{h.hexdigest()}.pkl"
+    entry = _object_entry(file, kwargs)
     t0 = time.perf_counter()
     if entry.exists():
         try:
@@ -466,13 +478,21 @@ def _survey(
     out: dict[str, tuple[MeshReport, ObjectSpec | None]] = {}
     bar = tqdm(total=n, desc="loading meshes", unit="mesh", disable=not progress, file=sys.stderr)
     try:
-        if workers == 1 or n == 1:
-            for name, path in files.items():
+        # cached objects load here in milliseconds; only the others go to worker processes
+        todo = {}
+        for name, path in files.items():
+            if workers == 1 or _is_cached(name, path, kwargs):
                 out[name] = _report_one(name, path, kwargs)
                 bar.update(1)
-        else:
+            else:
+                todo[name] = path
+        if len(todo) == 1:
+            ((name, path),) = todo.items()
+            out[name] = _report_one(name, path, kwargs)
+            bar.update(1)
+        elif todo:
             with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                futures = {pool.submit(_report_one, name, path, kwargs): name for name, path in files.items()}
+                futures = {pool.submit(_report_one, name, path, kwargs): name for name, path in todo.items()}
                 for fut in as_completed(futures):
                     out[futures[fut]] = fut.result()
                     bar.update(1)
