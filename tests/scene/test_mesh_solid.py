@@ -194,3 +194,23 @@ def test_survey_lists_every_mesh_even_when_some_fail(tmp_path: Path) -> None:
     assert "millimetres" in (by_name["carton_mm"].error or "")  # units: the likely cause here
     with pytest.raises(MeshError, match="2 of 4 meshes"):
         MI.load_mesh_directory(tmp_path, workers=1, convex_decomposition="hull")
+
+
+def test_a_second_load_is_served_from_the_object_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mesh, volume = shapes.overlapping_parts()
+    mesh.export(tmp_path / "blob.ply")
+    shapes.panelled_sphere()[0].export(tmp_path / "ball.ply")
+    first = survey_mesh_directory(tmp_path, workers=2, progress=False, convex_decomposition="hull")
+
+    def _no_load(*args: object, **kwargs: object) -> None:
+        raise AssertionError("loaded again although the object is cached")
+
+    monkeypatch.setattr(MI, "_load", _no_load)
+    second = survey_mesh_directory(tmp_path, workers=2, progress=False, convex_decomposition="hull")
+    assert [(r.name, r.solid_volume_m3, r.solid_method, r.warnings) for r in second] == [
+        (r.name, r.solid_volume_m3, r.solid_method, r.warnings) for r in first
+    ]
+    assert second[1].solid_volume_m3 == pytest.approx(volume, rel=0.01)  # blob
+    assert second[0].warnings  # the ball's remesh warning is given again
