@@ -81,7 +81,16 @@ def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[s
     meshes.mkdir()
     trimesh.creation.box((0.05, 0.06, 0.09)).export(meshes / "carton.obj")
     assert main(["scene", "--list", "--mesh-dir", str(meshes)]) == 0
-    assert "mesh carton: 5.0 x 6.0 x 9.0 cm, 135 g" in capsys.readouterr().out  # 500 kg/m^3
+    out = capsys.readouterr().out
+    assert "mesh carton: 9.0 cm (5.0 x 6.0 x 9.0), solid 270.0 cm^3 (hull 270.0), 135 g" in out  # 500 kg/m^3
+    assert "solid by watertight, collision hull (1 pieces)" in out
+    (meshes / "junk.stl").write_bytes(b"not a mesh at all")  # one bad file hides nothing
+    assert main(["scene", "--list", "--mesh-dir", str(meshes), "--json", str(tmp_path / "list.json")]) == 0
+    out = capsys.readouterr().out
+    assert "mesh carton: 9.0 cm" in out and "mesh junk: refused: " in out and "1 of 2 meshes loaded" in out
+    listed = {m["name"]: m for m in json.loads((tmp_path / "list.json").read_text())["meshes"]}
+    assert listed["carton"]["solid_method"] == "watertight" and listed["junk"]["error"]
+    (meshes / "junk.stl").unlink()
     try:
         code = main(["scene", "--out", str(tmp_path), "--objects", "can_01"])
     except Exception as exc:  # pragma: no cover - no offscreen GL here
