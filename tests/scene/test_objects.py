@@ -198,11 +198,12 @@ def test_flat_points_are_not_a_convex_mesh() -> None:
 
 
 def test_library_size_splits_and_names() -> None:
-    train, val, test, every = (object_library(s) for s in ("train", "val", "test", "all"))
+    # library v3's shapes (v4's are checked in test_library_v4.py)
+    train, val, test, every = (object_library(s, 3) for s in ("train", "val", "test", "all"))
     assert len(train) >= 100 and len(val) >= 16 and len(test) >= 10
     assert not set(train) & set(test) and not set(val) & set(test) and not set(train) & set(val)
     assert set(every) == set(train) | set(val) | set(test)
-    assert list_objects("all") == sorted(every)
+    assert list_objects("all", 3) == sorted(every)
     assert all(key == obj.name for key, obj in every.items())
     fam = object_family
     families, train_families = {fam(n) for n in every}, {fam(n) for n in train}
@@ -236,7 +237,7 @@ def test_unknown_split_and_name_raise_scene_error() -> None:
 
 def test_every_object_compiles_with_its_mass_and_graspable_size() -> None:
     spec = mujoco.MjSpec()
-    lib = object_library("all")
+    lib = object_library("all", 3)  # v4's sizes and masses: test_library_v4.py
     for k, obj in enumerate(lib.values()):
         obj.add_to_spec(spec, obj.name, (k * 0.5, 0.0, 1.0))
     model = spec.compile()
@@ -335,7 +336,7 @@ def settle_on_table(
 
 
 def test_every_library_object_rests_on_the_table() -> None:
-    result = settle_on_table(list(object_library("all").values()))
+    result = settle_on_table(list(object_library("all", 3).values()))  # v4's: test_library_v4.py
     for name, (drift, dz, tilt) in result.items():
         assert drift < 0.01, (name, drift)
         # resting_height is right: the object neither sinks nor hovers (soft contacts ~0.5 mm)

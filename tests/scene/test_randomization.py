@@ -9,7 +9,7 @@ import pytest
 from fpte.errors import ConfigError
 from fpte.scene import CameraNoise, RandomizationConfig, apply_camera_noise, draw_randomization
 from fpte.scene.objects import get_object
-from fpte.scene.randomization import randomize_object, randomize_table
+from fpte.scene.randomization import randomize_object, randomize_table, randomized_mass
 from fpte.scene.scene import build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig, TableConfig
 
@@ -19,16 +19,24 @@ def test_draws_are_seeded_and_inside_the_ranges() -> None:
     a = [draw_randomization(cfg, np.random.default_rng([7, i])) for i in range(2000)]
     b = [draw_randomization(cfg, np.random.default_rng([7, i])) for i in range(3)]
     assert a[:3] == b
-    mass = np.array([r.object_mass for r in a])
-    assert mass.min() >= 0.03 and mass.max() <= 0.5
-    assert mass.max() > 0.45 and mass.min() < 0.035  # the whole range is used
+    scale = np.array([r.density_scale for r in a])
+    assert scale.min() >= 0.7 and scale.max() <= 1.4
+    assert scale.max() > 1.35 and scale.min() < 0.72  # the whole range is used
     # log-uniform: the median is the geometric mean of the bounds
-    assert np.median(mass) == pytest.approx(np.sqrt(0.03 * 0.5), rel=0.1)
+    assert np.median(scale) == pytest.approx(np.sqrt(0.7 * 1.4), rel=0.05)
+    # the mass is the object's own (density x volume) times the scale, clipped to the range
+    mug = get_object("mug_01")
+    masses = np.array([randomized_mass(mug, r) for r in a])
+    np.testing.assert_allclose(masses, np.clip(mug.mass() * scale, 0.03, 0.5))
+    tiny = get_object("coin_01")
+    assert tiny.mass() < 0.03 and randomized_mass(tiny, a[0]) == pytest.approx(0.03)
     for name, (lo, hi) in (("object_friction", (0.4, 1.0)), ("table_friction", (0.3, 0.8))):
         v = np.array([getattr(r, name) for r in a])
         assert v.min() >= lo and v.max() <= hi and v.max() - v.min() > 0.9 * (hi - lo)
     drop = np.array([r.camera.dropout for r in a])
-    assert 0.0 <= drop.min() and drop.max() <= 0.15
+    assert 0.0 <= drop.min() and drop.max() <= 0.04
+    leak_px = {r.camera.mask_leak_px for r in a}
+    assert leak_px == {1, 2}
     with pytest.raises(ConfigError):
         RandomizationConfig(mass_range=(0.5, 0.1))
 
@@ -39,7 +47,9 @@ def test_randomized_scene_compiles_with_the_drawn_values() -> None:
     cfg = SceneConfig(table=randomize_table(TableConfig(), r), objects=(ObjectPlacement("mug_01"),))
     scene = build_scene(cfg, user_objects={"mug_01": spec})
     m = scene.model
-    assert m.body_mass[scene.object_body_ids[0]] == pytest.approx(r.object_mass, rel=1e-6)
+    assert m.body_mass[scene.object_body_ids[0]] == pytest.approx(
+        randomized_mass(get_object("mug_01"), r), rel=1e-6
+    )
     np.testing.assert_allclose(m.geom_friction[scene.object_geoms[0], 0], r.object_friction)
     np.testing.assert_allclose(m.geom_friction[scene.table_geoms[0], 0], r.table_friction)
     # priorities make those the coefficients MuJoCo uses (table > object > robot)
@@ -57,7 +67,7 @@ def test_camera_noise_moves_points_along_rays_and_drops_a_fraction() -> None:
     assert len(out) / len(pts) == pytest.approx(0.8, abs=0.01)
     noisy = apply_camera_noise(pts, CameraNoise(depth_noise_std=0.003, dropout=0.0), np.random.default_rng(1))
     r = np.linalg.norm(noisy, axis=1)
-    assert np.std(r - 0.8) == pytest.approx(0.003, rel=0.05)
+    assert np.std(r - 0.8) == pytest.approx(0.003 * 0.8**2, rel=0.05)  # std at 1 m x range^2
     np.testing.assert_allclose(noisy / r[:, None], dirs, atol=1e-12)  # directions kept
     few = apply_camera_noise(pts[:20], CameraNoise(dropout=0.89, min_points=16), np.random.default_rng(2))
     assert len(few) >= 16

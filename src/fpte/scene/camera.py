@@ -14,8 +14,9 @@ import numpy as np
 
 from fpte.errors import PerceptionError
 from fpte.scene.pointcloud import add_depth_noise, resample_cloud
-from fpte.scene.randomization import CameraNoise, apply_camera_noise
+from fpte.scene.randomization import CameraNoise
 from fpte.scene.scene import CAMERA_NAME, Scene
+from fpte.scene.sensor_model import calibration_offset, corrupt_depth, leak_mask
 
 # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
 _MJ_FROM_CV = np.diag([1.0, -1.0, -1.0])
@@ -23,14 +24,23 @@ _MJ_FROM_CV = np.diag([1.0, -1.0, -1.0])
 
 @dataclass(frozen=True)
 class Observation:
-    """One depth frame and the target object's partial cloud."""
+    """One depth frame and the target object's partial cloud.
 
-    depth: np.ndarray  # [H, W] metres along the optical axis, 0 where nothing was hit
-    geom_ids: np.ndarray  # [H, W] geom hit by each pixel's ray, -1 for none (segmentation)
-    T_world_camera: np.ndarray  # [4, 4] OpenCV camera frame in the world
+    ``T_world_camera`` is the camera pose the robot believes (the true one moved by the hand-eye
+    calibration error of the camera model); the cloud is put in the world with it, as a real
+    robot would. ``T_world_camera_true`` is the pose the rays were cast from.
+    """
+
+    depth: np.ndarray  # [H, W] metres along the optical axis, 0 where no depth (after the model)
+    geom_ids: np.ndarray  # [H, W] geom hit by each pixel's ray, -1 for none (true segmentation)
+    T_world_camera: np.ndarray  # [4, 4] believed OpenCV camera frame in the world
     points_world: np.ndarray  # [N, 3] target object's points (resampled to N if asked)
     points_camera: np.ndarray  # [N, 3] the same points in the camera frame
-    n_visible: int  # object pixels before resampling
+    n_visible: int  # object pixels before resampling (true segmentation, true depth)
+    T_world_camera_true: np.ndarray | None = None  # [4, 4] where the rays came from
+    mask: np.ndarray | None = None  # [H, W] bool: the pixels the cloud was taken from
+    n_leaked: int = 0  # cloud pixels (before resampling) that are not the target's
+    n_flying: int = 0  # cloud pixels (before resampling) with a mixed (flying) depth
 
 
 class DepthCamera:
@@ -98,35 +108,77 @@ class DepthCamera:
     ) -> Observation:
         """The target object's partial cloud, segmented by the geoms the rays hit.
 
-        ``noise``: the camera noise model (range noise + point dropout,
-        :func:`fpte.scene.randomization.apply_camera_noise`) applied to the object's points
-        before resampling; when given, ``depth_noise_std`` and the config's are not used.
+        ``noise``: one scene's real-camera model (:class:`CameraNoise`; correlated depth noise,
+        holes, flying pixels, a leaking mask and a calibration error, see
+        :mod:`fpte.scene.sensor_model`), drawn from ``rng``; when given, ``depth_noise_std`` and
+        the config's are not used. Without it: exact segmentation and extrinsics, and
+        independent range noise of ``depth_noise_std`` (default: the camera config's).
 
         Raises PerceptionError if the object is not visible.
         """
         rng = rng if rng is not None else np.random.default_rng(0)
         depth, geom_ids, T = self.depth_and_segmentation(d)
-        mask = np.isin(geom_ids, self.scene.object_geoms[object_index])
-        n_vis = int(mask.sum())
+        truth = np.isin(geom_ids, self.scene.object_geoms[object_index])
+        n_vis = int(truth.sum())
         if n_vis == 0:
             raise PerceptionError(
                 f"object {object_index} ({self.scene.objects[object_index].name}) is not visible "
                 "from the camera: move the camera or the object"
             )
-        pts_cam = self._rays_cv.reshape(self.height, self.width, 3)[mask] * depth[mask][:, None]
-        sigma = self.scene.config.camera.depth_noise_std if depth_noise_std is None else depth_noise_std
+        rays = self._rays_cv.reshape(self.height, self.width, 3)
+        T_believed, mask, n_flying = T, truth, 0
         if noise is not None:
-            pts_cam = apply_camera_noise(pts_cam, noise, rng)
-        elif sigma > 0:
-            pts_cam = add_depth_noise(pts_cam, sigma, rng)
+            depth, mask, n_flying = self._real_camera(depth, truth, rays, noise, rng)
+            T_believed = T @ calibration_offset(
+                np.asarray(noise.calibration_translation), np.asarray(noise.calibration_rotation)
+            )
+            pts_cam = rays[mask] * depth[mask][:, None]
+        else:
+            pts_cam = rays[mask] * depth[mask][:, None]
+            sigma = self.scene.config.camera.depth_noise_std if depth_noise_std is None else depth_noise_std
+            if sigma > 0:
+                pts_cam = add_depth_noise(pts_cam, sigma, rng)
+        n_leaked = int((mask & ~truth).sum())
         if n_points is not None:
             pts_cam = resample_cloud(pts_cam, n_points, rng)
-        pts_world = pts_cam @ T[:3, :3].T + T[:3, 3]
+        pts_world = pts_cam @ T_believed[:3, :3].T + T_believed[:3, 3]
         return Observation(
             depth=depth,
             geom_ids=geom_ids,
-            T_world_camera=T,
+            T_world_camera=T_believed,
             points_world=pts_world,
             points_camera=pts_cam,
             n_visible=n_vis,
+            T_world_camera_true=T,
+            mask=mask,
+            n_leaked=n_leaked,
+            n_flying=n_flying,
         )
+
+    def _real_camera(
+        self,
+        depth: np.ndarray,
+        truth: np.ndarray,
+        rays: np.ndarray,
+        noise: CameraNoise,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """(corrupted depth [H, W], cloud mask [H, W], flying pixels in it): the sensor model on
+        the whole image, then the leaking mask; at least ``noise.min_points`` pixels of the
+        object kept (the ones that lost their depth get it back, noisy)."""
+        out = corrupt_depth(depth, rays, noise, rng)
+        usable = out.depth > 0
+        mask = leak_mask(truth, usable, noise, rng) & usable
+        need = min(noise.min_points, int(truth.sum())) - int((mask & truth).sum())
+        z = out.depth
+        if need > 0:
+            lost = np.flatnonzero(truth & ~mask)
+            back = rng.choice(lost, size=min(need, len(lost)), replace=False)
+            z = z.copy()
+            flat = z.reshape(-1)
+            flat[back] = depth.reshape(-1)[back] * (
+                1.0 + noise.depth_noise_std * rng.standard_normal(len(back))
+            )
+            mask = mask.copy()
+            mask.reshape(-1)[back] = True
+        return z, mask, int((mask & out.flying).sum())

@@ -34,8 +34,11 @@ SPLITS: tuple[str, ...] = ("train", "val", "test", "all")
 LIBRARY_SEED = 20_24
 # 2: the v2 data's library (120 train objects); 3: adds the mallets (128 train, 34 val). A
 # family's draws do not depend on the others, so every object of version 2 is the same in 3.
-LIBRARY_VERSION = 3
-LIBRARY_VERSIONS: tuple[int, ...] = (2, 3)
+# 4: adds 13 families of what the models had not seen (small flat pieces, stones, open and
+# hollow containers, tubes, rings, handles, cones, long thin tools, lumps, large boxes and jugs)
+# and the v3 train families rescaled over 2-30 cm (1,056 train, 90 val); the test split is v1's.
+LIBRARY_VERSION = 4
+LIBRARY_VERSIONS: tuple[int, ...] = (2, 3, 4)
 
 # (rng, name, split) -> object; split is "train" or "test"
 _Maker = Callable[[np.random.Generator, str, str], ObjectSpec]
@@ -165,6 +168,139 @@ def _book(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
     return P.box(name, (_u(rng, 0.022, 0.035), _u(rng, 0.08, 0.12), _u(rng, 0.09, 0.14)))
 
 
+def _lu(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """Log-uniform draw rounded like `_u`: sizes spread evenly over 2-30 cm, not crowded at the top."""
+    return round(float(np.exp(rng.uniform(np.log(lo), np.log(hi)))), 4)
+
+
+# ---- library v4: what the models had not seen (2-30 cm; bulk densities of the real things)
+
+
+def _domino(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Small flat pieces lying flat: dominoes, erasers, tiles (wood / plastic, 700-1300 kg/m^3)."""
+    length = _lu(rng, 0.02, 0.07)
+    width = round(length * _u(rng, 0.4, 0.6), 4)
+    thick = min(_u(rng, 0.005, 0.012), round(0.8 * width, 4))
+    return P.box(name, (length, width, thick), density=_u(rng, 700, 1300), rgba=(0.95, 0.95, 0.9, 1.0))
+
+
+def _coin(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Coins, tokens, checkers, poker chips (plastic 1200 to brass / nickel 8900 kg/m^3)."""
+    d = _lu(rng, 0.02, 0.05)
+    return P.coin(name, d, _u(rng, 0.0015, 0.008), density=_u(rng, 1200, 8900))
+
+
+def _pebble(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Stones and pebbles, 2-12 cm (granite / quartz ~2650 kg/m^3)."""
+    a = _lu(rng, 0.01, 0.06)
+    b = round(a * _u(rng, 0.6, 1.0), 4)
+    c = round(min(a, b) * _u(rng, 0.35, 0.8), 4)
+    seed = int(rng.integers(2**31))
+    return P.pebble(name, (a, b, c), _u(rng, 0.03, 0.18), seed, density=_u(rng, 2500, 2800))
+
+
+def _open_box(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Boxes without lids and trays, 5-30 cm (cardboard / plastic walls, 600-1000 kg/m^3)."""
+    sx = _lu(rng, 0.05, 0.30)
+    sy = round(sx * _u(rng, 0.5, 1.0), 4)
+    sz = max(round(sy * _u(rng, 0.25, 0.8), 4), 0.02)
+    wall = min(_u(rng, 0.002, 0.006), round(min(sx, sy) / 8, 4), round(sz / 4, 4))
+    return P.open_box(name, (sx, sy, sz), wall, density=_u(rng, 600, 1000))
+
+
+def _tube(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Hollow tubes open at both ends, 4-30 cm long: short ones standing, long ones lying."""
+    r = _lu(rng, 0.01, 0.045)
+    length = _lu(rng, 0.04, 0.30)
+    wall = _u(rng, 0.0015, min(0.006, r / 3))
+    return P.tube(name, r, length, wall, upright=length <= 5 * r, density=_u(rng, 700, 1300))
+
+
+def _ring(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Rings lying flat (bangles, gaskets, tape-roll-like hoops), 3-16 cm across."""
+    radius = _lu(rng, 0.012, 0.075)
+    thick = _u(rng, 0.004, min(0.025, 0.6 * radius))
+    return P.ring(name, radius, thick, density=_u(rng, 900, 2500))
+
+
+def _handle(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Handles arched over a base (baskets, toolboxes, carry weights), 6-25 cm long."""
+    bx = _lu(rng, 0.06, 0.25)
+    by = round(bx * _u(rng, 0.3, 0.6), 4)
+    r = min(_u(rng, 0.004, 0.01), round(min(bx, by) / 4.5, 4))
+    arch = max(_u(rng, 0.04, 0.12), round(5 * r, 4))
+    return P.carry_handle(name, (bx, by, _u(rng, 0.015, 0.05)), r, arch, density=_u(rng, 400, 900))
+
+
+def _cone(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Upright cones and frustums, 3-30 cm tall (foam 200 to solid plastic 1200 kg/m^3)."""
+    rb = _lu(rng, 0.012, 0.075)
+    h = min(round(rb * _u(rng, 1.2, 4.0), 4), 0.30)
+    rt = round(rb * _u(rng, 0.1, 0.5), 4) if rng.random() < 0.5 else 0.0
+    return P.cone(name, rb, rt, h, density=_u(rng, 200, 1200))
+
+
+def _screwdriver(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Long thin round tools (screwdrivers, brushes, pens with a grip), 8-30 cm."""
+    total = _lu(rng, 0.08, 0.30)
+    hl = round(total * _u(rng, 0.35, 0.5), 4)
+    hr = round(min(max(_u(rng, 0.008, 0.018) * (total / 0.2) ** 0.5, 0.006), 0.02), 4)
+    hr = min(hr, round(hl / 2.5, 4))
+    sr = min(_u(rng, 0.0015, 0.004), round(hr / 2, 4))
+    return P.screwdriver(name, hr, hl, sr, round(total - hl, 4), density=_u(rng, 900, 1300))
+
+
+def _spatula(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Long flat tools lying on the table (spatulas, rulers, paddles), 12-30 cm."""
+    total = _lu(rng, 0.12, 0.29)
+    bl = round(total * _u(rng, 0.3, 0.5), 4)
+    blade = (bl, _u(rng, 0.02, 0.07), _u(rng, 0.0015, 0.004))
+    handle = (round(total - bl, 4), _u(rng, 0.012, 0.025), _u(rng, 0.006, 0.02))
+    return P.spatula(name, blade, handle, density=_u(rng, 600, 1200))
+
+
+def _blob(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Irregular multi-part lumps (potatoes, toys, clay), 3-16 cm."""
+    size = _lu(rng, 0.03, 0.16)
+    n_ground, n_top = int(rng.integers(3, 6)), int(rng.integers(0, 3))
+    return P.blob(name, size, n_ground, n_top, int(rng.integers(2**31)), density=_u(rng, 300, 1200))
+
+
+def _large_box(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Large boxes, 15-30 cm: empty cartons and foam blocks (bulk density 20-60 kg/m^3)."""
+    size = (_u(rng, 0.15, 0.30), _u(rng, 0.10, 0.30), _u(rng, 0.06, 0.30))
+    return P.box(name, size, density=_u(rng, 20, 60), rgba=(0.7, 0.55, 0.35, 1.0))
+
+
+def _jug(rng: np.random.Generator, name: str, split: str) -> ObjectSpec:
+    """Large jugs with a handle, 15-30 cm tall (empty plastic, bulk 80-250 kg/m^3)."""
+    return P.jug(
+        name,
+        _u(rng, 0.05, 0.09),
+        _u(rng, 0.15, 0.30),
+        neck_radius_frac=_u(rng, 0.2, 0.45),
+        density=_u(rng, 80, 250),
+    )
+
+
+RESCALED_SIZE_RANGE = (0.02, 0.30)  # metres, the largest extent of a rescaled object (log-uniform)
+
+
+def _rescaled(fam: _Family, rng: np.random.Generator, name: str) -> ObjectSpec:
+    """An object of a v2/v3 family drawn from its train ranges and scaled to a largest extent
+    drawn log-uniform over `RESCALED_SIZE_RANGE`. Over 10 cm an object gets the bulk density of
+    a hollow thing of that size, density x (0.1 m / size)^1.5 (a 30 cm box weighs what a carton
+    weighs, not a block of wood; a 30 cm cup keeps walls of a few mm, not 1.5 cm)."""
+    from dataclasses import replace as _replace
+
+    obj = fam.make(rng, name, "train")
+    target = _lu(rng, *RESCALED_SIZE_RANGE)
+    out = obj.scaled(target / float(max(obj.extents())))
+    if target > 0.1:
+        out = _replace(out, density=out.density * (0.1 / target) ** 1.5)
+    return out
+
+
 @dataclass(frozen=True)
 class _Family:
     name: str
@@ -195,7 +331,25 @@ _FAMILIES: tuple[_Family, ...] = (
     _Family("plate", 0, 0, _plate, 6, 2),
     _Family("book", 0, 0, _book, 6, 2),
     _Family("mallet", 0, 0, _mallet, 8, 2, since=3),
+    _Family("domino", 0, 0, _domino, 40, 3, since=4),
+    _Family("coin", 0, 0, _coin, 40, 3, since=4),
+    _Family("pebble", 0, 0, _pebble, 40, 3, since=4),
+    _Family("open_box", 0, 0, _open_box, 40, 3, since=4),
+    _Family("tube", 0, 0, _tube, 40, 3, since=4),
+    _Family("ring", 0, 0, _ring, 40, 3, since=4),
+    _Family("handle", 0, 0, _handle, 40, 3, since=4),
+    _Family("cone", 0, 0, _cone, 40, 3, since=4),
+    _Family("screwdriver", 0, 0, _screwdriver, 40, 3, since=4),
+    _Family("spatula", 0, 0, _spatula, 40, 3, since=4),
+    _Family("blob", 0, 0, _blob, 40, 3, since=4),
+    _Family("large_box", 0, 0, _large_box, 40, 3, since=4),
+    _Family("jug", 0, 0, _jug, 40, 3, since=4),
 )
+
+# library v4: the v2/v3 train families (not the test-only hammer) rescaled over 2-30 cm, from
+# a fourth (train) and fifth (val) stream of each family; names continue at _101 and _v11
+N_RESCALED_TRAIN = 24
+N_RESCALED_VAL = 1
 
 
 @cache
@@ -221,6 +375,16 @@ def _build(version: int = LIBRARY_VERSION) -> dict[str, dict[str, ObjectSpec]]:
         for j in range(fam.n_val):
             name = f"{fam.name}_v{j + 1:02d}"
             out["val"][name] = fam.make(rng, name, "train")
+        if version < 4 or fam.since >= 4 or fam.n_extra_train + fam.n_train == 0:
+            continue
+        for stream, split, count, first, fmt in (
+            (3, "train", N_RESCALED_TRAIN, 101, "{}_{:03d}"),
+            (4, "val", N_RESCALED_VAL, 11, "{}_v{:02d}"),
+        ):
+            rng = np.random.default_rng([LIBRARY_SEED, crc, stream])
+            for j in range(count):
+                name = fmt.format(fam.name, first + j)
+                out[split][name] = _rescaled(fam, rng, name)
     return out
 
 
