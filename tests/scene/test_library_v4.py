@@ -45,6 +45,10 @@ def test_splits_counts_and_the_untouched_test_set() -> None:
     assert {_family(n) for n in test} - fam_train == {"hammer"}  # still unseen in train
     # no val or test shape is a train shape
     assert not set(train.values()) & (set(val.values()) | set(test.values()))
+    # the "new" set: the train objects of the families this version added
+    new = object_library("new", 4)
+    assert {_family(n) for n in new} == NEW_FAMILIES and set(new) <= set(train) and len(new) == 520
+    assert {_family(n) for n in object_library("new", 3)} == {"mallet"}
 
 
 def test_sizes_span_2_to_30_cm_and_masses_come_from_densities(new_objects: dict[str, ObjectSpec]) -> None:

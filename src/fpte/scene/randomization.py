@@ -59,7 +59,7 @@ class CameraNoise:
     edge_dropout: float = 0.25
     edge_jump_m: float = 0.01
     mask_leak_px: int = 2
-    mask_leak: float = 0.3
+    mask_leak: float = 0.2
     calibration_translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     calibration_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
@@ -187,7 +187,7 @@ class RandomizationConfig:
     flying_pixel_range: tuple[float, float] = (0.1, 0.7)
     edge_dropout_range: tuple[float, float] = (0.1, 0.5)
     mask_leak_px_range: tuple[int, int] = (1, 2)
-    mask_leak_range: tuple[float, float] = (0.1, 0.5)
+    mask_leak_range: tuple[float, float] = (0.05, 0.35)
     calibration_translation_rms: float = 0.005  # metres
     calibration_rotation_rms_deg: float = 1.0
     enabled: bool = True

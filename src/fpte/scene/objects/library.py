@@ -29,7 +29,9 @@ from fpte.errors import SceneError
 from fpte.scene.objects import procedural as P
 from fpte.scene.objects.object_spec import ObjectSpec
 
-SPLITS: tuple[str, ...] = ("train", "val", "test", "all")
+SPLITS: tuple[str, ...] = ("train", "val", "test", "all", "new")
+"""Object sets: the three splits, all of them, and ``new``: the train objects of the families
+the library's version added (what the models have not been trained on, for a targeted job)."""
 
 LIBRARY_SEED = 20_24
 # 2: the v2 data's library (120 train objects); 3: adds the mallets (128 train, 34 val). A
@@ -394,13 +396,17 @@ def _check_split(split: str) -> None:
 
 
 def object_library(split: str = "all", version: int = LIBRARY_VERSION) -> dict[str, ObjectSpec]:
-    """The built-in objects of ``split`` ('train', 'val', 'test' or 'all') in library
-    ``version`` (`LIBRARY_VERSIONS`), keyed and sorted by name."""
+    """The built-in objects of ``split`` ('train', 'val', 'test', 'all' or 'new', see `SPLITS`)
+    in library ``version`` (`LIBRARY_VERSIONS`), keyed and sorted by name."""
     _check_split(split)
     if version not in LIBRARY_VERSIONS:
         raise SceneError(f"unknown object library version {version!r}; known: {LIBRARY_VERSIONS}")
     built = _build(version)
-    chosen = {**built["train"], **built["val"], **built["test"]} if split == "all" else built[split]
+    if split == "new":
+        added = {f.name for f in _FAMILIES if f.since == version}
+        chosen = {n: o for n, o in built["train"].items() if n.rsplit("_", 1)[0] in added}
+    else:
+        chosen = {**built["train"], **built["val"], **built["test"]} if split == "all" else built[split]
     return {name: chosen[name] for name in sorted(chosen)}
 
 
