@@ -55,7 +55,13 @@ def measure(draws: int) -> dict[str, object]:
         truth_obs = cam.observe(d, n_points=None, noise=NO_NOISE)
         truth = cKDTree(truth_obs.points_world)
         rows = [
-            _stats(cam, d, truth, draw_randomization(RandomizationConfig(), np.random.default_rng([7, i])).camera, i)
+            _stats(
+                cam,
+                d,
+                truth,
+                draw_randomization(RandomizationConfig(), np.random.default_rng([7, i])).camera,
+                i,
+            )
             for i in range(draws)
         ]
         drawn = {k: round(float(np.mean([r[k] for r in rows])), 4) for k in rows[0]}

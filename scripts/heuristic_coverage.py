@@ -98,9 +98,8 @@ def main() -> None:
     if a.json is not None:
         a.json.write_text(json.dumps(res, indent=1) + "\n")
     for fam, r in res["per_family"].items():  # type: ignore[union-attr]
-        print(
-            f"{fam:14s} {r['with_proposals']}/{r['objects']} objects with proposals, mean {r['mean_distinct_proposals']}, sizes {r['sizes_cm']}"
-        )
+        n, m = r["with_proposals"], r["objects"]
+        print(f"{fam:14s} {n}/{m} with proposals, mean {r['mean_distinct_proposals']}, sizes {r['sizes_cm']}")
 
 
 if __name__ == "__main__":
