@@ -64,6 +64,21 @@ def test_the_nominal_camera_against_the_true_surface(scene: Scene) -> None:
     assert float(np.max(truth.query(perfect.points_world)[0])) < 1e-9
 
 
+def test_the_outlier_removal_takes_off_the_far_tail(scene: Scene) -> None:
+    """The robot's cleanup (statistical outlier removal) removes most far points (flying pixels,
+    leaked background) and few surface points."""
+    truth = cKDTree(_truth(scene))
+    cam, d = DepthCamera(scene), scene.new_data()
+    raw = cam.observe(
+        d, n_points=None, rng=np.random.default_rng(4), noise=replace(NO_CALIB, outlier_std_ratio=0.0)
+    )
+    clean = cam.observe(d, n_points=None, rng=np.random.default_rng(4), noise=NO_CALIB)
+    far_raw = truth.query(raw.points_world)[0] > 0.01
+    far_clean = truth.query(clean.points_world)[0] > 0.01
+    assert far_clean.sum() < 0.5 * far_raw.sum()
+    assert len(clean.points_world) > 0.85 * len(raw.points_world)
+
+
 def test_the_mask_leaks_onto_the_table_and_the_neighbour(scene: Scene) -> None:
     cam = DepthCamera(scene)
     obs = cam.observe(

@@ -97,3 +97,17 @@ def test_object_frame_centroid_z_up() -> None:
         object_frame_from_cloud(np.full((3, 3), np.nan))
     with pytest.raises(PerceptionError):
         object_frame_from_cloud(np.zeros((0, 3)))
+
+
+def test_statistical_outliers_are_removed_and_the_surface_kept() -> None:
+    from fpte.scene.pointcloud import inlier_mask, remove_outliers
+
+    rng = np.random.default_rng(0)
+    plane = np.c_[rng.uniform(0, 0.1, size=(2000, 2)), np.zeros(2000)]
+    far = rng.uniform(0, 0.1, size=(20, 3)) + np.array([0.0, 0.0, 0.05])
+    keep = inlier_mask(np.vstack([plane, far]))
+    assert not keep[2000:].any() and keep[:2000].mean() > 0.95
+    assert remove_outliers(np.vstack([plane, far])).shape == (int(keep.sum()), 3)
+    assert inlier_mask(plane[:5]).all()  # too few points to judge
+    with pytest.raises(ConfigError):
+        inlier_mask(plane, k=0)

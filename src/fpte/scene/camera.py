@@ -13,10 +13,14 @@ import mujoco
 import numpy as np
 
 from fpte.errors import PerceptionError
-from fpte.scene.pointcloud import add_depth_noise, resample_cloud
+from fpte.scene.pointcloud import add_depth_noise, inlier_mask, resample_cloud
 from fpte.scene.randomization import CameraNoise
 from fpte.scene.scene import CAMERA_NAME, Scene
 from fpte.scene.sensor_model import calibration_offset, corrupt_depth, leak_mask
+
+# the neighbours of the statistical outlier removal a real camera's segmented cloud goes through
+# (CameraNoise.outlier_std_ratio standard deviations)
+OUTLIER_K = 8
 
 # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
 _MJ_FROM_CV = np.diag([1.0, -1.0, -1.0])
@@ -126,19 +130,26 @@ class DepthCamera:
                 "from the camera: move the camera or the object"
             )
         rays = self._rays_cv.reshape(self.height, self.width, 3)
-        T_believed, mask, n_flying = T, truth, 0
+        T_believed, mask, flying = T, truth, np.zeros_like(truth)
         if noise is not None:
-            depth, mask, n_flying = self._real_camera(depth, truth, rays, noise, rng)
+            depth, mask, flying = self._real_camera(depth, truth, rays, noise, rng)
             T_believed = T @ calibration_offset(
                 np.asarray(noise.calibration_translation), np.asarray(noise.calibration_rotation)
             )
             pts_cam = rays[mask] * depth[mask][:, None]
+            if noise.outlier_std_ratio > 0:
+                keep = inlier_mask(pts_cam, OUTLIER_K, noise.outlier_std_ratio)
+                if keep.sum() < noise.min_points:
+                    keep[:] = True
+                pts_cam = pts_cam[keep]
+                mask = mask.copy()
+                mask[mask] = keep
         else:
             pts_cam = rays[mask] * depth[mask][:, None]
             sigma = self.scene.config.camera.depth_noise_std if depth_noise_std is None else depth_noise_std
             if sigma > 0:
                 pts_cam = add_depth_noise(pts_cam, sigma, rng)
-        n_leaked = int((mask & ~truth).sum())
+        n_leaked, n_flying = int((mask & ~truth).sum()), int((mask & flying).sum())
         if n_points is not None:
             pts_cam = resample_cloud(pts_cam, n_points, rng)
         pts_world = pts_cam @ T_believed[:3, :3].T + T_believed[:3, 3]
@@ -162,8 +173,8 @@ class DepthCamera:
         rays: np.ndarray,
         noise: CameraNoise,
         rng: np.random.Generator,
-    ) -> tuple[np.ndarray, np.ndarray, int]:
-        """(corrupted depth [H, W], cloud mask [H, W], flying pixels in it): the sensor model on
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(corrupted depth, cloud mask, flying pixels; each [H, W]): the sensor model on
         the whole image, then the leaking mask; at least ``noise.min_points`` pixels of the
         object kept (the ones that lost their depth get it back, noisy)."""
         out = corrupt_depth(depth, rays, noise, rng)
@@ -181,4 +192,4 @@ class DepthCamera:
             )
             mask = mask.copy()
             mask.reshape(-1)[back] = True
-        return z, mask, int((mask & out.flying).sum())
+        return z, mask, out.flying

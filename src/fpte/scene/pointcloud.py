@@ -17,7 +17,9 @@ from fpte.errors import ConfigError, PerceptionError
 __all__ = [
     "add_depth_noise",
     "drop_invalid",
+    "inlier_mask",
     "object_frame_from_cloud",
+    "remove_outliers",
     "resample_cloud",
     "validate_cloud",
 ]
@@ -84,6 +86,31 @@ def add_depth_noise(points_cam: npt.ArrayLike, sigma: float, rng: np.random.Gene
     new_r = np.maximum(r + noise, 0.0)
     scale = np.where(r > 0.0, new_r / np.where(r > 0.0, r, 1.0), 1.0)
     return arr * scale[:, None]
+
+
+def inlier_mask(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -> np.ndarray:
+    """``[M]`` bool: False for the statistical outliers of ``points[M, 3]``, the points whose
+    mean distance to their ``k`` nearest neighbours exceeds the cloud's mean of it by more than
+    ``std_ratio`` standard deviations (the usual depth-camera cleanup: flying pixels and thin
+    leaked streaks are sparse, surfaces are dense). All True for ``k + 1`` points or fewer."""
+    from scipy.spatial import cKDTree
+
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ConfigError(f"k must be an int >= 1, got {k!r}")
+    if not (math.isfinite(std_ratio) and std_ratio > 0):
+        raise ConfigError(f"std_ratio must be > 0, got {std_ratio!r}")
+    arr = as_array(points, (None, 3), "points")
+    if len(arr) <= k + 1:
+        return np.ones(len(arr), dtype=bool)
+    dist, _ = cKDTree(arr).query(arr, k=k + 1)
+    mean = dist[:, 1:].mean(axis=1)
+    return np.asarray(mean <= mean.mean() + std_ratio * mean.std())
+
+
+def remove_outliers(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -> np.ndarray:
+    """``[M', 3]``: ``points[M, 3]`` without the statistical outliers of :func:`inlier_mask`."""
+    arr = as_array(points, (None, 3), "points")
+    return arr[inlier_mask(arr, k, std_ratio)]
 
 
 def object_frame_from_cloud(points_world: npt.ArrayLike) -> np.ndarray:

@@ -45,7 +45,8 @@ class CameraNoise:
     band of ``mask_leak_px`` pixels, in patches covering ``mask_leak`` of it. The extrinsics the
     robot believes are the true ones moved by ``calibration_translation`` (metres, camera frame)
     and ``calibration_rotation`` (rotation vector, radians). At least ``min_points`` object
-    points are kept. Magnitudes and their sources: ``docs/camera.md``.
+    points are kept. The cloud then goes through the robot's cleanup, a statistical outlier removal
+    at ``outlier_std_ratio`` (0: none). Magnitudes and their sources: ``docs/camera.md``.
     """
 
     depth_noise_std: float = 0.0015
@@ -62,6 +63,9 @@ class CameraNoise:
     mask_leak: float = 0.2
     calibration_translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     calibration_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # the robot's cleanup of the segmented cloud: statistical outlier removal at this many
+    # standard deviations (8 neighbours; 0 = none), fpte.scene.pointcloud.inlier_mask
+    outlier_std_ratio: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("depth_noise_std", "correlated_noise_std"):
@@ -89,6 +93,10 @@ class CameraNoise:
             )
         if self.min_points < 1:
             raise ConfigError(f"CameraNoise.min_points must be >= 1, got {self.min_points}")
+        if not (self.outlier_std_ratio == 0.0 or 0.5 <= self.outlier_std_ratio <= 10.0):
+            raise ConfigError(
+                f"CameraNoise.outlier_std_ratio must be 0 (off) or in [0.5, 10], got {self.outlier_std_ratio}"
+            )
         t, r = np.asarray(self.calibration_translation), np.asarray(self.calibration_rotation)
         if t.shape != (3,) or r.shape != (3,) or not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
             raise ConfigError("CameraNoise.calibration_translation / _rotation must be 3 finite numbers each")
@@ -138,6 +146,7 @@ NO_NOISE = CameraNoise(
     edge_dropout=0.0,
     mask_leak_px=0,
     mask_leak=0.0,
+    outlier_std_ratio=0.0,
 )
 """A perfect camera: exact depth, exact segmentation, exact extrinsics."""
 
@@ -232,7 +241,7 @@ class SceneRandomization:
     mass_range: tuple[float, float] = (0.03, 0.5)
 
 
-_N_UNIFORM = 14  # uniform draws per scene (fixed, so the stream after them does not depend on cfg)
+_N_CAMERA_UNIFORM = 11  # uniform draws of one camera (and 6 normals)
 
 
 def draw_camera_noise(cfg: RandomizationConfig, u: np.ndarray, normal: np.ndarray) -> CameraNoise:
@@ -264,14 +273,15 @@ def draw_camera(rng: np.random.Generator, cfg: RandomizationConfig | None = None
     """One camera drawn from ``cfg``'s camera ranges (default: `RandomizationConfig()`), for an
     evaluation episode: the same model and ranges as a data-generation scene."""
     cfg = RandomizationConfig() if cfg is None else cfg
-    return draw_camera_noise(cfg, rng.random(_N_UNIFORM - 3), rng.standard_normal(6))
+    return draw_camera_noise(cfg, rng.random(_N_CAMERA_UNIFORM), rng.standard_normal(6))
 
 
 def draw_randomization(cfg: RandomizationConfig, rng: np.random.Generator) -> SceneRandomization:
-    """One seeded draw from ``cfg`` (all draws are taken, also when disabled, so the rest of the
-    scene's random stream does not depend on ``enabled``)."""
-    u = rng.random(_N_UNIFORM)
-    normal = rng.standard_normal(6)
+    """One seeded draw from ``cfg``. It takes five uniforms from ``rng`` whatever ``cfg`` says
+    (also when disabled) and draws the camera from a child generator (``rng.spawn``), so the
+    rest of the scene's random stream depends neither on ``enabled`` nor on the camera model."""
+    u = rng.random(5)
+    (camera_rng,) = rng.spawn(1)
     lo, hi = np.log(cfg.density_scale_range[0]), np.log(cfg.density_scale_range[1])
     scale = float(np.exp(lo + u[0] * (hi - lo)))
 
@@ -284,7 +294,7 @@ def draw_randomization(cfg: RandomizationConfig, rng: np.random.Generator) -> Sc
         density_scale=scale,
         object_friction=lin(cfg.object_friction_range, u[1]),
         table_friction=lin(cfg.table_friction_range, u[2]),
-        camera=draw_camera_noise(cfg, u[3:], normal),
+        camera=draw_camera(camera_rng, cfg),
         mass_range=cfg.mass_range,
     )
 
