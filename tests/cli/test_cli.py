@@ -74,7 +74,7 @@ def test_demo_without_shipped_weights_or_with_bad_names_says_so(
 def test_scene_pictures_and_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scene", "--list"]) == 0
     text = capsys.readouterr().out
-    assert "train (128; largest extent" in text and "val (" in text and "test (" in text and "mug_01" in text
+    assert "train (1056; largest extent" in text and "val (" in text and "test (" in text and "mug_01" in text
     import trimesh
 
     meshes = tmp_path / "meshes"
