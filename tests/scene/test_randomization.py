@@ -24,7 +24,7 @@ def test_draws_are_seeded_and_inside_the_ranges() -> None:
     assert mass.max() > 0.45 and mass.min() < 0.035  # the whole range is used
     # log-uniform: the median is the geometric mean of the bounds
     assert np.median(mass) == pytest.approx(np.sqrt(0.03 * 0.5), rel=0.1)
-    for name, (lo, hi) in (("object_friction", (0.4, 1.0)), ("table_friction", (0.3, 0.8))):
+    for name, (lo, hi) in (("object_friction", (0.3, 0.9)), ("table_friction", (0.3, 0.8))):
         v = np.array([getattr(r, name) for r in a])
         assert v.min() >= lo and v.max() <= hi and v.max() - v.min() > 0.9 * (hi - lo)
     drop = np.array([r.camera.dropout for r in a])

@@ -247,9 +247,9 @@ def test_sim_steps_count(scene: Scene) -> None:
     assert ex.substeps == 2  # timestep 2 ms, control 4 ms
     start = np.array([0, 4, 0])
     # ticks: approach 100 / 60 / 0, settle 50, close 100, settle 50, stiffen 25, lift 200, hold 150,
-    # disturb 6 directions x 38 ticks (0.15 s / 4 ms, rounded)
+    # disturb 6 directions x 125 ticks (0.5 s / 4 ms)
     res = ex.execute(qs, 0.04, th, start_index=start)
-    assert res.sim_steps.tolist() == [1806, 1726, 1606]
+    assert res.sim_steps.tolist() == [2850, 2770, 2650]
     assert not res.success.any()
     assert res.physics_s > 0.0  # the time inside MuJoCo's step is measured
     res = ex.execute(qs, 0.04, th, start_index=start, approach_only=True)

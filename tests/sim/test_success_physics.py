@@ -21,6 +21,7 @@ from fpte.scene.objects import procedural as P
 from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import ObjectPlacement, SceneConfig
 from fpte.sim.execution import ExecutionConfig, ExecutionResult, GraspExecutor
+from fpte.sim.materials import HandMaterials
 
 G = 9.81
 
@@ -59,7 +60,9 @@ def test_object_on_open_palm_without_fingers_is_not_success() -> None:
     oq = scene.object_qadr[0]
     q0[oq : oq + 3] = T_palm[:3, 3] + T_palm[:3, 0] * 0.016  # resting on the palm face
     q0[oq + 3 : oq + 7] = (1.0, 0.0, 0.0, 0.0)
-    res = GraspExecutor(scene).execute(np.tile(q, (3, 1))[None], 0.05, q[None, r.n_arm :], qpos_start=q0)
+    # no disturbance: the end is the end of the hold, where the old test read its label
+    ex = GraspExecutor(scene, ExecutionConfig(disturb_accel=0.0))
+    res = ex.execute(np.tile(q, (3, 1))[None], 0.05, q[None, r.n_arm :], qpos_start=q0)
     assert not res.diverged[0]
     assert res.object_rise[0] >= 0.10 and res.object_in_hand[0]  # the old test's success
     assert res.palm_only_contact[0] and not res.finger_contacts[0].any()
@@ -95,10 +98,13 @@ def test_pinch_needing_more_than_the_rated_finger_torque_fails() -> None:
     """Top-down pinch: three fingers on the far face, the thumb alone on the near face. Friction
     on both faces carries the weight, so the thumb's normal force N must satisfy
     2 mu N >= m g, and the thumb's distal joint (its shortest lever arm L to the contact) must
-    supply tau = N L = m g L / (2 mu). The object's mass is chosen so that tau is 1.5x the
-    Allegro rating (0.7 N m): no servo can squeeze that hard, the box stays on the table.
-    The same box at 0.2x the rating is lifted, so it is the torque that decides."""
-    mu = 0.5
+    supply tau = N L = m g L / (2 mu), mu the pad's pair coefficient against this box at the
+    margin (0.7x, from the hold on). The object's mass is chosen so that tau is 1.5x the
+    Allegro rating (0.7 N m): no servo can squeeze that hard, the box is not held. The same
+    box at 0.1x the rating is lifted and survives the 1 g pushes (the push down doubles the
+    load, the push into the thumb adds m g to its normal force), so it is the torque that
+    decides."""
+    mu_object = 0.5
     scene0 = _scene(P.box("pinch_box", (0.06, 0.06, 0.10)))
     kin = BatchKinematics(scene0.robot, scene0.T_world_base)
     c = scene0.new_data().xpos[scene0.object_body_ids[0]].copy()
@@ -107,11 +113,12 @@ def test_pinch_needing_more_than_the_rated_finger_torque_fails() -> None:
     a = scene0.model.actuator("thumb_j3_act").id
     rating = float(scene0.model.jnt_actfrcrange[scene0.model.actuator_trnid[a, 0], 1])
     assert rating == pytest.approx(0.7)
+    mu = HandMaterials.of(scene0).pair_friction(mu_object)[0] * ExecutionConfig().margin_friction
     outcomes = []
-    for factor in (1.5, 0.2):
+    for factor in (1.5, 0.1):
         mass = factor * rating * 2 * mu / (G * L)
         spec = dataclasses.replace(
-            P.box("pinch_box", (0.06, 0.06, 0.10)), explicit_mass=mass, friction=(mu, 0.005, 0.0001)
+            P.box("pinch_box", (0.06, 0.06, 0.10)), explicit_mass=mass, friction=(mu_object, 0.005, 0.0001)
         )
         scene = _scene(spec)
         assert scene.model.body_mass[scene.object_body_ids[0]] == pytest.approx(mass)
@@ -121,11 +128,13 @@ def test_pinch_needing_more_than_the_rated_finger_torque_fails() -> None:
     assert outcomes == [False, True]
 
 
-def test_firm_four_finger_grasp_of_a_light_cylinder_succeeds() -> None:
-    """Four fingers close around a 100 g cylinder (radius 4 cm) from above: fingers on the far
-    side, the thumb opposite. Friction at several fingertips far exceeds the weight and the
-    0.5 g pushes of the disturbance, so it is lifted, held and does not slip."""
-    spec = dataclasses.replace(P.cylinder("light_cyl", 0.04, 0.12), explicit_mass=0.1)
+def test_firm_grasp_of_a_light_box_holds_through_the_margin_and_the_pushes() -> None:
+    """Three fingers and the thumb close on a 100 g box (5 x 5 x 8 cm) from above. The pads'
+    friction (0.75 against this box, 0.53 from the hold on) times the squeeze far exceeds its
+    weight plus the 1 g pushes, so it is lifted, held and does not slip, with no deep overlap."""
+    spec = dataclasses.replace(
+        P.box("light_box", (0.05, 0.05, 0.08)), explicit_mass=0.1, friction=(0.6, 0.005, 0.0001)
+    )
     res = _top_down(_scene(spec))
     assert res.success[0] and res.held_before_disturbance[0]
     assert res.finger_contacts[0].sum() >= 2 and res.finger_contacts[0, 3]  # thumb opposes

@@ -110,15 +110,24 @@ class ContactParams:
 
     Elliptic friction cones with ``impratio`` > 1 are MuJoCo's documented setting for grasping:
     the pyramidal default and impratio 1 let a held object creep out of the soft frictional
-    constraint (TOOL-NOTES: grasps slip at impratio 1). Friction is the sliding coefficient;
-    the object's own coefficient is randomized per scene and MuJoCo uses the larger of the pair.
+    constraint (TOOL-NOTES: grasps slip at impratio 1). Friction is the sliding coefficient.
+
+    The hand's geoms have contact ``priority`` above the table's and the objects', so MuJoCo
+    takes a hand contact's friction, condim, solref and solimp from the hand geom: a fingertip
+    contact runs at the pad's parameters below, a link or palm contact at the link's. Each
+    hand material has a range of sliding coefficients over the surfaces it meets; the object's
+    own coefficient places a scene within both ranges (`fpte.sim.materials`). The values in
+    the model are the ranges' middles.
     """
 
     impratio: float = 5.0  # frictional/normal impedance ratio; 10 was generous (docs/physics.md)
-    # rubber-like fingertip pad on household surfaces: mu 0.6-1.0 (Allegro tips are silicone)
-    tip_friction: float = 0.8
-    # aluminium/plastic links and palm: mu about 0.5
-    link_friction: float = 0.5
+    # hand contacts take the hand geom's parameters: above the table (2) and objects (1)
+    priority: int = 3
+    # silicone fingertip pad on household surfaces (finger pad on glass 0.78; rubber on
+    # concrete 0.8 kinetic, 1.0 static; docs/physics.md)
+    tip_friction: tuple[float, float] = (0.6, 0.9)
+    # aluminium links and palm (aluminium 0.30-0.45 static; leather on metal 0.4; docs/physics.md)
+    link_friction: tuple[float, float] = (0.3, 0.5)
     # torsional friction (m): a contact patch of about 1 cm radius on a soft pad
     torsional_friction: float = 0.01
     rolling_friction: float = 0.0001
@@ -280,8 +289,8 @@ def lbr4_allegro_mjcf(
     cfg = cfg or Lbr4AllegroConfig()
     excludes = "".join(f'<exclude body1="{a}" body2="{b}"/>' for a, b in excluded_pairs)
     g, c = cfg.gains, cfg.contacts
-    tip_fr = f"{_f(c.tip_friction)} {_f(c.torsional_friction)} {_f(c.rolling_friction)}"
-    link_fr = f"{_f(c.link_friction)} {_f(c.torsional_friction)} {_f(c.rolling_friction)}"
+    tip_fr = f"{_f(float(np.mean(c.tip_friction)))} {_f(c.torsional_friction)} {_f(c.rolling_friction)}"
+    link_fr = f"{_f(float(np.mean(c.link_friction)))} {_f(c.torsional_friction)} {_f(c.rolling_friction)}"
     arm_open, arm_close = _arm_xml(cfg.arm, g)
     hand = _hand_xml(cfg.hand, cfg.hand_roll_deg, cfg.arm.d7)
     acts = []
@@ -300,10 +309,10 @@ def lbr4_allegro_mjcf(
     </default>
     <default class="hand_col">
       <geom contype="1" conaffinity="1" condim="4" friction="{link_fr}" group="0"
-            rgba="0.15 0.15 0.15 1"/>
+            priority="{c.priority}" rgba="0.15 0.15 0.15 1"/>
     </default>
     <default class="tip_col">
-      <geom contype="1" conaffinity="1" condim="4" friction="{tip_fr}" group="0"
+      <geom contype="1" conaffinity="1" condim="4" friction="{tip_fr}" group="0" priority="{c.priority}"
             solref="{_v(c.tip_solref)}" solimp="{_v(c.tip_solimp)}" rgba="0.9 0.9 0.9 1"/>
     </default>
     <default class="hand_joint">

@@ -73,9 +73,10 @@ class RandomizationConfig:
 
     # object mass, log-uniform: household objects the hand can hold, 30 g to 0.5 kg
     mass_range: tuple[float, float] = (0.03, 0.5)
-    # hand-object sliding friction (the object's coefficient wins by contact priority):
-    # rubber pad on cardboard / plastic / glass / metal, 0.4-1.0
-    object_friction_range: tuple[float, float] = (0.4, 1.0)
+    # the object surface's sliding coefficient, 0.3-0.9 (polypropylene, nylon, aluminium, dry
+    # wood 0.3-0.5 up to ABS, acrylic, glass on metal 0.6-0.75; docs/physics.md); it places the
+    # hand-object pair coefficients within the pads' and links' ranges (fpte.sim.materials)
+    object_friction_range: tuple[float, float] = (0.3, 0.9)
     # object-table sliding friction: wood, laminate, cloth, 0.3-0.8
     table_friction_range: tuple[float, float] = (0.3, 0.8)
     # depth camera: 0-3 mm range noise at about 0.8 m (structured-light / stereo class)

@@ -32,6 +32,7 @@ The phases are its methods in script order (`track`, `settle`, `close`, `stiffen
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 
@@ -43,6 +44,7 @@ from fpte.robot.kinematics import BatchKinematics
 from fpte.robot.lbr4_allegro import FINGERS
 from fpte.robot.numba_kinematics import PackedTree
 from fpte.scene.scene import Scene
+from fpte.sim.materials import HandMaterials
 
 # the phases of a copy's script, in order
 APPROACH, SETTLE, CLOSE, SETTLE_CLOSED, STIFFEN, LIFT, HOLD, DISTURB = range(8)
@@ -52,6 +54,10 @@ DISTURB_DIRECTIONS = np.array(
     [[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]]
 )
 STIFFEN_TIME = 0.1  # s between raising the finger stiffness and the lift
+# the version of the success labels this script writes: 3 = hand-object friction per pair of
+# materials, a 0.7x friction margin from the hold on, 1 g pushes of 0.5 s, noslip, <= 3 mm
+# overlap (docs/physics.md). Data jobs store it beside their records.
+LABELS_VERSION = 3
 MOVING_TOL = 1e-9  # a waypoint this close (max over joints) to the final one is padding
 
 
@@ -71,13 +77,23 @@ class ExecutionConfig:
     hold_time: float = 0.6
     success_height: float = 0.10  # object z rise at the end of the disturbance
     # disturbance: disturb_accel * object mass along each of DISTURB_DIRECTIONS for
-    # disturb_step_time seconds each (0: no disturbance). 5 m/s^2 is about 0.5 g, what a
-    # held object feels when the arm starts or stops a 0.5 m/s motion in 0.1 s
-    disturb_accel: float = 5.0
-    disturb_step_time: float = 0.15
+    # disturb_step_time seconds each (0: no disturbance). 1 g: an arm that starts or stops a
+    # 1 m/s motion in 0.1 s, or turns the object over
+    disturb_accel: float = 9.81
+    disturb_step_time: float = 0.5
     max_slip: float = 0.03  # m, object motion relative to the palm during the disturbance
     min_finger_contacts: int = 2  # fingers (thumb included) touching the object at the end
-    max_end_penetration: float = 0.01  # m, deepest hand-object overlap allowed at the end
+    max_end_penetration: float = 0.003  # m, deepest hand-object overlap allowed at the end
+    # the friction margin: from the start of the hold on, every hand-object coefficient is
+    # this fraction of its pair value (fpte.sim.materials), so a positive holds and survives
+    # the disturbance with 30 % less friction than it was lifted with
+    margin_friction: float = 0.7
+    # iterations of MuJoCo's noslip solver after the main solver: it removes the slow creep
+    # of soft frictional constraints, so a contact inside its friction cone sticks and one
+    # outside it slides (Coulomb), whatever impratio does
+    noslip_iterations: int = 10
+    friction_scale: float = 1.0  # all hand-object pair coefficients x this (sensitivity)
+    friction_cap: float = float("inf")  # and at most this (a harsh re-run: 0.5)
     max_speed: float = 50.0  # |qvel| above this (rad/s or m/s) counts as a blow-up
     lift_damping: float = 0.02  # damped least squares lambda of the lift's differential IK
     nthread: int = 0  # threads of the batch (0: all CPUs)
@@ -89,7 +105,13 @@ class ExecutionConfig:
         for name in ("control_dt", "close_time", "lift_time", "lift_height", "success_height"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"ExecutionConfig.{name} must be positive")
-        for name in ("disturb_accel", "disturb_step_time", "max_slip", "max_end_penetration"):
+        for name in (
+            "disturb_accel",
+            "disturb_step_time",
+            "max_slip",
+            "max_end_penetration",
+            "noslip_iterations",
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"ExecutionConfig.{name} must be a finite number >= 0, got {v}")
@@ -97,6 +119,10 @@ class ExecutionConfig:
             raise ConfigError(
                 f"ExecutionConfig.min_finger_contacts must lie in 0..4, got {self.min_finger_contacts}"
             )
+        for name in ("margin_friction", "friction_scale", "friction_cap"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ConfigError(f"ExecutionConfig.{name} must be > 0, got {v}")
         if self.success_height > self.lift_height:
             raise ConfigError("ExecutionConfig.success_height cannot exceed lift_height")
 
@@ -356,6 +382,12 @@ class _ScriptRun:
         self.time, self.sens, self.qfrc = b.bind("time"), b.bind("sensordata"), b.bind("qfrc_applied")
         self.site_xpos, self.site_xmat = b.bind("site_xpos"), b.bind("site_xmat")
         self.gain, self.bias = b.expand("actuator_gainprm"), b.expand("actuator_biasprm")
+        self.friction = b.expand("geom_friction")
+        mu_object = float(sc.model.geom_friction[np.atleast_1d(sc.object_geoms[object_index])[0], 0])
+        self.pair_friction = tuple(
+            min(self.cfg.friction_scale * mu, self.cfg.friction_cap)
+            for mu in ex.materials.pair_friction(mu_object)
+        )  # (fingertip pad, link or palm) against this object
         self.palm_site = sc.model.site(sc.robot.palm_site).id
         body = sc.object_body_ids[object_index]
         self.oq = sc.object_qadr[object_index]  # the object's free joint: position, quaternion
@@ -377,6 +409,9 @@ class _ScriptRun:
         rows = np.arange(len(qs))
         self.gain[:] = sc.model.actuator_gainprm
         self.bias[:] = sc.model.actuator_biasprm
+        self.friction[:] = sc.model.geom_friction
+        self.friction[:, self.ex.materials.tip_geoms, 0] = self.pair_friction[0]
+        self.friction[:, self.ex.materials.link_geoms, 0] = self.pair_friction[1]
         self.qpos[:] = q0
         self.qpos[:, sc.robot_qadr] = qs[rows, s0]
         self.qvel[:] = 0.0
@@ -447,8 +482,9 @@ class _ScriptRun:
         self.ctrl[k[:, None], ex._arm_acts] = q_cmd[k, :A] + ex._ff[:A] * dq / self.cdt
 
     def hold(self, k: np.ndarray) -> None:
-        """Stay where the lift ended."""
+        """Stay where the lift ended, with the hand's friction lowered to the margin."""
         self.ctrl[k[:, None], self.ex._arm_acts] = self.state.q_cmd[k, : self.ex.scene.robot.n_arm]
+        self.friction[k[:, None], self.ex.materials.hand_geoms, 0] *= self.cfg.margin_friction
 
     def disturb(self, t: int, k: np.ndarray) -> None:
         """Push the object along each of DISTURB_DIRECTIONS in turn (the others: no force)."""
@@ -634,6 +670,9 @@ class GraspExecutor:
         self.dt = float(m.opt.timestep)
         self.substeps = max(1, int(round(self.cfg.control_dt / self.dt)))
         self._kin = BatchKinematics(scene.robot, scene.T_world_base, nthread=1)
+        self.materials = HandMaterials.of(scene)
+        self._model = copy.copy(m)  # the scene's model with this script's solver options
+        self._model.opt.noslip_iterations = self.cfg.noslip_iterations
         # the lift's palm Jacobian from the compiled tree: microseconds, not a MuJoCo forward pass
         self._palm_jacobian = PackedTree.from_robot(scene.robot, scene.T_world_base).palm_jacobian
         self._batch: Batch | None = None
@@ -648,7 +687,7 @@ class GraspExecutor:
 
     def _batch_for(self, K: int) -> Batch:
         if self._batch is None or self._nsim != K:
-            self._batch = Batch(self.scene.model, nsim=K, nthread=self.cfg.nthread)
+            self._batch = Batch(self._model, nsim=K, nthread=self.cfg.nthread)
             self._nsim = K
         return self._batch
 

@@ -5,7 +5,10 @@ proposals planned by one planner, `SceneGenerator.prepare`): planned once, then 
 with one parameter changed at a time. The scene (object, placement, randomized mass and
 friction) and the trajectories stay fixed, so a change of the rate is the parameter's doing.
 
-Run: ``python -m fpte.sim.sensitivity --scenes 6 --grasps-per-scene 16 --json FILE``.
+Besides the rate, each variant reports how many of the baseline's positives it keeps (the
+harsh re-run should keep >= 90 % of them) and its positives per object family.
+
+Run: ``python -m fpte.sim.sensitivity --planner fabrics --scenes 6 --grasps-per-scene 16 --json FILE``.
 """
 
 from __future__ import annotations
@@ -68,26 +71,59 @@ def _object_mass(factor: float) -> ModelEdit:
     return edit
 
 
+def _v2_friction(scene: Any) -> None:
+    """Labels v2's hand-object friction: the robot without contact priority, so MuJoCo takes the
+    larger coefficient of the pair (the object's, drawn over 0.4-1.0: this scene's draw + 0.1;
+    the hand's are scaled to ~0 by the variant's friction_scale)."""
+    from fpte.sim.materials import HandMaterials
+
+    scene.model.geom_priority[HandMaterials.of(scene).hand_geoms] = 0
+    scene.model.geom_friction[scene.object_geoms[0], 0] += 0.1
+
+
+def _edits(*edits: ModelEdit) -> ModelEdit:
+    def edit(scene: Any) -> None:
+        for e in edits:
+            e(scene)
+
+    return edit
+
+
+V2_EXECUTION = (
+    ("friction_scale", 1e-3),
+    ("margin_friction", 1.0),
+    ("noslip_iterations", 0),
+    ("disturb_accel", 5.0),
+    ("disturb_step_time", 0.15),
+    ("max_end_penetration", 0.01),
+)
+HARSH = "harsh"  # the re-run that a v3 positive should survive (docs/physics.md)
+
+
 def default_variants() -> tuple[Variant, ...]:
     ex = Variant
     return (
-        ex("baseline", "-", "defaults"),
-        ex("torque 0.35", "finger torque limit [N m]", "0.35", _torque(0.35)),
-        ex("torque 1.5", "finger torque limit [N m]", "1.5 (v1)", _torque(1.5)),
-        ex("impratio 1", "impratio", "1", _impratio(1.0)),
-        ex("impratio 10", "impratio", "10 (v1)", _impratio(10.0)),
-        ex("friction x0.7", "object friction", "x0.7", _object_friction(0.7)),
-        ex("friction x1.3", "object friction", "x1.3", _object_friction(1.3)),
-        ex("mass x0.5", "object mass", "x0.5", _object_mass(0.5)),
-        ex("mass x2", "object mass", "x2", _object_mass(2.0)),
-        ex("stiffen x1", "stiffness_gain", "1", execution=(("stiffness_gain", 1.0),)),
-        ex("stiffen x8", "stiffness_gain", "8", execution=(("stiffness_gain", 8.0),)),
+        ex("baseline", "-", "labels v3 (defaults)"),
+        ex("labels v2", "all of v2", "object's friction, 0.5 g, no margin", _v2_friction, V2_EXECUTION),
+        ex("v2 friction", "hand-object friction", "object's (v2)", _v2_friction, (("friction_scale", 1e-3),)),
+        ex("no margin", "margin_friction", "1 (v2)", execution=(("margin_friction", 1.0),)),
+        ex("no noslip", "noslip_iterations", "0 (v2)", execution=(("noslip_iterations", 0),)),
+        ex(
+            "disturb 0.5 g",
+            "disturbance",
+            "0.5 g x 0.15 s (v2)",
+            execution=(("disturb_accel", 5.0), ("disturb_step_time", 0.15)),
+        ),
         ex("no disturbance", "disturb_accel [m/s^2]", "0", execution=(("disturb_accel", 0.0),)),
-        ex("disturb 1 g", "disturb_accel [m/s^2]", "9.81", execution=(("disturb_accel", 9.81),)),
-        ex("fingers >= 1", "min_finger_contacts", "1", execution=(("min_finger_contacts", 1),)),
-        ex("fingers >= 3", "min_finger_contacts", "3", execution=(("min_finger_contacts", 3),)),
-        ex("slip 1 cm", "max_slip [m]", "0.01", execution=(("max_slip", 0.01),)),
-        ex("old test", "success test", "v1: rise + touch after hold", None, (("disturb_accel", 0.0),)),
+        ex(
+            "overlap 1 cm", "max_end_penetration [m]", "0.01 (v2)", execution=(("max_end_penetration", 0.01),)
+        ),
+        ex("friction x0.7", "hand-object friction", "x0.7", execution=(("friction_scale", 0.7),)),
+        ex("friction x1.3", "hand-object friction", "x1.3", execution=(("friction_scale", 1.3),)),
+        ex("torque 0.35", "finger torque limit [N m]", "0.35", _torque(0.35)),
+        ex("impratio 1", "impratio", "1", _impratio(1.0)),
+        ex("mass x2", "object mass", "x2", _object_mass(2.0)),
+        ex(HARSH, "0.5 N m, friction <= 0.5, 1 g", "harsh re-run", _torque(0.5), (("friction_cap", 0.5),)),
     )
 
 
@@ -100,6 +136,14 @@ class SensitivityRow:
     positives: int
     rate: float
     delta: float  # rate minus the baseline's
+    kept: int  # of the baseline's positives, how many are positive here too
+    by_family: dict[str, tuple[int, int]]  # object family -> (positives, attempts)
+
+
+def _family(name: str) -> str:
+    """An object's family: its name without the trailing number (``box_01`` -> ``box``)."""
+    head, _, tail = name.rpartition("_")
+    return head if head and tail.isdigit() else name
 
 
 def measure(
@@ -118,10 +162,12 @@ def measure(
     gen = SceneGenerator(
         GenerationConfig(objects=objects, grasps_per_scene=grasps_per_scene, planner=planner, seed=seed)
     )
-    prepared = [gen.prepare(i) for i in range(n_scenes)]
     base_cfg = gen.execution_config()
-    counts: dict[str, list[int]] = {v.name: [0, 0] for v in variants}
-    for p in prepared:
+    ok_of: dict[str, list[np.ndarray]] = {v.name: [] for v in variants}
+    families: list[str] = []
+    for i in range(n_scenes):
+        p = gen.prepare(i)
+        families += [_family(p.name)] * len(p.plan.trajectories)
         for v in variants:
             scene = dataclasses.replace(p.scene, model=copy.copy(p.scene.model))
             if v.model_edit is not None:
@@ -130,19 +176,19 @@ def measure(
             res = GraspExecutor(scene, cfg).execute(
                 p.plan.trajectories, p.plan.dt, p.proposals.grasps.thetas_grasp, start_index=p.start
             )
-            if v.name == "old test":  # v1's test: 10 cm up and touching the hand after the hold
-                ok = res.object_in_hand & (np.nan_to_num(res.object_rise, nan=-1) >= 0.10) & ~res.diverged
-            else:
-                ok = res.success
-            counts[v.name][0] += len(ok)
-            counts[v.name][1] += int(ok.sum())
-    base = counts[variants[0].name]
-    base_rate = base[1] / max(base[0], 1)
+            ok_of[v.name].append(res.success)
+    fam = np.array(families)
+    base = np.concatenate(ok_of[variants[0].name]) if n_scenes else np.zeros(0, bool)
     rows = []
     for v in variants:
-        n, k = counts[v.name]
+        ok = np.concatenate(ok_of[v.name]) if n_scenes else np.zeros(0, bool)
+        n, k = len(ok), int(ok.sum())
+        by_family = {f: (int(ok[fam == f].sum()), int((fam == f).sum())) for f in sorted(set(families))}
         rate = k / max(n, 1)
-        rows.append(SensitivityRow(v.name, v.parameter, v.value, n, k, rate, rate - base_rate))
+        delta = rate - base.sum() / max(len(base), 1)
+        rows.append(
+            SensitivityRow(v.name, v.parameter, v.value, n, k, rate, delta, int((ok & base).sum()), by_family)
+        )
     return rows
 
 
@@ -156,12 +202,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     rows = measure(a.scenes, a.grasps_per_scene, a.planner, a.objects, a.seed)
-    print(f"{'variant':16s} {'parameter':28s} {'value':28s} {'pos/att':>9s} {'rate':>6s} {'delta':>7s}")
+    base = rows[0].positives
+    print(f"{'variant':16s} {'parameter':30s} {'value':36s} {'pos/att':>9s} {'rate':>6s} {'delta':>7s} kept")
     for r in rows:
         print(
-            f"{r.name:16s} {r.parameter:28s} {r.value:28s} {r.positives:4d}/{r.attempts:<4d} "
-            f"{100 * r.rate:5.1f}% {100 * r.delta:+6.1f}"
+            f"{r.name:16s} {r.parameter:30s} {r.value:36s} {r.positives:4d}/{r.attempts:<4d} "
+            f"{100 * r.rate:5.1f}% {100 * r.delta:+6.1f} {r.kept}/{base}"
         )
+    print("per object family (positives/attempts):")
+    for r in rows:
+        if r.name in (rows[0].name, "labels v2", HARSH):
+            print(f"  {r.name:12s} " + ", ".join(f"{f} {k}/{n}" for f, (k, n) in r.by_family.items()))
     if a.json:
         with open(a.json, "w") as f:
             json.dump([dataclasses.asdict(r) for r in rows], f, indent=1)
