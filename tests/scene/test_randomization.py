@@ -42,9 +42,10 @@ def test_randomized_scene_compiles_with_the_drawn_values() -> None:
     assert m.body_mass[scene.object_body_ids[0]] == pytest.approx(r.object_mass, rel=1e-6)
     np.testing.assert_allclose(m.geom_friction[scene.object_geoms[0], 0], r.object_friction)
     np.testing.assert_allclose(m.geom_friction[scene.table_geoms[0], 0], r.table_friction)
-    # priorities make those the coefficients MuJoCo uses (table > object > robot)
+    # priorities make those the coefficients MuJoCo uses: the table's against the object, the
+    # hand's (fpte.sim.materials) against the object and the table (hand > table > object)
     assert m.geom_priority[scene.table_geoms[0]] > m.geom_priority[scene.object_geoms[0][0]]
-    assert m.geom_priority[scene.object_geoms[0][0]] > m.geom_priority[scene.hand_geoms].max()
+    assert m.geom_priority[scene.hand_geoms].min() > m.geom_priority[scene.table_geoms[0]]
 
 
 def test_camera_noise_moves_points_along_rays_and_drops_a_fraction() -> None:

@@ -38,15 +38,11 @@ class HandMaterials:
 
     @classmethod
     def of(cls, scene: Scene, contacts: ContactParams | None = None) -> HandMaterials:
-        """The hand geoms of ``scene`` (the subtree of the robot's hand root body), with the
-        ranges of ``contacts`` (default: the robot's `ContactParams`)."""
+        """The hand geoms of ``scene`` (`Scene.hand_geoms`), with the ranges of ``contacts``
+        (default: the robot's `ContactParams`)."""
         c = contacts or ContactParams()
         m = scene.model
-        root = m.body(scene.robot.hand_root_body).id
-        in_hand = np.zeros(m.nbody, bool)
-        for b in range(m.nbody):  # bodies are numbered parents first
-            in_hand[b] = b == root or (b > 0 and in_hand[m.body_parentid[b]])
-        hand = np.flatnonzero(in_hand[m.geom_bodyid] & (m.geom_contype | m.geom_conaffinity).astype(bool))
+        hand = np.asarray(scene.hand_geoms)
         is_tip = np.array([m.geom(int(g)).name.endswith(TIP_GEOM_SUFFIX) for g in hand], bool)
         if is_tip.sum() != len(scene.robot.fingertip_sites):
             raise ConfigError(
