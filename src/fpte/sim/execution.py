@@ -4,7 +4,10 @@ Each copy tracks its own arm + hand joint trajectory with the position actuators
 hand along a cubic spline theta_p -> theta_g, raises the finger stiffness, lifts the palm
 straight up, holds, and is then disturbed: a force of ``disturb_accel`` times the object's
 mass pushes the object along +-x, +-y, +-z in turn (what moving the arm briskly does to a held
-object). A copy succeeds when, at the end of the disturbance, its object
+object). Hand-object contacts run at the pair coefficients of `fpte.sim.materials`, lowered
+to ``margin_friction`` of them from the start of the hold on, and MuJoCo's noslip solver makes
+that friction Coulomb's (no creep inside the cone). A copy succeeds when, at the end of the
+disturbance, its object
 
 * is at least ``success_height`` above where it started and does not touch the table,
 * touches at least ``min_finger_contacts`` fingers (a palm alone carries nothing sideways),
