@@ -37,6 +37,7 @@ class Variant:
     value: str
     model_edit: ModelEdit | None = None
     execution: tuple[tuple[str, Any], ...] = ()
+    reference: str = ""  # the variant whose positives `kept` counts (default: the first)
 
 
 def _torque(limit: float) -> ModelEdit:
@@ -127,6 +128,37 @@ def default_variants() -> tuple[Variant, ...]:
     )
 
 
+def margin_variants() -> tuple[Variant, ...]:
+    """The harsh re-run against labels v3 and against a stricter margin, and the harsh
+    conditions as a review runs them (friction <= 0.5 throughout, no margin on top)."""
+    ex = Variant
+    harsh = (("friction_cap", 0.5),)
+    m6 = (("margin_friction", 0.6),)
+    return (
+        ex("baseline", "-", "labels v3 (defaults)"),
+        ex(HARSH, "0.5 N m, friction <= 0.5, 1 g", "and the 0.7x margin", _torque(0.5), harsh),
+        ex(
+            "harsh, no margin",
+            "0.5 N m, friction <= 0.5, 1 g",
+            "no margin on top",
+            _torque(0.5),
+            harsh + (("margin_friction", 1.0),),
+        ),  # fmt: skip
+        ex("margin 0.6", "margin_friction", "0.6", execution=m6),
+        ex(
+            "harsh vs 0.6",
+            "0.5 N m, friction <= 0.5, 1 g",
+            "and the 0.6x margin",
+            _torque(0.5),
+            harsh + m6,
+            reference="margin 0.6",
+        ),  # fmt: skip
+    )
+
+
+VARIANT_SETS = {"default": default_variants, "margins": margin_variants}
+
+
 @dataclass(frozen=True)
 class SensitivityRow:
     name: str
@@ -136,7 +168,8 @@ class SensitivityRow:
     positives: int
     rate: float
     delta: float  # rate minus the baseline's
-    kept: int  # of the baseline's positives, how many are positive here too
+    kept: int  # of the reference's positives (the baseline's), how many are positive here too
+    reference_positives: int
     by_family: dict[str, tuple[int, int]]  # object family -> (positives, attempts)
 
 
@@ -186,9 +219,9 @@ def measure(
         by_family = {f: (int(ok[fam == f].sum()), int((fam == f).sum())) for f in sorted(set(families))}
         rate = k / max(n, 1)
         delta = rate - base.sum() / max(len(base), 1)
-        rows.append(
-            SensitivityRow(v.name, v.parameter, v.value, n, k, rate, delta, int((ok & base).sum()), by_family)
-        )
+        ref = np.concatenate(ok_of[v.reference]) if v.reference and n_scenes else base
+        kept, n_ref = int((ok & ref).sum()), int(ref.sum())
+        rows.append(SensitivityRow(v.name, v.parameter, v.value, n, k, rate, delta, kept, n_ref, by_family))
     return rows
 
 
@@ -199,19 +232,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--planner", default="teleport")
     ap.add_argument("--objects", default="train")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--variants", choices=sorted(VARIANT_SETS), default="default")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    rows = measure(a.scenes, a.grasps_per_scene, a.planner, a.objects, a.seed)
-    base = rows[0].positives
+    rows = measure(a.scenes, a.grasps_per_scene, a.planner, a.objects, a.seed, VARIANT_SETS[a.variants]())
     print(f"{'variant':16s} {'parameter':30s} {'value':36s} {'pos/att':>9s} {'rate':>6s} {'delta':>7s} kept")
     for r in rows:
         print(
             f"{r.name:16s} {r.parameter:30s} {r.value:36s} {r.positives:4d}/{r.attempts:<4d} "
-            f"{100 * r.rate:5.1f}% {100 * r.delta:+6.1f} {r.kept}/{base}"
+            f"{100 * r.rate:5.1f}% {100 * r.delta:+6.1f} {r.kept}/{r.reference_positives}"
         )
     print("per object family (positives/attempts):")
     for r in rows:
-        if r.name in (rows[0].name, "labels v2", HARSH):
+        if r.name in (rows[0].name, "labels v2") or r.name.startswith("harsh"):
             print(f"  {r.name:12s} " + ", ".join(f"{f} {k}/{n}" for f, (k, n) in r.by_family.items()))
     if a.json:
         with open(a.json, "w") as f:
