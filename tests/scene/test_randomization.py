@@ -30,7 +30,7 @@ def test_draws_are_seeded_and_inside_the_ranges() -> None:
     np.testing.assert_allclose(masses, np.clip(mug.mass() * scale, 0.03, 0.5))
     tiny = get_object("coin_01")
     assert tiny.mass() < 0.03 and randomized_mass(tiny, a[0]) == pytest.approx(0.03)
-    for name, (lo, hi) in (("object_friction", (0.4, 1.0)), ("table_friction", (0.3, 0.8))):
+    for name, (lo, hi) in (("object_friction", (0.3, 0.9)), ("table_friction", (0.3, 0.8))):
         v = np.array([getattr(r, name) for r in a])
         assert v.min() >= lo and v.max() <= hi and v.max() - v.min() > 0.9 * (hi - lo)
     drop = np.array([r.camera.dropout for r in a])
@@ -52,9 +52,10 @@ def test_randomized_scene_compiles_with_the_drawn_values() -> None:
     )
     np.testing.assert_allclose(m.geom_friction[scene.object_geoms[0], 0], r.object_friction)
     np.testing.assert_allclose(m.geom_friction[scene.table_geoms[0], 0], r.table_friction)
-    # priorities make those the coefficients MuJoCo uses (table > object > robot)
+    # priorities make those the coefficients MuJoCo uses: the table's against the object, the
+    # hand's (fpte.sim.materials) against the object and the table (hand > table > object)
     assert m.geom_priority[scene.table_geoms[0]] > m.geom_priority[scene.object_geoms[0][0]]
-    assert m.geom_priority[scene.object_geoms[0][0]] > m.geom_priority[scene.hand_geoms].max()
+    assert m.geom_priority[scene.hand_geoms].min() > m.geom_priority[scene.table_geoms[0]]
 
 
 def test_camera_noise_moves_points_along_rays_and_drops_a_fraction() -> None:

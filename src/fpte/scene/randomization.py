@@ -181,9 +181,10 @@ class RandomizationConfig:
     # touch flicks it away: MuJoCo contacts with gram-light bodies under a 0.6 kg hand are stiff)
     mass_range: tuple[float, float] = (0.03, 0.5)
     density_scale_range: tuple[float, float] = (0.7, 1.4)
-    # hand-object sliding friction (the object's coefficient wins by contact priority):
-    # rubber pad on cardboard / plastic / glass / metal, 0.4-1.0
-    object_friction_range: tuple[float, float] = (0.4, 1.0)
+    # the object surface's sliding coefficient, 0.3-0.9 (polypropylene, nylon, aluminium, dry
+    # wood 0.3-0.5 up to ABS, acrylic, glass on metal 0.6-0.75; docs/physics.md); it places the
+    # hand-object pair coefficients within the pads' and links' ranges (fpte.sim.materials)
+    object_friction_range: tuple[float, float] = (0.3, 0.9)
     # object-table sliding friction: wood, laminate, cloth, 0.3-0.8
     table_friction_range: tuple[float, float] = (0.3, 0.8)
     # depth camera (structured-light / active-stereo class): axial std at 1 m, white and
