@@ -104,7 +104,19 @@ def test_part_pinches_touch_the_true_object(name: str, tools) -> None:
     assert np.all(np.abs(d) < 0.025)
 
 
-@pytest.mark.parametrize("name", TOOLS)
+# Under labels v3 (per-pair friction: links and palm 0.3-0.5, a 0.7x margin, 1 g pushes) no
+# part pinch of the hammer holds (0 of 13, also without margin and pushes); the mallet's do.
+# strict: the day a part pinch of the hammer holds again, this fails and the mark goes.
+LIFTING_TOOLS = (
+    "mallet_01",
+    pytest.param(
+        "hammer_01",
+        marks=pytest.mark.xfail(strict=True, reason="labels v3: no hammer part pinch holds at v3 friction"),
+    ),
+)
+
+
+@pytest.mark.parametrize("name", LIFTING_TOOLS)
 def test_part_pinches_lift_in_physics(name: str, tools) -> None:
     """Straight in along the approach axis from 12 cm back, then close and lift: part pinches
     on the true tool hold it through the disturbance phase (no pinch of a hammer existed

@@ -165,3 +165,27 @@ def test_bad_input_is_a_clear_error(
         run_grasp_cmd(args)
     assert main(_argv(files, **over)) == 2
     assert "fpte grasp: error:" in capsys.readouterr().err
+
+
+def test_grasp_from_a_labelled_scene_cloud(files: dict, capsys: pytest.CaptureFixture[str]) -> None:
+    """A labelled scene cloud (target 0, a neighbour 1) stands in for --cloud: the same target
+    is planned, the neighbour is an obstacle, and an unlabelled one without --cloud is refused."""
+    from fpte.pipeline.robot_files import read_cloud
+
+    d = files["dir"]
+    target = read_cloud(d / "cloud.npy")
+    rng = np.random.default_rng(0)
+    neighbour = target.mean(0) + [0.0, 0.25, 0.0] + rng.uniform(-0.03, 0.03, (300, 3))
+    pts = np.vstack([target, neighbour])
+    labels = np.r_[np.zeros(len(target)), np.ones(len(neighbour))].astype(np.int64)
+    np.savez(d / "scene.npz", points=pts, labels=labels)
+    argv = _argv(files)
+    i = argv.index("--cloud")
+    without_cloud = argv[:i] + argv[i + 2 :]
+    assert main([*without_cloud, "--scene-cloud", str(d / "scene.npz")]) == 0
+    cmd = json.loads((d / "cmd.json").read_text())
+    assert cmd["collision_free"] >= 1 and np.array(cmd["approach"]).shape[1] == files["robot"].n_joints
+    np.savez(d / "unlabelled.npz", points=pts)
+    assert main([*without_cloud, "--scene-cloud", str(d / "unlabelled.npz")]) == 2
+    assert "labelled --scene-cloud" in capsys.readouterr().err
+    assert not (d / "cmd.json").exists()

@@ -17,7 +17,16 @@ if TYPE_CHECKING:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     g = sub.add_parser("grasp", help="plan a grasp for a real robot: cloud, obstacles, joints -> command")
     g.add_argument(
-        "--cloud", required=True, help="segmented object cloud, world frame, m (.npy/.ply/.xyz/.csv)"
+        "--cloud",
+        default=None,
+        help="segmented object cloud, world frame, m (.npy/.ply/.xyz/.csv); may be left out when "
+        "--scene-cloud is labelled",
+    )
+    g.add_argument(
+        "--scene-cloud",
+        default=None,
+        help="the rest of the scene, world frame, m (.npz/.npy/.ply/.xyz/.csv; labels 0 target, "
+        "1.. other objects, -1 environment; docs/pipeline.md): its objects become obstacles",
     )
     g.add_argument("--obstacles", required=True, help="JSON obstacle boxes and table")
     g.add_argument("--joints", required=True, help="the robot's 23 joint values now (.json or .npy)")
@@ -65,14 +74,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _read_request(args: argparse.Namespace, robot: RobotModel) -> GraspRequest:
+    from fpte.errors import ConfigError
     from fpte.pipeline import GraspRequest
     from fpte.pipeline.robot_files import read_cloud, read_joints, read_obstacles
+    from fpte.pipeline.scene_cloud import read_scene_cloud
 
-    cloud, obstacles, q = (
-        read_cloud(args.cloud),
-        read_obstacles(args.obstacles),
-        read_joints(args.joints, robot),
-    )
+    scene = read_scene_cloud(args.scene_cloud) if args.scene_cloud else None
+    if args.cloud is None:
+        if scene is None or scene.labels is None:
+            raise ConfigError("give --cloud, or a labelled --scene-cloud holding the target (label 0)")
+        cloud = scene.target()
+    else:
+        cloud = read_cloud(args.cloud)
+    obstacles, q = read_obstacles(args.obstacles), read_joints(args.joints, robot)
     return GraspRequest.create(
         points_world=cloud,
         q_current=q,
@@ -81,6 +95,7 @@ def _read_request(args: argparse.Namespace, robot: RobotModel) -> GraspRequest:
         box_rotations=obstacles.box_rotations,
         T_world_base=obstacles.T_world_base,
         table_z=obstacles.table_z,
+        scene_points_world=None if scene is None else scene.rest(),
         waive=args.waive,
     )
 
@@ -100,7 +115,9 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     from fpte.robot import RobotModel
 
     t0 = time.perf_counter()
-    inputs = {"--cloud": args.cloud, "--obstacles": args.obstacles, "--joints": args.joints}
+    inputs = {"--cloud": args.cloud, "--scene-cloud": args.scene_cloud, "--obstacles": args.obstacles}
+    inputs["--joints"] = args.joints
+    inputs = {k: v for k, v in inputs.items() if v is not None}
     check_outputs_spare_inputs({"--out": args.out}, inputs)
     Path(args.out).unlink(missing_ok=True)  # not an input: a failure below leaves no older command
     robot = RobotModel.lbr4_allegro()

@@ -52,7 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except FpteError as exc:
         print(f"fpte {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return int(getattr(exc, "exit_code", 2))  # the safety gate's checks have their own
 
 
 if __name__ == "__main__":  # pragma: no cover
