@@ -56,10 +56,10 @@ class GenerationConfig:
     part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
     hand_self_check: bool = True  # the heuristic rejects theta_p whose fingers touch
     fabrics_dt: float = 0.03  # planner "fabrics": its integration step (FabricsConfig.dt), s
-    # how a mesh of mesh_dir stands on the table (load_mesh_object's rest_pose, session 14):
+    # how a mesh of mesh_dir stands on the table (load_mesh_object's rest_pose):
     # 'auto' turns a mesh that does not stand as given onto a stable face; 'as_given': as before
     mesh_rest_pose: str = "auto"
-    # the heuristic's table pinch family for small objects (fpte.grasp.pinch, session 18; off
+    # the heuristic's table pinch family for small objects (fpte.grasp.pinch; off
     # by default: through the planner its attempts are almost never positive, docs/datagen.md)
     pinch_grasps: bool = False
 
