@@ -39,10 +39,13 @@ def test_teleport_reaches_its_ik_solutions(robot: RobotModel, planner: TeleportP
     res = planner.plan(robot.q_home, targets, world)
     check_result(res, robot, targets, world)
     np.testing.assert_allclose(res.trajectories[:, 0], np.tile(robot.q_home, (K, 1)))
+    # on a bare table every trajectory is free, and every goal the IK solved is reached (a goal
+    # within the reach threshold but outside the IK's own tolerance may be reached as well)
+    assert res.collision_free.all()
+    assert res.timings["ik_ok"] - 0.5 / K <= res.reached.mean() <= res.timings["ik_ok"] + 0.02
     if K > 1:
-        assert res.reached.mean() > 0.15
-        assert res.collision_free.mean() > 0.5
-    assert 0.0 <= res.timings["ik_ok"] <= 1.0 and res.wall_s > 0
+        assert res.reached.mean() > 0.5  # the targets around the object: 80 % at K = 64
+    assert res.wall_s > 0
 
 
 def test_teleport_k512(robot: RobotModel) -> None:
@@ -50,8 +53,9 @@ def test_teleport_k512(robot: RobotModel) -> None:
     targets = _targets(robot, 512, seed=11)
     res = p.plan(robot.q_home, targets, table_world())
     assert len(res) == 512
-    assert res.reached.mean() > 0.15
-    assert res.collision_free.any()
+    assert res.collision_free.all()
+    assert res.timings["ik_ok"] - 0.5 / 512 <= res.reached.mean() <= res.timings["ik_ok"] + 0.02
+    assert res.reached.mean() > 0.5  # 67 % of these targets
 
 
 def test_unreachable_targets_do_not_raise_or_spoil_the_batch(
