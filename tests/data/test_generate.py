@@ -280,7 +280,7 @@ def test_datagen_from_a_mesh_directory_and_info_v2(
     assert d["schema_version"] == 2 and d["scenes"] == 1
     assert set(d["per_split"]) == {"mesh"} and set(d["per_family"]) == {"carton"}
     lo, hi = d["randomization_observed"]["object_mass"]
-    assert 0.03 <= lo <= hi <= 0.5
+    assert 0.03 - 1e-6 <= lo <= hi <= 0.5 + 1e-6  # stored as float32
     assert d["randomization_config"]["mass_range"] == [0.03, 0.5]
     with pytest.raises(ConfigError, match="mesh_dir"):
         GenerationConfig(objects="mesh").validate()

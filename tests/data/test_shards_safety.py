@@ -75,7 +75,9 @@ def test_a_good_shard_still_resumes(tmp_path: Path) -> None:
 def test_bad_job_files(change: dict, match: str) -> None:
     import dataclasses
 
-    d = json.loads(json.dumps(dataclasses.asdict(GenerationConfig())))
+    from fpte._version import version_stamp
+
+    d = json.loads(json.dumps({**dataclasses.asdict(GenerationConfig()), **version_stamp()}))
     d.pop("n_scenes")
     config_from_json(dict(d))  # the valid document reads
     d.update(change)

@@ -26,11 +26,15 @@ KNOWN: set[frozenset[str]] = {
 CLEAN = ("fpte.grasp", "fpte.robot")  # packages that must have no cycle at all
 # cycles in them through deferred imports only, outside the grasp heuristic's modules
 KNOWN_DEFERRED: set[frozenset[str]] = {
-    # robot_model imports self_collision, which imports robot_model and torch_kinematics back
-    # inside its functions (the robot description's own modules; not the hand's)
+    # robot_model imports self_collision, which imports robot_model, the robot core and
+    # torch_kinematics back inside its functions (the robot description's own modules; not the
+    # hand's); no module-level import closes it
     frozenset(
         {
             "fpte.robot.chain",
+            "fpte.robot.core",
+            "fpte.robot.numba_ik",
+            "fpte.robot.numba_kinematics",
             "fpte.robot.robot_model",
             "fpte.robot.self_collision",
             "fpte.robot.torch_kinematics",

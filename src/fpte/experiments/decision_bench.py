@@ -114,7 +114,9 @@ def run_decision_bench(
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
 
     rng = np.random.default_rng(cfg.seed)
-    names = list_objects(cfg.objects)
+    # library v3's sets: the benchmark's scene stays the same object as the library grows, so
+    # its timings compare across versions
+    names = list_objects(cfg.objects, 3)
     name = names[int(rng.integers(len(names)))]
     scene = build_scene(SceneConfig(objects=(ObjectPlacement(name),), seed=cfg.seed))
     robot = scene.robot
