@@ -19,10 +19,7 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[2] / "src"
 
 # cycles outside fpte.grasp and fpte.robot that are known and being removed elsewhere
-KNOWN: set[frozenset[str]] = {
-    # the object library and its package re-export each other (issue 33: fixed on its own branch)
-    frozenset({"fpte.scene.objects", "fpte.scene.objects.library"}),
-}
+KNOWN: set[frozenset[str]] = set()
 CLEAN = ("fpte.grasp", "fpte.robot")  # packages that must have no cycle at all
 # cycles in them through deferred imports only, outside the grasp heuristic's modules
 KNOWN_DEFERRED: set[frozenset[str]] = {

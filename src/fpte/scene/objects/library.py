@@ -25,8 +25,8 @@ from functools import cache
 
 import numpy as np
 
+import fpte.scene.objects.procedural as P
 from fpte.errors import SceneError
-from fpte.scene.objects import procedural as P
 from fpte.scene.objects.object_spec import ObjectSpec
 
 SPLITS: tuple[str, ...] = ("train", "val", "test", "all", "new")
