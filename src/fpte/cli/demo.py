@@ -124,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
         f"scene: {obj_name} ({scene.objects[0].mass():.3f} kg), seed {args.seed}; generator "
         f"{card(args.generator)}, evaluator {card(args.evaluator)}, planner {args.planner}, K = {args.k}"
     )
+    print(
+        "observing, deciding and executing both strategies (on a fresh install the planner's "
+        "kernels compile first: about a minute, once; later runs load them from numba's cache)",
+        flush=True,
+    )
     sbs = run_side_by_side(scene, strategies, basis, seed=args.seed)
     print(
         f"observation: {len(sbs.observation.points_world)} cloud points; "
