@@ -68,7 +68,7 @@ def make_problem(seed: int, K: int, objects: str = "train", use_cloud: bool = Tr
     """Scene ``seed``: a random object of the set at a random pose, the planning world (table,
     obstacles, and the object as spheres on its observed cloud) and K targets around it."""
     rng = np.random.default_rng(seed)
-    names = list_objects(objects)
+    names = list_objects(objects, 3)  # library v3's sets: the benchmark problems stay the same
     name = names[int(rng.integers(len(names)))]
     scene = build_scene(SceneConfig(objects=(ObjectPlacement(name),), seed=seed))
     d = scene.new_data()
