@@ -20,8 +20,6 @@ The backend a plan ran on is recorded in `PlanResult.backend`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from typing import Literal
 
 import torch
@@ -68,41 +66,3 @@ def resolve_backend(backend: str, device: str) -> tuple[Backend, torch.device]:
     if backend == "torch":
         return "torch", dev
     raise ConfigError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def cpu_threads() -> int:
-    """Threads the compiled kernels spread their copies over (numba's thread count, which
-    ``NUMBA_NUM_THREADS`` sets; by default one per core)."""
-    try:
-        import numba
-
-        return max(1, int(numba.get_num_threads()))
-    except ImportError:  # pragma: no cover - numba is a dependency
-        return 1
-
-
-def map_chunks(fn: Callable[[int, int], object], n: int, chunks_per_thread: int = 4) -> None:
-    """Run ``fn(k0, k1)`` over the copies [0, n) in contiguous chunks on `cpu_threads` threads.
-
-    The compiled kernels are serial loops over copies that release the GIL (``nogil=True``);
-    each call gets views of its chunk's rows, so the threads write disjoint rows. Several
-    chunks per thread balance copies of unequal cost (a fabrics copy that arrives early). This
-    replaces numba's ``parallel=True`` loops, whose compilation cost a fresh install about a
-    third of its first-run time (docs/planning.md)."""
-    global _POOL
-    threads = cpu_threads()
-    if n <= 0:
-        return
-    if threads == 1 or n == 1:
-        fn(0, n)
-        return
-    n_chunks = min(n, threads * chunks_per_thread)
-    bounds = [round(i * n / n_chunks) for i in range(n_chunks + 1)]
-    if _POOL is None or _POOL._max_workers != threads:  # noqa: SLF001
-        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="fpte-cpu")
-    futures = [_POOL.submit(fn, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
-    for f in futures:
-        f.result()  # re-raises a kernel's error here

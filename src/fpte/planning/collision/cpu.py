@@ -25,9 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fpte.planning.backend import map_chunks
 from fpte.planning.object_grid import GRID_PAD_M, candidate_range, object_grid
-from fpte.robot.numba_kinematics import PackedTree, body_frames, njit, sphere_centers
+from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, body_frames, njit, sphere_centers
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
 
 
 @njit(cache=True, inline="always")
@@ -289,11 +293,10 @@ class FusedChecker:
         """q [B, J] -> bool [B]."""
         q = np.ascontiguousarray(q, dtype=np.float64)
         out = np.zeros(q.shape[0], dtype=np.bool_)
-        args = self._args()
         if len(q) > _SERIAL_BELOW:
-            map_chunks(lambda a, b: verdicts(q[a:b], *args, out[a:b]), len(q))  # type: ignore[call-arg]
-        elif len(q):  # handing a few states to threads costs more than checking them here
-            verdicts(q, *args, out)  # type: ignore[call-arg]
+            verdicts(q, *self._args(), out)  # type: ignore[call-arg]
+        elif len(q):  # a thread pool's start costs more than a few states
+            verdicts_serial(q, *self._args(), out)  # type: ignore[call-arg]
         return out
 
     def clear_prefix(
@@ -318,9 +321,8 @@ class FusedChecker:
         """qs [B, T, J] -> bool [B] (the dense path of `CollisionChecker.in_collision_path`)."""
         qs = np.ascontiguousarray(qs, dtype=np.float64)
         out = np.zeros(qs.shape[0], dtype=np.bool_)
-        args, n_sub, res = self._args(), int(substeps), float(resolution)
         if len(qs):
-            map_chunks(lambda a, b: path_verdicts(qs[a:b], n_sub, res, *args, out[a:b]), len(qs))  # type: ignore[call-arg]
+            path_verdicts(qs, int(substeps), float(resolution), *self._args(), out)  # type: ignore[call-arg]
         return out
 
 
@@ -404,15 +406,36 @@ def _collides(  # type: ignore[no-untyped-def]
     return False
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, parallel=True)
 def verdicts(  # type: ignore[no-untyped-def]
     qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
-    """out [B] = whether each configuration qs [B, J] collides (a serial loop that releases
-    the GIL; `FusedChecker.in_collision` spreads chunks of it over threads)."""
+    """out [B] = whether each configuration qs [B, J] collides."""
+    nb, S = parent.shape[0], sphere_body.shape[0]
+    for k in prange(qs.shape[0]):
+        R = np.empty((nb, 3, 3))
+        p = np.empty((nb, 3))
+        x = np.empty((S, 3))
+        cb = np.empty((nb, 3))
+        out[k] = _collides(
+            qs[k], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
+            sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
+            body_center, body_radius, body_sph_start, body_sph, pa, pb, grun, rsph, roth, rstart, pj, poff, margin,
+            R, p, x, cb,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def verdicts_serial(  # type: ignore[no-untyped-def]
+    qs, parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
+    box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
+    body_center, body_radius, body_sph_start, body_sph,
+    pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
+):  # fmt: skip
+    """`verdicts` in the calling thread: for a sampling planner's one state at a time."""
     nb, S = parent.shape[0], sphere_body.shape[0]
     R = np.empty((nb, 3, 3))
     p = np.empty((nb, 3))
@@ -427,7 +450,7 @@ def verdicts(  # type: ignore[no-untyped-def]
         )  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, parallel=True)
 def path_verdicts(  # type: ignore[no-untyped-def]
     qs, substeps, resolution,
     parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
@@ -440,7 +463,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
     joint by more than ``resolution``."""
     B, T, J = qs.shape
     nb, S = parent.shape[0], sphere_body.shape[0]
-    for k in range(B):
+    for k in prange(B):
         R = np.empty((nb, 3, 3))
         p = np.empty((nb, 3))
         x = np.empty((S, 3))

@@ -25,7 +25,6 @@ import time
 import numpy as np
 import torch
 
-from fpte.planning.backend import map_chunks
 from fpte.planning.collision.checker import CollisionChecker
 from fpte.planning.collision.cpu import (
     PackedWorld,
@@ -39,6 +38,7 @@ from fpte.planning.fabrics.config import FabricsConfig
 from fpte.planning.planner import PlanTargets
 from fpte.robot.core import RobotCore
 from fpte.robot.numba_kinematics import (
+    HAVE_NUMBA,
     body_frames,
     joint_frames,
     njit,
@@ -47,6 +47,11 @@ from fpte.robot.numba_kinematics import (
 )
 from fpte.robot.numba_kinematics import cholesky_solve as _cholesky_solve
 from fpte.robot.numba_kinematics import rotvec as _rotvec
+
+if HAVE_NUMBA:
+    from numba import prange
+else:  # pragma: no cover
+    prange = range  # type: ignore[misc,assignment]
 
 # indices into the kernel's config vector
 (
@@ -378,7 +383,7 @@ def _check_rest(  # type: ignore[no-untyped-def]
 
 
 # ---------------------------------------------------------------------- the rollout
-@njit(cache=True, nogil=True)
+@njit(cache=True, parallel=True)
 def rollout(  # type: ignore[no-untyped-def]
     q_start, tps, tRs, theta_ps,
     parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
@@ -396,7 +401,7 @@ def rollout(  # type: ignore[no-untyped-def]
     nb, S, nbox = parent.shape[0], sphere_body.shape[0], box_c.shape[0]
     dt = cfg[C_DT]
     window = check_every * dt
-    for k in range(K):
+    for k in prange(K):
         R = np.empty((nb, 3, 3))
         p = np.empty((nb, 3))
         x = np.empty((S, 3))
@@ -490,18 +495,14 @@ def rollout_cpu(
     reg = np.where(np.arange(J) < A, c.posture_metric, 1.0)
     task_w = np.array([1.0, 1.0, 1.0] + [c.rotation_weight] * 3)
     t0 = time.perf_counter()
-    qs0, tps, tRs = f64(q_start), f64(T[:, :3, 3]), f64(T[:, :3, :3])
-    theta_ps = f64(np.clip(targets.thetas_pre, lo[A:], hi[A:]))
-    shared = (
-        *tree.kernel_args, *pw.kernel_args,
+    rollout(  # type: ignore[call-arg]
+        f64(q_start), f64(T[:, :3, 3]), f64(T[:, :3, :3]),
+        f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
+        *tree.kernel_args,
+        *pw.kernel_args,
         f64(lo), f64(hi), f64(robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
-        n_steps, min_steps, c.check_every,
+        n_steps, min_steps, c.check_every, states, end, touched,
     )  # fmt: skip
-
-    def run(a: int, b: int) -> None:  # copies a..b-1, on one thread
-        rollout(qs0, tps[a:b], tRs[a:b], theta_ps[a:b], *shared, states[a:b], end[a:b], touched[a:b])  # type: ignore[call-arg]
-
-    map_chunks(run, K)
     t1 = time.perf_counter()
     steps = int(end.max()) if K else 0
     for k in range(K):  # a copy that came to rest holds its state
