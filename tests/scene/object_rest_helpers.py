@@ -13,11 +13,16 @@ TABLE_TOP = 0.0
 
 
 def settle_objects(
-    objects: list[ObjectSpec], seconds: float = 1.5, spacing: float = 0.4, lift: float = 0.001
+    objects: list[ObjectSpec],
+    seconds: float = 1.5,
+    spacing: float = 0.4,
+    lift: float = 0.001,
+    table_friction: float = 0.8,
 ) -> dict[str, tuple[float, float, float]]:
     """Release every object ``lift`` above one big table, far apart, at its identity pose; after
     ``seconds`` return (drift [m], dz [m], tilt [rad]) per name: the body-origin displacement,
-    the final height minus ``table_top + resting_height`` and the rotation angle."""
+    the final height minus ``table_top + resting_height`` and the rotation angle; a body whose
+    state is not finite (a diverged simulation) reads (inf, inf, inf)."""
     cols = math.ceil(math.sqrt(len(objects)))
     rows = math.ceil(len(objects) / cols)
     spec = mujoco.MjSpec()
@@ -30,7 +35,7 @@ def settle_objects(
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=[hx, hy, 0.02],
         pos=[0.0, 0.0, TABLE_TOP - 0.02],
-        friction=[0.8, 0.005, 0.0001],
+        friction=[table_friction, 0.005, 0.0001],
     )
     starts = {}
     for k, obj in enumerate(objects):

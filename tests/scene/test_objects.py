@@ -7,6 +7,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from object_rest_helpers import settle_objects
 
 from fpte.data.dataset import object_family
 from fpte.errors import ConfigError, FpteError, MeshError, SceneError
@@ -22,7 +23,6 @@ from fpte.scene.objects import library as library_module
 from fpte.scene.objects import procedural as P
 from fpte.scene.objects.object_spec import quat_wxyz_to_matrix
 
-TABLE_TOP = 0.7
 
 
 def _random_quat(rng: np.random.Generator) -> np.ndarray:
@@ -279,59 +279,12 @@ def test_add_to_spec_names_groups_and_collision_flags() -> None:
 # ----------------------------------------------------------------------------- physics
 
 
-def _table_spec(half_xy: tuple[float, float]) -> mujoco.MjSpec:
-    spec = mujoco.MjSpec()
-    spec.option.timestep = 0.002
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
-    spec.worldbody.add_geom(
-        name="table",
-        type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[half_xy[0], half_xy[1], 0.02],
-        pos=[0.0, 0.0, TABLE_TOP - 0.02],
-        friction=[1.0, 0.005, 0.0001],
-    )
-    return spec
-
-
 def settle_on_table(
     objects: list[ObjectSpec], seconds: float = 2.0, spacing: float = 0.3, lift: float = 0.001
 ) -> dict[str, tuple[float, float, float]]:
-    """Drop every object ``lift`` above one big table, far apart; return (drift, dz, tilt_rad).
-
-    ``drift`` is the body-origin displacement from the start, ``dz`` the final height minus
-    ``table_top + resting_height`` and ``tilt_rad`` the rotation angle from identity.
-    """
-    cols = math.ceil(math.sqrt(len(objects)))
-    rows = math.ceil(len(objects) / cols)
-    spec = _table_spec((max(0.3, cols * spacing / 2), max(0.3, rows * spacing / 2)))
-    starts = {}
-    for k, obj in enumerate(objects):
-        r, c = divmod(k, cols)
-        start = np.array(
-            [
-                (c - (cols - 1) / 2) * spacing,
-                (r - (rows - 1) / 2) * spacing,
-                TABLE_TOP + obj.resting_height() + lift,
-            ]
-        )
-        obj.add_to_spec(spec, obj.name, start)
-        starts[obj.name] = start
-    model = spec.compile()
-    data = mujoco.MjData(model)
-    for _ in range(round(seconds / model.opt.timestep)):
-        mujoco.mj_step(model, data)
-    assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
-    out = {}
-    for name, start in starts.items():
-        body = model.body(name).id
-        pos, quat = data.xpos[body], data.xquat[body]
-        tilt = 2.0 * math.acos(min(1.0, abs(float(quat[0]))))
-        out[name] = (
-            float(np.linalg.norm(pos - start)),
-            float(pos[2] - (start[2] - lift)),
-            tilt,
-        )
+    """`settle_objects` on a table of friction 1.0; no simulation may diverge."""
+    out = settle_objects(objects, seconds=seconds, spacing=spacing, lift=lift, table_friction=1.0)
+    assert all(np.isfinite(v).all() for v in out.values()), "a settle simulation diverged"
     return out
 
 
