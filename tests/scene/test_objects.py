@@ -24,7 +24,6 @@ from fpte.scene.objects import procedural as P
 from fpte.scene.objects.object_spec import quat_wxyz_to_matrix
 
 
-
 def _random_quat(rng: np.random.Generator) -> np.ndarray:
     q = rng.normal(size=4)
     return q / np.linalg.norm(q)
