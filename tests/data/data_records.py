@@ -9,6 +9,7 @@ import numpy as np
 from fpte.bps import BpsConfig
 from fpte.data import AttemptRecord, DatasetMeta, SceneRecord, ShardWriter
 from fpte.grasp.frames import make_transform, quat_wxyz_to_matrix
+from fpte.scene.randomization import CAMERA_NOISE_SIZE
 
 META = DatasetMeta(
     robot_name="lbr4_allegro",
@@ -50,6 +51,7 @@ def make_scene(
         table_friction=float(rng.uniform(0.3, 0.8)),
         depth_noise_std=float(rng.uniform(0.0, 0.003)),
         point_dropout=float(rng.uniform(0.0, 0.15)),
+        camera_noise=rng.uniform(0.0, 0.01, CAMERA_NOISE_SIZE),
         placement_redraws=int(rng.integers(0, 3)),
         n_distinct_proposals=n_attempts,
     )
@@ -81,6 +83,9 @@ def make_scene(
             slip=float(rng.uniform(0, 0.05)) if i != 2 else float("inf"),
             held_before_disturbance=bool(rng.random() < 0.5),
             label=bool(rng.random() < p_label),
+            proposal_source=int(i % 2),
+            target_score=float(rng.uniform(0, 1)) if i % 3 else -1.0,
+            result_score=float(rng.uniform(0, 1)) if i % 3 else -1.0,
         )
         for i in range(n_attempts)
     ]

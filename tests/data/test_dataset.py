@@ -14,6 +14,7 @@ from torch.utils.data import DataLoader
 
 from fpte.bps import BpsConfig
 from fpte.data import (
+    SCHEMA_VERSION,
     GraspDataset,
     GraspIterableDataset,
     ShardWriter,
@@ -62,7 +63,7 @@ def test_info_counts_and_positive_rate_per_object(dataset: tuple[Path, dict]) ->
     pos = sum(a.label for _, a in atts)
     assert (info.shards, info.scenes, info.attempts, info.positives) == (2, 11, len(atts), pos)
     assert info.positive_rate == pytest.approx(pos / len(atts))
-    assert info.schema_version == 2 and info.meta == META.to_attrs()
+    assert info.schema_version == SCHEMA_VERSION and info.meta == META.to_attrs()
     for name in OBJECTS:
         mine = [a for s, a in atts if s.object_name == name]
         st = info.per_object[name]

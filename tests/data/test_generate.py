@@ -207,8 +207,10 @@ def test_a_placement_the_camera_barely_sees_is_redrawn(monkeypatch: pytest.Monke
 
     monkeypatch.setattr(DepthCamera, "observe", observe)
     scene, attempts, _ = gen.run(0)
+    first_run = len(calls)
     again, _, _ = gen.run(0)
-    assert len(calls) == 4 and len(attempts) == CFG.grasps_per_scene
+    # each run refuses its first view and redraws (the same number of draws both times)
+    assert first_run >= 2 and len(calls) == 2 * first_run and len(attempts) == CFG.grasps_per_scene
     np.testing.assert_array_equal(scene.cloud, again.cloud)
     assert scene.object_name == again.object_name
     assert not np.array_equal(scene.cloud, plain.cloud)  # a second draw, not the first scene

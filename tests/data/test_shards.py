@@ -351,3 +351,10 @@ def test_lock_files_are_ignored(tmp_path: Path) -> None:
     assert (tmp_path / ".shard-0000.lock").exists()
     assert list_shards(tmp_path) == [shard_path(tmp_path, 0)]
     assert os.listdir(shard_path(tmp_path, 0)).count("zarr.json") == 1
+
+
+def test_version_2_data_is_refused_with_the_version_that_reads_it(tmp_path: Path) -> None:
+    write(tmp_path, 0, [0])
+    _set_attr(shard_path(tmp_path, 0), "schema_version", 2)
+    with pytest.raises(SchemaVersionError, match="schema version 2.*git checkout v0.20.0"):
+        open_dataset(tmp_path)

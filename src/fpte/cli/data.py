@@ -64,6 +64,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the heuristic's table pinch family for small objects (default off; a resumed job: its own)",
     )
+    g.add_argument(
+        "--learned-proposals",
+        type=int,
+        default=None,
+        metavar="L",
+        help="FPTE in the loop: L of each scene's K proposals from --generator, ranked by --evaluator "
+        "(as FPTE proposes), the rest from the heuristic (default 0; a resumed job: its own)",
+    )
+    g.add_argument("--generator", default=None, help="shipped generator name or .safetensors (with L > 0)")
+    g.add_argument("--evaluator", default=None, help="shipped evaluator name or .safetensors")
+    g.add_argument("--oversample", type=int, default=None, help="learned samples per kept proposal")
+    g.add_argument(
+        "--score-attempts",
+        action="store_true",
+        help="store the evaluator's scores of every attempt's target and result (implied by L > 0)",
+    )
     g.add_argument("--ray", default=None, metavar="ADDRESS", help="run on a Ray cluster ('local' starts one)")
     g.add_argument("--no-progress", action="store_true")
     g.add_argument("--json", default=None)
@@ -120,6 +136,13 @@ def run_datagen(args: argparse.Namespace) -> int:
         planner=args.planner,
         seed=args.seed,
         n_cloud_points=args.cloud_points,
+        learned_proposals=(
+            base.learned_proposals if args.learned_proposals is None else args.learned_proposals
+        ),
+        generator=base.generator if args.generator is None else args.generator,
+        evaluator=base.evaluator if args.evaluator is None else args.evaluator,
+        oversample=base.oversample if args.oversample is None else args.oversample,
+        score_attempts=base.score_attempts or args.score_attempts,
     )
     rep = run_job(cfg, args.out, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
     print(

@@ -27,8 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
 from fpte._version import VERSION_KEYS, check_version_compatible, version_stamp
 from fpte.errors import ConfigError, DataError, FpteError, PerceptionError, PlanningError, SceneError
+from fpte.scene.objects.library import LIBRARY_VERSION
 from fpte.scene.randomization import RandomizationConfig
 
 SceneResult = tuple[Any, list[Any], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
@@ -52,7 +54,7 @@ class GenerationConfig:
     # the leading part of an approach that stays this far (m) from the table, obstacles and the
     # true object is not simulated: physics starts at its last waypoint (0: simulate it all)
     free_space_clearance: float = 0.03
-    library_version: int = 3  # the built-in object library (fpte.scene.objects.library)
+    library_version: int = LIBRARY_VERSION  # the built-in object library (fpte.scene.objects.library)
     part_grasps: bool = True  # the heuristic's part family (fpte.grasp.parts)
     hand_self_check: bool = True  # the heuristic rejects theta_p whose fingers touch
     fabrics_dt: float = 0.03  # planner "fabrics": its integration step (FabricsConfig.dt), s
@@ -62,6 +64,22 @@ class GenerationConfig:
     # the heuristic's table pinch family for small objects (fpte.grasp.pinch; off
     # by default: through the planner its attempts are almost never positive, docs/datagen.md)
     pinch_grasps: bool = False
+    # FPTE in the loop: this many of a scene's K proposals come from the learned generator, its
+    # oversample x this many samples ranked by the evaluator (the proposals FPTE itself plans
+    # to), the rest from the heuristic; 0: the heuristic's only. With an evaluator (learned
+    # proposals, or score_attempts) every attempt stores its target's and its result's scores.
+    learned_proposals: int = 0
+    generator: str = DEFAULT_GENERATOR  # shipped model name or .safetensors file
+    evaluator: str = "evaluator"  # shipped model name or .safetensors file
+    oversample: int = DEFAULT_OVERSAMPLE
+    score_attempts: bool = False  # score every attempt with the evaluator without learned proposals
+    # sha256 of the generator's and the evaluator's files, fixed when the job is created, so a
+    # resumed job cannot silently continue with other weights (empty: no models used)
+    models_sha256: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def uses_models(self) -> bool:
+        return self.learned_proposals > 0 or self.score_attempts
 
     def validate(self) -> None:
         from fpte.scene.objects import SPLITS
@@ -85,6 +103,14 @@ class GenerationConfig:
             raise ConfigError(f"mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
         if self.n_scenes < 1 or self.grasps_per_scene < 1:
             raise ConfigError("n_scenes and grasps_per_scene must be >= 1")
+        if not 0 <= self.learned_proposals < self.grasps_per_scene:
+            raise ConfigError(
+                f"learned_proposals must lie in [0, grasps_per_scene - 1 = {self.grasps_per_scene - 1}] "
+                "(the heuristic proposes the rest), "
+                f"got {self.learned_proposals}"
+            )
+        if self.oversample < 1:
+            raise ConfigError(f"oversample must be >= 1, got {self.oversample}")
         if not (np.isfinite(self.free_space_clearance) and self.free_space_clearance >= 0):
             raise ConfigError(f"free_space_clearance must be >= 0 m, got {self.free_space_clearance}")
         if not (np.isfinite(self.fabrics_dt) and self.fabrics_dt > 0):
@@ -131,6 +157,7 @@ def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
     try:
         d["scale_range"] = tuple(d["scale_range"])
         d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
+        d["models_sha256"] = tuple(tuple(x) for x in d.get("models_sha256", ()))
         r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
         d["randomization"] = RandomizationConfig(**r)
         return GenerationConfig(n_scenes=n_scenes, **d)
@@ -165,7 +192,10 @@ class PreparedScene:
     T_wo: np.ndarray
     T_ow: np.ndarray
     cloud_obj: np.ndarray
-    proposals: Any  # HeuristicProposals
+    proposals: Any  # HeuristicProposals (the heuristic's part of `grasps`)
+    grasps: Any  # Grasps: the K attempted targets, object frame (heuristic first, then learned)
+    source: np.ndarray  # [K] uint8: PROPOSAL_SOURCES index of each target
+    bps: np.ndarray  # [P] the BPS of cloud_obj
     plan: Any  # PlanResult
     start: np.ndarray | None
     timings: dict[str, float]
@@ -202,6 +232,43 @@ class SceneGenerator:
         self._planner_name = cfg.planner
         self._planners: dict[tuple[float, ...], object] = {}
         self._make_planner = make_planner
+        self.generator, self.evaluator = load_job_models(cfg)
+        lo, hi = self.robot.joint_limits
+        self._hand_limits = (lo[self.robot.n_arm :], hi[self.robot.n_arm :])
+
+    def _with_learned(
+        self, heuristic: Any, bps: np.ndarray, rng: np.random.Generator
+    ) -> tuple[Any, np.ndarray]:
+        """(the K targets, [K] their `PROPOSAL_SOURCES` index): the heuristic's grasps, then
+        ``learned_proposals`` of the generator's ``oversample`` x as many samples, the best
+        the evaluator ranks them (as FPTE proposes). The rng is drawn only with learned ones."""
+        from fpte.grasp import Grasps
+
+        L = self.cfg.learned_proposals
+        source = np.zeros(len(heuristic), dtype=np.uint8)
+        if L == 0:
+            return heuristic, source
+        assert self.generator is not None and self.evaluator is not None
+        seed = int(rng.integers(2**31))
+        sampled = self.generator.propose(
+            bps, L * self.cfg.oversample, seed=seed, hand_limits=self._hand_limits
+        )
+        order = np.argsort(-self.evaluator.score(bps, sampled), kind="stable")[:L]
+        grasps = Grasps.concat([heuristic, sampled[order]]) if len(heuristic) else sampled[order]
+        return grasps, np.concatenate([source, np.ones(len(order), dtype=np.uint8)])
+
+    def _scores(
+        self, bps: np.ndarray, targets: Any, Ts_object_hand_result: np.ndarray, thetas_hand_result: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """([K] evaluator's probability of each target, [K] of each result grasp); -1 without
+        an evaluator."""
+        from fpte.grasp import Grasps
+
+        K = len(targets)
+        if self.evaluator is None:
+            return np.full(K, -1.0), np.full(K, -1.0)
+        result = Grasps.create(Ts_object_hand_result, thetas_hand_result, targets.thetas_grasp)
+        return self.evaluator.score(bps, targets), self.evaluator.score(bps, result)
 
     def execution_config(self) -> Any:
         from fpte.sim.execution import ExecutionConfig
@@ -274,7 +341,7 @@ class SceneGenerator:
                     T_wo,
                     self.robot,
                     HeuristicConfig(
-                        n_grasps=K,
+                        n_grasps=K - cfg.learned_proposals,
                         seed=int(rng.integers(2**31)),
                         view_point=(cam[0], cam[1], cam[2]),
                         part_grasps=cfg.part_grasps,
@@ -284,6 +351,8 @@ class SceneGenerator:
                     table_z=scene.table_top_z,
                 )
                 grasps = proposals.grasps  # distinct grasps only: possibly fewer than K
+                bps = self.bps.encode(cloud_obj)
+                grasps, source = self._with_learned(grasps, bps, rng)
                 t["propose"] = time.perf_counter()
                 # a placement that leaves the robot's start state touching the observed object
                 # (within the planner's margin) cannot be planned from: redrawn like the above
@@ -332,6 +401,9 @@ class SceneGenerator:
             T_ow,
             cloud_obj,
             proposals,
+            grasps,
+            source,
+            bps,
             plan,
             start,
             t,
@@ -355,7 +427,7 @@ class SceneGenerator:
         )
         scene, d, obs, T_wo, T_ow, cloud_obj = p.scene, p.data, p.obs, p.T_wo, p.T_ow, p.cloud_obj
         proposals, plan, start, t = p.proposals, p.plan, p.start, p.timings
-        grasps = proposals.grasps
+        grasps = p.grasps
         if exe_cfg is None:
             exe_cfg = self.execution_config()
         res = GraspExecutor(scene, exe_cfg).execute(
@@ -364,6 +436,7 @@ class SceneGenerator:
         t["execute"] = time.perf_counter()
         Ts_oh_result = compose(T_ow, plan.Ts_world_palm_terminal)
         A = self.robot.n_arm
+        target_score, result_score = self._scores(p.bps, grasps, Ts_oh_result, plan.q_terminal[:, A:])
         body = scene.object_body_ids[0]
         pose = np.concatenate([d.xpos[body], matrix_to_quat_wxyz(d.xmat[body].reshape(3, 3))])
         scene_rec = SceneRecord(
@@ -375,12 +448,13 @@ class SceneGenerator:
             object_pose_world=pose,
             T_world_camera=obs.T_world_camera,
             cloud=cloud_obj,
-            bps=self.bps.encode(cloud_obj),
+            bps=p.bps,
             object_mass=float(scene.model.body_mass[body]),
             object_friction=float(spec.friction[0]),
             table_friction=float(scfg.table.friction),
             depth_noise_std=float(rand.camera.depth_noise_std),
             point_dropout=float(rand.camera.dropout),
+            camera_noise=rand.camera.to_vector(),
             placement_redraws=int(scene.placement_redraws),
             n_distinct_proposals=int(proposals.n_distinct),
         )
@@ -413,6 +487,9 @@ class SceneGenerator:
                 slip=float(res.slip[k]),
                 held_before_disturbance=bool(res.held_before_disturbance[k]),
                 label=bool(res.success[k]),
+                proposal_source=int(p.source[k]),
+                target_score=float(target_score[k]),
+                result_score=float(result_score[k]),
             )
             for k in range(len(grasps))
         ]
@@ -425,6 +502,70 @@ class SceneGenerator:
             "physics_s": res.physics_s,  # inside execute_s
         }
         return scene_rec, attempts, timings
+
+
+def _model_file(spec: str) -> Path:
+    from fpte.models.pretrained import available_pretrained, pretrained_path
+
+    p = Path(spec)
+    if p.suffix == ".safetensors" or p.is_file():
+        if not p.is_file():
+            raise ConfigError(f"model file {spec!r} does not exist; check the path")
+        return p
+    if spec not in available_pretrained():
+        raise ConfigError(
+            f"unknown model {spec!r}: not a file and not a shipped model "
+            f"({', '.join(available_pretrained())})"
+        )
+    return pretrained_path(spec)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def with_model_hashes(cfg: GenerationConfig) -> GenerationConfig:
+    """``cfg`` with the sha256 of its generator's and evaluator's files recorded (a job that
+    uses no models: unchanged). Called when a job is created; a resumed job keeps its own."""
+    if not cfg.uses_models:
+        return replace(cfg, models_sha256=())
+    specs = (("evaluator", cfg.evaluator),) + (("generator", cfg.generator),) * (cfg.learned_proposals > 0)
+    return replace(cfg, models_sha256=tuple((role, _sha256(_model_file(s))) for role, s in specs))
+
+
+def _recorded_model_hashes(out: Path) -> tuple[tuple[str, str], ...]:
+    try:
+        d = json.loads((out / JOB_FILE).read_text())
+        return tuple((str(r), str(h)) for r, h in d.get("models_sha256", ()))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return ()  # no job yet, or a job file that _check_same_job reports
+
+
+def load_job_models(cfg: GenerationConfig) -> tuple[Any, Any]:
+    """(generator or None, evaluator or None) of a job, each checked against the job's recorded
+    sha256 (`ConfigError` when a file changed since the job was created)."""
+    if not cfg.uses_models:
+        return None, None
+    from fpte.models.weights import load_model
+
+    recorded = dict(cfg.models_sha256)
+    loaded: dict[str, Any] = {}
+    roles = ("evaluator", "generator") if cfg.learned_proposals > 0 else ("evaluator",)
+    for role in roles:
+        spec = cfg.evaluator if role == "evaluator" else cfg.generator
+        path = _model_file(spec)
+        if role in recorded and _sha256(path) != recorded[role]:
+            raise ConfigError(
+                f"the job's {role} {spec!r} ({path}) is not the file the job was created with "
+                f"(sha256 {recorded[role][:12]}...); restore that file or start a new --out"
+            )
+        model = load_model(path, kind=role)  # type: ignore[arg-type]
+        loaded[role] = model
+    return loaded.get("generator"), loaded["evaluator"]
 
 
 _WORKER: SceneGenerator | None = None
@@ -529,6 +670,9 @@ def run_job(
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     out_p = Path(out)
+    if cfg.uses_models and not cfg.models_sha256:  # a resumed job keeps the hashes it was made with
+        recorded = _recorded_model_hashes(out_p)
+        cfg = replace(cfg, models_sha256=recorded) if recorded else with_model_hashes(cfg)
     verify_before_resume(out_p)  # a damaged shard is refused before anything is written
     _check_writable(out_p)
     _check_same_job(out_p, cfg)

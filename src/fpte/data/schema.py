@@ -30,6 +30,7 @@ import numpy as np
 from fpte.bps import BpsConfig
 from fpte.errors import ConfigError, DataError
 from fpte.grasp.frames import as_transform
+from fpte.scene.randomization import CAMERA_NOISE_SIZE
 
 __all__ = [
     "ATTEMPT_FIELDS",
@@ -45,10 +46,11 @@ __all__ = [
     "scene_from_row",
 ]
 
-SCHEMA_VERSION = 2
-"""Version of the on-disk layout (2: per-scene randomization, distinct-proposal count,
-disturbance outcome and finger contacts per attempt). Bumped on any change to fields, dtypes,
-shapes or meaning; a reader opens only shards of exactly this version
+SCHEMA_VERSION = 3
+"""Version of the on-disk layout (3: each scene's whole camera draw, and per attempt where its
+proposal came from and the evaluator's scores of its target and of its result; 2: per-scene
+randomization, distinct-proposal count, disturbance outcome and finger contacts per attempt).
+Bumped on any change to fields, dtypes, shapes or meaning; a reader opens only shards of exactly this version
 (:class:`fpte.errors.SchemaVersionError`)."""
 
 _TRANSFORM_ATOL = 1e-4  # rotations are stored as float32; allow its rounding and a little more
@@ -105,6 +107,13 @@ SCENE_FIELDS: tuple[Field, ...] = (
     Field("table_friction", "float32", (), "object-table sliding friction coefficient"),
     Field("depth_noise_std", "float32", (), "camera range noise std [m] of the observed cloud"),
     Field("point_dropout", "float32", (), "fraction of object points the camera dropped"),
+    Field(
+        "camera_noise",
+        "float32",
+        (CAMERA_NOISE_SIZE,),
+        "the scene's camera draw: `fpte.scene.randomization.CameraNoise.to_vector` "
+        "(order `CAMERA_NOISE_FIELDS`; all zero: a perfect camera)",
+    ),
     Field("placement_redraws", "int32", (), "placements redrawn because the object was not at rest"),
     Field(
         "n_distinct_proposals",
@@ -178,8 +187,30 @@ ATTEMPT_FIELDS: tuple[Field, ...] = (
         (),
         "the success criteria held at the end of the hold, before the disturbance",
     ),
+    Field(
+        "proposal_source",
+        "uint8",
+        (),
+        "where the target came from: 0 the data engine's heuristic, 1 the learned generator "
+        "ranked by the evaluator (FPTE's own proposals, `GenerationConfig.learned_proposals`)",
+    ),
+    Field(
+        "target_score",
+        "float32",
+        (),
+        "the job's evaluator's success probability of the target as proposed; -1 without one",
+    ),
+    Field(
+        "result_score",
+        "float32",
+        (),
+        "the job's evaluator's success probability of the result grasp (what FPTE ranks "
+        "trajectories by); -1 without one",
+    ),
     Field("label", "bool", (), "the grasp succeeded"),
 )
+
+PROPOSAL_SOURCES: tuple[str, ...] = ("heuristic", "learned")  # proposal_source values
 
 
 @dataclass(frozen=True)
@@ -294,6 +325,7 @@ class SceneRecord:
     table_friction: float
     depth_noise_std: float
     point_dropout: float
+    camera_noise: np.ndarray
     placement_redraws: int
     n_distinct_proposals: int
 
@@ -332,6 +364,9 @@ class AttemptRecord:
     slip: float
     held_before_disturbance: bool
     label: bool
+    proposal_source: int = 0
+    target_score: float = -1.0
+    result_score: float = -1.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -418,11 +453,18 @@ def attempt_columns(
         (cols["finger_contacts"] > 15, "finger_contacts is a 4-bit mask (0..15)"),
         (cols["position_error"] < 0, "position_error must be >= 0"),
         (np.any(cols["rotation_error_deg"] < 0, axis=1), "rotation_error_deg must be >= 0"),
+        (cols["proposal_source"] >= len(PROPOSAL_SOURCES), f"proposal_source is one of {PROPOSAL_SOURCES}"),
+        (_not_a_score(cols["target_score"]), "target_score must lie in [0, 1] or be -1 (no evaluator)"),
+        (_not_a_score(cols["result_score"]), "result_score must lie in [0, 1] or be -1 (no evaluator)"),
     )
     for bad, msg in checks:
         if np.any(bad):
             raise DataError(f"{where(int(np.argmax(bad)))}: {msg}")
     return cols
+
+
+def _not_a_score(v: np.ndarray) -> np.ndarray:
+    return ~(((v >= 0) & (v <= 1)) | (v == -1))
 
 
 def _column(vals: Sequence[object], f: Field, dims: Mapping[str, int], where: Any) -> np.ndarray:
@@ -494,6 +536,7 @@ def scene_from_row(row: Mapping[str, np.ndarray], object_names: Sequence[str]) -
         table_friction=float(row["table_friction"]),
         depth_noise_std=float(row["depth_noise_std"]),
         point_dropout=float(row["point_dropout"]),
+        camera_noise=np.array(row["camera_noise"]),
         placement_redraws=int(row["placement_redraws"]),
         n_distinct_proposals=int(row["n_distinct_proposals"]),
     )

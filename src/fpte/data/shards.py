@@ -168,8 +168,14 @@ def _read_state(path: Path, attrs: Mapping[str, Any]) -> _State:
             raise SchemaVersionError(
                 f"{path}: schema version 1 (labels from the physics before issue 12: 1.5 N m "
                 "fingers, no disturbance, palm-only holds counted), but this fpte reads version "
-                f"{SCHEMA_VERSION}; regenerate the data with `fpte datagen` (docs/datagen.md, v2 "
-                "recipe) or read it with the fpte version that wrote it"
+                f"{SCHEMA_VERSION}; regenerate the data with `fpte datagen` (docs/datagen.md) "
+                "or read it with the fpte version that wrote it"
+            )
+        if version == 2:
+            raise SchemaVersionError(
+                f"{path}: schema version 2 (labels v2, only two camera parameters per scene, no "
+                f"proposal sources or scores), but this fpte reads version {SCHEMA_VERSION}; read "
+                "it with fpte 0.20 (`git checkout v0.20.0`) or regenerate the data with `fpte datagen`"
             )
         raise SchemaVersionError(
             f"{path}: schema version {version!r}, but this fpte reads version {SCHEMA_VERSION}; "

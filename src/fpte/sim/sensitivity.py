@@ -207,7 +207,7 @@ def measure(
                 v.model_edit(scene)
             cfg = dataclasses.replace(base_cfg, **dict(v.execution))
             res = GraspExecutor(scene, cfg).execute(
-                p.plan.trajectories, p.plan.dt, p.proposals.grasps.thetas_grasp, start_index=p.start
+                p.plan.trajectories, p.plan.dt, p.grasps.thetas_grasp, start_index=p.start
             )
             ok_of[v.name].append(res.success)
     fam = np.array(families)

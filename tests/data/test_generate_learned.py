@@ -1,0 +1,68 @@
+"""FPTE in the loop: a job whose proposals are partly the learned generator's, ranked by the
+evaluator, and whose attempts carry the evaluator's scores; its model files pinned by hash."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fpte.data import open_dataset
+from fpte.data.generate import GenerationConfig, SceneGenerator, run_job, with_model_hashes
+from fpte.errors import ConfigError
+from fpte.models.pretrained import pretrained_path
+
+CFG = GenerationConfig(
+    objects="train",
+    n_scenes=2,
+    grasps_per_scene=6,
+    planner="teleport",
+    seed=11,
+    learned_proposals=3,
+    generator="cvae",
+    oversample=4,
+)
+
+
+def test_learned_proposals_are_the_evaluators_best_of_the_generators_samples() -> None:
+    gen = SceneGenerator(with_model_hashes(CFG))
+    p = gen.prepare(0)
+    src = np.asarray(p.source)
+    n_h = int((src == 0).sum())
+    assert (src == 1).sum() == CFG.learned_proposals and np.all(src[:n_h] == 0)  # heuristic first
+    learned = p.grasps[np.arange(n_h, len(p.grasps))]
+    scores = gen.evaluator.score(p.bps, learned)
+    assert np.all(np.diff(scores) <= 1e-6)  # best first
+    scene, attempts, _ = gen.label(p)
+    assert [a.proposal_source for a in attempts] == list(src)
+    for a in attempts:
+        assert 0.0 <= a.target_score <= 1.0 and 0.0 <= a.result_score <= 1.0
+    np.testing.assert_allclose([a.target_score for a in attempts[n_h:]], scores, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(scene.camera_noise.shape, (scene.camera_noise.size,))
+
+
+def test_a_job_stores_sources_and_scores_and_refuses_changed_weights(tmp_path: Path) -> None:
+    ev = tmp_path / "evaluator.safetensors"
+    shutil.copy(pretrained_path("evaluator"), ev)
+    cfg = replace(CFG, n_scenes=1, evaluator=str(ev))
+    run_job(cfg, tmp_path / "job", progress=False)
+    ds = open_dataset(tmp_path / "job")
+    att = ds.attempts()
+    assert set(np.unique(att["proposal_source"]).tolist()) == {0, 1}
+    assert np.all((att["result_score"] >= 0) & (att["result_score"] <= 1))
+    assert np.any(ds.scenes()["camera_noise"] != 0)  # the scene's camera draw is stored
+    with open(ev, "r+b") as f:  # the evaluator file changes under the job
+        f.seek(-8, 2)
+        f.write(b"\x00" * 8)
+    with pytest.raises(ConfigError, match="not the file the job was created with"):
+        run_job(replace(cfg, n_scenes=2), tmp_path / "job", progress=False)
+
+
+def test_learned_proposals_must_leave_the_heuristic_a_share() -> None:
+    with pytest.raises(ConfigError, match="learned_proposals"):
+        replace(CFG, learned_proposals=6).validate()
+    with pytest.raises(ConfigError, match="oversample"):
+        replace(CFG, oversample=0).validate()
