@@ -66,3 +66,39 @@ def test_learned_proposals_must_leave_the_heuristic_a_share() -> None:
         replace(CFG, learned_proposals=6).validate()
     with pytest.raises(ConfigError, match="oversample"):
         replace(CFG, oversample=0).validate()
+
+
+def test_a_scene_without_a_plannable_draw_is_left_out_and_the_job_goes_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fpte.data import generate
+    from fpte.errors import PlanningError
+
+    orig = generate.SceneGenerator.run
+
+    def run(self, scene_id):  # type: ignore[no-untyped-def]
+        if scene_id == 0:
+            raise PlanningError("no observable object with plannable grasp proposals (test)")
+        return orig(self, scene_id)
+
+    monkeypatch.setattr(generate.SceneGenerator, "run", run)
+    cfg = replace(CFG, n_scenes=2, learned_proposals=0)
+    with pytest.warns(UserWarning, match="scene 0: .*left out"):
+        rep = run_job(cfg, tmp_path / "job", progress=False)
+    assert rep.scenes_failed == (0,) and rep.scenes_done == 1
+    assert set(open_dataset(tmp_path / "job").scenes()["scene_id"].tolist()) == {1}
+
+
+def test_learned_proposals_fill_a_scene_the_heuristic_finds_nothing_on(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from fpte.errors import PlanningError
+    from fpte.grasp import heuristic
+
+    def nothing(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise PlanningError("no heuristic grasp passed the checks (test)")
+
+    monkeypatch.setattr(heuristic, "propose_grasps_detailed", nothing)
+    gen = SceneGenerator(with_model_hashes(CFG))
+    p = gen.prepare(0)
+    assert len(p.grasps) == CFG.learned_proposals and np.all(np.asarray(p.source) == 1)

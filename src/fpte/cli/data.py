@@ -149,6 +149,7 @@ def run_datagen(args: argparse.Namespace) -> int:
         f"datagen: {rep.scenes_done} scenes ({rep.scenes_skipped} already done), {rep.attempts} attempts, "
         f"{rep.positives} positives ({100 * rep.positive_rate:.2f}%), {rep.wall_s:.1f} s, "
         f"{rep.attempts_per_s:.1f} attempts/s -> {rep.out}"
+        + (f"; {len(rep.scenes_failed)} scenes left out (no plannable draw)" if rep.scenes_failed else "")
     )
     write_json(
         args.json,
@@ -156,6 +157,7 @@ def run_datagen(args: argparse.Namespace) -> int:
             "config": dataclasses.asdict(cfg),
             "scenes_done": rep.scenes_done,
             "scenes_skipped": rep.scenes_skipped,
+            "scenes_failed": list(rep.scenes_failed),
             "attempts": rep.attempts,
             "positives": rep.positives,
             "positive_rate": rep.positive_rate,

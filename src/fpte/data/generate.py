@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field, replace
@@ -129,6 +130,7 @@ class JobReport:
     positives: int
     wall_s: float
     timings: dict[str, float] = field(default_factory=dict)
+    scenes_failed: tuple[int, ...] = ()  # no object draw could be planned (left out; retried on resume)
 
     @property
     def attempts_per_s(self) -> float:
@@ -236,6 +238,24 @@ class SceneGenerator:
         lo, hi = self.robot.joint_limits
         self._hand_limits = (lo[self.robot.n_arm :], hi[self.robot.n_arm :])
 
+    def _heuristic(self, propose: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """The heuristic's proposals; None where it finds none and learned ones will fill the
+        scene (without learned proposals its `PlanningError` redraws the object)."""
+        try:
+            return propose(*args, **kwargs)
+        except PlanningError:
+            if self.cfg.learned_proposals == 0:
+                raise
+            return None
+
+    def _heuristic_grasps(self, proposals: Any) -> Any:
+        from fpte.grasp import Grasps
+
+        if proposals is not None:
+            return proposals.grasps
+        H = self.robot.n_hand
+        return Grasps.create(np.zeros((0, 4, 4)), np.zeros((0, H)), np.zeros((0, H)))
+
     def _with_learned(
         self, heuristic: Any, bps: np.ndarray, rng: np.random.Generator
     ) -> tuple[Any, np.ndarray]:
@@ -336,7 +356,8 @@ class SceneGenerator:
                 cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
                 t["perceive"] = time.perf_counter()
                 cam = [float(v) for v in obs.T_world_camera[:3, 3]]  # the rim family needs it
-                proposals = propose_grasps_detailed(
+                proposals = self._heuristic(
+                    propose_grasps_detailed,
                     obs.points_world,
                     T_wo,
                     self.robot,
@@ -350,7 +371,7 @@ class SceneGenerator:
                     ),
                     table_z=scene.table_top_z,
                 )
-                grasps = proposals.grasps  # distinct grasps only: possibly fewer than K
+                grasps = self._heuristic_grasps(proposals)  # distinct only: possibly fewer than K
                 bps = self.bps.encode(cloud_obj)
                 grasps, source = self._with_learned(grasps, bps, rng)
                 t["propose"] = time.perf_counter()
@@ -426,7 +447,7 @@ class SceneGenerator:
             p.scene_config,
         )
         scene, d, obs, T_wo, T_ow, cloud_obj = p.scene, p.data, p.obs, p.T_wo, p.T_ow, p.cloud_obj
-        proposals, plan, start, t = p.proposals, p.plan, p.start, p.timings
+        plan, start, t = p.plan, p.start, p.timings
         grasps = p.grasps
         if exe_cfg is None:
             exe_cfg = self.execution_config()
@@ -456,7 +477,8 @@ class SceneGenerator:
             point_dropout=float(rand.camera.dropout),
             camera_noise=rand.camera.to_vector(),
             placement_redraws=int(scene.placement_redraws),
-            n_distinct_proposals=int(proposals.n_distinct),
+            # the heuristic's distinct grasps and the learned ones: the scene's attempts
+            n_distinct_proposals=len(grasps),
         )
         fingers = res.finger_contacts.astype(np.uint8) @ (1 << np.arange(4, dtype=np.uint8))
         attempts = [
@@ -576,9 +598,18 @@ def _init_worker(cfg: GenerationConfig) -> None:
     _WORKER = SceneGenerator(cfg)
 
 
-def _run_in_worker(scene_id: int) -> SceneResult:
+def _run_in_worker(scene_id: int) -> SceneResult | str:
     assert _WORKER is not None
-    return _WORKER.run(scene_id)
+    return run_or_skip(_WORKER, scene_id)
+
+
+def run_or_skip(gen: SceneGenerator, scene_id: int) -> SceneResult | str:
+    """Scene ``scene_id``'s records, or the reason why none of its object draws could be
+    planned (the job goes on; the scene is tried again when the job is resumed)."""
+    try:
+        return gen.run(scene_id)
+    except PlanningError as exc:
+        return f"scene {scene_id}: {exc}"
 
 
 # ------------------------------------------------------------------------------------ driver side
@@ -683,10 +714,15 @@ def run_job(
     writers: dict[int, ShardWriter] = {}
     t0 = time.perf_counter()
     attempts = positives = 0
+    failed: list[int] = []
     timings: dict[str, float] = {}
     bar = _progress(len(todo), cfg.grasps_per_scene, enabled=progress)
     try:
         for scene_id, result in _results(cfg, todo, workers, ray_address):
+            if isinstance(result, str):  # no object draw of this scene could be planned
+                failed.append(scene_id)
+                warnings.warn(f"datagen: {result[:300]}; the scene is left out", stacklevel=2)
+                continue
             scene_rec, att, tm = result
             shard = scene_id % n_shards
             if shard not in writers:
@@ -706,8 +742,9 @@ def run_job(
         bar.close()
     return JobReport(
         out=str(out_p),
-        scenes_done=len(todo),
+        scenes_done=len(todo) - len(failed),
         scenes_skipped=len(done),
+        scenes_failed=tuple(failed),
         attempts=attempts,
         positives=positives,
         wall_s=time.perf_counter() - t0,
@@ -717,7 +754,7 @@ def run_job(
 
 def _results(
     cfg: GenerationConfig, todo: Sequence[int], workers: int, ray_address: str | None
-) -> Iterator[tuple[int, SceneResult]]:
+) -> Iterator[tuple[int, SceneResult | str]]:
     if ray_address is not None:
         from fpte.data.ray_backend import ray_results
 
@@ -726,13 +763,13 @@ def _results(
     if workers == 1:
         gen = SceneGenerator(cfg)
         for i in todo:
-            yield i, _safe_run(gen.run, i)
+            yield i, _safe_run(gen, i)
         return
     import multiprocessing as mp
 
     ctx = mp.get_context("forkserver")
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg,)) as pool:
-        pending: dict[Future[SceneResult], int] = {}
+        pending: dict[Future[SceneResult | str], int] = {}
         it = iter(todo)
         for i in it:  # keep at most 2 scenes per worker in flight
             pending[pool.submit(_run_in_worker, i)] = i
@@ -748,9 +785,9 @@ def _results(
                     pending[pool.submit(_run_in_worker, nxt)] = nxt
 
 
-def _safe_run(fn: Callable[[int], SceneResult], i: int) -> SceneResult:
+def _safe_run(gen: SceneGenerator, i: int) -> SceneResult | str:
     try:
-        return fn(i)
+        return run_or_skip(gen, i)
     except PerceptionError as exc:
         raise FpteError(f"scene {i}: {exc}") from exc
 

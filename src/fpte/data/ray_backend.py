@@ -54,8 +54,8 @@ _GEN: Any = None
 
 def _ray_scene(cfg: Any, scene_id: int) -> Any:
     global _GEN
-    from fpte.data.generate import SceneGenerator
+    from fpte.data.generate import SceneGenerator, run_or_skip
 
     if _GEN is None or _GEN.cfg != cfg:
         _GEN = SceneGenerator(cfg)
-    return _GEN.run(scene_id)
+    return run_or_skip(_GEN, scene_id)
