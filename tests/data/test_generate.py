@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fpte.data import open_dataset
+from fpte.data import SCHEMA_VERSION, open_dataset
 from fpte.data.generate import GenerationConfig, SceneGenerator, run_job, scene_seed
 from fpte.errors import ConfigError, DataError, SchemaVersionError
 
@@ -256,11 +256,11 @@ def replace_n(cfg: GenerationConfig, n: int) -> GenerationConfig:
     return replace(cfg, n_scenes=n)
 
 
-def test_datagen_from_a_mesh_directory_and_info_v2(
+def test_datagen_from_a_mesh_directory_and_info(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """`fpte datagen --mesh-dir` draws the directory's meshes (loaded lazily); `fpte data info
-    --json` reports schema 2, the mesh split and family, and the stored randomization ranges."""
+    --json` reports the schema version, the mesh split and family, and the stored randomization ranges."""
     import trimesh
 
     from fpte.cli.main import main
@@ -279,7 +279,7 @@ def test_datagen_from_a_mesh_directory_and_info_v2(
     np.testing.assert_allclose(open_dataset(out).scenes(["object_scale"])["object_scale"], [0.5])
     assert main(["data", "info", str(out), "--json", str(info)]) == 0
     d = json.loads(info.read_text())
-    assert d["schema_version"] == 2 and d["scenes"] == 1
+    assert d["schema_version"] == SCHEMA_VERSION and d["scenes"] == 1
     assert set(d["per_split"]) == {"mesh"} and set(d["per_family"]) == {"carton"}
     lo, hi = d["randomization_observed"]["object_mass"]
     assert 0.03 - 1e-6 <= lo <= hi <= 0.5 + 1e-6  # stored as float32
