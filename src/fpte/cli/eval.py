@@ -64,6 +64,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="objects on the table, the target included (the others drawn from --objects; default 1)",
     )
     e.add_argument("--boxes", type=int, default=0, help="box obstacles beside the objects (0-4)")
+    e.add_argument(
+        "--camera",
+        choices=("drawn", "nominal"),
+        default="drawn",
+        help="each episode's camera drawn from its seed (the data generator's ranges; default), or "
+        "the nominal CameraNoise()",
+    )
     e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -98,6 +105,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         refine_steps=args.refine_steps,
         mesh_rest_pose=args.mesh_pose,
         mesh_density=args.density,
+        camera=args.camera,
         environment=Environment.named(args.table_height, args.shelf, args.clutter, args.boxes),
     )
     if args.save_decisions:

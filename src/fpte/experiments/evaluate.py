@@ -4,7 +4,10 @@ and McNemar's exact test on each pair.
 Scene i places object ``objects[i % n]`` (the set's order, or the mesh directory's sorted file
 names) the way the data generator places objects: an rng seeded from ``scene_seed(seed, i)``
 draws the `SceneConfig` seed, and the scene's placement config (table area, random yaw) does
-the rest. Every strategy runs on the same scene, observation seed and proposal seed; an
+the rest. The episode's camera (noise, holes, flying pixels, mask leak, calibration error) is
+drawn from its scene seed (`episode_camera`: the data generator's camera model and ranges), or
+is the nominal `CameraNoise()` with ``EvalConfig.camera = "nominal"``. Every strategy runs on
+the same scene, camera, observation seed and proposal seed; an
 `FpteError` ends that strategy's episode as a failure with the error in its row, never a
 dropped row.
 
@@ -31,6 +34,22 @@ from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_MESH_DENSITY, DEFAULT_OVER
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError, MeshError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
+from fpte.scene.randomization import CAMERA_NOISE_FIELDS, CameraNoise, draw_camera
+
+CAMERAS = ("drawn", "nominal")  # EvalConfig.camera
+_CAMERA_STREAM = 0x63616D  # the episode camera's generator: (this, scene seed), apart from the rest
+
+
+def episode_camera(scene_seed: int, camera: str = "drawn") -> CameraNoise:
+    """The camera of the episode whose scene seed is ``scene_seed``: ``"drawn"`` draws it with
+    `draw_camera` (the data generator's model and ranges) from a generator seeded by
+    (``_CAMERA_STREAM``, ``scene_seed``), ``"nominal"`` is `CameraNoise()`. Every strategy of an
+    episode sees the same one; the report's rows record it (`CameraNoise.to_vector`)."""
+    if camera == "nominal":
+        return CameraNoise()
+    if camera != "drawn":
+        raise ConfigError(f"camera must be one of {CAMERAS}, got {camera!r}")
+    return draw_camera(np.random.default_rng((_CAMERA_STREAM, int(scene_seed))))
 
 
 @dataclass(frozen=True)
@@ -136,9 +155,13 @@ class EvalConfig:
     refine_steps: int = 0  # evaluator-guided refinement of the k kept (`RefineConfig`); 0: none
     mesh_rest_pose: str = "auto"  # a mesh directory's meshes: load_mesh_object's rest_pose
     mesh_density: float = DEFAULT_MESH_DENSITY  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
+    camera: str = "drawn"  # each episode's camera drawn from its seed, or "nominal" (`episode_camera`)
 
     def __post_init__(self) -> None:
         from fpte.scene.objects.rest_pose import REST_POSES
+
+        if self.camera not in CAMERAS:
+            raise ConfigError(f"EvalConfig.camera {self.camera!r} is not one of {CAMERAS}")
 
         if self.mesh_rest_pose not in REST_POSES:
             raise ConfigError(f"EvalConfig.mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
@@ -237,6 +260,8 @@ class EvalReport:
         for r in self.rows:
             d = asdict(r)
             d["object"] = d.pop("object_name")
+            # the episode's camera, in CameraNoise.to_vector order ("camera_fields")
+            d["camera"] = [round(float(v), 7) for v in episode_camera(r.scene_seed, self.config.camera).to_vector()]
             rows.append(d)
         return finite_json(
             {
@@ -244,6 +269,7 @@ class EvalReport:
                 "mcnemar": [asdict(t) for t in tests],
                 "config": {**asdict(self.config), "strategies": list(self.config.strategies)},
                 "objects": self.objects,
+                "camera_fields": camera_vector_names(),
                 "seconds": self.seconds,
                 "rows": rows,
             }
@@ -251,6 +277,14 @@ class EvalReport:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
+
+
+def camera_vector_names() -> list[str]:
+    """The names of `CameraNoise.to_vector`'s values (a calibration triple as ``_x``, ``_y``, ``_z``)."""
+    out: list[str] = []
+    for name in CAMERA_NOISE_FIELDS:
+        out += [f"{name}_{a}" for a in "xyz"] if name.startswith("calibration_") else [name]
+    return out
 
 
 def contact_counts(rows: Sequence[EpisodeRow]) -> dict[str, int]:
@@ -352,7 +386,10 @@ class SceneRunner:
                 scfg = self.cfg.environment.scene_config(self.names, name, seed)
                 scene = build_scene(scfg, robot=self.robot, user_objects=self.user_objects)
                 try:
-                    sbs = run_side_by_side(scene, self.strategies, self.basis, self.cfg.n_cloud_points, seed)
+                    camera = episode_camera(seed, self.cfg.camera)
+                    sbs = run_side_by_side(
+                        scene, self.strategies, self.basis, self.cfg.n_cloud_points, seed, noise=camera
+                    )
                     break
                 except StartStateError:
                     if redraw == _START_REDRAWS:
@@ -551,7 +588,8 @@ class _Progress:
 def format_eval(report: EvalReport) -> str:
     """A fixed-width table of the summary and the pair tests."""
     lines = [
-        f"environment: {report.config.environment.name}",
+        f"environment: {report.config.environment.name}; camera: "
+        + ("drawn per episode" if report.config.camera == "drawn" else "nominal"),
         f"{'strategy':>18s} {'success':>9s} {'rate':>6s} {'95% CI':>11s} {'executed':>9s} {'score|exec':>10s}"
         "  approach contacts: target / other objects / table / obstacles",
     ]

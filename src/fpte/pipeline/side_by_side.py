@@ -11,8 +11,9 @@ import numpy as np
 
 from fpte.bps import BasisPointSet
 from fpte.pipeline.episode import EpisodeResult, execute_decision
-from fpte.pipeline.observation import Observation, observe_world
+from fpte.pipeline.observation import DEFAULT_NOISE, Observation, observe_world
 from fpte.pipeline.strategy import Strategy
+from fpte.scene.randomization import CameraNoise
 from fpte.scene.scene import Scene
 
 
@@ -34,16 +35,18 @@ def run_side_by_side(
     n_points: int = 1024,
     seed: int = 0,
     execution_overrides: dict[str, object] | None = None,
+    noise: CameraNoise | None = DEFAULT_NOISE,
 ) -> SideBySide:
     """Observe ``scene`` once, let every strategy decide on that observation, execute each. An
     `FpteError` of one strategy is booked in ``errors`` and does not stop the others, except a
     `StartStateError`: the start state touches the observed world, so no strategy can plan, and
-    it is raised (the caller may redraw the placement)."""
+    it is raised (the caller may redraw the placement). ``noise``: the episode's camera
+    (`observe_world`)."""
     from fpte.errors import FpteError, StartStateError
 
     t0 = time.perf_counter()
     d = scene.new_data()
-    obs, world = observe_world(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed))
+    obs, world = observe_world(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed), noise=noise)
     results: dict[str, EpisodeResult] = {}
     errors: dict[str, str] = {}
     for st in strategies:

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from fpte.errors import PerceptionError
-from fpte.scene.pointcloud import add_depth_noise, inlier_mask, resample_cloud
+from fpte.scene.pointcloud import add_depth_noise, cluster_mask, inlier_mask, resample_cloud
 from fpte.scene.randomization import CameraNoise
 from fpte.scene.scene import CAMERA_NAME, Scene
 from fpte.scene.sensor_model import calibration_offset, corrupt_depth, leak_mask
@@ -21,6 +21,12 @@ from fpte.scene.sensor_model import calibration_offset, corrupt_depth, leak_mask
 # the neighbours of the statistical outlier removal a real camera's segmented cloud goes through
 # (CameraNoise.outlier_std_ratio standard deviations)
 OUTLIER_K = 8
+# then its Euclidean clustering (`cluster_mask`): points linked within CLUSTER_RADIUS, or within
+# CLUSTER_PIXELS pixel footprints at the cloud's median depth where that is more (a farther or
+# coarser camera); kept, the largest cluster and those of CLUSTER_KEEP_SHARE of its size or more
+CLUSTER_RADIUS = 0.01  # m
+CLUSTER_PIXELS = 3.0
+CLUSTER_KEEP_SHARE = 0.2
 
 # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
 _MJ_FROM_CV = np.diag([1.0, -1.0, -1.0])
@@ -109,6 +115,7 @@ class DepthCamera:
         rng: np.random.Generator | None = None,
         depth_noise_std: float | None = None,
         noise: CameraNoise | None = None,
+        clusters: bool = True,
     ) -> Observation:
         """The target object's partial cloud, segmented by the geoms the rays hit.
 
@@ -117,6 +124,10 @@ class DepthCamera:
         :mod:`fpte.scene.sensor_model`), drawn from ``rng``; when given, ``depth_noise_std`` and
         the config's are not used. Without it: exact segmentation and extrinsics, and
         independent range noise of ``depth_noise_std`` (default: the camera config's).
+
+        The real camera's cloud goes through the robot's cleanup when
+        ``noise.outlier_std_ratio > 0``: the statistical outlier removal, then the Euclidean
+        clustering (``clusters``; False leaves it out, to measure what it takes off).
 
         Raises PerceptionError if the object is not visible.
         """
@@ -138,9 +149,7 @@ class DepthCamera:
             )
             pts_cam = rays[mask] * depth[mask][:, None]
             if noise.outlier_std_ratio > 0:
-                keep = inlier_mask(pts_cam, OUTLIER_K, noise.outlier_std_ratio)
-                if keep.sum() < noise.min_points:
-                    keep[:] = True
+                keep = self._cleanup(pts_cam, noise, clusters)
                 pts_cam = pts_cam[keep]
                 mask = mask.copy()
                 mask[mask] = keep
@@ -165,6 +174,19 @@ class DepthCamera:
             n_leaked=n_leaked,
             n_flying=n_flying,
         )
+
+    def _cleanup(self, pts_cam: np.ndarray, noise: CameraNoise, clusters: bool) -> np.ndarray:
+        """``[M]`` bool, the points of the segmented cloud ``pts_cam [M, 3]`` the robot keeps:
+        the statistical outlier removal, then the Euclidean clusters of the object
+        (`cluster_mask`); each step keeps at least ``noise.min_points`` points."""
+        keep = inlier_mask(pts_cam, OUTLIER_K, noise.outlier_std_ratio)
+        if keep.sum() < noise.min_points:
+            keep[:] = True
+        if clusters and keep.sum() > 1:
+            kept = pts_cam[keep]
+            radius = max(CLUSTER_RADIUS, CLUSTER_PIXELS * float(np.median(kept[:, 2])) / self.fx)
+            keep[keep] = cluster_mask(kept, radius, CLUSTER_KEEP_SHARE, noise.min_points)
+        return keep
 
     def _real_camera(
         self,

@@ -16,6 +16,7 @@ from fpte.errors import ConfigError, PerceptionError
 
 __all__ = [
     "add_depth_noise",
+    "cluster_mask",
     "drop_invalid",
     "inlier_mask",
     "object_frame_from_cloud",
@@ -105,6 +106,49 @@ def inlier_mask(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -> np
     dist, _ = cKDTree(arr).query(arr, k=k + 1)
     mean = dist[:, 1:].mean(axis=1)
     return np.asarray(mean <= mean.mean() + std_ratio * mean.std())
+
+
+def cluster_mask(
+    points: npt.ArrayLike, radius: float = 0.01, keep_share: float = 0.2, min_points: int = 1
+) -> np.ndarray:
+    """``[M]`` bool: the Euclidean clusters of ``points[M, 3]`` that are the object (the
+    segmentation pipeline's cleanup after the outlier removal: PCL's ``EuclideanClusterExtraction``).
+
+    Points closer than ``radius`` are linked; the connected components of that graph are the
+    clusters. Kept: the largest cluster and every cluster of at least ``keep_share`` of its size
+    (an object seen in pieces, e.g. a handle cut off its body by an occlusion, keeps its
+    pieces); streaks of flying pixels and stray leaked patches are small clusters and go. If
+    that keeps fewer than ``min_points`` points, the next largest clusters are added until it
+    does (all points when there are fewer than ``min_points``). Never adds a point."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    if not (isinstance(radius, int | float | np.floating) and math.isfinite(radius) and radius > 0):
+        raise ConfigError(f"radius must be a finite float > 0 m, got {radius!r}")
+    if not (math.isfinite(keep_share) and 0.0 < keep_share <= 1.0):
+        raise ConfigError(f"keep_share must lie in (0, 1], got {keep_share!r}")
+    if isinstance(min_points, bool) or not isinstance(min_points, int | np.integer) or min_points < 1:
+        raise ConfigError(f"min_points must be an int >= 1, got {min_points!r}")
+    arr = as_array(points, (None, 3), "points")
+    m = len(arr)
+    if m <= 1:
+        return np.ones(m, dtype=bool)
+    pairs = cKDTree(arr).query_pairs(float(radius), output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    n_comp, labels = connected_components(graph, directed=False)
+    sizes = np.bincount(labels, minlength=n_comp)
+    order = np.argsort(-sizes, kind="stable")  # largest first
+    keep_comp = sizes >= keep_share * sizes[order[0]]
+    need = min(int(min_points), m)
+    total = int(sizes[keep_comp].sum())
+    for c in order:  # top up with the next largest clusters
+        if total >= need:
+            break
+        if not keep_comp[c]:
+            keep_comp[c] = True
+            total += int(sizes[c])
+    return np.asarray(keep_comp[labels])
 
 
 def remove_outliers(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -> np.ndarray:
