@@ -97,14 +97,17 @@ def _eval_scene(i: int, names: list[str]) -> dict[str, float]:
     for cam_name in ("nominal", "drawn"):
         noise = episode_camera(seed, cam_name)
         for clusters in (False, True):
-            obs = cam.observe(d, n_points=1024, rng=np.random.default_rng(seed), noise=noise, clusters=clusters)
+            obs = cam.observe(
+                d, n_points=1024, rng=np.random.default_rng(seed), noise=noise, clusters=clusters
+            )
             width = float(pdist(np.unique(obs.points_world, axis=0)).max())
             key = f"{cam_name}_{'clusters' if clusters else 'outliers_only'}"
             out[key] = width - diag
             assert obs.mask is not None
             out[key + "_object_px"] = float((obs.mask & np.isin(obs.geom_ids, scene.object_geoms[0])).sum())
         out[f"{cam_name}_object_px_lost_to_clusters"] = 1.0 - float(out[key + "_object_px"]) / max(
-            1.0, float(out[f"{cam_name}_outliers_only_object_px"])  # type: ignore[arg-type]
+            1.0,
+            float(out[f"{cam_name}_outliers_only_object_px"]),  # type: ignore[arg-type]
         )
     return out  # type: ignore[return-value]
 
@@ -125,7 +128,11 @@ def measure_eval_scenes(n: int, objects: str) -> dict[str, object]:
         }
     for k in keys:
         excess = np.array([float(r[k]) for r in rows])  # type: ignore[arg-type]
-        over = [f"{r['object']} (scene {i}, +{100 * float(r[k]):.0f} cm)" for i, r in enumerate(rows) if float(r[k]) > 0.02]  # type: ignore[arg-type]
+        over = [
+            f"{r['object']} (scene {i}, +{100 * float(r[k]):.0f} cm)"
+            for i, r in enumerate(rows)
+            if float(r[k]) > 0.02
+        ]  # type: ignore[arg-type]
         summary[k] = {
             "scenes_over_extent_plus_2cm": int((excess > 0.02).sum()),
             "max_excess_cm": round(100 * float(excess.max()), 2),

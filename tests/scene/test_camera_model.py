@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
 
 from fpte.errors import ConfigError
 from fpte.scene.camera import DepthCamera
@@ -57,7 +58,9 @@ def test_the_nominal_camera_against_the_true_surface(scene: Scene) -> None:
     n = len(obs.points_world)
     leaked, flying = obs.n_leaked / n, obs.n_flying / n
     assert 0.0002 < float(np.median(dist)) < 0.003  # ~1 mm at 0.8 m: 1.5 mm x 0.8^2 white + field
-    assert float(np.percentile(dist, 99)) > 0.008  # flying / leaked points far off the surface
+    # flying / leaked points off the surface that the cleanup keeps (next to it: leaked table
+    # pixels at the base, flying pixels within a cluster radius of the edge)
+    assert float(np.percentile(dist, 99)) > 0.004
     assert 0.005 < leaked < 0.2 and 0.005 < flying < 0.2
     assert n < obs.n_visible + obs.n_leaked  # holes
     perfect = DepthCamera(scene).observe(scene.new_data(), n_points=None, noise=NO_NOISE)
@@ -80,14 +83,18 @@ def test_the_outlier_removal_takes_off_the_far_tail(scene: Scene) -> None:
 
 
 def test_the_mask_leaks_onto_the_table_and_the_neighbour(scene: Scene) -> None:
+    """The mask leaks onto the table and the box behind; the clustering takes off the box's
+    leaked pixels (12 cm behind the mug: another cluster) and keeps the table's at the base."""
     cam = DepthCamera(scene)
-    obs = cam.observe(
-        scene.new_data(), n_points=None, rng=np.random.default_rng(5), noise=replace(NO_CALIB, mask_leak=0.9)
-    )
-    assert obs.mask is not None
-    hit = obs.geom_ids[obs.mask & ~np.isin(obs.geom_ids, scene.object_geoms[0])]
-    assert np.isin(hit, scene.table_geoms).any()
-    assert np.isin(hit, scene.object_geoms[1]).any()
+    leaky = replace(NO_CALIB, mask_leak=0.9)
+    for clusters in (False, True):
+        obs = cam.observe(
+            scene.new_data(), n_points=None, rng=np.random.default_rng(5), noise=leaky, clusters=clusters
+        )
+        assert obs.mask is not None
+        hit = obs.geom_ids[obs.mask & ~np.isin(obs.geom_ids, scene.object_geoms[0])]
+        assert np.isin(hit, scene.table_geoms).any()
+        assert np.isin(hit, scene.object_geoms[1]).any() == (not clusters)
     none = cam.observe(
         scene.new_data(), n_points=None, rng=np.random.default_rng(5), noise=replace(NO_CALIB, mask_leak=0.0)
     )
@@ -235,3 +242,32 @@ def test_the_draw_is_stored_and_spans_the_calibration_error() -> None:
 def test_bad_camera_parameters_raise(bad: dict[str, object]) -> None:
     with pytest.raises(ConfigError):
         CameraNoise(**bad)  # type: ignore[arg-type]
+
+
+def test_the_clustering_cuts_a_flying_streak_to_a_far_background() -> None:
+    """An evaluation scene (the `fpte eval --objects test` scene 0) whose cloud the outlier
+    removal alone left 2.6 m across (flying pixels and leaked floor pixels 1.9 m behind the
+    bottle): with the clustering it is within the object's extent, and keeps the object."""
+    from fpte.scene.scene_config import CameraConfig, TableConfig
+
+    cfg = SceneConfig(
+        table=TableConfig(height=0.6),
+        objects=(ObjectPlacement("bottle_04"),),
+        camera=CameraConfig(pos=(1.25, 0.0, 1.15), lookat=(0.62, 0.0, 0.62)),
+        seed=1006001719,
+    )
+    scene = build_scene(cfg)
+    cam, d = DepthCamera(scene), scene.new_data()
+    diag = float(np.linalg.norm(scene.objects[0].extents()))
+    truth = np.isin(cam.depth_and_segmentation(d)[1], scene.object_geoms[0])
+
+    def width(obs: object) -> float:
+        return float(pdist(np.unique(obs.points_world, axis=0)).max())  # type: ignore[attr-defined]
+
+    kw = {"n_points": None, "noise": CameraNoise()}
+    raw = cam.observe(d, rng=np.random.default_rng(1006001719), clusters=False, **kw)  # type: ignore[arg-type]
+    clean = cam.observe(d, rng=np.random.default_rng(1006001719), **kw)  # type: ignore[arg-type]
+    assert width(raw) > diag + 1.0
+    assert width(clean) <= diag + 0.02
+    assert raw.mask is not None and clean.mask is not None
+    assert (clean.mask & truth).sum() >= 0.95 * (raw.mask & truth).sum()

@@ -162,7 +162,6 @@ class EvalConfig:
 
         if self.camera not in CAMERAS:
             raise ConfigError(f"EvalConfig.camera {self.camera!r} is not one of {CAMERAS}")
-
         if self.mesh_rest_pose not in REST_POSES:
             raise ConfigError(f"EvalConfig.mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
         if not (math.isfinite(self.mesh_density) and self.mesh_density > 0.0):
@@ -261,7 +260,9 @@ class EvalReport:
             d = asdict(r)
             d["object"] = d.pop("object_name")
             # the episode's camera, in CameraNoise.to_vector order ("camera_fields")
-            d["camera"] = [round(float(v), 7) for v in episode_camera(r.scene_seed, self.config.camera).to_vector()]
+            d["camera"] = [
+                round(float(v), 7) for v in episode_camera(r.scene_seed, self.config.camera).to_vector()
+            ]
             rows.append(d)
         return finite_json(
             {

@@ -46,7 +46,9 @@ def run_side_by_side(
 
     t0 = time.perf_counter()
     d = scene.new_data()
-    obs, world = observe_world(scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed), noise=noise)
+    obs, world = observe_world(
+        scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed), noise=noise
+    )
     results: dict[str, EpisodeResult] = {}
     errors: dict[str, str] = {}
     for st in strategies:

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from fpte.errors import PerceptionError
-from fpte.scene.pointcloud import add_depth_noise, cluster_mask, inlier_mask, resample_cloud
+from fpte.scene.pointcloud import add_depth_noise, cleanup_mask, resample_cloud
 from fpte.scene.randomization import CameraNoise
 from fpte.scene.scene import CAMERA_NAME, Scene
 from fpte.scene.sensor_model import calibration_offset, corrupt_depth, leak_mask
@@ -176,17 +176,16 @@ class DepthCamera:
         )
 
     def _cleanup(self, pts_cam: np.ndarray, noise: CameraNoise, clusters: bool) -> np.ndarray:
-        """``[M]`` bool, the points of the segmented cloud ``pts_cam [M, 3]`` the robot keeps:
-        the statistical outlier removal, then the Euclidean clusters of the object
-        (`cluster_mask`); each step keeps at least ``noise.min_points`` points."""
-        keep = inlier_mask(pts_cam, OUTLIER_K, noise.outlier_std_ratio)
-        if keep.sum() < noise.min_points:
-            keep[:] = True
-        if clusters and keep.sum() > 1:
-            kept = pts_cam[keep]
-            radius = max(CLUSTER_RADIUS, CLUSTER_PIXELS * float(np.median(kept[:, 2])) / self.fx)
-            keep[keep] = cluster_mask(kept, radius, CLUSTER_KEEP_SHARE, noise.min_points)
-        return keep
+        """``[M]`` bool, the points of the segmented cloud ``pts_cam [M, 3]`` the robot keeps
+        (`cleanup_mask`), the clustering radius set by the cloud's median depth."""
+        radius = (
+            max(CLUSTER_RADIUS, CLUSTER_PIXELS * float(np.median(pts_cam[:, 2])) / self.fx)
+            if clusters
+            else None
+        )
+        return cleanup_mask(
+            pts_cam, OUTLIER_K, noise.outlier_std_ratio, radius, CLUSTER_KEEP_SHARE, noise.min_points
+        )
 
     def _real_camera(
         self,

@@ -16,6 +16,7 @@ from fpte.errors import ConfigError, PerceptionError
 
 __all__ = [
     "add_depth_noise",
+    "cleanup_mask",
     "cluster_mask",
     "drop_invalid",
     "inlier_mask",
@@ -149,6 +150,27 @@ def cluster_mask(
             keep_comp[c] = True
             total += int(sizes[c])
     return np.asarray(keep_comp[labels])
+
+
+def cleanup_mask(
+    points: npt.ArrayLike,
+    k: int = 8,
+    std_ratio: float = 2.0,
+    radius: float | None = 0.01,
+    keep_share: float = 0.2,
+    min_points: int = 1,
+) -> np.ndarray:
+    """``[M]`` bool: the points of a segmented cloud ``points[M, 3]`` that a robot's cleanup
+    keeps: the statistical outlier removal (:func:`inlier_mask`; undone when it would leave
+    fewer than ``min_points``), then the Euclidean clusters of the object (:func:`cluster_mask`
+    at ``radius``; None: no clustering). At least ``min(min_points, M)`` points are kept."""
+    arr = as_array(points, (None, 3), "points")
+    keep = inlier_mask(arr, k, std_ratio)
+    if keep.sum() < min_points:
+        keep[:] = True
+    if radius is not None and keep.sum() > 1:
+        keep[keep] = cluster_mask(arr[keep], radius, keep_share, min_points)
+    return keep
 
 
 def remove_outliers(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -> np.ndarray:
