@@ -16,8 +16,9 @@ from scipy.stats import binomtest
 from fpte.cli.main import main
 from fpte.errors import ConfigError, FpteError, MeshError, ModelError
 from fpte.experiments.compare import wilson
-from fpte.experiments.evaluate import EvalConfig, mcnemar_exact, run_eval
+from fpte.experiments.evaluate import EvalConfig, camera_vector_names, episode_camera, mcnemar_exact, run_eval
 from fpte.models import make_model, save_model
+from fpte.scene.randomization import CAMERA_NOISE_SIZE, CameraNoise, RandomizationConfig
 
 ROW_KEYS = {
     "scene",
@@ -105,6 +106,31 @@ def test_cli_eval_writes_the_json(models: dict[str, Path], tmp_path: Path) -> No
     assert {r["object"] for r in rep["rows"]} == {"box_01"}
     assert all(r["plan_calls"] == 1 for r in rep["rows"] if r["strategy"] != "traditional")
     assert len(rep["mcnemar"]) == 3
+    # the episode's drawn camera, the same for every strategy, recorded in each row
+    want = episode_camera(rep["rows"][0]["scene_seed"]).to_vector()
+    assert len(rep["camera_fields"]) == len(want) == CAMERA_NOISE_SIZE
+    for r in rep["rows"]:
+        np.testing.assert_allclose(r["camera"], want, atol=1e-6)
+    assert CameraNoise.from_vector(rep["rows"][0]["camera"]) != CameraNoise()
+
+
+def test_each_episode_draws_its_camera_from_its_seed() -> None:
+    a, b = episode_camera(11), episode_camera(12)
+    assert a == episode_camera(11) and a != b  # seeded, and one per episode
+    assert episode_camera(11, "nominal") == CameraNoise()
+    draws = np.stack([episode_camera(s).to_vector() for s in range(200)])
+    i = {n: j for j, n in enumerate(camera_vector_names())}
+    t = draws[
+        :, [i["calibration_translation_x"], i["calibration_translation_y"], i["calibration_translation_z"]]
+    ]
+    rms = float(np.sqrt((t**2).sum(axis=1).mean()))
+    assert 0.004 < rms < 0.006  # the data generator's 5 mm RMS hand-eye error
+    lo, hi = RandomizationConfig().flying_pixel_range
+    assert lo <= draws[:, i["flying_pixel_prob"]].min() and draws[:, i["flying_pixel_prob"]].max() <= hi
+    with pytest.raises(ConfigError):
+        episode_camera(1, "perfect")
+    with pytest.raises(ConfigError):
+        EvalConfig(camera="perfect")
 
 
 def _noisy(mesh: trimesh.Trimesh, rng: np.random.Generator, sigma: float = 0.0007) -> trimesh.Trimesh:
