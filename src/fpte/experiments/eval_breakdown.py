@@ -218,10 +218,10 @@ def format_breakdown(b: EvalBreakdown) -> str:
         step = int(math.floor(10 * p.coverage + 1e-9))
         if step not in shown or p.threshold == b.threshold_at_target:
             shown.add(step)
-            lines.append(f"| {p.threshold:.3f} | {p.coverage:.2f} | {p.success_when_covered:.3f} |")
+            lines.append(f"| {p.threshold:.4f} | {p.coverage:.2f} | {p.success_when_covered:.3f} |")
     at = (
         f"best coverage at >= {100 * b.target:g}% success: {b.best_coverage_at_target:.2f} "
-        f"(abstain below {b.threshold_at_target:.3f})"
+        f"(abstain below {b.threshold_at_target:.4f})"
         if b.best_coverage_at_target > 0
         else f"no threshold reaches {100 * b.target:g}% success"
     )

@@ -26,7 +26,7 @@ OUTLIER_K = 8
 # coarser camera); kept, the largest cluster and those of CLUSTER_KEEP_SHARE of its size or more
 CLUSTER_RADIUS = 0.01  # m
 CLUSTER_PIXELS = 3.0
-CLUSTER_KEEP_SHARE = 0.2
+CLUSTER_KEEP_SHARE = 0.1
 
 # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
 _MJ_FROM_CV = np.diag([1.0, -1.0, -1.0])

@@ -110,7 +110,7 @@ def inlier_mask(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -> np
 
 
 def cluster_mask(
-    points: npt.ArrayLike, radius: float = 0.01, keep_share: float = 0.2, min_points: int = 1
+    points: npt.ArrayLike, radius: float = 0.01, keep_share: float = 0.1, min_points: int = 1
 ) -> np.ndarray:
     """``[M]`` bool: the Euclidean clusters of ``points[M, 3]`` that are the object (the
     segmentation pipeline's cleanup after the outlier removal: PCL's ``EuclideanClusterExtraction``).
@@ -157,7 +157,7 @@ def cleanup_mask(
     k: int = 8,
     std_ratio: float = 2.0,
     radius: float | None = 0.01,
-    keep_share: float = 0.2,
+    keep_share: float = 0.1,
     min_points: int = 1,
 ) -> np.ndarray:
     """``[M]`` bool: the points of a segmented cloud ``points[M, 3]`` that a robot's cleanup
