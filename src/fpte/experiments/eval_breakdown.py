@@ -263,8 +263,13 @@ def write_figures(b: EvalBreakdown, out_dir: str | Path) -> list[Path]:
         return []
     from fpte.models.calibration import ReliabilityBins, plot_reliability
 
-    rel = ReliabilityBins(**{k: np.asarray(v, dtype=float) for k, v in b.reliability.items()})
-    rel = ReliabilityBins(rel.edges, rel.counts.astype(int), rel.mean_probability, rel.success_rate)
+    r = b.reliability
+    rel = ReliabilityBins(
+        np.asarray(r["edges"], dtype=float),
+        np.asarray(r["counts"], dtype=int),
+        np.asarray(r["mean_probability"], dtype=float),
+        np.asarray(r["success_rate"], dtype=float),
+    )
     d = Path(out_dir)
     return [
         plot_reliability({b.strategy: rel}, d / "reliability.png", title=f"{b.strategy}: executed grasps"),
