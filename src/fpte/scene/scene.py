@@ -133,6 +133,71 @@ def _sample_xy(cfg: SceneConfig, radius: float, rng: np.random.Generator) -> tup
     return float(rng.uniform(*p.x_range)), float(rng.uniform(*p.y_range))
 
 
+PLACEMENT_TRIES = 200  # samples of one object's position before its placement is restarted
+PLACEMENT_RESTARTS = 50  # whole placements drawn, largest footprint first, after the first
+
+
+class _Crowded(Exception):
+    """One object found no free spot beside those placed before it."""
+
+
+def _place_objects(
+    cfg: SceneConfig, radii: list[float], rng: np.random.Generator
+) -> list[tuple[tuple[float, float], float]]:
+    """Each object's (xy, yaw), footprint circles of ``radii`` at least
+    ``min_separation`` apart. The first placement draws the objects in the config's order, each
+    xy then its yaw from ``rng`` (so a placement that fits is the one drawn before); when an
+    object finds no free spot in `PLACEMENT_TRIES` samples, the whole placement is drawn again
+    from the same generator (a deterministic function of the seed), the largest footprints
+    first, up to `PLACEMENT_RESTARTS` times; then a `SceneError`."""
+    order = list(range(len(radii)))
+    by_size = sorted(order, key=lambda i: -radii[i])
+    for attempt in range(PLACEMENT_RESTARTS + 1):
+        try:
+            return _place_in_order(cfg, radii, order if attempt == 0 else by_size, rng)
+        except _Crowded:
+            continue
+    raise SceneError(
+        f"could not place {len(radii)} objects apart in the placement region in "
+        f"{PLACEMENT_RESTARTS + 1} placements (footprint radii "
+        f"{', '.join(f'{r:.3f}' for r in radii)} m); use fewer or smaller objects or a larger "
+        "PlacementConfig"
+    )
+
+
+def _place_in_order(
+    cfg: SceneConfig, radii: list[float], order: list[int], rng: np.random.Generator
+) -> list[tuple[tuple[float, float], float]]:
+    out: dict[int, tuple[tuple[float, float], float]] = {}
+    placed: list[tuple[float, float, float]] = [
+        (float(pl.xy[0]), float(pl.xy[1]), radii[i]) for i, pl in enumerate(cfg.objects) if pl.xy is not None
+    ]
+    for i in order:
+        pl = cfg.objects[i]
+        radius = radii[i]
+        if pl.xy is not None:
+            xy = (float(pl.xy[0]), float(pl.xy[1]))
+        else:
+            for _ in range(PLACEMENT_TRIES):
+                xy = _sample_xy(cfg, radius, rng)
+                if all(
+                    np.hypot(xy[0] - px, xy[1] - py) > radius + pr + cfg.placement.min_separation
+                    for px, py, pr in placed
+                ):
+                    break
+            else:
+                raise _Crowded
+            placed.append((xy[0], xy[1], radius))
+        _check_on_table(cfg, pl.name, xy, radius)
+        yaw = (
+            pl.yaw
+            if pl.yaw is not None
+            else (float(rng.uniform(-np.pi, np.pi)) if cfg.placement.random_yaw else 0.0)
+        )
+        out[i] = (xy, float(yaw))
+    return [out[i] for i in range(len(radii))]
+
+
 def _check_on_table(cfg: SceneConfig, name: str, xy: tuple[float, float], radius: float) -> None:
     t = cfg.table
     lo = np.array(t.center_xy) - np.array(t.size_xy) / 2
@@ -259,44 +324,20 @@ def _build_once(
     )
     # objects
     specs: list[ObjectSpec] = []
-    placed: list[tuple[float, float, float]] = []
-    for i, pl in enumerate(cfg.objects):
+    for pl in cfg.objects:
         if user_objects is not None and pl.name in user_objects:
             ospec = user_objects[pl.name]
         else:
             ospec = get_object(pl.name)
-        if pl.scale != 1.0:
-            ospec = ospec.scaled(pl.scale)
-        radius = float(ospec.footprint_radius())
-        if pl.xy is not None:
-            xy = (float(pl.xy[0]), float(pl.xy[1]))
-        else:
-            for _ in range(200):
-                xy = _sample_xy(cfg, radius, rng)
-                if all(
-                    np.hypot(xy[0] - px, xy[1] - py) > radius + pr + cfg.placement.min_separation
-                    for px, py, pr in placed
-                ):
-                    break
-            else:
-                raise SceneError(
-                    f"could not place {len(cfg.objects)} objects apart in the placement region; "
-                    "use fewer objects or a larger PlacementConfig"
-                )
-        _check_on_table(cfg, pl.name, xy, radius)
-        yaw = (
-            pl.yaw
-            if pl.yaw is not None
-            else (float(rng.uniform(-np.pi, np.pi)) if cfg.placement.random_yaw else 0.0)
-        )
+        specs.append(ospec.scaled(pl.scale) if pl.scale != 1.0 else ospec)
+    poses = _place_objects(cfg, [float(o.footprint_radius()) for o in specs], rng)
+    for i, (ospec, (xy, yaw)) in enumerate(zip(specs, poses, strict=True)):
         z = t.height + float(ospec.resting_height()) + 1e-3
         ospec.add_to_spec(
             spec, object_body(i), np.array([xy[0], xy[1], z]), quat_from_axis_angle((0.0, 0.0, 1.0), yaw)
         )
         for g in spec.body(object_body(i)).geoms:
             g.priority = OBJECT_PRIORITY
-        specs.append(ospec)
-        placed.append((xy[0], xy[1], radius))
     # contact sensors
     for i in range(len(specs)):
         _add_contact_sensor(spec, f"robot_obj{i}", robot.base_body, object_body(i), True)
