@@ -63,7 +63,7 @@ def test_a_placement_that_fits_is_the_in_order_draw() -> None:
     """One object: its xy, then its yaw, are the seed's first three draws (the default table's
     scenes are placed as before)."""
     cfg = _cfg(("box_01",), 7)
-    (xy, yaw), = scene_module._place_objects(cfg, _radii(cfg), np.random.default_rng(7))
+    ((xy, yaw),) = scene_module._place_objects(cfg, _radii(cfg), np.random.default_rng(7))
     rng = np.random.default_rng(7)
     p = cfg.placement
     assert xy == (rng.uniform(*p.x_range), rng.uniform(*p.y_range))
