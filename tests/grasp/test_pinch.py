@@ -69,6 +69,49 @@ def test_pinch_contacts_sit_on_two_sides_just_above_the_table(pebble, hand: Hand
     assert np.all(gap > 0.02) and np.all(gap < 0.06)
 
 
+def test_pinch_theta_g_drops_the_tips_to_the_table(pebble, hand: HandKinematics) -> None:
+    """theta_p keeps the tips over the table (the planners' margin); theta_g brings the index
+    and thumb tips down to `pinch_grasp_tip_height` over it and inward, within the IK tolerance
+    (a tip above a flat piece's top edge would press it down instead of holding it)."""
+    scene, _, p = pebble
+    pinch = np.flatnonzero(p.is_pinch)
+    T = p.Ts_world_hand[pinch]
+
+    def tips_world(thetas: np.ndarray) -> np.ndarray:
+        tips, _ = hand.forward(thetas)
+        return np.einsum("kij,kfj->kfi", T[:, :3, :3], tips) + T[:, None, :3, 3]
+
+    pre = tips_world(p.grasps.thetas_pre[pinch])[:, [0, 3]]
+    grasp = tips_world(p.grasps.thetas_grasp[pinch])[:, [0, 3]]
+    bottom = scene.table_top_z + hand.tip_radius
+    assert np.all(pre[..., 2] > bottom + PINCH.pinch_table_clearance)
+    np.testing.assert_allclose(
+        grasp[..., 2], bottom + PINCH.pinch_grasp_tip_height, atol=PINCH.contact_tolerance
+    )
+    # closing moves the two tips toward each other
+    assert np.all(
+        np.linalg.norm(grasp[:, 0] - grasp[:, 1], axis=1) < np.linalg.norm(pre[:, 0] - pre[:, 1], axis=1)
+    )
+
+
+def test_pinch_contacts_lie_on_a_long_piece(robot: RobotModel, hand: HandKinematics) -> None:
+    """On a domino (6 x 2.4 x 1.2 cm) the contacts are where the pinch line leaves the piece:
+    on its outline, not where its far corners project onto the line (off the piece, where the
+    tips closed on air)."""
+    size = np.array([0.06, 0.024, 0.012])
+    spec = dataclasses.replace(P.box("domino", tuple(size)), explicit_mass=0.02)
+    scene, pts, T_wo = _observed(spec, robot)
+    p = propose_grasps_detailed(pts, T_wo, robot, PINCH, scene.table_top_z, hand=hand)
+    pinch = np.flatnonzero(p.is_pinch)
+    assert len(pinch) >= 4
+    body = scene.object_body_ids[0]
+    d = scene.new_data()
+    R, c = d.xmat[body].reshape(3, 3), d.xpos[body]
+    local = (p.contacts_world[pinch][:, [0, 3]] - c) @ R  # [K, 2, 3] in the box frame
+    outside = np.maximum(np.abs(local[..., :2]) - size[:2] / 2, 0.0)
+    assert np.linalg.norm(outside, axis=-1).max() < 0.006
+
+
 def test_pinches_lift_the_small_object_in_physics(pebble) -> None:
     """Straight in from 12 cm above, then close and lift: some pinch holds the pebble through
     the disturbance phase."""

@@ -55,7 +55,8 @@ class HeuristicConfig:
             ``pinch_table_clearance`` above the table, the palm ``pinch_palm_height_range``
             above the tips and ``pinch_palm_offset_range`` back along the pinch axis, with
             ``pinch_pre_clearance`` and ``pinch_squeeze`` in place of the others'; the pinch
-            axis' world yaw drawn from ``pinch_yaw_range``.
+            axis' world yaw drawn from ``pinch_yaw_range``; theta_g drops the two tips to
+            ``pinch_grasp_tip_height`` over the table (negative: into it, pressing on it).
         ik_iterations, ik_damping, ik_step_limit: fingertip damped least squares.
         preshape: nominal open hand [H] where the fingertip IK starts; None: the Allegro
             pinch pre-grasp for a 16-joint hand, else the robot's ``theta_open``.
@@ -111,6 +112,7 @@ class HeuristicConfig:
     pinch_palm_offset_range: tuple[float, float] = (-0.07, -0.04)
     pinch_pre_clearance: float = 0.015
     pinch_squeeze: float = 0.01
+    pinch_grasp_tip_height: float = -0.004  # m, the tip spheres' bottom at theta_g over the table
     pinch_yaw_range: tuple[float, float] = (0.0, float(np.pi))  # world yaw of the pinch axis (rad)
     hand_self_check: bool = True
     view_point: tuple[float, float, float] | None = None

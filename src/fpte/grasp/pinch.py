@@ -13,20 +13,21 @@ through the shared stages (`fpte.grasp.shape.evaluate`: fingertip IK, the buried
 check, the collision checks against the hull and the table) with the table clearance of this
 family.
 
+The contacts are where the pinch line leaves the piece (the band's extreme points near the
+line; the extremes of the whole band along the axis are a long piece's corners, off the line).
+theta_p keeps the tips ``pinch_table_clearance`` over the table (the planners pad the robot's
+spheres by 5 mm against the world, the table included: a tip closer would make the target "in
+collision" for every planner); theta_g then drops them to ``pinch_grasp_tip_height`` over it
+(a few mm into it: fabrics ends about 3 mm above its targets) as it squeezes, and a candidate
+whose theta_g cannot bring them within ``contact_tolerance`` of those targets is dropped. A tip
+that stays at the pre-grasp height meets a piece under ~1.2 cm tall above the level of its top
+edge, where the contact normal points down: it pushes the piece onto the table and lets go
+when the hand lifts (docs/datagen.md, "the proposer on the new families").
+
 It runs only where ``pinch_grasps`` is set and the observed object is at most
 ``pinch_max_height`` tall above the table and its cloud spans at most ``pinch_max_width``
-across, so the proposals for every other object are bit-identical to those without it. The
-tips keep 6 mm (+1 mm) from the table by default because the planners pad the robot's spheres
-by 5 mm against the world, the table included: a tip closer would make the target "in
-collision" for every planner.
-
-Off by default (docs/experiments.md): at the pre-grasp pose itself, pinches
-lift a 10 g box of 3.6 x 3 x 2.8 cm in 15 of 16 tries (`tests/grasp/test_pinch.py`) and the
-random shapes 2.2-3.2 cm tall in some (`benchmarks/probe_small_pinch.py`); the flatter ones
-slip out. Through the pipeline, on shapes under 5 cm, FPTE with the heuristic proposer
-lifted 2 of 16 scenes with teleport and rrt (none without the family), none with fabrics and
-trajopt, and a fabrics data job found 4 positives in 1,664 attempts: too few for the models
-to learn from yet.
+across, so the proposals for every other object are bit-identical to those without it. What
+it lifts through the data engine, per family: docs/datagen.md.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ __all__ = ["PinchFamily", "applies", "pinch_candidates"]
 
 # cloud points within this height of the tip centres count for the contacts' extreme points
 _BAND_M = 0.01
+# band points this close to the pinch line (across it) place the contacts
+_LINE_TUBE_M = 0.004
 
 
 def applies(shape: Shape, cfg: HeuristicConfig, table_z: float | None) -> bool:
@@ -71,10 +74,18 @@ def pinch_candidates(
     yaw = rng.uniform(*cfg.pinch_yaw_range, M)
     axis = np.stack([np.cos(yaw), np.sin(yaw), np.zeros(M)], axis=1)  # [M, 3]
     s = (band[:, :2] - c_xy) @ axis[:, :2].T  # [N, M] along each axis
-    far, near = s.max(axis=0), s.min(axis=0)
     lat = np.stack([-axis[:, 1], axis[:, 0]], axis=1)  # in-plane perpendicular
-    # the pinch line through the band's centre across the axis
-    mid = c_xy + ((band[:, :2] - c_xy) @ lat.T).mean(axis=0)[:, None] * lat
+    # the pinch line through the band's centre along the axis
+    d = (band[:, :2] - c_xy) @ lat.T  # [N, M] across each axis
+    off = d.mean(axis=0)
+    mid = c_xy + off[:, None] * lat
+    # the contacts where that line leaves the piece: the extreme points of the band near the
+    # line (the extremes of the whole band along the axis are a long piece's corners, off the
+    # line: the tips closed on air there)
+    on_line = np.abs(d - off) <= _LINE_TUBE_M
+    on_line[:, on_line.sum(axis=0) < 2] = True
+    far = np.where(on_line, s, -np.inf).max(axis=0)
+    near = np.where(on_line, s, np.inf).min(axis=0)
     contacts = np.repeat(np.r_[c_xy, z_tip][None, None], M, axis=0).repeat(F, axis=1)
     normals = np.zeros((M, F, 3))
     contacts[:, index, :2] = mid + far[:, None] * axis[:, :2]
@@ -100,8 +111,28 @@ def pinch_candidates(
         pre_clearance=cfg.pinch_pre_clearance,
         squeeze=cfg.pinch_squeeze,
     )
+    # closing, the tips also drop to pinch_grasp_tip_height over the table (a little into it:
+    # fabrics ends a few mm above its targets), so that they meet the piece's sides as low as
+    # they can; a tip above a flat piece's top edge presses it down instead of holding it.
+    # A pinch whose tips cannot get there is dropped.
+    shift = np.zeros((M, F, 3))
+    shift[:, [index, thumb], 2] = (table_z + r + cfg.pinch_grasp_tip_height) - z_tip
     out, rejected = evaluate(
-        ctx, R, p_palm, n, top, contacts, normals, active, shape.region, shape.tree, Checks(M), family_cfg
+        ctx,
+        R,
+        p_palm,
+        n,
+        top,
+        contacts,
+        normals,
+        active,
+        shape.region,
+        shape.tree,
+        Checks(M),
+        family_cfg,
+        grasp_shift=shift,
+        grasp_table_slack=max(-cfg.pinch_grasp_tip_height, 0.0) + 0.001,
+        grasp_tolerance=cfg.contact_tolerance,
     )
     return out, {f"pinch: {k}": v for k, v in rejected.items()}
 

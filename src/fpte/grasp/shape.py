@@ -203,6 +203,7 @@ class _Poses:
     active: np.ndarray  # [M, F]
     touch: np.ndarray  # [M, F, 3] fingertip targets touching the contacts (palm frame)
     n_palm: np.ndarray  # [M, F, 3] contact normals (palm frame)
+    shift: np.ndarray  # [M, F, 3] theta_g's targets moved by this beyond the squeeze (palm frame)
 
     def take(self, keep: np.ndarray) -> _Poses:
         return _Poses(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
@@ -255,6 +256,9 @@ def evaluate(
     tree: cKDTree,
     check: Checks,
     cfg: HeuristicConfig | None = None,
+    grasp_shift: np.ndarray | None = None,
+    grasp_table_slack: float = 0.0,
+    grasp_tolerance: float | None = None,
 ) -> tuple[Candidates, dict[str, int]]:
     """The stages every family shares, for palm poses (R [M, 3, 3], p_palm [M, 3], approach
     normals n [M, 3], top-down flags [M]) with their contacts and contact normals [M, F, 3]
@@ -262,18 +266,25 @@ def evaluate(
     buried-fingertip check against the cloud ``tree``; theta_p backed off and its self, object
     (``occupancy``) and table checks; theta_g pushed in, solved only for the candidates still
     in the running (the others keep theta_touch and are invalid). ``cfg`` (default
-    ``ctx.cfg``) is the family's. Returns (candidates with their ``valid`` mask, rejections)."""
+    ``ctx.cfg``) is the family's; ``grasp_shift`` [M, F, 3] (world), where given, moves
+    theta_g's fingertip targets beyond the squeeze (the table pinch presses its tips down
+    onto the table as it closes), and theta_g's spheres may then dip ``grasp_table_slack``
+    below the table top (position-controlled fingers that press on it); with
+    ``grasp_tolerance``, theta_g must also bring the active fingertips within it of their
+    targets (a pinch whose tips cannot close on the piece closes on air). Returns (candidates
+    with their ``valid`` mask, rejections)."""
     cfg = ctx.cfg if cfg is None else cfg
     hand = ctx.hand
     Rt = np.swapaxes(R, 1, 2)
     c_palm = np.einsum("mij,mfj->mfi", Rt, contacts - p_palm[:, None, :])
     n_palm = np.einsum("mij,mfj->mfi", Rt, c_normals)
     touch = c_palm + hand.tip_radius * n_palm
-    poses = _Poses(R, p_palm, n, top, contacts, active, touch, n_palm)
+    shift = np.zeros_like(touch) if grasp_shift is None else np.einsum("mij,mfj->mfi", Rt, grasp_shift)
+    poses = _Poses(R, p_palm, n, top, contacts, active, touch, n_palm, shift)
     ik = _HandIk(hand, cfg)
     poses, th_touch, resid = _touch(ctx, cfg, ik, poses, tree, check)
     th_pre = _pre_grasp(ctx, cfg, ik, poses, th_touch, occupancy, check)
-    th_grasp = _grasp(ctx, cfg, ik, poses, th_touch, check)
+    th_grasp = _grasp(ctx, cfg, ik, poses, th_touch, check, grasp_table_slack, grasp_tolerance)
     T = np.zeros((len(poses.R), 4, 4))
     T[:, :3, :3] = poses.R
     T[:, :3, 3] = poses.p
@@ -352,19 +363,25 @@ def _grasp(
     poses: _Poses,
     th_touch: np.ndarray,
     check: Checks,
+    table_slack: float = 0.0,
+    tolerance: float | None = None,
 ) -> np.ndarray:
     """theta_g [M, H], pushed ``squeeze`` past the contacts, for the candidates still valid (the
     others keep theta_touch), and closing must not drive the hand into the table."""
     table_z = ctx.table_z
     g = np.flatnonzero(check.valid)
     th_grasp = th_touch.copy()
-    targets = (poses.touch - cfg.squeeze * poses.n_palm)[g]
-    th_grasp[g], _, sph_g = ik(th_touch[g], targets, poses.active[g], table_z is not None)
+    targets = (poses.touch - cfg.squeeze * poses.n_palm + poses.shift)[g]
+    th_grasp[g], resid_g, sph_g = ik(th_touch[g], targets, poses.active[g], table_z is not None)
+    if tolerance is not None:
+        near = np.zeros(len(poses.R), bool)
+        near[g] = np.all(np.where(poses.active[g], resid_g, 0.0) <= tolerance, axis=1)
+        check("theta_g does not reach its targets", near)
     if table_z is not None:
         assert sph_g is not None
         radii = ctx.hand.sphere_radii[None]
         sph_gw = ik.world(poses.R[g], poses.p[g], sph_g)
         above = np.zeros(len(poses.R), bool)
-        above[g] = np.all(sph_gw[..., 2] - radii > table_z, axis=1)
+        above[g] = np.all(sph_gw[..., 2] - radii > table_z - table_slack, axis=1)
         check("theta_g goes below the table", above)
     return th_grasp
