@@ -1,16 +1,17 @@
 """Interleaved A/B of the default fabrics planner between two source trees, on the same problems.
 
-The problems: `fpte bench decision`'s (scene seeds 0 and 1, the observed 1024-point cloud's world,
-the shipped diffusion_d8 proposals through `FpteStrategy.targets`) and `fpte bench planners`'
-(`make_problem(0, K)`), at each K (the decision's first K proposals). They are built once with
-the tree this script runs from and saved as plain arrays; then a fresh process per tree and round
-(A, B, A, B, ...) imports fpte from that tree's ``src``, plans each problem once to warm up and
-``--repeat`` times timed. Reported per problem: the B / A ratio of the median walls (in the same
-round, so a loaded machine's drift cancels), the timings, and whether the two trees returned
+The problems: `fpte bench decision`'s (scene seeds 0 and 1, the observed 1024-point cloud's
+world, the shipped diffusion_d8 proposals through `FpteStrategy.targets`) and `fpte bench
+planners`' (`make_problem(0, K_max)`'s first K), at each K (the decision's first K proposals).
+They are built once with the tree this script runs from and saved as plain arrays; then a
+fresh process per tree and round (A, B, A, B, ...) imports fpte from that tree's ``src``,
+plans each problem once to warm up and ``--repeat`` times timed. Reported per problem: the
+B / A ratio of the median walls (in the same round, so a loaded machine's drift cancels), the
+timings, and whether the two trees returned
 the same reached and collision-free flags and terminal configurations.
 
     python benchmarks/plan_ab.py --a /path/to/tree_a --b /path/to/tree_b --k 128,512 \
-        [--rounds 2] [--repeat 2] [--json out.json]
+        [--seeds 0,1] [--rounds 2] [--repeat 2] [--json out.json]
 """
 
 from __future__ import annotations
@@ -65,8 +66,8 @@ def _world_arrays(world: object) -> dict[str, object]:
     )  # fmt: skip
 
 
-def build_problems(ks: list[int]) -> dict[str, dict[str, object]]:
-    """The decision's problems (scene seeds 0, 1) and the bench problem, at each K."""
+def build_problems(ks: list[int], seeds: list[int]) -> dict[str, dict[str, object]]:
+    """The decision's problems (at each scene seed) and the bench problem, at each K."""
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.models import load_model
     from fpte.pipeline import FpteStrategy, GeneratorProposer, StrategyConfig
@@ -82,13 +83,14 @@ def build_problems(ks: list[int]) -> dict[str, dict[str, object]]:
     gen = load_model(f"{models}/diffusion_d8.safetensors", kind="generator")
     ev = load_model(f"{models}/evaluator.safetensors", kind="evaluator")
     out: dict[str, dict[str, object]] = {}
-    for seed in (0, 1):
+    for seed in seeds:
         names = list_objects("train")
         name = names[int(np.random.default_rng(seed).integers(len(names)))]
         scene = build_scene(SceneConfig(objects=(ObjectPlacement(name),), seed=seed))
         robot = scene.robot
         cloud = DepthCamera(scene).observe(scene.new_data(), n_points=1024, rng=np.random.default_rng(seed))
-        obs = observation_from_cloud(cloud.points_world, BasisPointSet.from_config(BpsConfig()), float(scene.table_top_z))
+        bps = BasisPointSet.from_config(BpsConfig())
+        obs = observation_from_cloud(cloud.points_world, bps, float(scene.table_top_z))
         world = WorldModel.from_scene(scene, include_objects=False).with_object_cloud(obs.points_world)
         prop = GeneratorProposer(gen, robot)  # type: ignore[arg-type]
         st = FpteStrategy(prop, ev, robot, StrategyConfig(k=kmax, planner="fabrics", seed=seed))  # type: ignore[arg-type]
@@ -98,10 +100,10 @@ def build_problems(ks: list[int]) -> dict[str, dict[str, object]]:
                 q=robot.q_home.copy(), Ts=tg.Ts_world_palm[:k], th=tg.thetas_pre[:k],
                 world=_world_arrays(world), Twb=scene.T_world_base,
             )  # fmt: skip
+    base = make_problem(0, kmax)  # as `fpte bench planners`: the first K of the most
     for k in ks:
-        base = make_problem(0, k)
         out[f"bench_k{k}"] = dict(
-            q=base.q_start, Ts=base.targets.Ts_world_palm, th=base.targets.thetas_pre,
+            q=base.q_start, Ts=base.targets.Ts_world_palm[:k], th=base.targets.thetas_pre[:k],
             world=_world_arrays(base.world), Twb=base.scene.T_world_base,
         )  # fmt: skip
     return out
@@ -111,7 +113,8 @@ def _run(tree: str, probs_path: str, repeat: int) -> dict[str, dict[str, object]
     env = dict(os.environ, PYTHONPATH=os.path.join(tree, "src"))
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
         out = f.name
-    subprocess.run([sys.executable, "-c", _CHILD, probs_path, str(repeat), out], check=True, env=env, cwd=tree)
+    cmd = [sys.executable, "-c", _CHILD, probs_path, str(repeat), out]
+    subprocess.run(cmd, check=True, env=env, cwd=tree)
     with open(out) as fh:
         return json.load(fh)  # type: ignore[no-any-return]
 
@@ -121,12 +124,13 @@ def main() -> None:
     ap.add_argument("--a", required=True, help="tree A (its src/ is imported)")
     ap.add_argument("--b", required=True, help="tree B")
     ap.add_argument("--k", default="128,512")
+    ap.add_argument("--seeds", default="0,1", help="the decision problems' scene seeds")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     ks = [int(v) for v in args.k.split(",")]
-    probs = build_problems(ks)
+    probs = build_problems(ks, [int(v) for v in args.seeds.split(",")])
     with tempfile.NamedTemporaryFile(suffix=".pkl", delete=False) as f:
         pickle.dump(probs, f)
         probs_path = f.name
@@ -144,8 +148,9 @@ def main() -> None:
             tb = {k: round(v, 3) for k, v in rb["timings"].items()}
             print(f"round {r} {key}: wall A {np.median(ra['walls']):.3f} s B {np.median(rb['walls']):.3f} s "
                   f"B/A {ratio:.2f}; reached A {np.mean(ra['reached']):.3f} B {np.mean(rb['reached']):.3f} "
-                  f"free A {np.mean(ra['free']):.3f} B {np.mean(rb['free']):.3f}; same reached {same_reached} "
-                  f"same free {same_free} max |dq_terminal| {dq:.2e}\n  A {ta}\n  B {tb}", flush=True)  # fmt: skip
+                  f"free A {np.mean(ra['free']):.3f} B {np.mean(rb['free']):.3f}; "
+                  f"same reached {same_reached} same free {same_free} max |dq_terminal| {dq:.2e}\n"
+                  f"  A {ta}\n  B {tb}", flush=True)  # fmt: skip
             rounds.append(dict(
                 round=r, problem=key, ratio_b_over_a=ratio, wall_a=ra["walls"], wall_b=rb["walls"],
                 timings_a=ra["timings"], timings_b=rb["timings"],

@@ -96,7 +96,8 @@ def test_rollout_world_clearances_are_the_exact_distances_below_reach(
     robot: RobotModel, world: WorldModel
 ) -> None:
     """The rollout's per-sphere world clearances of its states: the checker's exact distances
-    (margin included) where below the kernel's reach, lower bounds of them elsewhere."""
+    (margin included) where below the kernel's reach minus the margin, lower bounds of them
+    elsewhere."""
     chk = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), dtype=torch.float64)
     planner = FabricsPlanner(robot, T_base())
     targets = targets_for(robot, palm_targets_around(OBJECT, 12, np.random.default_rng(5)))
@@ -106,7 +107,7 @@ def test_rollout_world_clearances_are_the_exact_distances_below_reach(
     exact = chk._sphere_world(x, prefilter=False).view(clear_w.shape).numpy()
     c = planner.config
     reach = c.brake_range + c.obstacle_margin + 0.01
-    near = clear_w < reach - 1e-6
+    near = clear_w < reach - chk.margin - 1e-6
     assert near.mean() > 0.01  # the comparison covers spheres near the world
     np.testing.assert_allclose(clear_w[near], exact[near], atol=1e-6)
     assert np.all(clear_w <= exact + 1e-6)

@@ -179,8 +179,8 @@ def _world_leaves(  # type: ignore[no-untyped-def]
 ):  # fmt: skip
     """One leaf per robot sphere within range of the world, body by body (a body whose bound
     is beyond ``reach`` of everything is skipped whole); returns the world clearance and fills
-    dws [S] with each sphere's (margin included): exact below ``reach``, ``reach`` where the
-    sphere's distance is known only to be larger (the final path check reads them)."""
+    dws [S] with each sphere's (margin included): exact below ``reach`` minus the margin, a
+    lower bound (at most ``reach``) elsewhere (the final path check reads them)."""
     reach, margin = cfg[C_REACH], cfg[C_MARGIN]
     leaf_range = max(cfg[C_BRANGE], cfg[C_PUSH])
     inv_push = 1.0 / cfg[C_PUSH]
@@ -503,7 +503,7 @@ def rollout_cpu(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, float], np.ndarray]:
     """The compiled rollout: (states [K, steps + 1, J], touched [K], timings, the states'
     per-sphere world clearances [K, steps + 1, S] float32, margin included: exact below the
-    kernel's reach, lower bounds above it)."""
+    kernel's reach minus the margin, lower bounds elsewhere)."""
     t_setup = time.perf_counter()
     robot, tree = core.robot, core.packed
     K, J, A = len(targets), robot.n_joints, robot.n_arm
