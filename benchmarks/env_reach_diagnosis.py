@@ -64,6 +64,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--shelf", default=None)
     ap.add_argument("--camera", default="env", choices=("env", "table", "shelf"))
+    ap.add_argument(
+        "--frame", default="view", choices=("view", "world"),
+        help="object frame: view-canonical (turned about z for the camera; default) or world-aligned",
+    )  # fmt: skip
     ap.add_argument("--objects", default=OBJECTS)
     ap.add_argument("--generator", default="cvae")
     ap.add_argument("--k", type=int, default=64)
@@ -83,7 +87,13 @@ def main() -> None:
         cfg = env.scene_config(names, name, seed)
         cam = _camera(args.camera, cfg.table.height)
         scene = build_scene(cfg if cam is None else dataclasses.replace(cfg, camera=cam), robot=robot)
-        obs, world = observe_world(scene, scene.new_data(), basis, rng=np.random.default_rng(seed))
+        obs, world = observe_world(
+            scene,
+            scene.new_data(),
+            basis,
+            rng=np.random.default_rng(seed),
+            view_canonical=args.frame == "view",
+        )
         g = prop.propose(obs, args.k, seed)
         Ts = g.to_world(obs.T_world_object)
         boxes = tuple(

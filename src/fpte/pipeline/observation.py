@@ -90,8 +90,14 @@ def observation_from_cloud(
     basis: BasisPointSet,
     table_z: float | None = None,
     scene_points_world: npt.ArrayLike | None = None,
+    camera_pos_world: npt.ArrayLike | None = None,
 ) -> Observation:
     """A segmented object cloud [N, 3] (world frame; NaN rows dropped) -> `Observation`.
+
+    ``camera_pos_world`` [3]: where the camera that saw the cloud stands (world frame); given,
+    the object frame is the view-canonical one (`object_frame_from_cloud`: turned about world
+    ``z`` so the camera sees the object from the reference camera's azimuth; exactly the
+    world-aligned frame for a camera at the reference camera's ``x, y``); None: world-aligned.
 
     ``scene_points_world`` [M, 3]: a cloud of the rest of the scene (other objects, the table,
     walls; NaN rows dropped). Its points that are neither the table top nor the target
@@ -109,7 +115,7 @@ def observation_from_cloud(
         table_z = estimate_table_z(pts, scene)
     elif not np.isfinite(table_z):
         raise PerceptionError(f"table_z must be finite or None, got {table_z}")
-    T_wo = object_frame_from_cloud(pts)
+    T_wo = object_frame_from_cloud(pts, camera_pos_world)
     T_ow = invert_transform(T_wo)
     cloud = pts @ T_ow[:3, :3].T + T_ow[:3, 3]
     others = _empty_cloud() if scene is None else _obstacle_points(scene, pts, table_z)
@@ -141,6 +147,7 @@ def observe_scene(
     n_points: int = 1024,
     rng: np.random.Generator | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
+    view_canonical: bool = True,
 ) -> Observation:
     """The scene's fixed depth camera -> `Observation` (as the data generator sees it), with
     the camera noise model of `fpte.scene.randomization` (range noise and point dropout;
@@ -148,13 +155,19 @@ def observe_scene(
 
     Object 0 is the target. The camera's segmentation (the geom each pixel's ray hit) gives
     every other object's cloud from the same frame, with the same noise model: the obstacle
-    cloud. The table height is the scene's (given by the simulator)."""
+    cloud. The table height is the scene's (given by the simulator). ``view_canonical``: the
+    object frame is turned about ``z`` for the scene's configured camera position (not the
+    calibration-perturbed pose the cloud is put in the world with; `object_frame_from_cloud`),
+    which is exactly the world-aligned frame for the reference camera; False: world-aligned."""
     from fpte.scene.camera import DepthCamera
 
     rng = rng if rng is not None else np.random.default_rng(0)  # as DepthCamera.observe's
     cam = DepthCamera(scene)
     frame = cam.observe(data, n_points=n_points, rng=rng, noise=noise)
-    obs = observation_from_cloud(frame.points_world, basis, float(scene.table_top_z))
+    cam_pos = scene.config.camera.pos if view_canonical else None
+    obs = observation_from_cloud(
+        frame.points_world, basis, float(scene.table_top_z), camera_pos_world=cam_pos
+    )
     if scene.n_objects < 2:
         return obs
     others = np.isin(frame.geom_ids, np.concatenate(scene.object_geoms[1:]))
@@ -177,11 +190,14 @@ def observe_world(
     n_points: int = 1024,
     rng: np.random.Generator | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
+    view_canonical: bool = True,
 ) -> tuple[Observation, WorldModel]:
     """Observe ``scene`` (`observe_scene`), then build the planning world (`planning_world`)
     from its static geometry (`WorldModel.from_scene` without the objects) and the clouds:
     what every simulated pipeline plans in."""
     from fpte.planning.world_model import WorldModel
 
-    obs = observe_scene(scene, data, basis, n_points=n_points, rng=rng, noise=noise)
+    obs = observe_scene(
+        scene, data, basis, n_points=n_points, rng=rng, noise=noise, view_canonical=view_canonical
+    )
     return obs, planning_world(obs, WorldModel.from_scene(scene, include_objects=False))

@@ -21,9 +21,11 @@ __all__ = [
     "drop_invalid",
     "inlier_mask",
     "object_frame_from_cloud",
+    "reference_camera_xy",
     "remove_outliers",
     "resample_cloud",
     "validate_cloud",
+    "view_yaw",
 ]
 
 
@@ -179,17 +181,59 @@ def remove_outliers(points: npt.ArrayLike, k: int = 8, std_ratio: float = 2.0) -
     return arr[inlier_mask(arr, k, std_ratio)]
 
 
-def object_frame_from_cloud(points_world: npt.ArrayLike) -> np.ndarray:
-    """``T_world_object[4, 4]``: origin at the cloud centroid, axes parallel to the world's.
+def reference_camera_xy() -> tuple[float, float]:
+    """The world ``(x, y)`` of the reference camera: the scene config's default camera (the
+    one the data generator observes every scene with), which the object frame's yaw is
+    measured from."""
+    from fpte.scene.scene_config import CameraConfig
 
-    This is the "centroid, z up" object frame: ``z`` = world ``z`` (up), ``x`` = world ``x``,
-    so the rotation is the identity. No yaw (or any orientation) is estimated from the cloud.
-    The centroid is the mean of the finite rows; for a single-view cloud it lies on the visible
-    side of the object, not at its true centre. Raises :class:`PerceptionError` for an empty
-    or all-NaN cloud.
+    x, y, _ = CameraConfig().pos
+    return float(x), float(y)
+
+
+def view_yaw(centroid_world: npt.ArrayLike, camera_pos_world: npt.ArrayLike) -> float:
+    """The view-canonical yaw (radians, in (-pi, pi]): the azimuth of the ray camera ->
+    centroid minus that of the ray reference camera -> centroid (`reference_camera_xy`).
+    Exactly 0.0 where the camera's ``(x, y)`` is the reference camera's. Raises
+    :class:`PerceptionError` where the camera stands (in ``x, y``) on the centroid, where no
+    azimuth exists."""
+    c = as_array(centroid_world, (3,), "centroid_world")
+    cam = as_array(camera_pos_world, (3,), "camera_pos_world")
+    rx, ry = reference_camera_xy()
+    if float(cam[0]) == rx and float(cam[1]) == ry:
+        return 0.0
+    d_cam, d_ref = c[:2] - cam[:2], c[:2] - np.array([rx, ry])
+    if np.hypot(*d_cam) < 1e-6 or np.hypot(*d_ref) < 1e-6:
+        raise PerceptionError(
+            "camera_pos_world: the camera (or the reference camera) stands above the cloud's "
+            "centroid; the view-canonical yaw is undefined there"
+        )
+    yaw = math.atan2(d_cam[1], d_cam[0]) - math.atan2(d_ref[1], d_ref[0])
+    return float(math.atan2(math.sin(yaw), math.cos(yaw)))
+
+
+def object_frame_from_cloud(
+    points_world: npt.ArrayLike, camera_pos_world: npt.ArrayLike | None = None
+) -> np.ndarray:
+    """``T_world_object[4, 4]``: origin at the cloud centroid, ``z`` = world ``z`` (up).
+
+    ``camera_pos_world`` None (or a camera at the reference camera's ``(x, y)``, see
+    `reference_camera_xy`): the axes are the world's, the rotation is exactly the identity
+    (the frame every training scene was expressed in). Otherwise the view-canonical frame:
+    rotated about world ``z`` by `view_yaw` (camera -> centroid azimuth minus reference camera
+    -> centroid azimuth), so the camera looks at the object, in the object frame, from the
+    azimuth the reference camera looks at it from in the world. Nothing else is estimated
+    from the cloud. The centroid is the mean of the finite rows; for a single-view cloud it
+    lies on the visible side of the object, not at its true centre. Raises
+    :class:`PerceptionError` for an empty or all-NaN cloud.
     """
     arr = validate_cloud(points_world, "points_world")
     finite = arr[np.all(np.isfinite(arr), axis=1)]
     T = np.eye(4)
     T[:3, 3] = finite.mean(axis=0)
+    if camera_pos_world is not None:
+        yaw = view_yaw(T[:3, 3], camera_pos_world)
+        if yaw != 0.0:
+            c, s = math.cos(yaw), math.sin(yaw)
+            T[:2, :2] = [[c, -s], [s, c]]
     return T
