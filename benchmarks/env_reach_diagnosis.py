@@ -8,7 +8,10 @@ strategy plans to (evaluator-guided, ``oversample * K`` proposed), how many appr
 (palm normal within 45 degrees of down); how many pre-grasp hands (theta_p at the target, and
 backed off 10 cm along the approach) clear the environment's boxes; how many targets the arm
 reaches by IK (`solve_goal_ik` against the boxes alone, 32 seeds); and how many of those IK
-solutions also clear the observed clouds (the planner's whole world). ``--camera table`` / ``shelf``
+solutions also clear the observed clouds (the planner's whole world); and how many pre-grasp hands
+at the target clear the observed clouds (no IK: ``--no-ik`` gives this column alone, quickly).
+``--frame world`` expresses the grasps in the world-aligned object frame instead of the
+view-canonical one (`object_frame_from_cloud`). ``--camera table`` / ``shelf``
 observes with the table cell's / the shelf cell's camera pose instead of the environment's own:
 it separates the viewpoint from the geometry."""
 
@@ -25,7 +28,7 @@ from fpte.data.generate import scene_seed
 from fpte.experiments.evaluate import Environment
 from fpte.pipeline import observe_world
 from fpte.pipeline.components import load_evaluator, make_proposer
-from fpte.planning import CollisionChecker, GoalIkConfig, solve_goal_ik
+from fpte.planning import CollisionChecker, GoalIkConfig, WorldModel, solve_goal_ik
 from fpte.planning.collision import box_signed_distance
 from fpte.robot import RobotModel, robot_core
 from fpte.robot.hand import HandKinematics
@@ -60,6 +63,24 @@ def _hands_clear(robot: RobotModel, Ts: np.ndarray, thetas: np.ndarray, boxes: t
     return ok
 
 
+def _hands_clear_of_clouds(
+    robot: RobotModel, Ts: np.ndarray, thetas: np.ndarray, world: WorldModel
+) -> np.ndarray:
+    """[K] the pre-grasp hand at the target clears the observed clouds (the planner's spheres)."""
+    hand = HandKinematics(robot)
+    _, sph = hand.forward(thetas)  # [K, S, 3] palm frame
+    p = np.einsum("kij,ksj->ksi", Ts[:, :3, :3], sph) + Ts[:, None, :3, 3]
+    c, r = world.object_spheres_centers, world.object_spheres_radii
+    if len(c) == 0:
+        return np.ones(len(Ts), bool)
+    d = (
+        np.linalg.norm(p[:, :, None] - c[None, None], axis=-1)
+        - r[None, None]
+        - hand.sphere_radii[None, :, None]
+    )
+    return d.min(axis=(1, 2)) > 0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--shelf", default=None)
@@ -68,6 +89,7 @@ def main() -> None:
         "--frame", default="view", choices=("view", "world"),
         help="object frame: view-canonical (turned about z for the camera; default) or world-aligned",
     )  # fmt: skip
+    ap.add_argument("--no-ik", action="store_true", help="skip the IK columns (reported as -1): quick")
     ap.add_argument("--objects", default=OBJECTS)
     ap.add_argument("--generator", default="cvae")
     ap.add_argument("--k", type=int, default=64)
@@ -80,8 +102,11 @@ def main() -> None:
     prop = make_proposer(args.generator, robot, ev, args.oversample)
     names = args.objects.split(",")
     env = Environment.named(shelf=args.shelf)
-    tot = np.zeros(5, int)
-    print("scene object: targets / from above / hands clear boxes / IK reached / IK clear of clouds")
+    tot = np.zeros(6, int)
+    print(
+        "scene object: targets / from above / hands clear boxes / hands clear of clouds / IK reached"
+        " / IK clear of clouds"
+    )
     for i, name in enumerate(names):
         seed = int(np.random.default_rng(scene_seed(args.seed, i)).integers(2**31))
         cfg = env.scene_config(names, name, seed)
@@ -102,6 +127,12 @@ def main() -> None:
         )
         above = int(np.sum(Ts[:, 2, 0] < -np.cos(np.pi / 4)))
         clear = int(_hands_clear(robot, Ts, g.thetas_pre, boxes).sum())
+        clear_clouds = int(_hands_clear_of_clouds(robot, Ts, g.thetas_pre, world).sum())
+        if args.no_ik:
+            row = np.array([len(g), above, clear, clear_clouds, -1, -1])
+            tot += row
+            print(f"{i} {name}: " + " / ".join(map(str, row)), flush=True)
+            continue
         static = CollisionChecker(robot, world.without_object(), T_world_base=scene.T_world_base)
         ik = solve_goal_ik(
             robot_core(robot, scene.T_world_base), Ts, g.thetas_pre, scene.start, static,
@@ -110,7 +141,7 @@ def main() -> None:
         reached = ik.ok
         full = CollisionChecker(robot, world, T_world_base=scene.T_world_base)
         free = int((~full.in_collision(ik.qs[reached])).sum()) if reached.any() else 0
-        row = np.array([len(g), above, clear, int(reached.sum()), free])
+        row = np.array([len(g), above, clear, clear_clouds, int(reached.sum()), free])
         tot += row
         print(f"{i} {name}: " + " / ".join(map(str, row)), flush=True)
     print("total: " + " / ".join(map(str, tot)))

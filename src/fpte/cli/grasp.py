@@ -4,6 +4,7 @@ mesh (file formats: docs/pipeline.md, `fpte.pipeline.robot_files`)."""
 from __future__ import annotations
 
 import argparse
+import math
 from typing import TYPE_CHECKING
 
 from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
@@ -27,6 +28,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="the rest of the scene, world frame, m (.npz/.npy/.ply/.xyz/.csv; labels 0 target, "
         "1.. other objects, -1 environment; docs/pipeline.md): its objects become obstacles",
+    )
+    g.add_argument(
+        "--camera-pos",
+        default=None,
+        metavar="X,Y,Z",
+        help="the camera's position, world frame, m: the object frame is then turned about z to the "
+        "view the generator was trained on (docs/pipeline.md); default: world-aligned",
     )
     g.add_argument("--obstacles", required=True, help="JSON obstacle boxes and table")
     g.add_argument("--joints", required=True, help="the robot's 23 joint values now (.json or .npy)")
@@ -97,7 +105,21 @@ def _read_request(args: argparse.Namespace, robot: RobotModel) -> GraspRequest:
         table_z=obstacles.table_z,
         scene_points_world=None if scene is None else scene.rest(),
         waive=args.waive,
+        camera_pos_world=None if args.camera_pos is None else _camera_pos(args.camera_pos),
     )
+
+
+def _camera_pos(text: str) -> tuple[float, float, float]:
+    """``--camera-pos X,Y,Z`` -> three finite floats, or a `ConfigError`."""
+    from fpte.errors import ConfigError
+
+    try:
+        v = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3 or not all(math.isfinite(t) for t in v):
+        raise ConfigError(f"--camera-pos: expected three finite numbers X,Y,Z (m), got {text!r}")
+    return v[0], v[1], v[2]
 
 
 def run_grasp_cmd(args: argparse.Namespace) -> int:

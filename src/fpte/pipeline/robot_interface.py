@@ -38,6 +38,9 @@ class GraspRequest:
     scene_points_world: np.ndarray | None = None
     waive: frozenset[str] = field(default_factory=frozenset)  # gate checks waived (`fpte.pipeline.sanity`)
     waived: tuple[str, ...] = ()  # what `create`'s dtype check waived
+    # [3] the camera's position (world frame): the object frame is then the view-canonical one
+    # (`fpte.scene.pointcloud.object_frame_from_cloud`); None: world-aligned
+    camera_pos_world: np.ndarray | None = None
 
     @classmethod
     def create(
@@ -51,6 +54,7 @@ class GraspRequest:
         table_z: float | None = None,
         scene_points_world: npt.ArrayLike | None = None,
         waive: Iterable[str] = (),
+        camera_pos_world: npt.ArrayLike | None = None,
     ) -> GraspRequest:
         """Shapes checked here; what the numbers mean is the gate's (`plan_grasp`). A cloud
         that is not of a float dtype is refused here, before it is converted."""
@@ -72,6 +76,7 @@ class GraspRequest:
             else as_array(scene_points_world, (None, 3), "scene_points_world", finite=False),
             w,
             tuple(waived),
+            None if camera_pos_world is None else as_array(camera_pos_world, (3,), "camera_pos_world"),
         )
 
 
@@ -130,7 +135,9 @@ def plan_grasp(
         request.box_rotations,
         waive=request.waive,
     )
-    obs = observation_from_cloud(request.points_world, basis, request.table_z, request.scene_points_world)
+    obs = observation_from_cloud(
+        request.points_world, basis, request.table_z, request.scene_points_world, request.camera_pos_world
+    )
     boxes = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
     world = planning_world(obs, boxes)
     if strategy.planner_for(T_wb).teleports:
