@@ -26,13 +26,14 @@ import torch
 from fpte.bps import BasisPointSet, BpsConfig
 from fpte.data.generate import scene_seed
 from fpte.experiments.evaluate import Environment
-from fpte.pipeline import observe_world
+from fpte.grasp import Grasps
+from fpte.pipeline import Observation, observe_world
 from fpte.pipeline.components import load_evaluator, make_proposer
 from fpte.planning import CollisionChecker, GoalIkConfig, WorldModel, solve_goal_ik
 from fpte.planning.collision import box_signed_distance
 from fpte.robot import RobotModel, robot_core
 from fpte.robot.hand import HandKinematics
-from fpte.scene.scene import build_scene
+from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import CameraConfig, get_shelf
 
 OBJECTS = "book_v02,bottle_v01,box_v01,can_v01,cup_v01,cylinder_v01"  # val split, one per family
@@ -86,8 +87,9 @@ def main() -> None:
     ap.add_argument("--shelf", default=None)
     ap.add_argument("--camera", default="env", choices=("env", "table", "shelf"))
     ap.add_argument(
-        "--frame", default="view", choices=("view", "world"),
-        help="object frame: view-canonical (turned about z for the camera; default) or world-aligned",
+        "--frame", default="view", choices=("view", "world", "both"),
+        help="object frame: view-canonical (turned about z for the camera; default), world-aligned, or both"
+        " (one row each, same scene and cloud)",
     )  # fmt: skip
     ap.add_argument("--no-ik", action="store_true", help="skip the IK columns (reported as -1): quick")
     ap.add_argument("--objects", default=OBJECTS)
@@ -102,49 +104,51 @@ def main() -> None:
     prop = make_proposer(args.generator, robot, ev, args.oversample)
     names = args.objects.split(",")
     env = Environment.named(shelf=args.shelf)
-    tot = np.zeros(6, int)
     print(
         "scene object: targets / from above / hands clear boxes / hands clear of clouds / IK reached"
         " / IK clear of clouds"
     )
+    frames = ("world", "view") if args.frame == "both" else (args.frame,)
+    tot = {f: np.zeros(6, int) for f in frames}
     for i, name in enumerate(names):
         seed = int(np.random.default_rng(scene_seed(args.seed, i)).integers(2**31))
         cfg = env.scene_config(names, name, seed)
         cam = _camera(args.camera, cfg.table.height)
         scene = build_scene(cfg if cam is None else dataclasses.replace(cfg, camera=cam), robot=robot)
-        obs, world = observe_world(
-            scene,
-            scene.new_data(),
-            basis,
-            rng=np.random.default_rng(seed),
-            view_canonical=args.frame == "view",
-        )
-        g = prop.propose(obs, args.k, seed)
-        Ts = g.to_world(obs.T_world_object)
-        boxes = tuple(
-            torch.from_numpy(np.asarray(a))
-            for a in (world.box_centers, world.box_rotations, world.box_half_sizes)
-        )
-        above = int(np.sum(Ts[:, 2, 0] < -np.cos(np.pi / 4)))
-        clear = int(_hands_clear(robot, Ts, g.thetas_pre, boxes).sum())
-        clear_clouds = int(_hands_clear_of_clouds(robot, Ts, g.thetas_pre, world).sum())
-        if args.no_ik:
-            row = np.array([len(g), above, clear, clear_clouds, -1, -1])
-            tot += row
-            print(f"{i} {name}: " + " / ".join(map(str, row)), flush=True)
-            continue
-        static = CollisionChecker(robot, world.without_object(), T_world_base=scene.T_world_base)
-        ik = solve_goal_ik(
-            robot_core(robot, scene.T_world_base), Ts, g.thetas_pre, scene.start, static,
-            GoalIkConfig(seeds=32, restarts=2),
-        )  # fmt: skip
-        reached = ik.ok
-        full = CollisionChecker(robot, world, T_world_base=scene.T_world_base)
-        free = int((~full.in_collision(ik.qs[reached])).sum()) if reached.any() else 0
-        row = np.array([len(g), above, clear, clear_clouds, int(reached.sum()), free])
-        tot += row
-        print(f"{i} {name}: " + " / ".join(map(str, row)), flush=True)
-    print("total: " + " / ".join(map(str, tot)))
+        for f in frames:
+            obs, world = observe_world(
+                scene, scene.new_data(), basis, rng=np.random.default_rng(seed), view_canonical=f == "view"
+            )
+            row = _row(robot, scene, obs, world, prop.propose(obs, args.k, seed), args.no_ik)
+            tot[f] += row
+            print(f"{i} {name} ({f} frame): " + " / ".join(map(str, row)), flush=True)
+    for f in frames:
+        print(f"total ({f} frame): " + " / ".join(map(str, tot[f])))
+
+
+def _row(
+    robot: RobotModel, scene: Scene, obs: Observation, world: WorldModel, g: Grasps, no_ik: bool
+) -> np.ndarray:
+    """[6] one scene's counts: targets, from above, hands clear of the boxes, hands clear of the
+    clouds, IK reached, IK clear of the clouds (the last two -1 with ``no_ik``)."""
+    Ts = g.to_world(obs.T_world_object)
+    boxes = tuple(
+        torch.from_numpy(np.array(a)) for a in (world.box_centers, world.box_rotations, world.box_half_sizes)
+    )
+    above = int(np.sum(Ts[:, 2, 0] < -np.cos(np.pi / 4)))
+    clear = int(_hands_clear(robot, Ts, g.thetas_pre, boxes).sum())
+    clear_clouds = int(_hands_clear_of_clouds(robot, Ts, g.thetas_pre, world).sum())
+    if no_ik:
+        return np.array([len(g), above, clear, clear_clouds, -1, -1])
+    static = CollisionChecker(robot, world.without_object(), T_world_base=scene.T_world_base)
+    ik = solve_goal_ik(
+        robot_core(robot, scene.T_world_base), Ts, g.thetas_pre, scene.start, static,
+        GoalIkConfig(seeds=32, restarts=2),
+    )  # fmt: skip
+    reached = ik.ok
+    full = CollisionChecker(robot, world, T_world_base=scene.T_world_base)
+    free = int((~full.in_collision(ik.qs[reached])).sum()) if reached.any() else 0
+    return np.array([len(g), above, clear, clear_clouds, int(reached.sum()), free])
 
 
 if __name__ == "__main__":
