@@ -72,7 +72,8 @@ def test_the_same_object_seen_from_two_azimuths_looks_the_same_in_its_frame() ->
     centre = np.array([0.62, 0.0, 0.62])
     rx, ry = reference_camera_xy()
     rng_xy = math.hypot(rx - centre[0], ry - centre[1])
-    view, world = [], []
+    view: list[np.ndarray] = []
+    world: list[np.ndarray] = []
     for az in (0.0, 1.1):  # az 0: the reference camera's own side of the object
         cam = centre + np.array([rng_xy * math.cos(az), rng_xy * math.sin(az), 0.5])
         pts = _visible_cylinder(centre, cam)
