@@ -147,7 +147,7 @@ def observe_scene(
     n_points: int = 1024,
     rng: np.random.Generator | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
-    view_canonical: bool = False,
+    view_canonical: bool = True,
 ) -> Observation:
     """The scene's fixed depth camera -> `Observation` (as the data generator sees it), with
     the camera noise model of `fpte.scene.randomization` (range noise and point dropout;
@@ -190,7 +190,7 @@ def observe_world(
     n_points: int = 1024,
     rng: np.random.Generator | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
-    view_canonical: bool = False,
+    view_canonical: bool = True,
 ) -> tuple[Observation, WorldModel]:
     """Observe ``scene`` (`observe_scene`), then build the planning world (`planning_world`)
     from its static geometry (`WorldModel.from_scene` without the objects) and the clouds:
