@@ -256,9 +256,7 @@ def replace_n(cfg: GenerationConfig, n: int) -> GenerationConfig:
     return replace(cfg, n_scenes=n)
 
 
-def test_datagen_from_a_mesh_directory_and_info(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_datagen_from_a_mesh_directory_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """`fpte datagen --mesh-dir` draws the directory's meshes (loaded lazily); `fpte data info
     --json` reports the schema version, the mesh split and family, and the stored randomization ranges."""
     import trimesh

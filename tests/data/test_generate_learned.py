@@ -41,7 +41,9 @@ def test_learned_proposals_are_the_evaluators_best_of_the_generators_samples() -
     for a in attempts:
         assert 0.0 <= a.target_score <= 1.0 and 0.0 <= a.result_score <= 1.0
     np.testing.assert_allclose([a.target_score for a in attempts[n_h:]], scores, rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(scene.camera_noise.shape, (scene.camera_noise.size,))
+    # the scene record holds the camera the scene was observed through
+    np.testing.assert_allclose(scene.camera_noise, p.rand.camera.to_vector())
+    assert np.any(scene.camera_noise != 0)
 
 
 def test_a_job_stores_sources_and_scores_and_refuses_changed_weights(tmp_path: Path) -> None:
