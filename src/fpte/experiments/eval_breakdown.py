@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from fpte._defaults import DEFAULT_MESH_DENSITY
+from fpte._figures import pyplot, save_figure
 from fpte.errors import ConfigError, DataError
 from fpte.experiments.compare import EpisodeRow, wilson
 from fpte.experiments.report import abstention_curve
@@ -231,11 +232,7 @@ def format_breakdown(b: EvalBreakdown) -> str:
 
 def plot_abstention(b: EvalBreakdown, path: str | Path) -> Path:
     """Success when covered against coverage (PNG), the target line drawn."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 3.6))
     ax.plot([p.coverage for p in b.abstention], [p.success_when_covered for p in b.abstention], "o-", ms=3)
     ax.axhline(b.target, color="0.6", ls="--", lw=1, label=f"{100 * b.target:g}% success")
@@ -244,12 +241,7 @@ def plot_abstention(b: EvalBreakdown, path: str | Path) -> Path:
     ax.set_xlim(0, 1)
     ax.set_title(f"{b.strategy}: abstaining below a score threshold")
     ax.legend(fontsize=8, loc="lower left")
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 def write_figures(b: EvalBreakdown, out_dir: str | Path) -> list[Path]:

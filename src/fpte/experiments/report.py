@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from fpte._defaults import DEFAULT_OVERSAMPLE
+from fpte._figures import pyplot, save_figure
 from fpte.errors import ConfigError, DataError
 from fpte.experiments.compare import EpisodeRow, wilson
 from fpte.experiments.evaluate import Environment, EvalConfig, EvalReport, run_eval
@@ -276,12 +277,7 @@ class _Document:
     """The markdown lines and figures of one document being written."""
 
     def __init__(self, cfg: ReportConfig, episodes: dict[str, list[EpisodeRow]], doc: Path) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        self.plt = plt
+        self.plt = pyplot()
         self.cfg, self.doc = cfg, doc
         self.img = doc.parent / "img" / doc.stem  # results.md -> img/results/: one folder per document
         self.img.mkdir(parents=True, exist_ok=True)
@@ -309,10 +305,7 @@ class _Document:
         return " | ".join(cells_s)
 
     def save(self, fig: Any, name: str) -> str:
-        p = self.img / name
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        self.plt.close(fig)
+        p = save_figure(fig, self.img / name, dpi=110)
         self.written.append(p)
         return os.path.relpath(p, self.doc.parent)
 

@@ -17,6 +17,7 @@ import numpy.typing as npt
 import torch
 from scipy.optimize import minimize_scalar
 
+from fpte._figures import pyplot, save_figure
 from fpte.errors import ConfigError, DataError
 from fpte.models.evaluator import GraspEvaluator
 from fpte.models.metrics import _check
@@ -191,11 +192,7 @@ def plot_reliability(
 ) -> Path:
     """A reliability diagram (success rate against mean probability per bin, one line per entry
     of ``bins``, with each bin's share of predictions below) as a PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax, axc) = plt.subplots(
         2, 1, figsize=(4.8, 5.6), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
     )
@@ -214,12 +211,7 @@ def plot_reliability(
     ax.legend(fontsize=8, loc="upper left")
     axc.set_xlabel("predicted probability of success")
     axc.set_ylabel("share")
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 def fit_choice_temperature(scores: npt.ArrayLike, successes: npt.ArrayLike) -> float:
