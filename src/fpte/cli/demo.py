@@ -87,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
     from fpte.pipeline import StrategyConfig, make_strategy
     from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
     from fpte.pipeline.side_by_side import run_side_by_side
+    from fpte.pipeline.warmup import printed_notices
     from fpte.robot import RobotModel
     from fpte.scene.scene import build_scene
     from fpte.scene.scene_config import ObjectPlacement, SceneConfig
@@ -124,12 +125,16 @@ def run(args: argparse.Namespace) -> int:
         f"scene: {obj_name} ({scene.objects[0].mass():.3f} kg), seed {args.seed}; generator "
         f"{card(args.generator)}, evaluator {card(args.evaluator)}, planner {args.planner}, K = {args.k}"
     )
-    print(
-        "observing, deciding and executing both strategies (on a fresh install the planner's "
-        "kernels compile first: about a minute, once; later runs load them from numba's cache)",
-        flush=True,
-    )
-    sbs = run_side_by_side(scene, strategies, basis, seed=args.seed)
+    print(f"observing, deciding and executing {', '.join(names)}", flush=True)
+    # a kernel that numba's cache lacks (a fresh install that skipped `fpte warmup`, a new CPU)
+    # compiles inside the first decision: say which one while it does
+    with printed_notices(lambda line: print(line, flush=True)) as compiled:
+        sbs = run_side_by_side(scene, strategies, basis, seed=args.seed)
+    if compiled:
+        print(
+            f"compiled {len(compiled)} kernels in {sum(c.seconds for c in compiled):.1f} s (cached now: "
+            "later runs load them; the decision times below include it)"
+        )
     print(
         f"observation: {len(sbs.observation.points_world)} cloud points; "
         f"{'same' if sbs.same_proposals else 'DIFFERENT'} proposals for every strategy"

@@ -30,9 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
         data.add_parser(sub)
     except ImportError:
         pass
-    from fpte.cli import view
+    from fpte.cli import view, warmup
 
     view.add_parser(sub)
+    warmup.add_parser(sub)
     return p
 
 
