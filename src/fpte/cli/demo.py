@@ -128,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"observing, deciding and executing {', '.join(names)}", flush=True)
     # a kernel that numba's cache lacks (a fresh install that skipped `fpte warmup`, a new CPU)
     # compiles inside the first decision: say which one while it does
-    with printed_notices(lambda line: print(line, flush=True)) as compiled:
+    hint = " (not in numba's cache: once per machine and install; `fpte warmup` compiles ahead)"
+    with printed_notices(lambda line: print(line, flush=True), hint) as compiled:
         sbs = run_side_by_side(scene, strategies, basis, seed=args.seed)
     if compiled:
         print(

@@ -103,12 +103,13 @@ def compile_notices(
 
 
 def printed_notices(
-    print_fn: Callable[[str], None] = print,
+    print_fn: Callable[[str], None] = print, hint: str = ""
 ) -> contextlib.AbstractContextManager[list[CompiledKernel]]:
-    """`compile_notices` that prints one line per kernel as it starts compiling."""
+    """`compile_notices` that prints a line when a kernel starts compiling (with ``hint``
+    after its name) and one when it is done."""
 
     def start(name: str) -> None:
-        print_fn(f"  compiling {name} (once per machine and install; `fpte warmup` does it ahead) ...")
+        print_fn(f"  compiling {name}{hint} ...")
 
     def end(name: str, seconds: float) -> None:
         print_fn(f"  compiled {name} in {seconds:.1f} s")
