@@ -24,6 +24,7 @@ from fpte.pipeline.strategy import (
     register_strategy,
 )
 from fpte.pipeline.traditional import TraditionalStrategy
+from fpte.pipeline.warmup import WarmupResult, compile_notices, warm_up
 
 __all__ = [
     "Decision",
@@ -40,7 +41,9 @@ __all__ = [
     "Strategy",
     "StrategyConfig",
     "TraditionalStrategy",
+    "WarmupResult",
     "available_strategies",
+    "compile_notices",
     "make_strategy",
     "observation_from_cloud",
     "observe_scene",
@@ -50,4 +53,5 @@ __all__ = [
     "register_strategy",
     "run_episode",
     "terminal_grasps",
+    "warm_up",
 ]
