@@ -119,6 +119,34 @@ def test_pinches_lift_the_small_object_in_physics(pebble) -> None:
     assert_family_lifts(scene, T_wo, p, p.is_pinch, "pebble pinches")
 
 
+def test_the_family_applies_by_the_narrowest_width(robot: RobotModel) -> None:
+    """Whether the family runs depends on the piece's narrowest width, not on its yaw: a 6.7 x
+    3.3 cm domino lying at 0.3 rad spans 7.4 cm along the world's x (over `pinch_max_width`)
+    and is 3.3 cm wide; a 9 cm square tile is over it at every yaw."""
+    from fpte.grasp.pinch import applies, narrowest_width
+    from fpte.grasp.shape import estimate_shape
+
+    rng = np.random.default_rng(0)
+    for size, yaw, expect in (((0.0667, 0.0325), 0.3, True), ((0.0667, 0.0325), 1.1, True), ((0.09, 0.09), 0.4, False)):
+        xy = (rng.uniform(-0.5, 0.5, (400, 2)) * size) @ np.array(
+            [[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]]
+        )
+        assert abs(narrowest_width(xy) - min(size)) < 0.001
+        pts = np.c_[xy + [0.62, 0.0], rng.uniform(0.0, 0.011, 400)]
+        assert applies(estimate_shape(pts, PINCH, 0.0), PINCH, 0.0) is expect
+
+
+def test_a_domino_at_a_yaw_is_lifted_by_a_pinch(robot: RobotModel, hand: HandKinematics) -> None:
+    """The library's long domino (6.7 x 3.3 x 1.1 cm, 27 g) lying at 0.3 rad, whose world-axis
+    span (7.4 cm) kept the family off before: pinches are proposed, and one of them, straight in
+    from 12 cm above without a planner, lifts it through the disturbance phase."""
+    spec = dataclasses.replace(P.box("long_domino", (0.0667, 0.0325, 0.0111)), explicit_mass=0.027)
+    scene, pts, T_wo = _observed(spec, robot)
+    p = propose_grasps_detailed(pts, T_wo, robot, PINCH, scene.table_top_z, hand=hand)
+    assert p.is_pinch.sum() >= 4
+    assert_family_lifts(scene, T_wo, p, p.is_pinch, "long domino pinches")
+
+
 def test_larger_objects_are_left_as_they_were(robot: RobotModel, hand: HandKinematics) -> None:
     """A 6 cm tall box is over the family's height: the proposals are bit-identical to those
     without the family."""

@@ -51,7 +51,8 @@ class HeuristicConfig:
         oversample: candidates drawn per requested grasp and round.
         max_rounds: rounds of sampling before giving up on finding K valid grasps.
         pinch_grasps: add the table pinch family (:mod:`fpte.grasp.pinch`) for objects at most
-            ``pinch_max_height`` tall and ``pinch_max_width`` across: index and thumb tips
+            ``pinch_max_height`` tall and ``pinch_max_width`` wide across (the narrowest horizontal
+            width of the cloud, whatever the object's yaw): index and thumb tips
             ``pinch_table_clearance`` above the table, the palm ``pinch_palm_height_range``
             above the tips and ``pinch_palm_offset_range`` back along the pinch axis, with
             ``pinch_pre_clearance`` and ``pinch_squeeze`` in place of the others'; the pinch

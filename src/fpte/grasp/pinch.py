@@ -25,8 +25,8 @@ edge, where the contact normal points down: it pushes the piece onto the table a
 when the hand lifts (docs/datagen.md, "the proposer on the new families").
 
 It runs only where ``pinch_grasps`` is set and the observed object is at most
-``pinch_max_height`` tall above the table and its cloud spans at most ``pinch_max_width``
-across, so the proposals for every other object are bit-identical to those without it. What
+``pinch_max_height`` tall above the table and its cloud is at most ``pinch_max_width`` wide
+across its narrowest horizontal direction (`narrowest_width`), so the proposals for every other object are bit-identical to those without it. What
 it lifts through the data engine, per family: docs/datagen.md.
 """
 
@@ -39,7 +39,7 @@ import numpy as np
 from fpte.grasp.config import HeuristicConfig
 from fpte.grasp.shape import Candidates, Checks, FamilyDraw, ProposalContext, Shape, digits, evaluate
 
-__all__ = ["PinchFamily", "applies", "pinch_candidates"]
+__all__ = ["PinchFamily", "applies", "narrowest_width", "pinch_candidates"]
 
 # cloud points within this height of the tip centres count for the contacts' extreme points
 _BAND_M = 0.01
@@ -47,13 +47,31 @@ _BAND_M = 0.01
 _LINE_TUBE_M = 0.004
 
 
+# directions over which the narrowest horizontal width of a cloud is looked for (1 degree apart:
+# it over-estimates the width of a 7 cm piece by at most 0.6 mm)
+_WIDTH_DIRECTIONS = np.linspace(0.0, np.pi, 180, endpoint=False)
+
+
+def narrowest_width(points_xy: np.ndarray) -> float:
+    """The narrowest width of points [N, 2] in the plane: the least span over directions (a 6.7 x
+    3.3 cm domino is 3.3 cm wide whatever its yaw; its world-axis bounding box is up to 7.4 cm
+    wide at 30 degrees)."""
+    u = np.stack([np.cos(_WIDTH_DIRECTIONS), np.sin(_WIDTH_DIRECTIONS)], axis=1)
+    s = points_xy @ u.T  # [N, D]
+    return float((s.max(axis=0) - s.min(axis=0)).min())
+
+
 def applies(shape: Shape, cfg: HeuristicConfig, table_z: float | None) -> bool:
-    """Whether the pinch family runs for this object (small, on a known table)."""
+    """Whether the pinch family runs for this object: at most ``pinch_max_height`` tall over a
+    known table and at most ``pinch_max_width`` wide across its narrowest horizontal direction
+    (not its world-axis bounding box, which depends on how the object lies: before, a 6.7 cm
+    domino got no pinch at most yaws and its scenes were redrawn)."""
     if not cfg.pinch_grasps or table_z is None:
         return False
     pts = shape.points
-    span = pts[:, :2].max(axis=0) - pts[:, :2].min(axis=0)
-    return bool(pts[:, 2].max() - table_z <= cfg.pinch_max_height and span.max() <= cfg.pinch_max_width)
+    if pts[:, 2].max() - table_z > cfg.pinch_max_height:
+        return False
+    return narrowest_width(pts[:, :2]) <= cfg.pinch_max_width
 
 
 def pinch_candidates(
