@@ -127,7 +127,8 @@ def test_the_family_applies_by_the_narrowest_width(robot: RobotModel) -> None:
     from fpte.grasp.shape import estimate_shape
 
     rng = np.random.default_rng(0)
-    for size, yaw, expect in (((0.0667, 0.0325), 0.3, True), ((0.0667, 0.0325), 1.1, True), ((0.09, 0.09), 0.4, False)):
+    cases = (((0.0667, 0.0325), 0.3, True), ((0.0667, 0.0325), 1.1, True), ((0.09, 0.09), 0.4, False))
+    for size, yaw, expect in cases:
         xy = (rng.uniform(-0.5, 0.5, (400, 2)) * size) @ np.array(
             [[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]]
         )

@@ -26,8 +26,9 @@ when the hand lifts (docs/datagen.md, "the proposer on the new families").
 
 It runs only where ``pinch_grasps`` is set and the observed object is at most
 ``pinch_max_height`` tall above the table and its cloud is at most ``pinch_max_width`` wide
-across its narrowest horizontal direction (`narrowest_width`), so the proposals for every other object are bit-identical to those without it. What
-it lifts through the data engine, per family: docs/datagen.md.
+across its narrowest horizontal direction (`narrowest_width`), so the proposals for every
+other object are bit-identical to those without it. What it lifts through the data engine,
+per family: docs/datagen.md.
 """
 
 from __future__ import annotations
