@@ -43,6 +43,27 @@ def widest_opening(hand: HandKinematics, robot: RobotModel, samples: int, seed: 
     return float((i[:, 2] - t[:, 2])[opposed].max())
 
 
+def pinch_share(family: str, max_width: float, max_height: float) -> dict[str, float]:
+    """Over the family's train boxes (library v4) at most ``max_height`` tall and uniform yaws: the
+    share of placements whose footprint's world-axis bounding box is at most ``max_width`` across
+    (the table pinch's old rule) and whose narrowest width is (its rule now)."""
+    yaw = np.linspace(0.0, np.pi / 2, 901)
+    old, new, n = 0.0, 0.0, 0
+    for name, spec in object_library("train", 4).items():
+        if name.rsplit("_", 1)[0] != family:
+            continue
+        ext = np.asarray(spec.extents())
+        if ext[2] > max_height:
+            continue
+        length, width = max(ext[:2]), min(ext[:2])
+        c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
+        box = np.maximum(length * c + width * s, length * s + width * c)
+        old += float(np.mean(box <= max_width))
+        new += float(width <= max_width)
+        n += 1
+    return {"objects": n, "old_rule": old / max(n, 1), "narrowest_width_rule": new / max(n, 1)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=200_000)
@@ -71,7 +92,11 @@ def main() -> None:
         tube[f"{1000 * rt:.0f} mm"] = float(np.tan(beta))
     print("friction needed, flat piece of thickness t:", {k: round(v, 2) for k, v in flat.items()})
     print("friction needed, ring tube of radius rt:", {k: round(v, 2) for k, v in tube.items()})
+    cfg = HeuristicConfig()
+    share = {f: pinch_share(f, cfg.pinch_max_width, cfg.pinch_max_height) for f in ("domino", "plate")}
+    print("placements the table pinch applies to (old rule, narrowest width):", share)
     doc: dict[str, Any] = {
+        "pinch_applies_share": share,
         "command": "python scripts/pinch_feasibility.py" + (f" --samples {a.samples}"),
         "tip_radius_m": r,
         "widest_opening_tip_centres_m": gap,
