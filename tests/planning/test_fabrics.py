@@ -271,7 +271,8 @@ def test_batch_of_128(
     Ts = palm_targets_around(OBJECT, 128, np.random.default_rng(7))
     tg = targets_for(robot, Ts)
     # _plan directly: the result's own dense check of 128 paths is the collision checker's cost
-    traj, dt, timings = planner._plan(robot.q_home, tg, world, checker)
+    planned = planner._plan(robot.q_home, tg, world, checker)
+    traj, dt = planned.trajectories, planned.dt
     assert traj.shape[0] == 128 and traj.shape[2] == robot.n_joints and dt > 0
     kin = BatchKinematics(robot, T_base())
     err = np.linalg.norm(kin.forward(traj[:, -1]).Ts_world_palm[:, :3, 3] - Ts[:, :3, 3], axis=1)

@@ -4,7 +4,8 @@ One seeded table scene is observed once (camera ray cast -> object cloud -> obje
 BPS, the planning world from the cloud); then, for every proposer and every K, one
 `FpteStrategy` decision: propose K grasps, plan to all K, evaluate the terminal grasps, choose.
 The learned proposers (cvae, diffusion, mdn) and the evaluator are **freshly initialised**
-models unless weight files are given: their timings do not depend on the weights, but their
+models unless weight files are given (their initial weights seeded by the scene seed, so a
+command proposes the same grasps in every run): their timings do not depend on the weights, but their
 samples do, so the fresh models' grasp normalizers are fitted to the heuristic proposer's
 grasps on this scene (samples spread like plausible grasps around the object instead of around
 the object frame's origin in standard units). The heuristic proposer is reported separately.
@@ -16,11 +17,15 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from fpte.errors import ConfigError
+
+if TYPE_CHECKING:
+    from fpte.models import GraspModel
 
 LEARNED = ("cvae", "diffusion", "mdn")
 
@@ -80,6 +85,20 @@ class DecisionBenchReport:
         return asdict(self)
 
 
+def fresh_model(name: str, seed: int, bps: torch.Tensor, grasps: torch.Tensor) -> GraspModel:
+    """A freshly initialised model (eval mode) with its normalizers fitted to ``grasps`` [G, D]
+    on ``bps`` [1, P]. Its initial weights come from torch's global generator, seeded here from
+    ``seed`` and the model's name (and restored after), so that the same bench command proposes
+    the same grasps in every process."""
+    from fpte.models import make_model
+
+    with torch.random.fork_rng():
+        torch.manual_seed(int(seed) * 1000 + sum(name.encode()))
+        m = make_model(name)
+    m.fit_normalizers(bps, grasps)
+    return m.eval()
+
+
 def _median_by_total(decide: Callable[[], object], repeat: int) -> object:
     runs = [decide() for _ in range(repeat)]
     totals = [r.timings["total_s"] for r in runs]  # type: ignore[attr-defined]
@@ -102,7 +121,7 @@ def run_decision_bench(
     """Every (proposer, K) decision on one observed scene; see the module doc."""
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.grasp.heuristic import HeuristicConfig, propose_grasps
-    from fpte.models import GraspEvaluator, GraspGenerator, load_model, make_model
+    from fpte.models import GraspEvaluator, GraspGenerator, load_model
     from fpte.models.diffusion import DiffusionGenerator, sampling_in_bfloat16
     from fpte.pipeline import FpteStrategy, GeneratorProposer, HeuristicProposer, StrategyConfig
     from fpte.pipeline.observation import observation_from_cloud, planning_world
@@ -155,10 +174,8 @@ def run_decision_bench(
     def model(name: str, kind: str) -> object:
         if name in given:
             return load_model(given[name], kind=kind)  # type: ignore[arg-type]
-        m = make_model(name)
         assert fit_grasps is not None
-        m.fit_normalizers(bps_row, fit_grasps)
-        return m.eval()
+        return fresh_model(name, cfg.seed, bps_row, fit_grasps)
 
     evaluator = model("evaluator", "evaluator")
     assert isinstance(evaluator, GraspEvaluator)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fpte.errors import ShapeError
 from fpte.planning.object_grid import GRID_PAD_M, candidate_range, object_grid
 from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, body_frames, njit, sphere_centers
 
@@ -248,6 +249,24 @@ class PackedPairs:
             off=-(r[pi] + r[pj]),
         )
 
+    def group_levers(self, checker: object, tree: PackedTree, lever: np.ndarray) -> np.ndarray:
+        """[G, J] each body pair's largest relative lever over its sphere pairs: a pair's
+        distance changes only through the joints that move one sphere and not the other, by
+        at most that sphere's lever (lever [J, S], `sphere_lever_arms`)."""
+        nb, J = len(tree.parent), lever.shape[0]
+        out = np.zeros((len(self.body_a), J))
+        if not checker.self_collision or not len(self.body_a):  # type: ignore[attr-defined]
+            return out
+        pairs = checker.self_pairs.cpu().numpy().astype(np.int64).reshape(-1, 2)  # type: ignore[attr-defined]
+        i, j = pairs[:, 0], pairs[:, 1]
+        moves = lever > 0
+        only_i, only_j = moves[:, i] & ~moves[:, j], moves[:, j] & ~moves[:, i]
+        rel = np.where(only_i, lever[:, i], 0.0) + np.where(only_j, lever[:, j], 0.0)  # [J, P]
+        bi, bj = tree.sphere_body[i], tree.sphere_body[j]
+        group = np.searchsorted(self.body_a * nb + self.body_b, np.minimum(bi, bj) * nb + np.maximum(bi, bj))
+        np.maximum.at(out, group, rel.T)
+        return out
+
     @property
     def kernel_args(self) -> tuple:  # type: ignore[type-arg]
         return (
@@ -264,15 +283,21 @@ class FusedChecker:
     world: PackedWorld
     pairs: PackedPairs
     margin: float
+    lever: np.ndarray  # [J, S] the spheres' lever arms (`sphere_lever_arms`)
+    pair_lever: np.ndarray  # [G, J] each body pair's largest relative lever
 
     @classmethod
     def from_checker(cls, checker: object) -> FusedChecker:
         tree = checker.core.packed  # type: ignore[attr-defined]
+        pairs = PackedPairs.from_checker(checker, tree)
+        lever = np.ascontiguousarray(checker._lever_np, dtype=np.float64)  # type: ignore[attr-defined]
         return cls(
             tree,
             PackedWorld.from_checker(checker, tree, None),
-            PackedPairs.from_checker(checker, tree),
+            pairs,
             float(checker.margin),  # type: ignore[attr-defined]
+            lever,
+            pairs.group_levers(checker, tree, lever),
         )
 
     def _args(self) -> tuple:  # type: ignore[type-arg]
@@ -317,8 +342,33 @@ class FusedChecker:
             )  # fmt: skip
         return out
 
-    def in_collision_path(self, qs: np.ndarray, substeps: int, resolution: float) -> np.ndarray:
-        """qs [B, T, J] -> bool [B] (the dense path of `CollisionChecker.in_collision_path`)."""
+    def in_collision_path(
+        self, qs: np.ndarray, substeps: int, resolution: float, world_clearance: np.ndarray | None = None
+    ) -> np.ndarray:
+        """qs [B, T, J] -> bool [B] (the dense path of `CollisionChecker.in_collision_path`,
+        segments certified by their end clearances: `collision.certified`).
+        ``world_clearance`` [B, T, S]: the waypoints' per-sphere world clearances where the
+        caller has them (margin included; exact below 0, lower bounds elsewhere)."""
+        from fpte.planning.collision.certified import CUT_M, certified_path_verdicts
+
+        qs = np.ascontiguousarray(qs, dtype=np.float64)
+        out = np.zeros(qs.shape[0], dtype=np.bool_)
+        S = len(self.tree.sphere_body)
+        if world_clearance is None:
+            dw = np.zeros((0, 0, 0), dtype=np.float32)
+        else:
+            dw = np.ascontiguousarray(world_clearance, dtype=np.float32)
+            if dw.shape != qs.shape[:2] + (S,):
+                raise ShapeError(f"world_clearance: expected shape {qs.shape[:2] + (S,)}, got {dw.shape}")
+        if len(qs):
+            certified_path_verdicts(  # type: ignore[call-arg]
+                qs, int(substeps), float(resolution), self.lever, self.pair_lever, CUT_M, dw, *self._args(), out
+            )
+        return out
+
+    def in_collision_path_dense(self, qs: np.ndarray, substeps: int, resolution: float) -> np.ndarray:
+        """`in_collision_path` testing every sample in full (no certified segments): the
+        reference the certified check is tested against."""
         qs = np.ascontiguousarray(qs, dtype=np.float64)
         out = np.zeros(qs.shape[0], dtype=np.bool_)
         if len(qs):

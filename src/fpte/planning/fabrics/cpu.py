@@ -175,10 +175,12 @@ def _palm_leaf(  # type: ignore[no-untyped-def]
 def _world_leaves(  # type: ignore[no-untyped-def]
     qd, moves, n_moves, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
-    body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb,
+    body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb, dws,
 ):  # fmt: skip
     """One leaf per robot sphere within range of the world, body by body (a body whose bound
-    is beyond ``reach`` of everything is skipped whole); returns the world clearance."""
+    is beyond ``reach`` of everything is skipped whole); returns the world clearance and fills
+    dws [S] with each sphere's (margin included): exact below ``reach`` minus the margin, a
+    lower bound (at most ``reach``) elsewhere (the final path check reads them)."""
     reach, margin = cfg[C_REACH], cfg[C_MARGIN]
     leaf_range = max(cfg[C_BRANGE], cfg[C_PUSH])
     inv_push = 1.0 / cfg[C_PUSH]
@@ -191,8 +193,10 @@ def _world_leaves(  # type: ignore[no-untyped-def]
             cb[b, 0], cb[b, 1], cb[b, 2], body_radius[b], box_c, box_R, box_h, obj_bc, obj_br, nobj,
             reach + margin, box_ok,
         )  # fmt: skip
-        if not (any_near or obj_near):
-            continue  # every sphere of the body is farther than reach from everything
+        if not (any_near or obj_near):  # every sphere of the body is farther than reach from everything
+            for k in range(body_sph_start[b], body_sph_start[b + 1]):
+                dws[body_sph[k]] = reach
+            continue
         nc = n_moves[b]
         for k in range(body_sph_start[b], body_sph_start[b + 1]):
             s = body_sph[k]
@@ -203,6 +207,7 @@ def _world_leaves(  # type: ignore[no-untyped-def]
             )  # fmt: skip
             d -= margin
             clearance = min(clearance, d)
+            dws[s] = min(d, reach)  # a box or the object beyond reach + margin was not looked at
             xw = d - cfg[C_OMARGIN]
             if xw < leaf_range:
                 for a in range(nc):
@@ -301,10 +306,11 @@ def _accel(  # type: ignore[no-untyped-def]
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
-    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp,
+    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp, dws,
 ):  # fmt: skip
     """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
-    fills palm_out [4, 4] with the palm pose and x [S, 3] with the sphere centres. The array
+    fills palm_out [4, 4] with the palm pose, x [S, 3] with the sphere centres and dws [S]
+    with the spheres' world clearances (`_world_leaves`). The array
     arguments after cfg are scratch (allocated once per copy by the caller: an allocation per
     step is a reference count that both threads of the parallel rollout update)."""
     J = q.shape[0]
@@ -325,7 +331,7 @@ def _accel(  # type: ignore[no-untyped-def]
     clearance = _world_leaves(
         qd, moves, n_moves, sphere_radius,
         box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
-        body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb,
+        body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb, dws,
     )  # fmt: skip
     clear_self = _self_leaves(
         qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
@@ -392,11 +398,13 @@ def rollout(  # type: ignore[no-untyped-def]
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg, n_steps, min_steps, check_every,
-    states, end_step, touched,
+    states, end_step, touched, clear_w,
 ):  # fmt: skip
     """Integrate every copy k (targets tps [K, 3], tRs [K, 3, 3], theta_ps [K, H]) from
-    q_start [J] until it rests or n_steps pass. Fills states [K, n_steps + 1, J] up to each
-    copy's end_step [K] (the rest is left to the caller), touched [K] (came within 1 mm)."""
+    q_start [J] until it rests or n_steps pass. Fills states [K, n_steps + 1, J] and clear_w
+    [K, n_steps + 1, S] (float32, each state's per-sphere world clearances, `_world_leaves`)
+    up to each copy's end_step [K] (the rest is left to the caller), touched [K] (came within
+    1 mm)."""
     K, J = tps.shape[0], q_start.shape[0]
     nb, S, nbox = parent.shape[0], sphere_body.shape[0], box_c.shape[0]
     dt = cfg[C_DT]
@@ -424,6 +432,7 @@ def rollout(  # type: ignore[no-untyped-def]
         att = np.empty(6)
         Jp = np.empty((6, J))
         Rd = np.empty((3, 3))
+        dws = np.empty(S)
         tp_k, tR_k, th_k = tps[k], tRs[k], theta_ps[k]  # views made once per copy, not per step
         for j in range(J):
             states[k, 0, j] = q[j]
@@ -441,8 +450,10 @@ def rollout(  # type: ignore[no-untyped-def]
                 body_center, body_radius, body_sph_start, body_sph,
                 arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,
-                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp,
+                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws,
             )  # fmt: skip
+            for i in range(S):
+                clear_w[k, step - 1, i] = dws[i]
             if clearance < 1e-3:
                 hit = True
             over = 1.0
@@ -469,6 +480,19 @@ def rollout(  # type: ignore[no-untyped-def]
                 if at_rest:
                     end = step
                     break
+        # the last state's clearances (its step was not computed; qdd, palm: scratch now)
+        _accel(
+            q, qd, tp_k, tR_k, th_k, q_start,
+            parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
+            sphere_body, sphere_local, sphere_radius,
+            box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
+            body_center, body_radius, body_sph_start, body_sph,
+            arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+            lo, hi, vmax, reg, task_w, n_arm, cfg,
+            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws,
+        )  # fmt: skip
+        for i in range(S):
+            clear_w[k, end, i] = dws[i]
         end_step[k] = end
         touched[k] = hit
 
@@ -476,8 +500,10 @@ def rollout(  # type: ignore[no-untyped-def]
 # ---------------------------------------------------------------------- the caller
 def rollout_cpu(
     core: RobotCore, c: FabricsConfig, q_start: np.ndarray, targets: PlanTargets, checker: CollisionChecker
-) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
-    """The compiled rollout: (states [K, steps + 1, J], touched [K], timings)."""
+) -> tuple[np.ndarray, np.ndarray, dict[str, float], np.ndarray]:
+    """The compiled rollout: (states [K, steps + 1, J], touched [K], timings, the states'
+    per-sphere world clearances [K, steps + 1, S] float32, margin included: exact below the
+    kernel's reach minus the margin, lower bounds elsewhere)."""
     t_setup = time.perf_counter()
     robot, tree = core.robot, core.packed
     K, J, A = len(targets), robot.n_joints, robot.n_arm
@@ -490,6 +516,7 @@ def rollout_cpu(
     states = np.empty((K, n_steps + 1, J))
     end = np.zeros(K, dtype=np.int64)
     touched = np.zeros(K, dtype=np.bool_)
+    clear_w = np.empty((K, n_steps + 1, len(tree.sphere_body)), dtype=np.float32)
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     T = targets.Ts_world_palm
     reg = np.where(np.arange(J) < A, c.posture_metric, 1.0)
@@ -501,16 +528,17 @@ def rollout_cpu(
         *tree.kernel_args,
         *pw.kernel_args,
         f64(lo), f64(hi), f64(robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
-        n_steps, min_steps, c.check_every, states, end, touched,
+        n_steps, min_steps, c.check_every, states, end, touched, clear_w,
     )  # fmt: skip
     t1 = time.perf_counter()
     steps = int(end.max()) if K else 0
     for k in range(K):  # a copy that came to rest holds its state
         states[k, end[k] + 1 : steps + 1] = states[k, end[k]]
+        clear_w[k, end[k] + 1 : steps + 1] = clear_w[k, end[k]]
     timings = {
         "setup_s": t0 - t_setup,
         "rollout_s": t1 - t0,
         "steps": float(steps),
         "copy_steps": float(end.sum()),
     }
-    return states[:, : steps + 1], touched, timings
+    return states[:, : steps + 1], touched, timings, clear_w[:, : steps + 1]

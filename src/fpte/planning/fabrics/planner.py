@@ -8,11 +8,12 @@ import time
 
 import numpy as np
 
-from fpte.planning.collision.checker import CollisionChecker
+from fpte.planning.collision.checker import PATH_RESOLUTION_RAD, CollisionChecker
 from fpte.planning.fabrics.config import FabricsConfig
 from fpte.planning.fabrics.cpu import rollout_cpu
 from fpte.planning.fabrics.torch import TorchFabrics
 from fpte.planning.planner import (
+    Planned,
     Planner,
     PlanTargets,
     ReachThreshold,
@@ -41,11 +42,12 @@ class FabricsPlanner(Planner):
 
     def _plan(
         self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
-    ) -> tuple[np.ndarray, float, dict[str, float]]:
+    ) -> Planned:
         c = self.config
         assert isinstance(checker, CollisionChecker)
+        clear_w = None  # the states' per-sphere world clearances, where the rollout has them
         if self._torch is None:
-            traj, touched_np, timings = rollout_cpu(self.core, c, q_start, targets, checker)
+            traj, touched_np, timings, clear_w = rollout_cpu(self.core, c, q_start, targets, checker)
         else:
             traj, touched_np, timings = self._torch.rollout(q_start, targets, world, checker)
         K, J = len(targets), self.robot.n_joints
@@ -54,6 +56,8 @@ class FabricsPlanner(Planner):
         if idx[-1] != traj.shape[1] - 1:  # keep the terminal state; a shorter last gap is
             idx = np.append(idx, traj.shape[1] - 1)  # only a slower last segment
         traj = traj[:, idx]
+        if clear_w is not None:
+            clear_w = clear_w[:, idx]
         if c.hold_before_collision:
             t1 = time.perf_counter()
             # the costly dense check only where the rollout came close to something, or where
@@ -63,4 +67,12 @@ class FabricsPlanner(Planner):
             timings["hold_check_s"] = time.perf_counter() - t1
             timings["n_cut"] = float(cut.sum())
         assert traj.shape[0] == K and traj.shape[2] == J
-        return traj, c.dt * stride, timings
+        free = None
+        if clear_w is not None and checker.fused is not None:
+            # the final dense check, reading the waypoints' world clearances from the rollout (a
+            # waypoint cut off by the hold repeats the one before it, whose clearances stand)
+            t2 = time.perf_counter()
+            traj = np.clip(traj, *self.robot.joint_limits)  # as `finish_result` returns them
+            free = ~checker.fused.in_collision_path(traj, 4, PATH_RESOLUTION_RAD, world_clearance=clear_w)
+            timings["path_check_s"] = time.perf_counter() - t2
+        return Planned(traj, c.dt * stride, timings, free)
