@@ -100,6 +100,8 @@ def main() -> None:
     ap.add_argument("--fresh-world", action="store_true", help="a new world (cloud) for every plan")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
+    from fpte.experiments.machine import machine_info
+
     tmp = Path(tempfile.mkdtemp(prefix="fpte_ab_"))
     export_base(a.ref, tmp)
     sys.path.insert(0, str(tmp))
@@ -107,11 +109,13 @@ def main() -> None:
     for label, pkg in (("base", ALIAS), ("new", "fpte")):
         plans[label], name = make_plan(pkg, a)
     rows: dict[str, list[dict[str, float]]] = {"base": [], "new": []}
+    last: dict[str, object] = {}
     for r in range(a.rounds):
         for label in ("base", "new") if r % 2 == 0 else ("new", "base"):
             t0 = time.perf_counter()
             res = plans[label]()
             wall = time.perf_counter() - t0
+            last[label] = res
             rows[label].append(
                 {
                     "wall_s": wall,
@@ -123,6 +127,11 @@ def main() -> None:
     for key in ("reached", "collision_free"):
         if {r[key] for r in rows["base"]} != {r[key] for r in rows["new"]}:
             sys.exit(f"the trees' plans differ in {key}: {rows['base'][0][key]} vs {rows['new'][0][key]}")
+    same = {
+        f: bool(np.array_equal(getattr(last["base"], f), getattr(last["new"], f)))
+        for f in ("trajectories", "reached", "collision_free", "q_terminal")
+    }
+    print("identical to the base's plan, bit for bit: " + ", ".join(f"{f} {v}" for f, v in same.items()))
     ratio = [b["wall_s"] / n["wall_s"] for b, n in zip(rows["base"], rows["new"], strict=True)]
     out = {
         "ref": a.ref,
@@ -131,6 +140,8 @@ def main() -> None:
         "k": a.k,
         "rounds": a.rounds,
         "fresh_world": a.fresh_world,
+        "identical": same,
+        "machine": machine_info(),
         "summary": {
             label: {
                 k: {"min": float(np.min([r[k] for r in rs])), "median": float(np.median([r[k] for r in rs]))}
@@ -150,7 +161,7 @@ def main() -> None:
             f"{label:4s} wall min/median {s['wall_s']['min']:.3f} / {s['wall_s']['median']:.3f} s  "
             + "  ".join(
                 f"{k} {s[k]['min']:.3f}/{s[k]['median']:.3f}"
-                for k in ("rollout_s", "final_check_s", "optimize_s")
+                for k in ("rollout_s", "hold_check_s", "path_check_s", "final_check_s", "optimize_s")
                 if k in s
             )
             + f"  reached {s['reached']['min']:.3f}"
