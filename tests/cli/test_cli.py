@@ -186,7 +186,10 @@ def test_models_teach_trains_a_student_on_the_evaluators_best_teacher_samples(tm
     from fpte.models.weights import load_model
 
     out = tmp_path / "m.safetensors"
+    # four observations of 16 samples: the calibrated evaluator scores few of them >= 0.5, and
+    # the test is of the mechanics, so the bar is lowered
     small = ["--observations", "4", "--val-observations", "2", "--samples", "16", "--keep", "4"]
+    small += ["--min-score", "0.1"]
     assert main(["models", "teach", "mdn", "--out", str(out), *small, "--epochs", "1", "--lr", "1e-3"]) == 0
     card = model_info(out)["info"]
     assert card["taught"]["teacher"] == "diffusion_d8" and card["taught"]["observations"] == 4
