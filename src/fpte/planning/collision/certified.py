@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpte.planning.collision.cpu import box_signed
+from fpte.planning.collision.cpu import body_centers, box_signed
 from fpte.planning.object_grid import candidate_range
 from fpte.robot.numba_kinematics import HAVE_NUMBA, body_frames, njit, sphere_centers
 
@@ -115,16 +115,7 @@ def _frames(  # type: ignore[no-untyped-def]
     """Sphere centres x [S, 3] and body bound centres cb [nb, 3] at q."""
     body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
     sphere_centers(R, p, sphere_body, sphere_local, x)
-    for b in range(parent.shape[0]):
-        if body_radius[b] < 0:
-            continue
-        for i in range(3):
-            cb[b, i] = (
-                p[b, i]
-                + R[b, i, 0] * body_center[b, 0]
-                + R[b, i, 1] * body_center[b, 1]
-                + R[b, i, 2] * body_center[b, 2]
-            )
+    body_centers(R, p, body_center, body_radius, cb)
 
 
 @njit(cache=True, inline="always")
