@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpte.planning.collision.cpu import body_centers, box_signed
+from fpte.planning.collision.cpu import body_centers, box_signed, step_exceeds
 from fpte.planning.object_grid import candidate_range
 from fpte.robot.numba_kinematics import HAVE_NUMBA, body_frames, njit, sphere_centers
 
@@ -288,12 +288,7 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
             n += 1
         if not hit and substeps > 1:
             for t in range(T - 1):
-                big = False
-                for j in range(J):
-                    if abs(qs[k, t + 1, j] - qs[k, t, j]) > resolution:
-                        big = True
-                        break
-                if not big:
+                if not step_exceeds(qs[k, t], qs[k, t + 1], resolution):
                     continue
                 ra, rb = row[t], row[t + 1]
                 if _certify(qs[k, t], qs[k, t + 1], xs[ra], xs[rb], dw[ra], dw[rb], pd[ra], pd[rb],

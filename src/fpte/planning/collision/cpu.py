@@ -539,12 +539,7 @@ def path_verdicts(  # type: ignore[no-untyped-def]
                 break
         if not hit and substeps > 1:
             for t in range(T - 1):
-                big = False
-                for j in range(J):
-                    if abs(qs[k, t + 1, j] - qs[k, t, j]) > resolution:
-                        big = True
-                        break
-                if not big:
+                if not step_exceeds(qs[k, t], qs[k, t + 1], resolution):
                     continue
                 for u in range(1, substeps):
                     w = u / substeps
@@ -564,6 +559,15 @@ def path_verdicts(  # type: ignore[no-untyped-def]
 
 
 # ---------------------------------------------------------------------- shared distance pieces
+@njit(cache=True, inline="always")
+def step_exceeds(qa, qb, resolution):  # type: ignore[no-untyped-def]
+    """Whether any joint moves more than ``resolution`` between configurations qa and qb [J]."""
+    for j in range(qa.shape[0]):
+        if abs(qb[j] - qa[j]) > resolution:
+            return True
+    return False
+
+
 @njit(cache=True, inline="always")
 def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped-def]
     """Fill cb [nb, 3] with the world centres of the bodies' bounding spheres."""
