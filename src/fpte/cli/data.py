@@ -72,6 +72,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="FPTE in the loop: L of each scene's K proposals from --generator, ranked by --evaluator "
         "(as FPTE proposes), the rest from the heuristic (default 0; a resumed job: its own)",
     )
+    g.add_argument(
+        "--environments",
+        default=None,
+        metavar="LIST",
+        help="comma-separated environments drawn per scene: table, table:H, shelf:NAME (e.g. "
+        "table,table:0.9,shelf:tall,shelf:low-deep; default: the plain table; a resumed job: its own)",
+    )
     g.add_argument("--generator", default=None, help="shipped generator name or .safetensors (with L > 0)")
     g.add_argument("--evaluator", default=None, help="shipped evaluator name or .safetensors")
     g.add_argument("--oversample", type=int, default=None, help="learned samples per kept proposal")
@@ -143,6 +150,11 @@ def run_datagen(args: argparse.Namespace) -> int:
         evaluator=base.evaluator if args.evaluator is None else args.evaluator,
         oversample=base.oversample if args.oversample is None else args.oversample,
         score_attempts=base.score_attempts or args.score_attempts,
+        environments=(
+            base.environments
+            if args.environments is None
+            else tuple(e.strip() for e in args.environments.split(",") if e.strip())
+        ),
     )
     rep = run_job(cfg, args.out, workers=args.workers, ray_address=args.ray, progress=not args.no_progress)
     print(

@@ -54,7 +54,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--table-height", type=float, default=0.6, metavar="M", help="the table top's height (default 0.6 m)"
     )
     e.add_argument(
-        "--shelf", default=None, choices=sorted(SHELVES), help="stand the objects in this shelf on the table"
+        "--shelf",
+        default=None,
+        help=f"stand the objects in this shelf on the table: {', '.join(sorted(SHELVES))}, or HxD (its top "
+        "board H m over the table, D m deep, e.g. 0.32x0.38)",
     )
     e.add_argument(
         "--clutter",

@@ -74,6 +74,10 @@ class GenerationConfig:
     evaluator: str = "evaluator"  # shipped model name or .safetensors file
     oversample: int = DEFAULT_OVERSAMPLE
     score_attempts: bool = False  # score every attempt with the evaluator without learned proposals
+    # where each scene stands: one of these `fpte.scene.environment.Environment` names drawn
+    # per scene from its seed (tables of any height, shelves; the robot starts at the posture
+    # chosen for it, the camera is the environment's); empty: the plain 0.60 m table
+    environments: tuple[str, ...] = ()
     # sha256 of the generator's and the evaluator's files, fixed when the job is created, so a
     # resumed job cannot silently continue with other weights (empty: no models used)
     models_sha256: tuple[tuple[str, str], ...] = ()
@@ -116,6 +120,14 @@ class GenerationConfig:
             raise ConfigError(f"free_space_clearance must be >= 0 m, got {self.free_space_clearance}")
         if not (np.isfinite(self.fabrics_dt) and self.fabrics_dt > 0):
             raise ConfigError(f"fabrics_dt must be > 0 s, got {self.fabrics_dt}")
+        from fpte.scene.environment import Environment
+
+        for name in self.environments:
+            if Environment.parse(name).clutter > 1:
+                raise ConfigError(
+                    f"environment {name!r}: data generation places one object per scene; use tables "
+                    "and shelves (table:H, shelf:NAME)"
+                )
         lo, hi = self.scale_range
         if not (0 < lo <= hi):
             raise ConfigError(f"scale_range must satisfy 0 < lo <= hi, got {self.scale_range}")
@@ -160,6 +172,7 @@ def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
         d["scale_range"] = tuple(d["scale_range"])
         d["execution_overrides"] = tuple(tuple(x) for x in d["execution_overrides"])
         d["models_sha256"] = tuple(tuple(x) for x in d.get("models_sha256", ()))
+        d["environments"] = tuple(d.get("environments", ()))
         r: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in d["randomization"].items()}
         d["randomization"] = RandomizationConfig(**r)
         return GenerationConfig(n_scenes=n_scenes, **d)
@@ -168,6 +181,20 @@ def config_from_json(d: dict[str, Any], n_scenes: int = 1) -> GenerationConfig:
             raise
         text = " ".join(str(exc).split())[:200]
         raise ConfigError(f"job file: not a generation job ({type(exc).__name__}: {text})") from exc
+
+
+_ENV_STREAM = 0x656E76  # the scene environment's generator: (this, scene seed), apart from the rest
+
+
+def scene_environment(cfg: GenerationConfig, scene_id: int) -> Any:
+    """The `Environment` scene ``scene_id`` of the job stands in (None: the plain table), drawn
+    from its own generator so the rest of the scene's draws do not depend on it."""
+    from fpte.scene.environment import Environment
+
+    if not cfg.environments:
+        return None
+    rng = np.random.default_rng((_ENV_STREAM, scene_seed(cfg.seed, scene_id)))
+    return Environment.parse(cfg.environments[int(rng.integers(len(cfg.environments)))])
 
 
 def scene_seed(job_seed: int, scene_id: int) -> int:
@@ -330,6 +357,7 @@ class SceneGenerator:
         t = {"t0": time.perf_counter()}
         seed = scene_seed(cfg.seed, scene_id)
         rng = np.random.default_rng(seed)
+        env = scene_environment(cfg, scene_id)
         # an object the heuristic finds no grasp on (rare since bowls have rim grasps), or one
         # not at rest where placed, is replaced by another draw from the same rng, so the choice
         # stays a function of the seed
@@ -340,18 +368,24 @@ class SceneGenerator:
             rand = draw_randomization(cfg.randomization, rng)
             spec = self._get_object(name)
             spec = randomize_object(spec.scaled(scale) if scale != 1.0 else spec, rand)
-            scfg = SceneConfig(
-                table=randomize_table(TableConfig(), rand),
-                objects=(ObjectPlacement(name),),
-                seed=int(rng.integers(2**31)),
-            )
+            if env is None:
+                scfg = SceneConfig(
+                    table=randomize_table(TableConfig(), rand),
+                    objects=(ObjectPlacement(name),),
+                    seed=int(rng.integers(2**31)),
+                )
+            else:  # the environment's table height, shelf, placement area and camera
+                scfg = env.scene_config([name], name, int(rng.integers(2**31)))
+                scfg = replace(scfg, table=randomize_table(scfg.table, rand))
             K = cfg.grasps_per_scene
             try:
                 scene = build_scene(scfg, robot=self.robot, user_objects={name: spec})
                 d = scene.new_data()
                 # a placement the camera sees too little of is redrawn as well
                 obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng, noise=rand.camera)
-                T_wo = object_frame_from_cloud(obs.points_world)
+                # the frame the pipeline puts the cloud in (view-canonical for the configured
+                # camera: exactly the world-aligned frame for the plain table's)
+                T_wo = object_frame_from_cloud(obs.points_world, scfg.camera.pos)
                 T_ow = invert_transform(T_wo)
                 cloud_obj = obs.points_world @ T_ow[:3, :3].T + T_ow[:3, 3]
                 t["perceive"] = time.perf_counter()
@@ -381,7 +415,8 @@ class SceneGenerator:
                 world = world.with_object_cloud(obs.points_world)
                 targets = PlanTargets.create(grasps.to_world(T_wo), grasps.thetas_pre, self.robot.n_hand)
                 planner = self.planner_for(scene.T_world_base)
-                plan = planner.plan(self.robot.q_home, targets, world)  # type: ignore[attr-defined]
+                # from the posture chosen for the table and obstacles (q_home on the plain table)
+                plan = planner.plan(scene.start, targets, world)  # type: ignore[attr-defined]
                 break
             except (PlanningError, PerceptionError, SceneError) as exc:
                 last_error = exc

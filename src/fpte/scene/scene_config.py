@@ -161,10 +161,25 @@ SHELVES: dict[str, ShelfConfig] = {
 }
 
 
+SHELF_FRONT_X = 0.62  # m: where a shelf given by its size (``HxD``) has its open side
+
+
 def get_shelf(name: str) -> ShelfConfig:
-    """The shelf named ``name`` (`SHELVES`), or a `ConfigError` listing them."""
+    """The shelf named ``name`` (`SHELVES`), or one given by its size ``HxD``: a top board H
+    metres over the table, D metres deep, 0.6 m wide, its open side at `SHELF_FRONT_X`; a
+    `ConfigError` for anything else."""
     from fpte.errors import ConfigError
 
-    if name not in SHELVES:
-        raise ConfigError(f"unknown shelf {name!r}; known shelves: {', '.join(SHELVES)}")
-    return SHELVES[name]
+    if name in SHELVES:
+        return SHELVES[name]
+    h, sep, d = name.partition("x")
+    try:
+        height, depth = float(h), float(d)
+    except ValueError:
+        height = depth = float("nan")
+    if not sep or not (0.15 <= height <= 1.0 and 0.25 <= depth <= 0.8):
+        raise ConfigError(
+            f"unknown shelf {name!r}; known shelves: {', '.join(SHELVES)}, or HxD (board height 0.15-1 m "
+            "x depth 0.25-0.8 m, e.g. 0.32x0.38)"
+        )
+    return ShelfConfig(name, board_height=height, depth=depth, center_xy=(SHELF_FRONT_X + depth / 2, 0.0))

@@ -79,6 +79,15 @@ class ExecutionConfig:
     lift_time: float = 0.8
     hold_time: float = 0.6
     success_height: float = 0.10  # object z rise at the end of the disturbance
+    # under an obstacle (a shelf's top board, `fpte.sim.overhead`): the lift rises what the
+    # room over the robot allows less lift_clearance (at least min_lift, at most lift_height),
+    # then the palm withdraws withdraw_distance horizontally toward the robot's base in the
+    # rest of lift_time; such a copy's success height is success_height scaled by its lift's
+    # share of lift_height. False: the straight lift everywhere
+    adapt_lift_to_obstacles: bool = True
+    lift_clearance: float = 0.02
+    min_lift: float = 0.03
+    withdraw_distance: float = 0.0
     # disturbance: disturb_accel * object mass along each of DISTURB_DIRECTIONS for
     # disturb_step_time seconds each (0: no disturbance). 1 g: an arm that starts or stops a
     # 1 m/s motion in 0.1 s, or turns the object over
@@ -105,7 +114,7 @@ class ExecutionConfig:
     early_stop: bool = True
 
     def validate(self) -> None:
-        for name in ("control_dt", "close_time", "lift_time", "lift_height", "success_height"):
+        for name in ("control_dt", "close_time", "lift_time", "lift_height", "success_height", "min_lift"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"ExecutionConfig.{name} must be positive")
         for name in (
@@ -114,6 +123,8 @@ class ExecutionConfig:
             "max_slip",
             "max_end_penetration",
             "noslip_iterations",
+            "lift_clearance",
+            "withdraw_distance",
         ):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -128,6 +139,8 @@ class ExecutionConfig:
                 raise ConfigError(f"ExecutionConfig.{name} must be > 0, got {v}")
         if self.success_height > self.lift_height:
             raise ConfigError("ExecutionConfig.success_height cannot exceed lift_height")
+        if self.min_lift > self.lift_height:
+            raise ConfigError("ExecutionConfig.min_lift cannot exceed lift_height")
 
 
 @dataclass(frozen=True)
@@ -399,10 +412,42 @@ class _ScriptRun:
         self.n_push = max(ex._n_disturb_step(), 1)  # ticks per push direction
         bounds = att.sched.bounds
         self.n_close = bounds[:, CLOSE + 1] - bounds[:, CLOSE]
-        n_lift = bounds[:, LIFT + 1] - bounds[:, LIFT]
-        self.lift_step = np.zeros((len(bounds), 6))  # palm displacement per tick, straight up
-        self.lift_step[:, 2] = self.cfg.lift_height / (np.maximum(n_lift, 1) * self.cdt) * self.cdt
+        self._plan_lift(bounds[:, LIFT + 1] - bounds[:, LIFT])
         self.state: CopyState
+
+    def _plan_lift(self, n_lift: np.ndarray) -> None:
+        """Per copy: the palm's displacement per lift tick, straight up for the first n_up
+        ticks and then withdrawing (`ExecutionConfig.adapt_lift_to_obstacles`), and the height
+        its object must rise."""
+        cfg, att, K = self.cfg, self.att, len(n_lift)
+        n = np.maximum(n_lift, 1)
+        self.up_step = np.zeros((K, 6))  # palm displacement per tick, straight up
+        self.up_step[:, 2] = cfg.lift_height / (n * self.cdt) * self.cdt
+        self.withdraw_step = np.zeros((K, 6))
+        self.n_up = n.copy()
+        self.success_height = np.full(K, cfg.success_height)
+        if not cfg.adapt_lift_to_obstacles or att.approach_only or len(self.ex.scene.obstacle_geoms) == 0:
+            return
+        from fpte.sim.overhead import overhead_room
+
+        sc = self.ex.scene
+        q_pre, q_grasp = att.qs[:, -1].copy(), att.qs[:, -1].copy()
+        q_grasp[:, sc.robot.n_arm :] = att.thetas_grasp
+        room = overhead_room(sc, np.concatenate([q_pre, q_grasp]), self.ex._kin).reshape(2, -1).min(axis=0)
+        lift = np.clip(room - cfg.lift_clearance, cfg.min_lift, cfg.lift_height)
+        short = lift < cfg.lift_height
+        if not short.any():
+            return
+        k = np.flatnonzero(short)
+        total = lift[k] + cfg.withdraw_distance
+        self.n_up[k] = np.clip(np.round(n[k] * lift[k] / total), 1, n[k]).astype(int)
+        self.up_step[k, 2] = lift[k] / self.n_up[k]
+        palm = self.ex._palm_poses(att.qs[k, -1])[:, :2, 3]
+        back = sc.T_world_base[:2, 3] - palm  # toward the robot's base, horizontally
+        back /= np.maximum(np.linalg.norm(back, axis=1, keepdims=True), 1e-9)
+        n_back = np.maximum(n[k] - self.n_up[k], 1)
+        self.withdraw_step[k, :2] = back * (cfg.withdraw_distance / n_back)[:, None]
+        self.success_height[k] = cfg.success_height * lift[k] / cfg.lift_height
 
     def reset(self, q0: np.ndarray) -> None:
         """All copies at the scene state q0 with the robot at its first simulated waypoint
@@ -473,13 +518,16 @@ class _ScriptRun:
         self.bias[k2, acts, 1] *= g
         self.bias[k2, acts, 2] *= np.sqrt(g)
 
-    def lift(self, k: np.ndarray) -> None:
-        """Move the palm straight up: damped least squares on the commanded arm joints."""
+    def lift(self, t: int, k: np.ndarray) -> None:
+        """Move the palm straight up, then (a lift shortened by an obstacle overhead)
+        horizontally toward the robot: damped least squares on the commanded arm joints."""
         ex, A, q_cmd = self.ex, self.ex.scene.robot.n_arm, self.state.q_cmd
         lo, hi = ex.scene.robot.joint_limits
         jac = ex._palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
         JJt = jac @ np.swapaxes(jac, 1, 2) + self.cfg.lift_damping**2 * np.eye(6)
-        y = np.linalg.solve(JJt, self.lift_step[k][..., None])[..., 0]
+        rising = (t - self.att.sched.bounds[k, LIFT]) < self.n_up[k]
+        step = np.where(rising[:, None], self.up_step[k], self.withdraw_step[k])
+        y = np.linalg.solve(JJt, step[..., None])[..., 0]
         dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
         q_cmd[k, :A] = np.clip(q_cmd[k, :A] + dq, lo[:A], hi[:A])
         self.ctrl[k[:, None], ex._arm_acts] = q_cmd[k, :A] + ex._ff[:A] * dq / self.cdt
@@ -537,7 +585,7 @@ class _ScriptRun:
         if at_bound and (m := plan.run & sched.starts(t, STIFFEN)).any():
             self.stiffen(np.flatnonzero(m))
         if len(ph[LIFT]):
-            self.lift(ph[LIFT])
+            self.lift(t, ph[LIFT])
         if at_bound and (m := plan.run & sched.starts(t, HOLD)).any():
             self.hold(np.flatnonzero(m))
         self.disturb(t, ph[DISTURB])
@@ -616,7 +664,7 @@ class _ScriptRun:
         ok = (
             ~self.state.diverged
             & hand
-            & (rise_now >= cfg.success_height)
+            & (rise_now >= self.success_height)
             & ~on_table
             & (fingers.sum(axis=1) >= cfg.min_finger_contacts)
             & (pen <= cfg.max_end_penetration)
