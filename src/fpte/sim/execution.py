@@ -48,6 +48,7 @@ from fpte.robot.lbr4_allegro import FINGERS
 from fpte.robot.numba_kinematics import PackedTree
 from fpte.scene.scene import Scene
 from fpte.sim.materials import HandMaterials
+from fpte.sim.overhead import lift_joint_step
 
 # the phases of a copy's script, in order
 APPROACH, SETTLE, CLOSE, SETTLE_CLOSED, STIFFEN, LIFT, HOLD, DISTURB = range(8)
@@ -79,11 +80,12 @@ class ExecutionConfig:
     lift_time: float = 0.8
     hold_time: float = 0.6
     success_height: float = 0.10  # object z rise at the end of the disturbance
-    # under an obstacle (a shelf's top board, `fpte.sim.overhead`): the lift rises what the
-    # room over the robot allows less lift_clearance (at least min_lift, at most lift_height),
-    # then the palm withdraws withdraw_distance horizontally toward the robot's base in the
-    # rest of lift_time; such a copy's success height is success_height scaled by its lift's
-    # share of lift_height. False: the straight lift everywhere
+    # under an obstacle (a shelf's top board, `fpte.sim.overhead.lift_room`): the lift rises
+    # until the robot or the object would come within lift_clearance of an obstacle (at least
+    # min_lift, at most lift_height), then the palm withdraws withdraw_distance horizontally
+    # toward the robot's base in the rest of lift_time (0: it stays); such a copy's success
+    # height is success_height scaled by its lift's share of lift_height. False: the straight
+    # lift everywhere
     adapt_lift_to_obstacles: bool = True
     lift_clearance: float = 0.02
     min_lift: float = 0.03
@@ -394,6 +396,7 @@ class _ScriptRun:
         self.ex, self.b, self.att, self.cfg = ex, b, att, ex.cfg
         self.cdt = ex.substeps * ex.dt
         self.sensors = _ContactSensors.of(sc, object_index)
+        self.object_index = object_index
         self.qpos, self.qvel, self.ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
         self.time, self.sens, self.qfrc = b.bind("time"), b.bind("sensordata"), b.bind("qfrc_applied")
         self.site_xpos, self.site_xmat = b.bind("site_xpos"), b.bind("site_xmat")
@@ -428,13 +431,16 @@ class _ScriptRun:
         self.success_height = np.full(K, cfg.success_height)
         if not cfg.adapt_lift_to_obstacles or att.approach_only or len(self.ex.scene.obstacle_geoms) == 0:
             return
-        from fpte.sim.overhead import overhead_room
+        from fpte.sim.overhead import lift_room
 
         sc = self.ex.scene
-        q_pre, q_grasp = att.qs[:, -1].copy(), att.qs[:, -1].copy()
+        q_grasp = att.qs[:, -1].copy()
         q_grasp[:, sc.robot.n_arm :] = att.thetas_grasp
-        room = overhead_room(sc, np.concatenate([q_pre, q_grasp]), self.ex._kin).reshape(2, -1).min(axis=0)
-        lift = np.clip(room - cfg.lift_clearance, cfg.min_lift, cfg.lift_height)
+        room = lift_room(
+            sc, q_grasp, cfg.lift_height, int(n.max()), cfg.lift_damping, cfg.lift_clearance,
+            self.ex._palm_jacobian, self.ex._kin, self.object_index,
+        )  # fmt: skip
+        lift = np.clip(room, cfg.min_lift, cfg.lift_height)
         short = lift < cfg.lift_height
         if not short.any():
             return
@@ -524,11 +530,9 @@ class _ScriptRun:
         ex, A, q_cmd = self.ex, self.ex.scene.robot.n_arm, self.state.q_cmd
         lo, hi = ex.scene.robot.joint_limits
         jac = ex._palm_jacobian(q_cmd[k])[:, :, :A]  # [n, 6, A]
-        JJt = jac @ np.swapaxes(jac, 1, 2) + self.cfg.lift_damping**2 * np.eye(6)
         rising = (t - self.att.sched.bounds[k, LIFT]) < self.n_up[k]
         step = np.where(rising[:, None], self.up_step[k], self.withdraw_step[k])
-        y = np.linalg.solve(JJt, step[..., None])[..., 0]
-        dq = np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
+        dq = lift_joint_step(jac, step, self.cfg.lift_damping)
         q_cmd[k, :A] = np.clip(q_cmd[k, :A] + dq, lo[:A], hi[:A])
         self.ctrl[k[:, None], ex._arm_acts] = q_cmd[k, :A] + ex._ff[:A] * dq / self.cdt
 

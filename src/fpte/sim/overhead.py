@@ -1,15 +1,19 @@
-"""The room over a grasp: how far the robot can rise before it meets an obstacle above it.
+"""The room over a grasp: how far the script's lift can raise the palm before the robot, or the
+object it holds, meets an obstacle above (a shelf's top board).
 
-A shelf's top board stands over the hand that grasps inside it, so the script's straight lift
-(`ExecutionConfig.lift_height`, 15 cm) would drive the wrist into the board. `overhead_room`
-measures, for robot configurations, the vertical gap between the robot's collision spheres and
-the lowest obstacle above any of them (the obstacles' MuJoCo bounding boxes, world frame); the
-execution script shortens its lift to that room and then withdraws the object through the
-open side (`fpte.sim.execution`). Where no obstacle is above the robot the room is infinite
-and the script is unchanged.
+The execution script lifts the palm straight up by `ExecutionConfig.lift_height` (15 cm) with
+damped least squares on the arm (`lift_joint_step`). Under a shelf's top board that drives the
+wrist, the forearm or the object into the board. `lift_room` replays the same lift
+kinematically, tick by tick, before any physics: the robot's collision spheres (the planner's
+model, `RobotModel.collision_spheres`) against the obstacles' bounding boxes, and the object's
+bounding box carried up with the palm, and returns the height at which the first of them would
+come within ``clearance`` of an obstacle. The script then lifts that far (`fpte.sim.execution`).
+Where nothing is overhead the room is infinite and the script is unchanged.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -19,45 +23,91 @@ from fpte.robot.kinematics import BatchKinematics
 from fpte.scene.scene import Scene
 
 
-def _world_boxes(
-    model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """World axis-aligned bounds (lo [G, 3], hi [G, 3]) of ``geoms`` at ``data``'s kinematics."""
-    aabb = model.geom_aabb[geoms]  # [G, 6]: centre and half sizes in the geom frame
-    R = data.geom_xmat[geoms].reshape(-1, 3, 3)
-    centre = data.geom_xpos[geoms] + np.einsum("gij,gj->gi", R, aabb[:, :3])
-    half = np.einsum("gij,gj->gi", np.abs(R), aabb[:, 3:])
-    return centre - half, centre + half
+def lift_joint_step(jac: np.ndarray, step: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares: the arm joint step [n, A] that moves the palm by step [n, 6]
+    (translation, rotation) through its arm Jacobian jac [n, 6, A]."""
+    JJt = jac @ np.swapaxes(jac, 1, 2) + damping**2 * np.eye(6)
+    y = np.linalg.solve(JJt, step[..., None])[..., 0]
+    return np.einsum("kij,kj->ki", np.swapaxes(jac, 1, 2), y)
 
 
-def overhead_room(scene: Scene, q_robot: np.ndarray, kin: BatchKinematics | None = None) -> np.ndarray:
-    """[K] metres the robot at each configuration q_robot [K, J] can rise straight up before
-    one of its collision spheres (`RobotModel.collision_spheres`, the planner's model) meets
-    the bounds of an obstacle above it (one whose x-y bounds the sphere overlaps and whose
-    bottom is above the sphere's centre); 0 where they already overlap; inf where no obstacle
-    is above the robot (a scene without obstacles). ``kin``: the scene's `BatchKinematics`."""
-    q = np.asarray(q_robot, dtype=float)
-    if q.ndim != 2 or q.shape[1] != scene.robot.n_joints:
-        raise ShapeError(f"q_robot must be [K, J={scene.robot.n_joints}], got {q.shape}")
-    room = np.full(len(q), np.inf)
-    if len(scene.obstacle_geoms) == 0 or len(q) == 0:
-        return room
+def world_boxes(scene: Scene, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounds (lo [G, 3], hi [G, 3]) of ``geoms`` in the scene's settled
+    initial state (MuJoCo's geom bounding boxes)."""
     m = scene.model
     d = mujoco.MjData(m)
     d.qpos[:] = scene.qpos_init
     mujoco.mj_kinematics(m, d)
-    o_lo, o_hi = _world_boxes(m, d, np.asarray(scene.obstacle_geoms))  # [O, 3]
+    geoms = np.asarray(geoms, dtype=int)
+    aabb = m.geom_aabb[geoms]  # [G, 6]: centre and half sizes in the geom frame
+    R = d.geom_xmat[geoms].reshape(-1, 3, 3)
+    centre = d.geom_xpos[geoms] + np.einsum("gij,gj->gi", R, aabb[:, :3])
+    half = np.einsum("gij,gj->gi", np.abs(R), aabb[:, 3:])
+    return centre - half, centre + half
+
+
+def _sphere_box_clearance(c: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """[K] the least distance of spheres c [K, S, 3] (radii r [S]) to boxes [O, 3]; negative
+    inside (lower bound of the depth)."""
+    gap = np.maximum(lo[None, None] - c[:, :, None], c[:, :, None] - hi[None, None])  # [K, S, O, 3]
+    out = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
+    inside = np.minimum(gap.max(axis=-1), 0.0)
+    return (out + inside - r[None, :, None]).reshape(len(c), -1).min(axis=1)
+
+
+def _box_box_clearance(lo: np.ndarray, hi: np.ndarray, o_lo: np.ndarray, o_hi: np.ndarray) -> float:
+    """The least distance of the box (lo, hi) [3] to boxes [O, 3] (0 where they overlap)."""
+    gap = np.maximum(o_lo - hi, lo - o_hi)  # [O, 3]
+    return float(np.linalg.norm(np.maximum(gap, 0.0), axis=-1).min())
+
+
+def lift_room(
+    scene: Scene,
+    q_robot: np.ndarray,
+    lift_height: float,
+    n_ticks: int,
+    damping: float,
+    clearance: float,
+    palm_jacobian: Callable[[np.ndarray], np.ndarray],
+    kin: BatchKinematics | None = None,
+    object_index: int = 0,
+) -> np.ndarray:
+    """[K] how far (m, at most ``lift_height``) the script's straight lift in ``n_ticks`` equal
+    steps raises the palm of the robot at q_robot [K, J] (the grasp, hand closed) before one of
+    its spheres, or the object's bounds carried with the palm, comes within ``clearance`` of an
+    obstacle; ``inf`` where the scene has no obstacle; 0 where the grasp itself is that close.
+    ``palm_jacobian``: q [n, J] -> [n, 6, J], the one the script uses."""
+    q = np.array(q_robot, dtype=float)
+    if q.ndim != 2 or q.shape[1] != scene.robot.n_joints:
+        raise ShapeError(f"q_robot must be [K, J={scene.robot.n_joints}], got {q.shape}")
+    K = len(q)
+    if len(scene.obstacle_geoms) == 0 or K == 0:
+        return np.full(K, np.inf)
+    o_lo, o_hi = world_boxes(scene, np.asarray(scene.obstacle_geoms))
+    b_lo, b_hi = world_boxes(scene, np.asarray(scene.object_geoms[object_index]))
+    b_lo, b_hi = b_lo.min(axis=0), b_hi.max(axis=0)
     kin = kin or BatchKinematics(scene.robot, scene.T_world_base)
-    c = kin.forward(q).spheres_world  # [K, S, 3]
-    r = np.asarray(scene.robot.collision_spheres.radii)[None, :, None]  # [1, S, 1]
-    x, y, z = c[..., 0:1], c[..., 1:2], c[..., 2:3]  # [K, S, 1] against [O]
-    over = (
-        (x + r > o_lo[:, 0])
-        & (x - r < o_hi[:, 0])
-        & (y + r > o_lo[:, 1])
-        & (y - r < o_hi[:, 1])
-        & (o_lo[:, 2] > z)
-    )  # [K, S, O]
-    gap = np.where(over, o_lo[:, 2] - (z + r), np.inf)
-    room = gap.reshape(len(q), -1).min(axis=1)
-    return np.maximum(room, 0.0)
+    r = np.asarray(scene.robot.collision_spheres.radii, dtype=float)
+    A = scene.robot.n_arm
+    lo, hi = scene.robot.joint_limits
+    n = max(int(n_ticks), 1)
+    step = np.zeros((K, 6))
+    step[:, 2] = lift_height / n
+    room = np.full(K, lift_height)
+    open_ = np.ones(K, bool)  # still rising clear of everything
+    for t in range(n + 1):
+        rise = lift_height * t / n
+        c = kin.forward(q).spheres_world
+        up = np.array([0.0, 0.0, rise])
+        held = _box_box_clearance(b_lo + up, b_hi + up, o_lo, o_hi)  # the object, carried up
+        clear = np.minimum(_sphere_box_clearance(c, r, o_lo, o_hi), held)
+        if t == 0:  # what is already this close beside the grasp (a side wall) is not overhead
+            clear0 = clear
+        blocked = open_ & (clear < clearance) & (clear < clear0 - 1e-6)
+        room[blocked] = max(rise - lift_height / n, 0.0)
+        open_ &= ~blocked
+        if not open_.any() or t == n:
+            break
+        dq = lift_joint_step(palm_jacobian(q)[:, :, :A], step, damping)
+        q[:, :A] = np.clip(q[:, :A] + dq, lo[:A], hi[:A])
+    return room
