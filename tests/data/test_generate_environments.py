@@ -81,3 +81,12 @@ def test_any_text_parses_or_is_refused_with_a_config_error(text: str) -> None:
     except ConfigError:
         return
     assert Environment.parse(env.spec) == env
+
+
+def test_distillation_observations_cycle_through_the_environments() -> None:
+    from fpte.cli.distill import observe_objects
+
+    mixed = observe_objects("train", 2, 0, environments=("table", "shelf:tall"))
+    plain = observe_objects("train", 2, 0)
+    np.testing.assert_array_equal(mixed[0], plain[0])  # scene 0 on the table either way
+    assert not np.array_equal(mixed[1], plain[1])  # scene 1 seen in the shelf

@@ -20,6 +20,13 @@ def add_distill_parser(msub: argparse._SubParsersAction) -> None:
     d.add_argument("--out", required=True, help="student model file (.safetensors)")
     d.add_argument("--objects", default="train", help="object set or mesh directory to observe")
     d.add_argument("--observations", type=int, default=512, help="scenes observed")
+    d.add_argument(
+        "--environments",
+        default="",
+        metavar="LIST",
+        help="comma-separated environments the scenes cycle through (table, table:H, shelf:NAME; "
+        "default: the plain table), as `fpte datagen --environments`",
+    )
     d.add_argument("--student-steps", type=int, default=8)
     d.add_argument("--passes", type=int, default=8, help="rounds of fresh teacher chains")
     d.add_argument("--steps-per-pass", type=int, default=500, help="optimizer steps per round")
@@ -28,35 +35,44 @@ def add_distill_parser(msub: argparse._SubParsersAction) -> None:
     d.set_defaults(func=run_distill)
 
 
-def observe_objects(objects: str, n: int, seed: int, workers: int = 1) -> np.ndarray:
-    """[n, P] float32 BPS of n seeded scenes cycling over ``objects`` (set or mesh directory);
-    with ``workers`` > 1 the scenes are split into contiguous ranges, one process each (the same
-    rows as one process)."""
+def observe_objects(
+    objects: str, n: int, seed: int, workers: int = 1, environments: tuple[str, ...] = ()
+) -> np.ndarray:
+    """[n, P] float32 BPS of n seeded scenes cycling over ``objects`` (set or mesh directory),
+    scene i in ``environments[i % len]`` (`fpte.scene.environment.Environment` names; empty: the
+    plain table); with ``workers`` > 1 the scenes are split into contiguous ranges, one process
+    each (the same rows as one process)."""
     if workers <= 1 or n < 2 * workers:
-        return _observe_range(objects, 0, n, seed)
+        return _observe_range(objects, 0, n, seed, environments)
     from concurrent.futures import ProcessPoolExecutor
 
     bounds = np.linspace(0, n, workers + 1).astype(int)
     with ProcessPoolExecutor(workers) as pool:
-        parts = pool.map(_observe_range, [objects] * workers, bounds[:-1], bounds[1:], [seed] * workers)
+        w = workers
+        lo, hi = bounds[:-1], bounds[1:]
+        parts = pool.map(_observe_range, [objects] * w, lo, hi, [seed] * w, [environments] * w)
         return np.concatenate(list(parts))
 
 
-def _observe_range(objects: str, start: int, stop: int, seed: int) -> np.ndarray:
+def _observe_range(
+    objects: str, start: int, stop: int, seed: int, environments: tuple[str, ...] = ()
+) -> np.ndarray:
     """Rows ``start:stop`` of `observe_objects`."""
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.data.generate import scene_seed
-    from fpte.experiments.evaluate import Environment, resolve_objects
+    from fpte.experiments.evaluate import resolve_objects
     from fpte.pipeline.observation import observe_scene
     from fpte.robot import RobotModel
+    from fpte.scene.environment import Environment
     from fpte.scene.scene import build_scene
 
     names, user = resolve_objects(objects)
     robot = RobotModel.lbr4_allegro()
     basis = BasisPointSet.from_config(BpsConfig())
-    env = Environment()
+    envs = [Environment.parse(e) for e in environments] or [Environment()]
     out = []
     for i in range(int(start), int(stop)):
+        env = envs[i % len(envs)]
         rng = np.random.default_rng(scene_seed(seed, i))
         s = int(rng.integers(2**31))
         scene = build_scene(env.scene_config(names, names[i % len(names)], s), robot=robot, user_objects=user)
@@ -109,7 +125,8 @@ def run_distill(args: argparse.Namespace) -> int:
         steps_per_pass=args.steps_per_pass, lr=args.lr, seed=args.seed,
     )  # fmt: skip
     t0 = time.perf_counter()
-    bps = observe_objects(args.objects, args.observations, args.seed)
+    envs = tuple(e.strip() for e in args.environments.split(",") if e.strip())
+    bps = observe_objects(args.objects, args.observations, args.seed, environments=envs)
     print(
         f"fpte models distill: {len(bps)} observations of {args.objects!r} "
         f"in {time.perf_counter() - t0:.0f} s"
@@ -118,6 +135,7 @@ def run_distill(args: argparse.Namespace) -> int:
     info = student_card(dict(model_info(src)["info"]), cfg.student_steps)
     info["distilled"] = {
         "teacher": str(args.teacher), "objects": args.objects, "observations": len(bps),
+        "environments": list(envs),
         "student_steps": cfg.student_steps, "teacher_steps": cfg.teacher_steps, "passes": cfg.passes,
         "steps_per_pass": cfg.steps_per_pass, "lr": cfg.lr, "seed": cfg.seed,
         **{k: round(v, 5) for k, v in stats.items()},
@@ -125,6 +143,7 @@ def run_distill(args: argparse.Namespace) -> int:
             f"fpte models distill {args.teacher} --out OUT --objects {args.objects} --observations "
             f"{args.observations} --student-steps {args.student_steps} --passes {args.passes} "
             f"--steps-per-pass {args.steps_per_pass} --lr {args.lr} --seed {args.seed}"
+            + (f" --environments {','.join(envs)}" if envs else "")
         ),
     }  # fmt: skip
     out = save_model(student, args.out, info=info, half=True)
