@@ -16,7 +16,7 @@ from fpte.scene.objects import procedural as P
 from fpte.scene.scene import Scene, build_scene
 from fpte.scene.scene_config import BoxObstacle, ObjectPlacement, SceneConfig
 from fpte.sim.execution import ExecutionConfig, GraspExecutor
-from fpte.sim.overhead import lift_room
+from fpte.sim.overhead import boxes_bounds, lift_room, world_boxes
 
 BOX = dataclasses.replace(
     P.box("light_box", (0.05, 0.05, 0.08)), explicit_mass=0.1, friction=(0.6, 0.005, 0.0001)
@@ -41,9 +41,11 @@ def _grasp(scene: Scene):  # type: ignore[no-untyped-def]
 def _room(scene: Scene, q: np.ndarray) -> np.ndarray:
     cfg, ex = ExecutionConfig(), GraspExecutor(scene)
     n = int(round(cfg.lift_time / (ex.substeps * ex.dt)))
+    b_lo, b_hi = world_boxes(scene, np.asarray(scene.object_geoms[0]))
     return lift_room(
-        scene, q, cfg.lift_height, n, cfg.lift_damping, cfg.lift_clearance, ex._palm_jacobian, ex._kin
-    )
+        scene.robot, q, world_boxes(scene, np.asarray(scene.obstacle_geoms)), (b_lo.min(0), b_hi.max(0)),
+        cfg.lift_height, n, cfg.lift_damping, cfg.lift_clearance, ex._palm_jacobian, ex._kin,
+    )  # fmt: skip
 
 
 def _grasp_and_top() -> tuple[object, np.ndarray, float]:
@@ -69,6 +71,18 @@ def test_the_room_is_where_the_lifted_robot_meets_the_board_and_unbounded_withou
     assert 0.02 < low < 0.07 and low < higher < lift
     with pytest.raises(ShapeError):
         _room(_scene(None), q[:, :7])
+    # given as boxes (a real robot's obstacles): the same room, and the table under the fingers
+    # (close at the start, farther on the way up) does not shorten it
+    board = _scene(top + 0.07)
+    cfg, ex = ExecutionConfig(), GraspExecutor(board)
+    n = int(round(cfg.lift_time / (ex.substeps * ex.dt)))
+    o_lo, o_hi = world_boxes(board, np.asarray(board.obstacle_geoms))
+    t_lo, t_hi = boxes_bounds(np.array([[0.62, 0.0, 0.55]]), np.array([[0.4, 0.4, 0.05]]))
+    with_table = lift_room(
+        board.robot, q, (np.vstack([o_lo, t_lo]), np.vstack([o_hi, t_hi])), None, cfg.lift_height, n,
+        cfg.lift_damping, cfg.lift_clearance, ex._palm_jacobian, ex._kin,
+    )  # fmt: skip
+    assert with_table[0] == pytest.approx(low, abs=1e-9)
 
 
 def test_a_grasp_under_a_board_is_lifted_by_the_room_instead_of_into_the_board() -> None:
@@ -97,3 +111,24 @@ def test_a_grasp_under_a_board_is_lifted_by_the_room_instead_of_into_the_board()
         for a in (True, False)
     )
     assert np.array_equal(on.object_rise, off.object_rise) and on.success[0] and off.success[0]
+
+
+def test_the_real_robot_command_lifts_by_the_same_room() -> None:
+    """`fpte grasp`'s command: the whole lift over a bare table, the shortened one under a board
+    given as an obstacle box, from the object's cloud instead of the simulator's geoms."""
+    from fpte.pipeline.robot_interface import GraspRequest, command_lift_height
+
+    g, q, top = _grasp_and_top()
+    free = _scene(None)
+    b_lo, b_hi = world_boxes(free, np.asarray(free.object_geoms[0]))
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+    cloud = b_lo.min(0) + corners * (b_hi.max(0) - b_lo.min(0))
+    table = ([0.62, 0.0, 0.55], [0.4, 0.4, 0.05])
+    board = ([0.62, 0.0, top + 0.07 + HALF[2]], list(HALF))
+
+    def lift(*boxes: tuple[list[float], list[float]]) -> float:
+        req = GraspRequest.create(cloud, g.trajectory[0], [b[0] for b in boxes], [b[1] for b in boxes])
+        return command_lift_height(free.robot, free.T_world_base, q[0], g.theta_grasp, req, ExecutionConfig())
+
+    assert lift(table) == ExecutionConfig().lift_height
+    assert lift(table, board) == pytest.approx(_room(_scene(top + 0.07), q)[0], abs=1e-9)

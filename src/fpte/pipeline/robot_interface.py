@@ -3,7 +3,8 @@ out (approach trajectory, closing profile, stiffness and lift), with no simulato
 
 The robot's driver tracks ``approach`` (joint waypoints ``dt`` apart), then commands the hand
 along ``closing`` (theta_p -> theta_g on the cubic spline the simulator uses), multiplies the
-finger stiffness by ``stiffness_gain`` and lifts the palm by ``lift_height``.
+finger stiffness by ``stiffness_gain`` and lifts the palm by ``lift_height`` (shortened under
+an obstacle box over the grasp, as the simulator shortens it: `command_lift_height`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import observation_from_cloud, planning_world
 from fpte.pipeline.sanity import check_cloud_dtype, check_waivers, gate, waiving
 from fpte.pipeline.strategy import Strategy
+from fpte.robot.robot_model import RobotModel
+from fpte.sim.execution import ExecutionConfig
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ def plan_grasp(
     s = smoothstep_cubic(np.arange(1, n + 1) / n)[:, None]
     theta_p = d.trajectory[-1, robot.n_arm :]
     cfg = ExecutionConfig()
+    lift = command_lift_height(robot, T_wb, d.trajectory[-1], d.theta_grasp, request, cfg)
     return GraspCommand(
         decision=d,
         approach=d.trajectory,
@@ -160,6 +164,36 @@ def plan_grasp(
         closing=theta_p + s * (d.theta_grasp - theta_p),
         closing_dt=closing_dt,
         stiffness_gain=cfg.stiffness_gain,
-        lift_height=cfg.lift_height,
+        lift_height=lift,
         waived=request.waived + waived,
     )
+
+
+def command_lift_height(
+    robot: RobotModel,
+    T_world_base: np.ndarray,
+    q_pre: np.ndarray,
+    theta_grasp: np.ndarray,
+    request: GraspRequest,
+    cfg: ExecutionConfig,
+) -> float:
+    """The lift the command asks for: the simulator's straight `ExecutionConfig.lift_height`,
+    shortened under an obstacle box above the robot or the object (a shelf's top board) as the
+    simulator shortens it (`fpte.sim.overhead.lift_room`, with the object's cloud as its
+    bounds); at least ``min_lift``."""
+    from fpte.robot.kinematics import BatchKinematics
+    from fpte.robot.numba_kinematics import PackedTree
+    from fpte.sim.overhead import boxes_bounds, lift_room
+
+    if not cfg.adapt_lift_to_obstacles or len(request.box_centers) == 0:
+        return cfg.lift_height
+    q = np.array(q_pre, dtype=float)[None]
+    q[0, robot.n_arm :] = theta_grasp
+    pts = request.points_world[np.isfinite(request.points_world).all(axis=1)]
+    n_ticks = max(1, int(round(cfg.lift_time / cfg.control_dt)))
+    room = lift_room(
+        robot, q, boxes_bounds(request.box_centers, request.box_half_sizes, request.box_rotations),
+        (pts.min(axis=0), pts.max(axis=0)), cfg.lift_height, n_ticks, cfg.lift_damping, cfg.lift_clearance,
+        PackedTree.from_robot(robot, T_world_base).palm_jacobian, BatchKinematics(robot, T_world_base),
+    )  # fmt: skip
+    return float(np.clip(room[0], cfg.min_lift, cfg.lift_height))

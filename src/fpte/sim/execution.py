@@ -431,14 +431,16 @@ class _ScriptRun:
         self.success_height = np.full(K, cfg.success_height)
         if not cfg.adapt_lift_to_obstacles or att.approach_only or len(self.ex.scene.obstacle_geoms) == 0:
             return
-        from fpte.sim.overhead import lift_room
+        from fpte.sim.overhead import lift_room, world_boxes
 
         sc = self.ex.scene
         q_grasp = att.qs[:, -1].copy()
         q_grasp[:, sc.robot.n_arm :] = att.thetas_grasp
+        b_lo, b_hi = world_boxes(sc, np.asarray(sc.object_geoms[self.object_index]))
         room = lift_room(
-            sc, q_grasp, cfg.lift_height, int(n.max()), cfg.lift_damping, cfg.lift_clearance,
-            self.ex._palm_jacobian, self.ex._kin, self.object_index,
+            sc.robot, q_grasp, world_boxes(sc, np.asarray(sc.obstacle_geoms)), (b_lo.min(0), b_hi.max(0)),
+            cfg.lift_height, int(n.max()), cfg.lift_damping, cfg.lift_clearance, self.ex._palm_jacobian,
+            self.ex._kin,
         )  # fmt: skip
         lift = np.clip(room, cfg.min_lift, cfg.lift_height)
         short = lift < cfg.lift_height

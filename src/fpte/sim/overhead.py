@@ -7,8 +7,9 @@ wrist, the forearm or the object into the board. `lift_room` replays the same li
 kinematically, tick by tick, before any physics: the robot's collision spheres (the planner's
 model, `RobotModel.collision_spheres`) against the obstacles' bounding boxes, and the object's
 bounding box carried up with the palm, and returns the height at which the first of them would
-come within ``clearance`` of an obstacle. The script then lifts that far (`fpte.sim.execution`).
-Where nothing is overhead the room is infinite and the script is unchanged.
+come within ``clearance`` of an obstacle. The script then lifts that far (`fpte.sim.execution`),
+and so does the command `fpte grasp` writes for a real robot (from its obstacle boxes and the
+object's cloud). Where nothing is overhead the room is the whole lift and the script is unchanged.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from fpte.errors import ShapeError
 from fpte.robot.kinematics import BatchKinematics
+from fpte.robot.robot_model import RobotModel
 from fpte.scene.scene import Scene
 
 
@@ -47,63 +49,66 @@ def world_boxes(scene: Scene, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _sphere_box_clearance(c: np.ndarray, r: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """[K] the least distance of spheres c [K, S, 3] (radii r [S]) to boxes [O, 3]; negative
-    inside (lower bound of the depth)."""
+    """[K, O] the least distance of spheres c [K, S, 3] (radii r [S]) to each box [O, 3];
+    negative inside (a lower bound of the depth)."""
     gap = np.maximum(lo[None, None] - c[:, :, None], c[:, :, None] - hi[None, None])  # [K, S, O, 3]
     out = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
     inside = np.minimum(gap.max(axis=-1), 0.0)
-    return (out + inside - r[None, :, None]).reshape(len(c), -1).min(axis=1)
+    return (out + inside - r[None, :, None]).min(axis=1)
 
 
-def _box_box_clearance(lo: np.ndarray, hi: np.ndarray, o_lo: np.ndarray, o_hi: np.ndarray) -> float:
-    """The least distance of the box (lo, hi) [3] to boxes [O, 3] (0 where they overlap)."""
+def _box_box_clearance(lo: np.ndarray, hi: np.ndarray, o_lo: np.ndarray, o_hi: np.ndarray) -> np.ndarray:
+    """[O] the least distance of the box (lo, hi) [3] to each box [O, 3] (0 where they overlap)."""
     gap = np.maximum(o_lo - hi, lo - o_hi)  # [O, 3]
-    return float(np.linalg.norm(np.maximum(gap, 0.0), axis=-1).min())
+    return np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
 
 
 def lift_room(
-    scene: Scene,
+    robot: RobotModel,
     q_robot: np.ndarray,
+    obstacles: tuple[np.ndarray, np.ndarray],
+    object_bounds: tuple[np.ndarray, np.ndarray] | None,
     lift_height: float,
     n_ticks: int,
     damping: float,
     clearance: float,
     palm_jacobian: Callable[[np.ndarray], np.ndarray],
-    kin: BatchKinematics | None = None,
-    object_index: int = 0,
+    kin: BatchKinematics,
 ) -> np.ndarray:
     """[K] how far (m, at most ``lift_height``) the script's straight lift in ``n_ticks`` equal
     steps raises the palm of the robot at q_robot [K, J] (the grasp, hand closed) before one of
-    its spheres, or the object's bounds carried with the palm, comes within ``clearance`` of an
-    obstacle; ``inf`` where the scene has no obstacle; 0 where the grasp itself is that close.
-    ``palm_jacobian``: q [n, J] -> [n, 6, J], the one the script uses."""
+    its collision spheres, or the held object's bounds (lo [3], hi [3], carried with the palm),
+    comes within ``clearance`` of an obstacle box (lo [O, 3], hi [O, 3], world axis-aligned
+    bounds), closer than the grasp itself is to that box; ``inf`` without obstacles; 0
+    where the first step already comes closer. ``palm_jacobian``: q [n, J] -> [n, 6, J] and
+    ``kin`` the robot's kinematics, both in the world frame of the boxes."""
     q = np.array(q_robot, dtype=float)
-    if q.ndim != 2 or q.shape[1] != scene.robot.n_joints:
-        raise ShapeError(f"q_robot must be [K, J={scene.robot.n_joints}], got {q.shape}")
+    if q.ndim != 2 or q.shape[1] != robot.n_joints:
+        raise ShapeError(f"q_robot must be [K, J={robot.n_joints}], got {q.shape}")
+    o_lo, o_hi = (np.asarray(b, dtype=float).reshape(-1, 3) for b in obstacles)
     K = len(q)
-    if len(scene.obstacle_geoms) == 0 or K == 0:
+    if len(o_lo) == 0 or K == 0:
         return np.full(K, np.inf)
-    o_lo, o_hi = world_boxes(scene, np.asarray(scene.obstacle_geoms))
-    b_lo, b_hi = world_boxes(scene, np.asarray(scene.object_geoms[object_index]))
-    b_lo, b_hi = b_lo.min(axis=0), b_hi.max(axis=0)
-    kin = kin or BatchKinematics(scene.robot, scene.T_world_base)
-    r = np.asarray(scene.robot.collision_spheres.radii, dtype=float)
-    A = scene.robot.n_arm
-    lo, hi = scene.robot.joint_limits
+    r = np.asarray(robot.collision_spheres.radii, dtype=float)
+    A = robot.n_arm
+    lo, hi = robot.joint_limits
     n = max(int(n_ticks), 1)
     step = np.zeros((K, 6))
     step[:, 2] = lift_height / n
     room = np.full(K, lift_height)
     open_ = np.ones(K, bool)  # still rising clear of everything
+    clear0 = np.zeros((K, len(o_lo)))
     for t in range(n + 1):
         rise = lift_height * t / n
-        c = kin.forward(q).spheres_world
-        up = np.array([0.0, 0.0, rise])
-        held = _box_box_clearance(b_lo + up, b_hi + up, o_lo, o_hi)  # the object, carried up
-        clear = np.minimum(_sphere_box_clearance(c, r, o_lo, o_hi), held)
-        if t == 0:  # what is already this close beside the grasp (a side wall) is not overhead
-            clear0 = clear
-        blocked = open_ & (clear < clearance) & (clear < clear0 - 1e-6)
+        clear = _sphere_box_clearance(kin.forward(q).spheres_world, r, o_lo, o_hi)
+        if object_bounds is not None:  # the object, carried up with the palm
+            up = np.array([0.0, 0.0, rise])
+            clear = np.minimum(
+                clear, _box_box_clearance(object_bounds[0] + up, object_bounds[1] + up, o_lo, o_hi)
+            )
+        if t == 0:  # an obstacle already this close beside the grasp (a side wall, the table)
+            clear0 = clear  # shortens the lift only by coming closer still
+        blocked = open_ & ((clear < clearance) & (clear < clear0 - 1e-6)).any(axis=1)
         room[blocked] = max(rise - lift_height / n, 0.0)
         open_ &= ~blocked
         if not open_.any() or t == n:
@@ -111,3 +116,15 @@ def lift_room(
         dq = lift_joint_step(palm_jacobian(q)[:, :, :A], step, damping)
         q[:, :A] = np.clip(q[:, :A] + dq, lo[:A], hi[:A])
     return room
+
+
+def boxes_bounds(
+    centers: np.ndarray, half_sizes: np.ndarray, rotations: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounds (lo [O, 3], hi [O, 3]) of boxes given by centres [O, 3], half
+    sizes [O, 3] and rotations [O, 3, 3] (None: axis-aligned)."""
+    c = np.asarray(centers, dtype=float).reshape(-1, 3)
+    h = np.asarray(half_sizes, dtype=float).reshape(-1, 3)
+    if rotations is not None:
+        h = np.einsum("oij,oj->oi", np.abs(np.asarray(rotations, dtype=float).reshape(-1, 3, 3)), h)
+    return c - h, c + h
