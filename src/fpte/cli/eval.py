@@ -56,6 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--shelf",
         default=None,
+        type=_shelf_name,
         help=f"stand the objects in this shelf on the table: {', '.join(sorted(SHELVES))}, or HxD (its top "
         "board H m over the table, D m deep, e.g. 0.32x0.38)",
     )
@@ -88,6 +89,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="write each scene's decisions here (scene_NNNNN.npz, for `fpte view decision`)",
     )
     e.set_defaults(func=run_eval_cmd)
+
+
+def _shelf_name(text: str) -> str:
+    """A shelf `get_shelf` knows (a name or HxD), else an argparse error."""
+    from fpte.errors import ConfigError
+    from fpte.scene.scene_config import get_shelf
+
+    try:
+        get_shelf(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def run_eval_cmd(args: argparse.Namespace) -> int:
