@@ -90,3 +90,27 @@ def test_distillation_observations_cycle_through_the_environments() -> None:
     plain = observe_objects("train", 2, 0)
     np.testing.assert_array_equal(mixed[0], plain[0])  # scene 0 on the table either way
     assert not np.array_equal(mixed[1], plain[1])  # scene 1 seen in the shelf
+
+
+def test_an_observation_whose_object_does_not_rest_is_placed_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    import fpte.scene.scene as scene_module
+    from fpte.cli.distill import observe_objects
+    from fpte.errors import SceneError
+
+    real, calls = scene_module.build_scene, []
+
+    def rolls_once(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        if len(calls) == 1:
+            raise SceneError("objects not at rest where placed")
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(scene_module, "build_scene", rolls_once)
+    bps = observe_objects("train", 1, 0)
+    assert bps.shape[0] == 1 and np.isfinite(bps).all() and len(calls) == 2
+    def always_rolls(*args: object, **kwargs: object) -> object:
+        raise SceneError("objects not at rest where placed")
+
+    monkeypatch.setattr(scene_module, "build_scene", always_rolls)
+    with pytest.raises(SceneError):
+        observe_objects("train", 1, 0)

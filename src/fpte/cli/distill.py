@@ -60,6 +60,7 @@ def _observe_range(
     """Rows ``start:stop`` of `observe_objects`."""
     from fpte.bps import BasisPointSet, BpsConfig
     from fpte.data.generate import scene_seed
+    from fpte.errors import SceneError
     from fpte.experiments.evaluate import resolve_objects
     from fpte.pipeline.observation import observe_scene
     from fpte.robot import RobotModel
@@ -74,10 +75,23 @@ def _observe_range(
     for i in range(int(start), int(stop)):
         env = envs[i % len(envs)]
         rng = np.random.default_rng(scene_seed(seed, i))
-        s = int(rng.integers(2**31))
-        scene = build_scene(env.scene_config(names, names[i % len(names)], s), robot=robot, user_objects=user)
+        for attempt in range(_SCENE_DRAWS):
+            # an object that does not come to rest where placed (a large box that rolls) is
+            # placed again from the same generator, as the data engine does: a function of i
+            s = int(rng.integers(2**31))
+            try:
+                scene = build_scene(
+                    env.scene_config(names, names[i % len(names)], s), robot=robot, user_objects=user
+                )
+                break
+            except SceneError:
+                if attempt == _SCENE_DRAWS - 1:
+                    raise
         out.append(observe_scene(scene, scene.new_data(), basis, rng=rng).bps)
     return np.stack(out).astype(np.float32)
+
+
+_SCENE_DRAWS = 8  # placements tried per observation before its SceneError is raised
 
 
 def student_card(teacher_info: dict[str, Any], steps: int) -> dict[str, Any]:
