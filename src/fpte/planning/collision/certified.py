@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fpte.planning.collision.cpu import body_centers, box_signed, step_exceeds
+from fpte.planning.collision.cpu import body_centers, box_signed, repeats_previous, step_exceeds
 from fpte.planning.object_grid import candidate_range
 from fpte.robot.numba_kinematics import HAVE_NUMBA, body_frames, njit, sphere_centers
 
@@ -258,15 +258,9 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
         hit = False
         n = 0
         for t in range(T):  # the waypoints first: most colliding paths hit at one
-            if t > 0:
-                same = True
-                for j in range(J):
-                    if abs(qs[k, t, j] - qs[k, t - 1, j]) > 1e-12:
-                        same = False
-                        break
-                if same:
-                    row[t] = row[t - 1]
-                    continue
+            if t > 0 and repeats_previous(qs, k, t):
+                row[t] = row[t - 1]
+                continue
             row[t] = n
             _frames(
                 qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
@@ -312,4 +306,3 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
                 if hit:
                     break
         out[k] = hit
-

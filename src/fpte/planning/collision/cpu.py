@@ -362,7 +362,15 @@ class FusedChecker:
                 raise ShapeError(f"world_clearance: expected shape {qs.shape[:2] + (S,)}, got {dw.shape}")
         if len(qs):
             certified_path_verdicts(  # type: ignore[call-arg]
-                qs, int(substeps), float(resolution), self.lever, self.pair_lever, CUT_M, dw, *self._args(), out
+                qs,
+                int(substeps),
+                float(resolution),
+                self.lever,
+                self.pair_lever,
+                CUT_M,
+                dw,
+                *self._args(),
+                out,
             )
         return out
 
@@ -521,14 +529,8 @@ def path_verdicts(  # type: ignore[no-untyped-def]
         qi = np.empty(J)
         hit = False
         for t in range(T):  # the waypoints first: most colliding paths hit at one
-            if t > 0:
-                same = True
-                for j in range(J):
-                    if abs(qs[k, t, j] - qs[k, t - 1, j]) > 1e-12:
-                        same = False
-                        break
-                if same:
-                    continue
+            if t > 0 and repeats_previous(qs, k, t):
+                continue
             if _collides(
                 qs[k, t], parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local,
                 sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
@@ -559,6 +561,16 @@ def path_verdicts(  # type: ignore[no-untyped-def]
 
 
 # ---------------------------------------------------------------------- shared distance pieces
+@njit(cache=True, inline="always")
+def repeats_previous(qs, k, t):  # type: ignore[no-untyped-def]
+    """Whether waypoint t of path k equals waypoint t - 1 in every joint (to 1e-12): a repeat
+    the path checks skip."""
+    for j in range(qs.shape[2]):
+        if abs(qs[k, t, j] - qs[k, t - 1, j]) > 1e-12:
+            return False
+    return True
+
+
 @njit(cache=True, inline="always")
 def step_exceeds(qa, qb, resolution):  # type: ignore[no-untyped-def]
     """Whether any joint moves more than ``resolution`` between configurations qa and qb [J]."""
