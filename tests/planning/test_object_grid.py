@@ -1,13 +1,14 @@
 """The object spheres' candidate grid: a search over a cell's candidates finds the sphere (and
 the distance) that a search over every sphere finds, for points inside and outside the grid,
-with one radius and with several, on a cloud and on ties."""
+with one radius and with several, on a cloud and on ties; each cell's distance bound is below
+every distance in the cell and within the cell's diagonal of it."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fpte.planning.object_grid import candidate_range, object_grid
+from fpte.planning.object_grid import candidate_range, cell_lower_bound, object_grid
 from fpte.robot.numba_kinematics import HAVE_NUMBA
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba is not installed")
@@ -85,3 +86,34 @@ def test_no_object_gives_an_empty_grid_and_the_cache_keys_on_the_array() -> None
     a = object_grid(c, r, 0.05, key=c)
     assert object_grid(c, r, 0.05, key=c) is a  # cached
     assert object_grid(c.copy(), r, 0.05, key=c.copy()) is not a  # another array: built anew
+
+
+@pytest.mark.parametrize("radii", ["equal", "several"])
+def test_cell_bound_is_below_the_distance_and_within_a_cell_diagonal(radii: str) -> None:
+    rng = np.random.default_rng(5)
+    c = _surface_cloud(rng, 2000)
+    r = np.full(len(c), 0.008) if radii == "equal" else rng.uniform(0.004, 0.015, len(c))
+    gf, gi = object_grid(c, r, pad=0.05)
+    diagonal = np.sqrt(3.0) / gf[3]
+    mid = c.mean(0)
+    pts = np.concatenate(
+        [
+            mid + rng.uniform(-1, 1, size=(3000, 3)) * 0.16,  # in the grid's ball and beyond it
+            c[rng.integers(len(c), size=500)] + rng.normal(scale=0.003, size=(500, 3)),  # inside, near
+            mid + rng.uniform(-1, 1, size=(300, 3)) * 0.6,  # mostly outside the grid
+        ]
+    )
+    ball = float(np.max(np.linalg.norm(c - mid, axis=1) + r)) + 0.05  # the grid's ball (pad 0.05)
+    n_in, n_far = 0, 0
+    for x in pts:
+        d = float(np.min(np.linalg.norm(c - x, axis=1) - r))
+        lb = cell_lower_bound(float(x[0]), float(x[1]), float(x[2]), gf, gi)
+        assert lb <= d
+        if np.isfinite(lb):
+            n_in += 1
+            n_far += lb > 0.03
+            if np.linalg.norm(x - mid) < ball - diagonal:  # a cell of the ball: the bound is the cell's
+                assert lb >= d - diagonal - 1e-9
+    assert n_in > 2000 and n_far > 100  # the bound is informative away from the object
+    e_f, e_i = object_grid(np.zeros((0, 3)), np.zeros(0), pad=0.05)
+    assert cell_lower_bound(0.0, 0.0, 0.0, e_f, e_i) == -np.inf

@@ -18,10 +18,17 @@ The lists are built once per object cloud, in parallel over the grid's slabs, an
 identity of the world's sphere array, which a `WorldModel` never changes; the build's time is
 in `docs/planning.md`.
 
-Encoding, so the kernels take two arrays: ``grid_f`` float64 [4] = (corner x, y, z, 1 / cell
-size); ``grid_i`` int64 = (n0, n1, n2, 0, starts [n0 n1 n2 + 1], candidates ...), the
-candidates of cell c at ``grid_i[off + starts[c] : off + starts[c + 1]]`` with ``off = 5 + n0 n1
-n2`` (none: the cell lists nothing). An empty grid (no object) is n0 = n1 = n2 = 0.
+Each cell also stores a lower bound of the signed distance from any of its points to the
+object, ``min_o dmin(cell, c_o) - r_o`` (a cell outside the ball: its least distance to the
+bounding sphere), so that a kernel which needs exact distances only below some reach can skip
+the search for a point whose cell is already farther (`cell_lower_bound`): the distances it
+returns below that reach, and so the planners' trajectories and verdicts, do not change.
+
+Encoding, so the kernels take two arrays: ``grid_f`` float64 [4 + n0 n1 n2] = (corner x, y, z,
+1 / cell size, the cells' lower bounds); ``grid_i`` int64 = (n0, n1, n2, 0, starts [n0 n1 n2 +
+1], candidates ...), the candidates of cell c at ``grid_i[off + starts[c] : off + starts[c +
+1]]`` with ``off = 5 + n0 n1 n2`` (none: the cell lists nothing). An empty grid (no object) is
+n0 = n1 = n2 = 0.
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ if HAVE_NUMBA:
 else:  # pragma: no cover
     prange = range  # type: ignore[misc,assignment]
 
-__all__ = ["CELLS_PER_AXIS", "GRID_PAD_M", "candidate_range", "object_grid"]
+__all__ = ["CELLS_PER_AXIS", "GRID_PAD_M", "candidate_range", "cell_lower_bound", "object_grid"]
 
 CELLS_PER_AXIS = 24  # the cube's cells per axis (the cell is at least MIN_CELL_M)
 MIN_CELL_M = 0.006
@@ -51,10 +58,12 @@ _CACHE_SIZE = 8
 
 
 @njit(cache=True, parallel=True)
-def _fill(obj_c, obj_r, lo, h, n, ball_c, ball_r, equal, counts, starts, out):  # type: ignore[no-untyped-def]
-    """Count each cell's candidates into counts [n^3] (starts is None) or write them at
-    starts [n^3 + 1] into out. Cells wholly outside the ball (centre ball_c, radius ball_r)
-    get none: no query is made there, and one that is searches every sphere."""
+def _fill(obj_c, obj_r, lo, h, n, ball_c, ball_r, obj_br, equal, counts, starts, out, lower):  # type: ignore[no-untyped-def]
+    """Count each cell's candidates into counts [n^3] and its distance lower bound into
+    lower [n^3] (starts is empty) or write the candidates at starts [n^3 + 1] into out. Cells
+    wholly outside the ball (centre ball_c, radius ball_r) get none: no query is made there,
+    and one that is searches every sphere; their bound is their least distance to the
+    object's bounding sphere (radius obj_br about ball_c)."""
     N = obj_c.shape[0]
     for i0 in prange(n):
         dmin = np.empty(N)
@@ -70,6 +79,7 @@ def _fill(obj_c, obj_r, lo, h, n, ball_c, ball_r, equal, counts, starts, out):  
                 if g0 * g0 + g1 * g1 + g2 * g2 > ball_r * ball_r:
                     if starts.shape[0] == 0:
                         counts[c] = 0
+                        lower[c] = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2) - obj_br - 1e-9
                     continue
                 best_max = np.inf
                 for o in range(N):
@@ -87,13 +97,17 @@ def _fill(obj_c, obj_r, lo, h, n, ball_c, ball_r, equal, counts, starts, out):  
                         best_max = min(best_max, np.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - obj_r[o])
                 bound = (np.sqrt(best_max) + 1e-9) ** 2 if equal else best_max + 1e-9
                 k = 0
+                least = np.inf
                 for o in range(N):
+                    least = min(least, dmin[o])
                     if dmin[o] <= bound:
                         if starts.shape[0] > 0:
                             out[starts[c] + k] = o
                         k += 1
                 if starts.shape[0] == 0:
                     counts[c] = k
+                    # rounded down by 1e-9 m, as the lists are widened by it
+                    lower[c] = (np.sqrt(least) - obj_r[0] if equal else least) - 1e-9
 
 
 def object_grid(
@@ -129,13 +143,14 @@ def _build(oc: np.ndarray, orad: np.ndarray, pad: float) -> tuple[np.ndarray, np
     equal = bool(np.all(orad == orad[0]))
     ball_r = br + pad
     counts = np.zeros(n**3, dtype=np.int64)
+    grid_f = np.empty(4 + n**3)
+    grid_f[:4] = (lo[0], lo[1], lo[2], 1.0 / h)
     none = np.zeros(0, dtype=np.int64)
-    _fill(oc, orad, lo, h, n, mid, ball_r, equal, counts, none, none)
+    _fill(oc, orad, lo, h, n, mid, ball_r, br, equal, counts, none, none, grid_f[4:])
     starts = np.zeros(n**3 + 1, dtype=np.int64)
     np.cumsum(counts, out=starts[1:])
     cand = np.zeros(int(starts[-1]), dtype=np.int64)
-    _fill(oc, orad, lo, h, n, mid, ball_r, equal, counts, starts, cand)
-    grid_f = np.array([lo[0], lo[1], lo[2], 1.0 / h])
+    _fill(oc, orad, lo, h, n, mid, ball_r, br, equal, counts, starts, cand, grid_f[4:])
     grid_i = np.concatenate([np.array([n, n, n, 0], dtype=np.int64), starts, cand])
     return grid_f, grid_i
 
@@ -157,3 +172,18 @@ def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyp
             if end > first:  # a listed cell holds at least the nearest sphere
                 return first, end, True
     return 0, n_obj, False
+
+
+@njit(cache=True, inline="always")
+def cell_lower_bound(x0, x1, x2, grid_f, grid_i):  # type: ignore[no-untyped-def]
+    """A lower bound of the object's signed distance at a point: its cell's (module doc);
+    -inf outside the grid or where there is no object."""
+    n0, n1, n2 = grid_i[0], grid_i[1], grid_i[2]
+    if n0 > 0:
+        inv = grid_f[3]
+        i0 = int(math.floor((x0 - grid_f[0]) * inv))
+        i1 = int(math.floor((x1 - grid_f[1]) * inv))
+        i2 = int(math.floor((x2 - grid_f[2]) * inv))
+        if 0 <= i0 < n0 and 0 <= i1 < n1 and 0 <= i2 < n2:
+            return grid_f[4 + (i0 * n1 + i1) * n2 + i2]
+    return -np.inf

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from fpte.planning.collision.cpu import body_centers, box_signed, repeats_previous, step_exceeds
-from fpte.planning.object_grid import candidate_range
+from fpte.planning.object_grid import candidate_range, cell_lower_bound
 from fpte.robot.numba_kinematics import HAVE_NUMBA, body_frames, njit, sphere_centers
 
 if HAVE_NUMBA:
@@ -48,9 +48,13 @@ CUT_M = 0.03  # m: clearances below this are exact, above it body-level lower bo
 @njit(cache=True, inline="always")
 def _object_clearance(x0, x1, x2, rs, obj_c, obj_r, obj_bc, obj_br, grid_f, grid_i, margin, cut):  # type: ignore[no-untyped-def]
     """A sphere's (centre x, radius rs) signed distance to the object minus the margin: exact
-    where below ``cut``, the object's bounding sphere elsewhere."""
+    where below ``cut``, a lower bound elsewhere (the object's bounding sphere's or its grid
+    cell's, `fpte.planning.object_grid`)."""
     dx, dy, dz = x0 - obj_bc[0], x1 - obj_bc[1], x2 - obj_bc[2]
     ob = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs - margin
+    if ob >= cut:
+        return ob
+    ob = max(ob, cell_lower_bound(x0, x1, x2, grid_f, grid_i) - rs - margin)  # the cell's bound
     if ob >= cut:
         return ob
     nobj = obj_c.shape[0]

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fpte.errors import ShapeError
-from fpte.planning.object_grid import GRID_PAD_M, candidate_range, object_grid
+from fpte.planning.object_grid import GRID_PAD_M, candidate_range, cell_lower_bound, object_grid
 from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, body_frames, njit, sphere_centers
 
 if HAVE_NUMBA:
@@ -429,6 +429,8 @@ def _collides(  # type: ignore[no-untyped-def]
             dx, dy, dz = x[s, 0] - obj_bc[0], x[s, 1] - obj_bc[1], x[s, 2] - obj_bc[2]
             if np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rs >= margin:
                 continue
+            if cell_lower_bound(x[s, 0], x[s, 1], x[s, 2], grid_f, grid_i) - rs >= margin:
+                continue
             # a hit iff the nearest object sphere is within the margin: the grid cell's
             # candidates hold the nearest (exact, `fpte.planning.object_grid`)
             first, end, listed = candidate_range(x[s, 0], x[s, 1], x[s, 2], grid_f, grid_i, nobj)
@@ -645,6 +647,8 @@ def sphere_world(
         dist_b = max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-9)
         d_obj = dist_b - obj_br - rs
         o0, o1, o2 = dx / dist_b, dy / dist_b, dz / dist_b
+        if d_obj < reach:  # the cell's lower bound may already put the object beyond reach
+            d_obj = max(d_obj, cell_lower_bound(x0, x1, x2, grid_f, grid_i) - rs)
         if d_obj < reach:
             best, io = 1e30, 0
             # the nearest is among the grid cell's candidates (`fpte.planning.object_grid`)
