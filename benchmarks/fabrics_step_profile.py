@@ -76,7 +76,7 @@ def _loop_world(qs, tree, world, reach, margin, use_obj):  # type: ignore[no-unt
                 continue
             near_box, near_obj = body_near_world(
                 cb[b, 0], cb[b, 1], cb[b, 2], body_radius[b], box_c, box_R, box_h, obj_bc, obj_br,
-                obj_c.shape[0], reach + margin, box_ok,
+                obj_c.shape[0], reach + margin, box_ok, grid_f, grid_i,
             )  # fmt: skip
             if not (near_box or near_obj):
                 continue

@@ -598,9 +598,10 @@ def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped
 
 
 @njit(cache=True, inline="always")
-def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, cutoff, box_ok):  # type: ignore[no-untyped-def]
+def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, cutoff, box_ok, grid_f, grid_i):  # type: ignore[no-untyped-def]
     """Which boxes (box_ok [Nb]) and whether the object come within ``cutoff`` of a body's
-    bounding sphere (centre c, radius rb): returns (any box near, object near)."""
+    bounding sphere (centre c, radius rb; the object by its bounding sphere and the grid
+    cell of c, `fpte.planning.object_grid`): returns (any box near, object near)."""
     any_near = False
     for i in range(box_c.shape[0]):
         box_ok[i] = box_signed(c0, c1, c2, box_c, box_R, box_h, i) - rb < cutoff
@@ -609,6 +610,7 @@ def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, 
     if n_obj > 0:
         dx, dy, dz = c0 - obj_bc[0], c1 - obj_bc[1], c2 - obj_bc[2]
         obj_near = np.sqrt(dx * dx + dy * dy + dz * dz) - obj_br - rb < cutoff
+        obj_near = obj_near and cell_lower_bound(c0, c1, c2, grid_f, grid_i) - rb < cutoff
     return any_near, obj_near
 
 

@@ -191,7 +191,7 @@ def _world_leaves(  # type: ignore[no-untyped-def]
             continue
         any_near, obj_near = body_near_world(
             cb[b, 0], cb[b, 1], cb[b, 2], body_radius[b], box_c, box_R, box_h, obj_bc, obj_br, nobj,
-            reach + margin, box_ok,
+            reach + margin, box_ok, grid_f, grid_i,
         )  # fmt: skip
         if not (any_near or obj_near):  # every sphere of the body is farther than reach from everything
             for k in range(body_sph_start[b], body_sph_start[b + 1]):

@@ -137,7 +137,7 @@ def _world_hinges(  # type: ignore[no-untyped-def]
             continue
         any_near, obj_near = body_near_world(
             cbs[b, 0], cbs[b, 1], cbs[b, 2], rb, box_c, box_R, box_h, obj_bc, obj_br, nobj, reach + margin,
-            box_ok,
+            box_ok, grid_f, grid_i,
         )  # fmt: skip
         if not (any_near or obj_near):
             continue
