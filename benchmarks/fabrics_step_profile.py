@@ -46,13 +46,13 @@ def _loop_accel(qs, qds, kidx, tps, tRs, ths, args):  # type: ignore[no-untyped-
     M, f, row, cols = np.empty((J, J)), np.empty(J), np.zeros(J), np.empty(J, dtype=np.int64)
     L, qdd, palm = np.zeros((J, J)), np.empty(J), np.zeros((4, 4))
     box_ok, cb = np.zeros(max(nbox, 1), dtype=np.bool_), np.zeros((nb, 3))
-    Rerr, att, Jp = np.empty((3, 3)), np.empty(6), np.empty((6, J))
+    Rerr, att, Jp, dws = np.empty((3, 3)), np.empty(6), np.empty((6, J)), np.empty(S)
     acc = 0.0
     for i in range(qs.shape[0]):
         k = kidx[i]
         acc += ff._accel(
             qs[i], qds[i], tps[k], tRs[k], ths[k], *args,
-            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp,
+            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws,
         )  # fmt: skip
     return acc
 
