@@ -95,22 +95,30 @@ def test_a_certified_sphere_is_free_at_dense_samples(robot: RobotModel, world: W
 def test_rollout_world_clearances_are_the_exact_distances_below_reach(
     robot: RobotModel, world: WorldModel
 ) -> None:
-    """The rollout's per-sphere world clearances of its states: the checker's exact distances
-    (margin included) where below the kernel's reach minus the margin, lower bounds of them
-    elsewhere."""
+    """The rollout's per-sphere world clearances of its states: where the policy was evaluated,
+    the checker's exact distances (margin included) below the kernel's reach minus the margin,
+    lower bounds of them elsewhere; at the midpoint of a free step, positive lower bounds. So
+    a clearance is negative exactly where the checker's distance is."""
     chk = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), dtype=torch.float64)
-    planner = FabricsPlanner(robot, T_base())
     targets = targets_for(robot, palm_targets_around(OBJECT, 12, np.random.default_rng(5)))
-    traj, _, _, clear_w = rollout_cpu(planner.core, planner.config, robot.q_home, targets, chk)
-    assert clear_w.shape == traj.shape[:2] + (len(robot.collision_spheres.radii),)
-    x = chk.kinematics.forward(torch.as_tensor(traj.reshape(-1, robot.n_joints))).spheres
-    exact = chk._sphere_world(x, prefilter=False).view(clear_w.shape).numpy()
-    c = planner.config
-    reach = c.brake_range + c.obstacle_margin + 0.01
-    near = clear_w < reach - chk.margin - 1e-6
-    assert near.mean() > 0.01  # the comparison covers spheres near the world
-    np.testing.assert_allclose(clear_w[near], exact[near], atol=1e-6)
-    assert np.all(clear_w <= exact + 1e-6)
+    for config in (FabricsConfig(free_step_factor=1), FabricsConfig()):
+        planner = FabricsPlanner(robot, T_base(), config=config)
+        traj, _, timings, clear_w = rollout_cpu(planner.core, config, robot.q_home, targets, chk)
+        assert clear_w.shape == traj.shape[:2] + (len(robot.collision_spheres.radii),)
+        x = chk.kinematics.forward(torch.as_tensor(traj.reshape(-1, robot.n_joints))).spheres
+        exact = chk._sphere_world(x, prefilter=False).view(clear_w.shape).numpy()
+        reach = config.brake_range + config.obstacle_margin + 0.01
+        near = clear_w < reach - chk.margin - 1e-6
+        assert near.mean() > 0.01  # the comparison covers spheres near the world
+        assert np.all(clear_w <= exact + 1e-6)
+        np.testing.assert_array_equal(clear_w < -1e-6, exact < -1e-6)
+        is_exact = np.isclose(clear_w[near], exact[near], atol=1e-6, rtol=0.0)
+        if config.free_step_factor == 1:
+            assert timings["copy_evaluations"] == timings["copy_steps"] and is_exact.all()
+        else:  # free steps were taken; their midpoints are the rows that are not exact
+            assert timings["copy_evaluations"] < 0.9 * timings["copy_steps"]
+            assert 0.5 < is_exact.mean() < 1.0
+            assert np.all(clear_w[near][~is_exact] > 1e-3 - 1e-6)  # positive where not exact
 
 
 def test_fabrics_verdicts_from_the_rollout_equal_the_dense_check(

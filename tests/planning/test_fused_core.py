@@ -189,9 +189,10 @@ def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
     Ts = palm_targets_around(OBJECT, 10, np.random.default_rng(5))
     targets = targets_for(robot, Ts)
     out = {}
-    for backend in ("cpu", "torch"):
-        cfg = FabricsConfig(backend=backend, dtype="float64")
+    for backend in ("cpu", "torch"):  # free steps off: the tensor backend evaluates every step
+        cfg = FabricsConfig(backend=backend, dtype="float64", free_step_factor=1)
         out[backend] = FabricsPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
+    out["cpu_free"] = FabricsPlanner(robot, T_base(), config=FabricsConfig()).plan(robot.q_home, targets, world)
     return out
 
 
@@ -206,6 +207,18 @@ def test_fused_rollout_equals_the_tensor_rollout(plans: dict) -> None:
     np.testing.assert_array_equal(a.reached, b.reached)
     np.testing.assert_array_equal(a.collision_free, b.collision_free)
     assert a.reached.sum() >= 3  # the comparison covers targets that are reached
+
+
+def test_free_steps_skip_evaluations_and_keep_the_outcome(plans: dict) -> None:
+    """The default CPU rollout's free steps: far fewer policy evaluations than steps, about
+    the reached targets of the rollout that evaluates every step, the same verdicts."""
+    every, free = plans["cpu"], plans["cpu_free"]
+    assert every.timings["copy_evaluations"] == every.timings["copy_steps"]
+    assert free.timings["copy_evaluations"] < 0.85 * free.timings["copy_steps"]
+    assert free.reached.sum() >= 3 and abs(int(free.reached.sum()) - int(every.reached.sum())) <= 1
+    np.testing.assert_array_equal(free.collision_free, every.collision_free)
+    with pytest.raises(ConfigError, match="free_step_factor"):
+        FabricsConfig(free_step_factor=3)
 
 
 def test_arrived_copies_end_inside_the_reach_threshold(plans: dict) -> None:

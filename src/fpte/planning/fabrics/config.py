@@ -65,6 +65,17 @@ class FabricsConfig:
     arrive_palm_speed: float = 0.02
     arrive_hand: float = 0.02
     check_every: int = 5  # steps between rest checks
+    # free steps (the compiled CPU backend): where every distance leaf of a copy is wider than
+    # free_clearance (m, beyond the barrier's push) and none would close half its gap within 4
+    # steps at its speed, no joint comes within its limit barrier, every sphere stays clear of
+    # the world to the midpoint and the palm is farther than free_palm_distance (m) from its
+    # target, the copy advances 2 steps of dt on one evaluation of the policy (the state in
+    # between on the straight joint-space segment, as a step of dt moves). 1: every step
+    # evaluated (the tensor backend always does: on a GPU the copies step together, so it
+    # would save nothing)
+    free_step_factor: int = 2
+    free_clearance: float = 0.008
+    free_palm_distance: float = 0.05
     max_waypoints: int = 101  # output subsampled to at most this many states
     hold_before_collision: bool = True
     dtype: str = "float32"  # "float32" | "float64" (the torch backend's; "cpu" is float64)
@@ -79,7 +90,8 @@ class FabricsConfig:
             "dt horizon_s position_gain rotation_gain position_saturation rotation_saturation "
             "push_range self_push_range brake_range approach_speed limit_margin rest_velocity "
             "rest_acceleration rest_palm_speed rest_palm_angular_speed rest_hand_velocity "
-            "speed_fraction velocity_scale arrive_position arrive_rotation arrive_palm_speed arrive_hand"
+            "speed_fraction velocity_scale arrive_position arrive_rotation arrive_palm_speed arrive_hand "
+            "free_palm_distance free_clearance"
         ).split()
         nonneg = (
             "task_damping rotation_weight obstacle_margin self_margin push_gain brake_gain "
@@ -90,6 +102,8 @@ class FabricsConfig:
         check_config_numbers(self, positive, nonneg)
         if self.velocity_scale > 1.0:
             raise ConfigError(f"FabricsConfig.velocity_scale must be <= 1, got {self.velocity_scale}")
+        if self.free_step_factor not in (1, 2):
+            raise ConfigError(f"FabricsConfig.free_step_factor must be 1 or 2, got {self.free_step_factor}")
         if self.check_every < 1 or self.max_waypoints < 2:
             raise ConfigError("FabricsConfig: check_every >= 1 and max_waypoints >= 2 are required")
         if self.dtype not in ("float32", "float64"):

@@ -58,9 +58,9 @@ else:  # pragma: no cover
     C_DT, C_PGAIN, C_RGAIN, C_PSAT, C_RSAT, C_TDAMP, C_OMARGIN, C_SMARGIN, C_PUSH, C_SPUSH, C_PUSHGAIN,
     C_VAPP, C_BRANGE, C_BGAIN, C_DMET, C_LMARGIN, C_LGAIN, C_LMET, C_HGAIN, C_HDAMP, C_POSTGAIN,
     C_DAMP, C_SPEEDFRAC, C_SPEEDDAMP, C_RESTV, C_RESTA, C_RESTPALM, C_RESTTURN, C_RESTHAND,
-    C_REACH, C_MARGIN, C_ARRP, C_ARRR, C_ARRV, C_ARRH,
-) = range(35)  # fmt: skip
-N_CFG = 35
+    C_REACH, C_MARGIN, C_ARRP, C_ARRR, C_ARRV, C_ARRH, C_FREEK, C_FREEPALM, C_FREECLR,
+) = range(38)  # fmt: skip
+N_CFG = 38
 
 
 def config_vector(c: FabricsConfig, reach: float, margin: float) -> np.ndarray:
@@ -82,16 +82,21 @@ def config_vector(c: FabricsConfig, reach: float, margin: float) -> np.ndarray:
     v[C_REACH], v[C_MARGIN] = reach, margin
     v[C_ARRP], v[C_ARRR] = c.arrive_position, c.arrive_rotation
     v[C_ARRV], v[C_ARRH] = c.arrive_palm_speed, c.arrive_hand
+    v[C_FREEK], v[C_FREEPALM], v[C_FREECLR] = c.free_step_factor, c.free_palm_distance, c.free_clearance
     return v
 
 
 # ---------------------------------------------------------------------- small kernels
 @njit(cache=True, inline="always")
-def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg):  # type: ignore[no-untyped-def]
-    """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]]) into M and f."""
+def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg, clr):  # type: ignore[no-untyped-def]
+    """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]]) into M and f; keeps in
+    clr[2] the least ``x / 2 + 4 dt min(xdot, 0)`` of the leaves (> 0: none closes half its gap
+    within 4 steps at its speed) and in clr[3] the least x (the free step's tests)."""
     xdot = 0.0
     for a in range(nc):
         xdot += row[cols[a]] * qd[cols[a]]
+    clr[2] = min(clr[2], 0.5 * x + 4.0 * cfg[C_DT] * min(xdot, 0.0))
+    clr[3] = min(clr[3], x)
     x = max(x, 1e-3)
     va = cfg[C_VAPP]
     approaching = 0.5 * (1.0 - np.tanh((xdot + va) / (0.5 * va)))
@@ -175,7 +180,7 @@ def _palm_leaf(  # type: ignore[no-untyped-def]
 def _world_leaves(  # type: ignore[no-untyped-def]
     qd, moves, n_moves, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
-    body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb, dws,
+    body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb, dws, clr,
 ):  # fmt: skip
     """One leaf per robot sphere within range of the world, body by body (a body whose bound
     is beyond ``reach`` of everything is skipped whole); returns the world clearance and fills
@@ -214,7 +219,7 @@ def _world_leaves(  # type: ignore[no-untyped-def]
                     cols[a] = moves[b, a]
                     row[cols[a]] = 0.0
                 _point_row(row, cols, nc, ax_w, a_x_p, x0, x1, x2, n0, n1, n2, 1.0)
-                _add_leaf(M, f, row, cols, nc, qd, xw, inv_push, cfg)
+                _add_leaf(M, f, row, cols, nc, qd, xw, inv_push, cfg, clr)
     return clearance
 
 
@@ -222,7 +227,7 @@ def _world_leaves(  # type: ignore[no-untyped-def]
 def _self_leaves(  # type: ignore[no-untyped-def]
     qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
-    cfg, x, ax_w, a_x_p, M, f, row, cols, cb,
+    cfg, x, ax_w, a_x_p, M, f, row, cols, cb, clr,
 ):  # fmt: skip
     """One leaf per arm sphere and its nearest allowed partner; returns the self clearance."""
     J = qd.shape[0]
@@ -261,7 +266,7 @@ def _self_leaves(  # type: ignore[no-untyped-def]
             if row[j] != 0.0:
                 cols[nc] = j
                 nc += 1
-        _add_leaf(M, f, row, cols, nc, qd, xs, inv_spush, cfg)
+        _add_leaf(M, f, row, cols, nc, qd, xs, inv_spush, cfg, clr)
     return clearance
 
 
@@ -306,11 +311,12 @@ def _accel(  # type: ignore[no-untyped-def]
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
-    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp, dws,
+    R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp, dws, clr,
 ):  # fmt: skip
     """qdd [J] at (q, qd); returns the clearance (world and arm-self minimum, margins in) and
-    fills palm_out [4, 4] with the palm pose, x [S, 3] with the sphere centres and dws [S]
-    with the spheres' world clearances (`_world_leaves`). The array
+    fills palm_out [4, 4] with the palm pose, x [S, 3] with the sphere centres, dws [S]
+    with the spheres' world clearances (`_world_leaves`) and clr [4] with the world and the
+    arm-self clearance and the leaves' tests of a free step (`_add_leaf`). The array
     arguments after cfg are scratch (allocated once per copy by the caller: an allocation per
     step is a reference count that both threads of the parallel rollout update)."""
     J = q.shape[0]
@@ -328,17 +334,19 @@ def _accel(  # type: ignore[no-untyped-def]
     _palm_leaf(qd, tp, tR, moves, n_moves, palm_body, palm_R, palm_p, task_w, cfg, R, p, ax_w, p_w, M, f,
                palm_out, Rerr, att, Jp)  # fmt: skip
     body_centers(R, p, body_center, body_radius, cb)
+    clr[2], clr[3] = 1e3, 1e3
     clearance = _world_leaves(
         qd, moves, n_moves, sphere_radius,
         box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
-        body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb, dws,
+        body_radius, body_sph_start, body_sph, cfg, x, ax_w, a_x_p, M, f, row, cols, box_ok, cb, dws, clr,
     )  # fmt: skip
     clear_self = _self_leaves(
         qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
         arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
-        cfg, x, ax_w, a_x_p, M, f, row, cols, cb,
+        cfg, x, ax_w, a_x_p, M, f, row, cols, cb, clr,
     )  # fmt: skip
     _joint_leaves_and_solve(q, qd, theta_p, q_rest, lo, hi, vmax, reg, n_arm, cfg, M, f, L, qdd)
+    clr[0], clr[1] = clearance, clear_self
     return min(clearance, clear_self)
 
 
@@ -398,21 +406,24 @@ def rollout(  # type: ignore[no-untyped-def]
     body_center, body_radius, body_sph_start, body_sph,
     arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
     lo, hi, vmax, reg, task_w, n_arm, cfg, n_steps, min_steps, check_every,
-    states, end_step, touched, clear_w,
+    states, end_step, touched, clear_w, evals,
 ):  # fmt: skip
     """Integrate every copy k (targets tps [K, 3], tRs [K, 3, 3], theta_ps [K, H]) from
     q_start [J] until it rests or n_steps pass. Fills states [K, n_steps + 1, J] and clear_w
     [K, n_steps + 1, S] (float32, each state's per-sphere world clearances, `_world_leaves`)
     up to each copy's end_step [K] (the rest is left to the caller), touched [K] (came within
-    1 mm)."""
+    1 mm) and evals [K] (how many times its policy was evaluated: fewer than its steps where
+    it took free steps, `FabricsConfig.free_step_factor`)."""
     K, J = tps.shape[0], q_start.shape[0]
     nb, S, nbox = parent.shape[0], sphere_body.shape[0], box_c.shape[0]
     dt = cfg[C_DT]
-    window = check_every * dt
+    free_k = int(cfg[C_FREEK])
+    reach, free_palm2, free_clr = cfg[C_REACH], cfg[C_FREEPALM] ** 2, cfg[C_FREECLR]
     for k in prange(K):
         R = np.empty((nb, 3, 3))
         p = np.empty((nb, 3))
         x = np.empty((S, 3))
+        x_mid = np.empty((S, 3))
         ax_w = np.zeros((J, 3))
         p_w = np.zeros((J, 3))
         a_x_p = np.empty((J, 3))
@@ -428,11 +439,14 @@ def rollout(  # type: ignore[no-untyped-def]
         cb = np.zeros((nb, 3))
         q = q_start.copy()
         qd = np.zeros(J)
+        qd_new = np.empty(J)
+        q_mid = np.empty(J)
         Rerr = np.empty((3, 3))
         att = np.empty(6)
         Jp = np.empty((6, J))
         Rd = np.empty((3, 3))
         dws = np.empty(S)
+        clr = np.empty(4)
         tp_k, tR_k, th_k = tps[k], tRs[k], theta_ps[k]  # views made once per copy, not per step
         for j in range(J):
             states[k, 0, j] = q[j]
@@ -441,7 +455,8 @@ def rollout(  # type: ignore[no-untyped-def]
         palm_frame(R, p, palm_body, palm_R, palm_p, prev)
         hit = False
         end = n_steps
-        for step in range(1, n_steps + 1):
+        step, n_eval, last_check, next_check = 0, 0, 0, check_every
+        while step < n_steps:
             clearance = _accel(
                 q, qd, tp_k, tR_k, th_k, q_start,
                 parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
@@ -450,33 +465,79 @@ def rollout(  # type: ignore[no-untyped-def]
                 body_center, body_radius, body_sph_start, body_sph,
                 arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,
-                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws,
+                R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws, clr,
             )  # fmt: skip
+            n_eval += 1
             for i in range(S):
-                clear_w[k, step - 1, i] = dws[i]
+                clear_w[k, step, i] = dws[i]
             if clearance < 1e-3:
                 hit = True
-            over = 1.0
-            for j in range(J):
-                qd[j] += qdd[j] * dt
-                over = max(over, abs(qd[j]) / vmax[j])
+            # a free step (FabricsConfig.free_step_factor): two steps on one evaluation, where
+            # no leaf but the attractors acts and the palm is still far from its target
+            m = 1
+            if free_k == 2 and step + 2 <= n_steps and clr[2] > 0.0 and clr[3] > free_clr:
+                e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
+                if e0 * e0 + e1 * e1 + e2 * e2 > free_palm2:
+                    m = 2
+            while True:
+                h = m * dt
+                over = 1.0
+                for j in range(J):
+                    qd_new[j] = qd[j] + qdd[j] * h
+                    over = max(over, abs(qd_new[j]) / vmax[j])
+                if m == 1:
+                    break
+                # taken only if no joint comes within its limit barrier and every sphere's
+                # world clearance less its motion to the midpoint is still positive, so that
+                # the midpoint's clearance row holds lower bounds that are verdicts too
+                ok = True
+                for j in range(J):
+                    qd_new[j] /= over
+                    q_mid[j] = q[j] + qd_new[j] * dt
+                    q_end = q[j] + qd_new[j] * h
+                    ok = ok and lo[j] + cfg[C_LMARGIN] < q_end < hi[j] - cfg[C_LMARGIN]
+                if ok:
+                    body_frames(q_mid, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+                    sphere_centers(R, p, sphere_body, sphere_local, x_mid)
+                    for i in range(S):
+                        d0, d1, d2 = x_mid[i, 0] - x[i, 0], x_mid[i, 1] - x[i, 1], x_mid[i, 2] - x[i, 2]
+                        x_mid[i, 0] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)  # sphere i's motion
+                        ok = ok and dws[i] - x_mid[i, 0] > 1e-3
+                if ok:
+                    break
+                m = 1
             vmax_seen, hand_v = 0.0, 0.0
-            for j in range(J):
-                qd[j] /= over
-                qn = q[j] + qd[j] * dt
-                qc = min(max(qn, lo[j]), hi[j])
-                if qc != qn:
-                    qd[j] = 0.0
-                q[j] = qc
-                states[k, step, j] = qc
-                vmax_seen = max(vmax_seen, abs(qd[j]))
-                if j >= n_arm:
-                    hand_v = max(hand_v, abs(qd[j]))
-            if step % check_every == 0:
+            if m == 2:
+                for j in range(J):
+                    qd[j] = qd_new[j]
+                    q[j] = q[j] + qd[j] * h
+                    states[k, step + 1, j] = q_mid[j]
+                    states[k, step + 2, j] = q[j]
+                    vmax_seen = max(vmax_seen, abs(qd[j]))
+                    if j >= n_arm:
+                        hand_v = max(hand_v, abs(qd[j]))
+                for i in range(S):  # the midpoint's lower bounds (a sphere's clearance is 1-Lipschitz)
+                    clear_w[k, step + 1, i] = min(dws[i] - x_mid[i, 0], reach)
+            else:
+                for j in range(J):
+                    qd[j] = qd_new[j] / over
+                    qn = q[j] + qd[j] * dt
+                    qc = min(max(qn, lo[j]), hi[j])
+                    if qc != qn:
+                        qd[j] = 0.0
+                    q[j] = qc
+                    states[k, step + 1, j] = qc
+                    vmax_seen = max(vmax_seen, abs(qd[j]))
+                    if j >= n_arm:
+                        hand_v = max(hand_v, abs(qd[j]))
+            step += m
+            if step >= next_check:
                 at_rest = _check_rest(
-                    step, min_steps, window, q, qdd, vmax_seen, hand_v, tp_k, tR_k, th_k, n_arm, cfg,
-                    palm, prev, Rd, Rerr,
+                    step, min_steps, (step - last_check) * dt, q, qdd, vmax_seen, hand_v, tp_k, tR_k, th_k,
+                    n_arm, cfg, palm, prev, Rd, Rerr,
                 )  # fmt: skip
+                last_check = step
+                next_check = step - step % check_every + check_every
                 if at_rest:
                     end = step
                     break
@@ -489,12 +550,13 @@ def rollout(  # type: ignore[no-untyped-def]
             body_center, body_radius, body_sph_start, body_sph,
             arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
             lo, hi, vmax, reg, task_w, n_arm, cfg,
-            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws,
+            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws, clr,
         )  # fmt: skip
         for i in range(S):
             clear_w[k, end, i] = dws[i]
         end_step[k] = end
         touched[k] = hit
+        evals[k] = n_eval
 
 
 # ---------------------------------------------------------------------- the caller
@@ -516,6 +578,7 @@ def rollout_cpu(
     states = np.empty((K, n_steps + 1, J))
     end = np.zeros(K, dtype=np.int64)
     touched = np.zeros(K, dtype=np.bool_)
+    evals = np.zeros(K, dtype=np.int64)
     clear_w = np.empty((K, n_steps + 1, len(tree.sphere_body)), dtype=np.float32)
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     T = targets.Ts_world_palm
@@ -528,7 +591,7 @@ def rollout_cpu(
         *tree.kernel_args,
         *pw.kernel_args,
         f64(lo), f64(hi), f64(robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
-        n_steps, min_steps, c.check_every, states, end, touched, clear_w,
+        n_steps, min_steps, c.check_every, states, end, touched, clear_w, evals,
     )  # fmt: skip
     t1 = time.perf_counter()
     steps = int(end.max()) if K else 0
@@ -540,5 +603,6 @@ def rollout_cpu(
         "rollout_s": t1 - t0,
         "steps": float(steps),
         "copy_steps": float(end.sum()),
+        "copy_evaluations": float(evals.sum()),
     }
     return states[:, : steps + 1], touched, timings, clear_w[:, : steps + 1]
