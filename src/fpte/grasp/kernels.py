@@ -21,6 +21,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from fpte._kernel_cache import invalidate_once
+
+invalidate_once()  # before any kernel is loaded from numba's cache
+
 __all__ = ["clip_lines", "cloud_contacts", "region_status", "rigid", "wall_contacts"]
 
 

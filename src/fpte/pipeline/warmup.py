@@ -9,9 +9,10 @@ a decision runs on the default scene, and `compile_notices` says which kernel is
 while one does (`fpte demo` prints it).
 
 Where the cache lives decides whether it survives: numba keys an entry by the kernel's source
-file (path, modification time and size), the argument types and the CPU (name and features).
-A reinstall or a source edit recompiles what it touched; a machine with another CPU compiles
-its own. The kernels' argument types are fixed where they enter (float64, int64, bool,
+file (path, modification time and size), the argument types and the CPU (name and features),
+but not by the files of the functions a kernel inlines, so fpte removes all of its cached
+kernels whenever any of its sources changed (`fpte._kernel_cache`): a reinstall or a source
+edit recompiles every kernel; a machine with another CPU compiles its own. The kernels' argument types are fixed where they enter (float64, int64, bool,
 C-contiguous), so one decision compiles each kernel once.
 """
 
