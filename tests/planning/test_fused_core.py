@@ -192,7 +192,8 @@ def plans(robot: RobotModel, world: WorldModel) -> dict[str, object]:
     for backend in ("cpu", "torch"):  # free steps off: the tensor backend evaluates every step
         cfg = FabricsConfig(backend=backend, dtype="float64", free_step_factor=1)
         out[backend] = FabricsPlanner(robot, T_base(), config=cfg).plan(robot.q_home, targets, world)
-    out["cpu_free"] = FabricsPlanner(robot, T_base(), config=FabricsConfig()).plan(robot.q_home, targets, world)
+    free = FabricsPlanner(robot, T_base(), config=FabricsConfig())
+    out["cpu_free"] = free.plan(robot.q_home, targets, world)
     return out
 
 

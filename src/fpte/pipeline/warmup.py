@@ -12,8 +12,9 @@ Where the cache lives decides whether it survives: numba keys an entry by the ke
 file (path, modification time and size), the argument types and the CPU (name and features),
 but not by the files of the functions a kernel inlines, so fpte removes all of its cached
 kernels whenever any of its sources changed (`fpte._kernel_cache`): a reinstall or a source
-edit recompiles every kernel; a machine with another CPU compiles its own. The kernels' argument types are fixed where they enter (float64, int64, bool,
-C-contiguous), so one decision compiles each kernel once.
+edit recompiles every kernel; a machine with another CPU compiles its own. The kernels'
+argument types are fixed where they enter (float64, int64, bool, C-contiguous), so one
+decision compiles each kernel once.
 """
 
 from __future__ import annotations
