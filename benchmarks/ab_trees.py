@@ -12,7 +12,8 @@ the weights are the working tree's). Reported: each tree's min / median wall tim
 timings over the rounds, and the median of the paired ratios base / new. ``--fresh-world``
 builds the planning world anew for every plan (outside the timer), as a new observation does,
 so what a planner caches per world is paid in every timed plan. The two trees' plans
-must agree on reached and collision-free rates, or the comparison is refused.
+must agree on reached and collision-free rates, or the comparison is refused (unless
+``--outcome-may-differ``: a change of the policy, both trees' rates reported).
 """
 
 from __future__ import annotations
@@ -98,6 +99,11 @@ def main() -> None:
     ap.add_argument("--object", default=None)
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--fresh-world", action="store_true", help="a new world (cloud) for every plan")
+    ap.add_argument(
+        "--outcome-may-differ",
+        action="store_true",
+        help="time trees whose plans differ (a change of the policy); both outcomes are reported",
+    )
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     from fpte.experiments.machine import machine_info
@@ -125,7 +131,7 @@ def main() -> None:
                 }
             )
     for key in ("reached", "collision_free"):
-        if {r[key] for r in rows["base"]} != {r[key] for r in rows["new"]}:
+        if {r[key] for r in rows["base"]} != {r[key] for r in rows["new"]} and not a.outcome_may_differ:
             sys.exit(f"the trees' plans differ in {key}: {rows['base'][0][key]} vs {rows['new'][0][key]}")
     same = {
         f: bool(np.array_equal(getattr(last["base"], f), getattr(last["new"], f)))
