@@ -68,3 +68,15 @@ def test_the_cache_folders_are_numbas() -> None:
     here = Path(__file__).resolve()
     want = caching.UserProvidedCacheLocator.get_suitable_cache_subpath(str(here))
     assert _subpath(here.parent) == want
+
+
+def test_a_process_with_its_own_cache_leaves_the_in_tree_cache_alone(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    root = _package(tmp_path)
+    invalidate_stale_kernels(root)  # the in-tree cache is stamped
+    files = _cached(root)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "elsewhere"))
+    assert invalidate_stale_kernels(root) == 0  # nothing of its own to remove yet
+    assert all(f.exists() for f in files)  # and the in-tree kernels are kept
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    assert invalidate_stale_kernels(root) == 0 and all(f.exists() for f in files)

@@ -7,8 +7,10 @@ grid, and an edit there, or an upgrade that changed only those files, would leav
 rollout running the old code without a word. So, once per process, before any kernel is
 loaded, `invalidate_stale_kernels` stamps the package's Python sources (every file's relative
 path, size and modification time); where the stamp differs from the one saved beside the cache,
-it removes every cached fpte kernel from each place numba may have put one (the package's
-``__pycache__`` folders, ``NUMBA_CACHE_DIR``, numba's user-wide cache) and saves the new stamp.
+it removes every cached fpte kernel from the cache this process's numba uses (under
+``NUMBA_CACHE_DIR`` where it is set, else the package's ``__pycache__`` folders and numba's
+user-wide fallback) and saves the new stamp there. A process with another ``NUMBA_CACHE_DIR``
+keeps its own stamp and leaves the other caches alone.
 The next call of each kernel then compiles it anew (`fpte warmup` does that ahead of time).
 """
 
@@ -42,26 +44,33 @@ def _subpath(source_dir: Path) -> str:
     return "_".join([source_dir.name, hashlib.sha1(str(source_dir).encode()).hexdigest()])
 
 
-def cache_dirs(root: Path = _ROOT) -> list[Path]:
-    """Every folder where numba may keep a cached kernel of a module under ``root``."""
-    dirs = {p.parent for p in root.rglob("*.py")}
-    out = [d / "__pycache__" for d in sorted(dirs)]
-    bases = []
-    env = os.environ.get("NUMBA_CACHE_DIR", "")
-    if env:
-        bases.append(Path(env))
+def _user_wide() -> Path | None:
     try:
         from numba.misc.appdirs import AppDirs
 
-        bases.append(Path(AppDirs(appname="numba", appauthor=False).user_cache_dir))
+        return Path(AppDirs(appname="numba", appauthor=False).user_cache_dir)
     except Exception:  # pragma: no cover - numba's layout moved; the in-tree folders remain
-        pass
-    for base in bases:
-        out += [base / _subpath(d) for d in sorted(dirs)]
+        return None
+
+
+def cache_dirs(root: Path = _ROOT) -> list[Path]:
+    """Every folder where this process's numba may keep a cached kernel of a module under
+    ``root``: under ``NUMBA_CACHE_DIR`` where it is set, else the ``__pycache__`` folders
+    beside the sources and numba's user-wide fallback for folders it cannot write."""
+    dirs = sorted({p.parent for p in root.rglob("*.py")})
+    env = os.environ.get("NUMBA_CACHE_DIR", "")
+    if env:
+        return [Path(env) / _subpath(d) for d in dirs]
+    out = [d / "__pycache__" for d in dirs]
+    wide = _user_wide()
+    if wide is not None:
+        out += [wide / _subpath(d) for d in dirs]
     return out
 
 
 def _stamp_file(root: Path) -> Path:
+    # beside the cache this process uses: another process with another NUMBA_CACHE_DIR keeps
+    # its own stamp and cleans only its own cache
     env = os.environ.get("NUMBA_CACHE_DIR", "")
     if env:
         return Path(env) / f"{_STAMP_NAME}.{hashlib.sha1(str(root).encode()).hexdigest()[:12]}"
@@ -69,8 +78,9 @@ def _stamp_file(root: Path) -> Path:
 
 
 def invalidate_stale_kernels(root: Path = _ROOT) -> int:
-    """Remove fpte's cached kernels when the sources changed since they were saved; returns
-    how many cache files were removed (0: the cache matched, or could not be written)."""
+    """Remove fpte's cached kernels from the cache this process uses when the sources changed
+    since they were saved; returns how many cache files were removed (0: the cache matched,
+    or could not be written)."""
     stamp = sources_stamp(root)
     where = _stamp_file(root)
     try:
