@@ -156,9 +156,8 @@ def _build(oc: np.ndarray, orad: np.ndarray, pad: float) -> tuple[np.ndarray, np
 
 
 @njit(cache=True, inline="always")
-def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyped-def]
-    """(first, end, listed) for a point: the candidates are grid_i[first:end] where listed,
-    else every object sphere first..end-1 (the point is outside the grid)."""
+def _cell(x0, x1, x2, grid_f, grid_i):  # type: ignore[no-untyped-def]
+    """The index of the grid cell holding a point, or -1 outside the grid (or no grid)."""
     n0, n1, n2 = grid_i[0], grid_i[1], grid_i[2]
     if n0 > 0:
         inv = grid_f[3]
@@ -166,11 +165,20 @@ def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyp
         i1 = int(math.floor((x1 - grid_f[1]) * inv))
         i2 = int(math.floor((x2 - grid_f[2]) * inv))
         if 0 <= i0 < n0 and 0 <= i1 < n1 and 0 <= i2 < n2:
-            c = (i0 * n1 + i1) * n2 + i2
-            off = 5 + n0 * n1 * n2
-            first, end = off + grid_i[4 + c], off + grid_i[5 + c]
-            if end > first:  # a listed cell holds at least the nearest sphere
-                return first, end, True
+            return (i0 * n1 + i1) * n2 + i2
+    return -1
+
+
+@njit(cache=True, inline="always")
+def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyped-def]
+    """(first, end, listed) for a point: the candidates are grid_i[first:end] where listed,
+    else every object sphere first..end-1 (the point is outside the grid)."""
+    c = _cell(x0, x1, x2, grid_f, grid_i)
+    if c >= 0:
+        off = 5 + grid_i[0] * grid_i[1] * grid_i[2]
+        first, end = off + grid_i[4 + c], off + grid_i[5 + c]
+        if end > first:  # a listed cell holds at least the nearest sphere
+            return first, end, True
     return 0, n_obj, False
 
 
@@ -178,12 +186,5 @@ def candidate_range(x0, x1, x2, grid_f, grid_i, n_obj):  # type: ignore[no-untyp
 def cell_lower_bound(x0, x1, x2, grid_f, grid_i):  # type: ignore[no-untyped-def]
     """A lower bound of the object's signed distance at a point: its cell's (module doc);
     -inf outside the grid or where there is no object."""
-    n0, n1, n2 = grid_i[0], grid_i[1], grid_i[2]
-    if n0 > 0:
-        inv = grid_f[3]
-        i0 = int(math.floor((x0 - grid_f[0]) * inv))
-        i1 = int(math.floor((x1 - grid_f[1]) * inv))
-        i2 = int(math.floor((x2 - grid_f[2]) * inv))
-        if 0 <= i0 < n0 and 0 <= i1 < n1 and 0 <= i2 < n2:
-            return grid_f[4 + (i0 * n1 + i1) * n2 + i2]
-    return -np.inf
+    c = _cell(x0, x1, x2, grid_f, grid_i)
+    return grid_f[4 + c] if c >= 0 else -np.inf
