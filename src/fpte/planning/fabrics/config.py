@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from fpte._validate import check_config_numbers
 from fpte.errors import ConfigError
 from fpte.planning.backend import check_backend_fields
+from fpte.planning.via import ViaConfig
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,9 @@ class FabricsConfig:
     free_clearance: float = 0.008
     free_palm_distance: float = 0.05
     max_waypoints: int = 101  # output subsampled to at most this many states
+    # via poses (`fpte.planning.via`): a target with a box overhead (a shelf's board) is
+    # approached through the pose in front of it, out from under the box; None: straight at it
+    via: ViaConfig | None = ViaConfig()
     hold_before_collision: bool = True
     dtype: str = "float32"  # "float32" | "float64" (the torch backend's; "cpu" is float64)
     # where the rollout runs, by the rule of `fpte.planning.backend`: "auto" runs the compiled

@@ -58,9 +58,9 @@ else:  # pragma: no cover
     C_DT, C_PGAIN, C_RGAIN, C_PSAT, C_RSAT, C_TDAMP, C_OMARGIN, C_SMARGIN, C_PUSH, C_SPUSH, C_PUSHGAIN,
     C_VAPP, C_BRANGE, C_BGAIN, C_DMET, C_LMARGIN, C_LGAIN, C_LMET, C_HGAIN, C_HDAMP, C_POSTGAIN,
     C_DAMP, C_SPEEDFRAC, C_SPEEDDAMP, C_RESTV, C_RESTA, C_RESTPALM, C_RESTTURN, C_RESTHAND,
-    C_REACH, C_MARGIN, C_ARRP, C_ARRR, C_ARRV, C_ARRH, C_FREEK, C_FREEPALM, C_FREECLR,
-) = range(38)  # fmt: skip
-N_CFG = 38
+    C_REACH, C_MARGIN, C_ARRP, C_ARRR, C_ARRV, C_ARRH, C_FREEK, C_FREEPALM, C_FREECLR, C_VIAP, C_VIAR,
+) = range(40)  # fmt: skip
+N_CFG = 40
 
 
 def config_vector(c: FabricsConfig, reach: float, margin: float) -> np.ndarray:
@@ -83,6 +83,8 @@ def config_vector(c: FabricsConfig, reach: float, margin: float) -> np.ndarray:
     v[C_ARRP], v[C_ARRR] = c.arrive_position, c.arrive_rotation
     v[C_ARRV], v[C_ARRH] = c.arrive_palm_speed, c.arrive_hand
     v[C_FREEK], v[C_FREEPALM], v[C_FREECLR] = c.free_step_factor, c.free_palm_distance, c.free_clearance
+    if c.via is not None:
+        v[C_VIAP], v[C_VIAR] = c.via.switch_position, c.via.switch_rotation
     return v
 
 
@@ -399,7 +401,7 @@ def _check_rest(  # type: ignore[no-untyped-def]
 # ---------------------------------------------------------------------- the rollout
 @njit(cache=True, parallel=True)
 def rollout(  # type: ignore[no-untyped-def]
-    q_start, tps, tRs, theta_ps,
+    q_start, tps, tRs, theta_ps, vps, vRs, n_via,
     parent, R_local, p_local, joint_col, q0, axis, anchor, moves, n_moves, palm_body, palm_R, palm_p,
     sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
@@ -409,11 +411,14 @@ def rollout(  # type: ignore[no-untyped-def]
     states, end_step, touched, clear_w, evals,
 ):  # fmt: skip
     """Integrate every copy k (targets tps [K, 3], tRs [K, 3, 3], theta_ps [K, H]) from
-    q_start [J] until it rests or n_steps pass. Fills states [K, n_steps + 1, J] and clear_w
-    [K, n_steps + 1, S] (float32, each state's per-sphere world clearances, `_world_leaves`)
-    up to each copy's end_step [K] (the rest is left to the caller), touched [K] (came within
-    1 mm) and evals [K] (how many times its policy was evaluated: fewer than its steps where
-    it took free steps, `FabricsConfig.free_step_factor`)."""
+    q_start [J] until it rests or n_steps pass; a copy is pulled to its n_via [K] via poses
+    (vps [K, V, 3], vRs [K, V, 3, 3]) in turn, each until its palm is within the config's
+    switch distance and angle of it or it comes to rest short of it, then to its target.
+    Fills states [K, n_steps + 1, J] and clear_w [K, n_steps + 1, S] (float32, each state's
+    per-sphere world clearances, `_world_leaves`) up to each copy's end_step [K] (the rest is
+    left to the caller), touched [K] (came within 1 mm) and evals [K] (how many times its
+    policy was evaluated: fewer than its steps where it took free steps,
+    `FabricsConfig.free_step_factor`)."""
     K, J = tps.shape[0], q_start.shape[0]
     nb, S, nbox = parent.shape[0], sphere_body.shape[0], box_c.shape[0]
     dt = cfg[C_DT]
@@ -447,7 +452,10 @@ def rollout(  # type: ignore[no-untyped-def]
         Rd = np.empty((3, 3))
         dws = np.empty(S)
         clr = np.empty(4)
-        tp_k, tR_k, th_k = tps[k], tRs[k], theta_ps[k]  # views made once per copy, not per step
+        vi = 0
+        on_via = n_via[k] > 0
+        tp_k, tR_k = (vps[k, 0], vRs[k, 0]) if on_via else (tps[k], tRs[k])  # views, made once per phase
+        th_k = theta_ps[k]
         for j in range(J):
             states[k, 0, j] = q[j]
         # the palm at the start
@@ -468,6 +476,19 @@ def rollout(  # type: ignore[no-untyped-def]
                 R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws, clr,
             )  # fmt: skip
             n_eval += 1
+            if on_via:  # near enough its via: on to the next pose (this step's pull was the via's)
+                e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
+                if e0 * e0 + e1 * e1 + e2 * e2 < cfg[C_VIAP] ** 2:
+                    for i in range(3):
+                        for j in range(3):
+                            Rerr[i, j] = (
+                                tR_k[i, 0] * palm[j, 0] + tR_k[i, 1] * palm[j, 1] + tR_k[i, 2] * palm[j, 2]
+                            )
+                    a0, a1, a2 = _rotvec(Rerr)
+                    if a0 * a0 + a1 * a1 + a2 * a2 < cfg[C_VIAR] ** 2:
+                        vi += 1
+                        on_via = vi < n_via[k]
+                        tp_k, tR_k = (vps[k, vi], vRs[k, vi]) if on_via else (tps[k], tRs[k])
             for i in range(S):
                 clear_w[k, step, i] = dws[i]
             if clearance < 1e-3:
@@ -538,7 +559,11 @@ def rollout(  # type: ignore[no-untyped-def]
                 )  # fmt: skip
                 last_check = step
                 next_check = step - step % check_every + check_every
-                if at_rest:
+                if at_rest and on_via:  # stalled short of a via: on to the next pose
+                    vi += 1
+                    on_via = vi < n_via[k]
+                    tp_k, tR_k = (vps[k, vi], vRs[k, vi]) if on_via else (tps[k], tRs[k])
+                elif at_rest:
                     end = step
                     break
         # the last state's clearances (its step was not computed; qdd, palm: scratch now)
@@ -561,11 +586,17 @@ def rollout(  # type: ignore[no-untyped-def]
 
 # ---------------------------------------------------------------------- the caller
 def rollout_cpu(
-    core: RobotCore, c: FabricsConfig, q_start: np.ndarray, targets: PlanTargets, checker: CollisionChecker
+    core: RobotCore,
+    c: FabricsConfig,
+    q_start: np.ndarray,
+    targets: PlanTargets,
+    checker: CollisionChecker,
+    vias: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, float], np.ndarray]:
     """The compiled rollout: (states [K, steps + 1, J], touched [K], timings, the states'
     per-sphere world clearances [K, steps + 1, S] float32, margin included: exact below the
-    kernel's reach minus the margin, lower bounds elsewhere)."""
+    kernel's reach minus the margin, lower bounds elsewhere). ``vias``: (Ts_world_via
+    [K, V, 4, 4], n_via [K]) of `fpte.planning.via.via_poses`, or None for none."""
     t_setup = time.perf_counter()
     robot, tree = core.robot, core.packed
     K, J, A = len(targets), robot.n_joints, robot.n_arm
@@ -573,7 +604,9 @@ def rollout_cpu(
     pairs = SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
     pw = PackedWorld.from_checker(checker, tree, pairs)
     cfg = config_vector(c, reach=c.brake_range + c.obstacle_margin + 0.01, margin=checker.margin)
-    n_steps = int(math.ceil(c.horizon_s / c.dt))
+    # copies going through vias travel farther: the horizon grows by the via config's extra
+    horizon = c.horizon_s + (c.via.extra_horizon_s if vias is not None and c.via is not None else 0.0)
+    n_steps = int(math.ceil(horizon / c.dt))
     min_steps = int(math.ceil(c.min_time_s / c.dt))
     states = np.empty((K, n_steps + 1, J))
     end = np.zeros(K, dtype=np.int64)
@@ -582,12 +615,14 @@ def rollout_cpu(
     clear_w = np.empty((K, n_steps + 1, len(tree.sphere_body)), dtype=np.float32)
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     T = targets.Ts_world_palm
+    V, n_via = (T[:, None], np.zeros(K, dtype=np.int64)) if vias is None else vias
     reg = np.where(np.arange(J) < A, c.posture_metric, 1.0)
     task_w = np.array([1.0, 1.0, 1.0] + [c.rotation_weight] * 3)
     t0 = time.perf_counter()
     rollout(  # type: ignore[call-arg]
         f64(q_start), f64(T[:, :3, 3]), f64(T[:, :3, :3]),
         f64(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
+        f64(V[:, :, :3, 3]), f64(V[:, :, :3, :3]), np.ascontiguousarray(n_via, dtype=np.int64),
         *tree.kernel_args,
         *pw.kernel_args,
         f64(lo), f64(hi), f64(robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,

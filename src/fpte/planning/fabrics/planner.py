@@ -20,6 +20,7 @@ from fpte.planning.planner import (
     hold_before_first_collision,
     register_planner,
 )
+from fpte.planning.via import via_poses
 from fpte.robot.robot_model import RobotModel
 
 
@@ -46,10 +47,14 @@ class FabricsPlanner(Planner):
         c = self.config
         assert isinstance(checker, CollisionChecker)
         clear_w = None  # the states' per-sphere world clearances, where the rollout has them
+        vias = None if c.via is None else via_poses(targets.Ts_world_palm, world, self.T_world_base, c.via)
+        if vias is not None and not vias[1].any():
+            vias = None
         if self._torch is None:
-            traj, touched_np, timings, clear_w = rollout_cpu(self.core, c, q_start, targets, checker)
+            traj, touched_np, timings, clear_w = rollout_cpu(self.core, c, q_start, targets, checker, vias)
         else:
-            traj, touched_np, timings = self._torch.rollout(q_start, targets, world, checker)
+            traj, touched_np, timings = self._torch.rollout(q_start, targets, world, checker, vias)
+        timings["vias"] = 0.0 if vias is None else float(np.count_nonzero(vias[1]))
         K, J = len(targets), self.robot.n_joints
         stride = max(1, int(math.ceil((traj.shape[1] - 1) / (c.max_waypoints - 1))))
         idx = np.arange(0, traj.shape[1], stride)

@@ -170,9 +170,15 @@ class TorchFabrics:
         return qdd, clearance, fk.palm
 
     def rollout(
-        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: CollisionChecker
+        self,
+        q_start: np.ndarray,
+        targets: PlanTargets,
+        world: object,
+        checker: CollisionChecker,
+        vias: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
-        """The batched tensor rollout: (states [K, steps + 1, J], touched [K], timings)."""
+        """The batched tensor rollout: (states [K, steps + 1, J], touched [K], timings);
+        ``vias`` as `fpte.planning.fabrics.cpu.rollout_cpu` takes them."""
         c = self.config
         timings: dict[str, float] = {}
         t_setup = time.perf_counter()
@@ -186,9 +192,18 @@ class TorchFabrics:
         inv_range = np.full(S, 1.0 / c.push_range)
         if pairs is not None:
             inv_range = np.concatenate([inv_range, np.full(len(pairs), 1.0 / c.self_push_range)])
+        # the poses each copy is pulled to in turn: its vias, then its target
+        n_via = np.zeros(K, dtype=np.int64) if vias is None else np.asarray(vias[1], dtype=np.int64)
+        V = targets.Ts_world_palm[:, None] if vias is None else vias[0]
+        seq = np.concatenate([V, targets.Ts_world_palm[:, None]], axis=1)  # [K, V + 1, 4, 4]
+        seq[np.arange(K), n_via] = targets.Ts_world_palm
+        seq_p, seq_R = t(seq[:, :, :3, 3]), t(seq[:, :, :3, :3])
+        vi = torch.zeros(K, dtype=torch.long, device=self.device)
+        n_via_t = torch.as_tensor(n_via, device=self.device)
+        T_goal = seq[:, 0]
         ep = _Episode(
-            target_p=t(targets.Ts_world_palm[:, :3, 3]),
-            target_R=t(targets.Ts_world_palm[:, :3, :3]),
+            target_p=t(T_goal[:, :3, 3]),
+            target_R=t(T_goal[:, :3, :3]),
             theta_p=t(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
             q_rest=q.clone(),
             world=world_chk,
@@ -199,7 +214,8 @@ class TorchFabrics:
         qd = torch.zeros_like(q)
         resting = torch.zeros(K, dtype=torch.bool, device=self.device)
         touched = torch.zeros(K, dtype=torch.bool, device=self.device)
-        n_steps = int(math.ceil(c.horizon_s / c.dt))
+        horizon = c.horizon_s + (c.via.extra_horizon_s if vias is not None and c.via is not None else 0.0)
+        n_steps = int(math.ceil(horizon / c.dt))
         min_steps = int(math.ceil(c.min_time_s / c.dt))
         states = [q]
         palm_prev = self.tkin.forward(q).palm
@@ -214,6 +230,22 @@ class TorchFabrics:
                 qa, qda = q[act], qd[act]
                 qdd, clearance, palm = self._accel(qa, qda, ep_act)
                 copy_steps += len(act)
+                on_via = vi[act] < n_via_t[act] if vias is not None else None
+                if on_via is not None and bool(on_via.any()):  # near its via: on to the next pose
+                    assert c.via is not None
+                    e_p = (ep_act.target_p - palm[:, :3, 3]).norm(dim=-1)
+                    dR = ep_act.target_R @ palm[:, :3, :3].transpose(1, 2)
+                    e_r = rotation_vector_torch(dR).norm(dim=-1)
+                    switch = on_via & (e_p < c.via.switch_position) & (e_r < c.via.switch_rotation)
+                    if bool(switch.any()):
+                        rows = act[switch]
+                        vi[rows] += 1
+                        ep = replace(
+                            ep,
+                            target_p=ep.target_p.index_copy(0, rows, seq_p[rows, vi[rows]]),
+                            target_R=ep.target_R.index_copy(0, rows, seq_R[rows, vi[rows]]),
+                        )
+                        ep_act = ep.select(act)
                 touched[act] |= clearance < 1e-3
                 qda = qda + qdd * c.dt
                 over = (qda.abs() / self._vmax).amax(-1, keepdim=True).clamp(min=1.0)
@@ -246,6 +278,17 @@ class TorchFabrics:
                     arrived = (e_pos < c.arrive_position) & (e_rot.norm(dim=-1) < c.arrive_rotation)
                     arrived &= (moved < c.arrive_palm_speed * window) & (e_hand < c.arrive_hand)
                     calm |= arrived
+                    stalled = calm & (vi[act] < n_via_t[act])  # short of a via: on to the next pose
+                    if vias is not None and bool(stalled.any()):
+                        rows = act[stalled]
+                        vi[rows] += 1
+                        ep = replace(
+                            ep,
+                            target_p=ep.target_p.index_copy(0, rows, seq_p[rows, vi[rows]]),
+                            target_R=ep.target_R.index_copy(0, rows, seq_R[rows, vi[rows]]),
+                        )
+                        ep_act = ep.select(act)
+                        calm &= ~stalled
                     if bool(calm.any()):
                         resting[act[calm]] = True
                         qd[act[calm]] = 0.0
