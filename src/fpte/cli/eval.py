@@ -35,6 +35,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="evaluator-guided sampling: propose OVERSAMPLE x K, plan to the K best",
     )
     e.add_argument(
+        "--reach-screen",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="turned copies of the proposals screened by IK (auto: where a box is over the object)",
+    )
+    e.add_argument(
         "--refine-steps",
         type=int,
         default=0,
@@ -119,6 +125,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         save_decisions=args.save_decisions,
         oversample=args.oversample,
         refine_steps=args.refine_steps,
+        reach_screen=args.reach_screen,
         mesh_rest_pose=args.mesh_pose,
         mesh_density=args.density,
         camera=args.camera,

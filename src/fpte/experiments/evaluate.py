@@ -73,10 +73,14 @@ class EvalConfig:
     mesh_rest_pose: str = "auto"  # a mesh directory's meshes: load_mesh_object's rest_pose
     mesh_density: float = DEFAULT_MESH_DENSITY  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
     camera: str = "drawn"  # each episode's camera drawn from its seed, or "nominal" (`episode_camera`)
+    reach_screen: str = "auto"  # `fpte.pipeline.reach_screen`: "auto" (under a board), "on", "off"
 
     def __post_init__(self) -> None:
+        from fpte.pipeline.reach_screen import MODES
         from fpte.scene.objects.rest_pose import REST_POSES
 
+        if self.reach_screen not in MODES:
+            raise ConfigError(f"EvalConfig.reach_screen {self.reach_screen!r} is not one of {MODES}")
         if self.camera not in CAMERAS:
             raise ConfigError(f"EvalConfig.camera {self.camera!r} is not one of {CAMERAS}")
         if self.mesh_rest_pose not in REST_POSES:
@@ -280,9 +284,13 @@ class SceneRunner:
         self.basis = BasisPointSet.from_config(BpsConfig())
         ev = load_evaluator(cfg.evaluator)
         proposer = make_proposer(cfg.generator, self.robot, ev, cfg.oversample, cfg.refine_steps)
+        from fpte.pipeline.reach_screen import ReachScreenConfig
         from fpte.planning.planner import ReachThreshold
 
-        scfg = StrategyConfig(k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed)
+        scfg = StrategyConfig(
+            k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed,
+            reach_screen=ReachScreenConfig(mode=cfg.reach_screen),
+        )  # fmt: skip
         popts = {"threshold": ReachThreshold(position_m=cfg.reach_position_m)}
         self.strategies = [
             make_strategy(s, proposer, ev, self.robot, config=scfg, planner_options=popts)

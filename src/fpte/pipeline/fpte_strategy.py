@@ -30,7 +30,7 @@ class FpteStrategy(Strategy):
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
         t = dict[str, float]()
-        grasps = self._propose(obs, seed, t)
+        grasps = self._propose(obs, seed, t, world, q_start, T_world_base)
         t0 = time.perf_counter()
         plan = self.planner_for(T_world_base).plan(q_start, self.targets(obs, grasps), world)
         t["plan_s"] = time.perf_counter() - t0

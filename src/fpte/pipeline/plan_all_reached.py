@@ -24,7 +24,7 @@ class PlanAllReachedStrategy(Strategy):
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
         t = dict[str, float]()
-        grasps = self._propose(obs, seed, t)
+        grasps = self._propose(obs, seed, t, world, q_start, T_world_base)
         t0 = time.perf_counter()
         scores = self.evaluator.score(obs.bps, grasps)
         t["evaluate_s"] = time.perf_counter() - t0

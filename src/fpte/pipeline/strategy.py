@@ -22,6 +22,7 @@ from fpte.models.evaluator import GraspEvaluator
 from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import Observation
 from fpte.pipeline.proposers import Proposer
+from fpte.pipeline.reach_screen import ReachScreenConfig, reach_screen, screen_applies
 from fpte.pipeline.sanity import gate_decision_inputs
 from fpte.planning import PlanTargets, make_planner
 from fpte.planning.planner import Planner
@@ -35,6 +36,8 @@ class StrategyConfig:
     abstain_below: float | None = None  # execute nothing when the best score is lower
     max_plans: int = 3  # traditional: targets tried, best-ranked first (the paper's real-world 3)
     seed: int = 0
+    # proposals the arm can reach under a shelf's board (`fpte.pipeline.reach_screen`)
+    reach_screen: ReachScreenConfig = ReachScreenConfig()
 
     def __post_init__(self) -> None:
         if self.k < 1 or self.max_plans < 1:
@@ -96,11 +99,35 @@ class Strategy(ABC):
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision: ...
 
-    def _propose(self, obs: Observation, seed: int, timings: dict[str, float]) -> Grasps:
-        """Step 1 for both strategies: K proposals, timed into ``timings["propose_s"]``."""
+    def _propose(
+        self,
+        obs: Observation,
+        seed: int,
+        timings: dict[str, float],
+        world: object = None,
+        q_start: np.ndarray | None = None,
+        T_world_base: np.ndarray | None = None,
+    ) -> Grasps:
+        """Step 1 for every strategy: K proposals, timed into ``timings["propose_s"]``; where
+        the reach screen applies (`fpte.pipeline.reach_screen`, given the world, the start and
+        the base), the K it keeps, its time in ``timings["screen_s"]`` and the share it found
+        reachable in ``timings["screen_reachable"]``."""
         t0 = time.perf_counter()
         grasps = self.proposer.propose(obs, self.config.k, seed)
         timings["propose_s"] = time.perf_counter() - t0
+        rs = self.config.reach_screen
+        if (
+            q_start is not None
+            and T_world_base is not None
+            and world is not None
+            and screen_applies(rs, obs, world)
+        ):
+            out = reach_screen(
+                grasps, self.config.k, obs, world, q_start, T_world_base, self.robot, self.evaluator, rs
+            )
+            timings["screen_s"] = out.seconds
+            timings["screen_reachable"] = float(out.reachable.mean())
+            grasps = out.grasps
         return grasps
 
     def _abstains(self, score: float) -> bool:

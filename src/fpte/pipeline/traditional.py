@@ -22,7 +22,7 @@ class TraditionalStrategy(Strategy):
         self, obs: Observation, world: object, q_start: np.ndarray, T_world_base: np.ndarray, seed: int
     ) -> Decision:
         c, t = self.config, dict[str, float]()
-        grasps = self._propose(obs, seed, t)
+        grasps = self._propose(obs, seed, t, world, q_start, T_world_base)
         t0 = time.perf_counter()
         scores = self.evaluator.score(obs.bps, grasps)
         t["evaluate_s"] = time.perf_counter() - t0
