@@ -201,6 +201,16 @@ class TorchFabrics:
         vi = torch.zeros(K, dtype=torch.long, device=self.device)
         n_via_t = torch.as_tensor(n_via, device=self.device)
         T_goal = seq[:, 0]
+
+        def next_pose(ep: _Episode, rows: torch.Tensor) -> _Episode:
+            """The episode with the copies ``rows`` pulled to the pose after their current one."""
+            vi[rows] += 1
+            return replace(
+                ep,
+                target_p=ep.target_p.index_copy(0, rows, seq_p[rows, vi[rows]]),
+                target_R=ep.target_R.index_copy(0, rows, seq_R[rows, vi[rows]]),
+            )
+
         ep = _Episode(
             target_p=t(T_goal[:, :3, 3]),
             target_R=t(T_goal[:, :3, :3]),
@@ -238,13 +248,7 @@ class TorchFabrics:
                     e_r = rotation_vector_torch(dR).norm(dim=-1)
                     switch = on_via & (e_p < c.via.switch_position) & (e_r < c.via.switch_rotation)
                     if bool(switch.any()):
-                        rows = act[switch]
-                        vi[rows] += 1
-                        ep = replace(
-                            ep,
-                            target_p=ep.target_p.index_copy(0, rows, seq_p[rows, vi[rows]]),
-                            target_R=ep.target_R.index_copy(0, rows, seq_R[rows, vi[rows]]),
-                        )
+                        ep = next_pose(ep, act[switch])
                         ep_act = ep.select(act)
                 touched[act] |= clearance < 1e-3
                 qda = qda + qdd * c.dt
@@ -280,13 +284,7 @@ class TorchFabrics:
                     calm |= arrived
                     stalled = calm & (vi[act] < n_via_t[act])  # short of a via: on to the next pose
                     if vias is not None and bool(stalled.any()):
-                        rows = act[stalled]
-                        vi[rows] += 1
-                        ep = replace(
-                            ep,
-                            target_p=ep.target_p.index_copy(0, rows, seq_p[rows, vi[rows]]),
-                            target_R=ep.target_R.index_copy(0, rows, seq_R[rows, vi[rows]]),
-                        )
+                        ep = next_pose(ep, act[stalled])
                         ep_act = ep.select(act)
                         calm &= ~stalled
                     if bool(calm.any()):
