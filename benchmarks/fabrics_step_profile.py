@@ -47,12 +47,13 @@ def _loop_accel(qs, qds, kidx, tps, tRs, ths, args):  # type: ignore[no-untyped-
     L, qdd, palm = np.zeros((J, J)), np.empty(J), np.zeros((4, 4))
     box_ok, cb = np.zeros(max(nbox, 1), dtype=np.bool_), np.zeros((nb, 3))
     Rerr, att, Jp, dws = np.empty((3, 3)), np.empty(6), np.empty((6, J)), np.empty(S)
+    clr = np.empty(4)
     acc = 0.0
     for i in range(qs.shape[0]):
         k = kidx[i]
         acc += ff._accel(
             qs[i], qds[i], tps[k], tRs[k], ths[k], *args,
-            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws,
+            R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws, clr,
         )  # fmt: skip
     return acc
 
@@ -129,9 +130,9 @@ def main() -> None:
 
     rollout = fp.rollout_cpu
 
-    def spy(core, c, q, t, checker):  # type: ignore[no-untyped-def]
+    def spy(core, c, q, t, checker, vias=None):  # type: ignore[no-untyped-def]
         seen["checker"] = checker
-        out = rollout(core, c, q, t, checker)
+        out = rollout(core, c, q, t, checker, vias)
         seen["states"] = out[0]
         return out
 

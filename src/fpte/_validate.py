@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -50,3 +52,31 @@ def check_config_numbers(cfg: object, positive: Sequence[str] = (), nonnegative:
         v = getattr(cfg, name)
         if not (np.isfinite(v) and v >= 0):
             raise ConfigError(f"{cls}.{name} must be finite and >= 0, got {v}")
+
+
+def config_overrides(config_cls: type, items: Sequence[str], option: str = "--set") -> dict[str, Any]:
+    """``["dropout=0.1", ...]`` (a command line's ``option KEY=VALUE`` items) -> typed overrides
+    of a config dataclass's fields; ConfigError for an unknown key, a field that is not a
+    number, flag or string, or a value of the wrong type."""
+    from fpte.errors import ConfigError
+
+    fields = {f.name: f for f in dataclasses.fields(config_cls)}
+    scalar = {k: f for k, f in fields.items() if type(f.default) in (bool, int, float, str)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or key not in scalar:
+            known = ", ".join(sorted(scalar))
+            raise ConfigError(f"{option} {item!r}: expected KEY=VALUE with KEY one of {known}")
+        kind: type = type(scalar[key].default)
+        try:
+            if kind is bool:
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                out[key] = text.lower() in ("true", "1")
+            else:
+                out[key] = kind(text)
+        except ValueError:
+            raise ConfigError(f"{option} {item!r}: {key} takes a {kind.__name__}") from None
+    return out

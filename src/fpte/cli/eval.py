@@ -25,6 +25,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     e.add_argument("--planner", default="fabrics")
+    e.add_argument(
+        "--planner-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a field of the planner's config (e.g. brake_range=0.03 for fabrics); repeatable",
+    )
     e.add_argument("--strategies", default="fpte,traditional", help="comma-separated strategy names")
     e.add_argument("--k", type=k_int, default=64, help="grasp targets per decision")
     e.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
@@ -118,6 +125,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         generator=args.generator,
         evaluator=args.evaluator,
         planner=args.planner,
+        planner_options=tuple(args.planner_option),
         strategies=tuple(s.strip() for s in args.strategies.split(",") if s.strip()),
         k=args.k,
         max_plans=args.max_plans,

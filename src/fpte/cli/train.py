@@ -194,31 +194,6 @@ def run_choice_temperature(args: argparse.Namespace) -> int:
     return 0
 
 
-def config_overrides(config_cls: type, items: list[str]) -> dict[str, Any]:
-    """``["dropout=0.1", ...]`` -> typed overrides of a config dataclass's fields."""
-    from fpte.errors import ConfigError
-
-    fields = {f.name: f for f in dataclasses.fields(config_cls)}
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or key not in fields:
-            known = ", ".join(sorted(fields))
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE with KEY one of {known}")
-        kind: type = type(fields[key].default)
-        try:
-            if kind is bool:
-                if text.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(text)
-                out[key] = text.lower() in ("true", "1")
-            else:
-                out[key] = kind(text)
-        except ValueError:
-            raise ConfigError(f"--set {item!r}: {key} takes a {kind.__name__}") from None
-    return out
-
-
 def run_train(args: argparse.Namespace) -> int:
     import torch
 
@@ -235,6 +210,8 @@ def run_train(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    from fpte._validate import config_overrides
+
     user_config = config_overrides(model_class(args.model).config_cls, args.set)  # before any loading
     aug = AugmentConfig(variants=args.augment, seed=args.seed)
     val_objects: list[str] | None = None

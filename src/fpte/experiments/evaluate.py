@@ -74,10 +74,15 @@ class EvalConfig:
     mesh_density: float = DEFAULT_MESH_DENSITY  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
     camera: str = "drawn"  # each episode's camera drawn from its seed, or "nominal" (`episode_camera`)
     reach_screen: str = "auto"  # `fpte.pipeline.reach_screen`: "auto" (under a board), "on", "off"
+    # the planner's config: "KEY=VALUE" overrides of its defaults (`fpte.planning.planner_config`)
+    planner_options: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from fpte.pipeline.reach_screen import MODES
+        from fpte.planning.planner import planner_config
         from fpte.scene.objects.rest_pose import REST_POSES
+
+        planner_config(self.planner, self.planner_options)  # a ConfigError here, not in a worker
 
         if self.reach_screen not in MODES:
             raise ConfigError(f"EvalConfig.reach_screen {self.reach_screen!r} is not one of {MODES}")
@@ -291,7 +296,11 @@ class SceneRunner:
             k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed,
             reach_screen=ReachScreenConfig(mode=cfg.reach_screen),
         )  # fmt: skip
-        popts = {"threshold": ReachThreshold(position_m=cfg.reach_position_m)}
+        popts: dict[str, object] = {"threshold": ReachThreshold(position_m=cfg.reach_position_m)}
+        if cfg.planner_options:
+            from fpte.planning.planner import planner_config
+
+            popts["config"] = planner_config(cfg.planner, cfg.planner_options)
         self.strategies = [
             make_strategy(s, proposer, ev, self.robot, config=scfg, planner_options=popts)
             for s in cfg.strategies

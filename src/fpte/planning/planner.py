@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from fpte._registry import Registry
-from fpte._validate import as_array
+from fpte._validate import as_array, config_overrides
 from fpte.errors import ConfigError, JointLimitError, PlanningError, ShapeError, StartStateError
 from fpte.grasp.frames import as_transform, rotation_error_per_axis_deg
 from fpte.planning.backend import resolve_backend
@@ -119,6 +119,8 @@ class Planner(ABC):
     """Base class: subclasses implement `_plan`; `plan` validates input and finishes results."""
 
     name: str = ""
+    # the planner's config dataclass (its constructor's ``config``), for `planner_config`
+    config_type: ClassVar[type] = object
     # True: the robot is placed at each trajectory's end in simulation (`PlanResult.teleported`)
     teleports: bool = False
 
@@ -387,3 +389,12 @@ def make_planner(
 ) -> Planner:
     available_planners()
     return _REGISTRY.get(name)(robot, T_world_base, **kwargs)  # type: ignore[arg-type]
+
+
+def planner_config(name: str, items: Sequence[str], option: str = "--planner-option") -> Any:
+    """Planner ``name``'s config with ``["KEY=VALUE", ...]`` overrides of its defaults (a
+    command line's ``option`` items), for `make_planner`'s ``config``; ConfigError for an
+    unknown planner, key or value."""
+    available_planners()
+    cls = _REGISTRY.get(name)
+    return cls.config_type(**config_overrides(cls.config_type, items, option))

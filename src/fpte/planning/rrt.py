@@ -473,6 +473,8 @@ def world_key(world: WorldModel, spec: CheckerSpec | None = None) -> str:
 class RrtPlanner(Planner):
     """Goal IK for all K targets at once, then K RRT-Connect queries over a process pool."""
 
+    config_type = RrtConfig
+
     def __init__(
         self,
         robot: RobotModel,
@@ -574,6 +576,8 @@ class RrtPlanner(Planner):
 @register_planner("ompl-one-by-one")
 class OmplOneByOnePlanner(RrtPlanner):
     """The CPU baseline: for each target in turn, its goal IK then its RRT-Connect plan."""
+
+    config_type = RrtConfig
 
     def __init__(
         self,

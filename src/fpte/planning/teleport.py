@@ -53,6 +53,8 @@ class TeleportConfig:
 class TeleportPlanner(Planner):
     """The robot placed at each target's IK solution (vectorized over K)."""
 
+    config_type = TeleportConfig
+
     teleports = True
 
     def __init__(

@@ -28,6 +28,8 @@ from fpte.robot.robot_model import RobotModel
 class FabricsPlanner(Planner):
     """Reactive, batched second-order rollout to all K targets (see `fpte.planning.fabrics`)."""
 
+    config_type = FabricsConfig
+
     def __init__(
         self,
         robot: RobotModel,

@@ -27,6 +27,8 @@ from fpte.robot.robot_model import RobotModel
 class TrajOptPlanner(Planner):
     """IK-seeded, batched trajectory optimization (see `fpte.planning.trajopt`)."""
 
+    config_type = TrajOptConfig
+
     def __init__(
         self,
         robot: RobotModel,
