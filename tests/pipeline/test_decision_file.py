@@ -130,8 +130,8 @@ def _rewrite_header(src: Path, dst: Path, **changes: object) -> Path:
 
 def test_other_formats_and_versions_are_refused(synthetic: Path, tmp_path: Path) -> None:
     saved = synthetic
-    with pytest.raises(DecisionFileError, match="version 2"):
-        load_decision_file(_rewrite_header(saved, tmp_path / "v2.npz", version=VERSION + 1))
+    with pytest.raises(DecisionFileError, match=f"version {VERSION + 1}"):
+        load_decision_file(_rewrite_header(saved, tmp_path / "next.npz", version=VERSION + 1))
     with pytest.raises(DecisionFileError, match="format"):
         load_decision_file(_rewrite_header(saved, tmp_path / "other.npz", format="something-else"))
     with pytest.raises(DecisionFileError, match="no strategy"):
@@ -145,6 +145,42 @@ def test_other_formats_and_versions_are_refused(synthetic: Path, tmp_path: Path)
     with pytest.raises(FpteError, match="no such file"):
         load_decision_file(tmp_path / "missing.npz")
     assert FORMAT == "fpte-decision"
+
+
+def test_version_1_files_read_as_every_planned_path_checked(synthetic: Path, tmp_path: Path) -> None:
+    """Version 1 had no ``checked``: every planned trajectory's flag was known."""
+    with np.load(synthetic) as z:
+        arrays = {k: z[k] for k in z.files if not k.endswith("/checked")}
+    h = json.loads(str(arrays["header"]))
+    h["version"] = 1
+    arrays["header"] = np.array(json.dumps(h))
+    np.savez(tmp_path / "v1.npz", **arrays)  # type: ignore[arg-type]
+    old, new = load_decision_file(tmp_path / "v1.npz"), load_decision_file(synthetic)
+    for name, s in old.strategies.items():
+        np.testing.assert_array_equal(s.checked, s.planned)
+        np.testing.assert_array_equal(s.collision_free, new.strategies[name].collision_free)
+
+
+def test_unchecked_paths_round_trip(robot: RobotModel, tmp_path: Path) -> None:
+    """A best-first decision's unchecked trajectories stay unchecked in the file, and a
+    ``checked`` outside the planned ones is refused."""
+    from dataclasses import replace
+
+    decisions, obs = synthetic_decisions(robot, 4)
+    dec = decisions["fpte"]
+    K = len(dec.proposals)
+    checked = np.zeros(K, dtype=bool)
+    checked[:2] = True
+    dec = replace(dec, checked=checked, collision_free=dec.collision_free & checked)
+    kw = dict(T_world_base=np.eye(4), q_start=robot.q_home)
+    f = load_decision_file(save_decision_file(tmp_path / "b.npz", {"fpte": dec}, obs, SCENE, **kw))  # type: ignore[arg-type]
+    np.testing.assert_array_equal(f.strategies["fpte"].checked, checked & dec.planned)
+    with np.load(tmp_path / "b.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["strategy/fpte/planned"] = np.zeros(K, dtype=bool)
+    np.savez(tmp_path / "bad.npz", **arrays)  # type: ignore[arg-type]
+    with pytest.raises(DecisionFileError, match="checked"):
+        load_decision_file(tmp_path / "bad.npz")
 
 
 def test_writer_validates(robot: RobotModel, tmp_path: Path) -> None:

@@ -73,6 +73,47 @@ def test_fpte_executes_the_best_terminal_grasp(setup: dict) -> None:
     np.testing.assert_allclose(d.trajectory[-1, robot.n_arm :], d.evaluated.thetas_pre[d.index], atol=1e-9)
 
 
+def _hide(strategy, T_world_base: np.ndarray, hidden: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """Make the strategy's planner call the trajectories ``hidden`` [K] bool in collision."""
+    from dataclasses import replace
+
+    planner = strategy.planner_for(T_world_base)
+    plan = planner.plan
+
+    def hiding(*args: object, **kwargs: object):  # type: ignore[no-untyped-def]
+        res = plan(*args, **kwargs)
+        if res.checked is None:
+            return replace(res, collision_free=res.collision_free & ~hidden)
+        base = res.deferred
+        return replace(res, deferred=lambda idx: base(idx) & ~hidden[idx])
+
+    planner.plan = hiding
+
+
+@pytest.mark.parametrize("abstain", [None, 0.0])
+def test_best_first_check_makes_the_decision_of_checking_all(setup: dict, abstain: float | None) -> None:
+    """Checking in score order up to the first free trajectory chooses what checking every
+    trajectory chooses, with the best-scored trajectories in collision."""
+    obs, robot, T_wb = setup["obs"], setup["robot"], setup["scene"].T_world_base
+    decided = {}
+    for mode in ("all", "best-first"):
+        st = _strategy(setup, "fpte", check_paths=mode, abstain_below=abstain)
+        scores = st.decide(obs, setup["world"], robot.q_home, T_wb).scores
+        hidden = np.zeros(K, dtype=bool)
+        hidden[np.argsort(-scores, kind="stable")[:5]] = True  # the five best collide
+        _hide(st, T_wb, hidden)
+        decided[mode] = st.decide(obs, setup["world"], robot.q_home, T_wb)
+    every, first = decided["all"], decided["best-first"]
+    assert every.checked is None and every.path_checked.all()
+    assert first.index == every.index and first.index is not None
+    assert first.score == every.score and not every.collision_free[np.argsort(-every.scores)[:5]].any()
+    np.testing.assert_array_equal(first.trajectory, every.trajectory)
+    checked = first.path_checked
+    assert 6 <= checked.sum() < K  # the five in collision and at least the chosen one
+    np.testing.assert_array_equal(first.collision_free[checked], every.collision_free[checked])
+    assert first.scores[~checked].max() <= first.score
+
+
 def test_traditional_plans_best_ranked_targets_in_order(setup: dict) -> None:
     obs, robot = setup["obs"], setup["robot"]
     d = _strategy(setup, "traditional", max_plans=4).decide(

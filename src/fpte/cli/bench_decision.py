@@ -17,6 +17,18 @@ def add_parser(bsub: argparse._SubParsersAction) -> None:
         "--proposers", default="cvae,diffusion,mdn,heuristic", help="comma-separated proposer names"
     )
     p.add_argument("--planner", default="fabrics")
+    p.add_argument(
+        "--planner-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a field of the planner's config (e.g. brake_range=0.03 for fabrics); repeatable",
+    )
+    p.add_argument(
+        "--check-paths",
+        default="best-first",
+        help="the final path check: best-first (FPTE's default), all, or both comma-separated",
+    )
     p.add_argument("--seed", type=int, default=0, help="scene seed")
     p.add_argument("--repeat", type=int, default=1, help="decisions per row; the median is kept")
     p.add_argument("--sample-k", type=int, default=512, help="also time sampling alone at this K (0: skip)")
@@ -56,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         repeat=args.repeat,
         sample_k=args.sample_k,
         weights=tuple(weights),
+        check_paths=tuple(c.strip() for c in args.check_paths.split(",") if c.strip()),
+        planner_options=tuple(args.planner_option),
     )
     report = run_decision_bench(
         cfg, progress=lambda r: print(f"  {r.proposer} K={r.k}: {r.decision_s:.3f} s", flush=True)

@@ -55,6 +55,7 @@ def _outcome(res: Any, k: int) -> dict[str, Any]:
     return {
         "k": k,
         "collision_free": int(d.collision_free.sum()),
+        "checked": int(d.path_checked.sum()),
         "reached": int((d.reached & d.collision_free).sum()),
         "planned": int(d.planned.sum()),
         "plan_calls": int(d.plan_calls),
@@ -144,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
     for name, o in outcomes.items():
         t = o["timings_s"]
         print(
-            f"{name:12s} K {o['k']}, collision-free {o['collision_free']}, reached {o['reached']}, "
+            f"{name:12s} K {o['k']}, collision-free {o['collision_free']} of {o['checked']} checked, "
+            f"reached {o['reached']}, "
             f"plan calls {o['plan_calls']}, chosen score {o['score']:.3f} -> {_status(o)} "
             f"(decided in {t.get('total_s', float('nan')):.2f} s)"
         )

@@ -41,6 +41,10 @@ class DecisionBenchConfig:
     sample_k: int = 512  # generator sampling alone is also timed at this K (0: skip)
     repeat: int = 1  # decisions per row; the one with the median total time is kept
     weights: tuple[tuple[str, str], ...] = ()  # (model name, weights file) pairs; others fresh
+    # the decision's final path check (`StrategyConfig.check_paths`): "best-first" (FPTE's
+    # default) or "all"; both may be given, each K then timed once with each
+    check_paths: tuple[str, ...] = ("best-first",)
+    planner_options: tuple[str, ...] = ()  # "KEY=VALUE" overrides of the planner's config
 
     def __post_init__(self) -> None:
         if not self.ks or min(self.ks) < 1:
@@ -49,6 +53,15 @@ class DecisionBenchConfig:
         if not self.proposers or unknown:
             raise ConfigError(
                 f"DecisionBenchConfig.proposers: unknown {unknown}; choose from {(*LEARNED, 'heuristic')}"
+            )
+        from fpte.pipeline.strategy import CHECK_PATHS
+        from fpte.planning.planner import planner_config
+
+        planner_config(self.planner, self.planner_options)  # a ConfigError for a bad option
+
+        if not self.check_paths or set(self.check_paths) - set(CHECK_PATHS):
+            raise ConfigError(
+                f"DecisionBenchConfig.check_paths: each of {CHECK_PATHS}, got {self.check_paths}"
             )
         if self.repeat < 1 or self.sample_k < 0 or self.n_cloud_points < 10:
             raise ConfigError("DecisionBenchConfig: repeat >= 1, sample_k >= 0, n_cloud_points >= 10")
@@ -61,11 +74,14 @@ class DecisionRow:
     propose_s: float
     plan_s: float
     evaluate_s: float
+    check_s: float  # the final path check after the evaluator (best-first), 0 where in plan_s
     choose_s: float  # the rest of the decision: targets, terminal grasps, the choice
-    decision_s: float  # the whole decision (propose + plan + evaluate + choose)
-    collision_free_rate: float
+    decision_s: float  # the whole decision (propose + plan + evaluate + check + choose)
+    collision_free_rate: float  # of the checked trajectories
     reached_rate: float
     executes: bool
+    check_paths: str = "best-first"
+    checked: int = 0  # trajectories whose final check ran
 
 
 @dataclass
@@ -152,6 +168,11 @@ def run_decision_bench(
     t3 = time.perf_counter()
 
     given = dict(cfg.weights)
+    popts: dict[str, object] = {}
+    if cfg.planner_options:
+        from fpte.planning.planner import planner_config
+
+        popts["config"] = planner_config(cfg.planner, cfg.planner_options)
     learned = [p for p in cfg.proposers if p in LEARNED]
     fit_grasps: torch.Tensor | None = None
 
@@ -206,29 +227,39 @@ def run_decision_bench(
                         partial(proposer.propose, obs, cfg.sample_k, cfg.seed)
                     )
                     gen.sampling = default
-        for k in cfg.ks:
-            strategy = FpteStrategy(
-                proposer, evaluator, robot, StrategyConfig(k=k, planner=cfg.planner, seed=cfg.seed)
-            )
-            if k == cfg.ks[0]:  # warm-up (planner caches, pools), not timed
-                FpteStrategy(proposer, evaluator, robot, StrategyConfig(k=1, planner=cfg.planner)).decide(
-                    obs, world, robot.q_home, scene.T_world_base
-                )
+        for k, check_paths in [(k, c) for k in cfg.ks for c in cfg.check_paths]:
+            scfg = StrategyConfig(k=k, planner=cfg.planner, seed=cfg.seed, check_paths=check_paths)
+            strategy = FpteStrategy(proposer, evaluator, robot, scfg, planner_options=popts)
+            if (
+                k == cfg.ks[0] and check_paths == cfg.check_paths[0]
+            ):  # warm-up (planner caches, pools), not timed
+                FpteStrategy(
+                    proposer,
+                    evaluator,
+                    robot,
+                    StrategyConfig(k=1, planner=cfg.planner),
+                    planner_options=popts,
+                ).decide(obs, world, robot.q_home, scene.T_world_base)
             dec = _median_by_total(
                 partial(strategy.decide, obs, world, robot.q_home, scene.T_world_base), cfg.repeat
             )
             t = dec.timings  # type: ignore[attr-defined]
+            checked, free = dec.path_checked, dec.collision_free  # type: ignore[attr-defined]
+            check_s = t.get("check_s", 0.0)
             row = DecisionRow(
                 proposer=pname,
                 k=k,
                 propose_s=t["propose_s"],
                 plan_s=t["plan_s"],
                 evaluate_s=t["evaluate_s"],
-                choose_s=t["total_s"] - t["propose_s"] - t["plan_s"] - t["evaluate_s"],
+                check_s=check_s,
+                choose_s=t["total_s"] - t["propose_s"] - t["plan_s"] - t["evaluate_s"] - check_s,
                 decision_s=t["total_s"],
-                collision_free_rate=float(np.mean(dec.collision_free)),  # type: ignore[attr-defined]
+                collision_free_rate=float(np.mean(free[checked])) if checked.any() else float("nan"),
                 reached_rate=float(np.mean(dec.reached)),  # type: ignore[attr-defined]
                 executes=bool(dec.executes),  # type: ignore[attr-defined]
+                check_paths=check_paths,
+                checked=int(checked.sum()),
             )
             report.rows.append(row)
             if progress is not None:
@@ -254,14 +285,19 @@ def format_report(report: DecisionBenchReport) -> str:
         ),
         f"observation: ray cast {report.observe_s * 1e3:.1f} ms, frame + BPS {report.bps_s * 1e3:.1f} ms, "
         f"planning world {report.world_s * 1e3:.1f} ms (once per scene, not in the decision)",
-        f"{'proposer':10s} {'K':>4s} {'propose_s':>10s} {'plan_s':>8s} {'evaluate_s':>10s} "
-        f"{'choose_s':>9s} {'decision_s':>10s} {'coll_free':>9s} {'reached':>8s}",
+        f"{'proposer':10s} {'K':>4s} {'check':>10s} {'propose_s':>10s} {'plan_s':>8s} {'evaluate_s':>10s} "
+        f"{'check_s':>8s} {'choose_s':>9s} {'decision_s':>10s} {'checked':>8s} {'coll_free':>9s} "
+        f"{'reached':>8s}",
     ]
     for r in report.rows:
         lines.append(
-            f"{r.proposer:10s} {r.k:4d} {r.propose_s:10.4f} {r.plan_s:8.3f} {r.evaluate_s:10.4f} "
-            f"{r.choose_s:9.4f} {r.decision_s:10.3f} {r.collision_free_rate:9.2f} {r.reached_rate:8.2f}"
+            f"{r.proposer:10s} {r.k:4d} {r.check_paths:>10s} {r.propose_s:10.4f} {r.plan_s:8.3f} "
+            f"{r.evaluate_s:10.4f} {r.check_s:8.4f} {r.choose_s:9.4f} {r.decision_s:10.3f} {r.checked:8d} "
+            f"{r.collision_free_rate:9.2f} {r.reached_rate:8.2f}"
         )
+    lines.append(
+        "coll_free: of the checked trajectories (best-first checks in score order up to the first free one)"
+    )
     if report.sample_ms:
         k = report.config["sample_k"]
         lines.append(

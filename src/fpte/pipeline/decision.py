@@ -31,13 +31,23 @@ class Decision:
     scores: np.ndarray  # [K]
     planned: np.ndarray  # [K] bool: a trajectory was planned to this target
     reached: np.ndarray  # [K] bool: ... and reached it (cuRobo's 0.5 cm / 14 deg per axis by default)
-    collision_free: np.ndarray  # [K] bool
+    collision_free: np.ndarray  # [K] bool (where ``checked``)
     plan_calls: int  # planner invocations (FPTE: 1; traditional: one per tried target)
     timings: dict[str, float] = field(default_factory=dict)  # propose_s, plan_s, evaluate_s, total_s
     # the planner places the robot at the trajectory's end (`PlanResult.teleported`): execution
     # in simulation starts there
     teleported: bool = False
+    # [K] bool: the planned trajectories whose final collision check ran; None: every planned
+    # one (FPTE checks in score order and stops at the first free one,
+    # `StrategyConfig.check_paths`); ``collision_free`` is False where unchecked
+    checked: np.ndarray | None = None
 
     @property
     def executes(self) -> bool:
         return self.index is not None
+
+    @property
+    def path_checked(self) -> np.ndarray:
+        """[K] bool: whose collision-free flag is known (planned and checked)."""
+        planned = np.asarray(self.planned, dtype=bool)
+        return planned.copy() if self.checked is None else planned & np.asarray(self.checked, dtype=bool)

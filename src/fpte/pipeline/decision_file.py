@@ -1,6 +1,7 @@
 """Saved decisions: one NPZ file with what a grasp decision saw, proposed, planned and chose.
 
-The format (``fpte-decision``, version 1) is described in ``docs/viewer.md``. Write it with
+The format (``fpte-decision``, version 2; version 1 is read too) is described in
+``docs/viewer.md``. Write it with
 :func:`save_decision_file` from `Decision` objects, the `Observation` they were made on and a
 scene-description dict (:func:`scene_description` builds one from a `Scene`); read it with
 :func:`load_decision_file`. Everything is in the world frame; quaternions are never stored
@@ -25,7 +26,8 @@ from fpte.pipeline.decision import Decision
 from fpte.pipeline.observation import Observation
 
 FORMAT = "fpte-decision"
-VERSION = 1
+VERSION = 2
+READS = (1, 2)  # version 1 has no ``checked``: every planned trajectory was checked
 _NAME = re.compile(r"^[A-Za-z0-9_.+-]{1,64}$")
 _PER_CANDIDATE = (
     "target_T_world_palm",  # [K, 4, 4]
@@ -36,7 +38,8 @@ _PER_CANDIDATE = (
     "scores",  # [K], NaN where not evaluated
     "planned",  # [K] bool
     "reached",  # [K] bool
-    "collision_free",  # [K] bool
+    "collision_free",  # [K] bool, where checked
+    "checked",  # [K] bool: the final collision check ran (version 2)
 )
 
 
@@ -85,6 +88,7 @@ class StrategyRecord:
     planned: np.ndarray
     reached: np.ndarray
     collision_free: np.ndarray
+    checked: np.ndarray  # [K] bool: planned, and its collision-free flag known
 
     @property
     def k(self) -> int:
@@ -203,11 +207,12 @@ def _strategy_arrays(dec: Decision, T_wo: np.ndarray, n_joints: int) -> tuple[di
         "planned": np.asarray(dec.planned, dtype=bool),
         "reached": np.asarray(dec.reached, dtype=bool),
         "collision_free": np.asarray(dec.collision_free, dtype=bool),
+        "checked": dec.path_checked,
     }
     if scored_on == "terminal":
         arrays["terminal_T_world_palm"] = compose(T_wo, dec.evaluated.Ts_object_hand)
         arrays["terminal_theta_hand"] = dec.evaluated.thetas_pre
-    for key in ("scores", "planned", "reached", "collision_free"):
+    for key in ("scores", "planned", "reached", "collision_free", "checked"):
         if arrays[key].shape != (k,):
             raise DecisionFileError(
                 f"decision {dec.strategy!r}: {key} has shape {arrays[key].shape}, expected ({k},)"
@@ -367,10 +372,10 @@ def _load(p: Path) -> DecisionFile:
         if not isinstance(header, dict) or header.get("format") != FORMAT:
             fmt = header.get("format") if isinstance(header, dict) else None
             raise DecisionFileError(f"{p}: format {fmt!r} is not {FORMAT!r}")
-        if header.get("version") != VERSION:
+        if header.get("version") not in READS:
             raise DecisionFileError(
-                f"{p}: {FORMAT} version {header.get('version')!r}; this fpte reads version {VERSION} "
-                "only (rewrite the file with this fpte)"
+                f"{p}: {FORMAT} version {header.get('version')!r}; this fpte reads versions "
+                f"{', '.join(map(str, READS))} (rewrite the file with this fpte)"
             )
         arrays = {k: z[k] for k in z.files if k != "header"}
     try:
@@ -389,7 +394,11 @@ def _build(header: dict[str, Any], a: dict[str, np.ndarray]) -> DecisionFile:
     strategies: dict[str, StrategyRecord] = {}
     for rec in header["strategies"]:
         name = rec["name"]
-        per = {key: a[f"strategy/{name}/{key}"] for key in _PER_CANDIDATE}
+        per = {key: a[f"strategy/{name}/{key}"] for key in _PER_CANDIDATE if key != "checked"}
+        # version 1: every planned trajectory was checked
+        per["checked"] = a.get(f"strategy/{name}/checked", per["planned"])
+        if per["checked"].dtype != bool or (per["checked"] & ~per["planned"].astype(bool)).any():
+            raise ValueError(f"strategy {name}: checked must be bool and only where planned")
         k = len(per["scores"])
         for key, arr in per.items():
             if len(arr) != k:

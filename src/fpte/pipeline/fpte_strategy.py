@@ -31,13 +31,23 @@ class FpteStrategy(Strategy):
     ) -> Decision:
         t = dict[str, float]()
         grasps = self._propose(obs, seed, t, world, q_start, T_world_base)
+        best_first = self.config.check_paths == "best-first"
         t0 = time.perf_counter()
-        plan = self.planner_for(T_world_base).plan(q_start, self.targets(obs, grasps), world)
+        plan = self.planner_for(T_world_base).plan(
+            q_start, self.targets(obs, grasps), world, defer_check=best_first
+        )
         t["plan_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         result = terminal_grasps(obs, plan.Ts_world_palm_terminal, plan.q_terminal, grasps, self.robot.n_arm)
         scores = self.evaluator.score(obs.bps, result)
         t["evaluate_s"] = time.perf_counter() - t0
+        if plan.checked is not None and not plan.all_checked:
+            # the final check in score order (ties: the lower index first, as argmax picks),
+            # up to the first free trajectory: the best-scored free one, which FPTE executes
+            t0 = time.perf_counter()
+            plan.first_free(np.argsort(-np.nan_to_num(scores, nan=-np.inf), kind="stable"))
+            t["check_s"] = time.perf_counter() - t0
+            t["checked"] = float(np.count_nonzero(plan.checked))
         none = Decision(
             strategy=self.name,
             index=None,
@@ -55,5 +65,6 @@ class FpteStrategy(Strategy):
             collision_free=plan.collision_free.copy(),
             plan_calls=1,
             timings=t,
+            checked=None if plan.checked is None else plan.checked.copy(),
         )
         return self._choose(none, plan.collision_free, plan, grasps)

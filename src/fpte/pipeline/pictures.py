@@ -39,7 +39,7 @@ def decision_overlay(obs: Observation, decision: Decision) -> Overlay:
     ends = decision.evaluated.to_world(obs.T_world_object)[:, :3, 3]
     K = len(targets)
     end_rgba = score_rgba(decision.scores)
-    end_rgba[~decision.collision_free & decision.planned] = COLLISION_RGBA
+    end_rgba[~decision.collision_free & decision.path_checked] = COLLISION_RGBA
     centers = np.concatenate([targets, ends])
     radii = np.concatenate([np.full(K, 0.004), np.full(K, 0.007)])
     if decision.index is not None:

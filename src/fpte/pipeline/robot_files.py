@@ -259,6 +259,7 @@ def command_payload(cmd: Any, robot: RobotModel) -> dict[str, Any]:
         theta_grasp=np.asarray(d.theta_grasp).tolist(),
         candidates=len(d.proposals),
         collision_free=int(d.collision_free.sum()),
+        paths_checked=int(d.path_checked.sum()),
         reached_candidates=int(d.reached.sum()),
         plan_calls=d.plan_calls,
         timings=dict(d.timings),

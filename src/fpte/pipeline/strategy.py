@@ -28,6 +28,8 @@ from fpte.planning import PlanTargets, make_planner
 from fpte.planning.planner import Planner
 from fpte.robot import RobotModel
 
+CHECK_PATHS = ("best-first", "all")
+
 
 @dataclass(frozen=True)
 class StrategyConfig:
@@ -38,12 +40,20 @@ class StrategyConfig:
     seed: int = 0
     # proposals the arm can reach under a shelf's board (`fpte.pipeline.reach_screen`)
     reach_screen: ReachScreenConfig = ReachScreenConfig()
+    # FPTE: "best-first" runs the final collision check of the trajectories in score order and
+    # stops at the first free one (the same choice, without checking the rest); "all" checks
+    # every trajectory, for a decision whose every flag is wanted (`Decision.checked`)
+    check_paths: str = "best-first"
 
     def __post_init__(self) -> None:
         if self.k < 1 or self.max_plans < 1:
             raise ConfigError(f"StrategyConfig: k and max_plans must be >= 1, got {self.k}, {self.max_plans}")
         if self.abstain_below is not None and not 0.0 <= self.abstain_below <= 1.0:
             raise ConfigError(f"StrategyConfig.abstain_below must be in [0, 1], got {self.abstain_below}")
+        if self.check_paths not in CHECK_PATHS:
+            raise ConfigError(
+                f"StrategyConfig.check_paths must be one of {CHECK_PATHS}, got {self.check_paths!r}"
+            )
 
 
 class Strategy(ABC):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -83,14 +83,61 @@ class PlanResult:
     # simulation only): execution starts at the last waypoint, and collision_free is the
     # terminal state's verdict; the trajectory shows the straight line for pictures only
     teleported: bool = False
+    # [K] bool: the trajectories whose final dense check has run; None: every one. A plan made
+    # with ``defer_check`` leaves the check to `check` / `first_free` (FPTE checks in score
+    # order and stops at the first free one); ``collision_free`` is True only where checked
+    checked: np.ndarray | None = None
+    # the deferred check: trajectory indices [n] -> their collision-free verdicts [n] bool
+    deferred: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return self.trajectories.shape[0]
 
     @property
-    def executable(self) -> np.ndarray:
-        """Trajectories FPTE may execute: collision-free, reached or not."""
+    def all_checked(self) -> bool:
+        return self.checked is None or bool(self.checked.all())
+
+    def check(self, indices: np.ndarray | Sequence[int]) -> np.ndarray:
+        """The collision-free verdicts [n] of trajectories ``indices``, running the deferred
+        final check on those not yet checked (its time is added to
+        ``timings["deferred_check_s"]``, the count to ``timings["deferred_checked"]``)."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= len(self)):
+            raise PlanningError(f"check: indices must be in 0..{len(self) - 1}")
+        if self.checked is not None:
+            todo = np.unique(idx[~self.checked[idx]])
+            if todo.size:
+                assert self.deferred is not None
+                t0 = time.perf_counter()
+                self.collision_free[todo] = np.asarray(self.deferred(todo), dtype=bool)
+                self.checked[todo] = True
+                self.timings["deferred_check_s"] = (
+                    self.timings.get("deferred_check_s", 0.0) + time.perf_counter() - t0
+                )
+                self.timings["deferred_checked"] = self.timings.get("deferred_checked", 0.0) + todo.size
+        return self.collision_free[idx].copy()
+
+    def first_free(self, order: np.ndarray | Sequence[int], batch: int = 8) -> int | None:
+        """The first trajectory of ``order`` that is collision-free (None: none is), checking
+        the unchecked ones ``batch`` at a time in that order."""
+        order = np.asarray(order, dtype=np.int64).reshape(-1)
+        for start in range(0, order.size, max(int(batch), 1)):
+            chunk = order[start : start + max(int(batch), 1)]
+            free = self.check(chunk)
+            if free.any():
+                return int(chunk[int(np.argmax(free))])
+        return None
+
+    def check_all(self) -> np.ndarray:
+        """Every trajectory's collision-free verdict [K], checking those not yet checked."""
+        if self.checked is not None:
+            self.check(np.flatnonzero(~self.checked))
         return self.collision_free
+
+    @property
+    def executable(self) -> np.ndarray:
+        """Trajectories FPTE may execute: collision-free, reached or not (checks them all)."""
+        return self.check_all()
 
     @property
     def duration(self) -> float:
@@ -107,12 +154,15 @@ class PlanResult:
 class Planned(NamedTuple):
     """What a planner's `_plan` returns: trajectories [K, T, J] within the joint limits, their
     dt, timings, and, where the planner already ran `CollisionChecker.in_collision_path` on
-    exactly these trajectories, its verdict negated (collision-free [K]; None: not run)."""
+    exactly these trajectories, its verdict negated (collision-free [K]; None: not run); or,
+    instead of that verdict, ``check``: the planner's own final check of these trajectories,
+    indices [n] -> collision-free [n] (run on all K, or deferred: `Planner.plan`)."""
 
     trajectories: np.ndarray
     dt: float
     timings: dict[str, float]
     collision_free: np.ndarray | None = None
+    check: Callable[[np.ndarray], np.ndarray] | None = None
 
 
 class Planner(ABC):
@@ -179,7 +229,13 @@ class Planner(ABC):
                 f"(world {world:+.4f} m, self {self_:+.4f} m); move the robot first"
             )
 
-    def plan(self, q_start: np.ndarray, targets: PlanTargets, world: object) -> PlanResult:
+    def plan(
+        self, q_start: np.ndarray, targets: PlanTargets, world: object, defer_check: bool = False
+    ) -> PlanResult:
+        """Plan to every target. ``defer_check``: leave the final dense collision check of the
+        trajectories to the result's `PlanResult.check` / `first_free` (where the planner has
+        not already run it), so that a caller who executes one trajectory checks only what it
+        considers; `PlanResult.checked` says which were checked."""
         from fpte.planning.collision import CollisionChecker
 
         q0 = as_array(q_start, (self.robot.n_joints,), "q_start")
@@ -202,9 +258,13 @@ class Planner(ABC):
         t0 = time.perf_counter()
         out = Planned(*self._plan(q0, targets, world, checker))
         wall = time.perf_counter() - t0
-        return finish_result(
-            self, out.trajectories, out.dt, targets, checker, wall, out.timings, out.collision_free
-        )
+        res = finish_result(
+            self, out.trajectories, out.dt, targets, checker, wall, out.timings, out.collision_free,
+            out.check, defer_check,
+        )  # fmt: skip
+        if "path_check_s" in res.timings:  # the planner's own final check is part of its plan
+            res = replace(res, wall_s=wall + res.timings["path_check_s"])
+        return res
 
     @abstractmethod
     def _plan(
@@ -289,9 +349,13 @@ def finish_result(
     wall_s: float,
     timings: dict[str, float],
     collision_free: np.ndarray | None = None,
+    check: Callable[[np.ndarray], np.ndarray] | None = None,
+    defer_check: bool = False,
 ) -> PlanResult:
     """Terminal errors, reach flags and a dense collision check of every trajectory (unless
-    the planner passes its verdict on exactly these trajectories in ``collision_free``)."""
+    the planner passes its verdict on exactly these trajectories in ``collision_free``): the
+    planner's own ``check`` where it has one, else `CollisionChecker.in_collision_path`;
+    deferred to the result where ``defer_check``."""
     robot = planner.robot
     K = len(targets)
     if trajectories.ndim != 3 or trajectories.shape[0] != K or trajectories.shape[2] != robot.n_joints:
@@ -309,12 +373,26 @@ def finish_result(
     reached = (pos_err <= th.position_m) & np.all(rot_err <= th.rotation_deg_per_axis, axis=1)
     t0 = time.perf_counter()
     teleported = bool(planner.teleports)
+    checked: np.ndarray | None = None
+    deferred: Callable[[np.ndarray], np.ndarray] | None = None
     # a teleported robot never travels its line: only where it is placed has to be free
+    own_check = check is not None and not teleported  # the planner's (fabrics: `path_check_s`)
     if collision_free is None or teleported:
-        checked = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
-        collision_free = ~checker.in_collision_path(checked)  # type: ignore[attr-defined]
+        if check is None or teleported:
+            paths = np.repeat(q_term[:, None], 2, axis=1) if teleported else trajectories
+
+            def check(idx: np.ndarray) -> np.ndarray:
+                hit = checker.in_collision_path(paths[idx])  # type: ignore[attr-defined]
+                return ~np.asarray(hit, dtype=np.bool_)
+
+        if defer_check:
+            collision_free, checked, deferred = np.zeros(K, dtype=bool), np.zeros(K, dtype=bool), check
+        else:
+            collision_free = check(np.arange(K))
     timings = dict(timings)
     timings["final_check_s"] = time.perf_counter() - t0
+    if own_check and not defer_check:
+        timings["path_check_s"] = timings["final_check_s"]
     return PlanResult(
         planner=planner.name,
         trajectories=trajectories,
@@ -331,6 +409,8 @@ def finish_result(
         device=str(planner.device),
         timings=timings,
         teleported=teleported,
+        checked=checked,
+        deferred=deferred,
     )
 
 

@@ -611,7 +611,7 @@ class OmplOneByOnePlanner(RrtPlanner):
                 q_start,
                 checker,
                 replace(cfg.ik, seed=cfg.ik.seed + k),
-                )
+            )
             ik_s += time.perf_counter() - ti
             query = _Query(key, world, spec, q_start, ik.qs[0], _query_seed(cfg.seed, k), cfg)
             answers.append(self._local.answer(query, checker))

@@ -56,6 +56,9 @@ def comparison_markdown(df: DecisionFile) -> str:
         "| reached + free | "
         + " | ".join(f"{int((s.reached & s.collision_free).sum())}/{s.k}" for s in df.strategies.values())
         + " |",
+        "| paths checked | "
+        + " | ".join(f"{int(s.checked.sum())}/{s.k}" for s in df.strategies.values())
+        + " |",
         "| outcome | " + " | ".join(_outcome(s) for s in df.strategies.values()) + " |",
     ]
     reasons = [f"- **{s.name}**: {s.reason}" for s in df.strategies.values() if s.reason]
@@ -70,18 +73,24 @@ def hands_markdown(s: StrategyRecord, n_terminal: int, max_rows: int = 12) -> st
         mark = " ◀" if s.index == k else ""
         lines.append(
             f"| {k}{mark} | {_fmt(float(s.scores[k]))} | {'yes' if s.reached[k] else 'no'} | "
-            f"{'yes' if s.collision_free[k] else 'no'} |"
+            f"{_free(s, int(k))} |"
         )
     if s.k > max_rows:
         lines.append(f"| … {s.k - max_rows} more | | | |")
     return "\n".join(lines)
 
 
+def _free(s: StrategyRecord, k: int) -> str:
+    if not s.checked[k]:
+        return "not checked" if s.planned[k] else "–"
+    return "yes" if s.collision_free[k] else "no"
+
+
 def _marker_colors(s: StrategyRecord) -> np.ndarray:
     c = np.tile(np.array(colors.UNKNOWN, np.uint8), (s.k, 1))
     c[s.planned & s.reached] = colors.REACHED
     c[s.planned & ~s.reached] = colors.STOPPED_SHORT
-    c[s.planned & ~s.collision_free] = colors.IN_COLLISION
+    c[s.checked & ~s.collision_free] = colors.IN_COLLISION
     return c
 
 

@@ -43,9 +43,7 @@ class FabricsPlanner(Planner):
         self.config = c
         self._torch = TorchFabrics(self.core, c, self.device, self.dtype) if self.backend == "torch" else None
 
-    def _plan(
-        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
-    ) -> Planned:
+    def _plan(self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object) -> Planned:
         c = self.config
         assert isinstance(checker, CollisionChecker)
         clear_w = None  # the states' per-sphere world clearances, where the rollout has them
@@ -74,12 +72,18 @@ class FabricsPlanner(Planner):
             timings["hold_check_s"] = time.perf_counter() - t1
             timings["n_cut"] = float(cut.sum())
         assert traj.shape[0] == K and traj.shape[2] == J
-        free = None
+        check = None
         if clear_w is not None and checker.fused is not None:
             # the final dense check, reading the waypoints' world clearances from the rollout (a
-            # waypoint cut off by the hold repeats the one before it, whose clearances stand)
-            t2 = time.perf_counter()
+            # waypoint cut off by the hold repeats the one before it, whose clearances stand);
+            # run by `finish_result` on all K, or deferred to the result
             traj = np.clip(traj, *self.robot.joint_limits)  # as `finish_result` returns them
-            free = ~checker.fused.in_collision_path(traj, 4, PATH_RESOLUTION_RAD, world_clearance=clear_w)
-            timings["path_check_s"] = time.perf_counter() - t2
-        return Planned(traj, c.dt * stride, timings, free)
+            fused, paths, clear = checker.fused, traj, clear_w
+
+            def check(idx: np.ndarray) -> np.ndarray:
+                return ~fused.in_collision_path(
+                    np.ascontiguousarray(paths[idx]), 4, PATH_RESOLUTION_RAD,
+                    world_clearance=np.ascontiguousarray(clear[idx]),
+                )  # fmt: skip
+
+        return Planned(traj, c.dt * stride, timings, None, check)

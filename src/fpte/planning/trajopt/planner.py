@@ -85,9 +85,7 @@ class TrajOptPlanner(Planner):
         return np.clip(paths, lo, hi)
 
     # ---------------------------------------------------------------- plan
-    def _plan(
-        self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object
-    ) -> Planned:
+    def _plan(self, q_start: np.ndarray, targets: PlanTargets, world: object, checker: object) -> Planned:
         assert isinstance(checker, CollisionChecker)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
