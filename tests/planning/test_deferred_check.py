@@ -40,7 +40,8 @@ def test_deferred_verdicts_are_the_eager_ones(robot: RobotModel, name: str) -> N
     assert int(lazy.checked.sum()) == min(3 * n_batches, K)
     np.testing.assert_array_equal(lazy.collision_free[lazy.checked], eager.collision_free[lazy.checked])
     assert not lazy.collision_free[~lazy.checked].any()
-    np.testing.assert_array_equal(lazy.check([order[-1], order[0]]), eager.collision_free[[order[-1], order[0]]])
+    ends = [order[-1], order[0]]
+    np.testing.assert_array_equal(lazy.check(ends), eager.collision_free[ends])
     np.testing.assert_array_equal(lazy.check_all(), eager.collision_free)
     assert lazy.all_checked and lazy.timings["deferred_checked"] == K
     with pytest.raises(PlanningError, match="indices"):
