@@ -49,7 +49,7 @@ __all__ = ["CELLS_PER_AXIS", "GRID_PAD_M", "candidate_range", "cell_lower_bound"
 CELLS_PER_AXIS = 24  # the cube's cells per axis (the cell is at least MIN_CELL_M)
 MIN_CELL_M = 0.006
 # the cube reaches this far beyond the object's bounding sphere (plus the largest robot sphere
-# radius): the fabrics kernel searches within its brake reach (7.1 cm), the verdicts within the
+# radius): the fabrics kernel searches within its brake reach (4.1 cm), the verdicts within the
 # margin (a few mm); anything beyond is searched in full, so this is a speed setting only
 GRID_PAD_M = 0.08
 

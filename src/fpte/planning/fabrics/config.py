@@ -32,7 +32,10 @@ class FabricsConfig:
     self_push_range: float = 0.004  # m: the same between robot spheres
     push_gain: float = 0.01  # m^2/s^2 (push = gain * (1/x - 1/range))
     approach_speed: float = 0.02  # m/s: braking and its metric switch on above this speed
-    brake_range: float = 0.06  # m: braking acts within this distance
+    # m: braking acts within this distance. 0.03 (0.25.0: 0.06) lifts what 0.06 lifts on val
+    # (default cell 49 against 48 of 100, shelf `tall` 19 of 50 each) and halves the near-field
+    # cost of a step: distances are exact only within it (docs/planning.md, 0.26.0)
+    brake_range: float = 0.03
     brake_gain: float = 1.5  # dimensionless (brake = gain * xdot^2 / x)
     distance_metric: float = 0.05  # metric scale of the distance leaves (m)
     # joint limits
