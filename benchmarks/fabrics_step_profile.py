@@ -148,7 +148,7 @@ def main() -> None:
     pw = PackedWorld.from_checker(
         checker, tree, SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
     )
-    cfg = ff.config_vector(c, reach=c.brake_range + c.obstacle_margin + 0.01, margin=checker.margin)  # type: ignore[attr-defined]
+    cfg = ff.config_vector(c, reach=c.distance_reach, margin=checker.margin)  # type: ignore[attr-defined]
     K, T1, J = traj.shape
     qs = traj[:, 1:-1].reshape(-1, J)
     qds = ((traj[:, 2:] - traj[:, :-2]) / (2 * c.dt)).reshape(-1, J)

@@ -107,7 +107,7 @@ def test_rollout_world_clearances_are_the_exact_distances_below_reach(
         assert clear_w.shape == traj.shape[:2] + (len(robot.collision_spheres.radii),)
         x = chk.kinematics.forward(torch.as_tensor(traj.reshape(-1, robot.n_joints))).spheres
         exact = chk._sphere_world(x, prefilter=False).view(clear_w.shape).numpy()
-        reach = config.brake_range + config.obstacle_margin + 0.01
+        reach = config.distance_reach
         near = clear_w < reach - chk.margin - 1e-6
         assert near.mean() > 0.01  # the comparison covers spheres near the world
         assert np.all(clear_w <= exact + 1e-6)

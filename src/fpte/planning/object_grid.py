@@ -49,9 +49,10 @@ __all__ = ["CELLS_PER_AXIS", "GRID_PAD_M", "candidate_range", "cell_lower_bound"
 CELLS_PER_AXIS = 24  # the cube's cells per axis (the cell is at least MIN_CELL_M)
 MIN_CELL_M = 0.006
 # the cube reaches this far beyond the object's bounding sphere (plus the largest robot sphere
-# radius): the fabrics kernel searches within its brake reach (4.1 cm), the verdicts within the
-# margin (a few mm); anything beyond is searched in full, so this is a speed setting only
-GRID_PAD_M = 0.08
+# radius): the fabrics kernel searches within its reach (3.6 cm, `FabricsConfig.distance_reach`),
+# the verdicts within the margin (a few mm); anything beyond is searched in full, so this is a
+# speed setting only (0.25.0: 0.08 m, for a 7.1 cm reach)
+GRID_PAD_M = 0.05
 
 _CACHE: list[tuple[object, float, tuple[np.ndarray, np.ndarray]]] = []
 _CACHE_SIZE = 8

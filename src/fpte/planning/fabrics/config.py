@@ -92,6 +92,13 @@ class FabricsConfig:
     device: str = "cpu"  # "cpu" | "cuda" | "auto" (cuda where torch sees a GPU)
     backend: str = "auto"
 
+    @property
+    def distance_reach(self) -> float:
+        """m: world distances are exact below this (the brake leaf's range, its margin and 5 mm;
+        the final path check reads the rollout's clearances, exact up to here less the
+        checker's margin, and takes those above its 3 cm cut without a search)."""
+        return self.brake_range + self.obstacle_margin + 0.005
+
     def __post_init__(self) -> None:
         positive = (
             "dt horizon_s position_gain rotation_gain position_saturation rotation_saturation "

@@ -603,7 +603,7 @@ def rollout_cpu(
     lo, hi = robot.joint_limits
     pairs = SelfPairs.from_checker(checker, torch.float64, torch.device("cpu"))
     pw = PackedWorld.from_checker(checker, tree, pairs)
-    cfg = config_vector(c, reach=c.brake_range + c.obstacle_margin + 0.01, margin=checker.margin)
+    cfg = config_vector(c, reach=c.distance_reach, margin=checker.margin)
     # copies going through vias travel farther: the horizon grows by the via config's extra
     horizon = c.horizon_s + (c.via.extra_horizon_s if vias is not None and c.via is not None else 0.0)
     n_steps = int(math.ceil(horizon / c.dt))

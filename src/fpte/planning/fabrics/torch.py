@@ -217,7 +217,7 @@ class TorchFabrics:
             theta_p=t(np.clip(targets.thetas_pre, lo[A:], hi[A:])),
             q_rest=q.clone(),
             world=world_chk,
-            reach=c.brake_range + c.obstacle_margin + 0.01,
+            reach=c.distance_reach,
             self_pairs=pairs,
             inv_push_range=t(inv_range),
         )
