@@ -158,9 +158,10 @@ def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
     assert rep["weights"] == {"mdn": "fresh", "evaluator": "fresh"}
     assert [(r["proposer"], r["k"]) for r in rep["rows"]] == [("mdn", 1), ("mdn", 2)]
     for r in rep["rows"]:
-        parts = r["propose_s"] + r["plan_s"] + r["evaluate_s"] + r["choose_s"]
+        parts = r["propose_s"] + r["plan_s"] + r["evaluate_s"] + r["check_s"] + r["choose_s"]
         assert abs(parts - r["decision_s"]) < 1e-9 and min(r["propose_s"], r["plan_s"], r["choose_s"]) >= 0
-        assert 0.0 <= r["collision_free_rate"] <= 1.0
+        assert 0.0 <= r["collision_free_rate"] <= 1.0 and 1 <= r["checked"] <= r["k"]
+        assert r["check_paths"] == "best-first" and r["check_s"] > 0
     assert rep["sample_ms"]["mdn"] > 0 and rep["evaluate_sample_ms"] > 0
     # every model trained (the shipped files): the evaluator is still timed
     import fpte

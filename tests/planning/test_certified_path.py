@@ -117,7 +117,12 @@ def test_rollout_world_clearances_are_the_exact_distances_below_reach(
             assert timings["copy_evaluations"] == timings["copy_steps"] and is_exact.all()
         else:  # free steps were taken; their midpoints are the rows that are not exact
             assert timings["copy_evaluations"] < 0.9 * timings["copy_steps"]
-            assert 0.5 < is_exact.mean() < 1.0
+            assert 0.0 < is_exact.mean() < 1.0
+            # at most one midpoint row per free step holds an inexact clearance
+            off = np.zeros(clear_w.shape, dtype=bool)
+            off[near] = ~is_exact
+            midpoints = timings["copy_steps"] - timings["copy_evaluations"]
+            assert 0 < off.any(axis=2).sum() <= midpoints
             assert np.all(clear_w[near][~is_exact] > 1e-3 - 1e-6)  # positive where not exact
 
 

@@ -246,7 +246,7 @@ def test_batch_of_128(robot: RobotModel, world: WorldModel) -> None:
     planner = TrajOptPlanner(robot, T_base(), config=cfg)
     chk = CollisionChecker(robot, world, margin=planner.world_margin, T_world_base=T_base())
     Ts = palm_targets_around(OBJECT, 128, np.random.default_rng(7))
-    traj, dt, timings, _ = planner._plan(robot.q_home, targets_for(robot, Ts), world, chk)
+    traj, dt, timings = planner._plan(robot.q_home, targets_for(robot, Ts), world, chk)[:3]
     assert traj.shape[0] == 128 and traj.shape[2] == robot.n_joints and dt == cfg.dt
     err = np.linalg.norm(
         BatchKinematics(robot, T_base()).forward(traj[:, -1]).Ts_world_palm[:, :3, 3] - Ts[:, :3, 3], axis=1

@@ -24,6 +24,7 @@ from fpte.planning.planner import PlanTargets as PlanTargets
 from fpte.planning.planner import ReachThreshold as ReachThreshold
 from fpte.planning.planner import available_planners as available_planners
 from fpte.planning.planner import make_planner as make_planner
+from fpte.planning.planner import planner_config as planner_config
 from fpte.planning.planner import register_planner as register_planner
 from fpte.planning.rrt import RrtConfig as RrtConfig
 from fpte.planning.teleport import TeleportConfig as TeleportConfig
