@@ -121,8 +121,9 @@ class PlanResult:
         """The first trajectory of ``order`` that is collision-free (None: none is), checking
         the unchecked ones ``batch`` at a time in that order."""
         order = np.asarray(order, dtype=np.int64).reshape(-1)
-        for start in range(0, order.size, max(int(batch), 1)):
-            chunk = order[start : start + max(int(batch), 1)]
+        batch = max(int(batch), 1)
+        for start in range(0, order.size, batch):
+            chunk = order[start : start + batch]
             free = self.check(chunk)
             if free.any():
                 return int(chunk[int(np.argmax(free))])
