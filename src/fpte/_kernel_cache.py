@@ -1,116 +1,325 @@
-"""Keep numba's cache of fpte's kernels in step with fpte's sources.
+"""Where fpte's numba kernels are cached, when a cached kernel is current, and the kernels fpte ships.
 
-numba keys a cached kernel by the source file that defines it (path, modification time and
-size), not by the files of the functions it calls or inlines: a kernel in
-`planning/fabrics/cpu.py` inlines distance code from `planning/collision/cpu.py` and the object
-grid, and an edit there, or an upgrade that changed only those files, would leave the cached
-rollout running the old code without a word. So, once per process, before any kernel is
-loaded, `invalidate_stale_kernels` stamps the package's Python sources (every file's relative
-path, size and modification time); where the stamp differs from the one saved beside the cache,
-it removes every cached fpte kernel from the cache this process's numba uses (under
-``NUMBA_CACHE_DIR`` where it is set, else the package's ``__pycache__`` folders and numba's
-user-wide fallback) and saves the new stamp there. A process with another ``NUMBA_CACHE_DIR``
-keeps its own stamp and leaves the other caches alone.
-The next call of each kernel then compiles it anew (`fpte warmup` does that ahead of time).
+fpte's compiled kernels live in nine *kernel modules* (the files that define ``njit``
+functions). Three things decide whether a process compiles them or loads them:
+
+- **The cache folder** (`cache_root`): ``$NUMBA_CACHE_DIR/fpte`` where that is set, else
+  ``$FPTE_CACHE_DIR/kernels`` (``~/.cache/fpte/kernels``), one sub-folder per source folder
+  named by its path inside the package (``planning_fabrics``), so a second install, a
+  reinstall or a container at another path finds the same entries. numba's own locators would
+  name the folder by a hash of the absolute source path.
+- **The stamp** (`kernel_stamp`): numba keeps a cached kernel only while the stamp it was saved
+  with equals the source's. numba stamps the defining file alone, but a kernel inlines functions
+  and freezes constants of the kernel modules it imports (the fabrics rollout inlines the
+  distance code of `planning/collision/cpu.py` and the object grid), so fpte's stamp is a digest
+  of the contents of the defining file and of every kernel module it imports, transitively. An
+  edit anywhere in that closure recompiles; an edit elsewhere, a touch or a new path does not.
+  Kernels read globals only from kernel modules (`tests/test_kernel_cache.py` checks every one).
+- **The CPU** (`choose_cpu_target`): numba compiles for the host CPU by name and features and
+  keys each entry by them, so a cache made on one CPU model is of no use on another. On an
+  x86-64 CPU with AVX2 and FMA (x86-64-v3: Intel since Haswell, AMD since Excavator and every
+  Zen), fpte has numba compile for that level instead (``NUMBA_CPU_NAME=x86-64-v3``), which is
+  what lets the package ship its kernels compiled: `seed` copies them from
+  ``fpte/assets/kernels`` into the cache folder before numba looks, when the shipped stamp
+  equals the installed sources' and numba and Python are the versions they were compiled with
+  (`SHIPPED_MANIFEST`). ``FPTE_KERNEL_CPU=native`` compiles for the host instead (once per
+  machine, about a minute and a half on a 2-core CPU), as does any CPU without AVX2 or a
+  process that set ``NUMBA_CPU_NAME`` itself.
+
+`scripts/ship_kernels.py` compiles the shipped set (`fpte warmup` in a fresh cache) and writes
+its manifest; `tests/test_kernel_cache.py` fails while the shipped stamps are not the sources'.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
+import json
 import os
+import platform
+import shutil
+import sys
 from pathlib import Path
 
-__all__ = ["cache_dirs", "invalidate_once", "invalidate_stale_kernels", "sources_stamp"]
+__all__ = [
+    "PORTABLE_CPU",
+    "SHIPPED_DIR",
+    "cache_root",
+    "choose_cpu_target",
+    "install",
+    "kernel_modules",
+    "kernel_stamp",
+    "seed",
+    "shipped_manifest",
+]
 
 _ROOT = Path(__file__).resolve().parent
-_STAMP_NAME = "fpte-kernel-sources.stamp"
-_done = False
+SHIPPED_DIR = _ROOT / "assets" / "kernels"
+SHIPPED_MANIFEST = "manifest.json"
+PORTABLE_CPU = "x86-64-v3"
+# x86-64-v3 as /proc/cpuinfo names it (lzcnt is "abm" there); v2's sse4_2/popcnt/cx16 included
+_V3_CPUINFO = tuple("avx avx2 bmi1 bmi2 f16c fma abm movbe xsave popcnt sse4_2 ssse3 cx16".split())
+_V3_LLVM = tuple("avx avx2 bmi bmi2 f16c fma lzcnt movbe xsave popcnt sse4.2 ssse3 cx16".split())
 
 
-def sources_stamp(root: Path = _ROOT) -> str:
-    """A digest of every Python source under ``root`` (relative path, size, mtime)."""
-    h = hashlib.sha1()
-    for p in sorted(root.rglob("*.py")):
-        try:
-            st = p.stat()
-        except OSError:
-            continue
-        h.update(f"{p.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+def _host_has_v3() -> bool:
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    return all(x in flags for x in _V3_CPUINFO)
+    except OSError:
+        pass
+    try:  # not Linux: ask LLVM, as numba does
+        import llvmlite.binding as ll
+
+        feats = ll.get_host_cpu_features()
+        return all(feats.get(x, False) for x in _V3_LLVM)
+    except Exception:  # pragma: no cover - no llvmlite: numba is missing too
+        return False
+
+
+def choose_cpu_target() -> str | None:
+    """Have numba compile for `PORTABLE_CPU` where the host runs it and nobody chose otherwise
+    (``FPTE_KERNEL_CPU=native``, or ``NUMBA_CPU_NAME`` set); returns the CPU name chosen, or
+    None where numba keeps compiling for the host. Called when fpte is imported, before numba
+    compiles anything; the setting goes to this process's numba and to its child processes."""
+    if os.environ.get("FPTE_KERNEL_CPU", "portable").strip().lower() == "native":
+        return None
+    if os.environ.get("NUMBA_CPU_NAME"):
+        return os.environ["NUMBA_CPU_NAME"] if os.environ["NUMBA_CPU_NAME"] == PORTABLE_CPU else None
+    if not _host_has_v3():
+        return None
+    os.environ["NUMBA_CPU_NAME"] = PORTABLE_CPU
+    os.environ.setdefault("NUMBA_CPU_FEATURES", "")
+    cfg = sys.modules.get("numba.core.config")
+    if cfg is not None:  # numba was imported first: its config has read the environment already
+        cfg.CPU_NAME = PORTABLE_CPU  # type: ignore[attr-defined]
+        cfg.CPU_FEATURES = os.environ["NUMBA_CPU_FEATURES"]  # type: ignore[attr-defined]
+    return PORTABLE_CPU
+
+
+def cache_root() -> Path:
+    """The folder fpte's kernels are cached in (``$NUMBA_CACHE_DIR/fpte``, else
+    ``$FPTE_CACHE_DIR/kernels``, else ``$XDG_CACHE_HOME/fpte/kernels``, else ``~/.cache/fpte/kernels``)."""
+    env = os.environ.get("NUMBA_CACHE_DIR", "")
+    if env:
+        return Path(env) / "fpte"
+    from fpte._paths import cache_dir
+
+    return cache_dir() / "kernels"
+
+
+def _subdir(py_file: Path, root: Path = _ROOT) -> str:
+    rel = py_file.resolve().parent.relative_to(root.resolve())
+    return "_".join(rel.parts) or "fpte"
+
+
+def _module_file(name: str, root: Path) -> Path | None:
+    parts = name.split(".")
+    if parts[0] != root.name:
+        return None
+    base = root.joinpath(*parts[1:])
+    for p in (base.with_suffix(".py"), base / "__init__.py"):
+        if p.is_file():
+            return p
+    return None
+
+
+@functools.cache
+def _imported_files(py_file: Path, root: Path) -> tuple[Path, ...]:
+    """The package's files a module imports (``from X import a``: X and X.a where a is a
+    module), without the parents' ``__init__`` files Python runs on the way."""
+    tree = ast.parse(py_file.read_text(), filename=str(py_file))
+    pkg = py_file.parent.relative_to(root.parent).parts
+    out: set[Path] = set()
+    for node in ast.walk(tree):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base_parts = pkg[: len(pkg) - node.level + 1]
+                mod = ".".join(base_parts + ((node.module,) if node.module else ()))
+            else:
+                mod = node.module or ""
+            names = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        for n in names:
+            p = _module_file(n, root)
+            if p is not None and p != py_file:
+                out.add(p)
+    return tuple(sorted(out))
+
+
+def _decorator_name(node: ast.expr) -> str:
+    if isinstance(node, ast.Call):
+        node = node.func
+    if isinstance(node, ast.Attribute):
+        return node.attr
+    return node.id if isinstance(node, ast.Name) else ""
+
+
+@functools.cache
+def _is_kernel_module(py_file: Path) -> bool:
+    """Whether the file defines a function decorated by numba's ``njit`` or ``jit``."""
+    tree = ast.parse(py_file.read_text(), filename=str(py_file))
+    return any(
+        _decorator_name(d) in ("njit", "jit")
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+        for d in node.decorator_list
+    )
+
+
+def kernel_modules(root: Path = _ROOT) -> list[Path]:
+    """The files under ``root`` that define compiled kernels (functions decorated by ``njit``)."""
+    return sorted(p for p in root.rglob("*.py") if "assets" not in p.parts and _is_kernel_module(p))
+
+
+def _closure(py_file: Path, root: Path) -> list[Path]:
+    seen = {py_file}
+    todo = [py_file]
+    while todo:
+        for dep in _imported_files(todo.pop(), root):
+            if dep not in seen and _is_kernel_module(dep):
+                seen.add(dep)
+                todo.append(dep)
+    return sorted(seen)
+
+
+def kernel_stamp(py_file: str | Path, root: Path = _ROOT) -> str:
+    """A digest of the contents of ``py_file`` and of every kernel module it imports,
+    transitively (paths relative to ``root``): what a cached kernel of ``py_file`` was built from."""
+    py_file, root = Path(py_file).resolve(), root.resolve()
+    h = hashlib.sha256()
+    for p in _closure(py_file, root):
+        h.update(str(p.relative_to(root)).encode() + b"\0")
+        h.update(hashlib.sha256(p.read_bytes()).digest())
     return h.hexdigest()
 
 
-def _subpath(source_dir: Path) -> str:
-    # numba's own reduction of a source folder to a cache folder name (its cache locators)
-    return "_".join([source_dir.name, hashlib.sha1(str(source_dir).encode()).hexdigest()])
+def _python_tag() -> str:
+    return f"py{sys.version_info[0]}{sys.version_info[1]}{getattr(sys, 'abiflags', '')}"
 
 
-def _user_wide() -> Path | None:
+def shipped_manifest(shipped: Path = SHIPPED_DIR) -> dict | None:
+    """The shipped kernels' manifest (numba and Python versions, CPU, stamp and files per
+    kernel module), or None where the package ships none."""
     try:
-        from numba.misc.appdirs import AppDirs
-
-        return Path(AppDirs(appname="numba", appauthor=False).user_cache_dir)
-    except Exception:  # pragma: no cover - numba's layout moved; the in-tree folders remain
+        return json.loads((shipped / SHIPPED_MANIFEST).read_text())
+    except (OSError, ValueError):
         return None
 
 
-def cache_dirs(root: Path = _ROOT) -> list[Path]:
-    """Every folder where this process's numba may keep a cached kernel of a module under
-    ``root``: under ``NUMBA_CACHE_DIR`` where it is set, else the ``__pycache__`` folders
-    beside the sources and numba's user-wide fallback for folders it cannot write."""
-    dirs = sorted({p.parent for p in root.rglob("*.py")})
-    env = os.environ.get("NUMBA_CACHE_DIR", "")
-    if env:
-        return [Path(env) / _subpath(d) for d in dirs]
-    out = [d / "__pycache__" for d in dirs]
-    wide = _user_wide()
-    if wide is not None:
-        out += [wide / _subpath(d) for d in dirs]
-    return out
+def _index_stamp(path: Path) -> object:
+    import pickle
 
-
-def _stamp_file(root: Path) -> Path:
-    # beside the cache this process uses: another process with another NUMBA_CACHE_DIR keeps
-    # its own stamp and cleans only its own cache
-    env = os.environ.get("NUMBA_CACHE_DIR", "")
-    if env:
-        return Path(env) / f"{_STAMP_NAME}.{hashlib.sha1(str(root).encode()).hexdigest()[:12]}"
-    return root / "__pycache__" / _STAMP_NAME
-
-
-def invalidate_stale_kernels(root: Path = _ROOT) -> int:
-    """Remove fpte's cached kernels from the cache this process uses when the sources changed
-    since they were saved; returns how many cache files were removed (0: the cache matched,
-    or could not be written)."""
-    stamp = sources_stamp(root)
-    where = _stamp_file(root)
     try:
-        if where.read_text() == stamp:
-            return 0
-    except OSError:
-        pass
-    removed = 0
-    for d in cache_dirs(root):
-        if not d.is_dir():
+        with open(path, "rb") as f:
+            pickle.load(f)  # numba's version
+            stamp, _ = pickle.loads(f.read())
+        return stamp
+    except Exception:
+        return None
+
+
+def _copy(src: Path, dst: Path) -> None:
+    tmp = dst.with_name(f"{dst.name}.{os.getpid()}.tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
+def seed(py_file: str | Path, cache_path: Path, *, shipped: Path = SHIPPED_DIR, root: Path = _ROOT) -> int:
+    """Copy the shipped compiled kernels of ``py_file`` into ``cache_path`` where they are
+    current (the shipped stamp is the sources', numba and Python are the versions they were
+    compiled with) and the cache holds no current entry of its own; returns how many index
+    files were copied. Data files are copied before their index, each by an atomic rename, so
+    a process reading the cache meanwhile sees the old entry or the new one."""
+    man = shipped_manifest(shipped)
+    if man is None:
+        return 0
+    try:
+        import numba
+
+        numba_version = numba.__version__
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return 0
+    if man.get("numba") != numba_version or man.get("python") != _python_tag():
+        return 0
+    py_file, root = Path(py_file).resolve(), root.resolve()
+    rel = str(py_file.relative_to(root))
+    entry = man.get("modules", {}).get(rel)
+    stamp = kernel_stamp(py_file, root)
+    if not entry or entry.get("stamp") != stamp:
+        return 0
+    src_dir = shipped / _subdir(py_file, root)
+    copied = 0
+    for index in entry.get("indexes", []):
+        dst = cache_path / index
+        if dst.exists() and _index_stamp(dst) == stamp:
+            continue  # this cache already has current entries of its own
+        base = index.removesuffix(".nbi")
+        try:
+            for data in sorted(src_dir.glob(f"{base}.*.nbc")):
+                _copy(data, cache_path / data.name)
+            _copy(src_dir / index, dst)
+            copied += 1
+        except OSError:
             continue
-        for f in list(d.glob("*.nbi")) + list(d.glob("*.nbc")):
+    return copied
+
+
+_installed = False
+
+
+def install() -> None:
+    """Put fpte's cache locator first in numba's list (once per process): every kernel module
+    calls this before it defines a kernel, so numba files fpte's kernels under `cache_root`
+    with `kernel_stamp`, seeded from the shipped kernels."""
+    global _installed
+    if _installed:
+        return
+    _installed = True
+    from numba.core import caching
+
+    class FpteKernelLocator(caching._CacheLocator):
+        """numba's cache locator for fpte's kernel modules (the module docstring)."""
+
+        _seeded: set[str] = set()
+
+        def __init__(self, py_func, py_file: str) -> None:  # type: ignore[no-untyped-def]
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            self._cache_path = str(cache_root() / _subdir(Path(py_file)))
+
+        def get_cache_path(self) -> str:
+            return self._cache_path
+
+        def get_source_stamp(self) -> str:
+            return kernel_stamp(self._py_file)
+
+        def get_disambiguator(self) -> str:
+            return str(self._lineno)
+
+        @classmethod
+        def from_function(cls, py_func, py_file):  # type: ignore[no-untyped-def]
             try:
-                f.unlink()
-                removed += 1
+                Path(py_file).resolve().relative_to(_ROOT)
+            except ValueError:
+                return None  # not fpte's: numba's own locators
+            self = cls(py_func, py_file)
+            try:
+                self.ensure_cache_path()
             except OSError:
-                continue
-    try:  # a read-only install: numba falls back to its user-wide cache, cleaned above
-        where.parent.mkdir(parents=True, exist_ok=True)
-        tmp = where.with_name(f"{where.name}.{os.getpid()}")
-        tmp.write_text(stamp)
-        tmp.replace(where)
-    except OSError:
-        pass
-    return removed
+                return None  # a cache we cannot write: numba's own fallbacks
+            if py_file not in cls._seeded:
+                cls._seeded.add(py_file)
+                seed(py_file, Path(self._cache_path))
+            return self
 
-
-def invalidate_once() -> None:
-    """`invalidate_stale_kernels` on the first call in a process."""
-    global _done
-    if not _done:
-        _done = True
-        invalidate_stale_kernels()
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # type: ignore[attr-defined]
+    impl._locator_classes.insert(0, FpteKernelLocator)

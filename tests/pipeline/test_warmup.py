@@ -43,7 +43,9 @@ def test_an_unknown_stage_is_a_config_error() -> None:
 
 
 def _warmup(cache: Path, out: Path) -> dict:  # type: ignore[type-arg]
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    # compiled for this host's CPU: the shipped kernels (x86-64-v3) do not apply, so it compiles
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CPU")}
+    env.update(NUMBA_CACHE_DIR=str(cache), FPTE_KERNEL_CPU="native")
     proc = subprocess.run(
         [sys.executable, "-m", "fpte.cli.main", "warmup", "--stages", "kinematics", "--json", str(out)],
         capture_output=True,
@@ -59,7 +61,7 @@ def test_warmup_fills_an_empty_cache_that_the_next_process_loads(tmp_path: Path)
     cold = _warmup(cache, tmp_path / "cold.json")
     names = {c["name"] for c in cold["compiled"]}
     assert any("palm_poses" in n for n in names), names
-    assert cold["cache_dir"] == str(cache)
+    assert cold["cache_dir"] == str(cache / "fpte")
     saved = list(cache.rglob("*.nbi")), list(cache.rglob("*.nbc"))
     assert saved[0] and saved[1]  # an index and compiled code per kernel
     warm = _warmup(cache, tmp_path / "warm.json")

@@ -127,9 +127,9 @@ def run(args: argparse.Namespace) -> int:
         f"{card(args.generator)}, evaluator {card(args.evaluator)}, planner {args.planner}, K = {args.k}"
     )
     print(f"observing, deciding and executing {', '.join(names)}", flush=True)
-    # a kernel that numba's cache lacks (a fresh install that skipped `fpte warmup`, a new CPU)
-    # compiles inside the first decision: say which one while it does
-    hint = " (not in numba's cache: once per machine and install; `fpte warmup` compiles ahead)"
+    # a kernel neither shipped for this CPU nor in the cache (a CPU without AVX2, another numba,
+    # FPTE_KERNEL_CPU=native) compiles inside the first decision: say which one while it does
+    hint = " (not shipped for this CPU nor cached: once per machine; `fpte warmup` compiles ahead)"
     with printed_notices(lambda line: print(line, flush=True), hint) as compiled:
         sbs = run_side_by_side(scene, strategies, basis, seed=args.seed)
     if compiled:

@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--stages",
         default=",".join(DEFAULT_STAGES),
-        help=f"comma-separated, of {', '.join(WARMUP_STAGES)} (heuristic: the heuristic proposer's kernels)",
+        help=f"comma-separated, of {', '.join(WARMUP_STAGES)} (heuristic: the heuristic proposer's kernels; trajopt: the trajopt planner's)",
     )
     p.add_argument("--generator", default=DEFAULT_GENERATOR, help="as `fpte demo --generator`")
     p.add_argument("--planner", default="fabrics", help="as `fpte demo --planner`")

@@ -21,9 +21,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from fpte._kernel_cache import invalidate_once
+from fpte._kernel_cache import install
 
-invalidate_once()  # before any kernel is loaded from numba's cache
+install()  # fpte's cache locator, before any kernel is defined
 
 __all__ = ["clip_lines", "cloud_contacts", "region_status", "rigid", "wall_contacts"]
 

@@ -1,36 +1,33 @@
 """Compile the planning core's numba kernels ahead of the first decision (`fpte warmup`).
 
-The compiled kernels (`planning/collision`, `planning/fabrics`, the palm IK, the kinematics)
-are compiled on their first call and saved to numba's cache (``cache=True``: the package's
-``__pycache__`` folders, or ``NUMBA_CACHE_DIR``); later processes on the same machine load them
-in a fraction of a second. A fresh install, or a new machine of a Ray cluster, would pay the
-compile inside its first decision; `warm_up` pays it ahead, at install, by running the stages
-a decision runs on the default scene, and `compile_notices` says which kernel is compiling
-while one does (`fpte demo` prints it).
+The compiled kernels (`planning/collision`, `planning/fabrics`, `planning/trajopt`, the palm
+IK, the kinematics, the heuristic's) are compiled on their first call and saved to fpte's
+kernel cache (`fpte._kernel_cache`: ``$NUMBA_CACHE_DIR/fpte``, else ``~/.cache/fpte/kernels``);
+later processes load them in a fraction of a second. On an x86-64-v3 CPU (AVX2 and FMA) with
+the numba and Python the package's kernels were compiled with, the shipped kernels are copied
+into that cache instead, and `warm_up` compiles nothing; elsewhere (another CPU family, another
+numba, ``FPTE_KERNEL_CPU=native``) a fresh install would pay the compile inside its first
+decision, and `warm_up` pays it ahead by running the stages a decision runs on the default
+scene; `compile_notices` says which kernel is compiling while one does (`fpte demo` prints it).
 
-Where the cache lives decides whether it survives: numba keys an entry by the kernel's source
-file (path, modification time and size), the argument types and the CPU (name and features),
-but not by the files of the functions a kernel inlines, so fpte removes all of its cached
-kernels whenever any of its sources changed (`fpte._kernel_cache`): a reinstall or a source
-edit recompiles every kernel; a machine with another CPU compiles its own. The kernels'
-argument types are fixed where they enter (float64, int64, bool, C-contiguous), so one
-decision compiles each kernel once.
+A cached kernel is current while the contents of its file and of the kernel modules it imports
+are (`fpte._kernel_cache.kernel_stamp`): an edit there recompiles it, a reinstall at another
+path does not. The kernels' argument types are fixed where they enter (float64, int64, bool,
+C-contiguous), so one decision compiles each kernel once.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
 from fpte.errors import ConfigError
 
-WARMUP_STAGES = ("kinematics", "decision", "heuristic")
+WARMUP_STAGES = ("kinematics", "decision", "heuristic", "trajopt")
 DEFAULT_STAGES = ("kinematics", "decision")
 
 
@@ -54,11 +51,10 @@ class WarmupResult:
 
 
 def numba_cache_dir() -> str:
-    """Where numba saves the kernels: ``NUMBA_CACHE_DIR``, else next to the sources."""
-    env = os.environ.get("NUMBA_CACHE_DIR", "")
-    if env:
-        return env
-    return str(Path(__file__).resolve().parents[1] / "**" / "__pycache__")
+    """Where fpte's kernels are cached (`fpte._kernel_cache.cache_root`)."""
+    from fpte._kernel_cache import cache_root
+
+    return str(cache_root())
 
 
 def _kernel_name(dispatcher: object) -> str:
@@ -163,7 +159,8 @@ def warm_up(
     ``kinematics`` (the forward kinematics), ``decision`` (the demo's strategies with
     ``generator`` and ``planner`` on the default scene at ``k``, executed: the collision
     checks, the planner, the goal IK, the execution's kinematics), ``heuristic`` (the same with
-    the heuristic proposer, whose kernels the learned generators do not call). ``progress``
+    the heuristic proposer, whose kernels the learned generators do not call), ``trajopt``
+    (FPTE with the trajopt planner). ``progress``
     gets a line per stage and per compiled kernel."""
     bad = [s for s in stages if s not in WARMUP_STAGES]
     if bad:
@@ -179,7 +176,9 @@ def warm_up(
                 _stage_kinematics()
             elif stage == "decision":
                 _stage_decision(generator, planner, k, strategies)
-            else:
+            elif stage == "heuristic":
                 _stage_decision("heuristic", planner, k, ("fpte",))
+            else:
+                _stage_decision(generator, "trajopt", k, ("fpte",))
             stage_s[stage] = time.perf_counter() - ts
     return WarmupResult(tuple(compiled), stage_s, time.perf_counter() - t0, numba_cache_dir())

@@ -31,10 +31,10 @@ try:  # numba is a dependency; the torch backends keep working without it
     import numba
     from numba import njit
 
-    from fpte._kernel_cache import invalidate_once
+    from fpte._kernel_cache import install
 
     HAVE_NUMBA = True
-    invalidate_once()  # before any kernel is loaded from numba's cache
+    install()  # fpte's cache locator, before any kernel is defined
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     numba = None  # type: ignore[assignment]
     HAVE_NUMBA = False

@@ -28,9 +28,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from fpte._paths import CACHE_ENV as CACHE_ENV
+from fpte._paths import cache_dir
 from fpte.errors import MeshError
 
-CACHE_ENV = "FPTE_CACHE_DIR"
 _CACHE_VERSION = 3  # bump when the cached content or its meaning changes
 # the cap is on coacd's CPU time (a loaded machine does not turn a 10 s run into a timeout); the
 # wall clock stops it at this many times the cap
@@ -79,15 +80,6 @@ pieces = coacd.run_coacd(coacd.Mesh(a["vertices"], a["faces"]), threshold=float(
                          mcts_max_depth=int(a["mcts_max_depth"]))
 np.savez(sys.argv[2], *[np.asarray(v, dtype=np.float64) for v, _ in pieces])
 """
-
-
-def cache_dir() -> Path:
-    """fpte's cache folder: ``$FPTE_CACHE_DIR``, else ``$XDG_CACHE_HOME/fpte``, else ``~/.cache/fpte``."""
-    env = os.environ.get(CACHE_ENV)
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "fpte"
 
 
 def _key(mesh: trimesh.Trimesh, settings: CoacdSettings, cap: float) -> str:
