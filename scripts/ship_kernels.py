@@ -51,7 +51,7 @@ def main() -> int:
         env.pop("NUMBA_CPU_FEATURES", None)
         env.pop("FPTE_KERNEL_CPU", None)
         subprocess.run(
-            [sys.executable, "-m", "fpte.cli.main", "warmup", "--stages", ",".join(WARMUP_STAGES)],
+            [sys.executable, "-m", "fpte.cli.main", "warmup", "--cpu", "portable", "--stages", ",".join(WARMUP_STAGES)],
             cwd=REPO, env=env, check=True,
         )  # fmt: skip
         compiled = Path(tmp) / "fpte"

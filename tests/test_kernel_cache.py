@@ -194,6 +194,15 @@ def test_the_cpu_target_is_portable_where_the_cpu_runs_it(tmp_path: Path) -> Non
     assert _python(show, _clean_env(tmp_path)) == f"{want} {want}"
     assert _python(show, _clean_env(tmp_path, FPTE_KERNEL_CPU="native")) == "None None"
     assert _python(show, _clean_env(tmp_path, NUMBA_CPU_NAME="generic")) == "generic generic"
+    # once `fpte warmup` compiled the host's own kernels into this cache, they are preferred
+    env = _clean_env(tmp_path)
+    mark = "from fpte import _kernel_cache as kc; kc.mark_native(); print(kc.native_kernels_cached())"
+    assert _python(mark, env) == "True"
+    assert _python(show, env) == "None None"
+    assert _python(show, dict(env, FPTE_KERNEL_CPU="portable")) == f"{want} {want}"
+    path = tmp_path / "numba" / "fpte" / kc.NATIVE_MARK
+    path.write_text(path.read_text().replace('"digest": "', '"digest": "0'))  # other sources
+    assert _python(show, env) == f"{want} {want}"
 
 
 def test_a_fresh_cache_loads_the_shipped_kernels_without_compiling(tmp_path: Path) -> None:

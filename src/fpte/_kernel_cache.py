@@ -48,8 +48,11 @@ __all__ = [
     "cache_root",
     "choose_cpu_target",
     "install",
+    "compiling_for_host",
     "kernel_modules",
     "kernel_stamp",
+    "mark_native",
+    "native_kernels_cached",
     "seed",
     "shipped_manifest",
 ]
@@ -83,16 +86,87 @@ def _host_has_v3() -> bool:
         return False
 
 
+def _host_id() -> str:
+    """The CPU model and its features, as the kernel cache tells CPUs apart."""
+    h = hashlib.sha256(platform.machine().encode())
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("model name", "flags")):
+                    h.update(line.encode())
+                if line.strip() == "":
+                    break  # the first processor's block
+    except OSError:
+        h.update(platform.processor().encode())
+    return h.hexdigest()
+
+
+def _numba_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("numba")
+    except PackageNotFoundError:  # pragma: no cover - numba is a dependency
+        return ""
+
+
+def _files_digest(rels: list[str], root: Path = _ROOT) -> str:
+    h = hashlib.sha256()
+    for rel in rels:
+        try:
+            h.update(rel.encode() + b"\0" + hashlib.sha256((root / rel).read_bytes()).digest())
+        except OSError:
+            return ""
+    return h.hexdigest()
+
+
+NATIVE_MARK = "native.json"
+
+
+def mark_native() -> Path:
+    """Record in the cache that it holds kernels compiled for this host's own CPU (what `fpte
+    warmup` compiles), for these kernel sources and this numba: later processes then use them
+    (`choose_cpu_target`) instead of the shipped x86-64-v3 ones."""
+    rels = [str(p.relative_to(_ROOT)) for p in kernel_modules()]
+    mark = {"host": _host_id(), "numba": _numba_version(), "modules": rels, "digest": _files_digest(rels)}
+    path = cache_root() / NATIVE_MARK
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(mark))
+    os.replace(tmp, path)
+    return path
+
+
+def native_kernels_cached() -> bool:
+    """Whether the cache holds kernels `fpte warmup` compiled for this CPU, these kernel
+    sources and this numba (`mark_native`)."""
+    try:
+        mark = json.loads((cache_root() / NATIVE_MARK).read_text())
+    except (OSError, ValueError):
+        return False
+    return (
+        mark.get("host") == _host_id()
+        and mark.get("numba") == _numba_version()
+        and mark.get("digest") == _files_digest(list(mark.get("modules", [])))
+    )
+
+
 def choose_cpu_target() -> str | None:
-    """Have numba compile for `PORTABLE_CPU` where the host runs it and nobody chose otherwise
-    (``FPTE_KERNEL_CPU=native``, or ``NUMBA_CPU_NAME`` set); returns the CPU name chosen, or
-    None where numba keeps compiling for the host. Called when fpte is imported, before numba
-    compiles anything; the setting goes to this process's numba and to its child processes."""
-    if os.environ.get("FPTE_KERNEL_CPU", "portable").strip().lower() == "native":
+    """Choose the CPU numba compiles fpte's kernels for, before numba compiles anything (fpte
+    calls this when it is imported; the choice goes to child processes too): returns the CPU
+    name set, or None where numba compiles for the host.
+
+    ``FPTE_KERNEL_CPU``: ``native`` compiles for the host; ``portable`` uses `PORTABLE_CPU`
+    (the shipped kernels) where the host runs it; unset, the host's own kernels where `fpte
+    warmup` compiled them for this CPU and these sources (`native_kernels_cached`: about 10 %
+    faster plans at K = 512 on a Zen 2, docs/planning.md), else the shipped ones. A process that
+    set ``NUMBA_CPU_NAME`` itself keeps it."""
+    mode = os.environ.get("FPTE_KERNEL_CPU", "auto").strip().lower()
+    if mode == "native":
         return None
     if os.environ.get("NUMBA_CPU_NAME"):
         return os.environ["NUMBA_CPU_NAME"] if os.environ["NUMBA_CPU_NAME"] == PORTABLE_CPU else None
-    if not _host_has_v3():
+    if not _host_has_v3() or (mode != "portable" and native_kernels_cached()):
         return None
     os.environ["NUMBA_CPU_NAME"] = PORTABLE_CPU
     os.environ.setdefault("NUMBA_CPU_FEATURES", "")
@@ -101,6 +175,13 @@ def choose_cpu_target() -> str | None:
         cfg.CPU_NAME = PORTABLE_CPU  # type: ignore[attr-defined]
         cfg.CPU_FEATURES = os.environ["NUMBA_CPU_FEATURES"]  # type: ignore[attr-defined]
     return PORTABLE_CPU
+
+
+def compiling_for_host() -> bool:
+    """Whether this process's numba compiles for the host's own CPU."""
+    from numba.core import config
+
+    return config.CPU_NAME is None  # type: ignore[attr-defined]
 
 
 def cache_root() -> Path:

@@ -160,7 +160,9 @@ def warm_up(
     ``generator`` and ``planner`` on the default scene at ``k``, executed: the collision
     checks, the planner, the goal IK, the execution's kinematics), ``heuristic`` (the same with
     the heuristic proposer, whose kernels the learned generators do not call), ``trajopt``
-    (FPTE with the trajopt planner). ``progress``
+    (FPTE with the trajopt planner). Where this process compiles for the host's own CPU and
+    the stages include the kinematics and the decision, the cache is marked as holding the
+    host's kernels, which later processes then prefer to the shipped ones. ``progress``
     gets a line per stage and per compiled kernel."""
     bad = [s for s in stages if s not in WARMUP_STAGES]
     if bad:
@@ -181,4 +183,8 @@ def warm_up(
             else:
                 _stage_decision(generator, "trajopt", k, ("fpte",))
             stage_s[stage] = time.perf_counter() - ts
+    from fpte._kernel_cache import compiling_for_host, mark_native
+
+    if compiling_for_host() and {"kinematics", "decision"} <= set(stages):
+        mark_native()  # later processes use these kernels rather than the shipped ones
     return WarmupResult(tuple(compiled), stage_s, time.perf_counter() - t0, numba_cache_dir())
