@@ -27,3 +27,8 @@ def test_a_bench_payload_carries_the_machine_as_json() -> None:
     assert set(m["vector_extensions"]) >= {"avx2", "avx512f", "avx512_bf16"}
     assert m["usable_cores"] >= 1 and m["versions"]["torch"] and m["versions"]["numba"]
     assert m["versions"]["mujoco"]
+    import fpte
+    from fpte._kernel_cache import PORTABLE_CPU, compiling_for_host
+
+    assert m["fpte"] == fpte.__version__
+    assert (m["kernel_cpu"] == PORTABLE_CPU) != compiling_for_host()

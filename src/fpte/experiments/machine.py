@@ -69,9 +69,26 @@ def _gpu() -> str | None:
         return None
 
 
+def _kernel_cpu() -> str:
+    """The CPU fpte's numba kernels are compiled for: ``x86-64-v3`` (the shipped kernels) or the
+    host's own (`fpte._kernel_cache.choose_cpu_target`)."""
+    try:
+        from numba.core import config
+
+        if config.CPU_NAME:
+            return str(config.CPU_NAME)
+        import llvmlite.binding as ll
+
+        return f"native ({ll.get_host_cpu_name()})"
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return "none"
+
+
 def machine_info() -> dict[str, Any]:
     """The machine, as a JSON-ready dict: CPU model, vector extensions, cores, threads, GPU,
-    Python, platform and library versions."""
+    Python, platform, library versions, and the CPU the kernels are compiled for."""
+    from fpte import __version__ as fpte_version
+
     model, flags = _cpuinfo()
     try:
         usable = len(os.sched_getaffinity(0))
@@ -87,7 +104,8 @@ def machine_info() -> dict[str, Any]:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "versions": {name: _version(name) for name in LIBRARIES},
-        "fpte": _version("fpte"),
+        "fpte": fpte_version,
+        "kernel_cpu": _kernel_cpu(),
     }
 
 
@@ -103,4 +121,5 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
     return (
         f"{m['cpu_model']}, {m['usable_cores']} cores, {'/'.join(ext) or 'no AVX2'}; "
         f"torch {m['versions']['torch']}, numba {m['versions']['numba']}, mujoco {m['versions']['mujoco']}"
+        + (f"; kernels for {m['kernel_cpu']}" if m.get("kernel_cpu") else "")
     )
