@@ -75,8 +75,9 @@ def _kernel_cpu() -> str:
     try:
         from numba.core import config
 
-        if config.CPU_NAME:
-            return str(config.CPU_NAME)
+        name = getattr(config, "CPU_NAME", None)
+        if name:
+            return str(name)
         import llvmlite.binding as ll
 
         return f"native ({ll.get_host_cpu_name()})"
