@@ -16,7 +16,14 @@ from scipy.stats import binomtest
 from fpte.cli.main import main
 from fpte.errors import ConfigError, FpteError, MeshError, ModelError
 from fpte.experiments.compare import wilson
-from fpte.experiments.evaluate import EvalConfig, camera_vector_names, episode_camera, mcnemar_exact, run_eval
+from fpte.experiments.evaluate import (
+    EvalConfig,
+    camera_vector_names,
+    episode_camera,
+    mcnemar_exact,
+    run_eval,
+    target_order,
+)
 from fpte.models import make_model, save_model
 from fpte.scene.randomization import CAMERA_NOISE_SIZE, CameraNoise, RandomizationConfig
 
@@ -156,8 +163,9 @@ def test_eval_on_a_directory_of_meshes(models: dict[str, Path], tmp_path: Path) 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # the open box's hull fallback
         rep = run_eval(cfg)
-    assert rep.objects == ["brick", "pebble", "tray"]
-    assert [r.object_name for r in rep.rows] == ["brick", "pebble", "tray"]  # scenes cycle the objects
+    assert rep.objects == target_order(["brick", "pebble", "tray"], cfg.seed)
+    assert sorted(rep.objects) == ["brick", "pebble", "tray"]
+    assert [r.object_name for r in rep.rows] == rep.objects  # scenes cycle the objects in that order
     assert [r.error for r in rep.rows] == ["", "", ""]  # every mesh was placed, seen and decided on
     assert all(r.decide_s > 0 and r.plan_calls == 1 for r in rep.rows)
     _check_report(rep.to_dict(), ["fpte"], 3)
@@ -197,6 +205,42 @@ def test_a_failing_scene_is_a_failed_row_for_every_strategy(models: dict[str, Pa
     _check_report(rep.to_dict(), ["fpte", "traditional"], 2)
 
 
+def test_a_mesh_directorys_targets_spread_over_its_kinds() -> None:
+    """Sorted file names group a directory by kind; with fewer scenes than meshes the scenes'
+    targets still come from every kind, drawn from the seed, and the same seed gives the same order."""
+    names = sorted(f"{kind}_{i:02d}" for kind in ("ball", "blob", "flat", "mug", "torus") for i in range(9))
+    for seed in range(20):
+        order = target_order(names, seed)
+        assert sorted(order) == names and order == target_order(names, seed)
+        kinds = {n.split("_")[0] for n in order[:25]}
+        assert len(kinds) >= 4  # the sorted order's first 25 hold three kinds
+    assert target_order(names, 0) != target_order(names, 1)
+
+
+def test_a_mesh_study_of_the_sorted_order_is_not_resumed(tmp_path: Path) -> None:
+    """A report job on a mesh directory written before the seeded target order (0.26.0 and
+    earlier) is refused rather than resumed with scenes that now have other targets."""
+    import json
+
+    from fpte.experiments.report import ReportConfig, _check_same_job, _job_identity
+
+    d = tmp_path / "meshes"
+    d.mkdir()
+    cfg = ReportConfig(scenes_per_cell=1, generators=("heuristic",), planners=("teleport",),
+                       objects=str(d), k=4, studies=("main",))  # fmt: skip
+    ident = _job_identity(cfg)
+    assert ident["target_order"] == "seeded"
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "config.json").write_text(json.dumps({**{k: v for k, v in ident.items() if k != "target_order"},
+                                                 "scenes_per_cell": 1}))  # fmt: skip
+    with pytest.raises(ConfigError, match="target_order"):
+        _check_same_job(old, cfg)
+    _check_same_job(tmp_path / "new", cfg)
+    _check_same_job(tmp_path / "new", cfg)  # the same job resumes
+    assert "target_order" not in _job_identity(ReportConfig(objects="test"))  # built-in sets keep their order
+
+
 def test_a_broken_mesh_fails_its_scenes_and_the_others_run(models: dict[str, Path], tmp_path: Path) -> None:
     d = tmp_path / "mixed"
     d.mkdir()
@@ -207,7 +251,7 @@ def test_a_broken_mesh_fails_its_scenes_and_the_others_run(models: dict[str, Pat
     with pytest.warns(UserWarning, match="broken.ply"):
         rep = run_eval(cfg)
     rows = {(r.object_name, r.strategy): r for r in rep.rows}
-    assert len(rows) == 4 and rep.objects == ["brick", "broken"]
+    assert len(rows) == 4 and sorted(rep.objects) == ["brick", "broken"]
     assert all(rows[("broken", s)].error.startswith("MeshError") for s in ("fpte", "traditional"))
     assert rows[("brick", "fpte")].error == "" and rows[("brick", "fpte")].plan_calls == 1
     assert rep.summary()["fpte"].episodes == 2  # the failed scene counts, it is not dropped

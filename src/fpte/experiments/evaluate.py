@@ -1,8 +1,10 @@
 """`fpte eval`: grasp success of several strategies on the same scenes, with Wilson intervals
 and McNemar's exact test on each pair.
 
-Scene i places object ``objects[i % n]`` (the set's order, or the mesh directory's sorted file
-names) the way the data generator places objects: an rng seeded from ``scene_seed(seed, i)``
+Scene i places object ``objects[i % n]`` (the set's order; a mesh directory's files in an order
+drawn from the eval seed, `target_order`, so that fewer scenes than meshes still take their
+targets from every kind of file, not from the first names in sorted order) the way the data
+generator places objects: an rng seeded from ``scene_seed(seed, i)``
 draws the `SceneConfig` seed, and the scene's placement config (table area, random yaw) does
 the rest. The episode's camera (noise, holes, flying pixels, mask leak, calibration error) is
 drawn from its scene seed (`episode_camera`: the data generator's camera model and ranges), or
@@ -270,6 +272,18 @@ def resolve_objects(
     return _object_names(objects), None
 
 
+TARGET_ORDER = "seeded"  # how a mesh directory's files are ordered for the scenes (`target_order`)
+
+
+def target_order(names: Sequence[str], seed: int) -> list[str]:
+    """A mesh directory's files (sorted names) in the order scene i takes its target from,
+    ``order[i % n]``: a permutation drawn from the eval ``seed``. Sorted names group a directory
+    by kind (``ball_*``, ``blob_*``, ...), so with fewer scenes than meshes the sorted order
+    would give every target to the first kinds."""
+    rng = np.random.default_rng([int(seed), 0x0B1EC7])
+    return [names[j] for j in rng.permutation(len(names))]
+
+
 class SceneRunner:
     """What one worker builds once (robot, BPS, models, strategies) and reuses for every scene."""
 
@@ -478,6 +492,17 @@ def run_eval(
     make_proposer(cfg.generator, RobotModel.lbr4_allegro())  # fail here, not in every worker
     load_evaluator(cfg.evaluator)
     names, user_objects = resolve_objects(cfg.objects, cfg.mesh_rest_pose, progress, cfg.mesh_density)
+    if user_objects is not None:
+        names = target_order(names, cfg.seed)
+        if cfg.n_scenes < len(names):
+            import warnings
+
+            warnings.warn(
+                f"{cfg.n_scenes} scenes of {len(names)} meshes: {len(names) - cfg.n_scenes} meshes are no "
+                "scene's target (drawn from the seed); --scenes >= the number of meshes covers them all",
+                UserWarning,
+                stacklevel=2,
+            )
     report = EvalReport(config=cfg, objects=names)
     todo = list(range(cfg.n_scenes) if scenes is None else scenes)
     bar = _Progress(len(todo), cfg.strategies, progress)

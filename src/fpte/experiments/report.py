@@ -147,6 +147,10 @@ def _job_identity(cfg: ReportConfig) -> dict[str, Any]:
             hashlib.sha256(f.read_bytes()).hexdigest()[:16] if f is not None and f.is_file() else None
         )
     ident["model_digests"] = digests
+    if Path(cfg.objects).expanduser().is_dir():  # a mesh directory's scenes take targets in this order
+        from fpte.experiments.evaluate import TARGET_ORDER
+
+        ident["target_order"] = TARGET_ORDER
     return ident
 
 
