@@ -43,6 +43,9 @@ else:  # pragma: no cover
     prange = range  # type: ignore[misc,assignment]
 
 CUT_M = 0.03  # m: clearances below this are exact, above it body-level lower bounds
+# m: a self pair's clearance carried from the previous waypoint (less the segment's sweep) stands
+# in for an exact search where it is at least this (`_waypoint_self`)
+ADVANCE_MIN_M = 0.001
 
 
 @njit(cache=True, inline="always")
@@ -167,11 +170,33 @@ def _waypoint(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
-def _waypoint_self(x, cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut, pd):  # type: ignore[no-untyped-def]
+def _waypoint_self(  # type: ignore[no-untyped-def]
+    x, cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut, pd,
+    q, q_prev, pair_lever, pd_prev, advance,
+):  # fmt: skip
     """Fill pd [G] with the body pairs' clearances at a waypoint; returns whether it collides
-    with itself."""
+    with itself. With ``advance``, a pair near enough for an exact search first tries the
+    previous waypoint's clearance ``pd_prev`` less how far the segment from ``q_prev`` can
+    move the pair (`ADVANCE_MIN_M`): a lower bound by the same Lipschitz argument the segment
+    certificate uses, kept where it is at least ``ADVANCE_MIN_M`` (so the pair is free here, and
+    the segment's certificate ``pd_prev + pd > sweep`` still holds)."""
     hit = False
+    J = q.shape[0]
     for g in range(pa.shape[0]):
+        a, b = pa[g], pb[g]
+        dx, dy, dz = cb[a, 0] - cb[b, 0], cb[a, 1] - cb[b, 1], cb[a, 2] - cb[b, 2]
+        bound = np.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[a] - body_radius[b]
+        if bound >= cut:
+            pd[g] = bound
+            continue
+        if advance:
+            sw = 0.0
+            for j in range(J):
+                sw += abs(q[j] - q_prev[j]) * pair_lever[g, j]
+            lb = pd_prev[g] - sw
+            if lb >= ADVANCE_MIN_M:
+                pd[g] = max(lb, bound)
+                continue
         pd[g] = _group_clearance(
             g, x, cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut
         )
@@ -279,8 +304,10 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
                     xs[n], cb, sphere_radius, box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked,
                     grid_f, grid_i, body_radius, body_sph_start, body_sph, margin, cut, dw[n], box_lb,
                 )  # fmt: skip
-            if hit or _waypoint_self(xs[n], cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart,
-                                     pj, poff, cut, pd[n]):  # fmt: skip
+            if hit or _waypoint_self(
+                xs[n], cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut, pd[n],
+                qs[k, t], qs[k, t - 1] if t > 0 else qs[k, t], pair_lever, pd[n - 1] if n > 0 else pd[n], n > 0,
+            ):  # fmt: skip
                 hit = True
                 break
             n += 1
