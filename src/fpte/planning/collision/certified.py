@@ -306,7 +306,8 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
                 )  # fmt: skip
             if hit or _waypoint_self(
                 xs[n], cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut, pd[n],
-                qs[k, t], qs[k, t - 1] if t > 0 else qs[k, t], pair_lever, pd[n - 1] if n > 0 else pd[n], n > 0,
+                qs[k, t], qs[k, t - 1] if t > 0 else qs[k, t], pair_lever,
+                pd[n - 1] if n > 0 else pd[n], n > 0,
             ):  # fmt: skip
                 hit = True
                 break
