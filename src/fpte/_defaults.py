@@ -8,6 +8,13 @@
 # sampling and scoring at K = 64.
 DEFAULT_OVERSAMPLE = 4
 
+# Grasp targets proposed and planned per decision: the paper's real-world K = 512. Chosen on the
+# validation objects (`fpte eval --objects val --scenes 100 --strategies fpte --seed 0 --k K`,
+# docs/experiments.md, "How many targets"): FPTE 49/100 at K = 64 (the default until 0.26.0),
+# 51/100 at 192 and 57/100 at 512 (10 scenes lifted only at 512, 2 only at 64; McNemar p =
+# 0.04), for a decision of about 0.94 s instead of 0.2 s on a 2-core CPU (docs/planning.md).
+DEFAULT_K = 512
+
 # The generator that fpte demo, fpte eval, fpte grasp and EvalConfig use unless told: the
 # shipped diffusion generator distilled to 8 sampling steps. Chosen on the validation objects
 # (`fpte eval --objects val --scenes 100 --strategies fpte,traditional,plan-all-reached

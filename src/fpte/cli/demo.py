@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_K, DEFAULT_OVERSAMPLE
 from fpte.cli._common import add_mesh_pose_argument, k_int, seed_int, write_json
 
 STRATEGIES = ("fpte", "traditional")
@@ -23,7 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mesh", default=None, help="an OBJ/STL/PLY mesh file (metres) instead of --object")
     add_mesh_pose_argument(p)
     p.add_argument("--seed", type=seed_int, default=0, help="scene placement, camera noise and sampling seed")
-    p.add_argument("--k", type=k_int, default=64, help="grasp targets proposed")
+    p.add_argument("--k", type=k_int, default=DEFAULT_K, help=f"grasp targets proposed (default {DEFAULT_K})")
     p.add_argument(
         "--generator",
         default=DEFAULT_GENERATOR,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_K, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
 from fpte.cli._common import add_mesh_pose_argument, k_int, scenes_int, seed_int, write_json
 
 
@@ -33,7 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="a field of the planner's config (e.g. brake_range=0.03 for fabrics); repeatable",
     )
     e.add_argument("--strategies", default="fpte,traditional", help="comma-separated strategy names")
-    e.add_argument("--k", type=k_int, default=64, help="grasp targets per decision")
+    e.add_argument(
+        "--k", type=k_int, default=DEFAULT_K, help=f"grasp targets per decision (default {DEFAULT_K})"
+    )
     e.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
     e.add_argument(
         "--oversample",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fpte._defaults import DEFAULT_K
 from fpte.cli._common import k_int, scenes_int, seed_int, write_json
 
 
@@ -19,7 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     c.add_argument("--scenes", type=scenes_int, default=20)
     c.add_argument("--strategies", default="fpte,traditional")
-    c.add_argument("--k", type=k_int, default=64, help="grasp targets per decision")
+    c.add_argument("--k", type=k_int, default=DEFAULT_K, help="grasp targets per decision")
     c.add_argument("--planner", default="fabrics")
     c.add_argument("--max-plans", type=int, default=3, help="traditional: targets tried")
     c.add_argument("--seed", type=seed_int, default=0)
@@ -45,7 +46,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--objects", default="test")
     r.add_argument("--studies", default="main,reach,abstain,env", help="any of main, reach, abstain, env")
     r.add_argument("--reach-cm", default="0.5,1,2,3,5")
-    r.add_argument("--k", type=k_int, default=64)
+    r.add_argument("--k", type=k_int, default=DEFAULT_K)
     r.add_argument(
         "--oversample", type=int, default=None, help="evaluator-guided sampling (default: 4, or the job's)"
     )

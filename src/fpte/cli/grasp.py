@@ -7,7 +7,7 @@ import argparse
 import math
 from typing import TYPE_CHECKING
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_K, DEFAULT_OVERSAMPLE
 from fpte.cli._common import MAX_K, bounded_int, check_outputs_spare_inputs, k_int, seed_int, write_json
 
 if TYPE_CHECKING:
@@ -56,7 +56,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--planner", default="fabrics", help="fabrics (default), trajopt or rrt")
     g.add_argument("--strategy", default="fpte", help="fpte (default), traditional, plan-all-reached")
-    g.add_argument("--k", type=k_int, default=64, help=f"grasp targets (default 64, at most {MAX_K})")
+    g.add_argument(
+        "--k", type=k_int, default=DEFAULT_K, help=f"grasp targets (default {DEFAULT_K}, at most {MAX_K})"
+    )
     g.add_argument(
         "--oversample",
         type=bounded_int(1, MAX_OVERSAMPLE, "OVERSAMPLE"),

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from fpte._defaults import DEFAULT_K
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError
 from fpte.pipeline.episode import EpisodeResult
@@ -25,7 +26,7 @@ class CompareConfig:
     objects: str = "train"  # object set, or a comma-separated list of object names
     n_scenes: int = 20
     strategies: tuple[str, ...] = ("fpte", "traditional")
-    k: int = 64
+    k: int = DEFAULT_K
     planner: str = "fabrics"
     max_plans: int = 3
     seed: int = 0

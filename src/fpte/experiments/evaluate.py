@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_K, DEFAULT_MESH_DENSITY, DEFAULT_OVERSAMPLE
 from fpte._jsonsafe import finite_json
 from fpte.errors import ConfigError, FpteError, MeshError, SceneError, StartStateError
 from fpte.experiments.compare import EpisodeRow, _object_names, book_row, wilson
@@ -63,7 +63,7 @@ class EvalConfig:
     evaluator: str = "evaluator"  # shipped model name or .safetensors file
     planner: str = "fabrics"
     strategies: tuple[str, ...] = ("fpte", "traditional")
-    k: int = 64
+    k: int = DEFAULT_K
     max_plans: int = 3
     seed: int = 0
     n_cloud_points: int = 1024

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from fpte._defaults import DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_K, DEFAULT_OVERSAMPLE
 from fpte._figures import pyplot, save_figure
 from fpte.errors import ConfigError, DataError
 from fpte.experiments.compare import EpisodeRow, wilson
@@ -58,7 +58,7 @@ class ReportConfig:
     planners: tuple[str, ...] = ("fabrics", "trajopt", "teleport")
     evaluator: str = "evaluator"
     objects: str = "test"
-    k: int = 64
+    k: int = DEFAULT_K
     seed: int = 0
     oversample: int = DEFAULT_OVERSAMPLE  # evaluator-guided sampling of every cell
     studies: tuple[str, ...] = STUDIES

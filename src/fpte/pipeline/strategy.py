@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from fpte._defaults import DEFAULT_K
 from fpte._registry import Registry
 from fpte.errors import ConfigError
 from fpte.grasp import Grasps
@@ -33,7 +34,7 @@ CHECK_PATHS = ("best-first", "all")
 
 @dataclass(frozen=True)
 class StrategyConfig:
-    k: int = 64  # grasp targets proposed per decision
+    k: int = DEFAULT_K  # grasp targets proposed per decision
     planner: str = "fabrics"
     abstain_below: float | None = None  # execute nothing when the best score is lower
     max_plans: int = 3  # traditional: targets tried, best-ranked first (the paper's real-world 3)
