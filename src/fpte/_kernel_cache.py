@@ -24,7 +24,8 @@ functions). Three things decide whether a process compiles them or loads them:
   equals the installed sources' and numba and Python are the versions they were compiled with
   (`SHIPPED_MANIFEST`). ``FPTE_KERNEL_CPU=native`` compiles for the host instead (once per
   machine, about a minute and a half on a 2-core CPU), as does any CPU without AVX2 or a
-  process that set ``NUMBA_CPU_NAME`` itself.
+  process that set ``NUMBA_CPU_NAME`` itself; after `fpte warmup` compiled the host's own
+  kernels into the cache (`mark_native`), later processes on that CPU use those.
 
 `scripts/ship_kernels.py` compiles the shipped set (`fpte warmup` in a fresh cache) and writes
 its manifest; `tests/test_kernel_cache.py` fails while the shipped stamps are not the sources'.
