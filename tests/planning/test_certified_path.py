@@ -11,7 +11,7 @@ from planning_worlds import OBJECT, T_base, scene_world, targets_for
 
 from fpte.errors import ShapeError
 from fpte.planning.collision import PATH_RESOLUTION_RAD, CollisionChecker
-from fpte.planning.collision.certified import CUT_M, _certify
+from fpte.planning.collision.certified import CUT_M, _certify, sweep_tables
 from fpte.planning.fabrics import FabricsConfig, FabricsPlanner
 from fpte.planning.fabrics.cpu import rollout_cpu
 from fpte.planning.problems import palm_targets_around
@@ -67,7 +67,9 @@ def test_certified_path_check_equals_the_dense_one(
 
 def test_a_certified_sphere_is_free_at_dense_samples(robot: RobotModel, world: WorldModel) -> None:
     """The segment bound (`certified._certify`): every sphere it certifies keeps a positive
-    clearance at 64 samples along the segment; and it certifies many of them."""
+    clearance at 64 samples along the segment; and it certifies many of them. Its shortcut
+    (end clearances above the largest lever times the summed motion) changes no answer: with
+    the shortcut disabled (infinite largest levers) it certifies the same spheres and pairs."""
     chk = CollisionChecker(robot, world, margin=0.005, T_world_base=T_base(), dtype=torch.float64)
     f = chk.fused
     assert f is not None
@@ -81,15 +83,26 @@ def test_a_certified_sphere_is_free_at_dense_samples(robot: RobotModel, world: W
     S, G = d.shape[-1], f.pair_lever.shape[0]
     wok, gok = np.zeros(S, dtype=bool), np.zeros(G, dtype=bool)
     big = np.full(G, 1e3)
+    tables = sweep_tables(f.lever, f.pair_lever)
+    no_shortcut = (np.full(S, np.inf), *tables[1:4], np.full(G, np.inf))
+    wok2, gok2, adq = wok.copy(), gok.copy(), np.zeros(robot.n_joints)
+    pd_a = np.random.default_rng(3).uniform(0.0, 0.05, G)  # pair clearances near and far
     certified = 0
     for k in range(len(qa)):
         if d[k, 0].min() < 0 or d[k, -1].min() < 0:
             continue
         ends = (xs[k, 0], xs[k, -1], d[k, 0], d[k, -1], big, big)
-        _certify(qa[k], qb[k], *ends, f.lever, f.pair_lever, wok, gok)
+        _certify(qa[k], qb[k], *ends, f.lever, *tables, adq, wok, gok)
         assert np.all(d[k][:, wok] > 0), f"path {k}: a certified sphere touches the world"
-        certified += int(wok.sum())
+        n_ok = int(wok.sum())
+        near = (xs[k, 0], xs[k, -1], d[k, 0], d[k, -1], pd_a, pd_a[::-1].copy())
+        _certify(qa[k], qb[k], *near, f.lever, *tables, adq, wok, gok)
+        _certify(qa[k], qb[k], *near, f.lever, *no_shortcut, adq, wok2, gok2)
+        np.testing.assert_array_equal(wok, wok2)
+        np.testing.assert_array_equal(gok, gok2)
+        certified += n_ok
     assert certified > 0.3 * S * len(qa)
+    assert 0 < gok.sum() < G  # the pair comparison saw pairs certified and pairs not
 
 
 def test_rollout_world_clearances_are_the_exact_distances_below_reach(

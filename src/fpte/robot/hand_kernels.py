@@ -24,7 +24,7 @@ from numba import njit, prange
 
 from fpte.errors import RobotModelError
 from fpte.robot.chain import KinematicTree
-from fpte.robot.numba_kinematics import PackedTree, body_frames
+from fpte.robot.numba_kinematics import PackedTree, body_frame, body_frames
 from fpte.robot.robot_model import RobotModel
 from fpte.robot.self_pairs import SelfPairTable
 
@@ -46,56 +46,6 @@ _BOUND_SLACK = 1e-6  # m: the self-pair bounds' slack (as `fpte.robot.self_pairs
 
 
 # ---------------------------------------------------------------------- fingertip IK
-@njit(cache=True, inline="always")  # a call with a dozen arrays costs more than the step
-def _body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
-    """Body b's world frame from its parent's: one step of `body_frames`, the same expressions
-    (the products with the parent's frame and the joint's rotation held in scalars)."""
-    a = parent[b]
-    for i in range(3):
-        p[b, i] = (
-            p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
-        )
-    c = joint_col[b]
-    if c < 0:
-        for i in range(3):
-            for j in range(3):
-                R[b, i, j] = (
-                    R[a, i, 0] * R_local[b, 0, j]
-                    + R[a, i, 1] * R_local[b, 1, j]
-                    + R[a, i, 2] * R_local[b, 2, j]
-                )
-        return
-    th = q[c] - q0[b]
-    s, co = np.sin(th), np.cos(th)
-    kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
-    v = 1.0 - co
-    # Rodrigues: I + s K + (1 - c) K^2, K = [axis]x
-    j00 = 1.0 + v * (-ky * ky - kz * kz)
-    j01 = -s * kz + v * kx * ky
-    j02 = s * ky + v * kx * kz
-    j10 = s * kz + v * kx * ky
-    j11 = 1.0 + v * (-kx * kx - kz * kz)
-    j12 = -s * kx + v * ky * kz
-    j20 = -s * ky + v * kx * kz
-    j21 = s * kx + v * ky * kz
-    j22 = 1.0 + v * (-kx * kx - ky * ky)
-    # the anchor stays fixed: p += Rb (anchor - Rj anchor), Rb = R_parent R_local
-    ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
-    off = ax != 0.0 or ay != 0.0 or az != 0.0
-    u0 = ax - (j00 * ax + j01 * ay + j02 * az)
-    u1 = ay - (j10 * ax + j11 * ay + j12 * az)
-    u2 = az - (j20 * ax + j21 * ay + j22 * az)
-    for i in range(3):
-        b0 = R[a, i, 0] * R_local[b, 0, 0] + R[a, i, 1] * R_local[b, 1, 0] + R[a, i, 2] * R_local[b, 2, 0]
-        b1 = R[a, i, 0] * R_local[b, 0, 1] + R[a, i, 1] * R_local[b, 1, 1] + R[a, i, 2] * R_local[b, 2, 1]
-        b2 = R[a, i, 0] * R_local[b, 0, 2] + R[a, i, 1] * R_local[b, 1, 2] + R[a, i, 2] * R_local[b, 2, 2]
-        if off:
-            p[b, i] += b0 * u0 + b1 * u1 + b2 * u2
-        R[b, i, 0] = b0 * j00 + b1 * j10 + b2 * j20
-        R[b, i, 1] = b0 * j01 + b1 * j11 + b2 * j21
-        R[b, i, 2] = b0 * j02 + b1 * j12 + b2 * j22
-
-
 @njit(cache=True, inline="always")  # a call with a dozen arrays costs more than the step
 def _to_palm(R, p, b, local, Rp, pp, w, out):  # type: ignore[no-untyped-def]
     """out [3] = the point ``local`` of body b in the palm frame (w [3]: its world position)."""
@@ -211,7 +161,7 @@ def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, st
                 qfull[n_arm + h] = th[h]
             for k in range(nb):
                 if need[k]:
-                    _body_frame(k, qfull, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+                    body_frame(k, qfull, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
             rest_on = use_rest and it < n_rest
             for h in range(H):
                 dq[h] = 0.0
@@ -242,7 +192,7 @@ def _ik_kernel(th_all, tg_all, act_all, rest_all, use_rest, iterations, lam2, st
             qfull[n_arm + h] = th[h]
         for k in range(nb):
             if varies[k] and (want_spheres or need[k]):
-                _body_frame(k, qfull, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
+                body_frame(k, qfull, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
         for f in range(F):
             if act_all[b, f]:
                 _to_palm(R, p, tip_body[f], tip_local[f], Rp, pp, w, tips[f])

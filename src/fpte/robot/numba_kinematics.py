@@ -170,49 +170,80 @@ class PackedTree:
         return R, p, x
 
 
-@njit(cache=True)
-def _body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p, Rb, Rj):  # type: ignore[no-untyped-def]
-    """Fill R[b], p[b] from its parent's frame (already filled) and its hinge at q (Rb, Rj: scratch)."""
+@njit(cache=True, inline="always")  # a call with a dozen arrays costs more than the step
+def body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
+    """Fill R[b], p[b], body b's world frame, from its parent's (already filled) and its hinge
+    at q: one step of `body_frames`. Inlined into the callers' loops, with the parent's frame,
+    the products with the body's local rotation and the joint's held in scalars: no call, no
+    allocation, and no reload of the parent's frame after each store into the same array (the
+    sums of a 3 x 3 matrix product, in its order)."""
     a = parent[b]
-    for i in range(3):
-        p[b, i] = (
-            p[a, i] + R[a, i, 0] * p_local[b, 0] + R[a, i, 1] * p_local[b, 1] + R[a, i, 2] * p_local[b, 2]
-        )
-        for j in range(3):
-            Rb[i, j] = (
-                R[a, i, 0] * R_local[b, 0, j] + R[a, i, 1] * R_local[b, 1, j] + R[a, i, 2] * R_local[b, 2, j]
-            )
+    l0, l1, l2 = p_local[b, 0], p_local[b, 1], p_local[b, 2]
+    a00, a01, a02 = R[a, 0, 0], R[a, 0, 1], R[a, 0, 2]
+    a10, a11, a12 = R[a, 1, 0], R[a, 1, 1], R[a, 1, 2]
+    a20, a21, a22 = R[a, 2, 0], R[a, 2, 1], R[a, 2, 2]
+    p0 = p[a, 0] + a00 * l0 + a01 * l1 + a02 * l2
+    p1 = p[a, 1] + a10 * l0 + a11 * l1 + a12 * l2
+    p2 = p[a, 2] + a20 * l0 + a21 * l1 + a22 * l2
+    # Rb = R[a] @ R_local[b]
+    L00, L01, L02 = R_local[b, 0, 0], R_local[b, 0, 1], R_local[b, 0, 2]
+    L10, L11, L12 = R_local[b, 1, 0], R_local[b, 1, 1], R_local[b, 1, 2]
+    L20, L21, L22 = R_local[b, 2, 0], R_local[b, 2, 1], R_local[b, 2, 2]
+    b00, b01, b02 = (
+        a00 * L00 + a01 * L10 + a02 * L20,
+        a00 * L01 + a01 * L11 + a02 * L21,
+        a00 * L02 + a01 * L12 + a02 * L22,
+    )
+    b10, b11, b12 = (
+        a10 * L00 + a11 * L10 + a12 * L20,
+        a10 * L01 + a11 * L11 + a12 * L21,
+        a10 * L02 + a11 * L12 + a12 * L22,
+    )
+    b20, b21, b22 = (
+        a20 * L00 + a21 * L10 + a22 * L20,
+        a20 * L01 + a21 * L11 + a22 * L21,
+        a20 * L02 + a21 * L12 + a22 * L22,
+    )
     c = joint_col[b]
     if c < 0:
-        for i in range(3):
-            for j in range(3):
-                R[b, i, j] = Rb[i, j]
+        p[b, 0], p[b, 1], p[b, 2] = p0, p1, p2
+        R[b, 0, 0], R[b, 0, 1], R[b, 0, 2] = b00, b01, b02
+        R[b, 1, 0], R[b, 1, 1], R[b, 1, 2] = b10, b11, b12
+        R[b, 2, 0], R[b, 2, 1], R[b, 2, 2] = b20, b21, b22
         return
     th = q[c] - q0[b]
     s, co = np.sin(th), np.cos(th)
     kx, ky, kz = axis[b, 0], axis[b, 1], axis[b, 2]
     v = 1.0 - co
     # Rodrigues: I + s K + (1 - c) K^2, K = [axis]x
-    Rj[0, 0] = 1.0 + v * (-ky * ky - kz * kz)
-    Rj[0, 1] = -s * kz + v * kx * ky
-    Rj[0, 2] = s * ky + v * kx * kz
-    Rj[1, 0] = s * kz + v * kx * ky
-    Rj[1, 1] = 1.0 + v * (-kx * kx - kz * kz)
-    Rj[1, 2] = -s * kx + v * ky * kz
-    Rj[2, 0] = -s * ky + v * kx * kz
-    Rj[2, 1] = s * kx + v * ky * kz
-    Rj[2, 2] = 1.0 + v * (-kx * kx - ky * ky)
+    j00 = 1.0 + v * (-ky * ky - kz * kz)
+    j01 = -s * kz + v * kx * ky
+    j02 = s * ky + v * kx * kz
+    j10 = s * kz + v * kx * ky
+    j11 = 1.0 + v * (-kx * kx - kz * kz)
+    j12 = -s * kx + v * ky * kz
+    j20 = -s * ky + v * kx * kz
+    j21 = s * kx + v * ky * kz
+    j22 = 1.0 + v * (-kx * kx - ky * ky)
     # the anchor stays fixed: p += Rb (anchor - Rj anchor)
     ax, ay, az = anchor[b, 0], anchor[b, 1], anchor[b, 2]
     if ax != 0.0 or ay != 0.0 or az != 0.0:
-        u0 = ax - (Rj[0, 0] * ax + Rj[0, 1] * ay + Rj[0, 2] * az)
-        u1 = ay - (Rj[1, 0] * ax + Rj[1, 1] * ay + Rj[1, 2] * az)
-        u2 = az - (Rj[2, 0] * ax + Rj[2, 1] * ay + Rj[2, 2] * az)
-        for i in range(3):
-            p[b, i] += Rb[i, 0] * u0 + Rb[i, 1] * u1 + Rb[i, 2] * u2
-    for i in range(3):
-        for j in range(3):
-            R[b, i, j] = Rb[i, 0] * Rj[0, j] + Rb[i, 1] * Rj[1, j] + Rb[i, 2] * Rj[2, j]
+        u0 = ax - (j00 * ax + j01 * ay + j02 * az)
+        u1 = ay - (j10 * ax + j11 * ay + j12 * az)
+        u2 = az - (j20 * ax + j21 * ay + j22 * az)
+        p0 += b00 * u0 + b01 * u1 + b02 * u2
+        p1 += b10 * u0 + b11 * u1 + b12 * u2
+        p2 += b20 * u0 + b21 * u1 + b22 * u2
+    p[b, 0], p[b, 1], p[b, 2] = p0, p1, p2
+    R[b, 0, 0] = b00 * j00 + b01 * j10 + b02 * j20
+    R[b, 0, 1] = b00 * j01 + b01 * j11 + b02 * j21
+    R[b, 0, 2] = b00 * j02 + b01 * j12 + b02 * j22
+    R[b, 1, 0] = b10 * j00 + b11 * j10 + b12 * j20
+    R[b, 1, 1] = b10 * j01 + b11 * j11 + b12 * j21
+    R[b, 1, 2] = b10 * j02 + b11 * j12 + b12 * j22
+    R[b, 2, 0] = b20 * j00 + b21 * j10 + b22 * j20
+    R[b, 2, 1] = b20 * j01 + b21 * j11 + b22 * j21
+    R[b, 2, 2] = b20 * j02 + b21 * j12 + b22 * j22
 
 
 @njit(cache=True)
@@ -227,20 +258,16 @@ def _world_frame(R, p):  # type: ignore[no-untyped-def]
 def body_frames(q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
     """Fill R [nb, 3, 3] and p [nb, 3] with the world frames of every body at q [J]."""
     _world_frame(R, p)
-    Rb = np.empty((3, 3))
-    Rj = np.empty((3, 3))
     for b in range(1, parent.shape[0]):
-        _body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p, Rb, Rj)
+        body_frame(b, q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
 
 
 @njit(cache=True)
 def chain_frames(q, chain, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p):  # type: ignore[no-untyped-def]
     """`body_frames` for the bodies of ``chain`` only (parents first; the world body 0 set)."""
     _world_frame(R, p)
-    Rb = np.empty((3, 3))
-    Rj = np.empty((3, 3))
     for n in range(chain.shape[0]):
-        _body_frame(chain[n], q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p, Rb, Rj)
+        body_frame(chain[n], q, parent, R_local, p_local, joint_col, q0, axis, anchor, R, p)
 
 
 @njit(cache=True)
@@ -305,13 +332,11 @@ def sphere_centers(R, p, sphere_body, sphere_local, x):  # type: ignore[no-untyp
     """Fill x [S, 3] with the world centres of the collision spheres."""
     for s in range(sphere_body.shape[0]):
         b = sphere_body[s]
-        for i in range(3):
-            x[s, i] = (
-                p[b, i]
-                + R[b, i, 0] * sphere_local[s, 0]
-                + R[b, i, 1] * sphere_local[s, 1]
-                + R[b, i, 2] * sphere_local[s, 2]
-            )
+        l0, l1, l2 = sphere_local[s, 0], sphere_local[s, 1], sphere_local[s, 2]  # loaded once
+        x0 = p[b, 0] + R[b, 0, 0] * l0 + R[b, 0, 1] * l1 + R[b, 0, 2] * l2
+        x1 = p[b, 1] + R[b, 1, 0] * l0 + R[b, 1, 1] * l1 + R[b, 1, 2] * l2
+        x2 = p[b, 2] + R[b, 2, 0] * l0 + R[b, 2, 1] * l1 + R[b, 2, 2] * l2
+        x[s, 0], x[s, 1], x[s, 2] = x0, x1, x2
 
 
 @njit(cache=True)

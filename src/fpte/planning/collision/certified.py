@@ -48,6 +48,29 @@ CUT_M = 0.03  # m: clearances below this are exact, above it body-level lower bo
 ADVANCE_MIN_M = 0.001
 
 
+def sweep_tables(
+    lever: np.ndarray, pair_lever: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sweep levers as the kernel reads them: (lever_max [S], each sphere's largest lever
+    over the joints; the body pairs' levers [G, J] as sparse rows: start [G + 1], joint [E],
+    lever [E]; pair_max [G], each pair's largest). A pair's distance moves only with the few
+    joints between its bodies (1-10 of 23 on the LBR4 + Allegro), so its sweep is a short sum."""
+    lever = np.asarray(lever, dtype=np.float64)
+    pair_lever = np.asarray(pair_lever, dtype=np.float64)
+    lever_max = np.ascontiguousarray(lever.max(axis=0) if lever.size else np.zeros(lever.shape[1]))
+    g, j = np.nonzero(pair_lever > 0)  # row-major: grouped by pair
+    start = np.zeros(pair_lever.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(g, minlength=pair_lever.shape[0]), out=start[1:])
+    pair_max = pair_lever.max(axis=1) if pair_lever.shape[1] else np.zeros(pair_lever.shape[0])
+    return (
+        lever_max,
+        start,
+        np.ascontiguousarray(j, dtype=np.int64),
+        np.ascontiguousarray(pair_lever[g, j]),
+        np.ascontiguousarray(pair_max, dtype=np.float64),
+    )
+
+
 @njit(cache=True, inline="always")
 def _object_clearance(x0, x1, x2, rs, obj_c, obj_r, obj_bc, obj_br, grid_f, grid_i, margin, cut):  # type: ignore[no-untyped-def]
     """A sphere's (centre x, radius rs) signed distance to the object minus the margin: exact
@@ -172,7 +195,7 @@ def _waypoint(  # type: ignore[no-untyped-def]
 @njit(cache=True, inline="always")
 def _waypoint_self(  # type: ignore[no-untyped-def]
     x, cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut, pd,
-    q, q_prev, pair_lever, pd_prev, advance,
+    q, q_prev, pl_start, pl_j, pl_v, pd_prev, advance,
 ):  # fmt: skip
     """Fill pd [G] with the body pairs' clearances at a waypoint; returns whether it collides
     with itself. With ``advance``, a pair near enough for an exact search first tries the
@@ -181,7 +204,6 @@ def _waypoint_self(  # type: ignore[no-untyped-def]
     certificate uses, kept where it is at least ``ADVANCE_MIN_M`` (so the pair is free here, and
     the segment's certificate ``pd_prev + pd > sweep`` still holds)."""
     hit = False
-    J = q.shape[0]
     for g in range(pa.shape[0]):
         a, b = pa[g], pb[g]
         dx, dy, dz = cb[a, 0] - cb[b, 0], cb[a, 1] - cb[b, 1], cb[a, 2] - cb[b, 2]
@@ -191,8 +213,8 @@ def _waypoint_self(  # type: ignore[no-untyped-def]
             continue
         if advance:
             sw = 0.0
-            for j in range(J):
-                sw += abs(q[j] - q_prev[j]) * pair_lever[g, j]
+            for e in range(pl_start[g], pl_start[g + 1]):
+                sw += abs(q[pl_j[e]] - q_prev[pl_j[e]]) * pl_v[e]
             lb = pd_prev[g] - sw
             if lb >= ADVANCE_MIN_M:
                 pd[g] = max(lb, bound)
@@ -206,27 +228,38 @@ def _waypoint_self(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, inline="always")
 def _certify(  # type: ignore[no-untyped-def]
-    q_a, q_b, xa, xb, dwa, dwb, pda, pdb, lever, pair_lever, wok, gok
+    q_a, q_b, xa, xb, dwa, dwb, pda, pdb, lever, lever_max, pl_start, pl_j, pl_v, pl_max, adq, wok, gok
 ):  # fmt: skip
     """Fill wok [S] / gok [G] with whether each sphere (world) / body pair (self) is certified
-    free along the segment q_a -> q_b; returns whether all are."""
+    free along the segment q_a -> q_b; returns whether all are. A sphere or pair whose end
+    clearances exceed its largest lever times the segment's summed joint motion is certified
+    without its per-joint sweep (which is at most that); adq [J]: scratch."""
     J, S = lever.shape
+    total = 0.0
+    for j in range(J):
+        adq[j] = abs(q_b[j] - q_a[j])
+        total += adq[j]
     all_ok = True
     for s in range(S):
+        if dwa[s] + dwb[s] > lever_max[s] * total + 1e-9:
+            wok[s] = True
+            continue
         sw, amp = 0.0, 0.0
         for j in range(J):
             if lever[j, s] > 0.0:
-                d = abs(q_b[j] - q_a[j])
-                sw += d * lever[j, s]
-                amp += d
+                sw += adq[j] * lever[j, s]
+                amp += adq[j]
         e0, e1, e2 = xb[s, 0] - xa[s, 0], xb[s, 1] - xa[s, 1], xb[s, 2] - xa[s, 2]
         chord = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + 0.5 * amp * sw
         wok[s] = dwa[s] + dwb[s] > min(sw, chord) + 1e-9
         all_ok = all_ok and wok[s]
-    for g in range(pair_lever.shape[0]):
+    for g in range(pl_max.shape[0]):
+        if pda[g] + pdb[g] > pl_max[g] * total + 1e-9:
+            gok[g] = True
+            continue
         sw = 0.0
-        for j in range(J):
-            sw += abs(q_b[j] - q_a[j]) * pair_lever[g, j]
+        for e in range(pl_start[g], pl_start[g + 1]):
+            sw += adq[pl_j[e]] * pl_v[e]
         gok[g] = pda[g] + pdb[g] > sw + 1e-9
         all_ok = all_ok and gok[g]
     return all_ok
@@ -258,14 +291,15 @@ def _sample_hits(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, parallel=True)
 def certified_path_verdicts(  # type: ignore[no-untyped-def]
-    qs, substeps, resolution, lever, pair_lever, cut, dw_given,
+    qs, substeps, resolution, lever, lever_max, pl_start, pl_j, pl_v, pl_max, cut, dw_given,
     parent, R_local, p_local, joint_col, q0, axis, anchor, sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
     pa, pb, grun, rsph, roth, rstart, pj, poff, margin, out,
 ):  # fmt: skip
     """out [B] = whether each path qs [B, T, J] collides (`collision.cpu.path_verdicts`'s
-    verdict; lever [J, S] and pair_lever [G, J] the sweep levers; see the module).
+    verdict; lever [J, S] the spheres' sweep levers, lever_max [S] their largest, the body
+    pairs' as rows of `sweep_tables`; see the module).
     dw_given [B, T, S] float32: the waypoints' world clearances when the caller has them
     (margin included, exact below 0, lower bounds elsewhere); empty [0, 0, 0]: computed here."""
     B, T, J = qs.shape
@@ -283,6 +317,7 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
         qi = np.empty(J)
         wok = np.empty(S, dtype=np.bool_)
         gok = np.empty(G, dtype=np.bool_)
+        adq = np.empty(J)
         box_lb = np.empty(max(box_c.shape[0], 1))
         hit = False
         n = 0
@@ -306,7 +341,7 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
                 )  # fmt: skip
             if hit or _waypoint_self(
                 xs[n], cb, sphere_radius, body_radius, pa, pb, grun, rsph, roth, rstart, pj, poff, cut, pd[n],
-                qs[k, t], qs[k, t - 1] if t > 0 else qs[k, t], pair_lever,
+                qs[k, t], qs[k, t - 1] if t > 0 else qs[k, t], pl_start, pl_j, pl_v,
                 pd[n - 1] if n > 0 else pd[n], n > 0,
             ):  # fmt: skip
                 hit = True
@@ -318,7 +353,7 @@ def certified_path_verdicts(  # type: ignore[no-untyped-def]
                     continue
                 ra, rb = row[t], row[t + 1]
                 if _certify(qs[k, t], qs[k, t + 1], xs[ra], xs[rb], dw[ra], dw[rb], pd[ra], pd[rb],
-                            lever, pair_lever, wok, gok):  # fmt: skip
+                            lever, lever_max, pl_start, pl_j, pl_v, pl_max, adq, wok, gok):  # fmt: skip
                     continue
                 for u in range(1, substeps):
                     w = u / substeps

@@ -40,7 +40,6 @@ certified path check share the sphere tables and lever arms.
 from __future__ import annotations
 
 import functools
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import overload
@@ -52,6 +51,7 @@ import torch
 from fpte.errors import ConfigError, NonFiniteError, ShapeError
 from fpte.planning.backend import resolve_backend
 from fpte.planning.collision.cpu import FusedChecker
+from fpte.planning.collision.per_robot import per_robot
 from fpte.planning.world_model import WorldModel
 from fpte.robot.core import robot_core
 from fpte.robot.robot_model import RobotModel
@@ -111,17 +111,15 @@ def box_signed_distance(
     return outside + q.amax(-1).clamp(max=0.0)
 
 
-# what a checker derives from its robot alone, computed once per robot (read-only arrays)
-_PER_ROBOT: weakref.WeakKeyDictionary[RobotModel, dict[str, np.ndarray]] = weakref.WeakKeyDictionary()
-
-
 def _per_robot(robot: RobotModel, key: str, make: Callable[[], np.ndarray]) -> np.ndarray:
-    cache = _PER_ROBOT.setdefault(robot, {})
-    if key not in cache:
+    """A read-only array derived from the robot alone (`per_robot`)."""
+
+    def frozen() -> np.ndarray:
         arr = np.array(make())
         arr.flags.writeable = False
-        cache[key] = arr
-    return cache[key]
+        return arr
+
+    return per_robot(robot, key, frozen)
 
 
 PATH_RESOLUTION_RAD = 0.002  # segments moving less than this are checked at their endpoints
@@ -222,14 +220,18 @@ class CollisionChecker:
         # its per-pair sweep levers [J, P] count only the joints that move one sphere and not
         # the other (the joints above both carry the pair rigidly)
         spheres = robot.collision_spheres
-        self._pair_table = SelfPairTable(
-            pairs if self_collision else pairs[:0],
-            self.sphere_body_ids,
-            spheres.centers_body,
-            r,
-            lever,
-            self.dtype,
-            self.device,
+        self._pair_table = per_robot(
+            robot,
+            ("self_pair_table", self_collision, str(self.dtype), str(self.device)),
+            lambda: SelfPairTable(
+                pairs if self_collision else pairs[:0],
+                self.sphere_body_ids,
+                spheres.centers_body,
+                r,
+                lever,
+                self.dtype,
+                self.device,
+            ),
         )
         self._lever_pairs = self._pair_table.lever
 

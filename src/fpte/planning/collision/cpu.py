@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fpte.errors import ShapeError
+from fpte.planning.collision.per_robot import per_robot
 from fpte.planning.object_grid import GRID_PAD_M, candidate_range, cell_lower_bound, object_grid
 from fpte.robot.numba_kinematics import HAVE_NUMBA, PackedTree, body_frames, njit, sphere_centers
 
@@ -111,6 +112,16 @@ class PackedWorld:
     seg_start: np.ndarray  # [G + 1] CSR into seg_sph / seg_off
     seg_sph: np.ndarray  # [P'] partner spheres
     seg_off: np.ndarray  # [P'] -(r_a + r_b)
+    # runs of consecutive arm spheres on one body, and every partner body of a run's spheres:
+    # a run whose body bound is beyond the cut from all of them needs no sphere-level search
+    arm_run_start: np.ndarray  # [R + 1] CSR into arm
+    run_partner_start: np.ndarray  # [R + 1] CSR into run_partner
+    run_partner: np.ndarray  # [Q] partner bodies
+
+    @property
+    def arm_runs(self) -> tuple:  # type: ignore[type-arg]
+        """(arm_run_start, run_partner_start, run_partner), for `arm_run_near`."""
+        return self.arm_run_start, self.run_partner_start, self.run_partner
 
     @property
     def kernel_args(self) -> tuple:  # type: ignore[type-arg]
@@ -153,25 +164,11 @@ class PackedWorld:
             mid_b = 0.5 * (c.min(0) + c.max(0))
             centers[b] = mid_b
             radius[b] = float(np.max(np.linalg.norm(c - mid_b, axis=1) + tree.sphere_radius[own]))
-        arm = np.zeros(0, dtype=np.int64)
-        arm_seg = [0]
-        seg_body: list[int] = []
-        seg_start = [0]
-        seg_sph: list[int] = []
-        seg_off: list[float] = []
-        if self_pairs is not None:
-            arm = self_pairs.arm.cpu().numpy().astype(np.int64)  # type: ignore[attr-defined]
-            off = self_pairs.offset.cpu().numpy().astype(np.float64)  # type: ignore[attr-defined]
-            r = tree.sphere_radius
-            for i, a in enumerate(arm):
-                partners = np.flatnonzero(np.isfinite(off[i]))
-                for b in np.unique(tree.sphere_body[partners]):
-                    mine = partners[tree.sphere_body[partners] == b]
-                    seg_body.append(int(b))
-                    seg_sph.extend(int(s) for s in mine)
-                    seg_off.extend(float(-(r[a] + r[s])) for s in mine)
-                    seg_start.append(len(seg_sph))
-                arm_seg.append(len(seg_body))
+        segments = per_robot(
+            checker.robot,  # type: ignore[attr-defined]
+            ("arm_segments", checker.self_collision, self_pairs is None),  # type: ignore[attr-defined]
+            lambda: _arm_segments(tree, self_pairs),
+        )
         return cls(
             box_c=np.asarray(w.box_centers, dtype=np.float64).reshape(-1, 3),
             box_R=np.asarray(w.box_rotations, dtype=np.float64).reshape(-1, 3, 3),
@@ -188,13 +185,63 @@ class PackedWorld:
             body_radius=radius,
             body_sph_start=start,
             body_sph=order.astype(np.int64),
-            arm=arm,
-            arm_seg_start=np.asarray(arm_seg, dtype=np.int64),
-            seg_body=np.asarray(seg_body, dtype=np.int64),
-            seg_start=np.asarray(seg_start, dtype=np.int64),
-            seg_sph=np.asarray(seg_sph, dtype=np.int64),
-            seg_off=np.asarray(seg_off, dtype=np.float64),
+            **segments,
         )
+
+
+def _arm_segments(tree: PackedTree, self_pairs: object | None) -> dict[str, np.ndarray]:
+    """`PackedWorld`'s arm-sphere fields (arm .. run_partner) for the `SelfPairs` fabrics steers
+    by (None: no self leaves): the robot's alone, so computed once per robot."""
+    arm = np.zeros(0, dtype=np.int64)
+    arm_seg = [0]
+    seg_body: list[int] = []
+    seg_start = [0]
+    seg_sph: list[int] = []
+    seg_off: list[float] = []
+    if self_pairs is not None:
+        arm = self_pairs.arm.cpu().numpy().astype(np.int64)  # type: ignore[attr-defined]
+        off = self_pairs.offset.cpu().numpy().astype(np.float64)  # type: ignore[attr-defined]
+        r = tree.sphere_radius
+        for i, a in enumerate(arm):
+            partners = np.flatnonzero(np.isfinite(off[i]))
+            for b in np.unique(tree.sphere_body[partners]):
+                mine = partners[tree.sphere_body[partners] == b]
+                seg_body.append(int(b))
+                seg_sph.extend(int(s) for s in mine)
+                seg_off.extend(float(-(r[a] + r[s])) for s in mine)
+                seg_start.append(len(seg_sph))
+            arm_seg.append(len(seg_body))
+    run_start, partner_start, partner = _arm_runs(
+        tree.sphere_body[arm], np.asarray(seg_body, dtype=np.int64), np.asarray(arm_seg, dtype=np.int64)
+    )
+    return {
+        "arm": arm,
+        "arm_seg_start": np.asarray(arm_seg, dtype=np.int64),
+        "seg_body": np.asarray(seg_body, dtype=np.int64),
+        "seg_start": np.asarray(seg_start, dtype=np.int64),
+        "seg_sph": np.asarray(seg_sph, dtype=np.int64),
+        "seg_off": np.asarray(seg_off, dtype=np.float64),
+        "arm_run_start": run_start,
+        "run_partner_start": partner_start,
+        "run_partner": partner,
+    }
+
+
+def _arm_runs(
+    arm_body: np.ndarray, seg_body: np.ndarray, arm_seg_start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The runs of consecutive arm spheres on one body (arm_body [Sa]) and each run's partner
+    bodies, the union over its spheres' segments: (run_start [R + 1], partner_start [R + 1],
+    partner [Q])."""
+    cuts = np.flatnonzero(np.diff(arm_body)) + 1
+    run_start = np.unique(np.concatenate([[0], cuts, [len(arm_body)]])).astype(np.int64)
+    partner_start: list[int] = [0]
+    partner: list[int] = []
+    for r in range(len(run_start) - 1):
+        segs = seg_body[arm_seg_start[run_start[r]] : arm_seg_start[run_start[r + 1]]]
+        partner.extend(int(b) for b in np.unique(segs))
+        partner_start.append(len(partner))
+    return run_start, np.asarray(partner_start, dtype=np.int64), np.asarray(partner, dtype=np.int64)
 
 
 _SERIAL_BELOW = 16  # configurations: fewer are checked in the calling thread
@@ -289,15 +336,24 @@ class FusedChecker:
     @classmethod
     def from_checker(cls, checker: object) -> FusedChecker:
         tree = checker.core.packed  # type: ignore[attr-defined]
-        pairs = PackedPairs.from_checker(checker, tree)
         lever = np.ascontiguousarray(checker._lever_np, dtype=np.float64)  # type: ignore[attr-defined]
+
+        def make() -> tuple[PackedPairs, np.ndarray]:
+            pairs = PackedPairs.from_checker(checker, tree)
+            return pairs, pairs.group_levers(checker, tree, lever)
+
+        pairs, pair_lever = per_robot(
+            checker.robot,  # type: ignore[attr-defined]
+            ("packed_pairs", checker.self_collision),  # type: ignore[attr-defined]
+            make,
+        )
         return cls(
             tree,
             PackedWorld.from_checker(checker, tree, None),
             pairs,
             float(checker.margin),  # type: ignore[attr-defined]
             lever,
-            pairs.group_levers(checker, tree, lever),
+            pair_lever,
         )
 
     def _args(self) -> tuple:  # type: ignore[type-arg]
@@ -349,7 +405,7 @@ class FusedChecker:
         segments certified by their end clearances: `collision.certified`).
         ``world_clearance`` [B, T, S]: the waypoints' per-sphere world clearances where the
         caller has them (margin included; exact below 0, lower bounds elsewhere)."""
-        from fpte.planning.collision.certified import CUT_M, certified_path_verdicts
+        from fpte.planning.collision.certified import CUT_M, certified_path_verdicts, sweep_tables
 
         qs = np.ascontiguousarray(qs, dtype=np.float64)
         out = np.zeros(qs.shape[0], dtype=np.bool_)
@@ -366,7 +422,7 @@ class FusedChecker:
                 int(substeps),
                 float(resolution),
                 self.lever,
-                self.pair_lever,
+                *sweep_tables(self.lever, self.pair_lever),
                 CUT_M,
                 dw,
                 *self._args(),
@@ -598,7 +654,9 @@ def body_centers(R, p, body_center, body_radius, cb):  # type: ignore[no-untyped
 
 
 @njit(cache=True, inline="always")
-def body_near_world(c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, cutoff, box_ok, grid_f, grid_i):  # type: ignore[no-untyped-def]
+def body_near_world(
+    c0, c1, c2, rb, box_c, box_R, box_h, obj_bc, obj_br, n_obj, cutoff, box_ok, grid_f, grid_i
+):  # type: ignore[no-untyped-def]
     """Which boxes (box_ok [Nb]) and whether the object come within ``cutoff`` of a body's
     bounding sphere (centre c, radius rb; the object by its bounding sphere and the grid
     cell of c, `fpte.planning.object_grid`): returns (any box near, object near)."""
@@ -702,6 +760,21 @@ def nearest_partner(
             if v < best:
                 best, partner = v, sb
     return best, partner
+
+
+@njit(cache=True, inline="always")
+def arm_run_near(r, cb, body_radius, body, run_partner_start, run_partner, cut):  # type: ignore[no-untyped-def]
+    """Whether some partner body of arm-sphere run r (its spheres on ``body``; `PackedWorld`)
+    comes within ``cut`` of it by the bodies' bounds. Where none does, every sphere of the run
+    is farther than ``cut`` from every partner (a sphere lies within its body's bound), so
+    `nearest_partner` would skip all of its segments and find none."""
+    ra = body_radius[body]
+    for u in range(run_partner_start[r], run_partner_start[r + 1]):
+        bb = run_partner[u]
+        dx, dy, dz = cb[body, 0] - cb[bb, 0], cb[body, 1] - cb[bb, 1], cb[body, 2] - cb[bb, 2]
+        if np.sqrt(dx * dx + dy * dy + dz * dz) - ra - body_radius[bb] < cut:
+            return True
+    return False
 
 
 @njit(cache=True)

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from fpte.planning.collision.checker import CollisionChecker
+from fpte.planning.collision.per_robot import per_robot
 
 
 def planning_checker(
@@ -139,7 +140,13 @@ class SelfPairs:
     def from_checker(
         cls, checker: CollisionChecker, dtype: torch.dtype, device: torch.device
     ) -> SelfPairs | None:
-        """None when the checker ignores self collision or allows no pair."""
+        """None when the checker ignores self collision or allows no pair (the robot's alone:
+        made once per robot, dtype and device, `per_robot`)."""
+        key = ("self_pairs", checker.self_collision, str(dtype), str(device))
+        return per_robot(checker.robot, key, lambda: cls._make(checker, dtype, device))
+
+    @classmethod
+    def _make(cls, checker: CollisionChecker, dtype: torch.dtype, device: torch.device) -> SelfPairs | None:
         if not checker.self_collision or not len(checker.self_pairs):
             return None
         pairs = checker.self_pairs.cpu().numpy()

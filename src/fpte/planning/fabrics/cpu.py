@@ -28,6 +28,7 @@ import torch
 from fpte.planning.collision.checker import CollisionChecker
 from fpte.planning.collision.cpu import (
     PackedWorld,
+    arm_run_near,
     body_centers,
     body_near_world,
     nearest_partner,
@@ -228,47 +229,54 @@ def _world_leaves(  # type: ignore[no-untyped-def]
 @njit(cache=True, inline="always")
 def _self_leaves(  # type: ignore[no-untyped-def]
     qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
-    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, arm_run_start, run_partner_start, run_partner,
     cfg, x, ax_w, a_x_p, M, f, row, cols, cb, clr,
 ):  # fmt: skip
-    """One leaf per arm sphere and its nearest allowed partner; returns the self clearance."""
+    """One leaf per arm sphere and its nearest allowed partner; returns the self clearance. A
+    run of arm spheres whose body is beyond the cut from all its partners by the bodies' bounds
+    (`arm_run_near`) is skipped whole: none of its spheres would find a partner or add a leaf."""
     J = qd.shape[0]
     self_range = max(cfg[C_BRANGE], cfg[C_SPUSH])
     cut = self_range + cfg[C_SMARGIN]
     inv_spush = 1.0 / cfg[C_SPUSH]
     clearance = 1e3
-    for i in range(arm.shape[0]):
-        sa = arm[i]
-        best, partner = nearest_partner(
-            i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph,
-            seg_off, cut,
-        )  # fmt: skip
-        dself = min(best, 1e3)
-        clearance = min(clearance, dself)
-        xs = dself - cfg[C_SMARGIN]
-        if partner < 0 or xs >= self_range:
+    for r in range(arm_run_start.shape[0] - 1):
+        if not arm_run_near(
+            r, cb, body_radius, sphere_body[arm[arm_run_start[r]]], run_partner_start, run_partner, cut
+        ):
             continue
-        sb = partner
-        xa0, xa1, xa2 = x[sa, 0], x[sa, 1], x[sa, 2]
-        ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
-        nn = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
-        n0, n1, n2 = ex / nn, ey / nn, ez / nn
-        for j in range(J):
-            row[j] = 0.0
-        ba, bb = sphere_body[sa], sphere_body[sb]
-        nc = n_moves[ba]
-        for a in range(nc):
-            cols[a] = moves[ba, a]
-        _point_row(row, cols, nc, ax_w, a_x_p, xa0, xa1, xa2, n0, n1, n2, 1.0)
-        for a in range(n_moves[bb]):
-            cols[a] = moves[bb, a]
-        _point_row(row, cols, n_moves[bb], ax_w, a_x_p, x[sb, 0], x[sb, 1], x[sb, 2], n0, n1, n2, -1.0)
-        nc = 0
-        for j in range(J):
-            if row[j] != 0.0:
-                cols[nc] = j
-                nc += 1
-        _add_leaf(M, f, row, cols, nc, qd, xs, inv_spush, cfg, clr)
+        for i in range(arm_run_start[r], arm_run_start[r + 1]):
+            sa = arm[i]
+            best, partner = nearest_partner(
+                i, x, cb, body_radius, sphere_radius, arm, arm_seg_start, seg_body, seg_start, seg_sph,
+                seg_off, cut,
+            )  # fmt: skip
+            dself = min(best, 1e3)
+            clearance = min(clearance, dself)
+            xs = dself - cfg[C_SMARGIN]
+            if partner < 0 or xs >= self_range:
+                continue
+            sb = partner
+            xa0, xa1, xa2 = x[sa, 0], x[sa, 1], x[sa, 2]
+            ex, ey, ez = xa0 - x[sb, 0], xa1 - x[sb, 1], xa2 - x[sb, 2]
+            nn = max(np.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
+            n0, n1, n2 = ex / nn, ey / nn, ez / nn
+            for j in range(J):
+                row[j] = 0.0
+            ba, bb = sphere_body[sa], sphere_body[sb]
+            nc = n_moves[ba]
+            for a in range(nc):
+                cols[a] = moves[ba, a]
+            _point_row(row, cols, nc, ax_w, a_x_p, xa0, xa1, xa2, n0, n1, n2, 1.0)
+            for a in range(n_moves[bb]):
+                cols[a] = moves[bb, a]
+            _point_row(row, cols, n_moves[bb], ax_w, a_x_p, x[sb, 0], x[sb, 1], x[sb, 2], n0, n1, n2, -1.0)
+            nc = 0
+            for j in range(J):
+                if row[j] != 0.0:
+                    cols[nc] = j
+                    nc += 1
+            _add_leaf(M, f, row, cols, nc, qd, xs, inv_spush, cfg, clr)
     return clearance
 
 
@@ -311,7 +319,7 @@ def _accel(  # type: ignore[no-untyped-def]
     sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
-    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, arm_run_start, run_partner_start, run_partner,
     lo, hi, vmax, reg, task_w, n_arm, cfg,
     R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm_out, box_ok, cb, Rerr, att, Jp, dws, clr,
 ):  # fmt: skip
@@ -344,7 +352,7 @@ def _accel(  # type: ignore[no-untyped-def]
     )  # fmt: skip
     clear_self = _self_leaves(
         qd, moves, n_moves, sphere_body, sphere_radius, body_radius,
-        arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+        arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, arm_run_start, run_partner_start, run_partner,
         cfg, x, ax_w, a_x_p, M, f, row, cols, cb, clr,
     )  # fmt: skip
     _joint_leaves_and_solve(q, qd, theta_p, q_rest, lo, hi, vmax, reg, n_arm, cfg, M, f, L, qdd)
@@ -382,9 +390,7 @@ def _check_rest(  # type: ignore[no-untyped-def]
         e0, e1, e2 = tp_k[0] - palm[0, 3], tp_k[1] - palm[1, 3], tp_k[2] - palm[2, 3]
         for i in range(3):
             for j in range(3):
-                Rerr[i, j] = (
-                    tR_k[i, 0] * palm[j, 0] + tR_k[i, 1] * palm[j, 1] + tR_k[i, 2] * palm[j, 2]
-                )
+                Rerr[i, j] = tR_k[i, 0] * palm[j, 0] + tR_k[i, 1] * palm[j, 1] + tR_k[i, 2] * palm[j, 2]
         a0, a1, a2 = _rotvec(Rerr)
         e_hand = 0.0
         for j in range(n_arm, J):
@@ -406,7 +412,7 @@ def rollout(  # type: ignore[no-untyped-def]
     sphere_body, sphere_local, sphere_radius,
     box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
     body_center, body_radius, body_sph_start, body_sph,
-    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+    arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, arm_run_start, run_partner_start, run_partner,
     lo, hi, vmax, reg, task_w, n_arm, cfg, n_steps, min_steps, check_every,
     states, end_step, touched, clear_w, evals,
 ):  # fmt: skip
@@ -471,7 +477,7 @@ def rollout(  # type: ignore[no-untyped-def]
                 sphere_body, sphere_local, sphere_radius,
                 box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
                 body_center, body_radius, body_sph_start, body_sph,
-                arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+                arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, arm_run_start, run_partner_start, run_partner,
                 lo, hi, vmax, reg, task_w, n_arm, cfg,
                 R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws, clr,
             )  # fmt: skip
@@ -573,7 +579,7 @@ def rollout(  # type: ignore[no-untyped-def]
             sphere_body, sphere_local, sphere_radius,
             box_c, box_R, box_h, obj_c, obj_r, obj_bc, obj_br, obj_checked, obj_equal, grid_f, grid_i,
             body_center, body_radius, body_sph_start, body_sph,
-            arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off,
+            arm, arm_seg_start, seg_body, seg_start, seg_sph, seg_off, arm_run_start, run_partner_start, run_partner,
             lo, hi, vmax, reg, task_w, n_arm, cfg,
             R, p, x, ax_w, p_w, a_x_p, M, f, row, cols, L, qdd, palm, box_ok, cb, Rerr, att, Jp, dws, clr,
         )  # fmt: skip
@@ -625,6 +631,7 @@ def rollout_cpu(
         f64(V[:, :, :3, 3]), f64(V[:, :, :3, :3]), np.ascontiguousarray(n_via, dtype=np.int64),
         *tree.kernel_args,
         *pw.kernel_args,
+        *pw.arm_runs,
         f64(lo), f64(hi), f64(robot.velocity_limits * c.velocity_scale), reg, task_w, A, cfg,
         n_steps, min_steps, c.check_every, states, end, touched, clear_w, evals,
     )  # fmt: skip

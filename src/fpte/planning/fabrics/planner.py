@@ -81,9 +81,10 @@ class FabricsPlanner(Planner):
             fused, paths, clear = checker.fused, traj, clear_w
 
             def check(idx: np.ndarray) -> np.ndarray:
-                return ~fused.in_collision_path(
-                    np.ascontiguousarray(paths[idx]), 4, PATH_RESOLUTION_RAD,
-                    world_clearance=np.ascontiguousarray(clear[idx]),
+                every = len(idx) == len(paths) and bool(np.all(idx == np.arange(len(paths))))
+                return ~fused.in_collision_path(  # all K in order: no copy of their clearances
+                    paths if every else paths[idx], 4, PATH_RESOLUTION_RAD,
+                    world_clearance=clear if every else clear[idx],
                 )  # fmt: skip
 
         return Planned(traj, c.dt * stride, timings, None, check)
