@@ -92,7 +92,8 @@ def config_vector(c: FabricsConfig, reach: float, margin: float) -> np.ndarray:
 # ---------------------------------------------------------------------- small kernels
 @njit(cache=True, inline="always")
 def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg, clr):  # type: ignore[no-untyped-def]
-    """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]]) into M and f; keeps in
+    """One 1-D distance leaf (x > 0 apart, Jacobian row[cols[:nc]], cols ascending) into M's
+    lower triangle (the Cholesky solve reads no other) and f; keeps in
     clr[2] the least ``x / 2 + 4 dt min(xdot, 0)`` of the leaves (> 0: none closes half its gap
     within 4 steps at its speed) and in clr[3] the least x (the free step's tests)."""
     xdot = 0.0
@@ -110,11 +111,11 @@ def _add_leaf(M, f, row, cols, nc, qd, x, inv_range, cfg, clr):  # type: ignore[
     g = min(cfg[C_DMET] * (inv_push + approaching * inv_brake), 1e3)
     if g == 0.0:
         return
-    for a in range(nc):
+    for a in range(nc):  # M's lower triangle only (cols ascending): all the solve reads
         ca = cols[a]
         ga = g * row[ca]
         f[ca] += ga * accel
-        for b in range(nc):
+        for b in range(a + 1):
             M[ca, cols[b]] += ga * row[cols[b]]
 
 
@@ -172,7 +173,7 @@ def _palm_leaf(  # type: ignore[no-untyped-def]
         for r in range(6):
             s += Jp[r, a] * task_w[r] * att[r]
         f[ja] += s
-        for b in range(npc):
+        for b in range(a + 1):  # the lower triangle (moves ascending), as `_add_leaf`
             s = 0.0
             for r in range(6):
                 s += Jp[r, a] * task_w[r] * Jp[r, b]
@@ -339,7 +340,7 @@ def _accel(  # type: ignore[no-untyped-def]
         a_x_p[j, 2] = ax_w[j, 0] * p_w[j, 1] - ax_w[j, 1] * p_w[j, 0]
     for i in range(J):
         f[i] = 0.0
-        for j in range(J):
+        for j in range(i + 1):  # the lower triangle: the leaves add to it alone
             M[i, j] = 0.0
     _palm_leaf(qd, tp, tR, moves, n_moves, palm_body, palm_R, palm_p, task_w, cfg, R, p, ax_w, p_w, M, f,
                palm_out, Rerr, att, Jp)  # fmt: skip
