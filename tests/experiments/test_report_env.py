@@ -110,3 +110,25 @@ def test_env_document_table_and_contacts(tmp_path: Path) -> None:
     assert "+50 points" in line and "1 / 1 / 1 / 0 of 2" in line and "SceneError" in line
     n = len(cfg.cells())
     assert f"fpte {2 * n}/{2 * n}" in text and f"touched another object in {n} of {2 * n} executions" in text
+
+
+def test_env_document_of_a_study_not_finished(tmp_path: Path) -> None:
+    """A cell without rows reads as not run (no 'nan'), and the cells short of their scenes are
+    named."""
+    pytest.importorskip("matplotlib")
+    from fpte.experiments.report import write_document
+
+    cfg = ReportConfig(scenes_per_cell=2, studies=("env",), generators=("heuristic",), planners=("teleport",))
+    keys = list(cfg.cells())
+    full = [_row(s, st, s == 0) for s in (0, 1) for st in ("fpte", "traditional", "plan-all-reached")]
+    half = [_row(0, st, True) for st in ("fpte", "traditional", "plan-all-reached")]
+    episodes = {keys[0]: full, keys[1]: half}
+    write_document(cfg, episodes, tmp_path / "env.md")
+    text = (tmp_path / "env.md").read_text()
+    assert "nan" not in text
+    names = [cfg.cells()[k].environment.name for k in keys]
+    last = next(ln for ln in text.splitlines() if ln.startswith(f"| {names[-1]} |"))
+    assert last.count("–") >= 5
+    short = next(ln for ln in text.splitlines() if ln.startswith("Not yet at 2 scenes"))
+    listed = short.split("): ", 1)[1].split(";")[0].split(", ")
+    assert listed == names[1:]  # every cell but the full one

@@ -439,15 +439,28 @@ def _env_section(w: _Document) -> None:
             f"{c['obstacle_contacts']} of {n_ex}"
         )
         gap = 100 * (w.rate(k, "fpte") - w.rate(k, "traditional"))
+        gap_s, contacts = (f"{gap:+.0f} points", contacts) if rows else ("–", "–")  # not run yet
         w.md.append(
-            f"| {w.cells[k].environment.name} | {w.cell_line(k, strat)} | {gap:+.0f} points | {contacts} "
+            f"| {w.cells[k].environment.name} | {w.cell_line(k, strat)} | {gap_s} | {contacts} "
             f"| {', '.join(errs) or '–'} |"
         )
         names.append(w.cells[k].environment.name)
         for s in strat:
             ys[s].append(w.rate(k, s))
     w.md += _env_totals(w, env_keys)
+    short = [w.cells[k].environment.name for k in env_keys if _scenes(w.rows(k)) < w.cells[k].n_scenes]
+    if short:  # a study still running, or stopped: its results resume where they ended
+        w.md += [
+            "",
+            f"Not yet at {w.cfg.scenes_per_cell} scenes (the results resume): {', '.join(short)}; "
+            "their rows hold the scenes finished so far.",
+        ]
     w.md += ["", f"![env]({w.bars(names, ys, 'env.png', rotation=30)})", ""]
+
+
+def _scenes(rows: Sequence[EpisodeRow]) -> int:
+    """How many scenes a cell's rows cover."""
+    return len({r.scene for r in rows})
 
 
 def _env_totals(w: _Document, env_keys: Sequence[str]) -> list[str]:
