@@ -1,7 +1,8 @@
 """The data engine's positive rate per object family, through its own scene pipeline.
 
     python scripts/proposer_by_family.py coin,domino,pebble [--scenes 4] [--k 16]
-        [--pinch on|off] [--heuristic "pinch_squeeze=0.02"] [--seed 0] [--verbose] [--json FILE]
+        [--pinch on|off] [--heuristic "pinch_squeeze=0.02"] [--camera-refine none|table|robot]
+        [--seed 0] [--verbose] [--json FILE]
 
 Each family's scenes are `fpte datagen`'s (`SceneGenerator.prepare` + `label`: randomized
 object, table and camera, the heuristic, fabrics, physics and labels v3), drawn from the
@@ -62,11 +63,19 @@ def _patch_heuristic(over: dict[str, Any]) -> None:
 
 
 def run(
-    families: list[str], split: str, scenes: int, k: int, pinch: bool, seed: int, verbose: bool
+    families: list[str],
+    split: str,
+    scenes: int,
+    k: int,
+    pinch: bool,
+    seed: int,
+    verbose: bool,
+    camera_refine: str = "none",
 ) -> dict[str, Any]:
     cfg = GenerationConfig(
-        objects=split, library_version=4, grasps_per_scene=k, pinch_grasps=pinch, seed=seed, n_scenes=scenes
-    )
+        objects=split, library_version=4, grasps_per_scene=k, pinch_grasps=pinch, seed=seed, n_scenes=scenes,
+        camera_refine=camera_refine,
+    )  # fmt: skip
     gen = SceneGenerator(cfg)
     names = list_objects(split, 4)
     out: dict[str, Any] = {}
@@ -138,13 +147,14 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=16)
     ap.add_argument("--pinch", choices=("on", "off"), default="on")
     ap.add_argument("--heuristic", default="", help="HeuristicConfig overrides 'a=1;b=(0,1)' (JSON values)")
+    ap.add_argument("--camera-refine", choices=("none", "table", "robot"), default="none")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     over = _overrides(a.heuristic)
     _patch_heuristic(over)
-    res = run(a.families.split(","), a.split, a.scenes, a.k, a.pinch == "on", a.seed, a.verbose)
+    res = run(a.families.split(","), a.split, a.scenes, a.k, a.pinch == "on", a.seed, a.verbose, a.camera_refine)
     tot = {key: sum(r[key] for r in res.values()) for key in ("scenes", "attempts", "positives")}
     print(f"total: {tot}")
     if a.json is not None:
@@ -153,6 +163,7 @@ def main() -> None:
             + " ".join(f"{x}" for x in __import__("sys").argv[1:]),
             "heuristic_overrides": over,
             "pinch": a.pinch,
+            "camera_refine": a.camera_refine,
             "per_family": res,
             **tot,
         }

@@ -145,7 +145,7 @@ def test_bench_decision_config_rejects_bad_values() -> None:
     from fpte.experiments.decision_bench import DecisionBenchConfig
 
     assert DecisionBenchConfig().proposers == ("cvae", "diffusion", "mdn", "heuristic")
-    for kw in ({"ks": ()}, {"ks": (0,)}, {"proposers": ("nope",)}, {"repeat": 0}):
+    for kw in ({"ks": ()}, {"ks": (0,)}, {"proposers": ("nope",)}, {"repeat": 0}, {"models": "trained"}):
         with pytest.raises(ConfigError):
             DecisionBenchConfig(**kw)  # type: ignore[arg-type]
 
@@ -153,7 +153,7 @@ def test_bench_decision_config_rejects_bad_values() -> None:
 def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
     out = tmp_path / "decision.json"
     args = ["bench", "decision", "--k", "1,2", "--proposers", "mdn", "--planner", "teleport"]
-    assert main([*args, "--sample-k", "8", "--json", str(out)]) == 0
+    assert main([*args, "--models", "fresh", "--sample-k", "8", "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert rep["weights"] == {"mdn": "fresh", "evaluator": "fresh"}
     assert [(r["proposer"], r["k"]) for r in rep["rows"]] == [("mdn", 1), ("mdn", 2)]
@@ -173,9 +173,18 @@ def test_bench_decision_times_every_stage(tmp_path: Path) -> None:
         "--weights",
         f"evaluator={shipped / 'evaluator.safetensors'}",
     ]
-    assert main([*args, "--k", "1", "--sample-k", "8", *w, "--json", str(out)]) == 0
+    assert main([*args, "--k", "1", "--sample-k", "8", *w, "--models", "fresh", "--json", str(out)]) == 0
     rep = json.loads(out.read_text())
     assert set(rep["weights"].values()) != {"fresh"} and rep["evaluate_sample_ms"] > 0
+    # without --weights the bench runs the shipped models (diffusion: the default generator)
+    args[args.index("mdn")] = "diffusion,mdn"
+    assert main([*args, "--k", "1", "--sample-k", "0", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert {m: Path(f).name for m, f in rep["weights"].items()} == {
+        "diffusion": "diffusion_d8.safetensors",
+        "mdn": "mdn.safetensors",
+        "evaluator": "evaluator.safetensors",
+    }
 
 
 def test_models_teach_trains_a_student_on_the_evaluators_best_teacher_samples(tmp_path: Path) -> None:

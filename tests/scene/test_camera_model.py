@@ -103,16 +103,23 @@ def test_the_mask_leaks_onto_the_table_and_the_neighbour(scene: Scene) -> None:
 
 def test_the_calibration_error_moves_the_cloud_rigidly(scene: Scene) -> None:
     cam, d = DepthCamera(scene), scene.new_data()
-    base = cam.observe(d, n_points=None, noise=NO_NOISE)
+    # the error model alone, without the robot's refinement against the table
+    # (tests/scene/test_table_registration.py)
+    base = cam.observe(d, n_points=None, noise=NO_NOISE, table_registration=None)
     t = (0.003, -0.004, 0.0)
-    moved = cam.observe(d, n_points=None, noise=replace(NO_NOISE, calibration_translation=t))
+    moved = cam.observe(
+        d, n_points=None, noise=replace(NO_NOISE, calibration_translation=t), table_registration=None
+    )
     np.testing.assert_allclose(
         moved.points_world - base.points_world,
         np.tile(base.T_world_camera[:3, :3] @ t, (len(base.points_world), 1)),
         atol=1e-9,
     )
     rot = cam.observe(
-        d, n_points=None, noise=replace(NO_NOISE, calibration_rotation=(math.radians(1.0), 0.0, 0.0))
+        d,
+        n_points=None,
+        noise=replace(NO_NOISE, calibration_rotation=(math.radians(1.0), 0.0, 0.0)),
+        table_registration=None,
     )
     shift = np.linalg.norm(rot.points_world - base.points_world, axis=1)
     depth = base.points_camera[:, 2]

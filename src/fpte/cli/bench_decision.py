@@ -37,7 +37,14 @@ def add_parser(bsub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="NAME=FILE",
-        help="trained weights for a model (cvae, diffusion, mdn, evaluator); others are fresh",
+        help="a weights file for a model (cvae, diffusion, mdn, evaluator), over --models",
+    )
+    p.add_argument(
+        "--models",
+        choices=("shipped", "fresh"),
+        default="shipped",
+        help="the models without --weights: the shipped ones (diffusion: the default generator, "
+        "diffusion_d8) or freshly initialised ones, whose timings compare across weight versions",
     )
     p.add_argument(
         "--threads", type=int, default=0, help="torch intra-op threads (0: torch's default, OMP_NUM_THREADS)"
@@ -68,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         repeat=args.repeat,
         sample_k=args.sample_k,
         weights=tuple(weights),
+        models=args.models,
         check_paths=tuple(c.strip() for c in args.check_paths.split(",") if c.strip()),
         planner_options=tuple(args.planner_option),
     )

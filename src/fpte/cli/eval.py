@@ -90,6 +90,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="each episode's camera drawn from its seed (the data generator's ranges; default), or "
         "the nominal CameraNoise()",
     )
+    e.add_argument(
+        "--camera-refine",
+        choices=("none", "table", "robot"),
+        default="none",
+        help="refine the believed camera pose against the table it sees (table: its tilt and height) "
+        "or the table and then the robot's own pixels (robot: all six; docs/camera.md); default "
+        "none, as the shipped models were trained",
+    )
     e.add_argument("--seed", type=seed_int, default=0)
     e.add_argument("--workers", type=int, default=1, help="local worker processes")
     e.add_argument(
@@ -139,6 +147,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         mesh_rest_pose=args.mesh_pose,
         mesh_density=args.density,
         camera=args.camera,
+        camera_refine=args.camera_refine,
         environment=Environment.named(args.table_height, args.shelf, args.clutter, args.boxes),
     )
     if args.save_decisions:

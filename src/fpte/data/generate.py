@@ -65,6 +65,9 @@ class GenerationConfig:
     # the heuristic's table pinch family for small objects (fpte.grasp.pinch; off
     # by default: through the planner its attempts are almost never positive, docs/datagen.md)
     pinch_grasps: bool = False
+    # the believed camera pose refined against the table ("table") or the table and the robot
+    # ("robot") before anything is proposed (`fpte.scene.camera.refinement`); "none": as drawn
+    camera_refine: str = "none"
     # FPTE in the loop: this many of a scene's K proposals come from the learned generator, its
     # oversample x this many samples ranked by the evaluator (the proposals FPTE itself plans
     # to), the rest from the heuristic; 0: the heuristic's only. With an evaluator (learned
@@ -93,6 +96,12 @@ class GenerationConfig:
         if self.library_version not in LIBRARY_VERSIONS:
             raise ConfigError(
                 f"unknown object library version {self.library_version!r}; known: {LIBRARY_VERSIONS}"
+            )
+        from fpte.scene.camera import CAMERA_REFINES
+
+        if self.camera_refine not in CAMERA_REFINES:
+            raise ConfigError(
+                f"GenerationConfig.camera_refine {self.camera_refine!r} is not one of {CAMERA_REFINES}"
             )
 
         if self.objects == "mesh":
@@ -347,7 +356,7 @@ class SceneGenerator:
         from fpte.planning import PlanTargets
         from fpte.planning.collision import CollisionChecker
         from fpte.planning.world_model import WorldModel
-        from fpte.scene.camera import DepthCamera
+        from fpte.scene.camera import DepthCamera, refinement
         from fpte.scene.pointcloud import object_frame_from_cloud
         from fpte.scene.randomization import draw_randomization, randomize_object, randomize_table
         from fpte.scene.scene import build_scene
@@ -382,7 +391,13 @@ class SceneGenerator:
                 scene = build_scene(scfg, robot=self.robot, user_objects={name: spec})
                 d = scene.new_data()
                 # a placement the camera sees too little of is redrawn as well
-                obs = DepthCamera(scene).observe(d, n_points=cfg.n_cloud_points, rng=rng, noise=rand.camera)
+                obs = DepthCamera(scene).observe(
+                    d,
+                    n_points=cfg.n_cloud_points,
+                    rng=rng,
+                    noise=rand.camera,
+                    **refinement(cfg.camera_refine),  # type: ignore[arg-type]
+                )
                 # the frame the pipeline puts the cloud in (view-canonical for the configured
                 # camera: exactly the world-aligned frame for the plain table's)
                 T_wo = object_frame_from_cloud(obs.points_world, scfg.camera.pos)

@@ -3,10 +3,13 @@
 One seeded table scene is observed once (camera ray cast -> object cloud -> object frame and
 BPS, the planning world from the cloud); then, for every proposer and every K, one
 `FpteStrategy` decision: propose K grasps, plan to all K, evaluate the terminal grasps, choose.
-The learned proposers (cvae, diffusion, mdn) and the evaluator are **freshly initialised**
-models unless weight files are given (their initial weights seeded by the scene seed, so a
-command proposes the same grasps in every run): their timings do not depend on the weights, but their
-samples do, so the fresh models' grasp normalizers are fitted to the heuristic proposer's
+The learned proposers (cvae, diffusion, mdn) and the evaluator are the shipped models
+(``models="shipped"``, what `fpte bench decision` runs by default: ``diffusion`` is the default
+generator, `DEFAULT_GENERATOR`) or **freshly initialised** ones (``models="fresh"``); a weight
+file given for a model (``weights``) overrides either. Fresh models' initial weights are seeded
+by the scene seed, so a command proposes the same grasps in every run; their timings do not
+depend on the weights, but their samples do (how many targets are reached, so how long the
+plan takes), so the fresh models' grasp normalizers are fitted to the heuristic proposer's
 grasps on this scene (samples spread like plausible grasps around the object instead of around
 the object frame's origin in standard units). The heuristic proposer is reported separately.
 """
@@ -28,6 +31,15 @@ if TYPE_CHECKING:
     from fpte.models import GraspModel
 
 LEARNED = ("cvae", "diffusion", "mdn")
+MODELS = ("shipped", "fresh")
+
+
+def shipped_name(model: str) -> str:
+    """The shipped model a bench model name stands for: ``diffusion`` is the default generator
+    (`DEFAULT_GENERATOR`, the distilled sampler a decision uses), the others their own name."""
+    from fpte._defaults import DEFAULT_GENERATOR
+
+    return DEFAULT_GENERATOR if model == "diffusion" else model
 
 
 @dataclass(frozen=True)
@@ -40,13 +52,16 @@ class DecisionBenchConfig:
     n_cloud_points: int = 1024
     sample_k: int = 512  # generator sampling alone is also timed at this K (0: skip)
     repeat: int = 1  # decisions per row; the one with the median total time is kept
-    weights: tuple[tuple[str, str], ...] = ()  # (model name, weights file) pairs; others fresh
+    weights: tuple[tuple[str, str], ...] = ()  # (model name, weights file) pairs; override `models`
+    models: str = "fresh"  # the models without a weights file: "shipped" or "fresh"
     # the decision's final path check (`StrategyConfig.check_paths`): "best-first" (FPTE's
     # default) or "all"; both may be given, each K then timed once with each
     check_paths: tuple[str, ...] = ("best-first",)
     planner_options: tuple[str, ...] = ()  # "KEY=VALUE" overrides of the planner's config
 
     def __post_init__(self) -> None:
+        if self.models not in MODELS:
+            raise ConfigError(f"DecisionBenchConfig.models must be one of {MODELS}, got {self.models!r}")
         if not self.ks or min(self.ks) < 1:
             raise ConfigError(f"DecisionBenchConfig.ks must be K values >= 1, got {self.ks}")
         unknown = sorted(set(self.proposers) - {*LEARNED, "heuristic"})
@@ -88,7 +103,7 @@ class DecisionRow:
 class DecisionBenchReport:
     config: dict[str, object]
     scene_object: str
-    weights: dict[str, str]  # model name -> "fresh" or its file
+    weights: dict[str, str]  # model name -> "fresh" or its file (a shipped one's path included)
     observe_s: float  # depth camera ray cast -> object cloud
     bps_s: float  # object frame + BPS encoding of the cloud
     world_s: float  # planning world from the scene and the cloud
@@ -168,6 +183,12 @@ def run_decision_bench(
     t3 = time.perf_counter()
 
     given = dict(cfg.weights)
+    if cfg.models == "shipped":
+        from fpte.models.pretrained import pretrained_path
+
+        for m in (*LEARNED, "evaluator"):
+            if m not in given and (m in cfg.proposers or m == "evaluator"):
+                given[m] = str(pretrained_path(shipped_name(m)))
     popts: dict[str, object] = {}
     if cfg.planner_options:
         from fpte.planning.planner import planner_config

@@ -75,6 +75,9 @@ class EvalConfig:
     mesh_rest_pose: str = "auto"  # a mesh directory's meshes: load_mesh_object's rest_pose
     mesh_density: float = DEFAULT_MESH_DENSITY  # a mesh directory's meshes: kg/m^3 (mass = density x volume)
     camera: str = "drawn"  # each episode's camera drawn from its seed, or "nominal" (`episode_camera`)
+    # the believed camera pose refined against the table ("table") or the table and the robot
+    # ("robot"): `fpte.scene.camera.refinement`
+    camera_refine: str = "none"
     reach_screen: str = "auto"  # `fpte.pipeline.reach_screen`: "auto" (under a board), "on", "off"
     # the planner's config: "KEY=VALUE" overrides of its defaults (`fpte.planning.planner_config`)
     planner_options: tuple[str, ...] = ()
@@ -90,6 +93,12 @@ class EvalConfig:
             raise ConfigError(f"EvalConfig.reach_screen {self.reach_screen!r} is not one of {MODES}")
         if self.camera not in CAMERAS:
             raise ConfigError(f"EvalConfig.camera {self.camera!r} is not one of {CAMERAS}")
+        from fpte.scene.camera import CAMERA_REFINES
+
+        if self.camera_refine not in CAMERA_REFINES:
+            raise ConfigError(
+                f"EvalConfig.camera_refine {self.camera_refine!r} is not one of {CAMERA_REFINES}"
+            )
         if self.mesh_rest_pose not in REST_POSES:
             raise ConfigError(f"EvalConfig.mesh_rest_pose {self.mesh_rest_pose!r} is not one of {REST_POSES}")
         if not (math.isfinite(self.mesh_density) and self.mesh_density > 0.0):
@@ -337,7 +346,13 @@ class SceneRunner:
                 try:
                     camera = episode_camera(seed, self.cfg.camera)
                     sbs = run_side_by_side(
-                        scene, self.strategies, self.basis, self.cfg.n_cloud_points, seed, noise=camera
+                        scene,
+                        self.strategies,
+                        self.basis,
+                        self.cfg.n_cloud_points,
+                        seed,
+                        noise=camera,
+                        camera_refine=self.cfg.camera_refine,
                     )
                     break
                 except StartStateError:

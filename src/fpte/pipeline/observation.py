@@ -148,6 +148,7 @@ def observe_scene(
     rng: np.random.Generator | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
     view_canonical: bool = True,
+    camera_refine: str = "none",
 ) -> Observation:
     """The scene's fixed depth camera -> `Observation` (as the data generator sees it), with
     the camera noise model of `fpte.scene.randomization` (range noise and point dropout;
@@ -158,12 +159,15 @@ def observe_scene(
     cloud. The table height is the scene's (given by the simulator). ``view_canonical``: the
     object frame is turned about ``z`` for the scene's configured camera position (not the
     calibration-perturbed pose the cloud is put in the world with; `object_frame_from_cloud`),
-    which is exactly the world-aligned frame for the reference camera; False: world-aligned."""
-    from fpte.scene.camera import DepthCamera
+    which is exactly the world-aligned frame for the reference camera; False: world-aligned.
+    ``camera_refine``: refine the believed camera pose first, against the table ("table") or the
+    table and the robot ("robot"; `fpte.scene.camera.refinement`); the other objects' clouds are
+    put in the world with the same pose."""
+    from fpte.scene.camera import DepthCamera, refinement
 
     rng = rng if rng is not None else np.random.default_rng(0)  # as DepthCamera.observe's
     cam = DepthCamera(scene)
-    frame = cam.observe(data, n_points=n_points, rng=rng, noise=noise)
+    frame = cam.observe(data, n_points=n_points, rng=rng, noise=noise, **refinement(camera_refine))  # type: ignore[arg-type]
     cam_pos = scene.config.camera.pos if view_canonical else None
     obs = observation_from_cloud(
         frame.points_world, basis, float(scene.table_top_z), camera_pos_world=cam_pos
@@ -191,6 +195,7 @@ def observe_world(
     rng: np.random.Generator | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
     view_canonical: bool = True,
+    camera_refine: str = "none",
 ) -> tuple[Observation, WorldModel]:
     """Observe ``scene`` (`observe_scene`), then build the planning world (`planning_world`)
     from its static geometry (`WorldModel.from_scene` without the objects) and the clouds:
@@ -198,6 +203,13 @@ def observe_world(
     from fpte.planning.world_model import WorldModel
 
     obs = observe_scene(
-        scene, data, basis, n_points=n_points, rng=rng, noise=noise, view_canonical=view_canonical
+        scene,
+        data,
+        basis,
+        n_points=n_points,
+        rng=rng,
+        noise=noise,
+        view_canonical=view_canonical,
+        camera_refine=camera_refine,
     )
     return obs, planning_world(obs, WorldModel.from_scene(scene, include_objects=False))

@@ -36,18 +36,25 @@ def run_side_by_side(
     seed: int = 0,
     execution_overrides: dict[str, object] | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
+    camera_refine: str = "none",
 ) -> SideBySide:
     """Observe ``scene`` once, let every strategy decide on that observation, execute each. An
     `FpteError` of one strategy is booked in ``errors`` and does not stop the others, except a
     `StartStateError`: the start state touches the observed world, so no strategy can plan, and
-    it is raised (the caller may redraw the placement). ``noise``: the episode's camera
-    (`observe_world`)."""
+    it is raised (the caller may redraw the placement). ``noise``: the episode's camera;
+    ``camera_refine``: its believed pose refined against the table or the robot (`observe_world`)."""
     from fpte.errors import FpteError, StartStateError
 
     t0 = time.perf_counter()
     d = scene.new_data()
     obs, world = observe_world(
-        scene, d, basis, n_points=n_points, rng=np.random.default_rng(seed), noise=noise
+        scene,
+        d,
+        basis,
+        n_points=n_points,
+        rng=np.random.default_rng(seed),
+        noise=noise,
+        camera_refine=camera_refine,
     )
     results: dict[str, EpisodeResult] = {}
     errors: dict[str, str] = {}

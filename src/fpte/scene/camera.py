@@ -15,8 +15,10 @@ import numpy as np
 from fpte.errors import PerceptionError
 from fpte.scene.pointcloud import add_depth_noise, cleanup_mask, resample_cloud
 from fpte.scene.randomization import CameraNoise
+from fpte.scene.robot_registration import RobotFit, RobotRegistration, register_to_robot
 from fpte.scene.scene import CAMERA_NAME, Scene
 from fpte.scene.sensor_model import calibration_offset, corrupt_depth, leak_mask
+from fpte.scene.table_registration import TableFit, TableRegistration, register_to_table
 
 # the neighbours of the statistical outlier removal a real camera's segmented cloud goes through
 # (CameraNoise.outlier_std_ratio standard deviations)
@@ -51,6 +53,28 @@ class Observation:
     mask: np.ndarray | None = None  # [H, W] bool: the pixels the cloud was taken from
     n_leaked: int = 0  # cloud pixels (before resampling) that are not the target's
     n_flying: int = 0  # cloud pixels (before resampling) with a mixed (flying) depth
+    # the table plane the believed pose was refined against (`fpte.scene.table_registration`);
+    # None: not refined (an exact camera, or registration off)
+    table_fit: TableFit | None = None
+    robot_fit: RobotFit | None = None  # the robot's pixels it was then refined against
+
+
+# the believed camera pose's refinements a pipeline may ask for by name (`refinement`)
+CAMERA_REFINES = ("none", "table", "robot")
+
+
+def refinement(name: str) -> dict[str, TableRegistration | RobotRegistration | None]:
+    """`DepthCamera.observe`'s refinement arguments for ``name``: "none" (the pose as believed),
+    "table" (its tilt and height against the table), "robot" (the table, then the robot's own
+    pixels)."""
+    from fpte.errors import ConfigError
+
+    if name not in CAMERA_REFINES:
+        raise ConfigError(f"camera refinement {name!r} is not one of {CAMERA_REFINES}")
+    return {
+        "table_registration": TableRegistration() if name in ("table", "robot") else None,
+        "robot_registration": RobotRegistration() if name == "robot" else None,
+    }
 
 
 class DepthCamera:
@@ -82,8 +106,22 @@ class DepthCamera:
 
     def depth_and_segmentation(self, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(depth [H, W], geom ids [H, W], T_world_camera) at the state in d (kinematics current)."""
-        m = self.scene.model
         T = self.T_world_camera(d)
+        depth, geomid = self._cast(d, T)
+        return depth, geomid, T
+
+    def predicted_robot(self, d: mujoco.MjData, T_world_camera: np.ndarray) -> np.ndarray:
+        """[N, 3] world points of the robot's surface that a camera at ``T_world_camera`` would
+        see, one per pixel whose ray meets a robot geom first (the robot's joints in ``d``)."""
+        depth, geomid = self._cast(d, T_world_camera)
+        hit = (depth > 0) & np.isin(geomid, self.scene.robot_geoms)
+        rays = self._rays_cv.reshape(self.height, self.width, 3)
+        pts = rays[hit] * depth[hit][:, None]
+        return pts @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+
+    def _cast(self, d: mujoco.MjData, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(depth [H, W], geom ids [H, W]) of rays cast from the camera pose ``T``."""
+        m = self.scene.model
         R = T[:3, :3]
         vec = (self._rays_cv @ R.T).astype(np.float64)
         n = vec.shape[0]
@@ -105,7 +143,7 @@ class DepthCamera:
         )
         hit = dist >= 0
         depth = np.where(hit, dist, 0.0)  # ray parameter = depth since ray z = 1
-        return depth.reshape(self.height, self.width), geomid.reshape(self.height, self.width), T
+        return depth.reshape(self.height, self.width), geomid.reshape(self.height, self.width)
 
     def observe(
         self,
@@ -116,6 +154,8 @@ class DepthCamera:
         depth_noise_std: float | None = None,
         noise: CameraNoise | None = None,
         clusters: bool = True,
+        table_registration: TableRegistration | None = None,
+        robot_registration: RobotRegistration | None = None,
     ) -> Observation:
         """The target object's partial cloud, segmented by the geoms the rays hit.
 
@@ -127,7 +167,14 @@ class DepthCamera:
 
         The real camera's cloud goes through the robot's cleanup when
         ``noise.outlier_std_ratio > 0``: the statistical outlier removal, then the Euclidean
-        clustering (``clusters``; False leaves it out, to measure what it takes off).
+        clustering (``clusters``; False leaves it out, to measure what it takes off). With
+        ``table_registration``, the believed pose is then refined against the table's pixels
+        around the object (`fpte.scene.table_registration`: the tilt and height the calibration
+        error gives the table), the scene's table top being the known height; None (the
+        default, what the shipped models were trained with) keeps the believed pose as drawn.
+        With ``robot_registration`` too, the pose is refined further against the robot's own
+        pixels (`fpte.scene.robot_registration`: the turn about the vertical and the shift the
+        table cannot show).
 
         Raises PerceptionError if the object is not visible.
         """
@@ -142,6 +189,8 @@ class DepthCamera:
             )
         rays = self._rays_cv.reshape(self.height, self.width, 3)
         T_believed, mask, flying = T, truth, np.zeros_like(truth)
+        table_fit: TableFit | None = None
+        robot_fit: RobotFit | None = None
         if noise is not None:
             depth, mask, flying = self._real_camera(depth, truth, rays, noise, rng)
             T_believed = T @ calibration_offset(
@@ -153,6 +202,23 @@ class DepthCamera:
                 pts_cam = pts_cam[keep]
                 mask = mask.copy()
                 mask[mask] = keep
+            if table_registration is not None:
+                seen = (depth > 0) & ~mask
+                T_believed, table_fit = register_to_table(
+                    T_believed,
+                    rays[seen] * depth[seen][:, None],
+                    pts_cam,
+                    float(self.scene.table_top_z),
+                    table_registration,
+                )
+            if robot_registration is not None:
+                seen = (depth > 0) & ~mask
+                T_believed, robot_fit = register_to_robot(
+                    T_believed,
+                    rays[seen] * depth[seen][:, None],
+                    self.predicted_robot(d, T_believed),
+                    robot_registration,
+                )
         else:
             pts_cam = rays[mask] * depth[mask][:, None]
             sigma = self.scene.config.camera.depth_noise_std if depth_noise_std is None else depth_noise_std
@@ -173,6 +239,8 @@ class DepthCamera:
             mask=mask,
             n_leaked=n_leaked,
             n_flying=n_flying,
+            table_fit=table_fit,
+            robot_fit=robot_fit,
         )
 
     def _cleanup(self, pts_cam: np.ndarray, noise: CameraNoise, clusters: bool) -> np.ndarray:
