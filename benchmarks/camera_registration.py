@@ -8,13 +8,15 @@ with the believed one (the calibration error), refined against the table
 (`fpte.scene.table_registration`) and against the table and then the robot's pixels
 (`fpte.scene.robot_registration`); the error is the mean displacement of the cloud's
 points from where the true pose puts them: 3-D, horizontal and vertical. A measurement of
-perception, not of grasping: no plan, no physics.
+perception, not of grasping: no plan, no physics. Each observation is timed too (the camera's
+ray cast, its errors, the cleanup and the refinement).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -48,12 +50,17 @@ def main() -> None:
         scene = build_scene(cfg.environment.scene_config(names, name, seed), robot=robot)
         d, cam, noise = scene.new_data(), DepthCamera(scene), episode_camera(seed, "drawn")
         try:
-            obs = {
-                reg: cam.observe(
-                    d, n_points=1024, rng=np.random.default_rng(seed), noise=noise, **refinement(reg)
-                )  # type: ignore[arg-type]
-                for reg in REFINES
-            }
+            obs, secs = {}, {}
+            for reg in REFINES:
+                t0 = time.perf_counter()
+                obs[reg] = cam.observe(
+                    d,
+                    n_points=1024,
+                    rng=np.random.default_rng(seed),
+                    noise=noise,
+                    **refinement(reg),  # type: ignore[arg-type]
+                )
+                secs[reg] = time.perf_counter() - t0
         except FpteError as exc:
             print(f"{i:4d} {name}: {exc}")
             continue
@@ -65,6 +72,7 @@ def main() -> None:
                 "error_mm": 1000 * float(np.linalg.norm(e)),
                 "horizontal_mm": 1000 * float(np.linalg.norm(e[:2])),
                 "vertical_mm": 1000 * float(e[2]),
+                "observe_s": secs[reg],
             }
         fit, rfit = obs["table"].table_fit, obs["robot"].robot_fit
         assert fit is not None and rfit is not None
@@ -84,6 +92,9 @@ def main() -> None:
 
     keys = ("error_mm", "horizontal_mm", "vertical_mm")
     summary = {reg: {k: {"median": q(reg, k, 50), "p90": q(reg, k, 90)} for k in keys} for reg in REFINES}
+    for reg in REFINES:
+        times = [r[reg]["observe_s"] for r in rows]  # type: ignore[index]
+        summary[reg]["observe_s_median"] = float(np.median(times))  # type: ignore[index]
     summary["fits_applied"] = sum(bool(r["fit"]["applied"]) for r in rows)  # type: ignore[index]
     summary["robot_fits_applied"] = sum(bool(r["robot_fit"]["applied"]) for r in rows)  # type: ignore[index]
     for reg in REFINES:
@@ -91,7 +102,8 @@ def main() -> None:
         print(
             f"{reg:9s} error median {s['error_mm']['median']:.1f} mm (p90 {s['error_mm']['p90']:.1f}), "  # type: ignore[index]
             f"horizontal {s['horizontal_mm']['median']:.1f} ({s['horizontal_mm']['p90']:.1f}), "  # type: ignore[index]
-            f"|vertical| {s['vertical_mm']['median']:.1f} ({s['vertical_mm']['p90']:.1f})"  # type: ignore[index]
+            f"|vertical| {s['vertical_mm']['median']:.1f} ({s['vertical_mm']['p90']:.1f}); "  # type: ignore[index]
+            f"observe {1000 * s['observe_s_median']:.0f} ms"  # type: ignore[index]
         )
     print(
         f"the table fit applied in {summary['fits_applied']} of {len(rows)} scenes, the robot's in "
