@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fpte.experiments.machine import _cpuinfo, machine_info, with_machine
+from fpte.experiments.machine import _cpu_id, _cpuinfo, machine_info, machine_line, with_machine
 
 
 def test_cpuinfo_gives_the_model_and_the_flags_of_the_first_processor(tmp_path: Path) -> None:
@@ -18,6 +18,22 @@ def test_cpuinfo_gives_the_model_and_the_flags_of_the_first_processor(tmp_path: 
     assert model == "Some CPU 9000"
     assert "avx2" in flags and "avx512f" not in flags
     assert _cpuinfo(tmp_path / "missing") == ("", set())
+
+
+def test_the_cpu_is_told_apart_by_family_and_model(tmp_path: Path) -> None:
+    f = tmp_path / "cpuinfo"
+    f.write_text(
+        "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n"
+        "model name\t: AMD EPYC\n\nprocessor\t: 1\nvendor_id\t: Other\ncpu family\t: 6\n"
+    )
+    assert _cpu_id(f) == "AuthenticAMD family 26 model 2"
+    assert _cpu_id(tmp_path / "missing") == ""
+    m = machine_info()
+    line = machine_line(m)
+    if m["cpu_id"]:
+        assert m["cpu_id"] in line
+    if m["cpu_arch"]:
+        assert m["cpu_arch"] in line and m["cpu_arch"] == m["cpu_arch"].lower()
 
 
 def test_a_bench_payload_carries_the_machine_as_json() -> None:

@@ -36,6 +36,38 @@ def _cpuinfo(path: Path = Path("/proc/cpuinfo")) -> tuple[str, set[str]]:
     return model, flags
 
 
+def _cpu_id(path: Path = Path("/proc/cpuinfo")) -> str:
+    """The first processor's vendor, family and model numbers ("AuthenticAMD family 26 model 2"):
+    what tells apart CPUs that share a model name ("AMD EPYC" names Zen 2 to Zen 5 alike); ""
+    where /proc/cpuinfo does not say."""
+    try:
+        text = path.read_text()
+    except OSError:
+        return ""
+    got: dict[str, str] = {}
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key in ("vendor_id", "cpu family", "model") and key not in got:
+            got[key] = value.strip()
+        if not line.strip() and got:
+            break
+    if "cpu family" not in got:
+        return ""
+    return f"{got.get('vendor_id', '?')} family {got['cpu family']} model {got.get('model', '?')}"
+
+
+def _host_cpu_name() -> str | None:
+    """LLVM's name for this CPU ("znver2", "znver5", "skylake-avx512"): what numba compiles a
+    native kernel for."""
+    try:
+        import llvmlite.binding as llvm
+
+        return str(llvm.get_host_cpu_name())
+    except Exception:  # pragma: no cover - llvmlite always ships with numba
+        return None
+
+
 def _version(name: str) -> str | None:
     try:
         return metadata.version(name)
@@ -97,6 +129,8 @@ def machine_info() -> dict[str, Any]:
         usable = os.cpu_count() or 1
     return {
         "cpu_model": model or platform.processor() or platform.machine(),
+        "cpu_id": _cpu_id(),
+        "cpu_arch": _host_cpu_name(),
         "vector_extensions": {f: f in flags for f in VECTOR_FLAGS},
         "logical_cores": os.cpu_count(),
         "usable_cores": usable,
@@ -119,8 +153,9 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
     """One line naming the machine for a bench's printed header."""
     m = info or machine_info()
     ext = [f for f, on in m["vector_extensions"].items() if on and f in ("avx2", "avx512f", "avx512_bf16")]
+    arch = ", ".join(x for x in (m.get("cpu_arch"), m.get("cpu_id")) if x)
     return (
-        f"{m['cpu_model']}, {m['usable_cores']} cores, {'/'.join(ext) or 'no AVX2'}; "
+        f"{m['cpu_model']}{f' ({arch})' if arch else ''}, {m['usable_cores']} cores, {'/'.join(ext) or 'no AVX2'}; "
         f"torch {m['versions']['torch']}, numba {m['versions']['numba']}, mujoco {m['versions']['mujoco']}"
         + (f"; kernels for {m['kernel_cpu']}" if m.get("kernel_cpu") else "")
     )
