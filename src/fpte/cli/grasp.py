@@ -11,6 +11,8 @@ from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_K, DEFAULT_OVERSAMPLE
 from fpte.cli._common import MAX_K, bounded_int, check_outputs_spare_inputs, k_int, seed_int, write_json
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from fpte.pipeline import GraspRequest
     from fpte.robot import RobotModel
 
@@ -35,6 +37,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="X,Y,Z",
         help="the camera's position, world frame, m: the object frame is then turned about z to the "
         "view the generator was trained on (docs/pipeline.md); default: world-aligned",
+    )
+    g.add_argument(
+        "--refine-table",
+        action="store_true",
+        help="level the clouds against the table seen in --scene-cloud before planning: the tilt and "
+        "height a camera calibration error gives them, turned about --camera-pos, the table's height "
+        "from --obstacles (docs/camera.md); needs all three",
     )
     g.add_argument("--obstacles", required=True, help="JSON obstacle boxes and table")
     g.add_argument("--joints", required=True, help="the robot's 23 joint values now (.json or .npy)")
@@ -97,6 +106,9 @@ def _read_request(args: argparse.Namespace, robot: RobotModel) -> GraspRequest:
     else:
         cloud = read_cloud(args.cloud)
     obstacles, q = read_obstacles(args.obstacles), read_joints(args.joints, robot)
+    rest = None if scene is None else scene.rest()
+    if args.refine_table:
+        cloud, rest = _refine_table(cloud, rest, obstacles.table_z, args.camera_pos)
     return GraspRequest.create(
         points_world=cloud,
         q_current=q,
@@ -105,10 +117,48 @@ def _read_request(args: argparse.Namespace, robot: RobotModel) -> GraspRequest:
         box_rotations=obstacles.box_rotations,
         T_world_base=obstacles.T_world_base,
         table_z=obstacles.table_z,
-        scene_points_world=None if scene is None else scene.rest(),
+        scene_points_world=rest,
         waive=args.waive,
         camera_pos_world=None if args.camera_pos is None else _camera_pos(args.camera_pos),
     )
+
+
+def _refine_table(
+    cloud: np.ndarray, rest: np.ndarray | None, table_z: float | None, camera_pos: str | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``--refine-table``: the target's and the scene's clouds levelled against the scene's table
+    (`fpte.scene.table_registration.level_to_table`), or unchanged with a warning where the fit
+    declines; a `ConfigError` without a scene cloud, a camera position or a table height."""
+    import sys
+
+    import numpy as np
+
+    from fpte.errors import ConfigError
+    from fpte.scene.table_registration import level_to_table
+
+    missing = [
+        flag
+        for flag, v in (
+            ("--scene-cloud", rest),
+            ("--camera-pos", camera_pos),
+            ("a table in --obstacles", table_z),
+        )
+        if v is None
+    ]
+    if missing:
+        raise ConfigError(f"--refine-table needs {', '.join(missing)}")
+    assert rest is not None and table_z is not None and camera_pos is not None
+    T, fit = level_to_table(rest, cloud, table_z, np.asarray(_camera_pos(camera_pos)))
+    if not fit.applied:
+        print(f"fpte grasp: warning: --refine-table left the clouds as given: {fit.reason}", file=sys.stderr)
+        return cloud, rest
+    moved = cloud @ T[:3, :3].T + T[:3, 3]
+    shift = float(np.linalg.norm(moved - cloud, axis=1).mean())
+    print(
+        f"fpte grasp: levelled the clouds against the table: tilt {fit.tilt_deg:.2f} deg, the target "
+        f"moved {1000 * shift:.1f} mm ({fit.n_points} table points, {1000 * fit.residual_rms_m:.1f} mm RMS)"
+    )
+    return moved, rest @ T[:3, :3].T + T[:3, 3]
 
 
 def _camera_pos(text: str) -> tuple[float, float, float]:

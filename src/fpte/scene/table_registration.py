@@ -36,7 +36,14 @@ import numpy as np
 
 from fpte.errors import ConfigError
 
-__all__ = ["TableFit", "TableRegistration", "fit_table_plane", "register_to_table", "tilt_correction"]
+__all__ = [
+    "TableFit",
+    "TableRegistration",
+    "fit_table_plane",
+    "level_to_table",
+    "register_to_table",
+    "tilt_correction",
+]
 
 
 @dataclass(frozen=True)
@@ -163,6 +170,41 @@ def tilt_correction(normal_world: np.ndarray, pivot_world: np.ndarray, dz: float
     return T
 
 
+def level_to_table(
+    table_points_world: np.ndarray,
+    object_points_world: np.ndarray,
+    table_z: float,
+    pivot_world: np.ndarray,
+    cfg: TableRegistration | None = None,
+) -> tuple[np.ndarray, TableFit]:
+    """(the world correction [4, 4] that levels a cloud's table and puts it at ``table_z``, the
+    fit), for clouds already in the world: ``table_points_world [N, 3]`` the candidate pixels
+    (everything but the object), ``object_points_world [M, 3]`` the object's cloud,
+    ``pivot_world [3]`` the camera's position (the calibration error turns the cloud about it).
+    The identity where the fit fails its checks (`TableFit.reason`)."""
+    cfg = cfg or TableRegistration()
+    if not np.isfinite(table_z):
+        raise ConfigError(f"level_to_table: table_z must be finite, got {table_z}")
+    pivot = np.asarray(pivot_world, dtype=np.float64).reshape(3)
+    obj = np.asarray(object_points_world, dtype=np.float64).reshape(-1, 3)
+    tab = np.asarray(table_points_world, dtype=np.float64).reshape(-1, 3)
+    centre = obj[:, :2].mean(axis=0) if len(obj) else pivot[:2]
+    near = (np.abs(tab[:, 2] - table_z) <= cfg.band_m) & (
+        np.linalg.norm(tab[:, :2] - centre, axis=1) <= cfg.radius_m
+    )
+    fit = fit_table_plane(tab[near], centre, cfg)
+    if not fit.applied:
+        return np.eye(4), fit
+    if fit.tilt_deg < cfg.min_tilt_deg and abs(table_z - fit.height_m) < cfg.min_shift_m:
+        return np.eye(4), replace(fit, applied=False, reason="below the fit's resolution")
+    # the plane's point under the object's centre, turned about the pivot: its new height
+    below = np.array([centre[0], centre[1], fit.height_m])
+    T_fix = tilt_correction(fit.normal_world, pivot)
+    moved = T_fix[:3, :3] @ below + T_fix[:3, 3]
+    T_fix[2, 3] += table_z - moved[2]
+    return T_fix, fit
+
+
 def register_to_table(
     T_world_camera: np.ndarray,
     table_points_camera: np.ndarray,
@@ -174,24 +216,12 @@ def register_to_table(
     are the candidate pixels (outside the object's mask, with a depth), ``object_points_camera
     [M, 3]`` the object's cloud, both in the camera frame; ``table_z`` the table top's true
     height. Where the fit fails its checks the pose comes back unchanged."""
-    cfg = cfg or TableRegistration()
     if not np.isfinite(table_z):
         raise ConfigError(f"register_to_table: table_z must be finite, got {table_z}")
     R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
     obj_w = np.asarray(object_points_camera, dtype=np.float64) @ R.T + t
-    centre = obj_w[:, :2].mean(axis=0) if len(obj_w) else t[:2]
     tab_w = np.asarray(table_points_camera, dtype=np.float64) @ R.T + t
-    near = (np.abs(tab_w[:, 2] - table_z) <= cfg.band_m) & (
-        np.linalg.norm(tab_w[:, :2] - centre, axis=1) <= cfg.radius_m
-    )
-    fit = fit_table_plane(tab_w[near], centre, cfg)
+    T_fix, fit = level_to_table(tab_w, obj_w, table_z, t, cfg)
     if not fit.applied:
         return T_world_camera.copy(), fit
-    if fit.tilt_deg < cfg.min_tilt_deg and abs(table_z - fit.height_m) < cfg.min_shift_m:
-        return T_world_camera.copy(), replace(fit, applied=False, reason="below the fit's resolution")
-    # the plane's point under the object's centre, turned about the camera centre: its new height
-    below = np.array([centre[0], centre[1], fit.height_m])
-    T_fix = tilt_correction(fit.normal_world, t)
-    moved = T_fix[:3, :3] @ below + T_fix[:3, 3]
-    T_fix[2, 3] += table_z - moved[2]
     return T_fix @ T_world_camera, fit
