@@ -154,8 +154,9 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
     m = info or machine_info()
     ext = [f for f, on in m["vector_extensions"].items() if on and f in ("avx2", "avx512f", "avx512_bf16")]
     arch = ", ".join(x for x in (m.get("cpu_arch"), m.get("cpu_id")) if x)
+    name = f"{m['cpu_model']} ({arch})" if arch else m["cpu_model"]
     return (
-        f"{m['cpu_model']}{f' ({arch})' if arch else ''}, {m['usable_cores']} cores, {'/'.join(ext) or 'no AVX2'}; "
+        f"{name}, {m['usable_cores']} cores, {'/'.join(ext) or 'no AVX2'}; "
         f"torch {m['versions']['torch']}, numba {m['versions']['numba']}, mujoco {m['versions']['mujoco']}"
         + (f"; kernels for {m['kernel_cpu']}" if m.get("kernel_cpu") else "")
     )
