@@ -202,20 +202,21 @@ class DepthCamera:
                 pts_cam = pts_cam[keep]
                 mask = mask.copy()
                 mask[mask] = keep
+            if table_registration is not None or robot_registration is not None:
+                seen = (depth > 0) & ~mask  # the pixels both refinements fit against
+                rest_cam = rays[seen] * depth[seen][:, None]
             if table_registration is not None:
-                seen = (depth > 0) & ~mask
                 T_believed, table_fit = register_to_table(
                     T_believed,
-                    rays[seen] * depth[seen][:, None],
+                    rest_cam,
                     pts_cam,
                     float(self.scene.table_top_z),
                     table_registration,
                 )
             if robot_registration is not None:
-                seen = (depth > 0) & ~mask
                 T_believed, robot_fit = register_to_robot(
                     T_believed,
-                    rays[seen] * depth[seen][:, None],
+                    rest_cam,
                     self.predicted_robot(d, T_believed),
                     robot_registration,
                 )

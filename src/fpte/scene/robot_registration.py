@@ -91,7 +91,7 @@ def register_to_robot(
         )  # fmt: skip
     R_acc, t_acc = np.eye(3), np.zeros(3)
     cur = src
-    rms, n_pairs = float("nan"), 0
+    n_pairs = 0
     for _ in range(cfg.iterations):
         d, j = tree.query(cur)
         keep = d <= max(cfg.min_trim_m, float(np.quantile(d, cfg.trim_quantile)))

@@ -216,8 +216,6 @@ def register_to_table(
     are the candidate pixels (outside the object's mask, with a depth), ``object_points_camera
     [M, 3]`` the object's cloud, both in the camera frame; ``table_z`` the table top's true
     height. Where the fit fails its checks the pose comes back unchanged."""
-    if not np.isfinite(table_z):
-        raise ConfigError(f"register_to_table: table_z must be finite, got {table_z}")
     R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
     obj_w = np.asarray(object_points_camera, dtype=np.float64) @ R.T + t
     tab_w = np.asarray(table_points_camera, dtype=np.float64) @ R.T + t
