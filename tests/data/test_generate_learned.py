@@ -104,3 +104,53 @@ def test_learned_proposals_fill_a_scene_the_heuristic_finds_nothing_on(
     gen = SceneGenerator(with_model_hashes(CFG))
     p = gen.prepare(0)
     assert len(p.grasps) == CFG.learned_proposals and np.all(np.asarray(p.source) == 1)
+
+
+def test_decision_candidates_are_the_best_scored_free_trajectories_of_fptes_decision() -> None:
+    cfg = replace(CFG, learned_from="decision", decision_k=8, learned_proposals=3)
+    gen = SceneGenerator(with_model_hashes(cfg))
+    plans: list[tuple[object, object]] = []
+    scored: list[tuple[object, np.ndarray]] = []
+    ev, score, planner_for = gen.evaluator, gen.evaluator.score, gen.planner_for
+
+    class Spy:
+        def __init__(self, planner: object) -> None:
+            self.planner = planner
+
+        def plan(self, q, targets, world, **kw):  # type: ignore[no-untyped-def]
+            plans.append((targets, self.planner.plan(q, targets, world, **kw)))  # type: ignore[attr-defined]
+            return plans[-1][1]
+
+    def score_spy(bps, grasps):  # type: ignore[no-untyped-def]
+        scored.append((grasps, score(bps, grasps)))
+        return scored[-1][1]
+
+    gen.planner_for = lambda T: Spy(planner_for(T))  # type: ignore[method-assign,assignment]
+    ev.score = score_spy  # type: ignore[method-assign]
+    p = gen.prepare(0)
+    assert len(plans) == 2 and len(plans[0][0]) == cfg.decision_k  # the decision, then the attempts
+    src = np.asarray(p.source)
+    n_h, n_d = int((src == 0).sum()), int((src == 2).sum())
+    assert np.all(src[n_h:] == 2) and 1 <= n_d <= cfg.learned_proposals
+    # the decision's terminal grasps are the evaluator's second call (after the samples)
+    (targets, dplan), (terminal, t_scores) = plans[0], scored[1]
+    assert len(terminal) == cfg.decision_k  # type: ignore[arg-type]
+    free = np.asarray(dplan.collision_free)  # type: ignore[attr-defined]
+    best = np.argsort(-np.where(free, t_scores, -np.inf), kind="stable")[:n_d]
+    assert free[best].all() and n_d == min(cfg.learned_proposals, int(free.sum()))
+    kept_world = p.grasps[np.arange(n_h, len(src))].to_world(p.T_wo)
+    np.testing.assert_allclose(kept_world, targets.Ts_world_palm[best], atol=1e-9)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(  # the terminal grasp closes to its proposal's theta_g
+        terminal.thetas_grasp[best],
+        p.grasps.thetas_grasp[n_h:],
+        atol=1e-12,  # type: ignore[attr-defined]
+    )
+    _, attempts, _ = gen.label(p)
+    assert [a.proposal_source for a in attempts] == list(src)
+
+
+def test_decision_mode_checks_its_settings() -> None:
+    with pytest.raises(ConfigError, match="learned_from"):
+        replace(CFG, learned_from="oracle").validate()
+    with pytest.raises(ConfigError, match="decision_k"):
+        replace(CFG, learned_from="decision", decision_k=2).validate()

@@ -73,6 +73,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(as FPTE proposes), the rest from the heuristic (default 0; a resumed job: its own)",
     )
     g.add_argument(
+        "--learned-from",
+        choices=("proposals", "decision"),
+        default=None,
+        help="how the L learned proposals are chosen: 'proposals' (the evaluator's best of the "
+        "generator's samples) or 'decision' (the targets of the best-scored collision-free "
+        "trajectories of FPTE's own decision at --decision-k; default proposals; a resumed job: its own)",
+    )
+    g.add_argument(
+        "--decision-k",
+        type=int,
+        default=None,
+        metavar="K",
+        help="with --learned-from decision: the proposals the decision plans to (default 512)",
+    )
+    g.add_argument(
         "--environments",
         default=None,
         metavar="LIST",
@@ -149,6 +164,8 @@ def run_datagen(args: argparse.Namespace) -> int:
         generator=base.generator if args.generator is None else args.generator,
         evaluator=base.evaluator if args.evaluator is None else args.evaluator,
         oversample=base.oversample if args.oversample is None else args.oversample,
+        learned_from=base.learned_from if args.learned_from is None else args.learned_from,
+        decision_k=base.decision_k if args.decision_k is None else args.decision_k,
         score_attempts=base.score_attempts or args.score_attempts,
         environments=(
             base.environments

@@ -28,13 +28,15 @@ from typing import Any
 
 import numpy as np
 
-from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_OVERSAMPLE
+from fpte._defaults import DEFAULT_GENERATOR, DEFAULT_K, DEFAULT_OVERSAMPLE
 from fpte._version import VERSION_KEYS, check_version_compatible, version_stamp
 from fpte.errors import ConfigError, DataError, FpteError, PerceptionError, PlanningError, SceneError
 from fpte.scene.objects.library import LIBRARY_VERSION
 from fpte.scene.randomization import RandomizationConfig
 
 SceneResult = tuple[Any, list[Any], dict[str, float]]  # (SceneRecord, [AttemptRecord], timings)
+LEARNED_FROM = ("proposals", "decision")  # GenerationConfig.learned_from
+DECISION_SOURCE = 2  # `fpte.data.schema.PROPOSAL_SOURCES` index of a decision's candidate
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,14 @@ class GenerationConfig:
     evaluator: str = "evaluator"  # shipped model name or .safetensors file
     oversample: int = DEFAULT_OVERSAMPLE
     score_attempts: bool = False  # score every attempt with the evaluator without learned proposals
+    # how the learned proposals are chosen (`LEARNED_FROM`): "proposals" keeps the L of the
+    # generator's oversample x L samples the evaluator ranks best as targets; "decision" makes
+    # FPTE's own decision first (decision_k proposals, the best of oversample x as many, planned
+    # from the scene's start, each trajectory's terminal grasp scored) and keeps the targets of
+    # its L best-scored collision-free trajectories: the candidates FPTE would execute, whose
+    # ranking is what its evaluator must get right
+    learned_from: str = "proposals"
+    decision_k: int = DEFAULT_K
     # where each scene stands: one of these `fpte.scene.environment.Environment` names drawn
     # per scene from its seed (tables of any height, shelves; the robot starts at the posture
     # chosen for it, the camera is the environment's); empty: the plain 0.60 m table
@@ -125,6 +135,13 @@ class GenerationConfig:
             )
         if self.oversample < 1:
             raise ConfigError(f"oversample must be >= 1, got {self.oversample}")
+        if self.learned_from not in LEARNED_FROM:
+            raise ConfigError(f"learned_from must be one of {LEARNED_FROM}, got {self.learned_from!r}")
+        if self.learned_from == "decision" and not self.learned_proposals <= self.decision_k:
+            raise ConfigError(
+                f"decision_k ({self.decision_k}) must be at least learned_proposals "
+                f"({self.learned_proposals}): the learned ones are the decision's best"
+            )
         if not (np.isfinite(self.free_space_clearance) and self.free_space_clearance >= 0):
             raise ConfigError(f"free_space_clearance must be >= 0 m, got {self.free_space_clearance}")
         if not (np.isfinite(self.fabrics_dt) and self.fabrics_dt > 0):
@@ -313,6 +330,47 @@ class SceneGenerator:
         grasps = Grasps.concat([heuristic, sampled[order]]) if len(heuristic) else sampled[order]
         return grasps, np.concatenate([source, np.ones(len(order), dtype=np.uint8)])
 
+    def _with_decision(
+        self,
+        heuristic: Any,
+        bps: np.ndarray,
+        rng: np.random.Generator,
+        planner: Any,
+        q_start: np.ndarray,
+        world: Any,
+        T_world_object: np.ndarray,
+    ) -> tuple[Any, np.ndarray]:
+        """(the K targets, [K] their `PROPOSAL_SOURCES` index): the heuristic's grasps, then the
+        targets of the ``learned_proposals`` best-scored collision-free trajectories of FPTE's
+        decision (``decision_k`` proposals, the evaluator's best of ``oversample`` x as many,
+        planned at once; each trajectory scored at its terminal grasp, as `FpteStrategy`
+        ranks them), best first. Fewer where fewer trajectories are free."""
+        from fpte.grasp import Grasps
+        from fpte.grasp.frames import compose, invert_transform
+        from fpte.planning import PlanTargets
+
+        L, Kd = self.cfg.learned_proposals, self.cfg.decision_k
+        assert self.generator is not None and self.evaluator is not None
+        seed = int(rng.integers(2**31))
+        sampled = self.generator.propose(
+            bps, Kd * self.cfg.oversample, seed=seed, hand_limits=self._hand_limits
+        )
+        proposals = sampled[np.argsort(-self.evaluator.score(bps, sampled), kind="stable")[:Kd]]
+        targets = PlanTargets.create(
+            proposals.to_world(T_world_object), proposals.thetas_pre, self.robot.n_hand
+        )
+        plan = planner.plan(q_start, targets, world)
+        Ts_oh = compose(invert_transform(T_world_object), plan.Ts_world_palm_terminal)
+        terminal = Grasps.create(Ts_oh, plan.q_terminal[:, self.robot.n_arm :], proposals.thetas_grasp)
+        scores = np.where(plan.collision_free, self.evaluator.score(bps, terminal), -np.inf)
+        order = np.argsort(-scores, kind="stable")[: min(L, int(np.count_nonzero(plan.collision_free)))]
+        source = np.zeros(len(heuristic), dtype=np.uint8)
+        if len(order) == 0:
+            return heuristic, source
+        kept = proposals[order]
+        grasps = Grasps.concat([heuristic, kept]) if len(heuristic) else kept
+        return grasps, np.concatenate([source, np.full(len(order), DECISION_SOURCE, dtype=np.uint8)])
+
     def _scores(
         self, bps: np.ndarray, targets: Any, Ts_object_hand_result: np.ndarray, thetas_hand_result: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -422,14 +480,17 @@ class SceneGenerator:
                 )
                 grasps = self._heuristic_grasps(proposals)  # distinct only: possibly fewer than K
                 bps = self.bps.encode(cloud_obj)
-                grasps, source = self._with_learned(grasps, bps, rng)
+                world = WorldModel.from_scene(scene, include_objects=False)
+                world = world.with_object_cloud(obs.points_world)
+                planner = self.planner_for(scene.T_world_base)
+                if cfg.learned_from == "decision":
+                    grasps, source = self._with_decision(grasps, bps, rng, planner, scene.start, world, T_wo)
+                else:
+                    grasps, source = self._with_learned(grasps, bps, rng)
                 t["propose"] = time.perf_counter()
                 # a placement that leaves the robot's start state touching the observed object
                 # (within the planner's margin) cannot be planned from: redrawn like the above
-                world = WorldModel.from_scene(scene, include_objects=False)
-                world = world.with_object_cloud(obs.points_world)
                 targets = PlanTargets.create(grasps.to_world(T_wo), grasps.thetas_pre, self.robot.n_hand)
-                planner = self.planner_for(scene.T_world_base)
                 # from the posture chosen for the table and obstacles (q_home on the plain table)
                 plan = planner.plan(scene.start, targets, world)  # type: ignore[attr-defined]
                 break
@@ -723,6 +784,8 @@ def _check_same_job(out: Path, cfg: GenerationConfig) -> None:
             raise DataError(f"{path} is unreadable ({exc}); it records how {out} was generated") from exc
         check_version_compatible(old.pop("fpte_version", None), f"the job in {out}")
         old.pop("fpte_commit", None)  # informative only: any commit of the same version resumes
+        defaults = _job_identity(GenerationConfig())
+        old = {**{k: defaults[k] for k in ident if k not in old and k in defaults}, **old}
         if old != ident:
             diff = sorted(k for k in set(old) | set(ident) if old.get(k) != ident.get(k))
             raise ConfigError(

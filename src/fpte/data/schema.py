@@ -192,7 +192,9 @@ ATTEMPT_FIELDS: tuple[Field, ...] = (
         "uint8",
         (),
         "where the target came from: 0 the data engine's heuristic, 1 the learned generator "
-        "ranked by the evaluator (FPTE's own proposals, `GenerationConfig.learned_proposals`)",
+        "ranked by the evaluator (FPTE's own proposals, `GenerationConfig.learned_proposals`), "
+        "2 one of the best-scored collision-free candidates of FPTE's decision "
+        "(`GenerationConfig.learned_from = 'decision'`)",
     ),
     Field(
         "target_score",
@@ -210,7 +212,7 @@ ATTEMPT_FIELDS: tuple[Field, ...] = (
     Field("label", "bool", (), "the grasp succeeded"),
 )
 
-PROPOSAL_SOURCES: tuple[str, ...] = ("heuristic", "learned")  # proposal_source values
+PROPOSAL_SOURCES: tuple[str, ...] = ("heuristic", "learned", "decision")  # proposal_source values
 
 
 @dataclass(frozen=True)
