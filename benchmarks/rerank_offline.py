@@ -7,9 +7,10 @@ candidate's physics label, already known. No new physics.
 Rules: ``raw`` (FPTE's choice), ``smooth-mean`` / ``smooth-q25`` (the evaluator's mean / lower
 quartile over grasps perturbed by ``--pos-mm`` / ``--rot-deg`` / ``--joint-rad``), ``cloud-tta``
 (the mean over BPS of clouds with ``--jitter-mm`` jitter and 20 % point dropout, where the
-run stored its clouds) and ``stop-short`` (the score less ``--lam`` per cm of terminal
-error). Prints each rule's successes of the scenes with a candidate, and McNemar's exact test
-against ``raw``."""
+run stored its clouds), ``stop-short`` (the score less ``--lam`` per cm of terminal
+error) and, for each file of ``--evaluators``, that evaluator's own scores (a candidate
+evaluator compared on the same candidates). Prints each rule's successes of the scenes with a
+candidate, and McNemar's exact test against ``raw``."""
 
 from __future__ import annotations
 
@@ -49,6 +50,9 @@ def main() -> None:
     ap.add_argument("--jitter-mm", type=float, default=2.0)
     ap.add_argument("--lam", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--evaluators", default="", help="comma-separated evaluator files: each a rule"
+    )
     a = ap.parse_args()
 
     import torch
@@ -60,6 +64,7 @@ def main() -> None:
 
     torch.set_num_threads(2)
     ev = load_evaluator("evaluator")
+    others = {f"evaluator:{e}": load_evaluator(e) for e in a.evaluators.split(",") if e}
     basis = BasisPointSet.from_config(BpsConfig())
     rng = np.random.default_rng(a.seed)
     picks: dict[str, list[bool]] = {}
@@ -88,6 +93,9 @@ def main() -> None:
                     p = pts[keep] + rng.normal(0, a.jitter_mm / 1000, (int(keep.sum()), 3))
                     tta.append(ev.score(basis.encode(p.astype(np.float32)), g))
                 rules["cloud-tta"] = np.mean(tta, axis=0)
+            g_eval = Grasps.from_vector(vec.astype(np.float64), (vec.shape[1] - 9) // 2)
+            for name, other in others.items():
+                rules[name] = other.score(bps, g_eval)
             for name, v in rules.items():
                 picks.setdefault(name, []).append(bool(y[int(np.argmax(v))]))
             picks.setdefault("oracle", []).append(bool(y.any()))

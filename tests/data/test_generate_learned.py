@@ -54,6 +54,11 @@ def test_a_job_stores_sources_and_scores_and_refuses_changed_weights(tmp_path: P
     ds = open_dataset(tmp_path / "job")
     att = ds.attempts()
     assert set(np.unique(att["proposal_source"]).tolist()) == {0, 1}
+    by_source = ds.info().per_source  # `fpte data info`: attempts and positives by source
+    assert set(by_source) == {"heuristic", "learned"}
+    for i, name in enumerate(("heuristic", "learned")):
+        m = att["proposal_source"] == i
+        assert (by_source[name].attempts, by_source[name].positives) == (m.sum(), att["label"][m].sum())
     assert np.all((att["result_score"] >= 0) & (att["result_score"] <= 1))
     assert np.any(ds.scenes()["camera_noise"] != 0)  # the scene's camera draw is stored
     with open(ev, "r+b") as f:  # the evaluator file changes under the job

@@ -209,7 +209,7 @@ def run_info(args: argparse.Namespace) -> int:
     for k in ("schema_version", "shards", "scenes", "attempts", "positives", "positive_rate"):
         if k in payload:
             print(f"  {k:15s} {payload[k]}")
-    for k in ("per_split", "per_family"):
+    for k in ("per_split", "per_family", "per_source"):
         print(f"  {k} (scenes, attempts, positives, positive rate):")
         for name, row in sorted(payload[k].items()):
             print(f"    {name:20s} {row}")

@@ -89,6 +89,9 @@ class DatasetInfo:
     # object split (train / val / test, 'mesh' for objects outside the library) and family
     per_split: dict[str, ObjectStats] = field(default_factory=dict)
     per_family: dict[str, ObjectStats] = field(default_factory=dict)
+    # where the targets came from (`fpte.data.schema.PROPOSAL_SOURCES`): heuristic, learned,
+    # decision; scenes counts those with at least one attempt of the source
+    per_source: dict[str, ObjectStats] = field(default_factory=dict)
     # scene field -> [min, max] over the stored scenes (randomization parameters, schema v2)
     randomization_observed: dict[str, list[float]] = field(default_factory=dict)
     # the job's randomization ranges from generation.json (empty if the directory has none)
@@ -225,6 +228,7 @@ class DatasetReader:
             name: ObjectStats(scenes_pl[i], int(pa[i]), int(pp[i]), _rate(pp[i], pa[i]))
             for i, name in enumerate(self.planner_names)
         }
+        per_source = self._per_source(at["scene_row"], label)
         pos = int(label.sum())
         groups: dict[str, dict[str, ObjectStats]] = {"split": {}, "family": {}}
         for kind, key_of in (("split", _split_of), ("family", object_family)):
@@ -253,6 +257,7 @@ class DatasetReader:
             shards=len(self.shards),
             per_split=groups["split"],
             per_family=groups["family"],
+            per_source=per_source,
             randomization_observed=observed,
             randomization_config=job,
             scenes=self.n_scenes,
@@ -262,6 +267,18 @@ class DatasetReader:
             per_object=per_object,
             per_planner=per_planner,
         )
+
+    def _per_source(self, scene_row: np.ndarray, label: np.ndarray) -> dict[str, ObjectStats]:
+        from fpte.data.schema import PROPOSAL_SOURCES
+
+        src = self.attempts(["proposal_source"])["proposal_source"].astype(np.int64)
+        out = {}
+        for i, name in enumerate(PROPOSAL_SOURCES):
+            m = src == i
+            if m.any():
+                n, p = int(m.sum()), int(label[m].sum())
+                out[name] = ObjectStats(len(np.unique(scene_row[m])), n, p, _rate(p, n))
+        return out
 
     def split_scene_ids(
         self, val_fraction: float, seed: int = 0, by: Literal["scene", "object"] = "scene"
