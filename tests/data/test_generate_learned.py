@@ -159,3 +159,23 @@ def test_decision_mode_checks_its_settings() -> None:
         replace(CFG, learned_from="oracle").validate()
     with pytest.raises(ConfigError, match="decision_k"):
         replace(CFG, learned_from="decision", decision_k=2).validate()
+    with pytest.raises(ConfigError, match="learned_proposals > 0"):
+        replace(CFG, learned_from="decision", learned_proposals=0).validate()
+
+
+def test_a_job_file_without_the_decision_settings_resumes_as_a_proposals_job(tmp_path: Path) -> None:
+    import json
+
+    from fpte.data.generate import JOB_FILE
+
+    cfg = replace(CFG, n_scenes=1, learned_proposals=0)
+    run_job(cfg, tmp_path / "job", progress=False)
+    path = tmp_path / "job" / JOB_FILE
+    doc = json.loads(path.read_text())
+    for key in ("learned_from", "decision_k"):  # a job file written before these settings
+        del doc[key]
+    path.write_text(json.dumps(doc))
+    rep = run_job(replace(cfg, n_scenes=2), tmp_path / "job", progress=False)
+    assert rep.scenes_skipped == 1 and rep.scenes_done == 1
+    with pytest.raises(ConfigError, match="oversample"):  # other settings are another job
+        run_job(replace(cfg, n_scenes=3, oversample=2), tmp_path / "job", progress=False)

@@ -137,6 +137,10 @@ class GenerationConfig:
             raise ConfigError(f"oversample must be >= 1, got {self.oversample}")
         if self.learned_from not in LEARNED_FROM:
             raise ConfigError(f"learned_from must be one of {LEARNED_FROM}, got {self.learned_from!r}")
+        if self.learned_from == "decision" and self.learned_proposals == 0:
+            raise ConfigError(
+                "learned_from='decision' needs learned_proposals > 0 (the decision's candidates kept)"
+            )
         if self.learned_from == "decision" and not self.learned_proposals <= self.decision_k:
             raise ConfigError(
                 f"decision_k ({self.decision_k}) must be at least learned_proposals "
