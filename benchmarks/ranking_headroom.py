@@ -97,6 +97,22 @@ def _scene(i: int) -> dict[str, Any] | None:
         return out
     ex = GraspExecutor(scene, ExecutionConfig(nthread=1))
     res = ex.execute(plan.trajectories[order], plan.dt, grasps.thetas_grasp[order])
+    room = np.full(len(order), np.inf)
+    if len(scene.obstacle_geoms):  # the lift's room under the boards, from what the decision knows
+        from fpte.robot.kinematics import BatchKinematics
+        from fpte.robot.numba_kinematics import PackedTree
+        from fpte.sim.overhead import lift_room, world_boxes
+
+        e = ExecutionConfig()
+        q = plan.q_terminal[order].copy()
+        q[:, r.robot.n_arm :] = grasps.thetas_grasp[order]
+        pts = obs.points_world
+        room = lift_room(
+            r.robot, q, world_boxes(scene, np.asarray(scene.obstacle_geoms)), (pts.min(0), pts.max(0)),
+            e.lift_height, int(round(e.lift_time / e.control_dt)), e.lift_damping, e.lift_clearance,
+            PackedTree.from_robot(r.robot, scene.T_world_base).palm_jacobian,
+            BatchKinematics(r.robot, scene.T_world_base),
+        )  # fmt: skip
     out.update(
         index=order,
         score=scores[order],
@@ -107,6 +123,12 @@ def _scene(i: int) -> dict[str, Any] | None:
         target=grasps.to_vector()[order].astype(np.float32),
         success=res.success,
         diverged=res.diverged,
+        room=room,
+        object_rise=np.nan_to_num(res.object_rise, nan=0.0),
+        held=res.held_before_disturbance,
+        obstacle_contact=res.robot_obstacle_contact,
+        unintended=res.unintended_contact,
+        fingers=res.finger_contacts.sum(axis=1),
         chosen=d.index,
     )
     return out
@@ -120,6 +142,8 @@ def main() -> None:
     ap.add_argument("--k", type=int, default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--environment", default="table", help="e.g. table:0.9, shelf:0.32x0.38, clutter:4")
+    ap.add_argument("--evaluator", default="evaluator", help="shipped name or .safetensors")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
 
@@ -127,7 +151,12 @@ def main() -> None:
     from fpte.experiments.machine import machine_line
 
     kw: dict[str, Any] = {} if a.k is None else {"k": a.k}
-    cfg = EvalConfig(objects=a.objects, n_scenes=a.scenes, strategies=("fpte",), seed=a.seed, **kw)
+    from fpte.scene.environment import Environment
+
+    kw["environment"] = Environment.parse(a.environment)
+    cfg = EvalConfig(
+        objects=a.objects, n_scenes=a.scenes, strategies=("fpte",), seed=a.seed, evaluator=a.evaluator, **kw
+    )
     names, user = resolve_objects(a.objects)
     if user is not None:
         names = target_order(names, a.seed)
@@ -151,6 +180,12 @@ def main() -> None:
             "success",
             "diverged",
             "chosen",
+            "room",
+            "object_rise",
+            "held",
+            "obstacle_contact",
+            "unintended",
+            "fingers",
         )
     }
     for r in rows:
@@ -160,7 +195,22 @@ def main() -> None:
         cat["scene"].append(np.full(n, r["scene"]))
         cat["rank"].append(np.arange(n))
         cat["chosen"].append(r["index"] == r["chosen"])
-        for k in ("score", "reached", "pos_err", "rot_err", "evaluated", "target", "success", "diverged"):
+        for k in (
+            "score",
+            "reached",
+            "pos_err",
+            "rot_err",
+            "evaluated",
+            "target",
+            "success",
+            "diverged",
+            "room",
+            "object_rise",
+            "held",
+            "obstacle_contact",
+            "unintended",
+            "fingers",
+        ):
             cat[k].append(r[k])
     arrays = {k: np.concatenate(v) for k, v in cat.items() if v}
     bps_scenes = [r["scene"] for r in rows if "bps" in r]
@@ -177,6 +227,7 @@ def main() -> None:
     top1 = sum(bool(r.get("success", [False])[0]) for r in rows if "success" in r)
     summary: dict[str, Any] = {
         "machine": machine_line(), "objects": a.objects, "scenes": n_scenes, "top": a.top, "k": cfg.k,
+        "environment": a.environment, "evaluator": a.evaluator,
         "wall_s": round(wall, 1), "errors": [r["error"] for r in rows if "error" in r],
         "rank1_success": top1,
     }  # fmt: skip

@@ -50,6 +50,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="turned copies of the proposals screened by IK (auto: where a box is over the object)",
     )
     e.add_argument(
+        "--lift-room",
+        choices=("on", "off"),
+        default="on",
+        help="FPTE under a board over the object: prefer candidates with room to lift (default on)",
+    )
+    e.add_argument(
         "--refine-steps",
         type=int,
         default=0,
@@ -144,6 +150,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         oversample=args.oversample,
         refine_steps=args.refine_steps,
         reach_screen=args.reach_screen,
+        lift_room=args.lift_room == "on",
         mesh_rest_pose=args.mesh_pose,
         mesh_density=args.density,
         camera=args.camera,

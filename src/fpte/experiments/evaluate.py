@@ -79,6 +79,8 @@ class EvalConfig:
     # ("robot"): `fpte.scene.camera.refinement`
     camera_refine: str = "none"
     reach_screen: str = "auto"  # `fpte.pipeline.reach_screen`: "auto" (under a board), "on", "off"
+    # FPTE under a board: candidates with room to lift preferred (`fpte.pipeline.lift_room_choice`)
+    lift_room: bool = True
     # the planner's config: "KEY=VALUE" overrides of its defaults (`fpte.planning.planner_config`)
     planner_options: tuple[str, ...] = ()
 
@@ -312,12 +314,14 @@ class SceneRunner:
         self.basis = BasisPointSet.from_config(BpsConfig())
         ev = load_evaluator(cfg.evaluator)
         proposer = make_proposer(cfg.generator, self.robot, ev, cfg.oversample, cfg.refine_steps)
+        from fpte.pipeline.lift_room_choice import LiftRoomConfig
         from fpte.pipeline.reach_screen import ReachScreenConfig
         from fpte.planning.planner import ReachThreshold
 
         scfg = StrategyConfig(
             k=cfg.k, planner=cfg.planner, max_plans=cfg.max_plans, seed=cfg.seed,
             reach_screen=ReachScreenConfig(mode=cfg.reach_screen),
+            lift_room=LiftRoomConfig(enabled=cfg.lift_room),
         )  # fmt: skip
         popts: dict[str, object] = {"threshold": ReachThreshold(position_m=cfg.reach_position_m)}
         if cfg.planner_options:

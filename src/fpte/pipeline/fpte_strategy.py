@@ -11,6 +11,7 @@ import numpy as np
 from fpte.grasp import Grasps
 from fpte.grasp.frames import compose, invert_transform
 from fpte.pipeline.decision import Decision
+from fpte.pipeline.lift_room_choice import roomy
 from fpte.pipeline.observation import Observation
 from fpte.pipeline.strategy import Strategy, register_strategy
 
@@ -41,11 +42,26 @@ class FpteStrategy(Strategy):
         result = terminal_grasps(obs, plan.Ts_world_palm_terminal, plan.q_terminal, grasps, self.robot.n_arm)
         scores = self.evaluator.score(obs.bps, result)
         t["evaluate_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        # under an obstacle above the object: the candidates with room to lift, preferred
+        # (`fpte.pipeline.lift_room_choice`); those known to collide are not candidates
+        candidates = plan.collision_free if plan.checked is None else ~plan.checked | plan.collision_free
+        prefer = roomy(
+            self.robot, T_world_base, world, obs.points_world, scores, candidates, plan.q_terminal,
+            grasps.thetas_grasp, self.config.lift_room,
+        )  # fmt: skip
+        if prefer is not None:
+            t["lift_room_s"] = time.perf_counter() - t0
+            t["lift_room_ok"] = float(np.count_nonzero(prefer))
         if plan.checked is not None and not plan.all_checked:
             # the final check in score order (ties: the lower index first, as argmax picks),
             # up to the first free trajectory: the best-scored free one, which FPTE executes
+            # (the preferred ones first, where there are)
             t0 = time.perf_counter()
-            plan.first_free(np.argsort(-np.nan_to_num(scores, nan=-np.inf), kind="stable"))
+            order = np.argsort(-np.nan_to_num(scores, nan=-np.inf), kind="stable")
+            if prefer is not None:
+                order = np.concatenate([order[prefer[order]], order[~prefer[order]]])
+            plan.first_free(order)
             t["check_s"] = time.perf_counter() - t0
             t["checked"] = float(np.count_nonzero(plan.checked))
         none = Decision(
@@ -67,4 +83,4 @@ class FpteStrategy(Strategy):
             timings=t,
             checked=None if plan.checked is None else plan.checked.copy(),
         )
-        return self._choose(none, plan.collision_free, plan, grasps)
+        return self._choose(none, plan.collision_free, plan, grasps, prefer)

@@ -21,6 +21,7 @@ from fpte.errors import ConfigError
 from fpte.grasp import Grasps
 from fpte.models.evaluator import GraspEvaluator
 from fpte.pipeline.decision import Decision
+from fpte.pipeline.lift_room_choice import LiftRoomConfig
 from fpte.pipeline.observation import Observation
 from fpte.pipeline.proposers import Proposer
 from fpte.pipeline.reach_screen import ReachScreenConfig, reach_screen, screen_applies
@@ -45,6 +46,9 @@ class StrategyConfig:
     # stops at the first free one (the same choice, without checking the rest); "all" checks
     # every trajectory, for a decision whose every flag is wanted (`Decision.checked`)
     check_paths: str = "best-first"
+    # FPTE under an obstacle above the object: candidates whose lift meets it within
+    # `LiftRoomConfig.min_room` are chosen only when no other is (`fpte.pipeline.lift_room_choice`)
+    lift_room: LiftRoomConfig = LiftRoomConfig()
 
     def __post_init__(self) -> None:
         if self.k < 1 or self.max_plans < 1:
@@ -145,13 +149,24 @@ class Strategy(ABC):
         a = self.config.abstain_below
         return a is not None and score < a
 
-    def _choose(self, none: Decision, eligible: np.ndarray, plan: Any, grasps: Grasps) -> Decision:
+    def _choose(
+        self,
+        none: Decision,
+        eligible: np.ndarray,
+        plan: Any,
+        grasps: Grasps,
+        prefer: np.ndarray | None = None,
+    ) -> Decision:
         """Of one plan to all K: the best-scored eligible candidate's trajectory (``none``
-        carries the scores and what to say when nothing is eligible), or an abstention."""
+        carries the scores and what to say when nothing is eligible), or an abstention. With
+        ``prefer`` [K] bool, the best-scored eligible one among the preferred where there is
+        one."""
         from dataclasses import replace
 
         if not eligible.any():
             return none
+        if prefer is not None and (eligible & prefer).any():
+            eligible = eligible & prefer
         i = int(np.argmax(np.where(eligible, none.scores, -np.inf)))
         best = float(none.scores[i])
         if self._abstains(best):
