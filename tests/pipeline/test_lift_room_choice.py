@@ -114,3 +114,42 @@ def test_the_config_is_checked() -> None:
         LiftRoomConfig(min_room=-0.01)
     with pytest.raises(ConfigError):
         LiftRoomConfig(max_checked=0)
+
+
+def test_fpte_under_a_low_board_chooses_a_candidate_with_room_and_on_a_table_as_before() -> None:
+    """A box in a low shelf, where FPTE's best-scored free candidate has no room to lift: the
+    rule chooses one that has, checking all trajectories or best-first alike; without the rule
+    the choice is the one without room. On the open table the rule does not run."""
+    from dataclasses import replace
+
+    from fpte.bps import BasisPointSet, BpsConfig
+    from fpte.pipeline import observe_world
+    from fpte.pipeline.components import load_evaluator, make_proposer
+    from fpte.pipeline.strategy import StrategyConfig, make_strategy
+    from fpte.scene.environment import Environment
+    from fpte.scene.scene import build_scene
+
+    ev = load_evaluator("evaluator")
+    proposer = make_proposer("diffusion_d8", ROBOT, ev, 2)
+    basis = BasisPointSet.from_config(BpsConfig())
+    cfg = StrategyConfig(k=64, check_paths="all")
+    off_cfg = replace(cfg, lift_room=LiftRoomConfig(enabled=False))
+    for env, boxed in ((Environment.named(shelf="0.24x0.40"), True), (Environment.named(), False)):
+        scene = build_scene(env.scene_config(["box_v01"], "box_v01", 4), robot=ROBOT)
+        obs, world = observe_world(scene, scene.new_data(), basis, rng=np.random.default_rng(4))
+        args = (obs, world, scene.start, scene.T_world_base)
+        d = make_strategy("fpte", proposer, ev, ROBOT, config=cfg).decide(*args, seed=0)
+        off = make_strategy("fpte", proposer, ev, ROBOT, config=off_cfg).decide(*args, seed=0)
+        best_first = make_strategy("fpte", proposer, ev, ROBOT, config=replace(cfg, check_paths="best-first"))
+        assert best_first.decide(*args, seed=0).index == d.index
+        assert ("lift_room_s" in d.timings) == boxed
+        if not boxed:
+            assert off.index == d.index
+            continue
+        boxes = overhead_boxes(world, obs.points_world)
+        assert boxes is not None and d.index is not None and off.index is not None
+        assert d.scores[off.index] >= d.scores[d.index]  # without the rule: the best-scored
+        ends = np.stack([off.trajectory[-1], d.trajectory[-1]])  # type: ignore[index]
+        thetas = np.stack([off.theta_grasp, d.theta_grasp])  # type: ignore[list-item]
+        room = lift_rooms(ROBOT, scene.T_world_base, ends, thetas, boxes, obs.points_world, LiftRoomConfig())
+        assert off.index != d.index and room[0] < 0.03 <= room[1]
