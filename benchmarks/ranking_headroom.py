@@ -24,6 +24,11 @@ from typing import Any
 import numpy as np
 
 _RUNNER: Any = None
+# per executed candidate, best-scored first (besides its scene, rank and whether FPTE chose it)
+CANDIDATE_FIELDS = (
+    "score", "reached", "pos_err", "rot_err", "evaluated", "target", "success", "diverged", "room",
+    "object_rise", "held", "obstacle_contact", "unintended", "fingers",
+)  # fmt: skip
 
 
 def _make_runner(cfg: Any, user_objects: Any, names: list[str], top: int) -> Any:
@@ -35,9 +40,9 @@ def _make_runner(cfg: Any, user_objects: Any, names: list[str], top: int) -> Any
 
         name = "fpte"
 
-        def _choose(self, none: Any, eligible: np.ndarray, plan: Any, grasps: Any) -> Any:
+        def _choose(self, none: Any, eligible: np.ndarray, plan: Any, grasps: Any, prefer: Any = None) -> Any:
             self.last = (plan, grasps)
-            return super()._choose(none, eligible, plan, grasps)
+            return super()._choose(none, eligible, plan, grasps, prefer)
 
     r = SceneRunner(cfg, user_objects, names)
     st = r.strategies[0]
@@ -166,28 +171,7 @@ def main() -> None:
     wall = time.perf_counter() - t0
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    cat: dict[str, list[Any]] = {
-        k: []
-        for k in (
-            "scene",
-            "rank",
-            "score",
-            "reached",
-            "pos_err",
-            "rot_err",
-            "evaluated",
-            "target",
-            "success",
-            "diverged",
-            "chosen",
-            "room",
-            "object_rise",
-            "held",
-            "obstacle_contact",
-            "unintended",
-            "fingers",
-        )
-    }
+    cat: dict[str, list[Any]] = {k: [] for k in ("scene", "rank", "chosen", *CANDIDATE_FIELDS)}
     for r in rows:
         if "success" not in r:
             continue
@@ -195,22 +179,7 @@ def main() -> None:
         cat["scene"].append(np.full(n, r["scene"]))
         cat["rank"].append(np.arange(n))
         cat["chosen"].append(r["index"] == r["chosen"])
-        for k in (
-            "score",
-            "reached",
-            "pos_err",
-            "rot_err",
-            "evaluated",
-            "target",
-            "success",
-            "diverged",
-            "room",
-            "object_rise",
-            "held",
-            "obstacle_contact",
-            "unintended",
-            "fingers",
-        ):
+        for k in CANDIDATE_FIELDS:
             cat[k].append(r[k])
     arrays = {k: np.concatenate(v) for k, v in cat.items() if v}
     bps_scenes = [r["scene"] for r in rows if "bps" in r]
@@ -224,12 +193,15 @@ def main() -> None:
     )
     n_scenes = a.scenes
     by_scene = {r["scene"]: r for r in rows}
+    executed = [r for r in rows if "success" in r]
     top1 = sum(bool(r.get("success", [False])[0]) for r in rows if "success" in r)
     summary: dict[str, Any] = {
         "machine": machine_line(), "objects": a.objects, "scenes": n_scenes, "top": a.top, "k": cfg.k,
         "environment": a.environment, "evaluator": a.evaluator,
         "wall_s": round(wall, 1), "errors": [r["error"] for r in rows if "error" in r],
         "rank1_success": top1,
+        # FPTE's own choice (under a board it may prefer a lower rank with room to lift)
+        "chosen_success": sum(bool(np.any(r["success"][r["index"] == r["chosen"]])) for r in executed),
     }  # fmt: skip
     for n in (1, 2, 4, 8, 16, 32, 64):
         if n > a.top:
