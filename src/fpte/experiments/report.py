@@ -136,16 +136,17 @@ def _job_identity(cfg: ReportConfig) -> dict[str, Any]:
     """What the rows of a results directory depend on: the settings, less the number of scenes
     per cell (scene i of a cell is the same scene at any count, so a job may grow), plus the
     digests of the model files (a shipped name means other weights after a retraining)."""
-    from fpte.pipeline.components import model_spec_file
+    from fpte.pipeline.components import mixture_parts, model_spec_file
 
     ident: dict[str, Any] = json.loads(json.dumps(asdict(cfg)))
     ident.pop("scenes_per_cell")
     digests = {}
     for spec in (*cfg.generators, cfg.evaluator):
-        f = model_spec_file(spec)
-        digests[spec] = (
-            hashlib.sha256(f.read_bytes()).hexdigest()[:16] if f is not None and f.is_file() else None
-        )
+        for part, _ in mixture_parts(spec):  # a mixture's parts each (the spec itself names the shares)
+            f = model_spec_file(part)
+            digests[part] = (
+                hashlib.sha256(f.read_bytes()).hexdigest()[:16] if f is not None and f.is_file() else None
+            )
     ident["model_digests"] = digests
     if Path(cfg.objects).expanduser().is_dir():  # a mesh directory's scenes take targets in this order
         from fpte.experiments.evaluate import TARGET_ORDER

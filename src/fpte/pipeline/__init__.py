@@ -14,7 +14,13 @@ from fpte.pipeline.observation import (
     planning_world,
 )
 from fpte.pipeline.plan_all_reached import PlanAllReachedStrategy
-from fpte.pipeline.proposers import EvaluatorGuidedProposer, GeneratorProposer, HeuristicProposer, Proposer
+from fpte.pipeline.proposers import (
+    EvaluatorGuidedProposer,
+    GeneratorProposer,
+    HeuristicProposer,
+    MixtureProposer,
+    Proposer,
+)
 from fpte.pipeline.robot_interface import GraspCommand, GraspRequest, plan_grasp
 from fpte.pipeline.strategy import (
     Strategy,
@@ -32,6 +38,7 @@ __all__ = [
     "FpteStrategy",
     "EvaluatorGuidedProposer",
     "GeneratorProposer",
+    "MixtureProposer",
     "GraspCommand",
     "GraspRequest",
     "HeuristicProposer",

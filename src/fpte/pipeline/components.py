@@ -15,6 +15,7 @@ from fpte.pipeline.proposers import (
     EvaluatorRefinedProposer,
     GeneratorProposer,
     HeuristicProposer,
+    MixtureProposer,
     Proposer,
     RefineConfig,
 )
@@ -68,13 +69,43 @@ def make_proposer(
     """A generator's proposer from ``spec`` (see `load_model_spec`), or the heuristic's for
     ``'heuristic'``; with ``oversample`` > 1, evaluator-guided (`EvaluatorGuidedProposer`);
     with ``refine_steps`` > 0 the kept proposals are then refined by the evaluator
-    (`EvaluatorRefinedProposer`)."""
-    inner = _sampling_proposer(spec, robot, evaluator, oversample)
+    (`EvaluatorRefinedProposer`).
+
+    A ``spec`` of parts joined by ``+`` is a `MixtureProposer`: ``'diffusion_d8+cvae'``
+    draws half of K from each, ``'diffusion_d8:3+cvae:1'`` three quarters and one quarter;
+    each part is evaluator-guided on its own share."""
+    parts = mixture_parts(spec)
+    if len(parts) > 1:
+        inner: Proposer = MixtureProposer(
+            [(_sampling_proposer(s, robot, evaluator, oversample), w) for s, w in parts]
+        )
+    else:
+        inner = _sampling_proposer(spec, robot, evaluator, oversample)
     if refine_steps == 0:
         return inner
     if evaluator is None:
         raise ConfigError("refinement needs an evaluator")
     return EvaluatorRefinedProposer(inner, evaluator, robot, RefineConfig(steps=refine_steps))
+
+
+def mixture_parts(spec: str) -> list[tuple[str, float]]:
+    """``'a:3+b:1'`` -> ``[('a', 3.0), ('b', 1.0)]``; a spec without ``+`` (or an existing file
+    whose name holds one) is one part of weight 1."""
+    if "+" not in spec or Path(spec).is_file():
+        return [(spec, 1.0)]
+    out: list[tuple[str, float]] = []
+    for part in spec.split("+"):
+        name, sep, weight = part.rpartition(":") if ":" in part else (part, "", "1")
+        try:
+            w = float(weight)
+        except ValueError:
+            raise ConfigError(
+                f"generator mixture {spec!r}: weight {weight!r} of {part!r} is not a number"
+            ) from None
+        if not name or not (w > 0 and w < float("inf")):
+            raise ConfigError(f"generator mixture {spec!r}: each part is NAME or NAME:WEIGHT with WEIGHT > 0")
+        out.append((name, w))
+    return out
 
 
 def _sampling_proposer(

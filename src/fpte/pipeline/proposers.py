@@ -7,6 +7,7 @@ needed).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -168,6 +169,44 @@ class EvaluatorRefinedProposer:
         if len(grasps) == 0:
             return grasps
         return refine_grasps(self.evaluator, obs.bps, grasps, self._limits, self.cfg)[0]
+
+
+def split_count(k: int, weights: Sequence[float]) -> list[int]:
+    """``k`` split in proportion to ``weights`` (largest remainder; ties to the first), each
+    share >= 0 and the shares summing to ``k``."""
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 1 or len(w) == 0 or not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise ConfigError(f"mixture weights must be positive numbers, got {list(weights)!r}")
+    exact = k * w / w.sum()
+    n = np.floor(exact).astype(int)
+    order = np.argsort(-(exact - n), kind="stable")
+    n[order[: k - int(n.sum())]] += 1
+    return [int(x) for x in n]
+
+
+class MixtureProposer:
+    """K proposals drawn from several proposers in fixed shares (`split_count`), concatenated
+    in the order given. Each part draws with its own seed (``seed`` plus its index times a
+    prime), so two parts of the same generator do not repeat each other's samples.
+
+    A mixture widens what is proposed: two generators trained differently miss different
+    grasps, and the planner and the evaluator then choose among all of them."""
+
+    def __init__(self, parts: Sequence[tuple[Proposer, float]]) -> None:
+        if len(parts) < 2:
+            raise ConfigError(f"a mixture needs at least two proposers, got {len(parts)}")
+        split_count(1, [w for _, w in parts])  # checks the weights
+        self.parts = list(parts)
+        self.name = "+".join(f"{p.name}:{w:g}" for p, w in self.parts)
+
+    def propose(self, obs: Observation, k: int, seed: int) -> Grasps:
+        counts = split_count(k, [w for _, w in self.parts])
+        out = [
+            p.propose(obs, n, seed + 7919 * i)
+            for i, ((p, _), n) in enumerate(zip(self.parts, counts, strict=True))
+            if n > 0
+        ]
+        return Grasps.concat(out)
 
 
 class HeuristicProposer:
