@@ -27,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--generator",
         default=DEFAULT_GENERATOR,
-        help="shipped generator name, .safetensors file, or 'heuristic'",
+        help="shipped generator name, .safetensors file, or 'heuristic'; parts joined by '+' mix "
+        "them (e.g. diffusion_d8:3+cvae:1)",
     )
     p.add_argument("--evaluator", default="evaluator", help="shipped evaluator name or .safetensors file")
     p.add_argument("--planner", default="fabrics")

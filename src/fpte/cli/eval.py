@@ -21,7 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--generator",
         default=DEFAULT_GENERATOR,
         help="shipped model name (default diffusion_d8), .safetensors file, 'heuristic', or "
-        "'heuristic-pinch' (with the table pinch for small objects)",
+        "'heuristic-pinch' (with the table pinch for small objects); parts joined by '+' mix them "
+        "(e.g. diffusion_d8:3+cvae:1: three quarters of K from one, a quarter from the other)",
     )
     e.add_argument("--evaluator", default="evaluator", help="shipped model name or .safetensors file")
     e.add_argument("--planner", default="fabrics")
@@ -54,6 +55,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         choices=("on", "off"),
         default="on",
         help="FPTE under a board over the object: prefer candidates with room to lift (default on)",
+    )
+    e.add_argument(
+        "--occluded-depth",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the planner's world fills the target's unseen side M metres deep behind its seen "
+        "surface, along the camera's rays (0: the seen cloud only; default: fpte's)",
     )
     e.add_argument(
         "--refine-steps",
@@ -151,6 +160,7 @@ def run_eval_cmd(args: argparse.Namespace) -> int:
         refine_steps=args.refine_steps,
         reach_screen=args.reach_screen,
         lift_room=args.lift_room == "on",
+        occluded_depth=args.occluded_depth,
         mesh_rest_pose=args.mesh_pose,
         mesh_density=args.density,
         camera=args.camera,

@@ -58,7 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--generator",
         default=DEFAULT_GENERATOR,
         help=f"shipped model name (default {DEFAULT_GENERATOR}), .safetensors file, 'heuristic' or "
-        "'heuristic-pinch'",
+        "'heuristic-pinch'; parts joined by '+' mix them (e.g. diffusion_d8:3+cvae:1)",
     )
     g.add_argument(
         "--evaluator", default="evaluator", help="shipped model name (default evaluator) or .safetensors file"

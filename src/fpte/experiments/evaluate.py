@@ -81,6 +81,9 @@ class EvalConfig:
     reach_screen: str = "auto"  # `fpte.pipeline.reach_screen`: "auto" (under a board), "on", "off"
     # FPTE under a board: candidates with room to lift preferred (`fpte.pipeline.lift_room_choice`)
     lift_room: bool = True
+    # the planner's world fills the target's unseen side this deep (m; `planning_world`); None:
+    # `OCCLUDED_DEPTH`
+    occluded_depth: float | None = None
     # the planner's config: "KEY=VALUE" overrides of its defaults (`fpte.planning.planner_config`)
     planner_options: tuple[str, ...] = ()
 
@@ -107,6 +110,8 @@ class EvalConfig:
             raise ConfigError(f"EvalConfig.mesh_density must be > 0 kg/m^3, got {self.mesh_density}")
         if self.refine_steps < 0:
             raise ConfigError(f"EvalConfig.refine_steps must be >= 0, got {self.refine_steps}")
+        if self.occluded_depth is not None and not (0 <= self.occluded_depth <= 0.3):
+            raise ConfigError(f"EvalConfig.occluded_depth must be in [0, 0.3] m, got {self.occluded_depth}")
         if self.oversample < 1:
             raise ConfigError(f"EvalConfig.oversample must be >= 1, got {self.oversample}")
         if not 0.0 < self.reach_position_m <= 0.5:
@@ -357,6 +362,7 @@ class SceneRunner:
                         seed,
                         noise=camera,
                         camera_refine=self.cfg.camera_refine,
+                        occluded_depth=self.cfg.occluded_depth,
                     )
                     break
                 except StartStateError:

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from fpte._validate import as_array
 from fpte.bps import BasisPointSet
-from fpte.errors import PerceptionError
+from fpte.errors import ConfigError, PerceptionError
 from fpte.grasp.frames import invert_transform
 from fpte.scene.pointcloud import object_frame_from_cloud
 from fpte.scene.randomization import CameraNoise, apply_camera_noise
@@ -51,6 +51,9 @@ class Observation:
     # [M, 3] every other object seen (world frame; neither the target nor the table): the
     # planner's obstacles besides the known boxes
     obstacle_points_world: np.ndarray = field(default_factory=_empty_cloud)
+    # [3] where the camera that saw the clouds stood (world frame), where known: the planner's
+    # world then fills the target's occluded side (`planning_world`)
+    camera_pos_world: np.ndarray | None = None
 
 
 def estimate_table_z(target_world: np.ndarray, scene_world: np.ndarray | None = None) -> float:
@@ -119,7 +122,8 @@ def observation_from_cloud(
     T_ow = invert_transform(T_wo)
     cloud = pts @ T_ow[:3, :3].T + T_ow[:3, 3]
     others = _empty_cloud() if scene is None else _obstacle_points(scene, pts, table_z)
-    return Observation(pts, T_wo, cloud, basis.encode(cloud), float(table_z), others)
+    cam = None if camera_pos_world is None else as_array(camera_pos_world, (3,), "camera_pos_world")
+    return Observation(pts, T_wo, cloud, basis.encode(cloud), float(table_z), others, cam)
 
 
 def _pixels_world(
@@ -172,6 +176,9 @@ def observe_scene(
     obs = observation_from_cloud(
         frame.points_world, basis, float(scene.table_top_z), camera_pos_world=cam_pos
     )
+    # the believed camera position (calibration error and refinement included), for the
+    # planner's fill of the occluded side
+    obs = replace(obs, camera_pos_world=np.array(frame.T_world_camera[:3, 3], dtype=np.float64))
     if scene.n_objects < 2:
         return obs
     others = np.isin(frame.geom_ids, np.concatenate(scene.object_geoms[1:]))
@@ -180,11 +187,50 @@ def observe_scene(
     return replace(obs, obstacle_points_world=pts)
 
 
-def planning_world(obs: Observation, static_world: WorldModel) -> WorldModel:
+OCCLUDED_DEPTH = 0.0  # m: how far behind the target's seen surface the planner's world fills it
+
+
+def occluded_fill(
+    points_world: npt.ArrayLike,
+    camera_pos_world: npt.ArrayLike,
+    depth: float,
+    step: float = 0.01,
+    table_z: float | None = None,
+) -> np.ndarray:
+    """The seen surface ``points_world`` [N, 3] pushed back along the camera's rays by ``step``,
+    ``2 step``, ... up to ``depth`` [N * n, 3] (world frame): the volume just behind what the
+    camera saw, which is the object's as likely as not. Points at or below ``table_z`` are
+    dropped (the table is in the world already). ``depth`` 0 gives no points."""
+    p = as_array(points_world, (None, 3), "points_world")
+    c = as_array(camera_pos_world, (3,), "camera_pos_world")
+    if not (np.isfinite(depth) and depth >= 0 and np.isfinite(step) and step > 0):
+        raise ConfigError(f"occluded_fill: depth must be >= 0 and step > 0, got {depth}, {step}")
+    n = int(np.floor(depth / step + 1e-9))
+    if n == 0 or len(p) == 0:
+        return np.zeros((0, 3))
+    ray = p - c
+    norm = np.linalg.norm(ray, axis=1, keepdims=True)
+    u = ray / np.where(norm > 0, norm, 1.0)
+    t = step * np.arange(1, n + 1)
+    out = (p[:, None, :] + t[None, :, None] * u[:, None, :]).reshape(-1, 3)
+    if table_z is not None:
+        out = out[out[:, 2] > table_z]
+    return out
+
+
+def planning_world(
+    obs: Observation, static_world: WorldModel, occluded_depth: float = OCCLUDED_DEPTH
+) -> WorldModel:
     """The planner's world: ``static_world``'s boxes (table, shelf, obstacles), the target's
     cloud and every other object's cloud as spheres (`WorldModel.with_object_cloud`, the same
-    voxel grid for both)."""
-    return static_world.with_object_cloud(obs.points_world, obstacle_points_world=obs.obstacle_points_world)
+    voxel grid for both). With ``occluded_depth`` > 0 and the camera's position known, the
+    target's cloud is first filled ``occluded_depth`` behind its seen surface along the camera's
+    rays (`occluded_fill`), so that no approach passes through the object's unseen side."""
+    target = obs.points_world
+    if occluded_depth > 0 and obs.camera_pos_world is not None:
+        fill = occluded_fill(target, obs.camera_pos_world, occluded_depth, table_z=obs.table_z)
+        target = np.concatenate([target, fill])
+    return static_world.with_object_cloud(target, obstacle_points_world=obs.obstacle_points_world)
 
 
 def observe_world(
@@ -196,6 +242,7 @@ def observe_world(
     noise: CameraNoise | None = DEFAULT_NOISE,
     view_canonical: bool = True,
     camera_refine: str = "none",
+    occluded_depth: float | None = None,
 ) -> tuple[Observation, WorldModel]:
     """Observe ``scene`` (`observe_scene`), then build the planning world (`planning_world`)
     from its static geometry (`WorldModel.from_scene` without the objects) and the clouds:
@@ -212,4 +259,5 @@ def observe_world(
         view_canonical=view_canonical,
         camera_refine=camera_refine,
     )
-    return obs, planning_world(obs, WorldModel.from_scene(scene, include_objects=False))
+    depth = OCCLUDED_DEPTH if occluded_depth is None else occluded_depth
+    return obs, planning_world(obs, WorldModel.from_scene(scene, include_objects=False), depth)

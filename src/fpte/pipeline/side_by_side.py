@@ -37,12 +37,15 @@ def run_side_by_side(
     execution_overrides: dict[str, object] | None = None,
     noise: CameraNoise | None = DEFAULT_NOISE,
     camera_refine: str = "none",
+    occluded_depth: float | None = None,
 ) -> SideBySide:
     """Observe ``scene`` once, let every strategy decide on that observation, execute each. An
     `FpteError` of one strategy is booked in ``errors`` and does not stop the others, except a
     `StartStateError`: the start state touches the observed world, so no strategy can plan, and
     it is raised (the caller may redraw the placement). ``noise``: the episode's camera;
-    ``camera_refine``: its believed pose refined against the table or the robot (`observe_world`)."""
+    ``camera_refine``: its believed pose refined against the table or the robot (`observe_world`);
+    ``occluded_depth``: the planner's fill of the target's unseen side (`planning_world`; None:
+    its default)."""
     from fpte.errors import FpteError, StartStateError
 
     t0 = time.perf_counter()
@@ -55,6 +58,7 @@ def run_side_by_side(
         rng=np.random.default_rng(seed),
         noise=noise,
         camera_refine=camera_refine,
+        occluded_depth=occluded_depth,
     )
     results: dict[str, EpisodeResult] = {}
     errors: dict[str, str] = {}
