@@ -126,6 +126,37 @@ def test_grasp_from_files(files: dict) -> None:
     assert cmd["stiffness_gain"] > 0 and cmd["lift_height"] > 0
 
 
+def test_grasp_with_the_unseen_side_filled(files: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--occluded-depth with --camera-pos: the world the strategy plans in holds the object's
+    spheres behind the seen cloud (every fill point inside one), which the world without it
+    lacks, and a command is written."""
+    from fpte.pipeline.fpte_strategy import FpteStrategy
+    from fpte.pipeline.observation import occluded_fill
+
+    cam = np.asarray(files["scene"].config.camera.pos, dtype=float)  # where the cloud was seen from
+    fill = occluded_fill(files["cloud"], cam, 0.04, table_z=files["obstacles"]["table"]["height"])
+    worlds: list = []
+    real = FpteStrategy.decide
+
+    def keep(self, obs, world, *a, **kw):  # type: ignore[no-untyped-def]
+        worlds.append(world)
+        return real(self, obs, world, *a, **kw)
+
+    monkeypatch.setattr(FpteStrategy, "decide", keep)
+    for depth in ("0", "0.04"):
+        assert main(_argv(files, **{"occluded-depth": depth, "camera-pos": ",".join(map(str, cam))})) == 0
+    assert json.loads((files["dir"] / "cmd.json").read_text())["approach"]
+
+    def uncovered(world) -> int:  # type: ignore[no-untyped-def]  # fill points in no object sphere
+        c, r = world.object_spheres_centers, world.object_spheres_radii
+        d = np.linalg.norm(fill[:, None] - c[None], axis=-1) - r[None]
+        return int((d.min(axis=1) > 0).sum())
+
+    bare, filled = worlds
+    assert uncovered(filled) == 0 and uncovered(bare) > len(fill) // 4
+    assert len(filled.object_spheres_centers) > len(bare.object_spheres_centers)
+
+
 def test_nothing_to_execute_leaves_no_command_and_its_own_status(
     files: dict, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -146,6 +177,9 @@ def test_nothing_to_execute_leaves_no_command_and_its_own_status(
         ({"evaluator": "diffusion"}, ModelError, "where an evaluator was asked for"),
         ({"planner": "rtt"}, ConfigError, "unknown planner"),
         ({"obstacles": "NAN"}, NonFiniteError, "NaN"),
+        ({"occluded-depth": "0.03"}, ConfigError, "needs --camera-pos"),
+        ({"occluded-depth": "nan", "camera-pos": "1.2,0,1.1"}, ConfigError, "must be in"),
+        ({"occluded-depth": "-0.01", "camera-pos": "1.2,0,1.1"}, ConfigError, "must be in"),
     ],
 )
 def test_bad_input_is_a_clear_error(

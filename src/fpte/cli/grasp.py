@@ -39,6 +39,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "view the generator was trained on (docs/pipeline.md); default: world-aligned",
     )
     g.add_argument(
+        "--occluded-depth",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="the planner's world fills the object's unseen side M metres deep behind the seen "
+        "surface, along the rays from --camera-pos (which it needs): fewer approaches touch the "
+        "object before closing (docs/pipeline.md); default 0, the seen cloud only",
+    )
+    g.add_argument(
         "--refine-table",
         action="store_true",
         help="level the clouds against the table seen in --scene-cloud before planning: the tilt and "
@@ -181,7 +190,7 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fpte.bps import BasisPointSet, BpsConfig
-    from fpte.errors import NoGraspError, SanityError, SanityWaivedWarning
+    from fpte.errors import ConfigError, NoGraspError, SanityError, SanityWaivedWarning
     from fpte.pipeline import StrategyConfig, make_strategy, plan_grasp
     from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
     from fpte.pipeline.robot_files import command_payload
@@ -193,6 +202,10 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     inputs["--joints"] = args.joints
     inputs = {k: v for k, v in inputs.items() if v is not None}
     check_outputs_spare_inputs({"--out": args.out}, inputs)
+    if not (0 <= args.occluded_depth <= 0.3):  # NaN too
+        raise ConfigError(f"--occluded-depth must be in [0, 0.3] m, got {args.occluded_depth}")
+    if args.occluded_depth > 0 and args.camera_pos is None:
+        raise ConfigError("--occluded-depth needs --camera-pos (the rays it fills along)")
     Path(args.out).unlink(missing_ok=True)  # not an input: a failure below leaves no older command
     robot = RobotModel.lbr4_allegro()
     check_planner(args.planner)
@@ -212,7 +225,9 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
                 k=args.k, planner=args.planner, seed=args.seed, abstain_below=args.abstain_below
             )
             strategy = make_strategy(args.strategy, proposer, ev, robot, config=cfg)
-            cmd = plan_grasp(req, strategy, BasisPointSet.from_config(BpsConfig()))
+            cmd = plan_grasp(
+                req, strategy, BasisPointSet.from_config(BpsConfig()), occluded_depth=args.occluded_depth
+            )
     except SanityError as exc:
         print(
             f"fpte grasp: refused by the safety gate: {exc}; nothing written to {args.out}", file=sys.stderr

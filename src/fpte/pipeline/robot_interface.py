@@ -20,7 +20,7 @@ from fpte._validate import as_array
 from fpte.bps import BasisPointSet
 from fpte.errors import ConfigError, NoGraspError, PlanningError
 from fpte.pipeline.decision import Decision
-from fpte.pipeline.observation import observation_from_cloud, planning_world
+from fpte.pipeline.observation import OCCLUDED_DEPTH, observation_from_cloud, planning_world
 from fpte.pipeline.sanity import check_cloud_dtype, check_waivers, gate, waiving
 from fpte.pipeline.strategy import Strategy
 from fpte.robot.robot_model import RobotModel
@@ -116,10 +116,13 @@ def plan_grasp(
     basis: BasisPointSet,
     close_time: float = 0.5,
     closing_dt: float = 0.02,
+    occluded_depth: float = OCCLUDED_DEPTH,
 ) -> GraspCommand:
     """Decide with ``strategy`` and return the command; `PlanningError` when nothing is executable
     (the decision's reason says why: no collision-free trajectory, or abstention). The safety gate
-    (`fpte.pipeline.sanity`) runs first: `SanityError` for input no real scene produces."""
+    (`fpte.pipeline.sanity`) runs first: `SanityError` for input no real scene produces.
+    ``occluded_depth`` > 0 fills the object's unseen side for the planner (`planning_world`); it
+    needs the request's ``camera_pos_world`` (`ConfigError` without it)."""
     from fpte.planning.world_model import WorldModel
     from fpte.sim.execution import ExecutionConfig, smoothstep_cubic
 
@@ -141,8 +144,12 @@ def plan_grasp(
     obs = observation_from_cloud(
         request.points_world, basis, request.table_z, request.scene_points_world, request.camera_pos_world
     )
+    if not (np.isfinite(occluded_depth) and 0 <= occluded_depth <= 0.3):
+        raise ConfigError(f"occluded_depth must be in [0, 0.3] m, got {occluded_depth}")
+    if occluded_depth > 0 and request.camera_pos_world is None:
+        raise ConfigError("occluded_depth > 0 needs the camera's position (camera_pos_world, --camera-pos)")
     boxes = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
-    world = planning_world(obs, boxes)
+    world = planning_world(obs, boxes, occluded_depth)
     if strategy.planner_for(T_wb).teleports:
         raise ConfigError(
             f"planner {strategy.config.planner!r} places the robot at its goal, which only a simulator "
