@@ -117,9 +117,10 @@ def test_the_config_is_checked() -> None:
 
 
 def test_fpte_under_a_low_board_chooses_a_candidate_with_room_and_on_a_table_as_before() -> None:
-    """A box in a low shelf, where FPTE's best-scored free candidate has no room to lift: the
-    rule chooses one that has, checking all trajectories or best-first alike; without the rule
-    the choice is the one without room. On the open table the rule does not run."""
+    """A box in a low shelf, where FPTE's best-scored free candidate has no room to lift (the
+    first such placement of a few, for the shipped models): the rule chooses one that has,
+    checking all trajectories or best-first alike; without the rule the choice is the one without
+    room. On the open table the rule does not run."""
     from dataclasses import replace
 
     from fpte.bps import BasisPointSet, BpsConfig
@@ -134,22 +135,36 @@ def test_fpte_under_a_low_board_chooses_a_candidate_with_room_and_on_a_table_as_
     basis = BasisPointSet.from_config(BpsConfig())
     cfg = StrategyConfig(k=64, check_paths="all")
     off_cfg = replace(cfg, lift_room=LiftRoomConfig(enabled=False))
-    for env, boxed in ((Environment.named(shelf="0.24x0.40"), True), (Environment.named(), False)):
-        scene = build_scene(env.scene_config(["box_v01"], "box_v01", 4), robot=ROBOT)
-        obs, world = observe_world(scene, scene.new_data(), basis, rng=np.random.default_rng(4))
+
+    def decide(env: Environment, seed: int):  # type: ignore[no-untyped-def]
+        scene = build_scene(env.scene_config(["box_v01"], "box_v01", seed), robot=ROBOT)
+        obs, world = observe_world(scene, scene.new_data(), basis, rng=np.random.default_rng(seed))
         args = (obs, world, scene.start, scene.T_world_base)
-        d = make_strategy("fpte", proposer, ev, ROBOT, config=cfg).decide(*args, seed=0)
         off = make_strategy("fpte", proposer, ev, ROBOT, config=off_cfg).decide(*args, seed=0)
-        best_first = make_strategy("fpte", proposer, ev, ROBOT, config=replace(cfg, check_paths="best-first"))
-        assert best_first.decide(*args, seed=0).index == d.index
-        assert ("lift_room_s" in d.timings) == boxed
-        if not boxed:
-            assert off.index == d.index
-            continue
+        return scene, obs, world, args, off
+
+    # the open table: the rule does not run and changes nothing
+    scene, obs, world, args, off = decide(Environment.named(), 4)
+    d = make_strategy("fpte", proposer, ev, ROBOT, config=cfg).decide(*args, seed=0)
+    assert "lift_room_s" not in d.timings and off.index == d.index
+    def room_of(dec) -> float:  # type: ignore[no-untyped-def]  # the chosen grasp's lift room
+        end, theta = dec.trajectory[-1][None], np.asarray(dec.theta_grasp)[None]
+        rooms = lift_rooms(ROBOT, scene.T_world_base, end, theta, boxes, obs.points_world, LiftRoomConfig())
+        return float(rooms[0])
+
+    # the low shelf: the first placement whose best-scored candidate has no room
+    shelf = Environment.named(shelf="0.24x0.40")
+    for seed in (4, 0, 1, 2, 3, 5, 6, 7, 8, 9):
+        scene, obs, world, args, off = decide(shelf, seed)
         boxes = overhead_boxes(world, obs.points_world)
-        assert boxes is not None and d.index is not None and off.index is not None
-        assert d.scores[off.index] >= d.scores[d.index]  # without the rule: the best-scored
-        ends = np.stack([off.trajectory[-1], d.trajectory[-1]])  # type: ignore[index]
-        thetas = np.stack([off.theta_grasp, d.theta_grasp])  # type: ignore[list-item]
-        room = lift_rooms(ROBOT, scene.T_world_base, ends, thetas, boxes, obs.points_world, LiftRoomConfig())
-        assert off.index != d.index and room[0] < 0.03 <= room[1]
+        assert boxes is not None and off.index is not None
+        if room_of(off) < 0.03:
+            break
+    else:
+        pytest.fail("no placement of the ten whose best-scored candidate lacks room to lift")
+    d = make_strategy("fpte", proposer, ev, ROBOT, config=cfg).decide(*args, seed=0)
+    best_first = make_strategy("fpte", proposer, ev, ROBOT, config=replace(cfg, check_paths="best-first"))
+    assert best_first.decide(*args, seed=0).index == d.index
+    assert "lift_room_s" in d.timings and d.index is not None
+    assert d.scores[off.index] >= d.scores[d.index]  # without the rule: the best-scored
+    assert off.index != d.index and room_of(d) >= 0.03
