@@ -193,6 +193,7 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     from fpte.errors import ConfigError, NoGraspError, SanityError, SanityWaivedWarning
     from fpte.pipeline import StrategyConfig, make_strategy, plan_grasp
     from fpte.pipeline.components import check_planner, check_strategies, load_evaluator, make_proposer
+    from fpte.pipeline.observation import check_occluded_depth
     from fpte.pipeline.robot_files import command_payload
     from fpte.pipeline.sanity import gate
     from fpte.robot import RobotModel
@@ -202,8 +203,7 @@ def run_grasp_cmd(args: argparse.Namespace) -> int:
     inputs["--joints"] = args.joints
     inputs = {k: v for k, v in inputs.items() if v is not None}
     check_outputs_spare_inputs({"--out": args.out}, inputs)
-    if not (0 <= args.occluded_depth <= 0.3):  # NaN too
-        raise ConfigError(f"--occluded-depth must be in [0, 0.3] m, got {args.occluded_depth}")
+    check_occluded_depth(args.occluded_depth, "--occluded-depth")
     if args.occluded_depth > 0 and args.camera_pos is None:
         raise ConfigError("--occluded-depth needs --camera-pos (the rays it fills along)")
     Path(args.out).unlink(missing_ok=True)  # not an input: a failure below leaves no older command

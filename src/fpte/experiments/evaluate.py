@@ -110,8 +110,10 @@ class EvalConfig:
             raise ConfigError(f"EvalConfig.mesh_density must be > 0 kg/m^3, got {self.mesh_density}")
         if self.refine_steps < 0:
             raise ConfigError(f"EvalConfig.refine_steps must be >= 0, got {self.refine_steps}")
-        if self.occluded_depth is not None and not (0 <= self.occluded_depth <= 0.3):
-            raise ConfigError(f"EvalConfig.occluded_depth must be in [0, 0.3] m, got {self.occluded_depth}")
+        if self.occluded_depth is not None:
+            from fpte.pipeline.observation import check_occluded_depth
+
+            check_occluded_depth(self.occluded_depth, "EvalConfig.occluded_depth")
         if self.oversample < 1:
             raise ConfigError(f"EvalConfig.oversample must be >= 1, got {self.oversample}")
         if not 0.0 < self.reach_position_m <= 0.5:

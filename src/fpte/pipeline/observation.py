@@ -188,6 +188,15 @@ def observe_scene(
 
 
 OCCLUDED_DEPTH = 0.0  # m: how far behind the target's seen surface the planner's world fills it
+MAX_OCCLUDED_DEPTH = 0.3  # m: deeper than the largest object fpte is meant for
+
+
+def check_occluded_depth(depth: float, name: str = "occluded_depth") -> float:
+    """``depth`` if it is a fill depth in [0, `MAX_OCCLUDED_DEPTH`] m, else a `ConfigError`
+    naming it as ``name`` (NaN included)."""
+    if not (0 <= depth <= MAX_OCCLUDED_DEPTH):
+        raise ConfigError(f"{name} must be in [0, {MAX_OCCLUDED_DEPTH:g}] m, got {depth}")
+    return float(depth)
 
 
 def occluded_fill(

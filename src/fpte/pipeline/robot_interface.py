@@ -20,7 +20,12 @@ from fpte._validate import as_array
 from fpte.bps import BasisPointSet
 from fpte.errors import ConfigError, NoGraspError, PlanningError
 from fpte.pipeline.decision import Decision
-from fpte.pipeline.observation import OCCLUDED_DEPTH, observation_from_cloud, planning_world
+from fpte.pipeline.observation import (
+    OCCLUDED_DEPTH,
+    check_occluded_depth,
+    observation_from_cloud,
+    planning_world,
+)
 from fpte.pipeline.sanity import check_cloud_dtype, check_waivers, gate, waiving
 from fpte.pipeline.strategy import Strategy
 from fpte.robot.robot_model import RobotModel
@@ -144,8 +149,7 @@ def plan_grasp(
     obs = observation_from_cloud(
         request.points_world, basis, request.table_z, request.scene_points_world, request.camera_pos_world
     )
-    if not (np.isfinite(occluded_depth) and 0 <= occluded_depth <= 0.3):
-        raise ConfigError(f"occluded_depth must be in [0, 0.3] m, got {occluded_depth}")
+    check_occluded_depth(occluded_depth)
     if occluded_depth > 0 and request.camera_pos_world is None:
         raise ConfigError("occluded_depth > 0 needs the camera's position (camera_pos_world, --camera-pos)")
     boxes = WorldModel.from_boxes(request.box_centers, request.box_half_sizes, request.box_rotations)
